@@ -1,0 +1,1 @@
+//! MACFN flow mathematics (placeholder, being written).

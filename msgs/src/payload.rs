@@ -1,0 +1,135 @@
+//! JSON payloads carried in `std_msgs/String` topics. The Python bridge writes
+//! and reads the same fields (sim_bridge/README.md documents them too).
+
+use serde::{Deserialize, Serialize};
+
+use crate::{Error, Result, Time};
+
+/// `/macfn/task`, latched: everything needed to interpret the other topics.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TaskInfo {
+    /// Task name, e.g. `robot-navigation-sparse`.
+    pub task: String,
+    pub n_agents: usize,
+    /// Observation dimension per agent.
+    pub obs_dims: Vec<usize>,
+    /// Action dimension per agent.
+    pub action_dims: Vec<usize>,
+    /// Lower and upper bounds of each agent's action box.
+    pub action_low: Vec<Vec<f64>>,
+    pub action_high: Vec<Vec<f64>>,
+    pub state_dim: usize,
+    /// Maximum number of steps of an episode.
+    pub episode_len: usize,
+    /// Base seed of the bridge (episode seeds are in the start events).
+    pub seed: u64,
+    /// Labels of the observation and action entries, per agent.
+    pub obs_labels: Vec<Vec<String>>,
+    pub action_labels: Vec<Vec<String>>,
+}
+
+/// Outcome of an episode.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EpisodeStatus {
+    Complete,
+    Aborted,
+}
+
+/// How the agents choose actions in an episode.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum ActMode {
+    /// Flow sampling: probability proportional to F_i (training data).
+    #[default]
+    Sample,
+    /// The candidate with the largest flow (test return).
+    Greedy,
+}
+
+/// `/macfn/episode`: episode boundaries and command completion.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "event", rename_all = "snake_case")]
+pub enum EpisodeEvent {
+    /// Published before the episode's first observation; `stamp` is that observation's stamp.
+    Start { episode: u64, command: u64, seed: u64, mode: ActMode, stamp: Time },
+    /// Published after the last step. `stamp` is the terminal observation's stamp (complete)
+    /// or the stamp of the step that failed (aborted).
+    End {
+        episode: u64,
+        command: u64,
+        status: EpisodeStatus,
+        #[serde(default)]
+        reason: String,
+        steps: usize,
+        #[serde(rename = "return")]
+        ret: f64,
+        stamp: Time,
+    },
+    /// All episodes of a command have run.
+    CommandDone { command: u64, episodes: usize, aborted: usize, returns: Vec<f64> },
+}
+
+/// `/macfn/command`: what the trainer asks the bridge to do.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "op", rename_all = "snake_case")]
+pub enum Command {
+    /// Run `episodes` episodes with the agents in `mode`.
+    Run { command: u64, episodes: usize, mode: ActMode },
+    /// Stop the bridge.
+    Shutdown { command: u64 },
+}
+
+/// `/agent_<i>/status`, latched: what an agent node runs.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct AgentStatus {
+    pub agent: usize,
+    /// Version of the newest valid policy received (0: none).
+    pub received_version: u64,
+    /// Version of the policy in use (0: the initial uniform policy).
+    pub running_version: u64,
+    /// Inputs rejected so far (wrong length, NaN, foreign policy, ...).
+    pub rejected: u64,
+}
+
+/// `/macfn/bag`, latched: the recorder closed a bag file.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct BagNotice {
+    /// Path of the closed MCAP file.
+    pub path: String,
+    /// The command after whose completion the file was closed.
+    pub command: u64,
+    pub messages: u64,
+}
+
+/// Parses a JSON payload received on `topic`.
+pub fn parse<T: for<'de> Deserialize<'de>>(topic: &str, what: &'static str, data: &str) -> Result<T> {
+    serde_json::from_str(data).map_err(|e| Error::Json { topic: topic.to_owned(), what, detail: e.to_string() })
+}
+
+/// Serialises a payload to JSON text.
+pub fn to_json<T: Serialize>(value: &T) -> String {
+    serde_json::to_string(value).expect("payload types serialise")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn episode_events_round_trip_with_tags() {
+        let e = EpisodeEvent::End {
+            episode: 3,
+            command: 1,
+            status: EpisodeStatus::Aborted,
+            reason: "agent 1 timed out".into(),
+            steps: 4,
+            ret: 0.0,
+            stamp: Time::new(5, 0),
+        };
+        let s = to_json(&e);
+        assert!(s.contains("\"event\":\"end\"") && s.contains("\"status\":\"aborted\"") && s.contains("\"return\""));
+        assert_eq!(parse::<EpisodeEvent>("/t", "event", &s).unwrap(), e);
+        assert!(parse::<EpisodeEvent>("/t", "event", "{\"event\":\"nope\"}").is_err());
+    }
+}
