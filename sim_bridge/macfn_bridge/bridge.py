@@ -1,0 +1,292 @@
+"""The rclpy node: steps a `MultiAgentEnv` in lockstep with decentralised agent nodes.
+
+Per step t (stamp = episode second + t * step_ns): Clock, global state, every agent's
+observation; then wait for one valid action per agent carrying that stamp; step the env;
+reward [r, done] with the same stamp. After the last step the terminal state and
+observations go out, then the end event. sim_bridge/README.md has the full protocol.
+"""
+
+from __future__ import annotations
+
+import json
+import queue
+import threading
+import time
+from collections import OrderedDict
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from rclpy.duration import Duration
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from builtin_interfaces.msg import Time
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+
+from macfn_bridge.contract import Contract
+from macfn_bridge.envs import MultiAgentEnv, Vec, check_action
+
+NS = 1_000_000_000
+MEMORY = 4096  # stamps remembered per agent to tell duplicates from stale actions
+
+
+def stamp_json(ns: int) -> dict[str, int]:
+    return {"sec": ns // NS, "nanosec": ns % NS}
+
+
+def to_time(ns: int) -> Time:
+    return Time(sec=ns // NS, nanosec=ns % NS)
+
+
+@dataclass
+class Counters:
+    """Per-agent counts of actions that did not drive a step."""
+
+    rejected: list[int]
+    stale: list[int]
+    duplicate: list[int]
+
+    @classmethod
+    def zeros(cls, n: int) -> Counters:
+        return cls([0] * n, [0] * n, [0] * n)
+
+
+@dataclass
+class _Step:
+    """What the action callbacks compare against; guarded by Bridge._lock."""
+
+    stamp: int | None = None
+    t: int = 0
+    actions: list[Vec | None] = field(default_factory=list)
+
+
+class Bridge:
+    def __init__(self, node: Node, env: MultiAgentEnv, contract: Contract, seed: int, action_timeout: float):
+        self.node, self.env, self.contract = node, env, contract
+        self.spec = env.spec
+        self.seed, self.action_timeout = seed, action_timeout
+        self.log = node.get_logger()
+        n = self.spec.n_agents
+        self.counters = Counters.zeros(n)
+        self.episode = 0
+        self.last_ns = 0
+        self.stop = threading.Event()
+        self.commands: queue.Queue[dict[str, Any]] = queue.Queue()
+        self._seen_commands: set[int] = set()
+        self._lock = threading.Lock()
+        self._ready = threading.Event()
+        self._step = _Step()
+        self._answered: list[OrderedDict[int, None]] = [OrderedDict() for _ in range(n)]
+        self._terminal: OrderedDict[int, None] = OrderedDict()
+
+        pub = node.create_publisher
+        self.pub_task = pub(String, contract.topic("task"), self._qos("task"))
+        self.pub_episode = pub(String, contract.topic("episode"), self._qos("episode"))
+        self.pub_clock = pub(Clock, contract.topic("clock"), self._qos("clock"))
+        self.pub_state = pub(JointState, contract.topic("state"), self._qos("state"))
+        self.pub_reward = pub(JointState, contract.topic("reward"), self._qos("reward"))
+        self.pub_obs = [pub(JointState, contract.topic("observation", i), self._qos("observation")) for i in range(n)]
+        for i in range(n):
+            node.create_subscription(
+                JointState, contract.topic("action", i), lambda m, i=i: self._on_action(i, m), self._qos("action")
+            )
+        node.create_subscription(String, contract.topic("command"), self._on_command, self._qos("command"))
+
+    def _qos(self, key: str) -> QoSProfile:
+        latched = self.contract.is_latched(key)
+        return QoSProfile(
+            reliability=ReliabilityPolicy.RELIABLE,
+            history=HistoryPolicy.KEEP_LAST,
+            depth=1 if latched else self.contract.depth,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
+        )
+
+    # ---- callbacks (executor thread) ----
+
+    def _on_command(self, msg: String) -> None:
+        try:
+            cmd = json.loads(msg.data)
+            op, cid = cmd["op"], int(cmd["command"])
+            if op == "run":
+                cmd["episodes"] = int(cmd["episodes"])
+                if cmd.get("mode", "sample") not in ("sample", "greedy") or cmd["episodes"] < 0:
+                    raise ValueError("mode must be sample|greedy and episodes >= 0")
+            elif op != "shutdown":
+                raise ValueError(f"unknown op {op!r}")
+        except (ValueError, KeyError, TypeError) as e:
+            self.log.error(f"ignoring malformed command {msg.data!r}: {e}")
+            return
+        if cid in self._seen_commands:
+            self.log.warning(f"ignoring duplicate command id {cid}")
+            return
+        self._seen_commands.add(cid)
+        self.commands.put(cmd)
+
+    def _on_action(self, i: int, msg: JointState) -> None:
+        ns = msg.header.stamp.sec * NS + msg.header.stamp.nanosec
+        with self._lock:
+            s = self._step
+            if ns in self._terminal and ns not in self._answered[i]:
+                self._remember(i, ns)  # the answer to a terminal observation: expected, unused
+            elif ns == s.stamp and s.actions[i] is None:
+                a = np.asarray(msg.effort, dtype=np.float64)
+                why = check_action(self.spec, i, a)
+                if why is not None:
+                    self.counters.rejected[i] += 1
+                    self.log.warning(f"rejected action of agent {i} at step {s.t} (episode {self.episode - 1}): {why}")
+                    return
+                s.actions[i] = a
+                self._remember(i, ns)
+                if all(x is not None for x in s.actions):
+                    self._ready.set()
+            elif ns in self._answered[i]:
+                self.counters.duplicate[i] += 1
+                self.log.debug(f"duplicate action of agent {i} for stamp {ns / NS:.9f}")
+            else:
+                self.counters.stale[i] += 1
+                self.log.debug(f"stale action of agent {i} for stamp {ns / NS:.9f}")
+
+    def _remember(self, i: int, ns: int) -> None:
+        d = self._answered[i]
+        d[ns] = None
+        if len(d) > MEMORY:
+            d.popitem(last=False)
+
+    # ---- publishing ----
+
+    def _event(self, payload: dict[str, Any]) -> None:
+        self.pub_episode.publish(String(data=json.dumps(payload)))
+
+    def _joint(self, ns: int, frame: str, names: list[str], values: Vec) -> JointState:
+        m = JointState()
+        m.header.stamp = to_time(ns)
+        m.header.frame_id = frame
+        m.name = names
+        m.position = values.astype(np.float64).tolist()
+        return m
+
+    def publish_task(self) -> None:
+        s = self.spec
+        info = {
+            "task": s.task, "n_agents": s.n_agents, "obs_dims": s.obs_dims, "action_dims": s.action_dims,
+            "action_low": s.action_low, "action_high": s.action_high, "state_dim": s.state_dim,
+            "episode_len": s.episode_len, "seed": self.seed, "obs_labels": s.obs_labels,
+            "action_labels": s.action_labels,
+        }  # fmt: skip
+        self.pub_task.publish(String(data=json.dumps(info)))
+
+    def _publish_step(self, ns: int, obs: list[Vec]) -> None:
+        self.pub_clock.publish(Clock(clock=to_time(ns)))
+        self.pub_state.publish(self._joint(ns, "world", self.spec.state_labels, self.env.state()))
+        for i, o in enumerate(obs):
+            self.pub_obs[i].publish(self._joint(ns, f"agent_{i}", self.spec.obs_labels[i], o))
+        self.last_ns = ns
+
+    # ---- episodes (main thread) ----
+
+    def wait_for_agents(self, timeout: float) -> bool:
+        """Polls (10 ms) until every observation topic has a subscriber and every action
+        topic a publisher; True when they do."""
+        deadline = time.monotonic() + timeout
+        n = self.spec.n_agents
+        while not self.stop.is_set():
+            subs = [self.pub_obs[i].get_subscription_count() for i in range(n)]
+            pubs = [self.node.count_publishers(self.contract.topic("action", i)) for i in range(n)]
+            if min(subs) > 0 and min(pubs) > 0:
+                return True
+            if time.monotonic() > deadline:
+                return False
+            time.sleep(0.01)
+        return False
+
+    def run_episode(self, command: int, mode: str) -> tuple[bool, float]:
+        """Runs one episode; returns (complete, return)."""
+        e, seed = self.episode, self.seed + self.episode
+        self.episode += 1
+        base = (self.last_ns // NS + 1) * NS
+        step_ns, cap = self.contract.step_ns, self.spec.episode_len
+        obs = self.env.reset(seed)
+        self._event({"event": "start", "episode": e, "command": command, "seed": seed, "mode": mode,
+                     "stamp": stamp_json(base)})  # fmt: skip
+        ret, t, done = 0.0, 0, False
+        while True:
+            ns = base + t * step_ns
+            terminal = done or t >= cap
+            with self._lock:
+                self._ready.clear()
+                self._step = _Step(None if terminal else ns, t, [None] * self.spec.n_agents)
+                if terminal:
+                    self._terminal[ns] = None
+                    if len(self._terminal) > MEMORY:
+                        self._terminal.popitem(last=False)
+            self._publish_step(ns, obs)
+            if terminal:
+                break
+            self._ready.wait(self.action_timeout)
+            with self._lock:
+                actions = self._step.actions
+                self._step = _Step(None, t, [])
+            missing = [i for i, a in enumerate(actions) if a is None]
+            if missing or self.stop.is_set():
+                why = "bridge stopping" if self.stop.is_set() else (
+                    f"no valid action from agent(s) {', '.join(map(str, missing))} at step {t} "
+                    f"within {self.action_timeout} s")  # fmt: skip
+                self.log.error(f"episode {e} aborted: {why}")
+                self._event({"event": "end", "episode": e, "command": command, "status": "aborted", "reason": why,
+                             "steps": t, "return": ret, "stamp": stamp_json(ns)})  # fmt: skip
+                return False, ret
+            res = self.env.step([a for a in actions if a is not None])
+            ret += res.reward
+            done = res.done
+            self.pub_reward.publish(self._joint(ns, "world", ["reward", "done"], np.array([res.reward, float(done)])))
+            obs = res.observations
+            t += 1
+        self._event({"event": "end", "episode": e, "command": command, "status": "complete", "reason": "",
+                     "steps": t, "return": ret, "stamp": stamp_json(ns)})  # fmt: skip
+        return True, ret
+
+    def run_command(self, command: int, episodes: int, mode: str) -> None:
+        self.wait_for_agents(self.action_timeout)
+        returns: list[float] = []
+        aborted = 0
+        for _ in range(episodes):
+            if self.stop.is_set():
+                break
+            complete, ret = self.run_episode(command, mode)
+            if complete:
+                returns.append(ret)
+            else:
+                aborted += 1
+        self._event({"event": "command_done", "command": command, "episodes": episodes, "aborted": aborted,
+                     "returns": returns})  # fmt: skip
+        c = self.counters
+        self.log.info(f"command {command} done: episodes={episodes} aborted={aborted} "
+                      f"rejected={c.rejected} stale={c.stale} duplicate={c.duplicate}")  # fmt: skip
+
+    def serve(self, episodes: int | None) -> None:
+        """Publishes TaskInfo, then runs `episodes` sample episodes (if given) or commands
+        until shutdown or stop."""
+        self.publish_task()
+        self.log.info(f"task {self.spec.task} with {self.spec.n_agents} agent(s), seed {self.seed}")
+        if episodes is not None:
+            self.run_command(0, episodes, "sample")
+            return
+        while not self.stop.is_set():
+            try:
+                cmd = self.commands.get(timeout=0.1)
+            except queue.Empty:
+                continue
+            if cmd["op"] == "shutdown":
+                self.log.info(f"shutdown (command {cmd['command']})")
+                return
+            self.run_command(int(cmd["command"]), cmd["episodes"], cmd.get("mode", "sample"))
+
+    def flush(self, timeout: float = 2.0) -> None:
+        """Waits until the reliable events have been acknowledged (before the process exits)."""
+        self.pub_episode.wait_for_all_acked(Duration(seconds=timeout))
+
+    def request_stop(self) -> None:
+        self.stop.set()
+        self._ready.set()

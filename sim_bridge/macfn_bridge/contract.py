@@ -1,0 +1,68 @@
+"""The topic contract (msgs/topics.toml), read at run time so that no topic name is a literal here.
+
+Found through the environment variable MACFN_TOPICS, else at ../msgs/topics.toml relative to
+the sim_bridge/ directory of the repository this package lives in.
+"""
+
+from __future__ import annotations
+
+import os
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+ENV_VAR = "MACFN_TOPICS"
+
+
+def default_path() -> Path:
+    env = os.environ.get(ENV_VAR)
+    if env:
+        return Path(env)
+    # macfn_bridge/contract.py -> macfn_bridge -> sim_bridge -> repo root
+    return Path(__file__).resolve().parent.parent.parent / "msgs" / "topics.toml"
+
+
+@dataclass(frozen=True)
+class Contract:
+    """Topic names, QoS depth, latched topics and the sim-time step of the contract."""
+
+    topics: dict[str, str]
+    depth: int
+    latched: frozenset[str]
+    step_ns: int
+    path: Path
+
+    def topic(self, key: str, agent: int | None = None) -> str:
+        """Name of topic `key`; per-agent topics (with `{i}`) need `agent`."""
+        try:
+            name = self.topics[key]
+        except KeyError:
+            raise KeyError(f"topic {key!r} is not in the contract {self.path}") from None
+        if "{i}" in name:
+            if agent is None:
+                raise ValueError(f"topic {key!r} ({name}) is per agent; give the agent index")
+            return name.replace("{i}", str(agent))
+        return name
+
+    def is_latched(self, key: str) -> bool:
+        return key in self.latched
+
+
+def load_contract(path: Path | str | None = None) -> Contract:
+    p = Path(path) if path is not None else default_path()
+    try:
+        with open(p, "rb") as f:
+            raw = tomllib.load(f)
+    except FileNotFoundError:
+        raise FileNotFoundError(f"topic contract not found at {p} (set {ENV_VAR})") from None
+    topics = {str(k): str(v) for k, v in raw["topics"].items()}
+    qos = raw.get("qos", {})
+    depth = int(qos.get("depth", 10))
+    latched = frozenset(str(x) for x in qos.get("latched", []))
+    unknown = latched - topics.keys()
+    if unknown:
+        raise ValueError(f"{p}: qos.latched names unknown topics {sorted(unknown)}")
+    step_ns = int(raw["time"]["step_ns"])
+    if not 0 < step_ns < 1_000_000_000 or depth < 1:
+        raise ValueError(f"{p}: need 0 < time.step_ns < 1e9 and qos.depth >= 1, got {step_ns}, {depth}")
+    return Contract(topics=topics, depth=depth, latched=latched, step_ns=step_ns, path=p)

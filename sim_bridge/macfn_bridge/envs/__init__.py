@@ -1,0 +1,37 @@
+"""Simulator adapters, one module per family, behind the `MultiAgentEnv` protocol."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from macfn_bridge.envs.base import MultiAgentEnv, StepResult, TaskSpec, Vec, check_action
+from macfn_bridge.envs.point import PointRobot, RobotNavigationSparse
+
+
+def _food(n: int) -> MultiAgentEnv:
+    from macfn_bridge.envs.mpe import FoodCollectionSparse  # imports mpe2 only when asked
+
+    return FoodCollectionSparse(n_agents=n)
+
+
+# task name -> (factory from the number of agents, default number of agents)
+TASKS: dict[str, tuple[Callable[[int], MultiAgentEnv], int]] = {
+    "point-robot": (lambda n: PointRobot(n_agents=n), 1),
+    "robot-navigation-sparse": (lambda n: RobotNavigationSparse(n_agents=n), 2),
+    "food-collection-sparse": (_food, 3),
+}
+
+
+def task_names() -> list[str]:
+    return list(TASKS)
+
+
+def make_env(task: str, n_agents: int | None = None) -> MultiAgentEnv:
+    try:
+        factory, default_n = TASKS[task]
+    except KeyError:
+        raise ValueError(f"unknown task {task!r}; known: {', '.join(TASKS)}") from None
+    return factory(default_n if n_agents is None else n_agents)
+
+
+__all__ = ["MultiAgentEnv", "StepResult", "TaskSpec", "Vec", "check_action", "make_env", "task_names", "TASKS"]

@@ -1,0 +1,82 @@
+"""The environment interface the bridge drives: a `Protocol`, so adapters need no base class."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+Vec = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class TaskSpec:
+    """Static description of a task; the bridge publishes it as TaskInfo."""
+
+    task: str
+    n_agents: int
+    obs_dims: list[int]
+    action_dims: list[int]
+    action_low: list[list[float]]
+    action_high: list[list[float]]
+    state_dim: int
+    episode_len: int
+    obs_labels: list[list[str]]
+    action_labels: list[list[str]]
+    state_labels: list[str]
+
+    def __post_init__(self) -> None:
+        n = self.n_agents
+        for name in ("obs_dims", "action_dims", "action_low", "action_high", "obs_labels", "action_labels"):
+            if len(getattr(self, name)) != n:
+                raise ValueError(f"{self.task}: {name} has {len(getattr(self, name))} entries for {n} agents")
+        for i in range(n):
+            if len(self.obs_labels[i]) != self.obs_dims[i]:
+                raise ValueError(f"{self.task}: agent {i} has {len(self.obs_labels[i])} obs labels, dim {self.obs_dims[i]}")
+            d = self.action_dims[i]
+            if not (len(self.action_low[i]) == len(self.action_high[i]) == len(self.action_labels[i]) == d):
+                raise ValueError(f"{self.task}: agent {i} action box/labels do not match dim {d}")
+        if len(self.state_labels) != self.state_dim:
+            raise ValueError(f"{self.task}: {len(self.state_labels)} state labels, state_dim {self.state_dim}")
+
+
+@dataclass(frozen=True)
+class StepResult:
+    observations: list[Vec]
+    reward: float
+    done: bool
+
+
+class MultiAgentEnv(Protocol):
+    """N agents acting simultaneously; observations are per agent, the state is global."""
+
+    @property
+    def spec(self) -> TaskSpec: ...
+
+    def reset(self, seed: int) -> list[Vec]:
+        """Starts an episode; returns the agents' first observations."""
+        ...
+
+    def step(self, actions: list[Vec]) -> StepResult:
+        """Applies one joint action (already validated against the boxes)."""
+        ...
+
+    def state(self) -> Vec:
+        """Global state s_t (for centralised training)."""
+        ...
+
+
+def check_action(spec: TaskSpec, agent: int, action: Vec) -> str | None:
+    """Why `action` is not a valid action of `agent`, or None when it is (no clipping)."""
+    d = spec.action_dims[agent]
+    if action.shape != (d,):
+        return f"wrong length {action.size}, expected {d}"
+    if not np.all(np.isfinite(action)):
+        return f"non-finite value in {action.tolist()}"
+    lo = np.asarray(spec.action_low[agent])
+    hi = np.asarray(spec.action_high[agent])
+    if np.any(action < lo) or np.any(action > hi):
+        return f"{action.tolist()} outside the box [{lo.tolist()}, {hi.tolist()}]"
+    return None

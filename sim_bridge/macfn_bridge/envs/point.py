@@ -1,0 +1,136 @@
+"""Point robots on the plane (the CFlowNets reference robot and its multi-agent version).
+
+Every agent starts at (0, 0) and makes `EPISODE_LEN` = 12 unit steps; its action
+a in [-1, 1] sets the heading angle = (a + 1) * 45 degrees, so p <- p + (cos, sin)(angle).
+Reward is 0 before the last step; at step 12 (and only there)
+
+    R = sum_j 1 / ((min_i |p_i - g_j|^2)^0.3 + 0.5)
+
+over the destinations g_j (the exponent applies to the squared distance, as in the
+reference code). With one agent and the goals (5, 10), (10, 5) this is exactly the
+single-agent reference reward. The formula is our choice following the paper's words
+("from the minimum distances between the N destinations and the agents").
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from macfn_bridge.envs.base import StepResult, TaskSpec, Vec
+
+EPISODE_LEN = 12
+GOALS_2 = ((5.0, 10.0), (10.0, 5.0))
+
+
+def destinations(n: int) -> np.ndarray:
+    """N destinations: (5, 10) and (10, 5) for N = 2; otherwise evenly spaced on the arc of
+    radius sqrt(125) ~ 11.18 from the angle of (5, 10) down to the angle of (10, 5)
+    (N = 1: the middle of the arc, 45 degrees)."""
+    if n < 1:
+        raise ValueError(f"need at least one destination, got {n}")
+    if n == 2:
+        return np.array(GOALS_2, dtype=np.float64)
+    r = math.sqrt(125.0)
+    hi, lo = math.atan2(10.0, 5.0), math.atan2(5.0, 10.0)
+    angles = [0.5 * (hi + lo)] if n == 1 else list(np.linspace(hi, lo, n))
+    return np.array([(r * math.cos(a), r * math.sin(a)) for a in angles], dtype=np.float64)
+
+
+def terminal_reward(positions: np.ndarray, goals: np.ndarray) -> float:
+    """sum_j 1 / ((min_i |p_i - g_j|^2)^0.3 + 0.5); positions (N, 2), goals (M, 2)."""
+    d2 = ((positions[:, None, :] - goals[None, :, :]) ** 2).sum(axis=-1)  # (N, M)
+    return float((1.0 / (d2.min(axis=0) ** 0.3 + 0.5)).sum())
+
+
+def heading(action: float) -> np.ndarray:
+    angle = math.radians((action + 1.0) * 45.0)
+    return np.array([math.cos(angle), math.sin(angle)])
+
+
+class _PointRobots:
+    """N point robots from (0, 0) towards fixed goals; subclasses choose observations."""
+
+    def __init__(self, task: str, n_agents: int, goals: np.ndarray, obs_labels: list[str], state_labels: list[str]):
+        if n_agents < 1:
+            raise ValueError(f"{task}: need at least one agent, got {n_agents}")
+        self.n = n_agents
+        self.goals = goals
+        self.pos = np.zeros((n_agents, 2))
+        self.t = 0
+        self.seed = 0
+        self._spec = TaskSpec(
+            task=task,
+            n_agents=n_agents,
+            obs_dims=[len(obs_labels)] * n_agents,
+            action_dims=[1] * n_agents,
+            action_low=[[-1.0]] * n_agents,
+            action_high=[[1.0]] * n_agents,
+            state_dim=len(state_labels),
+            episode_len=EPISODE_LEN,
+            obs_labels=[list(obs_labels) for _ in range(n_agents)],
+            action_labels=[["heading"] for _ in range(n_agents)],
+            state_labels=state_labels,
+        )
+
+    @property
+    def spec(self) -> TaskSpec:
+        return self._spec
+
+    def reset(self, seed: int) -> list[Vec]:
+        # Deterministic task: the seed is kept (and published) but changes nothing.
+        self.seed = seed
+        self.pos = np.zeros((self.n, 2))
+        self.t = 0
+        return self.observations()
+
+    def step(self, actions: list[Vec]) -> StepResult:
+        if self.t >= EPISODE_LEN:
+            raise RuntimeError(f"{self._spec.task}: step after the end of the episode")
+        if len(actions) != self.n:
+            raise ValueError(f"{self._spec.task}: {len(actions)} actions for {self.n} agents")
+        for i, a in enumerate(actions):
+            self.pos[i] += heading(float(a[0]))
+        self.t += 1
+        done = self.t == EPISODE_LEN
+        reward = terminal_reward(self.pos, self.goals) if done else 0.0
+        return StepResult(self.observations(), reward, done)
+
+    def observations(self) -> list[Vec]:
+        raise NotImplementedError
+
+    def state(self) -> Vec:
+        raise NotImplementedError
+
+
+class PointRobot(_PointRobots):
+    """`point-robot`: the single-agent reference. Observation (x, y), no step counter;
+    state (x, y)."""
+
+    def __init__(self, n_agents: int = 1):
+        if n_agents != 1:
+            raise ValueError(f"point-robot has exactly one agent, got {n_agents}")
+        super().__init__("point-robot", 1, np.array(GOALS_2), ["x", "y"], ["x", "y"])
+
+    def observations(self) -> list[Vec]:
+        return [self.pos[0].copy()]
+
+    def state(self) -> Vec:
+        return self.pos[0].copy()
+
+
+class RobotNavigationSparse(_PointRobots):
+    """`robot-navigation-sparse`: N agents, N destinations. Observation of agent i:
+    (x_i, y_i, t/12), nothing of the others; state (x_0, y_0, ..., x_{N-1}, y_{N-1}, t/12)."""
+
+    def __init__(self, n_agents: int = 2):
+        labels = [f"{c}_{i}" for i in range(n_agents) for c in ("x", "y")] + ["t"]
+        super().__init__("robot-navigation-sparse", n_agents, destinations(n_agents), ["x", "y", "t"], labels)
+
+    def observations(self) -> list[Vec]:
+        tau = self.t / EPISODE_LEN
+        return [np.array([p[0], p[1], tau]) for p in self.pos]
+
+    def state(self) -> Vec:
+        return np.concatenate([self.pos.reshape(-1), [self.t / EPISODE_LEN]])
