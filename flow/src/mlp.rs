@@ -1,0 +1,286 @@
+//! Dense ReLU MLP in f32: h_0 = x, h_{l+1} = ReLU(h_l W_l^T + b_l), y = h_{L-1} W_{L-1}^T + b_{L-1}.
+//!
+//! Parameters live in one flat vector (layer by layer: weight `[out, in]` row-major as
+//! in PyTorch's `nn.Linear`, then bias `[out]`), so Adam and checkpoints see one slice.
+//! Backward: with delta_l = dL/d(pre-activation of layer l),
+//! dW_l += delta_l^T h_l, db_l += sum_rows delta_l, delta_{l-1} = (delta_l W_l) * 1[h_l > 0].
+
+use rand::Rng;
+use rand_chacha::ChaCha8Rng;
+
+use crate::gemm::{gemm, Mat};
+
+/// A multilayer perceptron with ReLU between layers and a linear output.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Mlp {
+    sizes: Vec<usize>,
+    params: Vec<f32>,
+}
+
+/// Activations of one batched forward pass, kept for the backward pass; reusable.
+#[derive(Debug, Clone, Default)]
+pub struct MlpCache {
+    n: usize,
+    /// acts[0] = input, acts[l] = output of layer l-1 (post-ReLU if hidden).
+    acts: Vec<Vec<f32>>,
+    delta: Vec<f32>,
+    delta_prev: Vec<f32>,
+}
+
+impl MlpCache {
+    /// Rows in the last forward pass.
+    pub fn rows(&self) -> usize {
+        self.n
+    }
+    /// Output of the last forward pass (`rows x out`).
+    pub fn output(&self) -> &[f32] {
+        self.acts.last().map(|v| v.as_slice()).unwrap_or(&[])
+    }
+}
+
+fn resize(v: &mut Vec<f32>, len: usize) {
+    if v.len() != len {
+        v.resize(len, 0.0);
+    }
+}
+
+impl Mlp {
+    /// New MLP with layer widths `sizes = [in, h1, ..., out]`, PyTorch default init:
+    /// weights and biases uniform in +-1/sqrt(fan_in).
+    pub fn new(sizes: &[usize], rng: &mut ChaCha8Rng) -> Self {
+        assert!(sizes.len() >= 2, "an MLP needs input and output sizes");
+        let mut params = Vec::with_capacity(Self::count(sizes));
+        for w in sizes.windows(2) {
+            let (fan_in, out) = (w[0], w[1]);
+            let bound = 1.0 / (fan_in.max(1) as f32).sqrt();
+            for _ in 0..(fan_in * out + out) {
+                params.push(rng.gen_range(-bound..=bound));
+            }
+        }
+        Self { sizes: sizes.to_vec(), params }
+    }
+
+    /// Number of parameters of an MLP with these widths.
+    pub fn count(sizes: &[usize]) -> usize {
+        sizes.windows(2).map(|w| w[0] * w[1] + w[1]).sum()
+    }
+
+    /// Layer widths `[in, h1, ..., out]`.
+    pub fn sizes(&self) -> &[usize] {
+        &self.sizes
+    }
+    /// Input width.
+    pub fn in_dim(&self) -> usize {
+        self.sizes[0]
+    }
+    /// Output width.
+    pub fn out_dim(&self) -> usize {
+        self.sizes[self.sizes.len() - 1]
+    }
+    /// Number of linear layers.
+    pub fn layers(&self) -> usize {
+        self.sizes.len() - 1
+    }
+    /// All parameters, flat.
+    pub fn params(&self) -> &[f32] {
+        &self.params
+    }
+    /// All parameters, flat, mutable.
+    pub fn params_mut(&mut self) -> &mut [f32] {
+        &mut self.params
+    }
+
+    /// Offset of layer `l`'s weight in the flat vector; its bias follows at `+ out*in`.
+    fn offset(&self, l: usize) -> usize {
+        Self::count(&self.sizes[..=l])
+    }
+
+    /// Named tensors `("l{l}.weight", [out, in], range)` and `("l{l}.bias", [out], range)`.
+    pub fn tensor_layout(&self) -> Vec<(String, Vec<usize>, std::ops::Range<usize>)> {
+        let mut out = Vec::with_capacity(2 * self.layers());
+        for l in 0..self.layers() {
+            let (i, o) = (self.sizes[l], self.sizes[l + 1]);
+            let w = self.offset(l);
+            out.push((format!("l{l}.weight"), vec![o, i], w..w + o * i));
+            out.push((format!("l{l}.bias"), vec![o], w + o * i..w + o * i + o));
+        }
+        out
+    }
+
+    /// Build from widths and a flat parameter vector (length checked by the caller).
+    pub(crate) fn from_params(sizes: Vec<usize>, params: Vec<f32>) -> Self {
+        debug_assert_eq!(Self::count(&sizes), params.len());
+        Self { sizes, params }
+    }
+
+    /// Input buffer of `cache` sized for `n` rows; fill it, then call [`Mlp::forward_cached`].
+    pub fn input_mut<'c>(&self, cache: &'c mut MlpCache, n: usize) -> &'c mut [f32] {
+        if cache.acts.len() != self.sizes.len() {
+            cache.acts.resize_with(self.sizes.len(), Vec::new);
+        }
+        resize(&mut cache.acts[0], n * self.in_dim());
+        cache.n = n;
+        &mut cache.acts[0]
+    }
+
+    /// Forward pass on `x` (`n x in`, row-major); returns the `n x out` output.
+    pub fn forward<'c>(&self, x: &[f32], cache: &'c mut MlpCache) -> &'c [f32] {
+        let n = x.len() / self.in_dim();
+        self.input_mut(cache, n).copy_from_slice(&x[..n * self.in_dim()]);
+        self.forward_cached(cache)
+    }
+
+    /// Forward pass on the input already written by [`Mlp::input_mut`].
+    pub fn forward_cached<'c>(&self, cache: &'c mut MlpCache) -> &'c [f32] {
+        let n = cache.n;
+        let last = self.layers() - 1;
+        for l in 0..self.layers() {
+            let (i, o) = (self.sizes[l], self.sizes[l + 1]);
+            let w = self.offset(l);
+            let (weight, bias) = self.params[w..w + o * i + o].split_at(o * i);
+            let (before, after) = cache.acts.split_at_mut(l + 1);
+            let x = &before[l];
+            let y = &mut after[0];
+            resize(y, n * o);
+            // y = x W^T: W^T (i x o) viewed with strides (1, i).
+            gemm(n, i, o, 1.0, Mat { data: x, rs: i, cs: 1 }, Mat { data: weight, rs: 1, cs: i }, 0.0, y);
+            // Fused bias add (+ ReLU on hidden layers).
+            if l < last {
+                for row in y.chunks_exact_mut(o) {
+                    for (v, b) in row.iter_mut().zip(bias) {
+                        *v = (*v + b).max(0.0);
+                    }
+                }
+            } else {
+                for row in y.chunks_exact_mut(o) {
+                    for (v, b) in row.iter_mut().zip(bias) {
+                        *v += b;
+                    }
+                }
+            }
+        }
+        cache.output()
+    }
+
+    /// Backward pass for the last forward in `cache`, given `dout = dL/d(output)`
+    /// (`n x out`); accumulates (adds) into `grads` (same layout as `params`).
+    pub fn backward(&self, cache: &mut MlpCache, dout: &[f32], grads: &mut [f32]) {
+        let n = cache.n;
+        assert_eq!(dout.len(), n * self.out_dim(), "dout shape");
+        assert_eq!(grads.len(), self.params.len(), "grads shape");
+        let MlpCache { acts, delta, delta_prev, .. } = cache;
+        delta.clear();
+        delta.extend_from_slice(dout);
+        for l in (0..self.layers()).rev() {
+            let (i, o) = (self.sizes[l], self.sizes[l + 1]);
+            let w = self.offset(l);
+            let x = &acts[l];
+            let (gw, gb) = grads[w..w + o * i + o].split_at_mut(o * i);
+            // dW (o x i) += delta^T (o x n) x (n x i)
+            gemm(o, n, i, 1.0, Mat { data: delta, rs: 1, cs: o }, Mat { data: x, rs: i, cs: 1 }, 1.0, gw);
+            for row in delta.chunks_exact(o) {
+                for (g, d) in gb.iter_mut().zip(row) {
+                    *g += d;
+                }
+            }
+            if l > 0 {
+                let weight = &self.params[w..w + o * i];
+                resize(delta_prev, n * i);
+                // delta_prev (n x i) = delta (n x o) W (o x i), then the ReLU mask.
+                gemm(n, o, i, 1.0, Mat { data: delta, rs: o, cs: 1 }, Mat { data: weight, rs: i, cs: 1 }, 0.0, delta_prev);
+                for (d, h) in delta_prev.iter_mut().zip(x.iter()) {
+                    if *h <= 0.0 {
+                        *d = 0.0;
+                    }
+                }
+                std::mem::swap(delta, delta_prev);
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    /// f64 reference forward of the same network, for finite differences.
+    fn forward_f64(sizes: &[usize], p: &[f64], x: &[f64]) -> Vec<f64> {
+        let n = x.len() / sizes[0];
+        let mut h = x.to_vec();
+        let mut off = 0;
+        for l in 0..sizes.len() - 1 {
+            let (i, o) = (sizes[l], sizes[l + 1]);
+            let mut y = vec![0.0; n * o];
+            for r in 0..n {
+                for j in 0..o {
+                    let mut s = p[off + o * i + j];
+                    for k in 0..i {
+                        s += h[r * i + k] * p[off + j * i + k];
+                    }
+                    y[r * o + j] = if l + 2 < sizes.len() { s.max(0.0) } else { s };
+                }
+            }
+            off += o * i + o;
+            h = y;
+        }
+        h
+    }
+
+    #[test]
+    fn forward_matches_reference() {
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let sizes = [3, 5, 4, 2];
+        let mlp = Mlp::new(&sizes, &mut rng);
+        let x: Vec<f32> = (0..12).map(|_| rng.gen_range(-1.0..1.0)).collect();
+        let mut cache = MlpCache::default();
+        let y = mlp.forward(&x, &mut cache).to_vec();
+        let p64: Vec<f64> = mlp.params().iter().map(|&v| v as f64).collect();
+        let x64: Vec<f64> = x.iter().map(|&v| v as f64).collect();
+        let r = forward_f64(&sizes, &p64, &x64);
+        for (a, b) in y.iter().zip(&r) {
+            assert!((*a as f64 - b).abs() < 1e-5, "{a} vs {b}");
+        }
+    }
+
+    #[test]
+    fn backward_matches_finite_differences() {
+        let mut rng = ChaCha8Rng::seed_from_u64(2);
+        let sizes = [3, 6, 5, 2];
+        let mlp = Mlp::new(&sizes, &mut rng);
+        let n = 4;
+        let x: Vec<f32> = (0..n * 3).map(|_| rng.gen_range(-1.0..1.0)).collect();
+        let c: Vec<f32> = (0..n * 2).map(|_| rng.gen_range(-1.0..1.0)).collect();
+        // L = sum c * y, so dL/dy = c.
+        let mut cache = MlpCache::default();
+        mlp.forward(&x, &mut cache);
+        let mut g = vec![0.0; mlp.params().len()];
+        mlp.backward(&mut cache, &c, &mut g);
+        let p64: Vec<f64> = mlp.params().iter().map(|&v| v as f64).collect();
+        let x64: Vec<f64> = x.iter().map(|&v| v as f64).collect();
+        let loss = |p: &[f64]| -> f64 {
+            forward_f64(&sizes, p, &x64).iter().zip(&c).map(|(y, c)| y * *c as f64).sum()
+        };
+        let h = 1e-6;
+        for k in 0..p64.len() {
+            let mut pp = p64.clone();
+            pp[k] += h;
+            let lp = loss(&pp);
+            pp[k] -= 2.0 * h;
+            let lm = loss(&pp);
+            let fd = (lp - lm) / (2.0 * h);
+            assert!((fd - g[k] as f64).abs() < 1e-4 + 1e-3 * fd.abs(), "param {k}: fd {fd} vs {}", g[k]);
+        }
+    }
+
+    #[test]
+    fn init_is_within_pytorch_bounds() {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let mlp = Mlp::new(&[16, 4, 1], &mut rng);
+        let layout = mlp.tensor_layout();
+        assert_eq!(layout[0].1, vec![4, 16]);
+        assert!(mlp.params()[layout[0].2.clone()].iter().all(|w| w.abs() <= 0.25));
+        assert!(mlp.params()[layout[2].2.clone()].iter().all(|w| w.abs() <= 0.5));
+        assert_eq!(layout[3].2.end, mlp.params().len());
+    }
+}
