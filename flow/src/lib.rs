@@ -4,6 +4,10 @@ pub mod adam;
 pub mod error;
 pub mod flow_net;
 mod gemm;
+pub mod inverse;
 pub mod mlp;
+pub mod policy;
+pub mod sample;
+pub mod weights;
 
 pub use error::{Error, Result};

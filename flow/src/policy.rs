@@ -1,0 +1,201 @@
+//! The policy an agent node loads (paper Lemma 1): pi_i(a | o) = F_i(o, a) / int F_i(o, .),
+//! realised by flow sampling over K uniform candidates (see [`crate::sample`]).
+
+use rand::Rng;
+
+use crate::error::{check_finite, check_len, Error, Result};
+use crate::flow_net::{FlowCache, FlowNet};
+use crate::sample::{check_box, choose, fill_uniform, Mode};
+
+/// Everything about a policy besides its weights (stored in the file's `__metadata__`).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct PolicyMeta {
+    /// Weights-file format version ([`crate::weights::FORMAT_VERSION`]).
+    pub format_version: u32,
+    /// Task name.
+    pub task: String,
+    /// Agent index.
+    pub agent: usize,
+    /// Observation width.
+    pub obs_dim: usize,
+    /// Action width.
+    pub act_dim: usize,
+    /// Lower corner of the action box.
+    pub action_low: Vec<f32>,
+    /// Upper corner of the action box.
+    pub action_high: Vec<f32>,
+    /// Hidden widths of the flow MLP.
+    pub hidden: Vec<usize>,
+    /// Training version (monotone; the number of flow updates behind it).
+    pub version: u64,
+}
+
+/// Reusable buffers for [`Policy::act_with`].
+#[derive(Debug, Clone, Default)]
+pub struct ActScratch {
+    candidates: Vec<f32>,
+    cache: FlowCache,
+}
+
+/// A deployable flow policy: metadata plus the agent's edge-flow network.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Policy {
+    meta: PolicyMeta,
+    net: FlowNet,
+}
+
+impl Policy {
+    /// Pair metadata with a network, checking that they agree.
+    pub fn new(meta: PolicyMeta, net: FlowNet) -> Result<Self> {
+        check_len("action_low (act_dim)", meta.act_dim, meta.action_low.len())?;
+        check_box(&meta.action_low, &meta.action_high)?;
+        check_len("network obs_dim", meta.obs_dim, net.obs_dim)?;
+        check_len("network act_dim", meta.act_dim, net.act_dim)?;
+        if net.hidden() != meta.hidden.as_slice() {
+            return Err(Error::Config(format!("network hidden {:?} disagrees with meta hidden {:?}", net.hidden(), meta.hidden)));
+        }
+        Ok(Self { meta, net })
+    }
+
+    /// The metadata.
+    pub fn meta(&self) -> &PolicyMeta {
+        &self.meta
+    }
+    /// The flow network.
+    pub fn net(&self) -> &FlowNet {
+        &self.net
+    }
+
+    /// Error naming the first field where this policy and the node disagree.
+    pub fn check_matches(&self, task: &str, agent: usize, obs_dim: usize, act_dim: usize) -> Result<()> {
+        let m = &self.meta;
+        let mismatch = |field, policy: String, node: String| Err(Error::PolicyMismatch { field, policy, node });
+        if m.task != task {
+            return mismatch("task", format!("{:?}", m.task), format!("{task:?}"));
+        }
+        if m.agent != agent {
+            return mismatch("agent", m.agent.to_string(), agent.to_string());
+        }
+        if m.obs_dim != obs_dim {
+            return mismatch("obs_dim", m.obs_dim.to_string(), obs_dim.to_string());
+        }
+        if m.act_dim != act_dim {
+            return mismatch("act_dim", m.act_dim.to_string(), act_dim.to_string());
+        }
+        Ok(())
+    }
+
+    /// Flow sampling over `k` uniform candidates (allocates; see [`Policy::act_with`]).
+    pub fn act(&self, obs: &[f32], k: usize, mode: Mode, rng: &mut impl Rng) -> Result<Vec<f32>> {
+        self.act_with(obs, k, mode, rng, &mut ActScratch::default())
+    }
+
+    /// Flow sampling with reusable buffers: K candidates uniform in the box, one batched
+    /// forward pass, then a softmax draw (Sample) or the argmax (Greedy).
+    pub fn act_with(&self, obs: &[f32], k: usize, mode: Mode, rng: &mut impl Rng, scratch: &mut ActScratch) -> Result<Vec<f32>> {
+        if k == 0 {
+            return Err(Error::Config("number of candidates k must be at least 1, got 0".into()));
+        }
+        let ad = self.meta.act_dim;
+        scratch.candidates.resize(k * ad, 0.0);
+        fill_uniform(&self.meta.action_low, &self.meta.action_high, &mut scratch.candidates, rng);
+        let ActScratch { candidates, cache } = scratch;
+        let idx = self.choose_among(obs, candidates, mode, rng, cache)?;
+        Ok(candidates[idx * ad..(idx + 1) * ad].to_vec())
+    }
+
+    /// Index of the chosen candidate among `candidates` (`k x act_dim`) for `obs`.
+    pub fn choose_among(&self, obs: &[f32], candidates: &[f32], mode: Mode, rng: &mut impl Rng, cache: &mut FlowCache) -> Result<usize> {
+        let (od, ad) = (self.meta.obs_dim, self.meta.act_dim);
+        check_len("observation (obs_dim)", od, obs.len())?;
+        check_finite("observation", obs)?;
+        let k = candidates.len() / ad.max(1);
+        if k == 0 {
+            return Err(Error::Config("no candidate actions".into()));
+        }
+        check_len("candidates (k * act_dim)", k * ad, candidates.len())?;
+        let x = self.net.input_mut(cache, k);
+        for (row, cand) in x.chunks_exact_mut(od + ad).zip(candidates.chunks_exact(ad.max(1))) {
+            row[..od].copy_from_slice(obs);
+            row[od..].copy_from_slice(&cand[..ad]);
+        }
+        let log_f = self.net.forward_cached(cache);
+        Ok(choose(log_f, mode, rng))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+
+    pub(crate) fn tiny_policy(seed: u64, hidden: &[usize]) -> Policy {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let net = FlowNet::new(3, 2, hidden, &mut rng);
+        let meta = PolicyMeta {
+            format_version: crate::weights::FORMAT_VERSION,
+            task: "line".into(),
+            agent: 1,
+            obs_dim: 3,
+            act_dim: 2,
+            action_low: vec![-1.0, 0.0],
+            action_high: vec![1.0, 2.0],
+            hidden: hidden.to_vec(),
+            version: 7,
+        };
+        Policy::new(meta, net).unwrap()
+    }
+
+    #[test]
+    fn sampling_frequencies_follow_softmax_of_log_flow() {
+        let mut p = tiny_policy(11, &[8, 8]);
+        // Sharpen the flows so the softmax is far from uniform.
+        let n = p.net.mlp.params().len();
+        p.net.mlp.params_mut()[n - 9..].iter_mut().for_each(|w| *w *= 6.0);
+        let mut rng = ChaCha8Rng::seed_from_u64(12);
+        let k = 5;
+        let mut cands = vec![0.0; k * 2];
+        fill_uniform(&[-1.0, 0.0], &[1.0, 2.0], &mut cands, &mut rng);
+        let obs = [0.3, -0.2, 0.9];
+        let log_f = p.net.log_flow(&obs.repeat(k), &cands).unwrap();
+        let max = log_f.iter().cloned().fold(f32::NEG_INFINITY, f32::max);
+        let z: f64 = log_f.iter().map(|l| ((l - max) as f64).exp()).sum();
+        let mut counts = vec![0usize; k];
+        let mut cache = FlowCache::default();
+        let draws = 20_000;
+        for _ in 0..draws {
+            counts[p.choose_among(&obs, &cands, Mode::Sample, &mut rng, &mut cache).unwrap()] += 1;
+        }
+        for i in 0..k {
+            let q = ((log_f[i] - max) as f64).exp() / z;
+            let f = counts[i] as f64 / draws as f64;
+            assert!((f - q).abs() < 4.0 * (q * (1.0 - q) / draws as f64).sqrt() + 2e-3, "{i}: {f} vs {q}");
+        }
+        let g = p.choose_among(&obs, &cands, Mode::Greedy, &mut rng, &mut cache).unwrap();
+        assert_eq!(log_f[g], max);
+    }
+
+    #[test]
+    fn act_rejects_garbage_and_stays_in_box() {
+        let p = tiny_policy(13, &[4]);
+        let mut rng = ChaCha8Rng::seed_from_u64(14);
+        let a = p.act(&[0.0, 1.0, 2.0], 100, Mode::Sample, &mut rng).unwrap();
+        assert!((-1.0..=1.0).contains(&a[0]) && (0.0..=2.0).contains(&a[1]));
+        assert!(matches!(p.act(&[0.0, 1.0], 10, Mode::Sample, &mut rng), Err(Error::Length { .. })));
+        assert!(matches!(p.act(&[0.0, f32::NAN, 1.0], 10, Mode::Greedy, &mut rng), Err(Error::NonFinite { .. })));
+        assert!(p.act(&[0.0, 0.0, f32::INFINITY], 10, Mode::Greedy, &mut rng).is_err());
+        assert!(p.act(&[0.0; 3], 0, Mode::Greedy, &mut rng).is_err());
+    }
+
+    #[test]
+    fn check_matches_names_the_mismatch() {
+        let p = tiny_policy(15, &[4]);
+        assert!(p.check_matches("line", 1, 3, 2).is_ok());
+        let e = p.check_matches("line", 0, 3, 2).unwrap_err().to_string();
+        assert_eq!(e, "policy is for agent 1, this node is agent 0");
+        let e = p.check_matches("line", 1, 4, 2).unwrap_err().to_string();
+        assert_eq!(e, "policy is for obs_dim 3, this node is obs_dim 4");
+        assert!(p.check_matches("nav", 1, 3, 2).unwrap_err().to_string().contains("task"));
+    }
+}
