@@ -61,14 +61,6 @@ impl InverseNet {
         Ok(self.mlp.forward_cached(&mut self.cache))
     }
 
-    /// Predict for rows `[o_next; a]` already concatenated (`n x (obs_dim + act_dim)`),
-    /// into `out` (`n x obs_dim`), without input checks (internal, trusted buffers).
-    pub(crate) fn predict_rows(&self, rows: &[f32], cache: &mut MlpCache, out: &mut Vec<f32>) {
-        let y = self.mlp.forward(rows, cache);
-        out.clear();
-        out.extend_from_slice(y);
-    }
-
     /// One Adam step on the MSE to `o_target`; returns the loss before the step.
     pub fn train_step(&mut self, o_next: &[f32], a: &[f32], o_target: &[f32]) -> Result<f32> {
         let n = self.fill(o_next, a)?;

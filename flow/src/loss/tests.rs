@@ -1,0 +1,156 @@
+use super::*;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+use crate::flow_net::log_softplus;
+
+/// Exact parents for translation dynamics on obs = [x (act_dim values)..., t]:
+/// G([x', t'], a) = [x' - a, t' - 1].
+pub(crate) struct Translation;
+
+impl Parents for Translation {
+    fn parents(&mut self, _agent: usize, o_next: &[f32], a: &[f32], out: &mut Vec<f32>) -> Result<()> {
+        // One action dimension per agent in these tests: obs = [x, t].
+        out.clear();
+        out.extend_from_slice(o_next);
+        for (p, act) in out.chunks_exact_mut(2).zip(a) {
+            p[0] -= act;
+            p[1] -= 1.0;
+        }
+        Ok(())
+    }
+}
+
+fn spec(low: f32, high: f32) -> AgentSpec {
+    AgentSpec { obs_dim: 2, act_dim: 1, action_low: vec![low], action_high: vec![high] }
+}
+
+/// Random episode on the line: x_{t+1} = x_t + a_t, obs = [x, t].
+fn episode(rng: &mut ChaCha8Rng, specs: &[AgentSpec], t_len: usize, rewards: Vec<f32>) -> EpisodeData {
+    let mut obs = Vec::new();
+    let mut actions = Vec::new();
+    for s in specs {
+        let mut x = 0.0f32;
+        let mut o = vec![vec![x, 0.0]];
+        let mut a = Vec::new();
+        for t in 0..t_len {
+            let u = s.action_low[0] + (s.action_high[0] - s.action_low[0]) * rng.gen::<f32>();
+            x += u;
+            a.push(vec![u]);
+            o.push(vec![x, (t + 1) as f32]);
+        }
+        obs.push(o);
+        actions.push(a);
+    }
+    EpisodeData { obs, actions, rewards }
+}
+
+/// A network with F(o, a) = softplus(b) everywhere (last layer weights zero).
+fn constant_flow(bias: f32, rng: &mut ChaCha8Rng) -> FlowNet {
+    let mut net = FlowNet::new(2, 1, &[4], rng);
+    let n = net.mlp.params().len();
+    let p = net.mlp.params_mut();
+    p[n - 5..n - 1].iter_mut().for_each(|w| *w = 0.0);
+    p[n - 1] = bias;
+    net
+}
+
+fn loss_of(specs: &[AgentSpec], flows: &[FlowNet], eps: &[EpisodeData], cfg: &LossConfig, seed: u64) -> (LossStats, Vec<Vec<f32>>) {
+    let mut grads: Vec<Vec<f32>> = flows.iter().map(|f| vec![0.0; f.mlp.params().len()]).collect();
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let s = flow_matching_loss(specs, flows, &mut Translation, eps, cfg, &mut rng, &mut LossWorkspace::default(), &mut grads).unwrap();
+    (s, grads)
+}
+
+#[test]
+fn zero_for_exact_flow_matching_and_positive_when_perturbed() {
+    // Constant edge flows c_i: every Monte Carlo sum is exactly mu(A^i) c_i, so
+    // In(s_t) = Out(s_t) = prod_i mu(A^i) c_i at t < T (R = 0 there), and the terminal
+    // condition holds iff R(s_T) = prod_i mu(A^i) c_i (the reward is matched unscaled).
+    let mut rng = ChaCha8Rng::seed_from_u64(41);
+    let specs = [spec(-1.0, 1.0), spec(0.0, 3.0)];
+    let (b0, b1) = (0.3f32, -0.8f32);
+    let flows = [constant_flow(b0, &mut rng), constant_flow(b1, &mut rng)];
+    let c: f64 = 2.0 * (log_softplus(b0) as f64).exp() * 3.0 * (log_softplus(b1) as f64).exp();
+    let eps: Vec<EpisodeData> = (0..3).map(|_| episode(&mut rng, &specs, 3, vec![0.0, 0.0, c as f32])).collect();
+    for include_observed in [true, false] {
+        let cfg = LossConfig { k_hat: 7, include_observed, ..LossConfig::default() };
+        let (s, g) = loss_of(&specs, &flows, &eps, &cfg, 1);
+        assert!(s.loss < 1e-10, "{s:?}");
+        assert!(g.iter().flatten().all(|g| g.abs() < 1e-5));
+        assert!((s.mean_log_inflow - s.mean_log_outflow).abs() < 1e-6);
+        // Perturbed reward: only the terminal part grows.
+        let mut bad = eps.clone();
+        bad[1].rewards[2] *= 3.0;
+        let (s, _) = loss_of(&specs, &flows, &bad, &cfg, 1);
+        assert!(s.terminal > 1e-3 && s.non_terminal < 1e-10, "{s:?}");
+        // A reward at a non-terminal state breaks the non-terminal balance.
+        let mut bad = eps.clone();
+        bad[0].rewards[0] = 1.0;
+        let (s, _) = loss_of(&specs, &flows, &bad, &cfg, 1);
+        assert!(s.non_terminal > 1e-3, "{s:?}");
+    }
+    // Perturbed network: the first layer now matters.
+    let mut f2 = flows.clone();
+    let n = f2[0].mlp.params().len();
+    f2[0].mlp.params_mut()[n - 5] = 1.0;
+    let (s, _) = loss_of(&specs, &f2, &eps, &LossConfig { k_hat: 7, ..LossConfig::default() }, 1);
+    assert!(s.loss > 1e-4, "{s:?}");
+}
+
+#[test]
+fn gradient_matches_finite_differences() {
+    let mut rng = ChaCha8Rng::seed_from_u64(42);
+    let specs = [spec(-1.0, 1.0), spec(-0.5, 1.5)];
+    let mut flows = vec![FlowNet::new(2, 1, &[6, 5], &mut rng), FlowNet::new(2, 1, &[6, 5], &mut rng)];
+    // Scale the output layer so flows span a few orders of magnitude around eps.
+    for f in &mut flows {
+        let n = f.mlp.params().len();
+        f.mlp.params_mut()[n - 6..].iter_mut().for_each(|w| *w *= 4.0);
+    }
+    let eps = vec![episode(&mut rng, &specs, 3, vec![0.0, 0.4, 2.5]), episode(&mut rng, &specs, 2, vec![0.0, 0.0])];
+    let cfg = LossConfig { k_hat: 5, eps: 0.5, ..LossConfig::default() };
+    let (s, g) = loss_of(&specs, &flows, &eps, &cfg, 7);
+    assert!(s.loss > 0.0 && s.states == 5);
+    assert!(((s.terminal + s.non_terminal) - s.loss).abs() < 1e-6);
+    let h = 1e-3f32;
+    let mut checked = 0;
+    for i in 0..2 {
+        for k in 0..g[i].len() {
+            let p0 = flows[i].mlp.params()[k];
+            flows[i].mlp.params_mut()[k] = p0 + h;
+            let lp = loss_of(&specs, &flows, &eps, &cfg, 7).0.loss as f64;
+            flows[i].mlp.params_mut()[k] = p0 - h;
+            let lm = loss_of(&specs, &flows, &eps, &cfg, 7).0.loss as f64;
+            flows[i].mlp.params_mut()[k] = p0;
+            let fd = (lp - lm) / (2.0 * h as f64);
+            let an = g[i][k] as f64;
+            assert!((fd - an).abs() < 2e-3 + 2e-2 * fd.abs().max(an.abs()), "agent {i} param {k}: fd {fd} vs {an}");
+            checked += 1;
+        }
+    }
+    assert!(checked > 50);
+}
+
+#[test]
+fn k_hat_rules_and_bad_inputs() {
+    let cfg = LossConfig { k_hat_rule: KHatRule::LogNK { k: 1000 }, ..LossConfig::default() };
+    assert_eq!(cfg.k_hat(2), 10); // log2 1000 = 9.97
+    assert_eq!(cfg.k_hat(10), 3);
+    assert_eq!(cfg.k_hat(1), 1000);
+    assert_eq!(LossConfig::default().k_hat(3), 99);
+    let mut rng = ChaCha8Rng::seed_from_u64(43);
+    let specs = [spec(-1.0, 1.0)];
+    let flows = [FlowNet::new(2, 1, &[4], &mut rng)];
+    let mut grads = vec![vec![0.0; flows[0].mlp.params().len()]];
+    let mut ep = episode(&mut rng, &specs, 2, vec![0.0, 1.0]);
+    ep.rewards[1] = -1.0;
+    let r = flow_matching_loss(&specs, &flows, &mut Translation, &[ep.clone()], &LossConfig::default(), &mut rng, &mut LossWorkspace::default(), &mut grads);
+    assert!(matches!(r, Err(Error::Episode { episode: 0, .. })), "{r:?}");
+    ep.rewards[1] = 1.0;
+    ep.obs[0].pop();
+    let r = flow_matching_loss(&specs, &flows, &mut Translation, &[ep], &LossConfig::default(), &mut rng, &mut LossWorkspace::default(), &mut grads);
+    assert!(r.unwrap_err().to_string().contains("need 3 observations"));
+    let bad = LossConfig { eps: 0.0, ..LossConfig::default() };
+    assert!(bad.validate(1).is_err());
+}
