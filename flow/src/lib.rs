@@ -8,6 +8,7 @@ pub mod error;
 pub mod flow_net;
 mod gemm;
 pub mod inverse;
+pub mod learner;
 pub mod mlp;
 pub mod policy;
 pub mod sample;
