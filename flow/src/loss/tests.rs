@@ -154,3 +154,107 @@ fn k_hat_rules_and_bad_inputs() {
     let bad = LossConfig { eps: 0.0, ..LossConfig::default() };
     assert!(bad.validate(1).is_err());
 }
+
+/// r(x) of one agent: two sharp bumps at +-1.2 over a small floor; R = r(x_1) r(x_2).
+fn bump(x: f32) -> f32 {
+    let g = |m: f32| (-(x - m) * (x - m) / (2.0 * 0.3 * 0.3)).exp();
+    0.1 + 20.0 * (g(1.2) + g(-1.2))
+}
+
+/// Bin masses over 8 bins of width 0.5 on [-2, 2] of a density (midpoint rule).
+fn bin_masses(density: impl Fn(f32) -> f64) -> Vec<f64> {
+    let mut m: Vec<f64> = (0..8)
+        .map(|b| (0..200).map(|j| density(-2.0 + 0.5 * b as f32 + 0.5 * (j as f32 + 0.5) / 200.0)).sum::<f64>())
+        .collect();
+    let z: f64 = m.iter().sum();
+    m.iter_mut().for_each(|x| *x /= z);
+    m
+}
+
+fn tv(p: &[f64], q: &[f64]) -> f64 {
+    0.5 * p.iter().zip(q).map(|(a, b)| (a - b).abs()).sum::<f64>()
+}
+
+/// Two agents on a line, x_{t+1} = x_t + a_t, a in [-1, 1], T = 2, obs = [x, t].
+/// Target: with translation dynamics and flow matching, the state-flow density obeys
+/// p_{t+1}(x') = int p_t(x' - a) pi(a | x' - a) da = In(x') / Z, so the terminal density
+/// (w.r.t. Lebesgue measure on the reachable [-2, 2]^2) is R(x) / Z = r(x_1) r(x_2) / Z;
+/// decentralised policies make the agents independent, so each marginal is prop. to r
+/// on [-2, 2]. The uniform random policy instead gives the triangular (2 - |x|) / 4.
+#[test]
+fn learns_reward_proportional_terminal_distribution() {
+    use crate::adam::{Adam, AdamConfig};
+    use crate::policy::{Policy, PolicyMeta};
+    use crate::sample::Mode;
+    let mut rng = ChaCha8Rng::seed_from_u64(61);
+    let specs = [spec(-1.0, 1.0), spec(-1.0, 1.0)];
+    let mut flows: Vec<FlowNet> = (0..2).map(|_| FlowNet::new(2, 1, &[64, 64], &mut rng)).collect();
+    let mut adams: Vec<Adam> = flows.iter().map(|f| Adam::new(AdamConfig::with_lr(1e-3), f.mlp.params().len())).collect();
+    let cfg = LossConfig { k_hat: 16, ..LossConfig::default() };
+    let policies = |flows: &[FlowNet]| -> Vec<Policy> {
+        flows
+            .iter()
+            .enumerate()
+            .map(|(i, f)| {
+                let meta = PolicyMeta {
+                    format_version: 1,
+                    task: "line".into(),
+                    agent: i,
+                    obs_dim: 2,
+                    act_dim: 1,
+                    action_low: vec![-1.0],
+                    action_high: vec![1.0],
+                    hidden: vec![64, 64],
+                    version: 0,
+                };
+                Policy::new(meta, f.clone()).unwrap()
+            })
+            .collect()
+    };
+    let rollout = |pols: Option<&[Policy]>, k: usize, rng: &mut ChaCha8Rng| -> EpisodeData {
+        let mut obs = vec![vec![vec![0.0f32, 0.0]]; 2];
+        let mut actions = vec![Vec::new(); 2];
+        for t in 0..2 {
+            for i in 0..2 {
+                let o = obs[i][t].clone();
+                let a = match pols {
+                    Some(p) => p[i].act(&o, k, Mode::Sample, rng).unwrap(),
+                    None => vec![rng.gen_range(-1.0f32..1.0)],
+                };
+                obs[i].push(vec![o[0] + a[0], (t + 1) as f32]);
+                actions[i].push(a);
+            }
+        }
+        let r = bump(obs[0][2][0]) * bump(obs[1][2][0]);
+        EpisodeData { obs, actions, rewards: vec![0.0, r] }
+    };
+    let mut ws = LossWorkspace::default();
+    let mut grads: Vec<Vec<f32>> = flows.iter().map(|f| vec![0.0; f.mlp.params().len()]).collect();
+    let mut last = 0.0;
+    for step in 0..400 {
+        let pols = if step % 20 == 0 || step < 100 { None } else { Some(policies(&flows)) };
+        let batch: Vec<EpisodeData> =
+            (0..32).map(|j| rollout(if j % 2 == 0 { None } else { pols.as_deref() }, 32, &mut rng)).collect();
+        grads.iter_mut().for_each(|g| g.iter_mut().for_each(|x| *x = 0.0));
+        last = flow_matching_loss(&specs, &flows, &mut Translation, &batch, &cfg, &mut rng, &mut ws, &mut grads).unwrap().loss;
+        for ((f, a), g) in flows.iter_mut().zip(&mut adams).zip(&mut grads) {
+            a.step(f.mlp.params_mut(), g);
+        }
+    }
+    let pols = policies(&flows);
+    let n = 2000;
+    let mut hist = [[0.0f64; 8]; 2];
+    for _ in 0..n {
+        let ep = rollout(Some(&pols), 64, &mut rng);
+        for i in 0..2 {
+            let b = (((ep.obs[i][2][0] + 2.0) / 0.5).floor() as usize).min(7);
+            hist[i][b] += 1.0 / n as f64;
+        }
+    }
+    let target = bin_masses(|x| bump(x) as f64);
+    let random = bin_masses(|x| (2.0 - x.abs()) as f64 / 4.0);
+    let tv_random = tv(&random, &target);
+    let tv_learned = 0.5 * (tv(&hist[0], &target) + tv(&hist[1], &target));
+    eprintln!("loss {last}, TV learned {tv_learned:.3}, TV random {tv_random:.3}, hist {hist:?}, target {target:?}");
+    assert!(tv_learned < 0.6 * tv_random && tv_learned < 0.25, "TV learned {tv_learned}, random {tv_random}");
+}
