@@ -199,3 +199,29 @@ mod tests {
         assert!(p.check_matches("nav", 1, 3, 2).unwrap_err().to_string().contains("task"));
     }
 }
+
+#[cfg(test)]
+mod timing {
+    use super::*;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+
+    /// Prints the time of one K = 1000, hidden [256, 256] decision (run with --ignored --nocapture).
+    #[test]
+    #[ignore]
+    fn decision_time_k1000_h256() {
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let net = FlowNet::new(10, 2, &[256, 256], &mut rng);
+        let meta = PolicyMeta { format_version: 1, task: "t".into(), agent: 0, obs_dim: 10, act_dim: 2, action_low: vec![-1.0; 2], action_high: vec![1.0; 2], hidden: vec![256, 256], version: 0 };
+        let p = Policy::new(meta, net).unwrap();
+        let mut s = ActScratch::default();
+        let obs = [0.1f32; 10];
+        p.act_with(&obs, 1000, Mode::Sample, &mut rng, &mut s).unwrap();
+        let n = 50;
+        let t0 = std::time::Instant::now();
+        for _ in 0..n {
+            p.act_with(&obs, 1000, Mode::Sample, &mut rng, &mut s).unwrap();
+        }
+        eprintln!("decision K=1000 h=256: {:.3} ms", t0.elapsed().as_secs_f64() * 1e3 / n as f64);
+    }
+}
