@@ -1,0 +1,238 @@
+//! Assembles complete episodes from one bag's decoded topics, matching by stamp.
+//!
+//! An episode `e` that starts at stamp `s` and ends complete after `T` steps has, at
+//! stamps `s + t * step_ns`: the state and every agent's observation for `t = 0..=T`,
+//! every agent's action and the reward for `t = 0..T` (actions answering the terminal
+//! observation are ignored). Nothing is padded: any missing, duplicated, mis-sized or
+//! non-finite piece makes the episode incomplete.
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
+use macfn_msgs::payload::{ActMode, EpisodeEvent, EpisodeStatus, TaskInfo};
+use macfn_msgs::Time;
+
+use crate::scan::{Series, StepData};
+
+/// One complete episode.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Episode {
+    /// The bag it came from.
+    pub file: PathBuf,
+    pub episode: u64,
+    pub command: u64,
+    pub seed: u64,
+    pub mode: ActMode,
+    /// Global state `s_t`, `t = 0..=T`.
+    pub states: Vec<Vec<f64>>,
+    /// `obs[i][t]` = `o_t^i`, `t = 0..=T`.
+    pub obs: Vec<Vec<Vec<f64>>>,
+    /// `actions[i][t]` = `a_t^i`, `t = 0..T`.
+    pub actions: Vec<Vec<Vec<f64>>>,
+    /// `r_t`, `t = 0..T`.
+    pub rewards: Vec<f64>,
+    /// The return reported by the end event.
+    pub ret: f64,
+}
+
+impl Episode {
+    /// Number of steps `T`.
+    pub fn steps(&self) -> usize {
+        self.rewards.len()
+    }
+}
+
+/// What became of one episode found in a bag.
+#[derive(Debug)]
+pub(crate) enum Outcome {
+    Complete(Episode),
+    Aborted,
+    /// The message names the file, the episode and what is missing.
+    Incomplete(String),
+}
+
+struct Start {
+    seed: u64,
+    mode: ActMode,
+    stamp: Time,
+}
+
+/// At most this many problems are listed per episode.
+const MAX_PROBLEMS: usize = 6;
+
+fn stamp_str(ns: i64) -> String {
+    let t = Time::from_nanos(ns);
+    format!("{}.{:09}", t.sec, t.nanosec)
+}
+
+/// Outcomes in the order the episodes appear in the bag; `warnings` gets non-fatal notes.
+pub(crate) fn assemble(
+    file: &Path,
+    events: &[EpisodeEvent],
+    steps: &StepData,
+    task: &TaskInfo,
+    step_ns: i64,
+    warnings: &mut Vec<String>,
+) -> Vec<Outcome> {
+    let f = file.display();
+    let mut pending: HashMap<(u64, u64), (usize, Start)> = HashMap::new();
+    let mut out: Vec<(usize, Outcome)> = Vec::new();
+    for (idx, ev) in events.iter().enumerate() {
+        match ev {
+            EpisodeEvent::Start { episode, command, seed, mode, stamp } => {
+                let start = Start { seed: *seed, mode: *mode, stamp: *stamp };
+                if let Some((i, _)) = pending.insert((*command, *episode), (idx, start)) {
+                    out.push((
+                        i,
+                        Outcome::Incomplete(format!(
+                            "{f}: episode {episode} (command {command}): started again before its end event"
+                        )),
+                    ));
+                }
+            }
+            EpisodeEvent::End { episode, command, status, steps: t_len, ret, stamp, .. } => {
+                let start = pending.remove(&(*command, *episode));
+                if *status == EpisodeStatus::Aborted {
+                    out.push((idx, Outcome::Aborted));
+                    continue;
+                }
+                let Some((i, start)) = start else {
+                    out.push((
+                        idx,
+                        Outcome::Incomplete(format!(
+                            "{f}: episode {episode} (command {command}): end event without start event (bag begins mid-episode?)"
+                        )),
+                    ));
+                    continue;
+                };
+                let o = build(file, *episode, *command, &start, *t_len, *ret, *stamp, steps, task, step_ns, warnings);
+                out.push((i, o));
+            }
+            EpisodeEvent::CommandDone { .. } => {}
+        }
+    }
+    for ((command, episode), (i, _)) in pending {
+        out.push((
+            i,
+            Outcome::Incomplete(format!("{f}: episode {episode} (command {command}): no end event (bag cut?)")),
+        ));
+    }
+    out.sort_by_key(|(i, _)| *i);
+    out.into_iter().map(|(_, o)| o).collect()
+}
+
+/// Looks up a vector of length `dim` at `stamp`; records a problem otherwise.
+fn take(series: Option<&Series>, stamp: i64, dim: usize, what: &str, t: usize, problems: &mut Vec<String>) -> Option<Vec<f64>> {
+    let s = stamp_str(stamp);
+    let Some(series) = series else {
+        problems.push(format!("{what} missing at t={t} (stamp {s}; topic never seen)"));
+        return None;
+    };
+    if series.duplicates.contains_key(&stamp) {
+        problems.push(format!("{what} published twice at t={t} (stamp {s})"));
+        return None;
+    }
+    let Some(v) = series.by_stamp.get(&stamp) else {
+        problems.push(format!("{what} missing at t={t} (stamp {s})"));
+        return None;
+    };
+    if v.len() != dim {
+        problems.push(format!("{what} at t={t} has length {} instead of {dim}", v.len()));
+        return None;
+    }
+    if let Some(k) = v.iter().position(|x| !x.is_finite()) {
+        problems.push(format!("{what} at t={t} has non-finite entry {k} ({})", v[k]));
+        return None;
+    }
+    Some(v.clone())
+}
+
+#[allow(clippy::too_many_arguments)]
+fn build(
+    file: &Path,
+    episode: u64,
+    command: u64,
+    start: &Start,
+    t_len: usize,
+    ret: f64,
+    end_stamp: Time,
+    steps: &StepData,
+    task: &TaskInfo,
+    step_ns: i64,
+    warnings: &mut Vec<String>,
+) -> Outcome {
+    let name = format!("{}: episode {episode} (command {command})", file.display());
+    let incomplete = |what: String| Outcome::Incomplete(format!("{name}: incomplete: {what}"));
+    if t_len > task.episode_len {
+        return incomplete(format!("{t_len} steps, more than the task's episode_len {}", task.episode_len));
+    }
+    let s0 = start.stamp.as_nanos();
+    let stamp_of = |t: usize| i64::try_from(t).ok().and_then(|t| t.checked_mul(step_ns)).and_then(|d| d.checked_add(s0));
+    let Some(last) = stamp_of(t_len) else {
+        return incomplete(format!("{t_len} steps overflow the stamp range"));
+    };
+    if end_stamp.as_nanos() != last {
+        return incomplete(format!(
+            "end stamp {} is not start {} + {t_len} steps",
+            stamp_str(end_stamp.as_nanos()),
+            stamp_str(s0)
+        ));
+    }
+    let n = task.n_agents;
+    let mut problems = Vec::new();
+    let mut states = Vec::new();
+    let mut obs: Vec<Vec<Vec<f64>>> = vec![Vec::new(); n];
+    let mut actions: Vec<Vec<Vec<f64>>> = vec![Vec::new(); n];
+    let mut rewards = Vec::new();
+    for t in 0..=t_len {
+        if problems.len() >= MAX_PROBLEMS {
+            break;
+        }
+        let Some(stamp) = stamp_of(t) else { break };
+        if let Some(v) = take(Some(&steps.states), stamp, task.state_dim, "state", t, &mut problems) {
+            states.push(v);
+        }
+        for i in 0..n {
+            let what = format!("observation of agent {i}");
+            if let Some(v) = take(steps.obs.get(&i), stamp, task.obs_dims[i], &what, t, &mut problems) {
+                obs[i].push(v);
+            }
+            if t < t_len {
+                let what = format!("action of agent {i}");
+                if let Some(v) = take(steps.actions.get(&i), stamp, task.action_dims[i], &what, t, &mut problems) {
+                    actions[i].push(v);
+                }
+            }
+        }
+        if t < t_len {
+            if let Some(v) = take(Some(&steps.rewards), stamp, 2, "reward", t, &mut problems) {
+                if v[1] != 0.0 && t + 1 < t_len {
+                    problems.push(format!("reward at t={t} says done before the last step {}", t_len - 1));
+                }
+                rewards.push(v[0]);
+            }
+        }
+    }
+    if !problems.is_empty() {
+        return incomplete(problems.join("; "));
+    }
+    if !ret.is_finite() {
+        return incomplete(format!("return {ret} is not finite"));
+    }
+    let sum: f64 = rewards.iter().sum();
+    if (sum - ret).abs() > 1e-6 * ret.abs().max(1.0) {
+        warnings.push(format!("{name}: end event return {ret} differs from the sum of rewards {sum}"));
+    }
+    Outcome::Complete(Episode {
+        file: file.to_path_buf(),
+        episode,
+        command,
+        seed: start.seed,
+        mode: start.mode,
+        states,
+        obs,
+        actions,
+        rewards,
+        ret,
+    })
+}

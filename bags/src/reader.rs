@@ -1,0 +1,169 @@
+//! Reads one or many bags into a [`Dataset`] of complete episodes.
+
+use std::path::{Path, PathBuf};
+
+use macfn_msgs::contract::Contract;
+use macfn_msgs::payload::{ActMode, TaskInfo};
+
+use crate::episodes::{assemble, Episode, Outcome};
+use crate::scan::{scan_file, Scan};
+use crate::{Error, Result};
+
+/// Which episodes to keep.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct ReadOptions {
+    /// Keep only episodes run in one of these modes; `None` keeps all.
+    pub modes: Option<Vec<ActMode>>,
+}
+
+impl ReadOptions {
+    /// Only flow-sampled episodes (training data).
+    pub fn sample_only() -> Self {
+        Self { modes: Some(vec![ActMode::Sample]) }
+    }
+}
+
+/// Complete episodes of one or many bags of the same task.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Dataset {
+    pub task: TaskInfo,
+    /// In file order, then bag order.
+    pub episodes: Vec<Episode>,
+    pub skipped_aborted: usize,
+    pub skipped_incomplete: usize,
+    /// Complete episodes left out by [`ReadOptions::modes`].
+    pub skipped_mode: usize,
+    /// One line per skipped-incomplete episode, unclosed file, or oddity.
+    pub warnings: Vec<String>,
+    pub files: Vec<PathBuf>,
+}
+
+/// The first field in which two TaskInfo differ that matters for merging bags:
+/// (field, value in `a`, value in `b`).
+pub fn task_difference(a: &TaskInfo, b: &TaskInfo) -> Option<(&'static str, String, String)> {
+    macro_rules! cmp {
+        ($($field:ident),*) => {$(
+            if a.$field != b.$field {
+                return Some((stringify!($field), format!("{:?}", a.$field), format!("{:?}", b.$field)));
+            }
+        )*};
+    }
+    cmp!(task, n_agents, state_dim, obs_dims, action_dims, action_low, action_high, episode_len);
+    None
+}
+
+/// Checks the TaskInfo is self-consistent, so that indexing by agent is safe.
+pub(crate) fn validate_task(path: &Path, t: &TaskInfo) -> Result<()> {
+    let bad = |detail: String| Err(Error::InvalidTask { path: path.to_path_buf(), detail });
+    let n = t.n_agents;
+    for (name, len) in [
+        ("obs_dims", t.obs_dims.len()),
+        ("action_dims", t.action_dims.len()),
+        ("action_low", t.action_low.len()),
+        ("action_high", t.action_high.len()),
+    ] {
+        if len != n {
+            return bad(format!("{name} has {len} entries for n_agents = {n}"));
+        }
+    }
+    for i in 0..n {
+        if t.action_low[i].len() != t.action_dims[i] || t.action_high[i].len() != t.action_dims[i] {
+            return bad(format!("action bounds of agent {i} do not have action_dims[{i}] = {} entries", t.action_dims[i]));
+        }
+    }
+    Ok(())
+}
+
+/// The TaskInfo of a scanned bag, checked.
+pub(crate) fn task_of(scan: &Scan) -> Result<&TaskInfo> {
+    let task = scan.task.as_ref().ok_or_else(|| Error::NoTask {
+        path: scan.path.clone(),
+        topic: Contract::get().topics.task.clone(),
+    })?;
+    validate_task(&scan.path, task)?;
+    Ok(task)
+}
+
+/// A warning line for a bag the recorder did not close, or `None`.
+pub(crate) fn unclosed_warning(scan: &Scan) -> Option<String> {
+    if scan.closed_properly {
+        return None;
+    }
+    let why = scan.stopped.as_deref().unwrap_or("no error before the end of the data");
+    Some(format!(
+        "{}: not closed properly (no valid summary/footer); read {} messages up to the last readable record ({why})",
+        scan.path.display(),
+        scan.message_count
+    ))
+}
+
+/// The step length of the contract, in ns.
+pub(crate) fn step_ns() -> i64 {
+    i64::from(Contract::get().time.step_ns)
+}
+
+/// [`read_dataset_with`] keeping every mode.
+pub fn read_dataset(paths: &[PathBuf]) -> Result<Dataset> {
+    read_dataset_with(paths, &ReadOptions::default())
+}
+
+/// Reads the bags one after the other (one in memory at a time) into complete episodes.
+/// Fails if any file is not a readable ros2 bag of the contract, has no TaskInfo, or has a
+/// TaskInfo that differs from the first file's.
+pub fn read_dataset_with(paths: &[PathBuf], options: &ReadOptions) -> Result<Dataset> {
+    let mut first: Option<(PathBuf, TaskInfo)> = None;
+    let mut episodes = Vec::new();
+    let (mut aborted, mut incomplete, mut skipped_mode) = (0, 0, 0);
+    let mut warnings = Vec::new();
+    for path in paths {
+        let scan = scan_file(path)?;
+        let task = task_of(&scan)?;
+        match &first {
+            None => first = Some((path.clone(), task.clone())),
+            Some((first_path, first_task)) => {
+                if let Some((field, first_value, other_value)) = task_difference(first_task, task) {
+                    return Err(Error::TaskMismatch {
+                        first: first_path.clone(),
+                        other: path.clone(),
+                        field,
+                        first_value,
+                        other_value,
+                    });
+                }
+            }
+        }
+        warnings.extend(unclosed_warning(&scan));
+        for agent in scan.steps.obs.keys().chain(scan.steps.actions.keys()) {
+            if *agent >= task.n_agents {
+                warnings.push(format!("{}: topics of agent {agent} ignored (task has {} agents)", path.display(), task.n_agents));
+                break;
+            }
+        }
+        for outcome in assemble(path, &scan.events, &scan.steps, task, step_ns(), &mut warnings) {
+            match outcome {
+                Outcome::Complete(e) => {
+                    if options.modes.as_ref().is_some_and(|m| !m.contains(&e.mode)) {
+                        skipped_mode += 1;
+                    } else {
+                        episodes.push(e);
+                    }
+                }
+                Outcome::Aborted => aborted += 1,
+                Outcome::Incomplete(w) => {
+                    incomplete += 1;
+                    warnings.push(w);
+                }
+            }
+        }
+    }
+    let (_, task) = first.ok_or(Error::NoFiles)?;
+    Ok(Dataset {
+        task,
+        episodes,
+        skipped_aborted: aborted,
+        skipped_incomplete: incomplete,
+        skipped_mode,
+        warnings,
+        files: paths.to_vec(),
+    })
+}
