@@ -9,8 +9,8 @@ use macfn_msgs::contract::Contract;
 use macfn_msgs::payload::{self, EpisodeEvent, TaskInfo};
 use macfn_msgs::ros::RosMessage;
 use macfn_msgs::{cdr, JointState, StringMsg};
-use mcap::read::Options;
 use mcap::records::Record;
+use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
 
 use crate::{Error, Result};
 
@@ -79,17 +79,25 @@ fn mcap_err(path: &Path, e: mcap::McapError) -> Error {
     Error::Mcap { path: path.to_path_buf(), detail: e.to_string() }
 }
 
+/// A channel as the file declares it.
+struct Chan {
+    topic: String,
+    /// (name, encoding) of its schema; `None` for schema id 0.
+    schema: Option<(String, String)>,
+    message_encoding: String,
+}
+
 /// Checks that a contract topic's channel carries the type we expect, in CDR.
-fn check_channel(path: &Path, ch: &mcap::Channel, expected: &str) -> Result<()> {
+fn check_channel(path: &Path, ch: &Chan, expected: &str) -> Result<()> {
     let bad = |detail: String| Err(Error::Schema { path: path.to_path_buf(), topic: ch.topic.clone(), detail });
-    let Some(schema) = ch.schema.as_ref() else {
+    let Some((name, encoding)) = ch.schema.as_ref() else {
         return bad(format!("channel has no schema (expected {expected})"));
     };
-    if schema.name != expected {
-        return bad(format!("schema {:?} where the contract says {expected}", schema.name));
+    if name != expected {
+        return bad(format!("schema {name:?} where the contract says {expected}"));
     }
-    if schema.encoding != "ros2msg" && schema.encoding != "ros2idl" {
-        return bad(format!("schema encoding {:?}, expected \"ros2msg\"", schema.encoding));
+    if encoding != "ros2msg" && encoding != "ros2idl" {
+        return bad(format!("schema encoding {encoding:?}, expected \"ros2msg\""));
     }
     if ch.message_encoding != "cdr" {
         return bad(format!("message encoding {:?}, expected \"cdr\"", ch.message_encoding));
@@ -97,7 +105,7 @@ fn check_channel(path: &Path, ch: &mcap::Channel, expected: &str) -> Result<()> 
     Ok(())
 }
 
-fn classify(path: &Path, ch: &mcap::Channel, contract: &Contract) -> Result<Kind> {
+fn classify(path: &Path, ch: &Chan, contract: &Contract) -> Result<Kind> {
     let t = &contract.topics;
     let js = JointState::type_name();
     let st = StringMsg::type_name();
@@ -120,26 +128,6 @@ fn classify(path: &Path, ch: &mcap::Channel, contract: &Contract) -> Result<Kind
     Ok(kind)
 }
 
-/// Reads and checks the header record; returns (profile, library).
-fn header(path: &Path, buf: &[u8]) -> Result<(String, String)> {
-    if !buf.starts_with(mcap::MAGIC) {
-        return Err(Error::NotMcap { path: path.to_path_buf() });
-    }
-    let mut records = mcap::read::LinearReader::new_with_options(buf, Options::IgnoreEndMagic.into())
-        .map_err(|e| mcap_err(path, e))?;
-    match records.next() {
-        Some(Ok(Record::Header(h))) => {
-            if h.profile != "ros2" {
-                return Err(Error::Profile { path: path.to_path_buf(), profile: h.profile });
-            }
-            Ok((h.profile, h.library))
-        }
-        Some(Ok(_)) => Err(Error::Mcap { path: path.to_path_buf(), detail: "first record is not a header".into() }),
-        Some(Err(e)) => Err(mcap_err(path, e)),
-        None => Err(Error::Mcap { path: path.to_path_buf(), detail: "file ends before the header record".into() }),
-    }
-}
-
 /// Does the file end with a footer and a summary that parse?
 fn closed_properly(buf: &[u8]) -> bool {
     mcap::read::footer(buf).is_ok() && matches!(mcap::read::Summary::read(buf), Ok(Some(_)))
@@ -150,87 +138,254 @@ pub(crate) fn scan_file(path: &Path) -> Result<Scan> {
     scan_bytes(path, &buf)
 }
 
-pub(crate) fn scan_bytes(path: &Path, buf: &[u8]) -> Result<Scan> {
-    let (profile, library) = header(path, buf)?;
-    let contract = Contract::get();
-    let closed = closed_properly(buf);
-    let mut scan = Scan {
-        path: path.to_path_buf(),
-        profile,
-        library,
-        closed_properly: closed,
-        stopped: None,
-        topics: BTreeMap::new(),
-        message_count: 0,
-        log_bounds: None,
-        task: None,
-        events: Vec::new(),
-        steps: StepData::default(),
+/// Largest record or decompressed chunk we accept: generous for real files, but bounded,
+/// so that a corrupt length field cannot ask for an absurd allocation.
+fn record_limit(file_len: usize) -> usize {
+    file_len.saturating_mul(64).clamp(64 << 20, 4 << 30)
+}
+
+/// What to do after a record.
+enum Flow {
+    Go,
+    /// The file is damaged here: an error if it was closed properly, else the end of it.
+    Damaged(String),
+}
+
+/// Decompresses a chunk's records, checking sizes and the CRC. mcap's own chunk readers are
+/// not used: they trust length fields (huge allocations, overflow panics on corrupt input).
+fn chunk_records(header: &mcap::records::ChunkHeader, data: &[u8], limit: usize) -> std::result::Result<Vec<u8>, String> {
+    use std::io::Read;
+    let size = usize::try_from(header.uncompressed_size).ok().filter(|&n| n <= limit);
+    let Some(size) = size else {
+        return Err(format!("chunk claims {} uncompressed bytes", header.uncompressed_size));
     };
-    let stream = mcap::read::MessageStream::new_with_options(buf, Options::IgnoreEndMagic | Options::ValidateChunkCrcs)
-        .map_err(|e| mcap_err(path, e))?;
-    let mut kinds: HashMap<u16, Kind> = HashMap::new();
-    for item in stream {
-        let msg = match item {
-            Ok(m) => m,
-            Err(e) if !closed => {
-                scan.stopped = Some(format!("{e} after {} messages", scan.message_count));
-                break;
-            }
-            Err(e) => return Err(mcap_err(path, e)),
-        };
-        let ch = &msg.channel;
-        let kind = match kinds.get(&ch.id) {
-            Some(k) => *k,
-            None => {
-                let k = classify(path, ch, contract)?;
-                kinds.insert(ch.id, k);
-                k
-            }
-        };
-        let stat = scan.topics.entry(ch.topic.clone()).or_default();
-        if stat.type_name.is_empty() {
-            stat.type_name = ch.schema.as_ref().map(|s| s.name.clone()).unwrap_or_default();
+    let out = match header.compression.as_str() {
+        "" => data.to_vec(),
+        "zstd" => zstd::bulk::decompress(data, size).map_err(|e| format!("zstd chunk: {e}"))?,
+        "lz4" => {
+            let mut out = Vec::new();
+            let dec = lz4::Decoder::new(data).map_err(|e| format!("lz4 chunk: {e}"))?;
+            dec.take(size as u64 + 1).read_to_end(&mut out).map_err(|e| format!("lz4 chunk: {e}"))?;
+            out
         }
-        stat.count += 1;
-        scan.message_count += 1;
-        scan.log_bounds = Some(match scan.log_bounds {
-            None => (msg.log_time, msg.log_time),
-            Some((a, b)) => (a.min(msg.log_time), b.max(msg.log_time)),
-        });
-        let decode_err = |source| Error::Decode { path: path.to_path_buf(), topic: ch.topic.clone(), log_time: msg.log_time, source };
-        match kind {
-            Kind::Other => {}
-            Kind::Task | Kind::Episode => {
-                let s: StringMsg = cdr::decode(&msg.data).map_err(decode_err)?;
-                if let Kind::Task = kind {
-                    let task: TaskInfo = payload::parse(&ch.topic, "TaskInfo", &s.data).map_err(decode_err)?;
-                    match &scan.task {
-                        None => scan.task = Some(task),
-                        Some(prev) => {
-                            if let Some((field, _, _)) = crate::reader::task_difference(prev, &task) {
-                                return Err(Error::TaskConflict { path: path.to_path_buf(), field });
-                            }
+        other => return Err(format!("unsupported chunk compression {other:?}")),
+    };
+    if out.len() != size {
+        return Err(format!("chunk decompressed to {} bytes instead of {size}", out.len()));
+    }
+    if header.uncompressed_crc != 0 {
+        let crc = crc32fast::hash(&out);
+        if crc != header.uncompressed_crc {
+            return Err(format!("chunk CRC failed (expected {:08X}, got {crc:08X})", header.uncompressed_crc));
+        }
+    }
+    Ok(out)
+}
+
+struct State<'c> {
+    scan: Scan,
+    contract: &'c Contract,
+    schemas: HashMap<u16, (String, String)>,
+    channels: HashMap<u16, (Chan, Option<Kind>)>,
+    limit: usize,
+}
+
+impl State<'_> {
+    fn record(&mut self, record: Record<'_>) -> Result<Flow> {
+        match record {
+            Record::Schema { header, .. } => {
+                self.schemas.insert(header.id, (header.name, header.encoding));
+            }
+            Record::Channel(c) => {
+                let schema = if c.schema_id == 0 {
+                    None
+                } else {
+                    match self.schemas.get(&c.schema_id) {
+                        Some(s) => Some(s.clone()),
+                        None => {
+                            return Ok(Flow::Damaged(format!(
+                                "channel {} ({}) references unknown schema {}",
+                                c.id, c.topic, c.schema_id
+                            )))
                         }
                     }
-                } else {
-                    let ev: EpisodeEvent = payload::parse(&ch.topic, "EpisodeEvent", &s.data).map_err(decode_err)?;
-                    scan.events.push(ev);
+                };
+                let chan = Chan { topic: c.topic, schema, message_encoding: c.message_encoding };
+                self.channels.entry(c.id).or_insert((chan, None));
+            }
+            Record::Message { header, data } => {
+                let Some((ch, kind)) = self.channels.get_mut(&header.channel_id) else {
+                    return Ok(Flow::Damaged(format!("message references unknown channel {}", header.channel_id)));
+                };
+                let kind = match kind {
+                    Some(k) => *k,
+                    None => {
+                        let k = classify(&self.scan.path, ch, self.contract)?;
+                        *kind = Some(k);
+                        k
+                    }
+                };
+                self.scan.add(ch, kind, header.log_time, &data)?;
+            }
+            Record::Chunk { header, data } => {
+                let records = match chunk_records(&header, &data, self.limit) {
+                    Ok(r) => r,
+                    Err(e) => return Ok(Flow::Damaged(e)),
+                };
+                let mut off = 0usize;
+                while off < records.len() {
+                    let Some(head) = records.get(off..off + 9) else {
+                        return Ok(Flow::Damaged("chunk ends in the middle of a record header".into()));
+                    };
+                    let opcode = head[0];
+                    let len = u64::from_le_bytes([head[1], head[2], head[3], head[4], head[5], head[6], head[7], head[8]]);
+                    let end = usize::try_from(len).ok().and_then(|l| (off + 9).checked_add(l));
+                    let Some(body) = end.and_then(|end| records.get(off + 9..end)) else {
+                        return Ok(Flow::Damaged(format!("record of {len} bytes overruns its chunk")));
+                    };
+                    off += 9 + body.len();
+                    let record = match mcap::read::parse_record(opcode, body) {
+                        Ok(r) => r,
+                        Err(e) => return Ok(Flow::Damaged(format!("record in chunk: {e}"))),
+                    };
+                    if let Record::Chunk { .. } = record {
+                        return Ok(Flow::Damaged("chunk inside a chunk".into()));
+                    }
+                    if let Flow::Damaged(e) = self.record(record)? {
+                        return Ok(Flow::Damaged(e));
+                    }
                 }
             }
+            _ => {}
+        }
+        Ok(Flow::Go)
+    }
+}
+
+pub(crate) fn scan_bytes(path: &Path, buf: &[u8]) -> Result<Scan> {
+    if !buf.starts_with(mcap::MAGIC) {
+        return Err(Error::NotMcap { path: path.to_path_buf() });
+    }
+    let closed = closed_properly(buf);
+    let limit = record_limit(buf.len());
+    let mut st = State {
+        scan: Scan {
+            path: path.to_path_buf(),
+            profile: String::new(),
+            library: String::new(),
+            closed_properly: closed,
+            stopped: None,
+            topics: BTreeMap::new(),
+            message_count: 0,
+            log_bounds: None,
+            task: None,
+            events: Vec::new(),
+            steps: StepData::default(),
+        },
+        contract: Contract::get(),
+        schemas: HashMap::new(),
+        channels: HashMap::new(),
+        limit,
+    };
+    // Top-level records only (chunks whole), each at most `limit` bytes.
+    let mut reader = LinearReader::new_with_options(
+        LinearReaderOptions::default()
+            .with_skip_end_magic(true)
+            .with_emit_chunks(true)
+            .with_record_length_limit(limit),
+    );
+    let mut pos = 0usize;
+    let mut first = true;
+    while let Some(event) = reader.next_event() {
+        let parsed = match event {
+            Ok(LinearReadEvent::ReadRequest(n)) => {
+                let m = n.min(buf.len() - pos);
+                reader.insert(m).copy_from_slice(&buf[pos..pos + m]);
+                reader.notify_read(m);
+                pos += m;
+                continue;
+            }
+            Ok(LinearReadEvent::Record { opcode, data }) => mcap::read::parse_record(opcode, data),
+            Err(e) => Err(e),
+        };
+        let flow = match parsed {
+            Err(e) if first => return Err(mcap_err(path, e)),
+            Err(e) => Flow::Damaged(e.to_string()),
+            Ok(record) if first => {
+                let Record::Header(h) = record else {
+                    return Err(Error::Mcap { path: path.to_path_buf(), detail: "first record is not a header".into() });
+                };
+                if h.profile != "ros2" {
+                    return Err(Error::Profile { path: path.to_path_buf(), profile: h.profile });
+                }
+                st.scan.profile = h.profile;
+                st.scan.library = h.library;
+                first = false;
+                Flow::Go
+            }
+            Ok(Record::DataEnd(_)) => break,
+            Ok(record) => st.record(record)?,
+        };
+        if let Flow::Damaged(detail) = flow {
+            if closed {
+                return Err(Error::Mcap { path: path.to_path_buf(), detail });
+            }
+            st.scan.stopped = Some(format!("{detail} (after {} messages)", st.scan.message_count));
+            break;
+        }
+    }
+    if first {
+        return Err(Error::Mcap { path: path.to_path_buf(), detail: "file ends before the header record".into() });
+    }
+    Ok(st.scan)
+}
+
+impl Scan {
+    fn add(&mut self, ch: &Chan, kind: Kind, log_time: u64, data: &[u8]) -> Result<()> {
+        let path = &self.path;
+        let stat = self.topics.entry(ch.topic.clone()).or_default();
+        if stat.type_name.is_empty() {
+            stat.type_name = ch.schema.as_ref().map(|s| s.0.clone()).unwrap_or_default();
+        }
+        stat.count += 1;
+        self.message_count += 1;
+        self.log_bounds = Some(match self.log_bounds {
+            None => (log_time, log_time),
+            Some((a, b)) => (a.min(log_time), b.max(log_time)),
+        });
+        let decode_err = |source| Error::Decode { path: path.clone(), topic: ch.topic.clone(), log_time, source };
+        match kind {
+            Kind::Other => {}
+            Kind::Task => {
+                let s: StringMsg = cdr::decode(data).map_err(decode_err)?;
+                let task: TaskInfo = payload::parse(&ch.topic, "TaskInfo", &s.data).map_err(decode_err)?;
+                match &self.task {
+                    None => self.task = Some(task),
+                    Some(prev) => {
+                        if let Some((field, _, _)) = crate::reader::task_difference(prev, &task) {
+                            return Err(Error::TaskConflict { path: path.clone(), field });
+                        }
+                    }
+                }
+            }
+            Kind::Episode => {
+                let s: StringMsg = cdr::decode(data).map_err(decode_err)?;
+                let ev: EpisodeEvent = payload::parse(&ch.topic, "EpisodeEvent", &s.data).map_err(decode_err)?;
+                self.events.push(ev);
+            }
             Kind::State | Kind::Reward | Kind::Obs(_) | Kind::Action(_) => {
-                let js: JointState = cdr::decode(&msg.data).map_err(decode_err)?;
+                let js: JointState = cdr::decode(data).map_err(decode_err)?;
                 let stamp = js.header.stamp.as_nanos();
-                let st = &mut scan.steps;
+                let st = &mut self.steps;
                 match kind {
                     Kind::State => st.states.insert(stamp, js.position),
                     Kind::Reward => st.rewards.insert(stamp, js.position),
                     Kind::Obs(i) => st.obs.entry(i).or_default().insert(stamp, js.position),
                     Kind::Action(i) => st.actions.entry(i).or_default().insert(stamp, js.effort),
-                    _ => {}
+                    Kind::Task | Kind::Episode | Kind::Other => {}
                 }
             }
         }
+        Ok(())
     }
-    Ok(scan)
 }

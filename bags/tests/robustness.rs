@@ -1,0 +1,82 @@
+//! The reader never panics: random bytes, every truncation and byte flips of a small
+//! valid bag go through bag_info and read_dataset and come back as Ok or Err.
+
+use std::path::Path;
+
+use macfn_bags::testing::{Fate, SyntheticEpisode as E, SyntheticRun};
+use macfn_bags::{bag_info, read_dataset, Compression, WriterOptions};
+
+/// xorshift64*, enough for test noise.
+struct Rng(u64);
+impl Rng {
+    fn next(&mut self) -> u64 {
+        self.0 ^= self.0 >> 12;
+        self.0 ^= self.0 << 25;
+        self.0 ^= self.0 >> 27;
+        self.0.wrapping_mul(0x2545_f491_4f6c_dd1d)
+    }
+}
+
+/// Runs both readers on `bytes`; returns (info ok, dataset episodes if ok).
+fn probe(path: &Path, bytes: &[u8]) -> (bool, Option<usize>) {
+    std::fs::write(path, bytes).unwrap();
+    let info = bag_info(path);
+    if let Err(e) = &info {
+        assert!(e.to_string().contains("probe.mcap"), "error does not name the file: {e}");
+    }
+    let ds = read_dataset(&[path.to_path_buf()]);
+    (info.is_ok(), ds.ok().map(|d| d.episodes.len()))
+}
+
+fn small_bag(dir: &Path, compression: Compression) -> Vec<u8> {
+    let path = dir.join(format!("small_{compression:?}.mcap"));
+    let mut run = SyntheticRun::new(1, vec![E::complete(2), E::with(1, Fate::Aborted), E::complete(1)]);
+    run.writer = WriterOptions { compression, chunk_size: 300 };
+    run.write(&path).unwrap();
+    std::fs::read(&path).unwrap()
+}
+
+#[test]
+fn every_truncation_of_a_small_bag() {
+    let dir = tempfile::tempdir().unwrap();
+    let probe_path = dir.path().join("probe.mcap");
+    for compression in [Compression::Zstd, Compression::None] {
+        let bag = small_bag(dir.path(), compression);
+        assert_eq!(probe(&probe_path, &bag), (true, Some(2)));
+        let mut readable = 0;
+        for len in 0..bag.len() {
+            let (_, eps) = probe(&probe_path, &bag[..len]);
+            if let Some(n) = eps {
+                assert!(n <= 2);
+                readable += 1;
+            }
+        }
+        // Prefixes that end after the chunk holding the task still give a dataset.
+        assert!(readable > bag.len() / 4, "{compression:?}: only {readable} of {} prefixes readable", bag.len());
+    }
+}
+
+#[test]
+fn byte_flips_and_random_bytes() {
+    let dir = tempfile::tempdir().unwrap();
+    let probe_path = dir.path().join("probe.mcap");
+    let mut rng = Rng(0x9e37_79b9_7f4a_7c15);
+    for compression in [Compression::Zstd, Compression::None] {
+        let bag = small_bag(dir.path(), compression);
+        for pos in 0..bag.len() {
+            let mut b = bag.clone();
+            b[pos] ^= (rng.next() as u8) | 1;
+            probe(&probe_path, &b);
+        }
+    }
+    for round in 0..300 {
+        let len = (rng.next() % 2048) as usize;
+        let mut b: Vec<u8> = (0..len).map(|_| rng.next() as u8).collect();
+        if round % 2 == 0 {
+            // Valid magic, garbage after it, to get past the first check.
+            let n = b.len().min(8);
+            b[..n].copy_from_slice(&mcap::MAGIC[..n]);
+        }
+        assert_eq!(probe(&probe_path, &b), (false, None));
+    }
+}
