@@ -7,7 +7,7 @@ use macfn_msgs::payload::TaskInfo;
 
 use crate::episodes::{assemble, Outcome};
 use crate::reader::{step_ns, task_of, unclosed_warning};
-use crate::scan::scan_file;
+use crate::scan::{scan_bytes, scan_file, Scan};
 use crate::Result;
 
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -52,8 +52,17 @@ impl BagInfo {
 /// Scans one bag. A bag without TaskInfo is reported (episodes not counted), not refused;
 /// a file that is not a readable ros2 bag is an error.
 pub fn bag_info(path: impl AsRef<Path>) -> Result<BagInfo> {
-    let path = path.as_ref();
-    let scan = scan_file(path)?;
+    info_of(scan_file(path.as_ref())?)
+}
+
+/// [`bag_info`] for a bag already in memory; `path` only names it in messages.
+pub fn bag_info_bytes(path: &Path, bytes: &[u8]) -> Result<BagInfo> {
+    info_of(scan_bytes(path, bytes)?)
+}
+
+fn info_of(scan: Scan) -> Result<BagInfo> {
+    let path = scan.path.clone();
+    let path = path.as_path();
     let mut warnings = Vec::new();
     warnings.extend(unclosed_warning(&scan));
     let (mut complete, mut aborted, mut incomplete) = (0, 0, 0);

@@ -18,8 +18,8 @@ pub mod testing;
 pub mod writer;
 
 pub use episodes::Episode;
-pub use info::{bag_info, BagInfo, TopicInfo};
-pub use reader::{read_dataset, read_dataset_with, Dataset, ReadOptions};
+pub use info::{bag_info, bag_info_bytes, BagInfo, TopicInfo};
+pub use reader::{read_bag_bytes, read_dataset, read_dataset_with, Dataset, ReadOptions};
 pub use writer::{BagSummary, BagWriter, Compression, Durability, History, QosProfileInfo, Reliability, WriterOptions};
 
 use std::path::PathBuf;

@@ -6,7 +6,7 @@ use macfn_msgs::contract::Contract;
 use macfn_msgs::payload::{ActMode, TaskInfo};
 
 use crate::episodes::{assemble, Episode, Outcome};
-use crate::scan::{scan_file, Scan};
+use crate::scan::{scan_bytes, scan_file, Scan};
 use crate::{Error, Result};
 
 /// Which episodes to keep.
@@ -111,15 +111,36 @@ pub fn read_dataset(paths: &[PathBuf]) -> Result<Dataset> {
 /// Fails if any file is not a readable ros2 bag of the contract, has no TaskInfo, or has a
 /// TaskInfo that differs from the first file's.
 pub fn read_dataset_with(paths: &[PathBuf], options: &ReadOptions) -> Result<Dataset> {
-    let mut first: Option<(PathBuf, TaskInfo)> = None;
-    let mut episodes = Vec::new();
-    let (mut aborted, mut incomplete, mut skipped_mode) = (0, 0, 0);
-    let mut warnings = Vec::new();
+    let mut acc = Acc::default();
     for path in paths {
-        let scan = scan_file(path)?;
+        acc.add(scan_file(path)?, options)?;
+    }
+    acc.finish(paths.to_vec())
+}
+
+/// [`read_dataset_with`] for one bag already in memory; `path` only names it in messages.
+pub fn read_bag_bytes(path: &Path, bytes: &[u8], options: &ReadOptions) -> Result<Dataset> {
+    let mut acc = Acc::default();
+    acc.add(scan_bytes(path, bytes)?, options)?;
+    acc.finish(vec![path.to_path_buf()])
+}
+
+#[derive(Default)]
+struct Acc {
+    first: Option<(PathBuf, TaskInfo)>,
+    episodes: Vec<Episode>,
+    aborted: usize,
+    incomplete: usize,
+    skipped_mode: usize,
+    warnings: Vec<String>,
+}
+
+impl Acc {
+    fn add(&mut self, scan: Scan, options: &ReadOptions) -> Result<()> {
+        let path = &scan.path;
         let task = task_of(&scan)?;
-        match &first {
-            None => first = Some((path.clone(), task.clone())),
+        match &self.first {
+            None => self.first = Some((path.clone(), task.clone())),
             Some((first_path, first_task)) => {
                 if let Some((field, first_value, other_value)) = task_difference(first_task, task) {
                     return Err(Error::TaskMismatch {
@@ -132,38 +153,42 @@ pub fn read_dataset_with(paths: &[PathBuf], options: &ReadOptions) -> Result<Dat
                 }
             }
         }
-        warnings.extend(unclosed_warning(&scan));
+        self.warnings.extend(unclosed_warning(&scan));
         for agent in scan.steps.obs.keys().chain(scan.steps.actions.keys()) {
             if *agent >= task.n_agents {
-                warnings.push(format!("{}: topics of agent {agent} ignored (task has {} agents)", path.display(), task.n_agents));
+                self.warnings.push(format!("{}: topics of agent {agent} ignored (task has {} agents)", path.display(), task.n_agents));
                 break;
             }
         }
-        for outcome in assemble(path, &scan.events, &scan.steps, task, step_ns(), &mut warnings) {
+        for outcome in assemble(path, &scan.events, &scan.steps, task, step_ns(), &mut self.warnings) {
             match outcome {
                 Outcome::Complete(e) => {
                     if options.modes.as_ref().is_some_and(|m| !m.contains(&e.mode)) {
-                        skipped_mode += 1;
+                        self.skipped_mode += 1;
                     } else {
-                        episodes.push(e);
+                        self.episodes.push(e);
                     }
                 }
-                Outcome::Aborted => aborted += 1,
+                Outcome::Aborted => self.aborted += 1,
                 Outcome::Incomplete(w) => {
-                    incomplete += 1;
-                    warnings.push(w);
+                    self.incomplete += 1;
+                    self.warnings.push(w);
                 }
             }
         }
+        Ok(())
     }
-    let (_, task) = first.ok_or(Error::NoFiles)?;
-    Ok(Dataset {
-        task,
-        episodes,
-        skipped_aborted: aborted,
-        skipped_incomplete: incomplete,
-        skipped_mode,
-        warnings,
-        files: paths.to_vec(),
-    })
+
+    fn finish(self, files: Vec<PathBuf>) -> Result<Dataset> {
+        let (_, task) = self.first.ok_or(Error::NoFiles)?;
+        Ok(Dataset {
+            task,
+            episodes: self.episodes,
+            skipped_aborted: self.aborted,
+            skipped_incomplete: self.incomplete,
+            skipped_mode: self.skipped_mode,
+            warnings: self.warnings,
+            files,
+        })
+    }
 }

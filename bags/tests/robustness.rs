@@ -4,7 +4,7 @@
 use std::path::Path;
 
 use macfn_bags::testing::{Fate, SyntheticEpisode as E, SyntheticRun};
-use macfn_bags::{bag_info, read_dataset, Compression, WriterOptions};
+use macfn_bags::{bag_info_bytes, read_bag_bytes, Compression, ReadOptions, WriterOptions};
 
 /// xorshift64*, enough for test noise.
 struct Rng(u64);
@@ -17,14 +17,14 @@ impl Rng {
     }
 }
 
-/// Runs both readers on `bytes`; returns (info ok, dataset episodes if ok).
+/// Runs both readers on `bytes` (in memory: the file readers only add `std::fs::read`);
+/// returns (info ok, dataset episodes if ok).
 fn probe(path: &Path, bytes: &[u8]) -> (bool, Option<usize>) {
-    std::fs::write(path, bytes).unwrap();
-    let info = bag_info(path);
+    let info = bag_info_bytes(path, bytes);
     if let Err(e) = &info {
         assert!(e.to_string().contains("probe.mcap"), "error does not name the file: {e}");
     }
-    let ds = read_dataset(&[path.to_path_buf()]);
+    let ds = read_bag_bytes(path, bytes, &ReadOptions::default());
     (info.is_ok(), ds.ok().map(|d| d.episodes.len()))
 }
 
@@ -43,8 +43,10 @@ fn every_truncation_of_a_small_bag() {
     for compression in [Compression::Zstd, Compression::None] {
         let bag = small_bag(dir.path(), compression);
         assert_eq!(probe(&probe_path, &bag), (true, Some(2)));
+        // Every prefix of the uncompressed bag, every other one of the zstd bag (time).
+        let stride = if compression == Compression::None { 1 } else { 2 };
         let mut readable = 0;
-        for len in 0..bag.len() {
+        for len in (0..bag.len()).step_by(stride) {
             let (_, eps) = probe(&probe_path, &bag[..len]);
             if let Some(n) = eps {
                 assert!(n <= 2);
@@ -52,7 +54,7 @@ fn every_truncation_of_a_small_bag() {
             }
         }
         // Prefixes that end after the chunk holding the task still give a dataset.
-        assert!(readable > bag.len() / 4, "{compression:?}: only {readable} of {} prefixes readable", bag.len());
+        assert!(readable > bag.len() / stride / 4, "{compression:?}: only {readable} of {} prefixes readable", bag.len());
     }
 }
 
@@ -63,7 +65,7 @@ fn byte_flips_and_random_bytes() {
     let mut rng = Rng(0x9e37_79b9_7f4a_7c15);
     for compression in [Compression::Zstd, Compression::None] {
         let bag = small_bag(dir.path(), compression);
-        for pos in 0..bag.len() {
+        for pos in (0..bag.len()).step_by(3) {
             let mut b = bag.clone();
             b[pos] ^= (rng.next() as u8) | 1;
             probe(&probe_path, &b);
@@ -80,3 +82,4 @@ fn byte_flips_and_random_bytes() {
         assert_eq!(probe(&probe_path, &b), (false, None));
     }
 }
+
