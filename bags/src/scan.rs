@@ -30,10 +30,11 @@ pub(crate) struct Series {
 
 impl Series {
     fn insert(&mut self, stamp: i64, v: Vec<f64>) {
-        if self.by_stamp.contains_key(&stamp) {
-            *self.duplicates.entry(stamp).or_insert(0) += 1;
-        } else {
-            self.by_stamp.insert(stamp, v);
+        match self.by_stamp.entry(stamp) {
+            std::collections::btree_map::Entry::Occupied(_) => *self.duplicates.entry(stamp).or_insert(0) += 1,
+            std::collections::btree_map::Entry::Vacant(e) => {
+                e.insert(v);
+            }
         }
     }
 }

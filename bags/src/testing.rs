@@ -131,6 +131,7 @@ impl SyntheticRun {
         Ok(expected)
     }
 
+    #[allow(clippy::needless_range_loop)]
     fn write_open(&self, path: &Path, killed: bool) -> Result<(Out, Vec<Episode>)> {
         let c = Contract::get();
         let t = &c.topics;

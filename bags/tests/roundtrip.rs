@@ -27,7 +27,7 @@ fn round_trip_every_field_and_skips_counted() {
     let path = dir.path().join("run_0.mcap");
     let expected = write_synthetic_run(&path, 2, &mixed_episodes()).unwrap();
     assert_eq!(expected.len(), 4);
-    let ds = read_dataset(&[path.clone()]).unwrap();
+    let ds = read_dataset(std::slice::from_ref(&path)).unwrap();
     assert_eq!(ds.task, synthetic_task(2));
     // Every decoded field (states, obs, actions, rewards, seed, mode, ret) as written.
     assert_eq!(ds.episodes, expected);
@@ -45,7 +45,7 @@ fn round_trip_every_field_and_skips_counted() {
     assert!(w.contains("episode 9 (command 1): no end event"), "{w}");
     assert_eq!(ds.warnings.len(), 5, "{w}");
 
-    let sample = read_dataset_with(&[path.clone()], &ReadOptions::sample_only()).unwrap();
+    let sample = read_dataset_with(std::slice::from_ref(&path), &ReadOptions::sample_only()).unwrap();
     assert_eq!(sample.episodes.len(), 3);
     assert_eq!(sample.skipped_mode, 1);
     assert!(sample.episodes.iter().all(|e| e.mode == ActMode::Sample));
@@ -143,7 +143,7 @@ fn killed_recorder_leaves_flushed_episodes_readable() {
     let info = bag_info(&path).unwrap();
     assert!(!info.closed_properly);
     assert!(info.to_string().contains("Closed:    NO"));
-    let ds = read_dataset(&[path.clone()]).unwrap();
+    let ds = read_dataset(std::slice::from_ref(&path)).unwrap();
     assert_eq!(ds.episodes, expected);
     assert_eq!(ds.skipped_aborted, 1);
     assert!(ds.warnings.iter().any(|w| w.contains("not closed properly")), "{:?}", ds.warnings);
@@ -158,7 +158,7 @@ fn missing_task_and_foreign_files_are_clear_errors() {
     let ch = w.add_channel("/chatter", "std_msgs/msg/String", &macfn_bags::QosProfileInfo::reliable(10)).unwrap();
     w.write(ch, 1, 5, 5, &macfn_msgs::cdr::encode(&macfn_msgs::StringMsg::new("hi"))).unwrap();
     w.finish().unwrap();
-    let err = read_dataset(&[path.clone()]).unwrap_err();
+    let err = read_dataset(std::slice::from_ref(&path)).unwrap_err();
     assert!(matches!(err, Error::NoTask { .. }) && err.to_string().contains("notask.mcap"), "{err}");
     assert!(bag_info(&path).unwrap().task.is_none());
 
