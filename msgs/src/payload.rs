@@ -92,14 +92,20 @@ pub struct AgentStatus {
     pub rejected: u64,
 }
 
-/// `/macfn/bag`, latched: the recorder closed a bag file.
+/// `/macfn/bag`, latched: what the recorder is doing.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct BagNotice {
-    /// Path of the closed MCAP file.
-    pub path: String,
-    /// The command after whose completion the file was closed.
-    pub command: u64,
-    pub messages: u64,
+#[serde(tag = "event", rename_all = "snake_case")]
+pub enum BagEvent {
+    /// Subscribed to every topic of the run and matched their publishers.
+    Ready { file: String },
+    /// A bag file was closed after a command completed; it is complete and readable.
+    Closed {
+        /// Path of the closed MCAP file.
+        path: String,
+        /// The command after whose completion the file was closed.
+        command: u64,
+        messages: u64,
+    },
 }
 
 /// Parses a JSON payload received on `topic`.

@@ -1,1 +1,96 @@
-fn main() {}
+//! `macfn`: the one user-facing binary of the stack.
+//!
+//! simulator -> topics -> bag -> trainer -> weights -> agent nodes:
+//! `macfn agent` (one per agent), `macfn record` (bags), `macfn train`
+//! (centralised learning and deployment), `macfn launch` (a whole run from one
+//! file), `macfn bag info` (what a bag holds).
+
+mod agent;
+mod launch;
+mod record;
+mod ros;
+mod train;
+
+use clap::{Parser, Subcommand};
+use tracing_subscriber::EnvFilter;
+
+#[derive(Parser)]
+#[command(
+    name = "macfn",
+    version,
+    about = "MACFN multi-agent continuous GFlowNets on ROS 2: agent nodes, recorder, trainer, launcher",
+    long_about = "MACFN multi-agent continuous GFlowNets on ROS 2.\n\n\
+        Every ROS process honours ROS_DOMAIN_ID. Logs go to stderr; set RUST_LOG (e.g. RUST_LOG=debug) for more.\n\
+        Topics and QoS: msgs/README.md. A whole run: `macfn launch launch/demo.toml`."
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Cmd,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Run one agent's decentralised policy node (reads only /agent_<id>/observation).
+    Agent(agent::AgentArgs),
+    /// Record the run's topics into rosbag2-layout MCAP files.
+    Record(record::RecordArgs),
+    /// Train the flow networks centrally: the collect-train-deploy loop over ROS 2, or offline from bags (--bags).
+    Train(train::TrainArgs),
+    /// Start (part of) a run from a launch file and stop it cleanly.
+    Launch(launch::LaunchArgs),
+    /// Inspect bags.
+    Bag {
+        #[command(subcommand)]
+        command: BagCmd,
+    },
+}
+
+#[derive(Subcommand)]
+enum BagCmd {
+    /// Topics, types, counts, duration, episodes, task metadata, and whether the file was closed properly.
+    Info {
+        /// MCAP files.
+        #[arg(required = true)]
+        files: Vec<std::path::PathBuf>,
+    },
+}
+
+fn main() -> std::process::ExitCode {
+    // RustDDS logs every discovery event, and errors at shutdown that are not ours; RUST_LOG=rustdds=info shows them.
+    let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info,rustdds=off,ros2_client=warn"));
+    tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
+        .with_target(false)
+        .init();
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Cmd::Agent(a) => agent::run(a).map(|()| 0),
+        Cmd::Record(a) => record::run(a).map(|()| 0),
+        Cmd::Train(a) => train::run(a).map(|()| 0),
+        Cmd::Launch(a) => launch::run(a),
+        Cmd::Bag { command: BagCmd::Info { files } } => bag_info(&files),
+    };
+    match result {
+        Ok(code) => std::process::ExitCode::from(code as u8),
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            std::process::ExitCode::from(1)
+        }
+    }
+}
+
+fn bag_info(files: &[std::path::PathBuf]) -> anyhow::Result<i32> {
+    let mut code = 0;
+    for f in files {
+        match macfn_bags::bag_info(f) {
+            Ok(info) => println!("{info}"),
+            Err(e) => {
+                eprintln!("error: {e}");
+                code = 1;
+            }
+        }
+    }
+    Ok(code)
+}

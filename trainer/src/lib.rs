@@ -1,1 +1,41 @@
-//! trainer
+//! Centralised MACFN training (the trainer's half of CTDE), with no ROS inside:
+//! bags -> [`dataset`] -> [`Trainer`] updates (flow matching over all agents with
+//! the product decomposition, in `macfn-flow`) -> per-agent weights files and
+//! metrics. The ROS side (receiving bags, publishing weights) is `macfn train`
+//! in `nodes/`.
+
+pub mod config;
+pub mod dataset;
+pub mod metrics;
+pub mod trainer;
+
+pub use config::TrainConfig;
+pub use trainer::{RoundStats, Trainer};
+
+/// Errors of the trainer; messages carry the values.
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    #[error("no complete episodes to train on ({0})")]
+    NoEpisodes(String),
+    #[error("dataset does not fit the trainer: {0}")]
+    Mismatch(String),
+    #[error("training diverged at update {update}: {what}")]
+    Diverged { update: u64, what: String },
+    #[error(transparent)]
+    Flow(#[from] macfn_flow::Error),
+    #[error(transparent)]
+    Bags(#[from] macfn_bags::Error),
+    #[error("{path}: {source}")]
+    Io { path: String, source: std::io::Error },
+}
+
+pub type Result<T> = std::result::Result<T, Error>;
+
+/// Writes `bytes` to `path` through a temporary file and a rename, so a reader
+/// never sees a half-written file.
+pub fn write_atomic(path: &std::path::Path, bytes: &[u8]) -> Result<()> {
+    let io = |source| Error::Io { path: path.display().to_string(), source };
+    let tmp = path.with_extension(format!("{}.tmp", path.extension().and_then(|e| e.to_str()).unwrap_or("")));
+    std::fs::write(&tmp, bytes).map_err(io)?;
+    std::fs::rename(&tmp, path).map_err(io)
+}

@@ -1,0 +1,299 @@
+//! `macfn agent --id <i>`: one agent's decentralised policy as its own ROS 2 node.
+//!
+//! It subscribes to `/agent_<i>/observation` (its local observation only), to
+//! `/agent_<i>/policy` (its own network, latched), to `/macfn/task` (dimensions
+//! and action box) and to `/macfn/episode` (episode boundaries and the acting
+//! mode, nothing of any agent's state), and answers every valid observation on
+//! `/agent_<i>/action` with the observation's stamp. A new policy is swapped in
+//! only at the first observation of an episode (sim time nanosec == 0), never
+//! mid-episode. Without weights it acts uniformly at random over the box.
+
+use std::{collections::HashMap, path::PathBuf, time::Duration};
+
+use anyhow::{Context as _, Result};
+use futures::{FutureExt, StreamExt};
+use macfn_flow::{Mode, Policy};
+use macfn_msgs::{
+    contract::Contract,
+    payload::{self, ActMode, AgentStatus, EpisodeEvent, TaskInfo},
+    JointState, StringMsg, Time, UInt8MultiArray,
+};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use tracing::{info, warn};
+
+use crate::ros::{publish, RosNode, Shutdown};
+
+/// Options of `macfn agent`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct AgentArgs {
+    /// Index of this agent (topics `/agent_<id>/...`), from 0.
+    #[arg(long)]
+    pub id: usize,
+    /// Number of uniform candidate actions evaluated per decision.
+    #[arg(long, default_value_t = 1000)]
+    pub k: usize,
+    /// Always take the candidate with the largest flow (evaluation), whatever
+    /// mode the episode announces.
+    #[arg(long)]
+    pub greedy: bool,
+    /// Seed of the candidate and sampling RNG (default: the agent id).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Weights file to start with (a policy published later replaces it).
+    #[arg(long)]
+    pub weights: Option<PathBuf>,
+    /// Keep-last depth of the reliable topics (default from msgs/topics.toml).
+    #[arg(long)]
+    pub qos_depth: Option<usize>,
+    /// Node namespace.
+    #[arg(long, default_value = "/")]
+    pub namespace: String,
+}
+
+/// Counts of rejected inputs, logged rate-limited.
+#[derive(Default)]
+struct Rejections {
+    total: u64,
+    by_kind: HashMap<&'static str, u64>,
+}
+
+impl Rejections {
+    fn reject(&mut self, kind: &'static str, detail: impl FnOnce() -> String) {
+        self.total += 1;
+        let n = self.by_kind.entry(kind).or_default();
+        *n += 1;
+        // The first of each kind, then every 100th.
+        if *n == 1 || *n % 100 == 0 {
+            warn!(kind, count = *n, "rejected input: {}", detail());
+        }
+    }
+}
+
+struct Agent {
+    id: usize,
+    k: usize,
+    force_greedy: bool,
+    task: TaskInfo,
+    running: Option<Policy>,
+    pending: Option<Policy>,
+    received_version: u64,
+    mode: ActMode,
+    /// Start events by first-observation stamp, for boundaries not yet reached.
+    starts: HashMap<Time, ActMode>,
+    rng: ChaCha8Rng,
+    rejected: Rejections,
+}
+
+impl Agent {
+    fn status(&self) -> AgentStatus {
+        AgentStatus {
+            agent: self.id,
+            received_version: self.received_version,
+            running_version: self.running.as_ref().map_or(0, |p| p.meta().version),
+            rejected: self.rejected.total,
+        }
+    }
+
+    fn obs_dim(&self) -> usize {
+        self.task.obs_dims[self.id]
+    }
+
+    fn check_policy(&self, p: &Policy) -> Result<(), String> {
+        p.check_matches(&self.task.task, self.id, self.obs_dim(), self.task.action_dims[self.id])
+            .map_err(|e| e.to_string())?;
+        let (lo, hi) = (&self.task.action_low[self.id], &self.task.action_high[self.id]);
+        let same = |a: &[f32], b: &[f64]| a.len() == b.len() && a.iter().zip(b).all(|(x, y)| (f64::from(*x) - y).abs() < 1e-6);
+        if !same(&p.meta().action_low, lo) || !same(&p.meta().action_high, hi) {
+            return Err(format!(
+                "policy action box {:?}..{:?} differs from the task's {lo:?}..{hi:?}",
+                p.meta().action_low, p.meta().action_high
+            ));
+        }
+        Ok(())
+    }
+
+    /// Takes a policy file's bytes; returns true if it was accepted.
+    fn offer_policy(&mut self, bytes: &[u8], source: &str) -> bool {
+        match Policy::from_bytes(bytes).map_err(|e| e.to_string()).and_then(|p| self.check_policy(&p).map(|()| p)) {
+            Ok(p) => {
+                let v = p.meta().version;
+                if v <= self.received_version {
+                    self.rejected.reject("old-policy", || format!("policy version {v} from {source} is not newer than {}", self.received_version));
+                    return false;
+                }
+                info!(agent = self.id, version = v, source, "policy received; it takes effect at the next episode");
+                self.received_version = v;
+                self.pending = Some(p);
+                true
+            }
+            Err(e) => {
+                self.rejected.reject("policy", || format!("policy from {source} refused: {e}"));
+                false
+            }
+        }
+    }
+
+    /// Validates an observation; `Err` says why it is refused.
+    fn validate(&self, msg: &JointState) -> Result<Vec<f32>, (&'static str, String)> {
+        let want = self.obs_dim();
+        if msg.position.len() != want {
+            return Err(("length", format!("observation at {:?} has {} values, agent {} expects {want}", msg.header.stamp, msg.position.len(), self.id)));
+        }
+        if let Some(j) = msg.position.iter().position(|v| !v.is_finite()) {
+            return Err(("non-finite", format!("observation at {:?} has a non-finite value at index {j}", msg.header.stamp)));
+        }
+        Ok(msg.position.iter().map(|&v| v as f32).collect())
+    }
+
+    /// At an episode's first observation: swap in the pending policy and take the announced mode.
+    fn begin_episode(&mut self, stamp: Time) -> bool {
+        let Some(mode) = self.starts.remove(&stamp) else { return false };
+        self.starts.retain(|t, _| *t > stamp);
+        self.mode = mode;
+        if let Some(p) = self.pending.take() {
+            info!(agent = self.id, version = p.meta().version, "policy swapped in at episode start");
+            self.running = Some(p);
+        }
+        true
+    }
+
+    fn act(&mut self, obs: &[f32]) -> Result<Vec<f64>, String> {
+        let mode = if self.force_greedy || self.mode == ActMode::Greedy { Mode::Greedy } else { Mode::Sample };
+        let a = match &self.running {
+            Some(p) => p.act(obs, self.k, mode, &mut self.rng).map_err(|e| e.to_string())?,
+            None => {
+                let lo: Vec<f32> = self.task.action_low[self.id].iter().map(|&v| v as f32).collect();
+                let hi: Vec<f32> = self.task.action_high[self.id].iter().map(|&v| v as f32).collect();
+                macfn_flow::sample::uniform_action(&lo, &hi, &mut self.rng).map_err(|e| e.to_string())?
+            }
+        };
+        Ok(a.into_iter().map(f64::from).collect())
+    }
+}
+
+/// Runs the agent node until SIGINT/SIGTERM.
+pub fn run(args: AgentArgs) -> Result<()> {
+    let shutdown = Shutdown::install()?;
+    let c = Contract::get();
+    let id = args.id;
+    let mut ros = RosNode::new(&args.namespace, &format!("macfn_agent_{id}"), args.qos_depth)?;
+    let (obs_topic, act_topic, pol_topic, st_topic) = (c.observation(id), c.action(id), c.policy(id), c.status(id));
+    let obs_sub = ros.subscription::<JointState>(&obs_topic, false)?;
+    let pol_sub = ros.subscription::<UInt8MultiArray>(&pol_topic, true)?;
+    let task_sub = ros.subscription::<StringMsg>(&c.topics.task, true)?;
+    let ep_sub = ros.subscription::<StringMsg>(&c.topics.episode, false)?;
+    let act_pub = ros.publisher::<JointState>(&act_topic, false)?;
+    let st_pub = ros.publisher::<StringMsg>(&st_topic, true)?;
+
+    smol::block_on(async {
+        info!(agent = id, topic = %c.topics.task, "waiting for the task metadata");
+        let task = futures::select! {
+            r = task_sub.async_take().fuse() => {
+                let (m, _) = r.map_err(|e| anyhow::anyhow!("reading {}: {e:?}", c.topics.task))?;
+                payload::parse::<TaskInfo>(&c.topics.task, "TaskInfo", &m.data)?
+            }
+            _ = shutdown.wait().fuse() => return Ok(()),
+        };
+        if id >= task.n_agents {
+            anyhow::bail!("agent id {id} does not exist in task {} with {} agents (ids 0..{})", task.task, task.n_agents, task.n_agents);
+        }
+        let mut agent = Agent {
+            id,
+            k: args.k,
+            force_greedy: args.greedy,
+            running: None,
+            pending: None,
+            received_version: 0,
+            mode: ActMode::Sample,
+            starts: HashMap::new(),
+            rng: ChaCha8Rng::seed_from_u64(args.seed.unwrap_or(id as u64)),
+            rejected: Rejections::default(),
+            task,
+        };
+        if let Some(path) = &args.weights {
+            let bytes = std::fs::read(path).with_context(|| format!("cannot read weights file {}", path.display()))?;
+            if !agent.offer_policy(&bytes, &path.display().to_string()) {
+                anyhow::bail!("weights file {} does not fit agent {id} of task {}", path.display(), agent.task.task);
+            }
+            agent.running = agent.pending.take();
+        }
+        if agent.running.is_none() {
+            info!(agent = id, "no weights yet: acting uniformly at random over the action box");
+        }
+        info!(agent = id, task = %agent.task.task, obs_dim = agent.obs_dim(), k = agent.k, "agent ready on {obs_topic}");
+        publish(&st_pub, &st_topic, StringMsg::new(payload::to_json(&agent.status())))?;
+
+        // An episode's first observation waits (briefly) for its start event.
+        let mut deferred: Option<(JointState, std::time::Instant)> = None;
+        let mut obs_stream = Box::pin(obs_sub.async_stream());
+        let mut pol_stream = Box::pin(pol_sub.async_stream());
+        let mut ep_stream = Box::pin(ep_sub.async_stream());
+        let mut tick = smol::Timer::interval(Duration::from_millis(20));
+        loop {
+            let mut status_changed = false;
+            let mut to_serve: Option<JointState> = None;
+            futures::select_biased! {
+                _ = shutdown.wait().fuse() => break,
+                r = ep_stream.select_next_some() => match r {
+                    Ok((m, _)) => match payload::parse::<EpisodeEvent>(&c.topics.episode, "EpisodeEvent", &m.data) {
+                        Ok(EpisodeEvent::Start { stamp, mode, .. }) => {
+                            agent.starts.insert(stamp, mode);
+                            if deferred.as_ref().is_some_and(|(o, _)| o.header.stamp == stamp) {
+                                to_serve = deferred.take().map(|(o, _)| o);
+                            }
+                        }
+                        Ok(_) => {}
+                        Err(e) => agent.rejected.reject("episode-event", || e.to_string()),
+                    },
+                    Err(e) => warn!("reading {}: {e:?}", c.topics.episode),
+                },
+                r = pol_stream.select_next_some() => match r {
+                    Ok((m, _)) => status_changed = agent.offer_policy(&m.data, &pol_topic),
+                    Err(e) => agent.rejected.reject("policy-cdr", || format!("{pol_topic}: {e:?}")),
+                },
+                r = obs_stream.select_next_some() => match r {
+                    Ok((m, _)) => to_serve = Some(m),
+                    Err(e) => agent.rejected.reject("observation-cdr", || format!("{obs_topic}: {e:?}")),
+                },
+                _ = tick.next().fuse() => {
+                    if deferred.as_ref().is_some_and(|(_, t)| t.elapsed() > Duration::from_secs(1)) {
+                        let (o, _) = deferred.take().expect("checked");
+                        warn!(agent = id, stamp = ?o.header.stamp, "no start event for this episode's first observation after 1 s; keeping the current policy and mode");
+                        to_serve = Some(o);
+                        agent.starts.insert(to_serve.as_ref().expect("set").header.stamp, agent.mode);
+                    }
+                },
+            }
+            if let Some(obs) = to_serve {
+                let stamp = obs.header.stamp;
+                match agent.validate(&obs) {
+                    Err((kind, why)) => agent.rejected.reject(kind, || why),
+                    Ok(o) => {
+                        if stamp.nanosec == 0 {
+                            let before = agent.running.as_ref().map(|p| p.meta().version);
+                            if !agent.begin_episode(stamp) {
+                                deferred = Some((obs, std::time::Instant::now()));
+                                continue;
+                            }
+                            status_changed |= agent.running.as_ref().map(|p| p.meta().version) != before;
+                        }
+                        match agent.act(&o) {
+                            Ok(a) => {
+                                let names = agent.task.action_labels.get(id).cloned().unwrap_or_default();
+                                let msg = JointState::with_effort(stamp, &Contract::agent_frame(id), names, a);
+                                publish(&act_pub, &act_topic, msg)?;
+                            }
+                            Err(e) => agent.rejected.reject("act", || e),
+                        }
+                    }
+                }
+            }
+            if status_changed {
+                publish(&st_pub, &st_topic, StringMsg::new(payload::to_json(&agent.status())))?;
+            }
+        }
+        info!(agent = id, rejected = agent.rejected.total, "agent stopping");
+        Ok(())
+    })
+}

@@ -1,0 +1,289 @@
+//! `macfn launch <file>`: starts the processes of a run from one TOML file,
+//! all in one ROS domain, prefixes their output with their names, and stops
+//! every child (SIGINT, then SIGKILL after a grace period) on Ctrl-C, when one
+//! of them fails (naming it and its exit status), or when the `main` process
+//! finishes. `--only <role>` starts just one machine's part of the same file.
+
+use std::{
+    collections::BTreeMap,
+    io::{BufRead, BufReader, Write},
+    path::{Path, PathBuf},
+    process::{Child, Command, ExitStatus, Stdio},
+    sync::{
+        atomic::{AtomicBool, Ordering},
+        Arc,
+    },
+    time::{Duration, Instant},
+};
+
+use anyhow::{bail, Context as _, Result};
+use nix::{sys::signal, unistd::Pid};
+use serde::Deserialize;
+
+/// Options of `macfn launch`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct LaunchArgs {
+    /// The launch file (TOML; see `launch/*.toml`).
+    pub file: PathBuf,
+    /// Start only the processes of these roles (e.g. `--only agents` on an agent host).
+    #[arg(long)]
+    pub only: Vec<String>,
+    /// ROS domain for every child (overrides the file and ROS_DOMAIN_ID).
+    #[arg(long)]
+    pub domain_id: Option<u16>,
+    /// Run directory (overrides the file's `run.run_dir`).
+    #[arg(long)]
+    pub run_dir: Option<PathBuf>,
+    /// Extra `KEY=VALUE` substitutions for `{KEY}` placeholders in commands.
+    #[arg(long = "set", value_parser = parse_kv)]
+    pub set: Vec<(String, String)>,
+}
+
+fn parse_kv(s: &str) -> Result<(String, String), String> {
+    s.split_once('=').map(|(k, v)| (k.to_owned(), v.to_owned())).ok_or_else(|| format!("expected KEY=VALUE, got {s:?}"))
+}
+
+/// The launch file.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LaunchFile {
+    pub run: RunSection,
+    #[serde(rename = "process")]
+    pub processes: Vec<ProcessSpec>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RunSection {
+    /// Name of the run, used in `{name}` and the default run directory.
+    pub name: String,
+    /// ROS domain of every child; default: ROS_DOMAIN_ID, else 0.
+    pub domain_id: Option<u16>,
+    /// Run directory; `{name}` and `{time}` are substituted. Default `runs/{name}__{time}`.
+    pub run_dir: Option<String>,
+    /// Seconds a child gets to exit after SIGINT before SIGKILL.
+    #[serde(default = "default_grace")]
+    pub stop_grace_s: f64,
+    /// Default values for `{KEY}` placeholders (overridden by `--set`).
+    #[serde(default)]
+    pub vars: BTreeMap<String, String>,
+}
+
+fn default_grace() -> f64 {
+    5.0
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ProcessSpec {
+    /// Name shown as the output prefix; `{i}` is the instance index when `count` > 1.
+    pub name: String,
+    /// Role for `--only` (bridge, agents, recorder, trainer, ...).
+    pub role: String,
+    /// Program and arguments. Placeholders: `{macfn}` (this binary), `{python}`
+    /// (`$MACFN_PYTHON`, else `python3`), `{run_dir}`, `{name}`, `{i}`, `{vars...}`.
+    pub command: Vec<String>,
+    /// Number of instances (agents).
+    #[serde(default = "one")]
+    pub count: usize,
+    /// The run is over when this process exits successfully.
+    #[serde(default)]
+    pub main: bool,
+    /// Give this process the terminal (its progress bar) instead of prefixing its output.
+    #[serde(default)]
+    pub terminal: bool,
+    /// Extra environment variables.
+    #[serde(default)]
+    pub env: BTreeMap<String, String>,
+}
+
+fn one() -> usize {
+    1
+}
+
+struct Running {
+    name: String,
+    main: bool,
+    child: Child,
+    status: Option<ExitStatus>,
+}
+
+fn substitute(s: &str, vars: &BTreeMap<String, String>) -> Result<String> {
+    let mut out = s.to_owned();
+    for (k, v) in vars {
+        out = out.replace(&format!("{{{k}}}"), v);
+    }
+    if let Some(start) = out.find('{') {
+        if let Some(len) = out[start..].find('}') {
+            bail!("unknown placeholder {} in {s:?}", &out[start..start + len + 1]);
+        }
+    }
+    Ok(out)
+}
+
+fn pipe_lines(name: String, reader: impl std::io::Read + Send + 'static, to_stderr: bool) {
+    std::thread::spawn(move || {
+        for line in BufReader::new(reader).lines() {
+            let Ok(line) = line else { break };
+            if to_stderr {
+                let _ = writeln!(std::io::stderr().lock(), "[{name}] {line}");
+            } else {
+                let _ = writeln!(std::io::stdout().lock(), "[{name}] {line}");
+            }
+        }
+    });
+}
+
+fn stop_all(procs: &mut [Running], grace: Duration) {
+    for p in procs.iter_mut().filter(|p| p.status.is_none()) {
+        let _ = signal::kill(Pid::from_raw(p.child.id() as i32), signal::Signal::SIGINT);
+    }
+    let deadline = Instant::now() + grace;
+    while Instant::now() < deadline && procs.iter().any(|p| p.status.is_none()) {
+        for p in procs.iter_mut().filter(|p| p.status.is_none()) {
+            if let Ok(Some(s)) = p.child.try_wait() {
+                p.status = Some(s);
+            }
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    for p in procs.iter_mut().filter(|p| p.status.is_none()) {
+        eprintln!("[launch] {} did not stop within {:.1} s of SIGINT: killing it", p.name, grace.as_secs_f64());
+        let _ = p.child.kill();
+        p.status = p.child.wait().ok();
+    }
+}
+
+/// Loads and checks a launch file.
+pub fn load(path: &Path) -> Result<LaunchFile> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("cannot read launch file {}", path.display()))?;
+    let file: LaunchFile = toml::from_str(&text).with_context(|| format!("launch file {} is not valid", path.display()))?;
+    if file.processes.is_empty() {
+        bail!("launch file {} has no [[process]]", path.display());
+    }
+    for p in &file.processes {
+        if p.command.is_empty() {
+            bail!("process {} in {} has an empty command", p.name, path.display());
+        }
+    }
+    Ok(file)
+}
+
+/// Runs a launch file; returns the exit code for the launcher.
+pub fn run(args: LaunchArgs) -> Result<i32> {
+    let file = load(&args.file)?;
+    let roles: Vec<&str> = file.processes.iter().map(|p| p.role.as_str()).collect();
+    for r in &args.only {
+        if !roles.contains(&r.as_str()) {
+            bail!("--only {r}: no process has that role in {} (roles: {})", args.file.display(), roles.join(", "));
+        }
+    }
+    let domain = match args.domain_id.or(file.run.domain_id) {
+        Some(d) => d,
+        None => crate::ros::domain_id_from_env()?,
+    };
+    let time = chrono_like_now();
+    let mut vars = file.run.vars.clone();
+    vars.insert("name".into(), file.run.name.clone());
+    vars.insert("time".into(), time);
+    for (k, v) in &args.set {
+        vars.insert(k.clone(), v.clone());
+    }
+    let run_dir = match &args.run_dir {
+        Some(d) => d.display().to_string(),
+        None => substitute(file.run.run_dir.as_deref().unwrap_or("runs/{name}__{time}"), &vars)?,
+    };
+    std::fs::create_dir_all(&run_dir).with_context(|| format!("cannot create run directory {run_dir}"))?;
+    std::fs::copy(&args.file, Path::new(&run_dir).join("launch.toml")).ok();
+    vars.insert("run_dir".into(), run_dir.clone());
+    vars.insert("macfn".into(), std::env::current_exe().context("cannot locate the macfn binary")?.display().to_string());
+    vars.insert("python".into(), std::env::var("MACFN_PYTHON").unwrap_or_else(|_| "python3".into()));
+
+    let interrupted = Arc::new(AtomicBool::new(false));
+    let flag = interrupted.clone();
+    ctrlc::set_handler(move || flag.store(true, Ordering::SeqCst)).context("cannot install the Ctrl-C handler")?;
+
+    eprintln!("[launch] run directory {run_dir}, ROS_DOMAIN_ID={domain}");
+    let grace = Duration::from_secs_f64(file.run.stop_grace_s.max(0.1));
+    let mut procs: Vec<Running> = Vec::new();
+    for spec in file.processes.iter().filter(|p| args.only.is_empty() || args.only.contains(&p.role)) {
+        for i in 0..spec.count {
+            let mut v = vars.clone();
+            v.insert("i".into(), i.to_string());
+            let name = substitute(&spec.name, &v)?;
+            let argv: Vec<String> = spec.command.iter().map(|a| substitute(a, &v)).collect::<Result<_>>()?;
+            let mut cmd = Command::new(&argv[0]);
+            cmd.args(&argv[1..]).env("ROS_DOMAIN_ID", domain.to_string()).envs(&spec.env);
+            if std::env::var_os("ROS_DISTRO").is_none() {
+                // What a sourced ROS 2 Jazzy setup would set; ros2-client warns without it.
+                cmd.env("ROS_DISTRO", "jazzy");
+            }
+            // Own process group: a terminal Ctrl-C reaches only the launcher, which then
+            // stops the children once, in order.
+            std::os::unix::process::CommandExt::process_group(&mut cmd, 0);
+            if !spec.terminal {
+                cmd.stdout(Stdio::piped()).stderr(Stdio::piped());
+            }
+            let mut child = match cmd.spawn() {
+                Ok(c) => c,
+                Err(e) => {
+                    stop_all(&mut procs, grace);
+                    bail!("cannot start {name} ({}): {e}", argv.join(" "));
+                }
+            };
+            if let Some(out) = child.stdout.take() {
+                pipe_lines(name.clone(), out, false);
+            }
+            if let Some(err) = child.stderr.take() {
+                pipe_lines(name.clone(), err, true);
+            }
+            eprintln!("[launch] started {name} (pid {}): {}", child.id(), argv.join(" "));
+            procs.push(Running { name, main: spec.main, child, status: None });
+        }
+    }
+
+    loop {
+        if interrupted.load(Ordering::SeqCst) {
+            eprintln!("[launch] interrupted: stopping {} processes", procs.iter().filter(|p| p.status.is_none()).count());
+            stop_all(&mut procs, grace);
+            return Ok(130);
+        }
+        for idx in 0..procs.len() {
+            if procs[idx].status.is_some() {
+                continue;
+            }
+            if let Some(status) = procs[idx].child.try_wait().context("waiting for a child")? {
+                procs[idx].status = Some(status);
+                let name = procs[idx].name.clone();
+                if !status.success() {
+                    eprintln!("[launch] {name} failed ({status}); stopping the others");
+                    stop_all(&mut procs, grace);
+                    eprintln!("[launch] run failed: {name} exited with {status}");
+                    return Ok(1);
+                }
+                eprintln!("[launch] {name} finished");
+                if procs[idx].main {
+                    stop_all(&mut procs, grace);
+                    let failed: Vec<String> = procs
+                        .iter()
+                        .filter(|p| !p.status.is_some_and(|s| s.success() || s.code().is_none() || s.code() == Some(130)))
+                        .map(|p| format!("{} ({})", p.name, p.status.map_or("unknown".into(), |s| s.to_string())))
+                        .collect();
+                    if !failed.is_empty() {
+                        eprintln!("[launch] stopped after {name} finished; these did not exit cleanly: {}", failed.join(", "));
+                    }
+                    return Ok(0);
+                }
+            }
+        }
+        if procs.iter().all(|p| p.status.is_some()) {
+            return Ok(0);
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+/// `YYYYmmdd-HHMMSS` in UTC, for run directory names.
+fn chrono_like_now() -> String {
+    chrono::Utc::now().format("%Y%m%d-%H%M%S").to_string()
+}

@@ -1,0 +1,127 @@
+//! The one place that touches the ROS client: a node on `ros2-client` in the
+//! domain given by `ROS_DOMAIN_ID`, its spinner thread, and publishers and
+//! subscriptions with the contract's QoS (`msgs/topics.toml`).
+
+use std::time::Duration;
+
+use anyhow::{bail, Context as _, Result};
+use macfn_msgs::{contract::Contract, ros::RosMessage};
+use ros2_client::{
+    qos::{Durability, History, WhenFull},
+    Context, ContextOptions, MessageTypeName, Name, Node, NodeName, NodeOptions, Publisher, QosProfile, Subscription,
+};
+use serde::{de::DeserializeOwned, Serialize};
+
+/// The domain id from `ROS_DOMAIN_ID` (0 when unset), as every ROS 2 process reads it.
+/// ros2-client does not read the variable itself.
+pub fn domain_id_from_env() -> Result<u16> {
+    match std::env::var("ROS_DOMAIN_ID") {
+        Ok(s) if !s.trim().is_empty() => {
+            let id: u16 = s.trim().parse().with_context(|| format!("ROS_DOMAIN_ID={s:?} is not a number"))?;
+            if id > 232 {
+                bail!("ROS_DOMAIN_ID={id} is out of range (0-232; 0-101 is the safe range)");
+            }
+            Ok(id)
+        }
+        _ => Ok(0),
+    }
+}
+
+/// A ROS 2 node with its spinner running on a background thread.
+pub struct RosNode {
+    pub node: Node,
+    // Keeps the context alive for as long as the node.
+    _context: Context,
+    depth: usize,
+}
+
+impl RosNode {
+    /// Creates node `name` in namespace `namespace` (e.g. "/") in the domain of `ROS_DOMAIN_ID`.
+    pub fn new(namespace: &str, name: &str, depth: Option<usize>) -> Result<Self> {
+        let domain = domain_id_from_env()?;
+        let context = Context::with_options(ContextOptions::new().domain_id(domain))
+            .with_context(|| format!("cannot create a DDS participant in ROS domain {domain}"))?;
+        let node_name = NodeName::new(namespace, name).map_err(|e| anyhow::anyhow!("bad node name {namespace}/{name}: {e}"))?;
+        let mut node = context
+            .new_node(node_name, NodeOptions::new().enable_rosout(true))
+            .map_err(|e| anyhow::anyhow!("cannot create node {name}: {e:?}"))?;
+        let spinner = node.spinner().map_err(|e| anyhow::anyhow!("cannot create spinner: {e:?}"))?;
+        std::thread::Builder::new()
+            .name("ros-spinner".into())
+            .spawn(move || {
+                if let Err(e) = smol::block_on(spinner.spin()) {
+                    tracing::warn!("ROS spinner stopped: {e:?}");
+                }
+            })
+            .context("cannot start the spinner thread")?;
+        tracing::debug!(domain, node = name, "ROS node up");
+        Ok(Self { node, _context: context, depth: depth.unwrap_or(Contract::get().qos.depth) })
+    }
+
+    /// QoS of a contract topic: reliable; latched keys are transient-local, depth 1.
+    pub fn qos(&self, latched: bool) -> QosProfile {
+        let base = QosProfile::publisher_default().reliability_reliable(WhenFull::Wait(Duration::from_millis(500)));
+        if latched {
+            base.durability(Durability::TransientLocal).history(History::KeepLast { depth: 1 })
+        } else {
+            base.durability(Durability::Volatile).history(History::KeepLast { depth: self.depth })
+        }
+    }
+
+    fn topic<M: RosMessage>(&self, topic: &str, latched: bool) -> Result<(ros2_client::dds::rustdds::Topic, QosProfile)> {
+        let name = Name::parse(topic).map_err(|e| anyhow::anyhow!("bad topic name {topic}: {e}"))?;
+        let qos = self.qos(latched);
+        let t = self
+            .node
+            .create_topic(&name, MessageTypeName::new(M::PACKAGE, M::NAME), &qos)
+            .map_err(|e| anyhow::anyhow!("cannot create topic {topic}: {e:?}"))?;
+        Ok((t, qos))
+    }
+
+    pub fn publisher<M: RosMessage + Serialize>(&mut self, topic: &str, latched: bool) -> Result<Publisher<M>> {
+        let (t, qos) = self.topic::<M>(topic, latched)?;
+        self.node.create_publisher(&t, Some(qos)).map_err(|e| anyhow::anyhow!("cannot publish on {topic}: {e:?}"))
+    }
+
+    pub fn subscription<M: RosMessage + DeserializeOwned + 'static>(
+        &mut self,
+        topic: &str,
+        latched: bool,
+    ) -> Result<Subscription<M>> {
+        let (t, qos) = self.topic::<M>(topic, latched)?;
+        self.node.create_subscription(&t, Some(qos)).map_err(|e| anyhow::anyhow!("cannot subscribe to {topic}: {e:?}"))
+    }
+}
+
+/// Publishes, turning ros2-client's error into one that names the topic.
+pub fn publish<M: Serialize + std::fmt::Debug>(publisher: &Publisher<M>, topic: &str, msg: M) -> Result<()> {
+    publisher.publish(msg).map_err(|e| anyhow::anyhow!("publishing on {topic} failed: {e:?}"))
+}
+
+/// A flag set on SIGINT/SIGTERM, and a future that resolves when it is set.
+#[derive(Clone)]
+pub struct Shutdown(std::sync::Arc<std::sync::atomic::AtomicBool>);
+
+impl Shutdown {
+    pub fn install() -> Result<Self> {
+        let flag = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let f = flag.clone();
+        ctrlc::set_handler(move || f.store(true, std::sync::atomic::Ordering::SeqCst))
+            .context("cannot install the SIGINT/SIGTERM handler")?;
+        Ok(Self(flag))
+    }
+    pub fn requested(&self) -> bool {
+        self.0.load(std::sync::atomic::Ordering::SeqCst)
+    }
+    /// Resolves once shutdown is requested (polls every 50 ms).
+    pub async fn wait(&self) {
+        while !self.requested() {
+            smol::Timer::after(Duration::from_millis(50)).await;
+        }
+    }
+}
+
+/// A future that resolves after `d`.
+pub async fn sleep(d: Duration) {
+    smol::Timer::after(d).await;
+}

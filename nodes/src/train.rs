@@ -1,0 +1,417 @@
+//! `macfn train`: the centralised trainer.
+//!
+//! - Loop mode (default): a ROS 2 node beside the bridge, the agents and the
+//!   recorder, running Algorithm 1 over the deployed topology. Each round asks
+//!   the bridge for episodes with flow sampling (`/macfn/command`), waits for the
+//!   recorder to close that bag (`/macfn/bag`), reads it, trains, writes the
+//!   weights and publishes each agent's network on its own latched
+//!   `/agent_<i>/policy` topic, then waits until every agent reports it has it.
+//!   Greedy evaluation episodes run before the first and after the last round.
+//! - Offline mode (`--bags`): trains from recorded bags and writes the weights.
+
+use std::{
+    path::PathBuf,
+    time::{Duration, Instant},
+};
+
+use anyhow::{bail, Context as _, Result};
+use futures::{FutureExt, StreamExt};
+use indicatif::{ProgressBar, ProgressStyle};
+use macfn_bags::{read_dataset_with, ReadOptions};
+use macfn_msgs::{
+    contract::Contract,
+    payload::{self, ActMode, AgentStatus, BagEvent, Command, EpisodeEvent, TaskInfo},
+    StringMsg, UInt8MultiArray,
+};
+use macfn_trainer::{dataset, metrics::CsvLog, TrainConfig, Trainer};
+use tracing::{info, warn};
+
+use crate::ros::{publish, RosNode, Shutdown};
+
+/// Options of `macfn train`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct TrainArgs {
+    /// Run directory: weights/, checkpoint, metrics CSVs, summary.json.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Training hyperparameters (TOML, fields of `TrainConfig`); defaults otherwise.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Seed (overrides the config's).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Offline mode: train from these bag files or globs instead of running the loop.
+    #[arg(long, num_args = 1..)]
+    pub bags: Vec<String>,
+    /// Offline mode: number of updates.
+    #[arg(long, default_value_t = 500)]
+    pub updates: usize,
+    /// Loop mode: collect-train-deploy rounds.
+    #[arg(long, default_value_t = 3)]
+    pub rounds: usize,
+    /// Loop mode: flow-sampled episodes collected per round.
+    #[arg(long, default_value_t = 32)]
+    pub episodes_per_round: usize,
+    /// Loop mode: updates per round (default: one per two environment steps collected, as in the paper).
+    #[arg(long)]
+    pub updates_per_round: Option<usize>,
+    /// Loop mode: greedy evaluation episodes before and after training.
+    #[arg(long, default_value_t = 8)]
+    pub eval_episodes: usize,
+    /// Loop mode: seconds to wait for the bridge, agents and recorder to appear.
+    #[arg(long, default_value_t = 60.0)]
+    pub startup_timeout_s: f64,
+    /// Loop mode: leave the bridge running at the end (default: ask it to shut down).
+    #[arg(long)]
+    pub keep_bridge: bool,
+}
+
+fn load_config(args: &TrainArgs) -> Result<TrainConfig> {
+    let mut cfg = match &args.config {
+        Some(p) => {
+            let text = std::fs::read_to_string(p).with_context(|| format!("cannot read training config {}", p.display()))?;
+            toml::from_str(&text).with_context(|| format!("training config {} is not valid", p.display()))?
+        }
+        None => TrainConfig::default(),
+    };
+    if let Some(s) = args.seed {
+        cfg.seed = s;
+    }
+    Ok(cfg)
+}
+
+fn bar(len: u64, what: &str) -> ProgressBar {
+    let pb = ProgressBar::new(len);
+    pb.set_style(
+        ProgressStyle::with_template("{prefix:>12} [{bar:30}] {pos}/{len} {per_sec} eta {eta} {msg}")
+            .expect("static template")
+            .progress_chars("=> "),
+    );
+    pb.set_prefix(what.to_owned());
+    pb
+}
+
+pub fn run(args: TrainArgs) -> Result<()> {
+    let cfg = load_config(&args)?;
+    std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
+    if args.bags.is_empty() {
+        run_loop(args, cfg)
+    } else {
+        run_offline(args, cfg)
+    }
+}
+
+fn expand(globs: &[String]) -> Result<Vec<PathBuf>> {
+    let mut files = Vec::new();
+    for g in globs {
+        let matches: Vec<PathBuf> = glob::glob(g).with_context(|| format!("bad glob {g:?}"))?.filter_map(|p| p.ok()).collect();
+        if matches.is_empty() {
+            bail!("--bags {g:?} matches no file");
+        }
+        files.extend(matches);
+    }
+    Ok(files)
+}
+
+fn run_offline(args: TrainArgs, cfg: TrainConfig) -> Result<()> {
+    let files = expand(&args.bags)?;
+    let data = read_dataset_with(&files, &ReadOptions::sample_only()).context("reading the bags")?;
+    for w in &data.warnings {
+        warn!("{w}");
+    }
+    info!(
+        files = files.len(),
+        episodes = data.episodes.len(),
+        aborted = data.skipped_aborted,
+        incomplete = data.skipped_incomplete,
+        "dataset read"
+    );
+    if data.episodes.is_empty() {
+        bail!("the bags hold no complete flow-sampled episodes ({} aborted, {} incomplete): nothing to train on", data.skipped_aborted, data.skipped_incomplete);
+    }
+    let mut trainer = Trainer::new(data.task.clone(), cfg, &args.out)?;
+    trainer.add_episodes(dataset::episodes(&data));
+    let pb = bar(args.updates as u64, "updates");
+    let stats = trainer.train(args.updates, |_, loss| {
+        pb.inc(1);
+        pb.set_message(format!("loss {loss:.4}"));
+    })?;
+    pb.finish_and_clear();
+    let saved = trainer.save()?;
+    info!(updates = stats.updates, first_loss = stats.first_loss, last_loss = stats.last_loss, ups = stats.updates_per_s, "trained");
+    for (p, _) in &saved {
+        println!("weights: {}", p.display());
+    }
+    Ok(())
+}
+
+struct LoopNode {
+    ros: RosNode,
+    c: &'static Contract,
+    cmd_pub: ros2_client::Publisher<StringMsg>,
+    policy_pubs: Vec<ros2_client::Publisher<UInt8MultiArray>>,
+    next_command: u64,
+}
+
+/// Receives JSON payloads from a String subscription.
+async fn next_json<T: for<'de> serde::Deserialize<'de>>(sub: &ros2_client::Subscription<StringMsg>, topic: &str, what: &'static str) -> Result<T> {
+    loop {
+        let (m, _) = sub.async_take().await.map_err(|e| anyhow::anyhow!("reading {topic}: {e:?}"))?;
+        match payload::parse::<T>(topic, what, &m.data) {
+            Ok(v) => return Ok(v),
+            Err(e) => warn!("{e}"),
+        }
+    }
+}
+
+fn run_loop(args: TrainArgs, cfg: TrainConfig) -> Result<()> {
+    let shutdown = Shutdown::install()?;
+    let c = Contract::get();
+    let mut ros = RosNode::new("/", "macfn_trainer", None)?;
+    let task_sub = ros.subscription::<StringMsg>(&c.topics.task, true)?;
+    let ep_sub = ros.subscription::<StringMsg>(&c.topics.episode, false)?;
+    let bag_sub = ros.subscription::<StringMsg>(&c.topics.bag, true)?;
+    let cmd_pub = ros.publisher::<StringMsg>(&c.topics.command, false)?;
+    let startup = Duration::from_secs_f64(args.startup_timeout_s);
+
+    smol::block_on(async {
+        info!(topic = %c.topics.task, "trainer waiting for the task metadata");
+        let task: TaskInfo = futures::select! {
+            t = next_json(&task_sub, &c.topics.task, "TaskInfo").fuse() => t?,
+            _ = crate::ros::sleep(startup).fuse() => bail!("no task metadata on {} within {:.0?}: is the bridge running in this ROS domain?", c.topics.task, startup),
+            _ = shutdown.wait().fuse() => return Ok(()),
+        };
+        let n = task.n_agents;
+        let mut policy_pubs = Vec::new();
+        let mut status_subs = Vec::new();
+        for i in 0..n {
+            policy_pubs.push(ros.publisher::<UInt8MultiArray>(&c.policy(i), true)?);
+            status_subs.push(ros.subscription::<StringMsg>(&c.status(i), true)?);
+        }
+        let mut node = LoopNode { ros, c, cmd_pub, policy_pubs, next_command: 1 };
+        let mut trainer = Trainer::new(task.clone(), cfg, &args.out)?;
+        info!(task = %task.task, agents = n, dir = %args.out.display(), "trainer up");
+
+        // Wait for the agents (their latched status), the recorder and the bridge.
+        let mut statuses: Vec<Option<AgentStatus>> = vec![None; n];
+        let deadline = Instant::now() + startup;
+        let mut recorder_ready = false;
+        while statuses.iter().any(Option::is_none) || !recorder_ready || node.cmd_pub.get_subscription_count(&node.ros.node) == 0 {
+            if Instant::now() > deadline {
+                let missing: Vec<String> = statuses.iter().enumerate().filter(|(_, s)| s.is_none()).map(|(i, _)| format!("agent_{i}")).collect();
+                bail!(
+                    "not everything of the run came up within {startup:.0?}: missing agents [{}], recorder ready: {recorder_ready}, bridge listening: {}",
+                    missing.join(", "),
+                    node.cmd_pub.get_subscription_count(&node.ros.node) > 0
+                );
+            }
+            if shutdown.requested() {
+                return Ok(());
+            }
+            poll_statuses(&status_subs, &mut statuses, c);
+            while let Ok(Some((m, _))) = bag_sub.take() {
+                if matches!(payload::parse::<BagEvent>(&c.topics.bag, "BagEvent", &m.data), Ok(BagEvent::Ready { .. })) {
+                    recorder_ready = true;
+                }
+            }
+            smol::Timer::after(Duration::from_millis(20)).await;
+        }
+        info!("bridge, {n} agents and the recorder are up");
+
+        let steps_per_episode = task.episode_len;
+        let updates_per_round = args.updates_per_round.unwrap_or((args.episodes_per_round * steps_per_episode / 2).max(1));
+        let mut rounds_log = CsvLog::open(
+            &args.out.join("rounds.csv"),
+            &["round", "version", "episodes_seen", "sample_return_mean", "updates", "loss_first", "loss_last", "loss_mean", "inverse_loss", "updates_per_s"],
+        )?;
+
+        let before = node.run_command(&ep_sub, args.eval_episodes, ActMode::Greedy, &shutdown, "eval before").await?;
+        let before_mean = mean(&before.0);
+        info!(mean = before_mean, episodes = before.0.len(), "greedy test return before training");
+        let mut episodes_seen = 0usize;
+        let mut last_weights = Vec::new();
+        for round in 1..=args.rounds {
+            let (returns, command) = node.run_command(&ep_sub, args.episodes_per_round, ActMode::Sample, &shutdown, &format!("collect {round}/{}", args.rounds)).await?;
+            let path = wait_bag_closed(&bag_sub, c, command, &shutdown).await?;
+            let data = read_dataset_with(&[path.clone()], &ReadOptions::sample_only()).with_context(|| format!("reading {}", path.display()))?;
+            for w in &data.warnings {
+                warn!("{w}");
+            }
+            dataset::check_task(&task, &data)?;
+            episodes_seen += data.episodes.len();
+            info!(round, file = %path.display(), episodes = data.episodes.len(), aborted = data.skipped_aborted, incomplete = data.skipped_incomplete, "bag read");
+            trainer.add_episodes(dataset::episodes(&data));
+            let pb = bar(updates_per_round as u64, &format!("train {round}/{}", args.rounds));
+            let stats = trainer.train(updates_per_round, |_, loss| {
+                pb.inc(1);
+                pb.set_message(format!("loss {loss:.4}"));
+            })?;
+            pb.finish_and_clear();
+            info!(round, first = stats.first_loss, last = stats.last_loss, mean = stats.mean_loss, inverse = stats.inverse_loss, ups = format!("{:.1}", stats.updates_per_s), "round trained");
+            let saved = trainer.save()?;
+            let version = trainer.version();
+            for (i, (_, bytes)) in saved.iter().enumerate() {
+                let msg = UInt8MultiArray { data: bytes.clone(), ..Default::default() };
+                publish(&node.policy_pubs[i], &c.policy(i), msg)?;
+            }
+            wait_agents_have(&status_subs, &mut statuses, c, version, &shutdown).await?;
+            info!(round, version, "every agent received the new policy");
+            rounds_log.row(&[
+                round as f64,
+                version as f64,
+                episodes_seen as f64,
+                mean(&returns),
+                stats.updates as f64,
+                f64::from(stats.first_loss),
+                f64::from(stats.last_loss),
+                f64::from(stats.mean_loss),
+                f64::from(stats.inverse_loss),
+                stats.updates_per_s,
+            ])?;
+            last_weights = saved.into_iter().map(|(p, _)| p).collect();
+        }
+        let after = node.run_command(&ep_sub, args.eval_episodes, ActMode::Greedy, &shutdown, "eval after").await?;
+        let after_mean = mean(&after.0);
+        let summary = serde_json::json!({
+            "task": task.task,
+            "agents": n,
+            "rounds": args.rounds,
+            "episodes_seen": episodes_seen,
+            "updates": trainer.version(),
+            "greedy_return_before": before_mean,
+            "greedy_return_after": after_mean,
+            "greedy_returns_before": before.0,
+            "greedy_returns_after": after.0,
+            "weights": last_weights.iter().map(|p| p.display().to_string()).collect::<Vec<_>>(),
+        });
+        macfn_trainer::write_atomic(&args.out.join("summary.json"), serde_json::to_string_pretty(&summary)?.as_bytes())?;
+        println!();
+        println!("== macfn: {} with {n} agents, {} rounds, {episodes_seen} training episodes, {} updates", task.task, args.rounds, trainer.version());
+        println!("   greedy test return before training: {before_mean:.3} (mean of {})", before.0.len());
+        println!("   greedy test return after training:  {after_mean:.3} (mean of {})", after.0.len());
+        println!("   run directory: {}", args.out.display());
+        println!("   weights: {}", last_weights.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", "));
+        println!("   bags: {}", args.out.join("bags").display());
+        println!("   metrics: {}, {}", args.out.join("rounds.csv").display(), args.out.join("updates.csv").display());
+        if !args.keep_bridge {
+            let cmd = Command::Shutdown { command: node.next_command };
+            publish(&node.cmd_pub, &c.topics.command, StringMsg::new(payload::to_json(&cmd)))?;
+        }
+        Ok(())
+    })
+}
+
+fn mean(v: &[f64]) -> f64 {
+    if v.is_empty() {
+        f64::NAN
+    } else {
+        v.iter().sum::<f64>() / v.len() as f64
+    }
+}
+
+fn poll_statuses(subs: &[ros2_client::Subscription<StringMsg>], statuses: &mut [Option<AgentStatus>], c: &Contract) {
+    for (i, sub) in subs.iter().enumerate() {
+        while let Ok(Some((m, _))) = sub.take() {
+            match payload::parse::<AgentStatus>(&c.status(i), "AgentStatus", &m.data) {
+                Ok(s) if s.agent == i => statuses[i] = Some(s),
+                Ok(s) => warn!("{} carries the status of agent {}", c.status(i), s.agent),
+                Err(e) => warn!("{e}"),
+            }
+        }
+    }
+}
+
+async fn wait_agents_have(
+    subs: &[ros2_client::Subscription<StringMsg>],
+    statuses: &mut [Option<AgentStatus>],
+    c: &Contract,
+    version: u64,
+    shutdown: &Shutdown,
+) -> Result<()> {
+    let start = Instant::now();
+    loop {
+        poll_statuses(subs, statuses, c);
+        if statuses.iter().all(|s| s.as_ref().is_some_and(|s| s.received_version >= version)) {
+            return Ok(());
+        }
+        if shutdown.requested() {
+            bail!("interrupted");
+        }
+        if start.elapsed() > Duration::from_secs(30) {
+            let late: Vec<String> = statuses
+                .iter()
+                .enumerate()
+                .filter(|(_, s)| !s.as_ref().is_some_and(|s| s.received_version >= version))
+                .map(|(i, s)| format!("agent_{i} (has {})", s.as_ref().map_or(0, |s| s.received_version)))
+                .collect();
+            bail!("agents did not confirm policy version {version} within 30 s: {}", late.join(", "));
+        }
+        smol::Timer::after(Duration::from_millis(10)).await;
+    }
+}
+
+async fn wait_bag_closed(sub: &ros2_client::Subscription<StringMsg>, c: &Contract, command: u64, shutdown: &Shutdown) -> Result<PathBuf> {
+    loop {
+        let ev: BagEvent = futures::select! {
+            e = next_json(sub, &c.topics.bag, "BagEvent").fuse() => e?,
+            _ = crate::ros::sleep(Duration::from_secs(30)).fuse() => bail!("the recorder did not close the bag of command {command} within 30 s"),
+            _ = shutdown.wait().fuse() => bail!("interrupted"),
+        };
+        if let BagEvent::Closed { path, command: cmd, .. } = ev {
+            if cmd == command {
+                return Ok(PathBuf::from(path));
+            }
+        }
+    }
+}
+
+impl LoopNode {
+    /// Asks the bridge for `episodes` episodes in `mode`; returns the complete episodes' returns and the command id.
+    async fn run_command(
+        &mut self,
+        ep_sub: &ros2_client::Subscription<StringMsg>,
+        episodes: usize,
+        mode: ActMode,
+        shutdown: &Shutdown,
+        what: &str,
+    ) -> Result<(Vec<f64>, u64)> {
+        let command = self.next_command;
+        self.next_command += 1;
+        let cmd = Command::Run { command, episodes, mode };
+        publish(&self.cmd_pub, &self.c.topics.command, StringMsg::new(payload::to_json(&cmd)))?;
+        let pb = bar(episodes as u64, what);
+        let mut stream = Box::pin(ep_sub.async_stream());
+        let mut last_progress = Instant::now();
+        loop {
+            let msg = futures::select! {
+                m = stream.select_next_some() => m,
+                _ = crate::ros::sleep(Duration::from_secs(5)).fuse() => {
+                    if last_progress.elapsed() > Duration::from_secs(120) {
+                        bail!("the bridge made no progress on command {command} for 120 s");
+                    }
+                    continue;
+                }
+                _ = shutdown.wait().fuse() => bail!("interrupted"),
+            };
+            let Ok((m, _)) = msg else { continue };
+            match payload::parse::<EpisodeEvent>(&self.c.topics.episode, "EpisodeEvent", &m.data) {
+                Ok(EpisodeEvent::End { command: cmd, status, reason, .. }) if cmd == command => {
+                    last_progress = Instant::now();
+                    pb.inc(1);
+                    if status == macfn_msgs::payload::EpisodeStatus::Aborted {
+                        warn!(command, "episode aborted: {reason}");
+                    }
+                }
+                Ok(EpisodeEvent::CommandDone { command: cmd, returns, aborted, .. }) if cmd == command => {
+                    pb.finish_and_clear();
+                    if aborted > 0 {
+                        warn!(command, aborted, "episodes aborted in {what}");
+                    }
+                    return Ok((returns, command));
+                }
+                Ok(_) => {}
+                Err(e) => warn!("{e}"),
+            }
+        }
+    }
+}

@@ -1,0 +1,50 @@
+//! Training hyperparameters, as a TOML file or flags, written next to the weights.
+
+use serde::{Deserialize, Serialize};
+
+/// Every knob of a training run. Defaults are sized for the 2-core demo; the
+/// paper's reference values are given in each comment.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrainConfig {
+    /// Hidden widths of each agent's flow MLP (paper: [256, 256]).
+    pub hidden: Vec<usize>,
+    /// Hidden widths of each inverse transition MLP (reference: [256, 256, 256]).
+    pub inverse_hidden: Vec<usize>,
+    /// Adam learning rate of the flows (paper: 3e-4).
+    pub lr: f32,
+    /// Adam learning rate of the inverse networks (reference: 3e-5 after pre-training).
+    pub inverse_lr: f32,
+    /// Episodes per minibatch (paper: 128).
+    pub batch_episodes: usize,
+    /// Uniform action samples per agent and state in the loss (reference: 99).
+    pub k_hat: usize,
+    /// Add the observed edge to the sums, as the reference code does.
+    pub include_observed: bool,
+    /// The eps of log(eps + flow) (reference code: 1.0).
+    pub eps: f32,
+    /// Inverse-network updates on all data before the first flow update.
+    pub inverse_pretrain_updates: usize,
+    /// Seed of initialisation, minibatches and loss samples.
+    pub seed: u64,
+    /// Episodes kept for replay (the newest); 0 keeps everything.
+    pub replay_episodes: usize,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        Self {
+            hidden: vec![64, 64],
+            inverse_hidden: vec![64, 64, 64],
+            lr: 1e-3,
+            inverse_lr: 1e-3,
+            batch_episodes: 16,
+            k_hat: 15,
+            include_observed: true,
+            eps: 1.0,
+            inverse_pretrain_updates: 200,
+            seed: 0,
+            replay_episodes: 0,
+        }
+    }
+}

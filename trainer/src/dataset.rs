@@ -1,0 +1,62 @@
+//! From bag episodes (`macfn-bags`) to the flow crate's `EpisodeData`, with the
+//! checks that make a dataset usable: one task, the dimensions of the trainer.
+
+use macfn_bags::Dataset;
+use macfn_flow::{batch::EpisodeData, AgentSpec};
+use macfn_msgs::payload::TaskInfo;
+
+use crate::{Error, Result};
+
+/// The per-agent specs (dimensions, action box) of a task.
+pub fn agent_specs(task: &TaskInfo) -> Result<Vec<AgentSpec>> {
+    let n = task.n_agents;
+    for (what, len) in [
+        ("obs_dims", task.obs_dims.len()),
+        ("action_dims", task.action_dims.len()),
+        ("action_low", task.action_low.len()),
+        ("action_high", task.action_high.len()),
+    ] {
+        if len != n {
+            return Err(Error::Mismatch(format!("task {} has {n} agents but {what} has {len} entries", task.task)));
+        }
+    }
+    Ok((0..n)
+        .map(|i| AgentSpec {
+            obs_dim: task.obs_dims[i],
+            act_dim: task.action_dims[i],
+            action_low: task.action_low[i].iter().map(|&v| v as f32).collect(),
+            action_high: task.action_high[i].iter().map(|&v| v as f32).collect(),
+        })
+        .collect())
+}
+
+/// The episodes of a dataset in the flow crate's form.
+pub fn episodes(data: &Dataset) -> Vec<EpisodeData> {
+    let f = |v: &Vec<f64>| v.iter().map(|&x| x as f32).collect::<Vec<f32>>();
+    data.episodes
+        .iter()
+        .map(|e| EpisodeData {
+            obs: e.obs.iter().map(|per_t| per_t.iter().map(f).collect()).collect(),
+            actions: e.actions.iter().map(|per_t| per_t.iter().map(f).collect()).collect(),
+            rewards: e.rewards.iter().map(|&r| r as f32).collect(),
+        })
+        .collect()
+}
+
+/// Checks that `data` is of the task the trainer was built for.
+pub fn check_task(trainer_task: &TaskInfo, data: &Dataset) -> Result<()> {
+    let t = &data.task;
+    if t.task != trainer_task.task
+        || t.n_agents != trainer_task.n_agents
+        || t.obs_dims != trainer_task.obs_dims
+        || t.action_dims != trainer_task.action_dims
+        || t.action_low != trainer_task.action_low
+        || t.action_high != trainer_task.action_high
+    {
+        return Err(Error::Mismatch(format!(
+            "bags are of task {} (N={}, obs {:?}, actions {:?}), the trainer of task {} (N={}, obs {:?}, actions {:?})",
+            t.task, t.n_agents, t.obs_dims, t.action_dims, trainer_task.task, trainer_task.n_agents, trainer_task.obs_dims, trainer_task.action_dims
+        )));
+    }
+    Ok(())
+}
