@@ -1,1 +1,75 @@
-//! Helpers for the cross-process tests.
+//! Helpers for the cross-process tests: where the `macfn` binary and the
+//! venv's python are, and running a launch file with a deadline.
+
+use std::{
+    path::{Path, PathBuf},
+    process::{Command, Stdio},
+    time::{Duration, Instant},
+};
+
+use anyhow::{bail, Context, Result};
+
+/// The workspace root.
+pub fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).parent().expect("tests/ is inside the workspace").to_owned()
+}
+
+/// The `macfn` binary: `$MACFN_BIN`, else `target/release/macfn` (built by scripts/setup.sh).
+pub fn macfn_bin() -> Result<PathBuf> {
+    let p = std::env::var_os("MACFN_BIN").map(PathBuf::from).unwrap_or_else(|| root().join("target/release/macfn"));
+    if !p.exists() {
+        bail!("{} is missing: run scripts/setup.sh (or scripts/test.sh), which builds it", p.display());
+    }
+    Ok(p)
+}
+
+/// The venv's python with rclpy and the bridge: `$MACFN_PYTHON`, else `.venv/bin/python`.
+pub fn python() -> Result<PathBuf> {
+    let p = std::env::var_os("MACFN_PYTHON").map(PathBuf::from).unwrap_or_else(|| root().join(".venv/bin/python"));
+    if !p.exists() {
+        bail!("{} is missing: run scripts/setup.sh, which creates the venv", p.display());
+    }
+    Ok(p)
+}
+
+/// A fresh temporary directory under target/ (kept on failure for inspection).
+pub fn temp_dir(name: &str) -> Result<PathBuf> {
+    let d = root().join("target/test-runs").join(format!("{name}-{}", std::process::id()));
+    if d.exists() {
+        std::fs::remove_dir_all(&d).with_context(|| format!("cannot clear {}", d.display()))?;
+    }
+    std::fs::create_dir_all(&d).with_context(|| format!("cannot create {}", d.display()))?;
+    Ok(d)
+}
+
+/// Runs `macfn launch <file>` in `domain`, killing it after `limit`; returns the exit code and output.
+pub fn launch(file: &Path, domain: u16, limit: Duration) -> Result<(i32, String)> {
+    let log = file.with_extension("log");
+    let out = std::fs::File::create(&log)?;
+    let mut child = Command::new(macfn_bin()?)
+        .arg("launch")
+        .arg(file)
+        .arg("--domain-id")
+        .arg(domain.to_string())
+        .env("MACFN_PYTHON", python()?)
+        .env("MACFN_TOPICS", root().join("msgs/topics.toml"))
+        .current_dir(root())
+        .stdout(Stdio::from(out.try_clone()?))
+        .stderr(Stdio::from(out))
+        .spawn()
+        .context("cannot start macfn launch")?;
+    let start = Instant::now();
+    let code = loop {
+        if let Some(s) = child.try_wait()? {
+            break s.code().unwrap_or(-1);
+        }
+        if start.elapsed() > limit {
+            let _ = child.kill();
+            let _ = child.wait();
+            let text = std::fs::read_to_string(&log).unwrap_or_default();
+            bail!("macfn launch ran past {limit:?}; its output:\n{text}");
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    Ok((code, std::fs::read_to_string(&log).unwrap_or_default()))
+}

@@ -1,0 +1,132 @@
+//! The walking skeleton's end-to-end test: the real rclpy bridge, two real
+//! Rust agent processes, the recorder and the trainer over real DDS on
+//! loopback, real MCAP bags and real training, at a tiny budget.
+
+use std::time::Duration;
+
+use macfn_bags::{read_dataset, ReadOptions};
+use macfn_flow::Policy;
+use macfn_msgs::payload::ActMode;
+use macfn_tests::{launch, temp_dir};
+use rand::{Rng, SeedableRng};
+
+const DOMAIN: u16 = 81;
+
+#[test]
+fn closed_loop_records_trains_and_deploys() -> anyhow::Result<()> {
+    let dir = temp_dir("closed-loop")?;
+    let run_dir = dir.join("run");
+    let file = dir.join("loop.toml");
+    std::fs::write(
+        &file,
+        format!(
+            r#"
+[run]
+name = "closed-loop-test"
+run_dir = "{run}"
+[[process]]
+name = "bridge"
+role = "bridge"
+command = ["{{python}}", "-m", "macfn_bridge", "--task", "robot-navigation-sparse", "--agents", "2", "--action-timeout", "10"]
+[[process]]
+name = "agent_{{i}}"
+role = "agents"
+count = 2
+command = ["{{macfn}}", "agent", "--id", "{{i}}", "--k", "200"]
+[[process]]
+name = "recorder"
+role = "recorder"
+command = ["{{macfn}}", "record", "--out", "{{run_dir}}/bags"]
+[[process]]
+name = "trainer"
+role = "trainer"
+main = true
+command = ["{{macfn}}", "train", "--out", "{{run_dir}}", "--rounds", "2", "--episodes-per-round", "8",
+           "--updates-per-round", "150", "--eval-episodes", "4"]
+"#,
+            run = run_dir.display()
+        ),
+    )?;
+    let (code, output) = launch(&file, DOMAIN, Duration::from_secs(240))?;
+    assert_eq!(code, 0, "macfn launch failed:\n{output}");
+
+    // Summary printed and written.
+    assert!(output.contains("greedy test return before training"), "{output}");
+    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(run_dir.join("summary.json"))?)?;
+    assert_eq!(summary["updates"], 300);
+    assert!(summary["greedy_return_after"].as_f64().is_some_and(f64::is_finite), "{summary}");
+
+    // Every step of every episode in the bags has one action per agent with the
+    // observation's stamp: the reader skips any episode where that fails.
+    let mut bags: Vec<_> = std::fs::read_dir(run_dir.join("bags"))?.filter_map(|e| e.ok()).map(|e| e.path()).collect();
+    bags.sort();
+    let data = read_dataset(&bags)?;
+    assert_eq!(data.skipped_incomplete, 0, "incomplete episodes: {:?}", data.warnings);
+    assert_eq!(data.skipped_aborted, 0);
+    let sampled = data.episodes.iter().filter(|e| e.mode == ActMode::Sample).count();
+    let greedy: Vec<_> = data.episodes.iter().filter(|e| e.mode == ActMode::Greedy).collect();
+    assert_eq!((sampled, greedy.len()), (16, 8), "episodes by mode");
+    for e in &data.episodes {
+        assert_eq!(e.steps(), 12);
+        for i in 0..2 {
+            assert_eq!(e.actions[i].len(), 12);
+            assert!(e.actions[i].iter().all(|a| a.len() == 1 && (-1.0..=1.0).contains(&a[0])));
+        }
+    }
+    let training = read_dataset_with_sample_only(&bags)?;
+    assert_eq!(training, 16);
+
+    // The loss is finite and decreases over the 300 updates.
+    let csv = std::fs::read_to_string(run_dir.join("updates.csv"))?;
+    let losses: Vec<f64> = csv.lines().skip(1).map(|l| l.split(',').nth(1).expect("loss column").parse().expect("number")).collect();
+    assert_eq!(losses.len(), 300);
+    assert!(losses.iter().all(|l| l.is_finite()));
+    let head = losses[..30].iter().sum::<f64>() / 30.0;
+    let tail = losses[270..].iter().sum::<f64>() / 30.0;
+    assert!(tail < 0.7 * head, "loss did not decrease: first 30 mean {head}, last 30 mean {tail}");
+
+    // The agents act with the new weights: in the greedy episodes after training,
+    // each recorded action has a flow above the 90th percentile of the flows of
+    // fresh uniform candidates under the final weights (the uniform initial policy
+    // before training manages that only about 10% of the time).
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+    let mut frac = |episodes: &[&macfn_bags::Episode], agent: usize| -> anyhow::Result<f64> {
+        let bytes = std::fs::read(run_dir.join(format!("weights/agent_{agent}.safetensors")))?;
+        let policy = Policy::from_bytes(&bytes)?;
+        let (mut high, mut total) = (0usize, 0usize);
+        for e in episodes {
+            for t in 0..e.steps() {
+                let o: Vec<f32> = e.obs[agent][t].iter().map(|&v| v as f32).collect();
+                let a = e.actions[agent][t][0] as f32;
+                let cands: Vec<f32> = (0..500).map(|_| rng.gen_range(-1.0f32..=1.0)).collect();
+                let mut obs = Vec::new();
+                for _ in 0..=cands.len() {
+                    obs.extend_from_slice(&o);
+                }
+                let mut acts = cands.clone();
+                acts.push(a);
+                let lf = policy.net().log_flow(&obs, &acts)?;
+                let mut sorted = lf[..cands.len()].to_vec();
+                sorted.sort_by(f32::total_cmp);
+                let p90 = sorted[sorted.len() * 9 / 10];
+                high += usize::from(lf[cands.len()] >= p90);
+                total += 1;
+            }
+        }
+        Ok(high as f64 / total as f64)
+    };
+    let (before, after): (Vec<_>, Vec<_>) = greedy.iter().partition(|e| e.command == 1);
+    assert_eq!((before.len(), after.len()), (4, 4));
+    for agent in 0..2 {
+        let fb = frac(&before, agent)?;
+        let fa = frac(&after, agent)?;
+        assert!(fa > 0.9, "agent {agent}: only {fa:.2} of greedy actions after training are top-decile under the final weights");
+        assert!(fb < 0.5, "agent {agent}: {fb:.2} of the initial policy's actions look greedy under the final weights");
+    }
+    std::fs::remove_dir_all(&dir).ok();
+    Ok(())
+}
+
+fn read_dataset_with_sample_only(bags: &[std::path::PathBuf]) -> anyhow::Result<usize> {
+    Ok(macfn_bags::read_dataset_with(bags, &ReadOptions::sample_only())?.episodes.len())
+}
