@@ -240,7 +240,7 @@ fn no_signal(_: &mut Procs, label: &str) -> Result<()> {
     bail!("unexpected signal {label}")
 }
 
-/// 1. Every valid observation is answered exactly once, with its stamp, frame `agent_1`,
+/// Case 1: Every valid observation is answered exactly once, with its stamp, frame `agent_1`,
 /// the task's action labels and an action inside the box; lock-step and in a burst.
 #[test]
 fn answers_every_observation_once_with_its_stamp_inside_the_box() -> Result<()> {
@@ -289,7 +289,7 @@ fn answers_every_observation_once_with_its_stamp_inside_the_box() -> Result<()> 
     Ok(())
 }
 
-/// 2. Agent 0 does not hear /agent_1/observation (even observations that would fit it).
+/// Case 2: Agent 0 does not hear /agent_1/observation (even observations that would fit it).
 #[test]
 fn ignores_another_agents_observations() -> Result<()> {
     const D: u16 = 83;
@@ -311,7 +311,7 @@ fn ignores_another_agents_observations() -> Result<()> {
     Ok(())
 }
 
-/// 3. Bad observations (wrong length, NaN, +inf, -inf) get no answer, bad policies
+/// Case 3: Bad observations (wrong length, NaN, +inf, -inf) get no answer, bad policies
 /// (another agent's, wrong dims, garbage bytes) are refused, the node keeps answering
 /// valid observations, and its status counts every rejection.
 #[test]
@@ -357,7 +357,7 @@ fn survives_and_counts_bad_inputs() -> Result<()> {
     Ok(())
 }
 
-/// 3b. The status (latched, read by the trainer) reports each rejection when it happens,
+/// Case 3b: The status (latched, read by the trainer) reports each rejection when it happens,
 /// without waiting for some later accepted policy.
 #[test]
 #[ignore = "agent node bug: status is republished only when a policy is accepted or swapped in, not on rejections"]
@@ -391,7 +391,7 @@ fn status_reports_each_rejection_promptly() -> Result<()> {
     Ok(())
 }
 
-/// 4. A policy received mid-episode takes effect at the next episode's first
+/// Case 4: A policy received mid-episode takes effect at the next episode's first
 /// observation: greedy actions near -1 (policy A) for the rest of the episode, near +1
 /// (policy B) from the next start on; running_version changes only then.
 #[test]
@@ -450,7 +450,7 @@ fn policy_received_mid_episode_takes_effect_at_the_next_episode() -> Result<()> 
     Ok(())
 }
 
-/// 5. A node started after the task and the policy were published still gets both
+/// Case 5: A node started after the task and the policy were published still gets both
 /// (latched): it reports the published version and runs it from the next episode.
 #[test]
 fn late_node_gets_the_latched_policy() -> Result<()> {
@@ -481,7 +481,7 @@ fn late_node_gets_the_latched_policy() -> Result<()> {
     Ok(())
 }
 
-/// 6. Two agents 0 in different ROS domains never hear each other: each answers only
+/// Case 6: Two agents 0 in different ROS domains never hear each other: each answers only
 /// the observations of its own domain.
 #[test]
 fn agents_in_different_domains_are_isolated() -> Result<()> {
