@@ -1,0 +1,261 @@
+//! Tuning experiment: Algorithm 1 on a Rust re-implementation of the demo task
+//! robot-navigation-sparse (2 agents from (0, 0), 12 unit steps, heading (a + 1) * 45
+//! degrees, observation (x_i, y_i, t / 12), reward at step 12 only:
+//! R = sum over g in {(5, 10), (10, 5)} of 1 / ((min_i |p_i - g|^2)^0.3 + 0.5)),
+//! run the way the ROS loop does: rounds of E episodes with the current policies
+//! (Mode::Sample, K candidates; uniform actions before the first training), added to a
+//! `Trainer`, then `train(updates)`; after each round the greedy and sampled returns.
+//!
+//! cargo run --release -p macfn-trainer --example tune_nav -- [key=value ...]
+//! keys: rounds, episodes (per round), first (episodes of the uniform round, default
+//! = episodes), updates (per round), eval (episodes per evaluation), k (candidates),
+//! hidden (e.g. 64x64), inv_hidden, lr, inv_lr, batch, k_hat, eps, pretrain,
+//! observed (0/1), seed, replay, inv_check (1: report the inverse network's parent
+//! error on fresh uniform transitions after pre-training).
+
+use std::time::Instant;
+
+use macfn_flow::{batch::EpisodeData, sample::uniform_action, AgentSpec, Learner, LearnerConfig, LossConfig, Mode, Policy};
+use macfn_msgs::payload::TaskInfo;
+use macfn_trainer::{TrainConfig, Trainer};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+const N: usize = 2;
+const T: usize = 12;
+const GOALS: [(f32, f32); 2] = [(5.0, 10.0), (10.0, 5.0)];
+
+fn reward(pos: &[(f32, f32)]) -> f32 {
+    GOALS
+        .iter()
+        .map(|&(gx, gy)| {
+            let d2 = pos.iter().map(|&(x, y)| (x - gx).powi(2) + (y - gy).powi(2)).fold(f32::INFINITY, f32::min);
+            1.0 / (d2.powf(0.3) + 0.5)
+        })
+        .sum()
+}
+
+fn obs(p: (f32, f32), t: usize) -> Vec<f32> {
+    vec![p.0, p.1, t as f32 / T as f32]
+}
+
+/// One episode; `policies` None = uniform actions.
+fn episode(policies: Option<&[Policy]>, k: usize, mode: Mode, rng: &mut ChaCha8Rng) -> (EpisodeData, f32) {
+    let mut pos = [(0.0f32, 0.0f32); N];
+    let mut ep = EpisodeData { obs: vec![Vec::new(); N], actions: vec![Vec::new(); N], rewards: Vec::new() };
+    for t in 0..T {
+        for i in 0..N {
+            let o = obs(pos[i], t);
+            let a = match policies {
+                Some(p) => p[i].act(&o, k, mode, rng).expect("act"),
+                None => uniform_action(&[-1.0], &[1.0], rng).expect("uniform"),
+            };
+            let ang = ((a[0] + 1.0) * 45.0).to_radians();
+            pos[i].0 += ang.cos();
+            pos[i].1 += ang.sin();
+            ep.obs[i].push(o);
+            ep.actions[i].push(a);
+        }
+        ep.rewards.push(if t + 1 == T { reward(&pos) } else { 0.0 });
+    }
+    for i in 0..N {
+        ep.obs[i].push(obs(pos[i], T));
+    }
+    let r = ep.rewards[T - 1];
+    (ep, r)
+}
+
+fn mean(v: &[f32]) -> f32 {
+    v.iter().sum::<f32>() / v.len().max(1) as f32
+}
+
+fn task_info() -> TaskInfo {
+    TaskInfo {
+        task: "robot-navigation-sparse".into(),
+        n_agents: N,
+        obs_dims: vec![3; N],
+        action_dims: vec![1; N],
+        action_low: vec![vec![-1.0]; N],
+        action_high: vec![vec![1.0]; N],
+        state_dim: 2 * N + 1,
+        episode_len: T,
+        seed: 0,
+        obs_labels: vec![vec!["x".into(), "y".into(), "t".into()]; N],
+        action_labels: vec![vec!["a".into()]; N],
+    }
+}
+
+fn widths(s: &str) -> Vec<usize> {
+    s.split('x').map(|w| w.parse().expect("width")).collect()
+}
+
+/// Parent error of a learner's inverse networks (pre-trained like the Trainer does)
+/// on fresh uniform transitions: RMS of (x, y) and of t / 12.
+fn inverse_check(cfg: &TrainConfig, data: &[EpisodeData], rng: &mut ChaCha8Rng) {
+    let task = task_info();
+    let agents: Vec<AgentSpec> = (0..N).map(|_| AgentSpec { obs_dim: 3, act_dim: 1, action_low: vec![-1.0], action_high: vec![1.0] }).collect();
+    let mut lc = LearnerConfig::new(&task.task, agents, cfg.seed);
+    lc.hidden = cfg.hidden.clone();
+    lc.inverse_hidden = cfg.inverse_hidden.clone();
+    lc.inverse_adam.lr = cfg.inverse_lr;
+    lc.loss = LossConfig { k_hat: cfg.k_hat, k_hat_rule: macfn_flow::KHatRule::Fixed, include_observed: cfg.include_observed, eps: cfg.eps };
+    let mut l = Learner::new(lc).expect("learner");
+    let mut brng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0x5eed);
+    for u in 0..cfg.inverse_pretrain_updates.max(1) {
+        let idx = rand::seq::index::sample(&mut brng, data.len(), cfg.batch_episodes.min(data.len()));
+        let batch: Vec<EpisodeData> = idx.into_iter().map(|i| data[i].clone()).collect();
+        let mse = l.train_inverse(&batch).expect("inverse");
+        if u + 1 == cfg.inverse_pretrain_updates || u == 0 {
+            eprint!("inverse mse after {} updates: {mse:.5}; ", u + 1);
+        }
+    }
+    // Fresh transitions: random positions along uniform episodes, random actions
+    // (the loss queries G at uniform actions, not the observed ones).
+    let test: Vec<EpisodeData> = (0..64).map(|_| episode(None, 0, Mode::Sample, rng).0).collect();
+    let (mut exy, mut et, mut n) = (0.0f64, 0.0f64, 0usize);
+    let mut g = l.inverse(0).expect("inv").clone();
+    let (mut o_next, mut acts, mut truth) = (Vec::new(), Vec::new(), Vec::new());
+    for ep in &test {
+        for t in 1..=T {
+            let o = &ep.obs[0][t];
+            let a = uniform_action(&[-1.0], &[1.0], rng).unwrap();
+            let ang = ((a[0] + 1.0) * 45.0).to_radians();
+            o_next.extend_from_slice(o);
+            acts.extend_from_slice(&a);
+            truth.extend_from_slice(&[o[0] - ang.cos(), o[1] - ang.sin(), o[2] - 1.0 / T as f32]);
+        }
+    }
+    let p = g.predict(&o_next, &acts).expect("predict");
+    for (pr, tr) in p.chunks(3).zip(truth.chunks(3)) {
+        exy += f64::from((pr[0] - tr[0]).powi(2) + (pr[1] - tr[1]).powi(2)) / 2.0;
+        et += f64::from((pr[2] - tr[2]).powi(2));
+        n += 1;
+    }
+    eprintln!("parent RMS error at uniform actions: xy {:.3} (unit step 1.0), t/12 {:.4} (step 0.083)", (exy / n as f64).sqrt(), (et / n as f64).sqrt());
+}
+
+/// Greedy end points, and how well the learned terminal inflow (true parents, 64
+/// uniform actions) matches log R on uniform episodes (correlation and RMS).
+fn diagnostics(p: &[Policy], rng: &mut ChaCha8Rng) {
+    let mut pos = [(0.0f32, 0.0f32); N];
+    for t in 0..T {
+        for i in 0..N {
+            let a = p[i].act(&obs(pos[i], t), 1000, Mode::Greedy, rng).unwrap();
+            let ang = ((a[0] + 1.0) * 45.0).to_radians();
+            pos[i].0 += ang.cos();
+            pos[i].1 += ang.sin();
+        }
+    }
+    let (mut xs, mut ys) = (Vec::new(), Vec::new());
+    for _ in 0..128 {
+        let (ep, r) = episode(None, 0, Mode::Sample, rng);
+        let mut h = 0.0f64;
+        for i in 0..N {
+            let o = &ep.obs[i][T];
+            let (mut po, mut pa) = (Vec::new(), Vec::new());
+            for k in 0..64 {
+                let a = -1.0 + 2.0 * (k as f32 + 0.5) / 64.0;
+                let ang = ((a + 1.0) * 45.0f32).to_radians();
+                po.extend_from_slice(&[o[0] - ang.cos(), o[1] - ang.sin(), o[2] - 1.0 / T as f32]);
+                pa.push(a);
+            }
+            let lf = p[i].net().log_flow(&po, &pa).unwrap();
+            let m = lf.iter().cloned().fold(f32::NEG_INFINITY, f32::max) as f64;
+            h += m + (lf.iter().map(|&l| (l as f64 - m).exp()).sum::<f64>() / 64.0).ln() + 2f64.ln();
+        }
+        xs.push(h);
+        ys.push(f64::from(r).ln());
+    }
+    let n = xs.len() as f64;
+    let (mx, my) = (xs.iter().sum::<f64>() / n, ys.iter().sum::<f64>() / n);
+    let cov: f64 = xs.iter().zip(&ys).map(|(x, y)| (x - mx) * (y - my)).sum::<f64>() / n;
+    let (vx, vy) = (xs.iter().map(|x| (x - mx).powi(2)).sum::<f64>() / n, ys.iter().map(|y| (y - my).powi(2)).sum::<f64>() / n);
+    let rms = (xs.iter().zip(&ys).map(|(x, y)| (x - y).powi(2)).sum::<f64>() / n).sqrt();
+    eprintln!(
+        "  greedy ends {:?} R {:.3}; terminal log-inflow vs log R: corr {:.3}, rms {rms:.3}, sd(log R) {:.3}, mean {mx:.3} vs {my:.3}",
+        pos.iter().map(|&(x, y)| (format!("{x:.1}"), format!("{y:.1}"))).collect::<Vec<_>>(),
+        reward(&pos),
+        cov / (vx * vy).sqrt().max(1e-12),
+        vy.sqrt()
+    );
+}
+
+fn main() {
+    let mut cfg = TrainConfig::default();
+    let mut diag = false;
+    let (mut rounds, mut episodes, mut first, mut updates, mut eval, mut k, mut inv_check) = (6usize, 16usize, 0usize, 96usize, 16usize, 1000usize, false);
+    for arg in std::env::args().skip(1) {
+        let (key, v) = arg.split_once('=').unwrap_or_else(|| panic!("argument {arg:?} is not key=value"));
+        match key {
+            "rounds" => rounds = v.parse().unwrap(),
+            "episodes" => episodes = v.parse().unwrap(),
+            "first" => first = v.parse().unwrap(),
+            "updates" => updates = v.parse().unwrap(),
+            "eval" => eval = v.parse().unwrap(),
+            "k" => k = v.parse().unwrap(),
+            "hidden" => cfg.hidden = widths(v),
+            "inv_hidden" => cfg.inverse_hidden = widths(v),
+            "lr" => cfg.lr = v.parse().unwrap(),
+            "inv_lr" => cfg.inverse_lr = v.parse().unwrap(),
+            "batch" => cfg.batch_episodes = v.parse().unwrap(),
+            "k_hat" => cfg.k_hat = v.parse().unwrap(),
+            "eps" => cfg.eps = v.parse().unwrap(),
+            "pretrain" => cfg.inverse_pretrain_updates = v.parse().unwrap(),
+            "observed" => cfg.include_observed = v != "0",
+            "seed" => cfg.seed = v.parse().unwrap(),
+            "replay" => cfg.replay_episodes = v.parse().unwrap(),
+            "inv_check" => inv_check = v != "0",
+            "diag" => diag = v != "0",
+            _ => panic!("unknown key {key}"),
+        }
+    }
+    if first == 0 {
+        first = episodes;
+    }
+    eprintln!("config {cfg:?}; rounds {rounds}, episodes {episodes} (first {first}), updates {updates}, eval {eval}, K {k}");
+    let dir = std::env::temp_dir().join(format!("tune_nav_{}_{}", std::process::id(), cfg.seed));
+    let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed.wrapping_add(1000));
+    let mut trainer = Trainer::new(task_info(), cfg.clone(), &dir).expect("trainer");
+    let uniform: Vec<f32> = (0..256).map(|_| episode(None, k, Mode::Sample, &mut rng).1).collect();
+    eprintln!("uniform random return (256 episodes): {:.3}", mean(&uniform));
+    let (mut train_s, total_s) = (0.0f64, Instant::now());
+    let mut policies: Option<Vec<Policy>> = None;
+    let mut last = (0.0, 0.0);
+    for round in 0..rounds {
+        let n = if round == 0 { first } else { episodes };
+        let collected: Vec<(EpisodeData, f32)> = (0..n).map(|_| episode(policies.as_deref(), k, Mode::Sample, &mut rng)).collect();
+        let collect_r = mean(&collected.iter().map(|e| e.1).collect::<Vec<_>>());
+        let data: Vec<EpisodeData> = collected.into_iter().map(|e| e.0).collect();
+        if round == 0 && inv_check {
+            inverse_check(&cfg, &data, &mut rng);
+        }
+        trainer.add_episodes(data);
+        let t0 = Instant::now();
+        let stats = trainer.train(updates, |_, _| {}).expect("train");
+        train_s += t0.elapsed().as_secs_f64();
+        let p = trainer.policies().expect("policies");
+        let greedy: Vec<f32> = (0..eval).map(|_| episode(Some(&p), k, Mode::Greedy, &mut rng).1).collect();
+        let sampled: Vec<f32> = (0..eval).map(|_| episode(Some(&p), k, Mode::Sample, &mut rng).1).collect();
+        // Terminal vs non-terminal parts of the loss, from the trainer's updates.csv.
+        let csv = std::fs::read_to_string(dir.join("updates.csv")).unwrap_or_default();
+        let rows: Vec<Vec<f64>> = csv.lines().filter(|l| !l.starts_with("update")).rev().take(updates.max(1)).map(|l| l.split(',').filter_map(|x| x.parse().ok()).collect()).collect();
+        let col = |c: usize| rows.iter().filter_map(|r| r.get(c)).sum::<f64>() / rows.len().max(1) as f64;
+        eprintln!(
+            "round {round}: collected {collect_r:.3} | loss {:.5} -> {:.5} (mean {:.5}; terminal {:.5}, non-terminal {:.5}; in {:.2} out {:.2}) inv {:.5} | greedy {:.3} sampled {:.3} | {:.1} upd/s, train {train_s:.1}s",
+            stats.first_loss, stats.last_loss, stats.mean_loss, col(2), col(3), col(4), col(5), stats.inverse_loss, mean(&greedy), mean(&sampled), stats.updates_per_s
+        );
+        if diag {
+            diagnostics(&p, &mut rng);
+        }
+        last = (mean(&greedy), mean(&sampled));
+        policies = Some(p);
+    }
+    println!(
+        "RESULT greedy {:.3} sampled {:.3} train_s {train_s:.1} total_s {:.1} | {}",
+        last.0,
+        last.1,
+        total_s.elapsed().as_secs_f64(),
+        std::env::args().skip(1).collect::<Vec<_>>().join(" ")
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
