@@ -230,6 +230,7 @@ pub fn run(args: AgentArgs) -> Result<()> {
         let mut pol_stream = Box::pin(pol_sub.async_stream());
         let mut ep_stream = Box::pin(ep_sub.async_stream());
         let mut tick = smol::Timer::interval(Duration::from_millis(20));
+        let mut published_rejected = 0u64;
         loop {
             let mut status_changed = false;
             let mut to_serve: Option<JointState> = None;
@@ -259,7 +260,7 @@ pub fn run(args: AgentArgs) -> Result<()> {
                 _ = tick.next().fuse() => {
                     if deferred.as_ref().is_some_and(|(_, t)| t.elapsed() > Duration::from_secs(1)) {
                         let (o, _) = deferred.take().expect("checked");
-                        warn!(agent = id, stamp = ?o.header.stamp, "no start event for this episode's first observation after 1 s; keeping the current policy and mode");
+                        warn!(agent = id, stamp = ?o.header.stamp, "no start event for this episode's first observation after 1 s; starting the episode anyway, in the previous episode's mode");
                         to_serve = Some(o);
                         agent.starts.insert(to_serve.as_ref().expect("set").header.stamp, agent.mode);
                     }
@@ -289,7 +290,10 @@ pub fn run(args: AgentArgs) -> Result<()> {
                     }
                 }
             }
-            if status_changed {
+            // Rejections show in the status too (at most once per input, so a flood of bad
+            // input costs one small message each; the log line is rate-limited).
+            if status_changed || agent.rejected.total != published_rejected {
+                published_rejected = agent.rejected.total;
                 publish(&st_pub, &st_topic, StringMsg::new(payload::to_json(&agent.status())))?;
             }
         }

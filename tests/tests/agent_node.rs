@@ -360,7 +360,6 @@ fn survives_and_counts_bad_inputs() -> Result<()> {
 /// Case 3b: The status (latched, read by the trainer) reports each rejection when it happens,
 /// without waiting for some later accepted policy.
 #[test]
-#[ignore = "agent node bug: status is republished only when a policy is accepted or swapped in, not on rejections"]
 fn status_reports_each_rejection_promptly() -> Result<()> {
     const D: u16 = 85;
     let mut p = Procs::new("agent-rejected-status")?;
