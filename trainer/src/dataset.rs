@@ -43,20 +43,14 @@ pub fn episodes(data: &Dataset) -> Vec<EpisodeData> {
         .collect()
 }
 
-/// Checks that `data` is of the task the trainer was built for.
+/// Checks that `data` is of the task the trainer was built for (the same
+/// comparison the bag reader uses to merge files).
 pub fn check_task(trainer_task: &TaskInfo, data: &Dataset) -> Result<()> {
-    let t = &data.task;
-    if t.task != trainer_task.task
-        || t.n_agents != trainer_task.n_agents
-        || t.obs_dims != trainer_task.obs_dims
-        || t.action_dims != trainer_task.action_dims
-        || t.action_low != trainer_task.action_low
-        || t.action_high != trainer_task.action_high
-    {
-        return Err(Error::Mismatch(format!(
-            "bags are of task {} (N={}, obs {:?}, actions {:?}), the trainer of task {} (N={}, obs {:?}, actions {:?})",
-            t.task, t.n_agents, t.obs_dims, t.action_dims, trainer_task.task, trainer_task.n_agents, trainer_task.obs_dims, trainer_task.action_dims
-        )));
+    match macfn_bags::reader::task_difference(trainer_task, &data.task) {
+        None => Ok(()),
+        Some((field, ours, theirs)) => Err(Error::Mismatch(format!(
+            "the bags are of another task than the trainer's: {field} is {theirs} in the bags, {ours} in the trainer ({})",
+            trainer_task.task
+        ))),
     }
-    Ok(())
 }
