@@ -164,3 +164,83 @@ impl Trainer {
     }
 }
 
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::Rng;
+
+    fn task() -> TaskInfo {
+        TaskInfo {
+            task: "line".into(),
+            n_agents: 2,
+            obs_dims: vec![2, 2],
+            action_dims: vec![1, 1],
+            action_low: vec![vec![-1.0], vec![-1.0]],
+            action_high: vec![vec![1.0], vec![1.0]],
+            state_dim: 4,
+            episode_len: 3,
+            seed: 0,
+            obs_labels: vec![vec!["x".into(), "t".into()]; 2],
+            action_labels: vec![vec!["a".into()]; 2],
+        }
+    }
+
+    /// Two agents on a line, x' = x + a, three steps, reward exp(-|x0 - 2|) + exp(-|x1 + 2|).
+    fn episodes(n: usize, rng: &mut ChaCha8Rng) -> Vec<EpisodeData> {
+        (0..n)
+            .map(|_| {
+                let mut obs = vec![vec![vec![0.0f32, 0.0]]; 2];
+                let mut actions = vec![Vec::new(); 2];
+                for t in 0..3 {
+                    for i in 0..2 {
+                        let a: f32 = rng.gen_range(-1.0..=1.0);
+                        let x = obs[i][t][0] + a;
+                        actions[i].push(vec![a]);
+                        obs[i].push(vec![x, (t + 1) as f32 / 3.0]);
+                    }
+                }
+                let r = (-(obs[0][3][0] - 2.0).abs()).exp() + (-(obs[1][3][0] + 2.0).abs()).exp();
+                EpisodeData { obs, actions, rewards: vec![0.0, 0.0, r] }
+            })
+            .collect()
+    }
+
+    #[test]
+    fn training_lowers_the_loss_and_writes_weights_atomically() {
+        let dir = std::env::temp_dir().join(format!("macfn-trainer-test-{}", std::process::id()));
+        let mut t = Trainer::new(task(), TrainConfig::default(), &dir).unwrap();
+        assert!(matches!(t.train(1, |_, _| {}), Err(Error::NoEpisodes(_))));
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        t.add_episodes(episodes(64, &mut rng));
+        let first = t.train(20, |_, _| {}).unwrap();
+        let later = t.train(300, |_, _| {}).unwrap();
+        assert!(first.mean_loss.is_finite() && later.last_loss.is_finite());
+        assert!(later.mean_loss < first.mean_loss, "loss did not fall: {} then {}", first.mean_loss, later.mean_loss);
+        let saved = t.save().unwrap();
+        assert_eq!(saved.len(), 2);
+        for (i, (path, bytes)) in saved.iter().enumerate() {
+            assert_eq!(&std::fs::read(path).unwrap(), bytes);
+            let p = Policy::from_bytes(bytes).unwrap();
+            assert_eq!((p.meta().agent, p.meta().version), (i, 320));
+        }
+        assert!(!dir.join("weights/agent_0.safetensors.tmp").exists());
+        let lines = std::fs::read_to_string(dir.join("updates.csv")).unwrap().lines().count();
+        assert_eq!(lines, 1 + 320);
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
+    fn replay_window_keeps_the_newest_episodes() {
+        let dir = std::env::temp_dir().join(format!("macfn-trainer-replay-{}", std::process::id()));
+        let cfg = TrainConfig { replay_episodes: 10, ..TrainConfig::default() };
+        let mut t = Trainer::new(task(), cfg, &dir).unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(2);
+        let eps = episodes(25, &mut rng);
+        let last = eps[24].clone();
+        t.add_episodes(eps);
+        assert_eq!(t.replay_len(), 10);
+        assert_eq!(t.replay.last(), Some(&last));
+        std::fs::remove_dir_all(&dir).ok();
+    }
+}
