@@ -123,6 +123,22 @@ command = ["{{macfn}}", "train", "--out", "{{run_dir}}", "--rounds", "2", "--epi
         assert!(fa > 0.9, "agent {agent}: only {fa:.2} of greedy actions after training are top-decile under the final weights");
         assert!(fb < 0.5, "agent {agent}: {fb:.2} of the initial policy's actions look greedy under the final weights");
     }
+
+    // The same bags train offline, and `bag info` describes them.
+    let bin = macfn_tests::macfn_bin()?;
+    let offline = dir.join("offline");
+    let out = std::process::Command::new(&bin)
+        .args(["train", "--updates", "40", "--out"])
+        .arg(&offline)
+        .arg("--bags")
+        .arg(format!("{}/bags/*.mcap", run_dir.display()))
+        .output()?;
+    assert!(out.status.success(), "offline training failed: {}", String::from_utf8_lossy(&out.stderr));
+    let p = Policy::from_bytes(&std::fs::read(offline.join("weights/agent_1.safetensors"))?)?;
+    assert_eq!((p.meta().agent, p.meta().version, p.meta().task.as_str()), (1, 40, "robot-navigation-sparse"));
+    let info = std::process::Command::new(&bin).args(["bag", "info"]).arg(&bags[1]).output()?;
+    let text = String::from_utf8_lossy(&info.stdout);
+    assert!(info.status.success() && text.contains("Closed:    yes") && text.contains("8 complete"), "{text}");
     std::fs::remove_dir_all(&dir).ok();
     Ok(())
 }
