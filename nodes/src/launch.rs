@@ -83,9 +83,9 @@ pub struct ProcessSpec {
     /// Program and arguments. Placeholders: `{macfn}` (this binary), `{python}`
     /// (`$MACFN_PYTHON`, else `python3`), `{run_dir}`, `{name}`, `{i}`, `{vars...}`.
     pub command: Vec<String>,
-    /// Number of instances (agents).
+    /// Number of instances (agents): a number, or a placeholder such as `"{agents}"`.
     #[serde(default = "one")]
-    pub count: usize,
+    pub count: Count,
     /// The run is over when this process exits successfully.
     #[serde(default)]
     pub main: bool,
@@ -97,8 +97,28 @@ pub struct ProcessSpec {
     pub env: BTreeMap<String, String>,
 }
 
-fn one() -> usize {
-    1
+/// `count = 3` or `count = "{agents}"`.
+#[derive(Debug, Deserialize)]
+#[serde(untagged)]
+pub enum Count {
+    Number(usize),
+    Text(String),
+}
+
+fn one() -> Count {
+    Count::Number(1)
+}
+
+impl Count {
+    fn resolve(&self, vars: &BTreeMap<String, String>, process: &str) -> Result<usize> {
+        match self {
+            Count::Number(n) => Ok(*n),
+            Count::Text(t) => {
+                let s = substitute(t, vars)?;
+                s.trim().parse().with_context(|| format!("process {process}: count {t:?} is {s:?}, not a number"))
+            }
+        }
+    }
 }
 
 struct Running {
@@ -207,7 +227,7 @@ pub fn run(args: LaunchArgs) -> Result<i32> {
     let grace = Duration::from_secs_f64(file.run.stop_grace_s.max(0.1));
     let mut procs: Vec<Running> = Vec::new();
     for spec in file.processes.iter().filter(|p| args.only.is_empty() || args.only.contains(&p.role)) {
-        for i in 0..spec.count {
+        for i in 0..spec.count.resolve(&vars, &spec.name)? {
             let mut v = vars.clone();
             v.insert("i".into(), i.to_string());
             let name = substitute(&spec.name, &v)?;
