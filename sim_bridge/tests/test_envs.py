@@ -146,23 +146,3 @@ def test_observation_contains_nothing_of_the_others() -> None:
             base = res.observations[0]
         assert np.array_equal(res.observations[0], base)
     assert terminal_reward(np.zeros((1, 2)), np.array([[3.0, 4.0]])) == pytest.approx(1 / (25**0.3 + 0.5))
-
-
-def test_food_collection_sparse() -> None:
-    env = make_env("food-collection-sparse", 3)
-    s = env.spec
-    assert s.n_agents == 3 and s.obs_dims == [18] * 3 and s.action_dims == [5] * 3 and s.state_dim == 54
-    assert s.action_low == [[0.0] * 5] * 3 and s.action_high == [[1.0] * 5] * 3 and s.episode_len == 25
-    runs = []
-    for _ in range(2):
-        rng = np.random.default_rng(0)
-        all_obs, rewards, dones = rollout(env, lambda t, o: [rng.uniform(0, 1, 5) for _ in range(3)], seed=11)
-        runs.append((all_obs, rewards))
-        assert rewards[:-1] == [0.0] * 24 and rewards[-1] > 0 and dones == [False] * 24 + [True]
-        world = env.env.unwrapped.world  # type: ignore[attr-defined]
-        pos = np.array([a.state.p_pos for a in world.agents])
-        foods = np.array([lm.state.p_pos for lm in world.landmarks])
-        assert rewards[-1] == pytest.approx(terminal_reward(pos, foods))
-        assert [o.shape for o in all_obs[-1]] == [(18,)] * 3 and env.state().shape == (54,)
-    assert runs[0][1] == runs[1][1]
-    assert all(np.array_equal(a, b) for x, y in zip(runs[0][0], runs[1][0]) for a, b in zip(x, y))

@@ -14,11 +14,30 @@ def _food(n: int) -> MultiAgentEnv:
     return FoodCollectionSparse(n_agents=n)
 
 
+def _prey(n: int) -> MultiAgentEnv:
+    from macfn_bridge.envs.mpe import PredatorPreySparse
+
+    return PredatorPreySparse(n_agents=n)
+
+
+def _mujoco(task: str) -> Callable[[int], MultiAgentEnv]:
+    def make(n: int) -> MultiAgentEnv:
+        from macfn_bridge.envs.mujoco import MujocoSparse  # imports gymnasium-robotics only when asked
+
+        return MujocoSparse(task, n_agents=n)
+
+    return make
+
+
 # task name -> (factory from the number of agents, default number of agents)
 TASKS: dict[str, tuple[Callable[[int], MultiAgentEnv], int]] = {
     "point-robot": (lambda n: PointRobot(n_agents=n), 1),
     "robot-navigation-sparse": (lambda n: RobotNavigationSparse(n_agents=n), 2),
     "food-collection-sparse": (_food, 3),
+    "predator-prey-sparse": (_prey, 3),
+    "reacher-2x1-sparse": (_mujoco("reacher-2x1-sparse"), 2),
+    "swimmer-2x1-sparse": (_mujoco("swimmer-2x1-sparse"), 2),
+    "hopper-3x1-sparse": (_mujoco("hopper-3x1-sparse"), 3),
 }
 
 
