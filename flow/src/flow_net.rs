@@ -6,6 +6,7 @@
 use rand_chacha::ChaCha8Rng;
 
 use crate::error::{check_finite, check_len, Result};
+use crate::gemm::{gemm, Mat};
 use crate::mlp::{Mlp, MlpCache};
 
 /// Default hidden widths: [o; a] -> 256 -> 256 -> 1 (paper / reference code).
@@ -55,6 +56,34 @@ pub struct FlowCache {
     /// log F of the last forward (one per row).
     pub log_f: Vec<f32>,
     dz: Vec<f32>,
+    shared: SharedObsBufs,
+}
+
+/// Buffers of [`FlowNet::log_flow_shared_obs`]: the folded first-layer bias, the action
+/// columns of the first layer transposed, and per worker two activation buffers.
+#[derive(Debug, Clone, Default)]
+struct SharedObsBufs {
+    bias0: Vec<f32>,
+    w0a_t: Vec<f32>,
+    rows: Vec<(Vec<f32>, Vec<f32>)>,
+}
+
+/// Sum of a[i] * b[i] with 16 independent lanes (vectorises without fast-math).
+#[inline]
+pub(crate) fn dot(a: &[f32], b: &[f32]) -> f32 {
+    let mut acc = [0.0f32; 16];
+    let (ac, bc) = (a.chunks_exact(16), b.chunks_exact(16));
+    let (ar, br) = (ac.remainder(), bc.remainder());
+    for (x, y) in ac.zip(bc) {
+        for l in 0..16 {
+            acc[l] += x[l] * y[l];
+        }
+    }
+    let mut s: f32 = acc.iter().sum();
+    for (x, y) in ar.iter().zip(br) {
+        s += x * y;
+    }
+    s
 }
 
 impl FlowNet {
@@ -92,6 +121,102 @@ impl FlowNet {
         dz.clear();
         dz.extend(mlp.output().iter().zip(dlog_f).map(|(&z, &d)| d * dlog_softplus(z)));
         self.mlp.backward(mlp, dz, grads);
+    }
+
+    /// log F(o, a_r) for one observation `obs` shared by all rows `act` (`n x act_dim`),
+    /// into `cache.log_f`, on `threads` threads (rows split between them). The first
+    /// layer's observation columns are folded into its bias once (b0 + W0_o o), so the
+    /// first layer costs only the action columns per row; the last (width 1) layer and
+    /// the softplus are fused into one pass. Inputs are not validated here (see
+    /// [`crate::policy::Policy::choose_among`]).
+    pub fn log_flow_shared_obs(&self, obs: &[f32], act: &[f32], cache: &mut FlowCache, threads: usize) {
+        let (od, ad) = (self.obs_dim, self.act_dim);
+        let sizes = self.mlp.sizes();
+        let n = act.len() / ad.max(1);
+        if sizes.len() < 3 || ad == 0 {
+            // No hidden layer (or no action): the generic path.
+            let x = self.mlp.input_mut(&mut cache.mlp, n);
+            for row in x.chunks_exact_mut(od + ad) {
+                row[..od].copy_from_slice(obs);
+            }
+            for (row, a) in x.chunks_exact_mut(od + ad).zip(act.chunks_exact(ad.max(1))) {
+                row[od..].copy_from_slice(&a[..ad]);
+            }
+            self.forward_cached(cache);
+            return;
+        }
+        let p = self.mlp.params();
+        let h0 = sizes[1];
+        let w = od + ad;
+        let SharedObsBufs { bias0, w0a_t, rows } = &mut cache.shared;
+        bias0.clear();
+        w0a_t.clear();
+        w0a_t.resize(ad * h0, 0.0);
+        for j in 0..h0 {
+            let wr = &p[j * w..(j + 1) * w];
+            bias0.push(p[w * h0 + j] + dot(&wr[..od], obs));
+            for d in 0..ad {
+                w0a_t[d * h0 + j] = wr[od + d];
+            }
+        }
+        cache.log_f.resize(n, 0.0);
+        let threads = threads.clamp(1, n.max(1));
+        rows.resize_with(threads, Default::default);
+        let per = n.div_ceil(threads);
+        let (bias0, w0a_t) = (&bias0[..], &w0a_t[..]);
+        let work = |(bufs, (out, a)): (&mut (Vec<f32>, Vec<f32>), (&mut [f32], &[f32]))| {
+            self.shared_obs_rows(bias0, w0a_t, a, bufs, out);
+        };
+        let jobs = rows.iter_mut().zip(cache.log_f.chunks_mut(per).zip(act.chunks(per * ad)));
+        if threads == 1 {
+            jobs.for_each(work);
+        } else {
+            use rayon::prelude::*;
+            let jobs: Vec<_> = jobs.collect();
+            crate::par::pool(threads).install(|| jobs.into_par_iter().for_each(work));
+        }
+    }
+
+    /// Rows of [`FlowNet::log_flow_shared_obs`] on one thread.
+    fn shared_obs_rows(&self, bias0: &[f32], w0a_t: &[f32], act: &[f32], bufs: &mut (Vec<f32>, Vec<f32>), out: &mut [f32]) {
+        let ad = self.act_dim;
+        let sizes = self.mlp.sizes();
+        let p = self.mlp.params();
+        let n = out.len();
+        let h0 = sizes[1];
+        let (x, y) = bufs;
+        x.resize(n * h0, 0.0);
+        for (row, a) in x.chunks_exact_mut(h0).zip(act.chunks_exact(ad)) {
+            row.copy_from_slice(bias0);
+            for (d, &ad_v) in a.iter().enumerate() {
+                for (v, w) in row.iter_mut().zip(&w0a_t[d * h0..(d + 1) * h0]) {
+                    *v += ad_v * w;
+                }
+            }
+            for v in row.iter_mut() {
+                *v = v.max(0.0);
+            }
+        }
+        let layers = sizes.len() - 1;
+        let mut off = Mlp::count(&sizes[..2]);
+        for l in 1..layers - 1 {
+            let (i, o) = (sizes[l], sizes[l + 1]);
+            let (weight, bias) = p[off..off + o * i + o].split_at(o * i);
+            y.resize(n * o, 0.0);
+            gemm(n, i, o, 1.0, Mat { data: x, rs: i, cs: 1 }, Mat { data: weight, rs: 1, cs: i }, 0.0, y);
+            for row in y.chunks_exact_mut(o) {
+                for (v, b) in row.iter_mut().zip(bias) {
+                    *v = (*v + b).max(0.0);
+                }
+            }
+            std::mem::swap(x, y);
+            off += o * i + o;
+        }
+        let i = sizes[layers - 1];
+        let (wl, bl) = (&p[off..off + i], p[off + i]);
+        for (o, row) in out.iter_mut().zip(x.chunks_exact(i)) {
+            *o = log_softplus(dot(row, wl) + bl);
+        }
     }
 
     /// log F(o_r, a_r) for `obs` (`n x obs_dim`) and `act` (`n x act_dim`).
@@ -168,6 +293,26 @@ mod tests {
             net.mlp.params_mut()[k] = p0;
             // ReLU kinks make an h-sized step inexact; tolerance covers O(h^2) curvature.
             assert!((fd - g[k] as f64).abs() < 1e-3 + 1e-2 * fd.abs(), "param {k}: fd {fd} vs {}", g[k]);
+        }
+    }
+
+    #[test]
+    fn shared_obs_path_matches_generic_forward() {
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        for (od, ad, hidden) in [(3usize, 2usize, vec![16usize, 8]), (5, 1, vec![7]), (4, 3, vec![9, 6, 5]), (2, 1, vec![])] {
+            let net = FlowNet::new(od, ad, &hidden, &mut rng);
+            let n = 37;
+            let obs: Vec<f32> = (0..od).map(|_| rng.gen_range(-1.0..1.0)).collect();
+            let act: Vec<f32> = (0..n * ad).map(|_| rng.gen_range(-1.0..1.0)).collect();
+            let reference = net.log_flow(&obs.repeat(n), &act).unwrap();
+            for threads in [1, 2, 3] {
+                let mut cache = FlowCache::default();
+                net.log_flow_shared_obs(&obs, &act, &mut cache, threads);
+                assert_eq!(cache.log_f.len(), n);
+                for (a, b) in cache.log_f.iter().zip(&reference) {
+                    assert!((a - b).abs() < 1e-5 * b.abs().max(1.0), "{hidden:?} x{threads}: {a} vs {b}");
+                }
+            }
         }
     }
 

@@ -1,5 +1,6 @@
-//! Safe wrapper over `matrixmultiply::sgemm`: C = alpha * A B + beta * C,
-//! with arbitrary (non-negative) row/column strides, bounds checked up front.
+//! Safe wrapper over the `gemm` crate (AVX-512 f32 kernels, optional rayon threading):
+//! C = alpha * A B + beta * C, with arbitrary (non-negative) row/column strides, bounds
+//! checked up front. `threads` > 1 lets `gemm` split one product across rayon workers.
 
 /// A strided matrix view: `rows x cols`, element (r, c) at `r * rs + c * cs`.
 #[derive(Clone, Copy)]
@@ -13,11 +14,17 @@ fn max_index(rows: usize, cols: usize, rs: usize, cs: usize) -> usize {
     (rows - 1) * rs + (cols - 1) * cs
 }
 
-/// C (m x n, row-major, contiguous) = alpha * A (m x k) * B (k x n) + beta * C.
+/// C (m x n, row-major, contiguous) = alpha * A (m x k) * B (k x n) + beta * C, one thread.
+pub(crate) fn gemm(m: usize, k: usize, n: usize, alpha: f32, a: Mat<'_>, b: Mat<'_>, beta: f32, c: &mut [f32]) {
+    gemm_par(m, k, n, alpha, a, b, beta, c, 1)
+}
+
+/// [`gemm`] on up to `threads` threads (rayon).
 ///
 /// Panics if a view is too short for its shape and strides: these are internal
 /// invariants, every caller sizes its buffers from the network shapes.
-pub(crate) fn gemm(m: usize, k: usize, n: usize, alpha: f32, a: Mat<'_>, b: Mat<'_>, beta: f32, c: &mut [f32]) {
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn gemm_par(m: usize, k: usize, n: usize, alpha: f32, a: Mat<'_>, b: Mat<'_>, beta: f32, c: &mut [f32], threads: usize) {
     if m == 0 || n == 0 {
         return;
     }
@@ -31,26 +38,57 @@ pub(crate) fn gemm(m: usize, k: usize, n: usize, alpha: f32, a: Mat<'_>, b: Mat<
     assert!(max_index(m, k, a.rs, a.cs) < a.data.len(), "gemm: A too short");
     assert!(max_index(k, n, b.rs, b.cs) < b.data.len(), "gemm: B too short");
     let isz = |x: usize| x as isize;
-    // SAFETY: the asserts above guarantee every index sgemm touches,
+    let par = if threads > 1 { gemm::Parallelism::Rayon(threads) } else { gemm::Parallelism::None };
+    // SAFETY: the asserts above guarantee every index the kernel touches,
     // (m-1)*rs + (k-1)*cs etc., lies inside the borrowed slices; C is a unique
-    // borrow, so it does not alias A or B.
+    // borrow, so it does not alias A or B. `gemm` computes dst = alpha_dst * dst +
+    // beta_prod * lhs rhs, reading dst only when `read_dst`.
     #[allow(unsafe_code)]
     unsafe {
-        matrixmultiply::sgemm(
+        gemm::gemm(
             m,
-            k,
             n,
-            alpha,
-            a.data.as_ptr(),
-            isz(a.rs),
-            isz(a.cs),
-            b.data.as_ptr(),
-            isz(b.rs),
-            isz(b.cs),
-            beta,
+            k,
             c.as_mut_ptr(),
-            isz(n),
             1,
+            isz(n),
+            beta != 0.0,
+            a.data.as_ptr(),
+            isz(a.cs),
+            isz(a.rs),
+            b.data.as_ptr(),
+            isz(b.cs),
+            isz(b.rs),
+            beta,
+            alpha,
+            false,
+            false,
+            false,
+            par,
         );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn matches_naive_product_with_strides_and_accumulation() {
+        let (m, k, n) = (37, 19, 45);
+        let a: Vec<f32> = (0..m * k).map(|i| ((i * 7919) % 13) as f32 * 0.1 - 0.6).collect();
+        let b: Vec<f32> = (0..k * n).map(|i| ((i * 104729) % 17) as f32 * 0.05 - 0.4).collect();
+        for threads in [1, 2] {
+            // A row-major, B given transposed (n x k storage viewed with rs 1, cs k).
+            let bt: Vec<f32> = (0..n * k).map(|i| b[(i % k) * n + i / k]).collect();
+            let mut c: Vec<f32> = vec![0.5; m * n];
+            gemm_par(m, k, n, 2.0, Mat { data: &a, rs: k, cs: 1 }, Mat { data: &bt, rs: 1, cs: k }, 1.0, &mut c, threads);
+            for r in 0..m {
+                for j in 0..n {
+                    let s: f32 = (0..k).map(|q| a[r * k + q] * b[q * n + j]).sum();
+                    assert!((c[r * n + j] - (0.5 + 2.0 * s)).abs() < 1e-4, "{r} {j}");
+                }
+            }
+        }
     }
 }

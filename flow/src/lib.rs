@@ -30,6 +30,7 @@ pub mod inverse;
 pub mod learner;
 pub mod loss;
 pub mod mlp;
+pub mod par;
 pub mod policy;
 pub mod sample;
 pub mod weights;

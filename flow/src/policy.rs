@@ -114,13 +114,9 @@ impl Policy {
             return Err(Error::Config("no candidate actions".into()));
         }
         check_len("candidates (k * act_dim)", k * ad, candidates.len())?;
-        let x = self.net.input_mut(cache, k);
-        for (row, cand) in x.chunks_exact_mut(od + ad).zip(candidates.chunks_exact(ad.max(1))) {
-            row[..od].copy_from_slice(obs);
-            row[od..].copy_from_slice(&cand[..ad]);
-        }
-        let log_f = self.net.forward_cached(cache);
-        Ok(choose(log_f, mode, rng))
+        check_finite("candidates", candidates)?;
+        self.net.log_flow_shared_obs(obs, candidates, cache, crate::par::threads());
+        Ok(choose(&cache.log_f, mode, rng))
     }
 }
 

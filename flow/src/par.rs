@@ -1,0 +1,47 @@
+//! Thread count of the library's parallel passes (decisions and the loss).
+//!
+//! Default: `MACFN_THREADS` from the environment if set, else the machine's available
+//! parallelism. Results of the loss do not depend on the thread count (work is split into
+//! fixed chunks whose gradients are summed in a fixed order); a decision's log-flows do not
+//! either (rows are split, each row is computed the same way).
+
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::OnceLock;
+
+static THREADS: AtomicUsize = AtomicUsize::new(0);
+
+/// Set the number of threads (at least 1) for later calls.
+pub fn set_threads(n: usize) {
+    THREADS.store(n.max(1), Ordering::Relaxed);
+}
+
+/// The number of threads the library uses.
+pub fn threads() -> usize {
+    match THREADS.load(Ordering::Relaxed) {
+        0 => {
+            let n = std::env::var("MACFN_THREADS")
+                .ok()
+                .and_then(|v| v.parse::<usize>().ok())
+                .unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1))
+                .max(1);
+            THREADS.store(n, Ordering::Relaxed);
+            n
+        }
+        n => n,
+    }
+}
+
+const MAX_POOLS: usize = 64;
+
+/// A rayon pool with exactly `n` workers (cached; `n` clamped to 1..=64).
+pub(crate) fn pool(n: usize) -> &'static rayon::ThreadPool {
+    static POOLS: [OnceLock<rayon::ThreadPool>; MAX_POOLS] = [const { OnceLock::new() }; MAX_POOLS];
+    let n = n.clamp(1, MAX_POOLS);
+    POOLS[n - 1].get_or_init(|| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .thread_name(|i| format!("macfn-flow-{i}"))
+            .build()
+            .expect("rayon thread pool")
+    })
+}
