@@ -8,6 +8,7 @@ observations go out, then the end event. sim_bridge/README.md has the full proto
 
 from __future__ import annotations
 
+import array
 import json
 import queue
 import threading
@@ -40,6 +41,17 @@ def to_time(ns: int) -> Time:
     return Time(sec=ns // NS, nanosec=ns % NS)
 
 
+def set_stamp(t: Time, ns: int) -> None:
+    t.sec, t.nanosec = ns // NS, ns % NS
+
+
+def doubles(values: Vec) -> array.array[float]:
+    """float64 values as array('d'): rclpy takes it without checking every element."""
+    a = array.array("d")
+    a.frombytes(np.ascontiguousarray(values, dtype=np.float64).tobytes())
+    return a
+
+
 @dataclass
 class Counters:
     """Per-agent counts of actions that did not drive a step."""
@@ -51,6 +63,28 @@ class Counters:
     @classmethod
     def zeros(cls, n: int) -> Counters:
         return cls([0] * n, [0] * n, [0] * n)
+
+    def since(self, before: Counters) -> Counters:
+        d = lambda a, b: [x - y for x, y in zip(a, b)]  # noqa: E731
+        return Counters(d(self.rejected, before.rejected), d(self.stale, before.stale), d(self.duplicate, before.duplicate))
+
+    def copy(self) -> Counters:
+        return Counters(list(self.rejected), list(self.stale), list(self.duplicate))
+
+
+@dataclass
+class Timing:
+    """Seconds the episode loop spent, per command: in the simulator (reset, step, state),
+    building and publishing messages, and waiting for the agents' actions."""
+
+    sim_s: float = 0.0
+    publish_s: float = 0.0
+    wait_s: float = 0.0
+    steps: int = 0
+
+    def json(self) -> dict[str, float]:
+        return {"sim_s": round(self.sim_s, 6), "publish_s": round(self.publish_s, 6),
+                "wait_s": round(self.wait_s, 6), "steps": self.steps}  # fmt: skip
 
 
 @dataclass
@@ -93,6 +127,13 @@ class Bridge:
                 JointState, contract.topic("action", i), lambda m, i=i: self._on_action(i, m), self._qos("action")
             )
         node.create_subscription(String, contract.topic("command"), self._on_command, self._qos("command"))
+        # Messages built once and reused (publish serialises synchronously): per step only
+        # the stamps and the values change.
+        self._msg_clock = Clock()
+        self._msg_state = self._joint(0, "world", self.spec.state_labels, np.zeros(0))
+        self._msg_obs = [self._joint(0, f"agent_{i}", self.spec.obs_labels[i], np.zeros(0)) for i in range(n)]
+        self._msg_reward = self._joint(0, "world", ["reward", "done"], np.zeros(0))
+        self.timing = Timing()
 
     def _qos(self, key: str) -> QoSProfile:
         latched = self.contract.is_latched(key)
@@ -164,7 +205,7 @@ class Bridge:
         m.header.stamp = to_time(ns)
         m.header.frame_id = frame
         m.name = names
-        m.position = values.astype(np.float64).tolist()
+        m.position = doubles(values)
         return m
 
     def publish_task(self) -> None:
@@ -177,12 +218,24 @@ class Bridge:
         }  # fmt: skip
         self.pub_task.publish(String(data=json.dumps(info)))
 
-    def _publish_step(self, ns: int, obs: list[Vec]) -> None:
-        self.pub_clock.publish(Clock(clock=to_time(ns)))
-        self.pub_state.publish(self._joint(ns, "world", self.spec.state_labels, self.env.state()))
-        for i, o in enumerate(obs):
-            self.pub_obs[i].publish(self._joint(ns, f"agent_{i}", self.spec.obs_labels[i], o))
+    def _publish_step(self, ns: int, obs: list[Vec], state: Vec) -> None:
+        set_stamp(self._msg_clock.clock, ns)
+        self.pub_clock.publish(self._msg_clock)
+        m = self._msg_state
+        set_stamp(m.header.stamp, ns)
+        m.position = doubles(state)
+        self.pub_state.publish(m)
+        for pub, m, o in zip(self.pub_obs, self._msg_obs, obs):
+            set_stamp(m.header.stamp, ns)
+            m.position = doubles(o)
+            pub.publish(m)
         self.last_ns = ns
+
+    def _publish_reward(self, ns: int, reward: float, done: bool) -> None:
+        m = self._msg_reward
+        set_stamp(m.header.stamp, ns)
+        m.position = array.array("d", (reward, 1.0 if done else 0.0))
+        self.pub_reward.publish(m)
 
     # ---- episodes (main thread) ----
 
@@ -206,8 +259,12 @@ class Bridge:
         e, seed = self.episode, self.seed + self.episode
         self.episode += 1
         base = (self.last_ns // NS + 1) * NS
-        step_ns, cap = self.contract.step_ns, self.spec.episode_len
+        step_ns, cap, n = self.contract.step_ns, self.spec.episode_len, self.spec.n_agents
+        tm, clock = self.timing, time.perf_counter
+        t0 = clock()
         obs = self.env.reset(seed)
+        state = self.env.state()
+        t1 = clock()
         self._event({"event": "start", "episode": e, "command": command, "seed": seed, "mode": mode,
                      "stamp": stamp_json(base)})  # fmt: skip
         ret, t, done = 0.0, 0, False
@@ -216,18 +273,23 @@ class Bridge:
             terminal = done or t >= cap
             with self._lock:
                 self._ready.clear()
-                self._step = _Step(None if terminal else ns, t, [None] * self.spec.n_agents)
+                self._step = _Step(None if terminal else ns, t, [None] * n)
                 if terminal:
                     self._terminal[ns] = None
                     if len(self._terminal) > MEMORY:
                         self._terminal.popitem(last=False)
-            self._publish_step(ns, obs)
+            self._publish_step(ns, obs, state)
+            t2 = clock()
+            tm.sim_s += t1 - t0
+            tm.publish_s += t2 - t1
             if terminal:
                 break
             self._ready.wait(self.action_timeout)
             with self._lock:
                 actions = self._step.actions
                 self._step = _Step(None, t, [])
+            t3 = clock()
+            tm.wait_s += t3 - t2
             missing = [i for i, a in enumerate(actions) if a is None]
             if missing or self.stop.is_set():
                 why = "bridge stopping" if self.stop.is_set() else (
@@ -238,17 +300,23 @@ class Bridge:
                              "steps": t, "return": ret, "stamp": stamp_json(ns)})  # fmt: skip
                 return False, ret
             res = self.env.step([a for a in actions if a is not None])
+            state = self.env.state()
+            t4 = clock()
             ret += res.reward
             done = res.done
-            self.pub_reward.publish(self._joint(ns, "world", ["reward", "done"], np.array([res.reward, float(done)])))
+            self._publish_reward(ns, res.reward, done)
             obs = res.observations
             t += 1
+            tm.steps += 1
+            t0, t1 = t3, t4  # the next publish_s counts from here, including the reward
         self._event({"event": "end", "episode": e, "command": command, "status": "complete", "reason": "",
                      "steps": t, "return": ret, "stamp": stamp_json(ns)})  # fmt: skip
         return True, ret
 
     def run_command(self, command: int, episodes: int, mode: str) -> None:
         self.wait_for_agents(self.action_timeout)
+        before = self.counters.copy()
+        self.timing = Timing()
         returns: list[float] = []
         aborted = 0
         for _ in range(episodes):
@@ -259,9 +327,12 @@ class Bridge:
                 returns.append(ret)
             else:
                 aborted += 1
+        c = self.counters.since(before)
+        # rejected/stale/duplicate (per agent, this command) and timing are extra fields:
+        # the Rust EpisodeEvent parser ignores unknown fields.
         self._event({"event": "command_done", "command": command, "episodes": episodes, "aborted": aborted,
-                     "returns": returns})  # fmt: skip
-        c = self.counters
+                     "returns": returns, "rejected": c.rejected, "stale": c.stale, "duplicate": c.duplicate,
+                     "timing": self.timing.json()})  # fmt: skip
         self.log.info(f"command {command} done: episodes={episodes} aborted={aborted} "
                       f"rejected={c.rejected} stale={c.stale} duplicate={c.duplicate}")  # fmt: skip
 

@@ -85,7 +85,10 @@ def test_lockstep_events_and_command_done(tmp_path: Path, cleanup) -> None:
         assert e["return"] == pytest.approx(r)
         base = s["stamp"]["sec"] * NS
         assert s["stamp"]["nanosec"] == 0 and e["stamp"] == {"sec": s["stamp"]["sec"], "nanosec": T * STEP_NS}
-    assert ev[4] == {"event": "command_done", "command": 7, "episodes": 2, "aborted": 0, "returns": [pytest.approx(r)] * 2}
+    timing = ev[4].pop("timing")
+    assert ev[4] == {"event": "command_done", "command": 7, "episodes": 2, "aborted": 0, "returns": [pytest.approx(r)] * 2,
+                     "rejected": [0, 0], "stale": [0, 0], "duplicate": [0, 0]}  # fmt: skip
+    assert timing["steps"] == 2 * T and min(timing["sim_s"], timing["publish_s"], timing["wait_s"]) > 0
     assert ev[7]["command"] == 8 and ev[7]["episodes"] == 1 and ev[7]["aborted"] == 0
 
     # Stamps: unique, increasing, each episode at a whole second after the previous one.
@@ -147,6 +150,8 @@ def test_timeout_aborts_and_bad_actions_are_rejected(tmp_path: Path, cleanup) ->
     assert starts[1]["stamp"]["sec"] > seen_start[0] and starts[1]["stamp"]["nanosec"] == 0
     done = agents.done_events()[0]
     assert done["aborted"] == 1 and done["episodes"] == 2 and len(done["returns"]) == 1
+    # the counts of this command, per agent, in the event itself (and so in the bag)
+    assert (done["rejected"], done["stale"], done["duplicate"]) == ([0, 4], [1, 0], [1, 0])
     # no reward was published for the aborted step
     assert len(agents.rewards) == 3 + T
     agents.command({"op": "shutdown", "command": 2})
