@@ -61,6 +61,43 @@ impl InverseNet {
         Ok(self.mlp.forward_cached(&mut self.cache))
     }
 
+    /// [`InverseNet::predict`] into `out`, rows split over up to `threads` threads.
+    pub fn predict_into(&mut self, o_next: &[f32], a: &[f32], out: &mut Vec<f32>, threads: usize) -> Result<()> {
+        let (od, ad) = (self.obs_dim, self.act_dim);
+        let n = o_next.len() / od.max(1);
+        check_len("inverse net: o_next (n * obs_dim)", n * od, o_next.len())?;
+        check_len("inverse net: actions (n * act_dim)", n * ad, a.len())?;
+        check_finite("inverse net: o_next", o_next)?;
+        check_finite("inverse net: actions", a)?;
+        out.clear();
+        out.resize(n * od, 0.0);
+        // Row blocks of a fixed size keep activations in cache and make the work items
+        // independent of the thread count.
+        const BLOCK: usize = 2048;
+        let mlp = &self.mlp;
+        let run = |(b, out): (usize, &mut [f32]), cache: &mut MlpCache| {
+            let rows = out.len() / od.max(1);
+            let r0 = b * BLOCK;
+            let x = mlp.input_mut(cache, rows);
+            for (r, row) in x.chunks_exact_mut(od + ad).enumerate() {
+                row[..od].copy_from_slice(&o_next[(r0 + r) * od..(r0 + r + 1) * od]);
+                row[od..].copy_from_slice(&a[(r0 + r) * ad..(r0 + r + 1) * ad]);
+            }
+            out.copy_from_slice(mlp.forward_cached(cache));
+        };
+        if threads <= 1 || n <= BLOCK {
+            let mut cache = std::mem::take(&mut self.cache);
+            out.chunks_mut(BLOCK * od).enumerate().for_each(|job| run(job, &mut cache));
+            self.cache = cache;
+        } else {
+            use rayon::prelude::*;
+            crate::par::pool(threads).install(|| {
+                out.par_chunks_mut(BLOCK * od).enumerate().for_each_init(MlpCache::default, |cache, job| run(job, cache));
+            });
+        }
+        Ok(())
+    }
+
     /// One Adam step on the MSE to `o_target`; returns the loss before the step.
     pub fn train_step(&mut self, o_next: &[f32], a: &[f32], o_target: &[f32]) -> Result<f32> {
         let n = self.fill(o_next, a)?;

@@ -13,7 +13,7 @@ use crate::batch::EpisodeData;
 use crate::error::{check_len, Error, Result};
 use crate::flow_net::{FlowNet, DEFAULT_HIDDEN};
 use crate::inverse::{InverseNet, DEFAULT_INVERSE_HIDDEN, DEFAULT_INVERSE_LR};
-use crate::loss::{flow_matching_loss, AgentSpec, LossConfig, LossStats, LossWorkspace};
+use crate::loss::{flow_matching_loss, AgentSpec, LossConfig, LossStats, LossWorkspace, PhaseTimes};
 use crate::policy::{Policy, PolicyMeta};
 use crate::sample::check_box;
 use crate::weights::{self, f32_bytes, json, meta_field, mlp_tensors, read_f32, read_mlp};
@@ -89,6 +89,7 @@ pub struct Learner {
     version: u64,
     grads: Vec<Vec<f32>>,
     ws: LossWorkspace,
+    adam_time: f64,
 }
 
 impl Learner {
@@ -104,7 +105,7 @@ impl Learner {
         }
         let flow_adam = flows.iter().map(|f| Adam::new(config.flow_adam.clone(), f.mlp.params().len())).collect();
         let grads = flows.iter().map(|f| vec![0.0; f.mlp.params().len()]).collect();
-        Ok(Self { config, flows, flow_adam, inverses, rng, version: 0, grads, ws: LossWorkspace::default() })
+        Ok(Self { config, flows, flow_adam, inverses, rng, version: 0, grads, ws: LossWorkspace::default(), adam_time: 0.0 })
     }
 
     /// The configuration.
@@ -160,11 +161,19 @@ impl Learner {
             &mut self.ws,
             &mut self.grads,
         )?;
+        let t = std::time::Instant::now();
         for ((f, a), g) in self.flows.iter_mut().zip(&mut self.flow_adam).zip(&mut self.grads) {
             a.step(f.mlp.params_mut(), g);
         }
+        self.adam_time = t.elapsed().as_secs_f64();
         self.version += 1;
         Ok(stats)
+    }
+
+    /// Phase times of the last [`Learner::train_flows`]: the loss's phases and the Adam
+    /// step (seconds).
+    pub fn last_times(&self) -> (PhaseTimes, f64) {
+        (self.ws.times, self.adam_time)
     }
 
     /// The deployable policy of `agent`.

@@ -117,6 +117,12 @@ pub struct LossStats {
 pub trait Parents {
     /// Write parents (`n x obs_dim`) of rows `o_next` (`n x obs_dim`), `a` (`n x act_dim`).
     fn parents(&mut self, agent: usize, o_next: &[f32], a: &[f32], out: &mut Vec<f32>) -> Result<()>;
+
+    /// [`Parents::parents`] allowed to use up to `threads` threads (default: one).
+    fn parents_threads(&mut self, agent: usize, o_next: &[f32], a: &[f32], out: &mut Vec<f32>, threads: usize) -> Result<()> {
+        let _ = threads;
+        self.parents(agent, o_next, a, out)
+    }
 }
 
 impl Parents for [InverseNet] {
@@ -127,20 +133,68 @@ impl Parents for [InverseNet] {
         out.extend_from_slice(p);
         Ok(())
     }
+
+    fn parents_threads(&mut self, agent: usize, o_next: &[f32], a: &[f32], out: &mut Vec<f32>, threads: usize) -> Result<()> {
+        let g = self.get_mut(agent).ok_or_else(|| Error::Config(format!("no inverse network for agent {agent}")))?;
+        g.predict_into(o_next, a, out, threads)
+    }
+}
+
+/// Wall time of the phases of the last [`flow_matching_loss`] call, in seconds. The
+/// parallel part (fill, forward, loss, backward) is the wall time of that part split in
+/// the proportions of the workers' summed time.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct PhaseTimes {
+    /// Validation and drawing the uniform samples.
+    pub sampling: f64,
+    /// Parent observations from the inverse networks (forward only).
+    pub parents: f64,
+    /// Writing the network inputs [o; a].
+    pub fill: f64,
+    /// Forward passes of the flow networks (inflow and outflow rows together).
+    pub forward: f64,
+    /// logsumexp, the loss and dL/dlogF.
+    pub loss: f64,
+    /// Backward passes.
+    pub backward: f64,
+    /// Summing the per-chunk gradients.
+    pub reduce: f64,
+}
+
+/// Episodes per gradient chunk: chunks are independent work items whose gradients are
+/// summed in order, so results do not depend on the thread count.
+const CHUNK_EPISODES: usize = 8;
+
+/// Per-worker buffers.
+#[derive(Debug, Default)]
+struct Worker {
+    caches: Vec<FlowCache>,
+    dlog_f: Vec<f32>,
+    lse: Vec<Vec<(f64, f64)>>,
+    g: Vec<(f64, f64)>,
+    /// fill, forward, loss, backward (seconds).
+    times: [f64; 4],
+}
+
+/// Per-chunk results: gradients per agent and (loss, terminal, in, out) sums.
+#[derive(Debug, Default)]
+struct Chunk {
+    grads: Vec<Vec<f32>>,
+    sums: [f64; 4],
 }
 
 /// Reusable buffers of the loss.
 #[derive(Debug, Default)]
 pub struct LossWorkspace {
-    caches: Vec<FlowCache>,
     o_next: Vec<f32>,
-    uniform: Vec<f32>,
-    parents: Vec<f32>,
-    dlog_f: Vec<f32>,
-    /// Per agent, per state: (logsumexp in, logsumexp out).
-    lse: Vec<Vec<(f64, f64)>>,
-    /// Per state: (dloss/dlogIn_sum, dloss/dS_out).
-    g: Vec<(f64, f64)>,
+    /// Per agent: inflow uniform actions (all episodes), outflow uniform actions, parents.
+    u_in: Vec<Vec<f32>>,
+    u_out: Vec<Vec<f32>>,
+    parents: Vec<Vec<f32>>,
+    workers: Vec<Worker>,
+    chunks: Vec<Chunk>,
+    /// Phase times of the last call.
+    pub times: PhaseTimes,
 }
 
 fn logaddexp(a: f64, b: f64) -> f64 {
@@ -159,8 +213,21 @@ fn logsumexp(xs: &[f32]) -> f64 {
     m + xs.iter().map(|&x| (x as f64 - m).exp()).sum::<f64>().ln()
 }
 
+/// Shapes and constants shared by all episodes of one call.
+struct Setup<'a> {
+    specs: &'a [AgentSpec],
+    flows: &'a [FlowNet],
+    cfg: &'a LossConfig,
+    k_hat: usize,
+    m: usize,
+    log_eps: f64,
+    inv_states: f64,
+    scales: Vec<f64>,
+}
+
 /// Compute the loss over `episodes` and add its gradient (w.r.t. each agent's flow
-/// parameters) into `grads[i]`. Episodes are validated first.
+/// parameters) into `grads[i]`. Episodes are validated first. Uses
+/// [`crate::par::threads`] threads; the result does not depend on that number.
 #[allow(clippy::too_many_arguments)]
 pub fn flow_matching_loss<P: Parents + ?Sized>(
     specs: &[AgentSpec],
@@ -172,6 +239,8 @@ pub fn flow_matching_loss<P: Parents + ?Sized>(
     ws: &mut LossWorkspace,
     grads: &mut [Vec<f32>],
 ) -> Result<LossStats> {
+    let t0 = std::time::Instant::now();
+    let threads = crate::par::threads();
     let n_agents = specs.len();
     cfg.validate(n_agents)?;
     if flows.len() != n_agents || grads.len() != n_agents {
@@ -188,143 +257,277 @@ pub fn flow_matching_loss<P: Parents + ?Sized>(
         ep.validate(&dims, e)?;
     }
     let total_states: usize = episodes.iter().map(|e| e.len()).sum();
+    ws.times = PhaseTimes::default();
     if total_states == 0 {
         return Ok(LossStats::default());
     }
-    let inv_states = 1.0 / total_states as f64;
     let k_hat = cfg.k_hat(n_agents);
     let m = k_hat + usize::from(cfg.include_observed);
-    let log_eps = (cfg.eps as f64).ln();
-    let scales: Vec<f64> = specs.iter().map(|s| log_volume(&s.action_low, &s.action_high) - (m as f64).ln()).collect();
-    ws.caches.resize_with(n_agents, FlowCache::default);
-    ws.lse.resize_with(n_agents, Vec::new);
-    let mut stats = LossStats { states: total_states, ..LossStats::default() };
-    let (mut sum_loss, mut sum_term, mut sum_in, mut sum_out) = (0.0f64, 0.0f64, 0.0f64, 0.0f64);
+    let setup = Setup {
+        specs,
+        flows,
+        cfg,
+        k_hat,
+        m,
+        log_eps: (cfg.eps as f64).ln(),
+        inv_states: 1.0 / total_states as f64,
+        scales: specs.iter().map(|s| log_volume(&s.action_low, &s.action_high) - (m as f64).ln()).collect(),
+    };
 
+    // 1. Uniform samples, in the RNG order of one sequential pass: per episode, per agent,
+    //    the inflow actions (T * K_hat) then the outflow actions ((T-1) * K_hat).
+    ws.u_in.resize_with(n_agents, Vec::new);
+    ws.u_out.resize_with(n_agents, Vec::new);
+    ws.parents.resize_with(n_agents, Vec::new);
+    for i in 0..n_agents {
+        let ad = dims[i].1;
+        let rows_in: usize = episodes.iter().map(|e| e.len() * k_hat).sum();
+        let rows_out: usize = episodes.iter().map(|e| (e.len() - 1) * k_hat).sum();
+        ws.u_in[i].resize(rows_in * ad, 0.0);
+        ws.u_out[i].resize(rows_out * ad, 0.0);
+    }
+    let mut off_in = vec![0usize; n_agents];
+    let mut off_out = vec![0usize; n_agents];
     for ep in episodes {
         let t_len = ep.len();
-        // Rows per agent: T*m inflow rows, then (T-1)*m outflow rows.
         for i in 0..n_agents {
-            let (od, ad) = dims[i];
-            let spec = &specs[i];
-            let obs = &ep.obs[i];
-            let acts = &ep.actions[i];
-            // Parents of K_hat uniform actions at every t = 1..=T.
-            ws.uniform.resize(t_len * k_hat * ad, 0.0);
-            fill_uniform(&spec.action_low, &spec.action_high, &mut ws.uniform, rng);
-            ws.o_next.clear();
-            for o in &obs[1..] {
+            let (spec, ad) = (&specs[i], dims[i].1);
+            let a = t_len * k_hat * ad;
+            fill_uniform(&spec.action_low, &spec.action_high, &mut ws.u_in[i][off_in[i]..off_in[i] + a], rng);
+            off_in[i] += a;
+            let b = (t_len - 1) * k_hat * ad;
+            fill_uniform(&spec.action_low, &spec.action_high, &mut ws.u_out[i][off_out[i]..off_out[i] + b], rng);
+            off_out[i] += b;
+        }
+    }
+    let t1 = std::time::Instant::now();
+    ws.times.sampling = (t1 - t0).as_secs_f64();
+
+    // 2. Parents of every inflow sample, one batched call per agent.
+    for i in 0..n_agents {
+        ws.o_next.clear();
+        for ep in episodes {
+            for o in &ep.obs[i][1..] {
                 for _ in 0..k_hat {
                     ws.o_next.extend_from_slice(o);
                 }
             }
-            parents.parents(i, &ws.o_next, &ws.uniform, &mut ws.parents)?;
-            crate::error::check_len("parents (rows * obs_dim)", ws.o_next.len(), ws.parents.len())?;
-            let n_rows = t_len * m + (t_len - 1) * m;
-            let w = od + ad;
-            let cache = &mut ws.caches[i];
-            let x = flows[i].input_mut(cache, n_rows);
-            let mut r = 0;
-            for t in 1..=t_len {
-                for k in 0..k_hat {
-                    let src = (t - 1) * k_hat + k;
-                    let row = &mut x[r * w..(r + 1) * w];
-                    row[..od].copy_from_slice(&ws.parents[src * od..(src + 1) * od]);
-                    row[od..].copy_from_slice(&ws.uniform[src * ad..(src + 1) * ad]);
-                    r += 1;
-                }
-                if cfg.include_observed {
-                    let row = &mut x[r * w..(r + 1) * w];
-                    row[..od].copy_from_slice(&obs[t - 1]);
-                    row[od..].copy_from_slice(&acts[t - 1]);
-                    r += 1;
-                }
-            }
-            // Fresh uniform actions for the outflows of t = 1..T-1.
-            ws.uniform.resize((t_len - 1) * k_hat * ad, 0.0);
-            fill_uniform(&spec.action_low, &spec.action_high, &mut ws.uniform, rng);
-            for t in 1..t_len {
-                for k in 0..k_hat {
-                    let src = (t - 1) * k_hat + k;
-                    let row = &mut x[r * w..(r + 1) * w];
-                    row[..od].copy_from_slice(&obs[t]);
-                    row[od..].copy_from_slice(&ws.uniform[src * ad..(src + 1) * ad]);
-                    r += 1;
-                }
-                if cfg.include_observed {
-                    let row = &mut x[r * w..(r + 1) * w];
-                    row[..od].copy_from_slice(&obs[t]);
-                    row[od..].copy_from_slice(&acts[t]);
-                    r += 1;
-                }
-            }
-            debug_assert_eq!(r, n_rows);
-            let log_f = flows[i].forward_cached(cache);
-            let lse = &mut ws.lse[i];
-            lse.clear();
-            for t in 1..=t_len {
-                let lin = logsumexp(&log_f[(t - 1) * m..t * m]);
-                let lout = if t < t_len {
-                    let o = t_len * m + (t - 1) * m;
-                    logsumexp(&log_f[o..o + m])
-                } else {
-                    f64::NEG_INFINITY
-                };
-                lse.push((lin, lout));
-            }
         }
-        // Per-state loss and the gradient w.r.t. the summed logs.
-        ws.g.clear();
-        for t in 1..=t_len {
-            let log_in: f64 = (0..n_agents).map(|i| ws.lse[i][t - 1].0 + scales[i]).sum();
-            let log_r = (ep.rewards[t - 1] as f64).ln();
-            let (log_out, s_out) = if t < t_len {
-                let s: f64 = (0..n_agents).map(|i| ws.lse[i][t - 1].1 + scales[i]).sum();
-                (logaddexp(log_r, s), s)
-            } else {
-                (log_r, f64::NEG_INFINITY)
-            };
-            let a = logaddexp(log_eps, log_in);
-            let b = logaddexp(log_eps, log_out);
-            let d = a - b;
-            sum_loss += d * d;
-            if t == t_len {
-                sum_term += d * d;
-            }
-            sum_in += a;
-            sum_out += b;
-            let g_in = 2.0 * d * (log_in - a).exp() * inv_states;
-            let g_out = if t < t_len { -2.0 * d * (log_out - b).exp() * (s_out - log_out).exp() * inv_states } else { 0.0 };
-            ws.g.push((g_in, g_out));
-        }
-        // Back to each row: d(logsumexp)/d(log F_k) = softmax weight.
-        for i in 0..n_agents {
-            let cache = &mut ws.caches[i];
-            ws.dlog_f.clear();
-            ws.dlog_f.resize(cache.log_f.len(), 0.0);
-            for t in 1..=t_len {
-                let (g_in, g_out) = ws.g[t - 1];
-                let (lin, lout) = ws.lse[i][t - 1];
-                let range = (t - 1) * m..t * m;
-                for (d, &l) in ws.dlog_f[range.clone()].iter_mut().zip(&cache.log_f[range]) {
-                    *d = (g_in * (l as f64 - lin).exp()) as f32;
-                }
-                if t < t_len {
-                    let o = t_len * m + (t - 1) * m;
-                    for (d, &l) in ws.dlog_f[o..o + m].iter_mut().zip(&cache.log_f[o..o + m]) {
-                        *d = (g_out * (l as f64 - lout).exp()) as f32;
-                    }
-                }
-            }
-            flows[i].backward(cache, &ws.dlog_f, &mut grads[i]);
-        }
+        parents.parents_threads(i, &ws.o_next, &ws.u_in[i], &mut ws.parents[i], threads)?;
+        crate::error::check_len("parents (rows * obs_dim)", ws.o_next.len(), ws.parents[i].len())?;
     }
-    stats.loss = (sum_loss * inv_states) as f32;
-    stats.terminal = (sum_term * inv_states) as f32;
-    stats.non_terminal = ((sum_loss - sum_term) * inv_states) as f32;
-    stats.mean_log_inflow = (sum_in * inv_states) as f32;
-    stats.mean_log_outflow = (sum_out * inv_states) as f32;
-    Ok(stats)
+    let t2 = std::time::Instant::now();
+    ws.times.parents = (t2 - t1).as_secs_f64();
+
+    // 3. Chunks of episodes on `threads` workers (worker w takes chunks w, w + threads, ...).
+    let n_chunks = episodes.len().div_ceil(CHUNK_EPISODES);
+    ws.chunks.resize_with(n_chunks, Chunk::default);
+    for c in &mut ws.chunks {
+        c.grads.resize_with(n_agents, Vec::new);
+        for (g, f) in c.grads.iter_mut().zip(flows) {
+            g.clear();
+            g.resize(f.mlp.params().len(), 0.0);
+        }
+        c.sums = [0.0; 4];
+    }
+    // Sample offsets (in rows) of every episode.
+    let mut starts = Vec::with_capacity(episodes.len());
+    let (mut ri, mut ro) = (0usize, 0usize);
+    for ep in episodes {
+        starts.push((ri, ro));
+        ri += ep.len() * k_hat;
+        ro += (ep.len() - 1) * k_hat;
+    }
+    let workers = threads.clamp(1, n_chunks);
+    ws.workers.resize_with(workers, Worker::default);
+    for w in &mut ws.workers {
+        w.times = [0.0; 4];
+    }
+    let shared = (&ws.u_in, &ws.u_out, &ws.parents);
+    let mut groups: Vec<Vec<(usize, &mut Chunk)>> = (0..workers).map(|_| Vec::new()).collect();
+    for (c, chunk) in ws.chunks.iter_mut().enumerate() {
+        groups[c % workers].push((c, chunk));
+    }
+    let run = |(worker, group): (&mut Worker, Vec<(usize, &mut Chunk)>)| {
+        for (c, chunk) in group {
+            let lo = c * CHUNK_EPISODES;
+            let hi = (lo + CHUNK_EPISODES).min(episodes.len());
+            for e in lo..hi {
+                episode_pass(&setup, &episodes[e], starts[e], shared, worker, chunk);
+            }
+        }
+    };
+    let jobs = ws.workers.iter_mut().zip(groups);
+    if workers == 1 {
+        jobs.for_each(run);
+    } else {
+        use rayon::prelude::*;
+        let jobs: Vec<_> = jobs.collect();
+        crate::par::pool(workers).install(|| jobs.into_par_iter().for_each(run));
+    }
+    let t3 = std::time::Instant::now();
+    let busy: [f64; 4] = ws.workers.iter().fold([0.0; 4], |mut a, w| {
+        (0..4).for_each(|k| a[k] += w.times[k]);
+        a
+    });
+    let total: f64 = busy.iter().sum::<f64>().max(1e-12);
+    let wall = (t3 - t2).as_secs_f64();
+    ws.times.fill = wall * busy[0] / total;
+    ws.times.forward = wall * busy[1] / total;
+    ws.times.loss = wall * busy[2] / total;
+    ws.times.backward = wall * busy[3] / total;
+
+    // 4. Sum the chunks in order.
+    let mut sums = [0.0f64; 4];
+    for c in &ws.chunks {
+        for (g, cg) in grads.iter_mut().zip(&c.grads) {
+            for (a, b) in g.iter_mut().zip(cg) {
+                *a += b;
+            }
+        }
+        (0..4).for_each(|k| sums[k] += c.sums[k]);
+    }
+    ws.times.reduce = t3.elapsed().as_secs_f64();
+    let [sum_loss, sum_term, sum_in, sum_out] = sums;
+    let inv_states = setup.inv_states;
+    Ok(LossStats {
+        states: total_states,
+        loss: (sum_loss * inv_states) as f32,
+        terminal: (sum_term * inv_states) as f32,
+        non_terminal: ((sum_loss - sum_term) * inv_states) as f32,
+        mean_log_inflow: (sum_in * inv_states) as f32,
+        mean_log_outflow: (sum_out * inv_states) as f32,
+    })
+}
+
+/// Forward, loss and backward of one episode; gradients and sums into `chunk`.
+fn episode_pass(
+    s: &Setup<'_>,
+    ep: &EpisodeData,
+    (start_in, start_out): (usize, usize),
+    (u_in, u_out, parents): (&Vec<Vec<f32>>, &Vec<Vec<f32>>, &Vec<Vec<f32>>),
+    wk: &mut Worker,
+    chunk: &mut Chunk,
+) {
+    let n_agents = s.specs.len();
+    let (k_hat, m) = (s.k_hat, s.m);
+    let t_len = ep.len();
+    wk.caches.resize_with(n_agents, FlowCache::default);
+    wk.lse.resize_with(n_agents, Vec::new);
+    let mut clock = std::time::Instant::now();
+    let mut lap = |slot: usize, times: &mut [f64; 4]| {
+        let now = std::time::Instant::now();
+        times[slot] += (now - clock).as_secs_f64();
+        clock = now;
+    };
+    // Rows per agent: T*m inflow rows, then (T-1)*m outflow rows.
+    for i in 0..n_agents {
+        let (od, ad) = (s.specs[i].obs_dim, s.specs[i].act_dim);
+        let obs = &ep.obs[i];
+        let acts = &ep.actions[i];
+        let u_in = &u_in[i][start_in * ad..];
+        let u_out = &u_out[i][start_out * ad..];
+        let par = &parents[i][start_in * od..];
+        let n_rows = t_len * m + (t_len - 1) * m;
+        let w = od + ad;
+        let cache = &mut wk.caches[i];
+        let x = s.flows[i].input_mut(cache, n_rows);
+        let mut r = 0;
+        for t in 1..=t_len {
+            for k in 0..k_hat {
+                let src = (t - 1) * k_hat + k;
+                let row = &mut x[r * w..(r + 1) * w];
+                row[..od].copy_from_slice(&par[src * od..(src + 1) * od]);
+                row[od..].copy_from_slice(&u_in[src * ad..(src + 1) * ad]);
+                r += 1;
+            }
+            if s.cfg.include_observed {
+                let row = &mut x[r * w..(r + 1) * w];
+                row[..od].copy_from_slice(&obs[t - 1]);
+                row[od..].copy_from_slice(&acts[t - 1]);
+                r += 1;
+            }
+        }
+        for t in 1..t_len {
+            for k in 0..k_hat {
+                let src = (t - 1) * k_hat + k;
+                let row = &mut x[r * w..(r + 1) * w];
+                row[..od].copy_from_slice(&obs[t]);
+                row[od..].copy_from_slice(&u_out[src * ad..(src + 1) * ad]);
+                r += 1;
+            }
+            if s.cfg.include_observed {
+                let row = &mut x[r * w..(r + 1) * w];
+                row[..od].copy_from_slice(&obs[t]);
+                row[od..].copy_from_slice(&acts[t]);
+                r += 1;
+            }
+        }
+        debug_assert_eq!(r, n_rows);
+        lap(0, &mut wk.times);
+        let log_f = s.flows[i].forward_cached(cache);
+        lap(1, &mut wk.times);
+        let lse = &mut wk.lse[i];
+        lse.clear();
+        for t in 1..=t_len {
+            let lin = logsumexp(&log_f[(t - 1) * m..t * m]);
+            let lout = if t < t_len {
+                let o = t_len * m + (t - 1) * m;
+                logsumexp(&log_f[o..o + m])
+            } else {
+                f64::NEG_INFINITY
+            };
+            lse.push((lin, lout));
+        }
+        lap(2, &mut wk.times);
+    }
+    // Per-state loss and the gradient w.r.t. the summed logs.
+    wk.g.clear();
+    for t in 1..=t_len {
+        let log_in: f64 = (0..n_agents).map(|i| wk.lse[i][t - 1].0 + s.scales[i]).sum();
+        let log_r = (ep.rewards[t - 1] as f64).ln();
+        let (log_out, s_out) = if t < t_len {
+            let so: f64 = (0..n_agents).map(|i| wk.lse[i][t - 1].1 + s.scales[i]).sum();
+            (logaddexp(log_r, so), so)
+        } else {
+            (log_r, f64::NEG_INFINITY)
+        };
+        let a = logaddexp(s.log_eps, log_in);
+        let b = logaddexp(s.log_eps, log_out);
+        let d = a - b;
+        chunk.sums[0] += d * d;
+        if t == t_len {
+            chunk.sums[1] += d * d;
+        }
+        chunk.sums[2] += a;
+        chunk.sums[3] += b;
+        let g_in = 2.0 * d * (log_in - a).exp() * s.inv_states;
+        let g_out = if t < t_len { -2.0 * d * (log_out - b).exp() * (s_out - log_out).exp() * s.inv_states } else { 0.0 };
+        wk.g.push((g_in, g_out));
+    }
+    // Back to each row: d(logsumexp)/d(log F_k) = softmax weight.
+    for i in 0..n_agents {
+        let cache = &mut wk.caches[i];
+        wk.dlog_f.clear();
+        wk.dlog_f.resize(cache.log_f.len(), 0.0);
+        for t in 1..=t_len {
+            let (g_in, g_out) = wk.g[t - 1];
+            let (lin, lout) = wk.lse[i][t - 1];
+            let range = (t - 1) * m..t * m;
+            for (d, &l) in wk.dlog_f[range.clone()].iter_mut().zip(&cache.log_f[range]) {
+                *d = (g_in * (l as f64 - lin).exp()) as f32;
+            }
+            if t < t_len {
+                let o = t_len * m + (t - 1) * m;
+                for (d, &l) in wk.dlog_f[o..o + m].iter_mut().zip(&cache.log_f[o..o + m]) {
+                    *d = (g_out * (l as f64 - lout).exp()) as f32;
+                }
+            }
+        }
+        lap(2, &mut wk.times);
+        s.flows[i].backward(cache, &wk.dlog_f, &mut chunk.grads[i]);
+        lap(3, &mut wk.times);
+    }
 }
 
 #[cfg(test)]

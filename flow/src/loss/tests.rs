@@ -258,3 +258,30 @@ fn learns_reward_proportional_terminal_distribution() {
     eprintln!("loss {last}, TV learned {tv_learned:.3}, TV random {tv_random:.3}, hist {hist:?}, target {target:?}");
     assert!(tv_learned < 0.6 * tv_random && tv_learned < 0.25, "TV learned {tv_learned}, random {tv_random}");
 }
+
+#[test]
+fn result_does_not_depend_on_thread_count() {
+    // More episodes than one chunk, with inverse networks as parents (row blocks) and
+    // with the exact translation parents.
+    let mut rng = ChaCha8Rng::seed_from_u64(77);
+    let specs = [spec(-1.0, 1.0), spec(-0.5, 1.5)];
+    let flows = vec![FlowNet::new(2, 1, &[12, 10], &mut rng), FlowNet::new(2, 1, &[12, 10], &mut rng)];
+    let mut inverses: Vec<InverseNet> =
+        (0..2).map(|_| InverseNet::new(2, 1, &[8], crate::adam::AdamConfig::with_lr(1e-3), &mut rng)).collect();
+    let eps: Vec<EpisodeData> = (0..3 * CHUNK_EPISODES + 1).map(|e| episode(&mut rng, &specs, 2 + e % 3, vec![0.0, 0.5, 1.5, 0.7][..2 + e % 3].to_vec())).collect();
+    let cfg = LossConfig { k_hat: 300, ..LossConfig::default() };
+    let mut results = Vec::new();
+    for threads in [1, 2, 3] {
+        crate::par::set_threads(threads);
+        let mut grads: Vec<Vec<f32>> = flows.iter().map(|f| vec![0.0; f.mlp.params().len()]).collect();
+        let mut g2 = grads.clone();
+        let s = flow_matching_loss(&specs, &flows, &mut Translation, &eps, &cfg, &mut ChaCha8Rng::seed_from_u64(3), &mut LossWorkspace::default(), &mut grads).unwrap();
+        let s2 = flow_matching_loss(&specs, &flows, inverses.as_mut_slice(), &eps, &cfg, &mut ChaCha8Rng::seed_from_u64(3), &mut LossWorkspace::default(), &mut g2).unwrap();
+        results.push((s, grads, s2, g2));
+    }
+    crate::par::set_threads(2);
+    assert!(results[0].0.loss > 0.0 && results[0].2.loss > 0.0);
+    for r in &results[1..] {
+        assert_eq!(r, &results[0]);
+    }
+}
