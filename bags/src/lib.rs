@@ -6,6 +6,7 @@
 //! - [`reader`]: [`read_dataset`] turns one or many bags into complete episodes
 //!   (states, observations, actions, rewards matched by sim-time stamp), see [`episodes`].
 //! - [`info`]: [`bag_info`] summarises one bag (topics, counts, episodes, closed or not).
+//! - [`read_messages`]: every message of a bag as stored (topic, times, CDR bytes), for round-trip checks.
 //!
 //! A file the recorder never closed (no summary) is read linearly up to its last complete
 //! chunk; anything that is not a ros2 MCAP gives an [`Error`] naming the file.
@@ -19,6 +20,7 @@ pub mod writer;
 
 pub use episodes::Episode;
 pub use info::{bag_info, bag_info_bytes, BagInfo, TopicInfo};
+pub use scan::{read_messages, read_messages_bytes, MessageLog, RawMessage};
 pub use reader::{read_bag_bytes, read_dataset, read_dataset_with, Dataset, ReadOptions};
 pub use writer::{BagSummary, BagWriter, Compression, Durability, History, QosProfileInfo, Reliability, WriterOptions};
 

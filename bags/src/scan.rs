@@ -189,6 +189,8 @@ struct State<'c> {
     schemas: HashMap<u16, (String, String)>,
     channels: HashMap<u16, (Chan, Option<Kind>)>,
     limit: usize,
+    /// `Some`: keep every message undecoded (see [`read_messages`]) instead of decoding the contract topics.
+    raw: Option<Vec<RawMessage>>,
 }
 
 impl State<'_> {
@@ -218,6 +220,18 @@ impl State<'_> {
                 let Some((ch, kind)) = self.channels.get_mut(&header.channel_id) else {
                     return Ok(Flow::Damaged(format!("message references unknown channel {}", header.channel_id)));
                 };
+                if let Some(raw) = self.raw.as_mut() {
+                    self.scan.count(ch, header.log_time);
+                    raw.push(RawMessage {
+                        topic: ch.topic.clone(),
+                        type_name: ch.schema.as_ref().map(|s| s.0.clone()).unwrap_or_default(),
+                        sequence: header.sequence,
+                        log_time: header.log_time,
+                        publish_time: header.publish_time,
+                        data: data.into_owned(),
+                    });
+                    return Ok(Flow::Go);
+                }
                 let kind = match kind {
                     Some(k) => *k,
                     None => {
@@ -264,6 +278,45 @@ impl State<'_> {
 }
 
 pub(crate) fn scan_bytes(path: &Path, buf: &[u8]) -> Result<Scan> {
+    Ok(scan_with(path, buf, false)?.0)
+}
+
+/// One message as stored, undecoded.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct RawMessage {
+    pub topic: String,
+    /// The channel's schema name (e.g. `sensor_msgs/msg/JointState`); empty without a schema.
+    pub type_name: String,
+    pub sequence: u32,
+    pub log_time: u64,
+    pub publish_time: u64,
+    /// CDR with its encapsulation header, as `macfn_msgs::cdr::decode` takes it.
+    pub data: Vec<u8>,
+}
+
+/// Every message of one bag in file order, undecoded, with whether the file was closed.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct MessageLog {
+    pub closed_properly: bool,
+    /// For an unclosed file: why reading stopped.
+    pub stopped: Option<String>,
+    pub messages: Vec<RawMessage>,
+}
+
+/// Reads every message of a bag (any topic) without interpreting the contract topics.
+/// A file that was not closed is read up to its last readable record.
+pub fn read_messages(path: &Path) -> Result<MessageLog> {
+    let buf = std::fs::read(path).map_err(|source| Error::Io { path: path.to_path_buf(), source })?;
+    read_messages_bytes(path, &buf)
+}
+
+/// [`read_messages`] for a bag in memory; `path` only names it in messages.
+pub fn read_messages_bytes(path: &Path, buf: &[u8]) -> Result<MessageLog> {
+    let (scan, raw) = scan_with(path, buf, true)?;
+    Ok(MessageLog { closed_properly: scan.closed_properly, stopped: scan.stopped, messages: raw })
+}
+
+fn scan_with(path: &Path, buf: &[u8], raw: bool) -> Result<(Scan, Vec<RawMessage>)> {
     if !buf.starts_with(mcap::MAGIC) {
         return Err(Error::NotMcap { path: path.to_path_buf() });
     }
@@ -287,6 +340,7 @@ pub(crate) fn scan_bytes(path: &Path, buf: &[u8]) -> Result<Scan> {
         schemas: HashMap::new(),
         channels: HashMap::new(),
         limit,
+        raw: raw.then(Vec::new),
     };
     // Top-level records only (chunks whole), each at most `limit` bytes.
     let mut reader = LinearReader::new_with_options(
@@ -338,12 +392,12 @@ pub(crate) fn scan_bytes(path: &Path, buf: &[u8]) -> Result<Scan> {
     if first {
         return Err(Error::Mcap { path: path.to_path_buf(), detail: "file ends before the header record".into() });
     }
-    Ok(st.scan)
+    Ok((st.scan, st.raw.unwrap_or_default()))
 }
 
 impl Scan {
-    fn add(&mut self, ch: &Chan, kind: Kind, log_time: u64, data: &[u8]) -> Result<()> {
-        let path = &self.path;
+    /// Counts a message on its topic and in the log-time bounds.
+    fn count(&mut self, ch: &Chan, log_time: u64) {
         let stat = self.topics.entry(ch.topic.clone()).or_default();
         if stat.type_name.is_empty() {
             stat.type_name = ch.schema.as_ref().map(|s| s.0.clone()).unwrap_or_default();
@@ -354,6 +408,11 @@ impl Scan {
             None => (log_time, log_time),
             Some((a, b)) => (a.min(log_time), b.max(log_time)),
         });
+    }
+
+    fn add(&mut self, ch: &Chan, kind: Kind, log_time: u64, data: &[u8]) -> Result<()> {
+        self.count(ch, log_time);
+        let path = &self.path;
         let decode_err = |source| Error::Decode { path: path.clone(), topic: ch.topic.clone(), log_time, source };
         match kind {
             Kind::Other => {}

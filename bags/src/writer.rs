@@ -260,6 +260,11 @@ impl BagWriter {
         r.map_err(self.werr())
     }
 
+    /// Bytes written since the last finished chunk (lost if the process is killed now).
+    pub fn pending_bytes(&self) -> u64 {
+        self.pending_bytes
+    }
+
     /// Messages written so far.
     pub fn message_count(&self) -> u64 {
         self.message_count

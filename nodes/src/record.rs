@@ -1,17 +1,24 @@
-//! `macfn record`: the recorder node. Subscribes to every topic of the
-//! contract (for all agents of the task announced on `/macfn/task`) and writes
-//! them, CDR-encoded as received, into rosbag2-layout MCAP files through
-//! `macfn-bags`. The file is closed and a new one opened after each command the
-//! bridge completes, and each closed file is announced on `/macfn/bag` so the
-//! trainer can read it. Drops are detected from per-publisher sequence numbers.
+//! `macfn record`: the recorder node. Subscribes to every topic of the contract (for all
+//! agents of the task announced on `/macfn/task`), or to the `--topics` given, and writes
+//! them, CDR-encoded as received, into rosbag2-layout MCAP files through `macfn-bags`.
+//!
+//! - Rotation: the file is closed and a new one opened after each command the bridge
+//!   completes (`command_done`, once the per-step topics caught up), and each closed file is
+//!   announced on `/macfn/bag` (`BagEvent::Closed`) so the trainer can read it. Every file
+//!   starts with the newest latched messages (task, policies, statuses), so it stands alone.
+//! - Hard kills: the open chunk is finished after every episode end and after
+//!   `--flush-idle-ms` without messages, so a SIGKILL loses at most the episode in progress.
+//!   SIGINT/SIGTERM finish the file properly.
+//! - Drops: per publisher, messages received are counted against the DDS sequence numbers;
+//!   the report at the end (log and `<out>/<prefix>_drops.json`) says whether any were missed.
 
 use std::{
-    collections::HashMap,
+    collections::{BTreeMap, HashMap},
     path::PathBuf,
     time::{Duration, Instant, SystemTime},
 };
 
-use anyhow::{Context as _, Result};
+use anyhow::{bail, Context as _, Result};
 use futures::{stream::LocalBoxStream, FutureExt, StreamExt};
 use macfn_bags::{BagWriter, Compression, QosProfileInfo, WriterOptions};
 use macfn_msgs::{
@@ -33,7 +40,7 @@ pub struct RecordArgs {
     /// Directory for the MCAP files (created if missing).
     #[arg(long, default_value = "bags")]
     pub out: PathBuf,
-    /// File name prefix; files are `<prefix>_<NNN>.mcap`.
+    /// File name prefix; files are `<prefix>_<NNN>.mcap`, the drop report `<prefix>_drops.json`.
     #[arg(long, default_value = "run")]
     pub prefix: String,
     /// Chunk compression.
@@ -42,12 +49,48 @@ pub struct RecordArgs {
     /// Chunk size in bytes (a chunk is the unit that survives a hard kill).
     #[arg(long, default_value_t = 256 * 1024)]
     pub chunk_size: u64,
+    /// Finish the open chunk when no message arrived for this many ms (0: only by size and
+    /// at episode ends).
+    #[arg(long, default_value_t = 1000)]
+    pub flush_idle_ms: u64,
+    /// Record only these topics (comma-separated), instead of every topic of the contract:
+    /// contract topics by name (`/agent_0/observation`), extra topics as `NAME:TYPE` with
+    /// TYPE one of std_msgs/msg/String, sensor_msgs/msg/JointState, rosgraph_msgs/msg/Clock,
+    /// std_msgs/msg/UInt8MultiArray. The task and episode topics are always read (rotation
+    /// needs them) but written only if listed.
+    #[arg(long, value_delimiter = ',')]
+    pub topics: Vec<String>,
 }
 
 #[derive(Debug, Clone, Copy, clap::ValueEnum)]
 pub enum CompressionArg {
     Zstd,
     None,
+}
+
+/// What the recorder does with a topic besides writing it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Role {
+    /// `/macfn/task` (index 0).
+    Task,
+    /// `/macfn/episode`: rotation and chunk flushes follow its events.
+    Episode,
+    /// Carries per-step stamps that must be in before the file closes.
+    Step,
+    Clock,
+    Plain,
+}
+
+#[derive(Debug)]
+struct TopicSpec {
+    name: String,
+    type_name: String,
+    latched: bool,
+    role: Role,
+    /// Written to the bag (`false`: read only for rotation).
+    write: bool,
+    /// The recorder waits (up to 60 s) for a publisher before it reports ready.
+    wait_for_publisher: bool,
 }
 
 /// One received message, ready to be written.
@@ -62,35 +105,29 @@ struct Item {
     event: Option<EpisodeEvent>,
 }
 
-struct TopicSpec {
-    name: String,
-    type_name: String,
-    latched: bool,
-    /// Carries per-step stamps that must be in before the file closes.
-    per_step: bool,
+fn item_of<M: RosMessage>(topic: usize, m: &M, info: &ros2_client::MessageInfo, stamp: Option<Time>, event: Option<EpisodeEvent>) -> Item {
+    Item {
+        topic,
+        cdr: cdr::encode(m),
+        stamp,
+        publish_ns: info.source_timestamp().map(|t| t.to_nanos().max(0) as u64),
+        seq: info.sequence_number(),
+        publisher: format!("{:?}", info.publisher_gid()),
+        event,
+    }
 }
 
-fn stream_of<'a, M>(
-    sub: &'a Subscription<M>,
-    topic: usize,
-    stamp: fn(&M) -> Option<Time>,
-    event: fn(&M) -> Option<EpisodeEvent>,
-) -> LocalBoxStream<'a, Item>
+fn stream_of<'a, M>(sub: &'a Subscription<M>, topic: usize, extract: fn(&M) -> (Option<Time>, Option<EpisodeEvent>)) -> LocalBoxStream<'a, Item>
 where
     M: RosMessage + DeserializeOwned + 'static,
 {
     sub.async_stream()
         .filter_map(move |r| async move {
             match r {
-                Ok((m, info)) => Some(Item {
-                    topic,
-                    cdr: cdr::encode(&m),
-                    stamp: stamp(&m),
-                    publish_ns: info.source_timestamp().map(|t| t.to_nanos().max(0) as u64),
-                    seq: info.sequence_number(),
-                    publisher: format!("{:?}", info.publisher_gid()),
-                    event: event(&m),
-                }),
+                Ok((m, info)) => {
+                    let (stamp, event) = extract(&m);
+                    Some(item_of(topic, &m, &info, stamp, event))
+                }
                 Err(e) => {
                     warn!("recorder could not decode a message on topic #{topic}: {e:?}");
                     None
@@ -100,6 +137,125 @@ where
         .boxed_local()
 }
 
+/// A subscription of one of the message types the recorder can write.
+enum AnySub {
+    Str(Subscription<StringMsg>),
+    Joint(Subscription<JointState>),
+    Clock(Subscription<Clock>),
+    Bytes(Subscription<UInt8MultiArray>),
+}
+
+impl AnySub {
+    fn new(ros: &mut RosNode, spec: &TopicSpec) -> Result<Self> {
+        let (name, latched) = (spec.name.as_str(), spec.latched);
+        Ok(match spec.type_name.as_str() {
+            t if t == StringMsg::type_name() => Self::Str(ros.subscription(name, latched)?),
+            t if t == JointState::type_name() => Self::Joint(ros.subscription(name, latched)?),
+            t if t == Clock::type_name() => Self::Clock(ros.subscription(name, latched)?),
+            t if t == UInt8MultiArray::type_name() => Self::Bytes(ros.subscription(name, latched)?),
+            t => bail!("topic {name}: the recorder cannot record type {t}"),
+        })
+    }
+
+    fn publisher_count(&self, node: &Node) -> usize {
+        match self {
+            Self::Str(s) => s.get_publisher_count(node),
+            Self::Joint(s) => s.get_publisher_count(node),
+            Self::Clock(s) => s.get_publisher_count(node),
+            Self::Bytes(s) => s.get_publisher_count(node),
+        }
+    }
+
+    fn stream(&self, topic: usize, role: Role) -> LocalBoxStream<'_, Item> {
+        match (self, role) {
+            (Self::Str(s), Role::Episode) => stream_of(s, topic, |m| (None, serde_json::from_str(&m.data).ok())),
+            (Self::Str(s), _) => stream_of(s, topic, |_| (None, None)),
+            (Self::Joint(s), Role::Step) => stream_of(s, topic, |m| (Some(m.header.stamp), None)),
+            (Self::Joint(s), _) => stream_of(s, topic, |_| (None, None)),
+            (Self::Clock(s), _) => stream_of(s, topic, |m| (Some(m.clock), None)),
+            (Self::Bytes(s), _) => stream_of(s, topic, |_| (None, None)),
+        }
+    }
+}
+
+/// The types an extra topic (`NAME:TYPE`) may have.
+fn known_type(t: &str) -> bool {
+    [StringMsg::type_name(), JointState::type_name(), Clock::type_name(), UInt8MultiArray::type_name()].iter().any(|k| k == t)
+}
+
+/// Every topic of the contract for `n` agents. Index 0 is the task, 1 the episode topic.
+fn contract_topics(c: &Contract, n: usize) -> Vec<TopicSpec> {
+    let t = &c.topics;
+    let spec = |name: &str, type_name: String, latched: bool, role: Role| TopicSpec {
+        name: name.to_owned(),
+        type_name,
+        latched,
+        role,
+        write: true,
+        wait_for_publisher: !latched && matches!(role, Role::Episode | Role::Step),
+    };
+    let (st, js) = (StringMsg::type_name(), JointState::type_name());
+    let mut v = vec![
+        spec(&t.task, st.clone(), true, Role::Task),
+        spec(&t.episode, st.clone(), false, Role::Episode),
+        spec(&t.command, st.clone(), false, Role::Plain),
+        spec(&t.state, js.clone(), false, Role::Step),
+        spec(&t.reward, js.clone(), false, Role::Step),
+        spec(&t.clock, Clock::type_name(), false, Role::Clock),
+    ];
+    for i in 0..n {
+        v.push(spec(&c.observation(i), js.clone(), false, Role::Step));
+        v.push(spec(&c.action(i), js.clone(), false, Role::Step));
+        v.push(spec(&c.policy(i), UInt8MultiArray::type_name(), true, Role::Plain));
+        v.push(spec(&c.status(i), st.clone(), true, Role::Plain));
+    }
+    v
+}
+
+/// The topics to record: all of the contract's, or the `--topics` selection (validated).
+fn select_topics(c: &Contract, n: usize, wanted: &[String]) -> Result<Vec<TopicSpec>> {
+    let mut all = contract_topics(c, n);
+    if wanted.is_empty() {
+        return Ok(all);
+    }
+    let mut extra = Vec::new();
+    let mut chosen = vec![false; all.len()];
+    for w in wanted.iter().map(|w| w.trim()).filter(|w| !w.is_empty()) {
+        if let Some((name, type_name)) = w.split_once(':') {
+            if all.iter().any(|s| s.name == name) {
+                bail!("--topics {w}: {name} is a contract topic; give it without a type");
+            }
+            if !known_type(type_name) {
+                bail!("--topics {w}: the recorder cannot record type {type_name}");
+            }
+            extra.push(TopicSpec {
+                name: name.to_owned(),
+                type_name: type_name.to_owned(),
+                latched: false,
+                role: Role::Plain,
+                write: true,
+                wait_for_publisher: false,
+            });
+        } else {
+            let Some(k) = all.iter().position(|s| s.name == w) else {
+                bail!("--topics {w}: not a topic of the contract for {n} agents (give NAME:TYPE for an extra topic)");
+            };
+            chosen[k] = true;
+        }
+    }
+    let mut out = Vec::new();
+    for (k, mut s) in all.drain(..).enumerate() {
+        if matches!(s.role, Role::Task | Role::Episode) {
+            s.write = chosen[k];
+            out.push(s);
+        } else if chosen[k] {
+            out.push(s);
+        }
+    }
+    out.extend(extra);
+    Ok(out)
+}
+
 fn now_ns() -> u64 {
     SystemTime::now().duration_since(SystemTime::UNIX_EPOCH).map_or(0, |d| d.as_nanos() as u64)
 }
@@ -107,7 +263,8 @@ fn now_ns() -> u64 {
 struct OpenBag {
     writer: BagWriter,
     path: PathBuf,
-    channels: Vec<u16>,
+    /// Channel per topic index; `None` for topics read but not written.
+    channels: Vec<Option<u16>>,
     sequences: Vec<u32>,
     messages: u64,
 }
@@ -124,8 +281,13 @@ fn open_bag(args: &RecordArgs, index: usize, topics: &[TopicSpec], depth: usize)
     let mut writer = BagWriter::create(&path, opts).with_context(|| format!("cannot create bag {}", path.display()))?;
     let mut channels = Vec::new();
     for t in topics {
+        if !t.write {
+            channels.push(None);
+            continue;
+        }
         let qos = if t.latched { QosProfileInfo::latched() } else { QosProfileInfo::reliable(depth as u32) };
-        channels.push(writer.add_channel(&t.name, &t.type_name, &qos).with_context(|| format!("bag {}: channel {}", path.display(), t.name))?);
+        let ch = writer.add_channel(&t.name, &t.type_name, &qos).with_context(|| format!("bag {}: channel {}", path.display(), t.name))?;
+        channels.push(Some(ch));
     }
     info!(file = %path.display(), "recording");
     Ok(OpenBag { writer, path, sequences: vec![0; channels.len()], channels, messages: 0 })
@@ -133,13 +295,22 @@ fn open_bag(args: &RecordArgs, index: usize, topics: &[TopicSpec], depth: usize)
 
 impl OpenBag {
     fn write(&mut self, it: &Item) -> Result<()> {
+        let Some(channel) = self.channels[it.topic] else { return Ok(()) };
         let log_ns = now_ns();
         let seq = self.sequences[it.topic];
         self.sequences[it.topic] = seq.wrapping_add(1);
         self.writer
-            .write(self.channels[it.topic], seq, log_ns, it.publish_ns.unwrap_or(log_ns), &it.cdr)
+            .write(channel, seq, log_ns, it.publish_ns.unwrap_or(log_ns), &it.cdr)
             .with_context(|| format!("writing to {}", self.path.display()))?;
         self.messages += 1;
+        Ok(())
+    }
+
+    /// Finishes the open chunk, if any, so that it survives a hard kill.
+    fn flush(&mut self) -> Result<()> {
+        if self.writer.pending_bytes() > 0 {
+            self.writer.flush().with_context(|| format!("flushing {}", self.path.display()))?;
+        }
         Ok(())
     }
 }
@@ -151,9 +322,88 @@ fn close_bag(bag: OpenBag) -> Result<(PathBuf, u64)> {
     Ok((path, messages))
 }
 
-/// All publishers matched?
-fn all_matched(node: &Node, counts: &[Box<dyn Fn(&Node) -> usize + '_>]) -> bool {
-    counts.iter().all(|f| f(node) > 0)
+/// Messages of one publisher on one topic, against its DDS sequence numbers.
+#[derive(Clone, Debug, serde::Serialize)]
+struct PublisherStats {
+    topic: String,
+    publisher: String,
+    first_seq: i64,
+    last_seq: i64,
+    received: u64,
+    /// Sequence numbers skipped between `first_seq` and `last_seq`: messages lost while recording.
+    missing: u64,
+    /// Sequence numbers at or below one already seen (duplicates or reordering).
+    out_of_order: u64,
+    /// `first_seq - 1` on a volatile topic: published before this recorder matched the publisher.
+    before_first: u64,
+}
+
+/// Counts, per (topic, publisher), what arrived against the sequence numbers.
+#[derive(Default)]
+struct DropCounter {
+    stats: HashMap<(usize, String), PublisherStats>,
+}
+
+impl DropCounter {
+    fn add(&mut self, it: &Item, spec: &TopicSpec) {
+        let key = (it.topic, it.publisher.clone());
+        let Some(s) = self.stats.get_mut(&key) else {
+            let before_first = if spec.latched { 0 } else { (it.seq - 1).max(0) as u64 };
+            let s = PublisherStats {
+                topic: spec.name.clone(),
+                publisher: it.publisher.clone(),
+                first_seq: it.seq,
+                last_seq: it.seq,
+                received: 1,
+                missing: 0,
+                out_of_order: 0,
+                before_first,
+            };
+            self.stats.insert(key, s);
+            return;
+        };
+        s.received += 1;
+        if it.seq > s.last_seq {
+            let gap = (it.seq - s.last_seq - 1) as u64;
+            if gap > 0 {
+                warn!(topic = %spec.name, missing = gap, "recorder missed messages (sequence gap)");
+            }
+            s.missing += gap;
+            s.last_seq = it.seq;
+        } else {
+            s.out_of_order += 1;
+        }
+    }
+
+    /// Logs the report and writes it as JSON to `path`; returns the messages missed.
+    fn report(&self, path: &std::path::Path) -> Result<u64> {
+        let mut rows: Vec<&PublisherStats> = self.stats.values().collect();
+        rows.sort_by(|a, b| (&a.topic, &a.publisher).cmp(&(&b.topic, &b.publisher)));
+        let received: u64 = rows.iter().map(|r| r.received).sum();
+        let missing: u64 = rows.iter().map(|r| r.missing).sum();
+        let odd: u64 = rows.iter().map(|r| r.out_of_order).sum();
+        let before: u64 = rows.iter().map(|r| r.before_first).sum();
+        for r in rows.iter().filter(|r| r.missing > 0 || r.out_of_order > 0) {
+            warn!(topic = %r.topic, publisher = %r.publisher, received = r.received, missing = r.missing,
+                out_of_order = r.out_of_order, seq = %format!("{}..={}", r.first_seq, r.last_seq), "drop report: publisher lost messages");
+        }
+        let json = serde_json::json!({
+            "publishers": rows.len(), "received": received, "missing": missing,
+            "out_of_order": odd, "before_first": before, "per_publisher": rows,
+        });
+        std::fs::write(path, serde_json::to_vec_pretty(&json)?).with_context(|| format!("cannot write {}", path.display()))?;
+        if missing > 0 || odd > 0 {
+            warn!(received, missing, out_of_order = odd, publishers = rows.len(), report = %path.display(),
+                "drop report: MISSED {missing} messages while recording (by sequence numbers)");
+        } else {
+            info!(received, publishers = rows.len(), report = %path.display(),
+                "drop report: no messages missed (every sequence number from each publisher's first message on was received)");
+        }
+        if before > 0 {
+            info!(before_first = before, "drop report: {before} messages were published before the recorder matched their publisher (not recorded, not counted as missed)");
+        }
+        Ok(missing)
+    }
 }
 
 /// Runs the recorder until SIGINT/SIGTERM; always closes the open file.
@@ -174,103 +424,47 @@ pub fn run(args: RecordArgs) -> Result<()> {
         };
         let task: TaskInfo = payload::parse(&c.topics.task, "TaskInfo", &first_task.0.data)?;
         let n = task.n_agents;
+        let specs = select_topics(c, n, &args.topics)?;
 
-        // Topic table: index -> spec. Order: task, episode, state, reward, clock, then per agent.
-        let mut specs = vec![
-            TopicSpec { name: c.topics.task.clone(), type_name: StringMsg::type_name(), latched: true, per_step: false },
-            TopicSpec { name: c.topics.episode.clone(), type_name: StringMsg::type_name(), latched: false, per_step: false },
-            TopicSpec { name: c.topics.state.clone(), type_name: JointState::type_name(), latched: false, per_step: true },
-            TopicSpec { name: c.topics.reward.clone(), type_name: JointState::type_name(), latched: false, per_step: true },
-            TopicSpec { name: c.topics.clock.clone(), type_name: Clock::type_name(), latched: false, per_step: false },
-        ];
-        for i in 0..n {
-            specs.push(TopicSpec { name: c.observation(i), type_name: JointState::type_name(), latched: false, per_step: true });
-            specs.push(TopicSpec { name: c.action(i), type_name: JointState::type_name(), latched: false, per_step: true });
-            specs.push(TopicSpec { name: c.policy(i), type_name: UInt8MultiArray::type_name(), latched: true, per_step: false });
-            specs.push(TopicSpec { name: c.status(i), type_name: StringMsg::type_name(), latched: true, per_step: false });
+        // subs[k] for specs[k], k >= 1 (index 0 is the task, read through task_sub).
+        let mut subs = Vec::new();
+        for s in &specs[1..] {
+            subs.push(AnySub::new(&mut ros, s)?);
         }
-        let js_stamp: fn(&JointState) -> Option<Time> = |m| Some(m.header.stamp);
-        let no_stamp_s: fn(&StringMsg) -> Option<Time> = |_| None;
-        let no_event_s: fn(&StringMsg) -> Option<EpisodeEvent> = |_| None;
-        let no_event_j: fn(&JointState) -> Option<EpisodeEvent> = |_| None;
-        let ep_event: fn(&StringMsg) -> Option<EpisodeEvent> = |m| serde_json::from_str(&m.data).ok();
-
-        let episode_sub = ros.subscription::<StringMsg>(&c.topics.episode, false)?;
-        let state_sub = ros.subscription::<JointState>(&c.topics.state, false)?;
-        let reward_sub = ros.subscription::<JointState>(&c.topics.reward, false)?;
-        let clock_sub = ros.subscription::<Clock>(&c.topics.clock, false)?;
-        let mut obs_subs = Vec::new();
-        let mut act_subs = Vec::new();
-        let mut pol_subs = Vec::new();
-        let mut st_subs = Vec::new();
-        for i in 0..n {
-            obs_subs.push(ros.subscription::<JointState>(&c.observation(i), false)?);
-            act_subs.push(ros.subscription::<JointState>(&c.action(i), false)?);
-            pol_subs.push(ros.subscription::<UInt8MultiArray>(&c.policy(i), true)?);
-            st_subs.push(ros.subscription::<StringMsg>(&c.status(i), true)?);
-        }
-        let mut streams: Vec<LocalBoxStream<'_, Item>> = vec![
-            futures::stream::once(async move { first_task }).map(|(m, info)| Item {
-                topic: 0,
-                cdr: cdr::encode(&m),
-                stamp: None,
-                publish_ns: info.source_timestamp().map(|t| t.to_nanos().max(0) as u64),
-                seq: info.sequence_number(),
-                publisher: format!("{:?}", info.publisher_gid()),
-                event: None,
-            }).boxed_local(),
-            stream_of(&task_sub, 0, no_stamp_s, no_event_s),
-            stream_of(&episode_sub, 1, no_stamp_s, ep_event),
-            stream_of(&state_sub, 2, js_stamp, no_event_j),
-            stream_of(&reward_sub, 3, js_stamp, no_event_j),
-            stream_of(&clock_sub, 4, |m: &Clock| Some(m.clock), |_| None),
-        ];
-        for i in 0..n {
-            let base = 5 + 4 * i;
-            streams.push(stream_of(&obs_subs[i], base, js_stamp, no_event_j));
-            streams.push(stream_of(&act_subs[i], base + 1, js_stamp, no_event_j));
-            streams.push(stream_of(&pol_subs[i], base + 2, |_| None, |_| None));
-            streams.push(stream_of(&st_subs[i], base + 3, no_stamp_s, no_event_s));
+        let first = item_of(0, &first_task.0, &first_task.1, None, None);
+        let mut streams: Vec<LocalBoxStream<'_, Item>> =
+            vec![futures::stream::once(async move { first }).boxed_local(), stream_of(&task_sub, 0, |_| (None, None))];
+        for (k, sub) in subs.iter().enumerate() {
+            streams.push(sub.stream(k + 1, specs[k + 1].role));
         }
         let mut merged = futures::stream::select_all(streams);
 
         // Ready once the bridge's and the agents' publishers are matched.
-        {
-            let node = &ros.node;
-            let mut counts: Vec<Box<dyn Fn(&Node) -> usize + '_>> = vec![
-                Box::new(|nd| episode_sub.get_publisher_count(nd)),
-                Box::new(|nd| state_sub.get_publisher_count(nd)),
-                Box::new(|nd| reward_sub.get_publisher_count(nd)),
-            ];
-            for i in 0..n {
-                let (o, a) = (&obs_subs[i], &act_subs[i]);
-                counts.push(Box::new(move |nd| o.get_publisher_count(nd)));
-                counts.push(Box::new(move |nd| a.get_publisher_count(nd)));
+        let start = Instant::now();
+        let waits: Vec<&AnySub> = subs.iter().zip(&specs[1..]).filter(|(_, s)| s.wait_for_publisher).map(|(a, _)| a).collect();
+        while !waits.iter().all(|s| s.publisher_count(&ros.node) > 0) {
+            if shutdown.requested() {
+                return Ok(());
             }
-            let start = Instant::now();
-            while !all_matched(node, &counts) {
-                if shutdown.requested() {
-                    return Ok(());
-                }
-                if start.elapsed() > Duration::from_secs(60) {
-                    warn!("recorder: not every publisher of the run is matched after 60 s; recording anyway");
-                    break;
-                }
-                smol::Timer::after(Duration::from_millis(20)).await;
+            if start.elapsed() > Duration::from_secs(60) {
+                warn!("recorder: not every publisher of the run is matched after 60 s; recording anyway");
+                break;
             }
+            smol::Timer::after(Duration::from_millis(20)).await;
         }
 
         let mut index = 0usize;
         let mut bag = open_bag(&args, index, &specs, depth)?;
         let ready = BagEvent::Ready { file: bag.path.display().to_string() };
         publish(&bag_pub, &c.topics.bag, StringMsg::new(payload::to_json(&ready)))?;
-        info!(agents = n, topics = specs.len(), "recorder ready");
+        info!(agents = n, topics = specs.iter().filter(|s| s.write).count(), "recorder ready");
 
-        let mut last_seq: HashMap<(usize, String), i64> = HashMap::new();
-        let mut latched: std::collections::BTreeMap<usize, Item> = std::collections::BTreeMap::new();
-        let mut dropped: u64 = 0;
+        let mut drops = DropCounter::default();
+        let mut latched: BTreeMap<usize, Item> = BTreeMap::new();
         let mut last_stamp: Vec<Option<Time>> = vec![None; specs.len()];
         let mut last_end: Option<Time> = None;
+        let mut last_message = Instant::now();
+        let flush_idle = (args.flush_idle_ms > 0).then(|| Duration::from_millis(args.flush_idle_ms));
         // (command, the last end stamp, when) of a completed command whose file is to be closed.
         let mut rotate: Option<(u64, Time, Instant)> = None;
         let step_ns = i64::from(c.time.step_ns);
@@ -284,33 +478,35 @@ pub fn run(args: RecordArgs) -> Result<()> {
                 _ = crate::ros::sleep(Duration::from_millis(50)).fuse() => None,
             };
             if let Some(it) = item {
-                let key = (it.topic, it.publisher.clone());
-                if let Some(prev) = last_seq.insert(key, it.seq) {
-                    if it.seq > prev + 1 {
-                        dropped += (it.seq - prev - 1) as u64;
-                        warn!(topic = %specs[it.topic].name, missing = it.seq - prev - 1, "recorder missed messages (sequence gap)");
-                    }
-                }
+                last_message = Instant::now();
+                let spec = &specs[it.topic];
+                drops.add(&it, spec);
                 bag.write(&it)?;
-                if specs[it.topic].latched {
+                if spec.latched {
                     latched.insert(it.topic, it.clone());
                 }
                 if let Some(s) = it.stamp {
                     last_stamp[it.topic] = Some(s);
                 }
                 match it.event {
-                    Some(EpisodeEvent::End { stamp, .. }) => last_end = Some(stamp),
+                    Some(EpisodeEvent::End { stamp, .. }) => {
+                        last_end = Some(stamp);
+                        // A hard kill from here on loses at most the next episode.
+                        bag.flush()?;
+                    }
                     Some(EpisodeEvent::CommandDone { command, .. }) => {
                         rotate = Some((command, last_end.unwrap_or_default(), Instant::now()));
                     }
                     _ => {}
                 }
+            } else if flush_idle.is_some_and(|d| last_message.elapsed() >= d) {
+                bag.flush()?;
             }
             if let Some((command, end, since)) = rotate {
                 // Close when every per-step topic has caught up with the last episode end
                 // (actions and rewards one step earlier), or after 2 s.
                 let caught_up = specs.iter().zip(&last_stamp).all(|(s, l)| {
-                    !s.per_step || l.is_some_and(|t| t.as_nanos() >= end.as_nanos() - step_ns)
+                    s.role != Role::Step || l.is_some_and(|t| t.as_nanos() >= end.as_nanos() - step_ns)
                 });
                 if caught_up || since.elapsed() > Duration::from_secs(2) {
                     if !caught_up {
@@ -330,11 +526,26 @@ pub fn run(args: RecordArgs) -> Result<()> {
             }
         }
         let (path, messages) = close_bag(bag)?;
-        if dropped > 0 {
-            warn!(dropped, "recorder missed {dropped} messages during the run (sequence gaps)");
-        } else {
-            info!(file = %path.display(), messages, "recorder stopped; no messages missed");
-        }
+        info!(file = %path.display(), messages, "recorder stopped");
+        drops.report(&args.out.join(format!("{}_drops.json", args.prefix)))?;
         Ok(())
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn topic_selection_keeps_task_and_episode_for_rotation() {
+        let c = Contract::get();
+        let all = select_topics(c, 2, &[]).unwrap();
+        assert_eq!(all.len(), 6 + 2 * 4);
+        assert!(all.iter().all(|s| s.write));
+        let sel = select_topics(c, 2, &["/agent_1/action".into(), "/extra:sensor_msgs/msg/JointState".into()]).unwrap();
+        let names: Vec<(&str, bool)> = sel.iter().map(|s| (s.name.as_str(), s.write)).collect();
+        assert_eq!(names, [("/macfn/task", false), ("/macfn/episode", false), ("/agent_1/action", true), ("/extra", true)]);
+        assert!(select_topics(c, 2, &["/agent_2/action".into()]).unwrap_err().to_string().contains("not a topic of the contract for 2 agents"));
+        assert!(select_topics(c, 2, &["/x:foo_msgs/msg/Bar".into()]).unwrap_err().to_string().contains("cannot record type"));
+    }
 }
