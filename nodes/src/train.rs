@@ -23,7 +23,13 @@ use macfn_msgs::{
     payload::{self, ActMode, AgentStatus, BagEvent, Command, EpisodeEvent, TaskInfo},
     StringMsg, UInt8MultiArray,
 };
-use macfn_trainer::{dataset, metrics::CsvLog, TrainConfig, Trainer};
+use macfn_trainer::{
+    dataset,
+    diversity::Distinct,
+    metrics::CsvLog,
+    plot::{line_plot, Series},
+    TrainConfig, Trainer,
+};
 use tracing::{info, warn};
 
 use crate::ros::{publish, RosNode, Shutdown};
@@ -64,6 +70,13 @@ pub struct TrainArgs {
     /// Loop mode: leave the bridge running at the end (default: ask it to shut down).
     #[arg(long)]
     pub keep_bridge: bool,
+    /// Loop mode: greedy evaluation after every this many rounds (0: only before and after).
+    #[arg(long, default_value_t = 1)]
+    pub eval_every: usize,
+    /// Distance threshold of the distinctive-trajectory count (mean per-step
+    /// distance between global states, in state units).
+    #[arg(long, default_value_t = 1.0)]
+    pub distinct_threshold: f64,
 }
 
 fn load_config(args: &TrainArgs) -> Result<TrainConfig> {
@@ -129,15 +142,24 @@ fn run_offline(args: TrainArgs, cfg: TrainConfig) -> Result<()> {
     if data.episodes.is_empty() {
         bail!("the bags hold no complete flow-sampled episodes ({} aborted, {} incomplete): nothing to train on", data.skipped_aborted, data.skipped_incomplete);
     }
-    let mut trainer = Trainer::new(data.task.clone(), cfg, &args.out)?;
+    let (mut trainer, resumed) = Trainer::open(data.task.clone(), cfg, &args.out)?;
+    if resumed {
+        info!(dir = %args.out.display(), version = trainer.version(), "resuming the run in this directory (its saved config is used)");
+    }
     trainer.add_episodes(dataset::episodes(&data));
+    let shutdown = Shutdown::install()?;
     let pb = bar(args.updates as u64, "updates");
     let stats = trainer.train(args.updates, |_, loss| {
         pb.inc(1);
         pb.set_message(format!("loss {loss:.4}"));
+        !shutdown.requested()
     })?;
     pb.finish_and_clear();
     let saved = trainer.save()?;
+    plot_losses(&trainer)?;
+    if shutdown.requested() {
+        warn!(updates = stats.updates, version = trainer.version(), "interrupted: checkpoint saved; run the same command again to resume");
+    }
     info!(updates = stats.updates, first_loss = stats.first_loss, last_loss = stats.last_loss, ups = stats.updates_per_s, "trained");
     for (p, _) in &saved {
         println!("weights: {}", p.display());
@@ -189,7 +211,23 @@ fn run_loop(args: TrainArgs, cfg: TrainConfig) -> Result<()> {
             status_subs.push(ros.subscription::<StringMsg>(&c.status(i), true)?);
         }
         let mut node = LoopNode { ros, c, cmd_pub, policy_pubs, next_command: 1 };
-        let mut trainer = Trainer::new(task.clone(), cfg, &args.out)?;
+        let (mut trainer, resumed) = Trainer::open(task.clone(), cfg, &args.out)?;
+        let mut distinct = Distinct::new(args.distinct_threshold);
+        let mut episodes_seen = 0usize;
+        let mut transitions_seen = 0usize;
+        if resumed {
+            // The replay data are the bags the run had used, read again.
+            let files: Vec<PathBuf> = trainer.bags().iter().map(PathBuf::from).collect();
+            let data = read_dataset_with(&files, &ReadOptions::sample_only()).context("re-reading the run's bags to resume")?;
+            dataset::check_task(&task, &data)?;
+            for e in &data.episodes {
+                distinct.offer(&e.states);
+                transitions_seen += e.steps();
+            }
+            episodes_seen = data.episodes.len();
+            trainer.add_episodes(dataset::episodes(&data));
+            info!(version = trainer.version(), episodes = episodes_seen, "resumed the run in {}", args.out.display());
+        }
         info!(task = %task.task, agents = n, dir = %args.out.display(), "trainer up");
 
         // Wait for the agents (their latched status), the recorder and the bridge.
@@ -220,15 +258,13 @@ fn run_loop(args: TrainArgs, cfg: TrainConfig) -> Result<()> {
 
         let steps_per_episode = task.episode_len;
         let updates_per_round = args.updates_per_round.unwrap_or((args.episodes_per_round * steps_per_episode / 2).max(1));
-        let mut rounds_log = CsvLog::open(
-            &args.out.join("rounds.csv"),
-            &["round", "version", "episodes_seen", "sample_return_mean", "updates", "loss_first", "loss_last", "loss_mean", "inverse_loss", "updates_per_s"],
-        )?;
+        let mut rounds_log = CsvLog::open(&args.out.join("rounds.csv"), &ROUND_COLUMNS)?;
+        let mut curve: Vec<[f64; 4]> = Vec::new(); // round, sample return, greedy return, distinct
 
         let before = node.run_command(&ep_sub, args.eval_episodes, ActMode::Greedy, &shutdown, "eval before").await?;
         let before_mean = mean(&before.0);
         info!(mean = before_mean, episodes = before.0.len(), "greedy test return before training");
-        let mut episodes_seen = 0usize;
+        curve.push([0.0, f64::NAN, before_mean, distinct.count() as f64]);
         let mut last_weights = Vec::new();
         for round in 1..=args.rounds {
             let (returns, command) = node.run_command(&ep_sub, args.episodes_per_round, ActMode::Sample, &shutdown, &format!("collect {round}/{}", args.rounds)).await?;
@@ -239,14 +275,24 @@ fn run_loop(args: TrainArgs, cfg: TrainConfig) -> Result<()> {
             }
             dataset::check_task(&task, &data)?;
             episodes_seen += data.episodes.len();
+            for e in &data.episodes {
+                distinct.offer(&e.states);
+                transitions_seen += e.steps();
+            }
             info!(round, file = %path.display(), episodes = data.episodes.len(), aborted = data.skipped_aborted, incomplete = data.skipped_incomplete, "bag read");
-            trainer.add_episodes(dataset::episodes(&data));
+            trainer.add_bag(&path, dataset::episodes(&data));
             let pb = bar(updates_per_round as u64, &format!("train {round}/{}", args.rounds));
             let stats = trainer.train(updates_per_round, |_, loss| {
                 pb.inc(1);
                 pb.set_message(format!("loss {loss:.4}"));
+                !shutdown.requested()
             })?;
             pb.finish_and_clear();
+            if shutdown.requested() {
+                trainer.save()?;
+                warn!(version = trainer.version(), "interrupted: checkpoint saved in {}; start the trainer again to resume", args.out.display());
+                return Ok(());
+            }
             info!(round, first = stats.first_loss, last = stats.last_loss, mean = stats.mean_loss, inverse = stats.inverse_loss, ups = format!("{:.1}", stats.updates_per_s), "round trained");
             let saved = trainer.save()?;
             let version = trainer.version();
@@ -256,11 +302,22 @@ fn run_loop(args: TrainArgs, cfg: TrainConfig) -> Result<()> {
             }
             wait_agents_have(&status_subs, &mut statuses, c, version, &shutdown).await?;
             info!(round, version, "every agent received the new policy");
+            let greedy = if args.eval_every > 0 && round % args.eval_every == 0 && round < args.rounds {
+                let (r, _) = node.run_command(&ep_sub, args.eval_episodes, ActMode::Greedy, &shutdown, &format!("eval {round}/{}", args.rounds)).await?;
+                mean(&r)
+            } else {
+                f64::NAN
+            };
+            info!(round, sampled = mean(&returns), greedy, distinct = distinct.count(), "round returns");
+            curve.push([round as f64, mean(&returns), greedy, distinct.count() as f64]);
             rounds_log.row(&[
                 round as f64,
                 version as f64,
                 episodes_seen as f64,
+                transitions_seen as f64,
                 mean(&returns),
+                greedy,
+                distinct.count() as f64,
                 stats.updates as f64,
                 f64::from(stats.first_loss),
                 f64::from(stats.last_loss),
@@ -269,15 +326,24 @@ fn run_loop(args: TrainArgs, cfg: TrainConfig) -> Result<()> {
                 stats.updates_per_s,
             ])?;
             last_weights = saved.into_iter().map(|(p, _)| p).collect();
+            plot_losses(&trainer)?;
+            plot_rounds(&args.out, &curve)?;
         }
         let after = node.run_command(&ep_sub, args.eval_episodes, ActMode::Greedy, &shutdown, "eval after").await?;
         let after_mean = mean(&after.0);
+        if let Some(last) = curve.last_mut() {
+            last[2] = after_mean;
+        }
+        plot_rounds(&args.out, &curve)?;
         let summary = serde_json::json!({
             "task": task.task,
             "agents": n,
             "rounds": args.rounds,
             "episodes_seen": episodes_seen,
             "updates": trainer.version(),
+            "transitions_seen": transitions_seen,
+            "distinct_trajectories": distinct.count(),
+            "distinct_threshold": distinct.threshold(),
             "greedy_return_before": before_mean,
             "greedy_return_after": after_mean,
             "greedy_returns_before": before.0,
@@ -292,13 +358,58 @@ fn run_loop(args: TrainArgs, cfg: TrainConfig) -> Result<()> {
         println!("   run directory: {}", args.out.display());
         println!("   weights: {}", last_weights.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", "));
         println!("   bags: {}", args.out.join("bags").display());
+        println!("   distinctive trajectories among the {episodes_seen} sampled: {} (threshold {})", distinct.count(), distinct.threshold());
         println!("   metrics: {}, {}", args.out.join("rounds.csv").display(), args.out.join("updates.csv").display());
+        println!("   plots: {}, {}", args.out.join("loss.png").display(), args.out.join("returns.png").display());
         if !args.keep_bridge {
             let cmd = Command::Shutdown { command: node.next_command };
             publish(&node.cmd_pub, &c.topics.command, StringMsg::new(payload::to_json(&cmd)))?;
         }
         Ok(())
     })
+}
+
+const ROUND_COLUMNS: [&str; 13] = [
+    "round",
+    "version",
+    "episodes_seen",
+    "transitions_seen",
+    "sample_return_mean",
+    "greedy_return_mean",
+    "distinct_trajectories",
+    "updates",
+    "loss_first",
+    "loss_last",
+    "loss_mean",
+    "inverse_loss",
+    "updates_per_s",
+];
+
+/// `loss.png` from the run's updates.csv.
+fn plot_losses(trainer: &Trainer) -> Result<()> {
+    let text = std::fs::read_to_string(trainer.dir().join("updates.csv")).unwrap_or_default();
+    let mut loss = Vec::new();
+    let mut inverse = Vec::new();
+    for line in text.lines().skip(1) {
+        let f: Vec<f64> = line.split(',').filter_map(|x| x.parse().ok()).collect();
+        if f.len() >= 7 {
+            loss.push((f[0], f[1]));
+            inverse.push((f[0], f[6]));
+        }
+    }
+    let series = [Series { name: "flow-matching loss", points: loss }, Series { name: "inverse-network MSE", points: inverse }];
+    line_plot(&trainer.dir().join("loss.png"), "training losses", "update", "loss", &series, true)?;
+    Ok(())
+}
+
+/// `returns.png`: sampled and greedy return and the distinctive-trajectory count per round.
+fn plot_rounds(dir: &std::path::Path, curve: &[[f64; 4]]) -> Result<()> {
+    let pick = |k: usize| curve.iter().map(|r| (r[0], r[k])).filter(|p| p.1.is_finite()).collect::<Vec<_>>();
+    let series = [Series { name: "flow-sampled return (collected)", points: pick(1) }, Series { name: "greedy test return", points: pick(2) }];
+    line_plot(&dir.join("returns.png"), "returns per round", "round", "return", &series, false)?;
+    let series = [Series { name: "distinctive trajectories", points: pick(3) }];
+    line_plot(&dir.join("distinct.png"), "distinctive trajectories so far", "round", "count", &series, false)?;
+    Ok(())
 }
 
 fn mean(v: &[f64]) -> f64 {

@@ -6,7 +6,9 @@
 
 pub mod config;
 pub mod dataset;
+pub mod diversity;
 pub mod metrics;
+pub mod plot;
 pub mod trainer;
 
 pub use config::TrainConfig;
@@ -25,6 +27,10 @@ pub enum Error {
     Flow(#[from] macfn_flow::Error),
     #[error(transparent)]
     Bags(#[from] macfn_bags::Error),
+    #[error("plotting {path}: {detail}")]
+    Plot { path: String, detail: String },
+    #[error("cannot resume from {path}: {detail}")]
+    Resume { path: String, detail: String },
     #[error("{path}: {source}")]
     Io { path: String, source: std::io::Error },
 }

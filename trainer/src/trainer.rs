@@ -35,12 +35,46 @@ pub struct Trainer {
     updates_log: CsvLog,
     pretrained: bool,
     total_updates: u64,
+    /// Bag files whose episodes are in the replay data, in order (for resuming).
+    bags: Vec<String>,
 }
+
+/// What a checkpoint needs besides the learner to resume exactly.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainerState {
+    pub total_updates: u64,
+    pub learner_version: u64,
+    pub pretrained: bool,
+    pub rng_seed: [u8; 32],
+    pub rng_stream: u64,
+    /// u128 as text (JSON numbers lose precision).
+    pub rng_word_pos: String,
+    pub bags: Vec<String>,
+    pub task: TaskInfo,
+}
+
+/// A loss above this is treated as divergence (flows are O(reward); losses are squared log ratios).
+const MAX_LOSS: f32 = 1e6;
+const CHECKPOINT: &str = "checkpoint.safetensors";
+const STATE: &str = "trainer_state.json";
+const CONFIG: &str = "train_config.json";
 
 const UPDATE_COLUMNS: [&str; 8] =
     ["update", "loss", "terminal", "non_terminal", "mean_log_inflow", "mean_log_outflow", "inverse_loss", "episodes"];
 
 impl Trainer {
+    /// A fresh trainer writing into `dir` (created), or the run in `dir` resumed
+    /// exactly (networks, Adam moments, update count, RNGs) when it holds a
+    /// checkpoint; then the saved configuration is used and `config` only checked.
+    /// Returns whether it resumed.
+    pub fn open(task: TaskInfo, config: TrainConfig, dir: &Path) -> Result<(Self, bool)> {
+        if dir.join(CHECKPOINT).exists() {
+            return Ok((Self::resume(task, dir)?, true));
+        }
+        Ok((Self::new(task, config, dir)?, false))
+    }
+
     /// A fresh trainer writing into `dir` (created).
     pub fn new(task: TaskInfo, config: TrainConfig, dir: &Path) -> Result<Self> {
         let agents = dataset::agent_specs(&task)?;
@@ -53,8 +87,12 @@ impl Trainer {
         let learner = Learner::new(lc)?;
         std::fs::create_dir_all(dir.join("weights")).map_err(|source| Error::Io { path: dir.display().to_string(), source })?;
         let cfg_text = serde_json::to_string_pretty(&config).unwrap_or_default();
-        write_atomic(&dir.join("train_config.json"), cfg_text.as_bytes())?;
-        let updates_log = CsvLog::open(&dir.join("updates.csv"), &UPDATE_COLUMNS)?;
+        write_atomic(&dir.join(CONFIG), cfg_text.as_bytes())?;
+        let path = dir.join("updates.csv");
+        if path.exists() {
+            std::fs::remove_file(&path).map_err(|source| Error::Io { path: path.display().to_string(), source })?;
+        }
+        let updates_log = CsvLog::open(&path, &UPDATE_COLUMNS)?;
         Ok(Self {
             rng: ChaCha8Rng::seed_from_u64(config.seed ^ 0x5eed),
             task,
@@ -65,7 +103,61 @@ impl Trainer {
             updates_log,
             pretrained: false,
             total_updates: 0,
+            bags: Vec::new(),
         })
+    }
+
+    fn resume(task: TaskInfo, dir: &Path) -> Result<Self> {
+        let fail = |what: &str, detail: String| Error::Resume { path: dir.join(what).display().to_string(), detail };
+        let read = |name: &str| std::fs::read(dir.join(name)).map_err(|e| fail(name, e.to_string()));
+        let state: TrainerState = serde_json::from_slice(&read(STATE)?).map_err(|e| fail(STATE, e.to_string()))?;
+        let config: TrainConfig = serde_json::from_slice(&read(CONFIG)?).map_err(|e| fail(CONFIG, e.to_string()))?;
+        let learner = Learner::from_bytes(&read(CHECKPOINT)?).map_err(|e| fail(CHECKPOINT, e.to_string()))?;
+        if let Some((field, saved, now)) = macfn_bags::reader::task_difference(&state.task, &task) {
+            return Err(fail(STATE, format!("the run was trained on another task: {field} is {saved} there and {now} in the data now")));
+        }
+        if learner.version() != state.learner_version {
+            return Err(fail(CHECKPOINT, format!("checkpoint is at version {}, the trainer state at {}", learner.version(), state.learner_version)));
+        }
+        let pos: u128 = state.rng_word_pos.parse().map_err(|_| fail(STATE, format!("rng_word_pos {:?} is not an integer", state.rng_word_pos)))?;
+        let mut rng = ChaCha8Rng::from_seed(state.rng_seed);
+        rng.set_stream(state.rng_stream);
+        rng.set_word_pos(pos);
+        // Keep only the metrics up to the checkpoint, so the curve continues without repeats.
+        let path = dir.join("updates.csv");
+        if let Ok(text) = std::fs::read_to_string(&path) {
+            let kept: Vec<&str> = text
+                .lines()
+                .enumerate()
+                .filter(|(i, l)| *i == 0 || l.split(',').next().and_then(|u| u.parse::<u64>().ok()).is_some_and(|u| u <= state.total_updates))
+                .map(|(_, l)| l)
+                .collect();
+            write_atomic(&path, format!("{}\n", kept.join("\n")).as_bytes())?;
+        }
+        let updates_log = CsvLog::open(&path, &UPDATE_COLUMNS)?;
+        Ok(Self {
+            task,
+            config,
+            learner,
+            replay: Vec::new(),
+            rng,
+            dir: dir.to_owned(),
+            updates_log,
+            pretrained: state.pretrained,
+            total_updates: state.total_updates,
+            bags: state.bags,
+        })
+    }
+
+    /// Bag files already in the replay data (empty for a fresh trainer).
+    pub fn bags(&self) -> &[String] {
+        &self.bags
+    }
+
+    /// Adds the episodes of one bag file, remembering the file for a resume.
+    pub fn add_bag(&mut self, path: &Path, eps: Vec<EpisodeData>) {
+        self.bags.push(path.display().to_string());
+        self.add_episodes(eps);
     }
 
     /// Adds episodes to the replay data (keeping the newest `replay_episodes`).
@@ -87,8 +179,10 @@ impl Trainer {
         self.learner.version()
     }
 
-    /// Runs `updates` updates; `progress(i)` is called after each.
-    pub fn train(&mut self, updates: usize, mut progress: impl FnMut(usize, f32)) -> Result<RoundStats> {
+    /// Runs up to `updates` updates; `progress(i, loss)` is called after each and
+    /// stops the round early by returning false (Ctrl-C). A non-finite or
+    /// exploding loss stops with [`Error::Diverged`] before anything is saved.
+    pub fn train(&mut self, updates: usize, mut progress: impl FnMut(usize, f32) -> bool) -> Result<RoundStats> {
         if self.replay.is_empty() {
             return Err(Error::NoEpisodes("the replay data is empty".into()));
         }
@@ -107,7 +201,7 @@ impl Trainer {
             let inv = self.learner.train_inverse(&batch)?;
             let s = self.learner.train_flows(&batch)?;
             self.total_updates += 1;
-            if !s.loss.is_finite() || !inv.is_finite() {
+            if !s.loss.is_finite() || !inv.is_finite() || s.loss > MAX_LOSS {
                 return Err(Error::Diverged { update: self.total_updates, what: format!("flow loss {} / inverse loss {inv}", s.loss) });
             }
             if u == 0 {
@@ -126,11 +220,13 @@ impl Trainer {
                 f64::from(inv),
                 self.replay.len() as f64,
             ])?;
-            progress(u, s.loss);
+            stats.updates = u + 1;
+            if !progress(u, s.loss) {
+                break;
+            }
         }
-        stats.updates = updates;
-        stats.mean_loss = if updates > 0 { (sum / updates as f64) as f32 } else { 0.0 };
-        stats.updates_per_s = updates as f64 / start.elapsed().as_secs_f64().max(1e-9);
+        stats.mean_loss = if stats.updates > 0 { (sum / stats.updates as f64) as f32 } else { 0.0 };
+        stats.updates_per_s = stats.updates as f64 / start.elapsed().as_secs_f64().max(1e-9);
         Ok(stats)
     }
 
@@ -155,7 +251,19 @@ impl Trainer {
             write_atomic(&path, &bytes)?;
             out.push((path, bytes));
         }
-        write_atomic(&self.dir.join("checkpoint.safetensors"), &self.learner.to_bytes())?;
+        write_atomic(&self.dir.join(CHECKPOINT), &self.learner.to_bytes())?;
+        let state = TrainerState {
+            total_updates: self.total_updates,
+            learner_version: self.learner.version(),
+            pretrained: self.pretrained,
+            rng_seed: self.rng.get_seed(),
+            rng_stream: self.rng.get_stream(),
+            rng_word_pos: self.rng.get_word_pos().to_string(),
+            bags: self.bags.clone(),
+            task: self.task.clone(),
+        };
+        let text = serde_json::to_string_pretty(&state).expect("state serialises");
+        write_atomic(&self.dir.join(STATE), text.as_bytes())?;
         Ok(out)
     }
 
@@ -210,11 +318,11 @@ mod tests {
     fn training_lowers_the_loss_and_writes_weights_atomically() {
         let dir = std::env::temp_dir().join(format!("macfn-trainer-test-{}", std::process::id()));
         let mut t = Trainer::new(task(), TrainConfig::default(), &dir).unwrap();
-        assert!(matches!(t.train(1, |_, _| {}), Err(Error::NoEpisodes(_))));
+        assert!(matches!(t.train(1, |_, _| true), Err(Error::NoEpisodes(_))));
         let mut rng = ChaCha8Rng::seed_from_u64(1);
         t.add_episodes(episodes(64, &mut rng));
-        let first = t.train(20, |_, _| {}).unwrap();
-        let later = t.train(300, |_, _| {}).unwrap();
+        let first = t.train(20, |_, _| true).unwrap();
+        let later = t.train(300, |_, _| true).unwrap();
         assert!(first.mean_loss.is_finite() && later.last_loss.is_finite());
         assert!(later.mean_loss < first.mean_loss, "loss did not fall: {} then {}", first.mean_loss, later.mean_loss);
         let saved = t.save().unwrap();
@@ -228,6 +336,49 @@ mod tests {
         let lines = std::fs::read_to_string(dir.join("updates.csv")).unwrap().lines().count();
         assert_eq!(lines, 1 + 320);
         std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
+    fn resumed_run_continues_the_same_curve() {
+        let base = std::env::temp_dir().join(format!("macfn-trainer-resume-{}", std::process::id()));
+        let (a, b) = (base.join("straight"), base.join("resumed"));
+        let data = episodes(32, &mut ChaCha8Rng::seed_from_u64(3));
+        let cfg = TrainConfig { inverse_pretrain_updates: 20, ..TrainConfig::default() };
+
+        let (mut t, resumed) = Trainer::open(task(), cfg.clone(), &a).unwrap();
+        assert!(!resumed);
+        t.add_episodes(data.clone());
+        t.train(30, |_, _| true).unwrap();
+        t.save().unwrap();
+
+        let (mut t, _) = Trainer::open(task(), cfg.clone(), &b).unwrap();
+        t.add_episodes(data.clone());
+        t.train(15, |_, _| true).unwrap();
+        t.save().unwrap();
+        // Updates after the checkpoint are lost in a crash; the resumed run redoes them.
+        t.train(5, |_, _| true).unwrap();
+        drop(t);
+        let (mut t, resumed) = Trainer::open(task(), cfg.clone(), &b).unwrap();
+        assert!(resumed);
+        assert_eq!(t.version(), 15);
+        t.add_episodes(data);
+        t.train(15, |_, _| true).unwrap();
+        t.save().unwrap();
+
+        let curve = |d: &Path| std::fs::read_to_string(d.join("updates.csv")).unwrap();
+        assert_eq!(curve(&a).lines().count(), 31);
+        assert_eq!(curve(&a), curve(&b), "the resumed run's curve differs from the straight run's");
+        assert_eq!(std::fs::read(a.join("weights/agent_0.safetensors")).unwrap().len(), std::fs::read(b.join("weights/agent_0.safetensors")).unwrap().len());
+        let pa = Policy::from_bytes(&std::fs::read(a.join("weights/agent_1.safetensors")).unwrap()).unwrap();
+        let pb = Policy::from_bytes(&std::fs::read(b.join("weights/agent_1.safetensors")).unwrap()).unwrap();
+        assert_eq!(pa.net().mlp.params(), pb.net().mlp.params());
+
+        // Another task at resume is refused before any training.
+        let mut other = task();
+        other.obs_dims = vec![3, 3];
+        let err = Trainer::open(other, cfg, &b).err().expect("must refuse");
+        assert!(err.to_string().contains("obs_dims"), "{err}");
+        std::fs::remove_dir_all(&base).ok();
     }
 
     #[test]
