@@ -165,7 +165,7 @@ impl FlowNet {
         let per = n.div_ceil(threads);
         let (bias0, w0a_t) = (&bias0[..], &w0a_t[..]);
         let work = |(bufs, (out, a)): (&mut (Vec<f32>, Vec<f32>), (&mut [f32], &[f32]))| {
-            self.shared_obs_rows(bias0, w0a_t, a, bufs, out);
+            pulp::Arch::new().dispatch(|| self.shared_obs_rows(bias0, w0a_t, a, bufs, out));
         };
         let jobs = rows.iter_mut().zip(cache.log_f.chunks_mut(per).zip(act.chunks(per * ad)));
         if threads == 1 {
@@ -178,6 +178,7 @@ impl FlowNet {
     }
 
     /// Rows of [`FlowNet::log_flow_shared_obs`] on one thread.
+    #[inline(always)]
     fn shared_obs_rows(&self, bias0: &[f32], w0a_t: &[f32], act: &[f32], bufs: &mut (Vec<f32>, Vec<f32>), out: &mut [f32]) {
         let ad = self.act_dim;
         let sizes = self.mlp.sizes();

@@ -92,3 +92,49 @@ mod tests {
         }
     }
 }
+
+#[cfg(test)]
+mod timing {
+    use super::*;
+
+    /// Prints GFLOP/s of the three product shapes of a 256-wide layer on 2300 rows.
+    #[test]
+    #[ignore]
+    fn layer_shapes() {
+        let (n, i, o) = (2300, 256, 256);
+        let x = vec![0.5f32; n * i];
+        let w = vec![0.25f32; o * i];
+        let d = vec![0.1f32; n * o];
+        let mut y = vec![0.0f32; n * o];
+        let mut gw = vec![0.0f32; o * i];
+        let mut dp = vec![0.0f32; n * i];
+        let time = |f: &mut dyn FnMut()| {
+            let mut best = f64::MAX;
+            for _ in 0..20 {
+                let t = std::time::Instant::now();
+                f();
+                best = best.min(t.elapsed().as_secs_f64());
+            }
+            2.0 * (n * i * o) as f64 / best / 1e9
+        };
+        let fwd = time(&mut || gemm(n, i, o, 1.0, Mat { data: &x, rs: i, cs: 1 }, Mat { data: &w, rs: 1, cs: i }, 0.0, &mut y));
+        let dw = time(&mut || gemm(o, n, i, 1.0, Mat { data: &d, rs: 1, cs: o }, Mat { data: &x, rs: i, cs: 1 }, 1.0, &mut gw));
+        let dwt = time(&mut || gemm(i, n, o, 1.0, Mat { data: &x, rs: 1, cs: i }, Mat { data: &d, rs: o, cs: 1 }, 1.0, &mut gw));
+        let dx = time(&mut || gemm(n, o, i, 1.0, Mat { data: &d, rs: o, cs: 1 }, Mat { data: &w, rs: i, cs: 1 }, 0.0, &mut dp));
+        eprintln!("GFLOP/s forward {fwd:.1}, dW {dw:.1}, dW^T {dwt:.1}, dX {dx:.1}");
+        let i = 20;
+        let x0 = vec![0.5f32; n * i];
+        let mut gw0 = vec![0.0f32; o * i];
+        let t = std::time::Instant::now();
+        for _ in 0..20 {
+            gemm(o, n, i, 1.0, Mat { data: &d, rs: 1, cs: o }, Mat { data: &x0, rs: i, cs: 1 }, 1.0, &mut gw0);
+        }
+        let dw0 = t.elapsed().as_secs_f64() / 20.0;
+        let t = std::time::Instant::now();
+        for _ in 0..20 {
+            gemm(i, n, o, 1.0, Mat { data: &x0, rs: 1, cs: i }, Mat { data: &d, rs: o, cs: 1 }, 1.0, &mut gw0);
+        }
+        let dw0t = t.elapsed().as_secs_f64() / 20.0;
+        eprintln!("dW0 (256 x 2300 x 20): {:.2} ms, as dW0^T: {:.2} ms", dw0 * 1e3, dw0t * 1e3);
+    }
+}

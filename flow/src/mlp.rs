@@ -8,6 +8,7 @@
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
+use crate::flow_net::dot;
 use crate::gemm::{gemm, Mat};
 
 /// A multilayer perceptron with ReLU between layers and a linear output.
@@ -36,6 +37,14 @@ impl MlpCache {
     pub fn output(&self) -> &[f32] {
         self.acts.last().map(|v| v.as_slice()).unwrap_or(&[])
     }
+}
+
+/// `d` where the activation `h` is positive, else 0; branch-free (a data-dependent branch
+/// here mispredicts on about half of the rows and costs more than the matrix products).
+#[inline(always)]
+fn relu_mask(d: f32, h: f32) -> f32 {
+    let keep = 0u32.wrapping_sub(u32::from(h > 0.0));
+    f32::from_bits(d.to_bits() & keep)
 }
 
 fn resize(v: &mut Vec<f32>, len: usize) {
@@ -132,6 +141,13 @@ impl Mlp {
 
     /// Forward pass on the input already written by [`Mlp::input_mut`].
     pub fn forward_cached<'c>(&self, cache: &'c mut MlpCache) -> &'c [f32] {
+        // Element-wise loops compiled for the best instruction set found at run time.
+        pulp::Arch::new().dispatch(|| self.forward_impl(cache));
+        cache.output()
+    }
+
+    #[inline(always)]
+    fn forward_impl(&self, cache: &mut MlpCache) {
         let n = cache.n;
         let last = self.layers() - 1;
         for l in 0..self.layers() {
@@ -142,8 +158,15 @@ impl Mlp {
             let x = &before[l];
             let y = &mut after[0];
             resize(y, n * o);
-            // y = x W^T: W^T (i x o) viewed with strides (1, i).
-            gemm(n, i, o, 1.0, Mat { data: x, rs: i, cs: 1 }, Mat { data: weight, rs: 1, cs: i }, 0.0, y);
+            if o == 1 {
+                // Width-1 layer (the flow output): one dot product per row.
+                for (v, row) in y.iter_mut().zip(x.chunks_exact(i)) {
+                    *v = dot(row, weight);
+                }
+            } else {
+                // y = x W^T: W^T (i x o) viewed with strides (1, i).
+                gemm(n, i, o, 1.0, Mat { data: x, rs: i, cs: 1 }, Mat { data: weight, rs: 1, cs: i }, 0.0, y);
+            }
             // Fused bias add (+ ReLU on hidden layers).
             if l < last {
                 for row in y.chunks_exact_mut(o) {
@@ -159,12 +182,16 @@ impl Mlp {
                 }
             }
         }
-        cache.output()
     }
 
     /// Backward pass for the last forward in `cache`, given `dout = dL/d(output)`
     /// (`n x out`); accumulates (adds) into `grads` (same layout as `params`).
     pub fn backward(&self, cache: &mut MlpCache, dout: &[f32], grads: &mut [f32]) {
+        pulp::Arch::new().dispatch(|| self.backward_impl(cache, dout, grads));
+    }
+
+    #[inline(always)]
+    fn backward_impl(&self, cache: &mut MlpCache, dout: &[f32], grads: &mut [f32]) {
         let n = cache.n;
         assert_eq!(dout.len(), n * self.out_dim(), "dout shape");
         assert_eq!(grads.len(), self.params.len(), "grads shape");
@@ -176,6 +203,27 @@ impl Mlp {
             let w = self.offset(l);
             let x = &acts[l];
             let (gw, gb) = grads[w..w + o * i + o].split_at_mut(o * i);
+            if o == 1 {
+                // Width-1 layer: dW += sum_r delta_r x_r, db += sum_r delta_r, and
+                // delta_prev_r = delta_r W masked by ReLU, row by row.
+                for (&d, row) in delta.iter().zip(x.chunks_exact(i)) {
+                    for (g, v) in gw.iter_mut().zip(row) {
+                        *g += d * v;
+                    }
+                    gb[0] += d;
+                }
+                if l > 0 {
+                    let weight = &self.params[w..w + i];
+                    resize(delta_prev, n * i);
+                    for ((dp, &d), row) in delta_prev.chunks_exact_mut(i).zip(delta.iter()).zip(x.chunks_exact(i)) {
+                        for ((p, wv), h) in dp.iter_mut().zip(weight).zip(row) {
+                            *p = relu_mask(d * wv, *h);
+                        }
+                    }
+                    std::mem::swap(delta, delta_prev);
+                }
+                continue;
+            }
             // dW (o x i) += delta^T (o x n) x (n x i)
             gemm(o, n, i, 1.0, Mat { data: delta, rs: 1, cs: o }, Mat { data: x, rs: i, cs: 1 }, 1.0, gw);
             for row in delta.chunks_exact(o) {
@@ -189,9 +237,7 @@ impl Mlp {
                 // delta_prev (n x i) = delta (n x o) W (o x i), then the ReLU mask.
                 gemm(n, o, i, 1.0, Mat { data: delta, rs: o, cs: 1 }, Mat { data: weight, rs: i, cs: 1 }, 0.0, delta_prev);
                 for (d, h) in delta_prev.iter_mut().zip(x.iter()) {
-                    if *h <= 0.0 {
-                        *d = 0.0;
-                    }
+                    *d = relu_mask(*d, *h);
                 }
                 std::mem::swap(delta, delta_prev);
             }
@@ -271,6 +317,76 @@ mod tests {
             let fd = (lp - lm) / (2.0 * h);
             assert!((fd - g[k] as f64).abs() < 1e-4 + 1e-3 * fd.abs(), "param {k}: fd {fd} vs {}", g[k]);
         }
+    }
+
+    #[test]
+    fn width_one_output_matches_finite_differences() {
+        // The flow nets end in a width-1 layer, which takes its own forward/backward path.
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        let sizes = [3, 6, 5, 1];
+        let mlp = Mlp::new(&sizes, &mut rng);
+        let n = 5;
+        let x: Vec<f32> = (0..n * 3).map(|_| rng.gen_range(-1.0..1.0)).collect();
+        let c: Vec<f32> = (0..n).map(|_| rng.gen_range(-1.0..1.0)).collect();
+        let mut cache = MlpCache::default();
+        mlp.forward(&x, &mut cache);
+        let p64: Vec<f64> = mlp.params().iter().map(|&v| v as f64).collect();
+        let x64: Vec<f64> = x.iter().map(|&v| v as f64).collect();
+        for (a, b) in cache.output().iter().zip(forward_f64(&sizes, &p64, &x64)) {
+            assert!((*a as f64 - b).abs() < 1e-5);
+        }
+        let mut g = vec![0.0; mlp.params().len()];
+        mlp.backward(&mut cache, &c, &mut g);
+        let loss = |p: &[f64]| -> f64 { forward_f64(&sizes, p, &x64).iter().zip(&c).map(|(y, c)| y * *c as f64).sum() };
+        let h = 1e-6;
+        for k in 0..p64.len() {
+            let mut pp = p64.clone();
+            pp[k] += h;
+            let lp = loss(&pp);
+            pp[k] -= 2.0 * h;
+            let fd = (lp - loss(&pp)) / (2.0 * h);
+            assert!((fd - g[k] as f64).abs() < 1e-4 + 1e-3 * fd.abs(), "param {k}: fd {fd} vs {}", g[k]);
+        }
+        // A width-1 hidden layer (not only the output) is covered too.
+        let sizes = [2, 1, 4, 1];
+        let mlp = Mlp::new(&sizes, &mut rng);
+        let x: Vec<f32> = (0..n * 2).map(|_| rng.gen_range(-1.0..1.0)).collect();
+        mlp.forward(&x, &mut cache);
+        let mut g = vec![0.0; mlp.params().len()];
+        mlp.backward(&mut cache, &c, &mut g);
+        let p64: Vec<f64> = mlp.params().iter().map(|&v| v as f64).collect();
+        let x64: Vec<f64> = x.iter().map(|&v| v as f64).collect();
+        let loss = |p: &[f64]| -> f64 { forward_f64(&sizes, p, &x64).iter().zip(&c).map(|(y, c)| y * *c as f64).sum() };
+        for k in 0..p64.len() {
+            let mut pp = p64.clone();
+            pp[k] += h;
+            let lp = loss(&pp);
+            pp[k] -= 2.0 * h;
+            let fd = (lp - loss(&pp)) / (2.0 * h);
+            assert!((fd - g[k] as f64).abs() < 1e-4 + 1e-3 * fd.abs(), "param {k}: fd {fd} vs {}", g[k]);
+        }
+    }
+
+    /// Prints forward and backward time of a [20, 256, 256, 1] net on 2300 rows.
+    #[test]
+    #[ignore]
+    fn flow_shape_timing() {
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let mlp = Mlp::new(&[20, 256, 256, 1], &mut rng);
+        let x: Vec<f32> = (0..2300 * 20).map(|_| rng.gen_range(-1.0..1.0)).collect();
+        let c = vec![0.01f32; 2300];
+        let mut cache = MlpCache::default();
+        let mut g = vec![0.0; mlp.params().len()];
+        let (mut f, mut b) = (f64::MAX, f64::MAX);
+        for _ in 0..20 {
+            let t = std::time::Instant::now();
+            mlp.forward(&x, &mut cache);
+            let t1 = std::time::Instant::now();
+            mlp.backward(&mut cache, &c, &mut g);
+            f = f.min((t1 - t).as_secs_f64());
+            b = b.min(t1.elapsed().as_secs_f64());
+        }
+        eprintln!("forward {:.2} ms, backward {:.2} ms", f * 1e3, b * 1e3);
     }
 
     #[test]
