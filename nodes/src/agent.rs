@@ -12,7 +12,7 @@ use std::{collections::HashMap, path::PathBuf, time::Duration};
 
 use anyhow::{Context as _, Result};
 use futures::{FutureExt, StreamExt};
-use macfn_flow::{Mode, Policy};
+use macfn_flow::{policy::ActScratch, Mode, Policy};
 use macfn_msgs::{
     contract::Contract,
     payload::{self, ActMode, AgentStatus, EpisodeEvent, TaskInfo},
@@ -49,6 +49,10 @@ pub struct AgentArgs {
     /// Node namespace.
     #[arg(long, default_value = "/")]
     pub namespace: String,
+    /// Threads of one decision's forward pass. Default 1: several agents usually
+    /// share a host, and one thread per agent avoids them fighting over cores.
+    #[arg(long, default_value_t = 1)]
+    pub threads: usize,
 }
 
 /// Counts of rejected inputs, logged rate-limited.
@@ -83,6 +87,8 @@ struct Agent {
     starts: HashMap<Time, ActMode>,
     rng: ChaCha8Rng,
     rejected: Rejections,
+    /// Candidate and activation buffers reused by every decision.
+    scratch: ActScratch,
 }
 
 impl Agent {
@@ -161,7 +167,7 @@ impl Agent {
     fn act(&mut self, obs: &[f32]) -> Result<Vec<f64>, String> {
         let mode = if self.force_greedy || self.mode == ActMode::Greedy { Mode::Greedy } else { Mode::Sample };
         let a = match &self.running {
-            Some(p) => p.act(obs, self.k, mode, &mut self.rng).map_err(|e| e.to_string())?,
+            Some(p) => p.act_with(obs, self.k, mode, &mut self.rng, &mut self.scratch).map_err(|e| e.to_string())?,
             None => {
                 let lo: Vec<f32> = self.task.action_low[self.id].iter().map(|&v| v as f32).collect();
                 let hi: Vec<f32> = self.task.action_high[self.id].iter().map(|&v| v as f32).collect();
@@ -175,6 +181,7 @@ impl Agent {
 /// Runs the agent node until SIGINT/SIGTERM.
 pub fn run(args: AgentArgs) -> Result<()> {
     let shutdown = Shutdown::install()?;
+    macfn_flow::par::set_threads(args.threads);
     let c = Contract::get();
     let id = args.id;
     let mut ros = RosNode::new(&args.namespace, &format!("macfn_agent_{id}"), args.qos_depth)?;
@@ -209,6 +216,7 @@ pub fn run(args: AgentArgs) -> Result<()> {
             starts: HashMap::new(),
             rng: ChaCha8Rng::seed_from_u64(args.seed.unwrap_or(id as u64)),
             rejected: Rejections::default(),
+            scratch: ActScratch::default(),
             task,
         };
         if let Some(path) = &args.weights {

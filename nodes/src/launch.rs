@@ -121,11 +121,36 @@ impl Count {
     }
 }
 
-struct Running {
-    name: String,
-    main: bool,
-    child: Child,
-    status: Option<ExitStatus>,
+pub(crate) struct Running {
+    pub name: String,
+    pub main: bool,
+    pub child: Child,
+    pub status: Option<ExitStatus>,
+}
+
+/// Starts one child in `domain` in its own process group (a terminal Ctrl-C
+/// reaches only us, and we stop the children once, in order), its output
+/// prefixed with `name` unless `terminal`.
+pub(crate) fn spawn_child(name: &str, argv: &[String], domain: u16, env: &BTreeMap<String, String>, terminal: bool) -> Result<Child> {
+    let mut cmd = Command::new(&argv[0]);
+    cmd.args(&argv[1..]).env("ROS_DOMAIN_ID", domain.to_string()).envs(env);
+    if std::env::var_os("ROS_DISTRO").is_none() {
+        // What a sourced ROS 2 Jazzy setup would set; ros2-client warns without it.
+        cmd.env("ROS_DISTRO", "jazzy");
+    }
+    std::os::unix::process::CommandExt::process_group(&mut cmd, 0);
+    if !terminal {
+        cmd.stdout(Stdio::piped()).stderr(Stdio::piped());
+    }
+    let mut child = cmd.spawn().with_context(|| format!("cannot start {name} ({})", argv.join(" ")))?;
+    if let Some(out) = child.stdout.take() {
+        pipe_lines(name.to_owned(), out, false);
+    }
+    if let Some(err) = child.stderr.take() {
+        pipe_lines(name.to_owned(), err, true);
+    }
+    eprintln!("[launch] started {name} (pid {}): {}", child.id(), argv.join(" "));
+    Ok(child)
 }
 
 fn substitute(s: &str, vars: &BTreeMap<String, String>) -> Result<String> {
@@ -154,7 +179,7 @@ fn pipe_lines(name: String, reader: impl std::io::Read + Send + 'static, to_stde
     });
 }
 
-fn stop_all(procs: &mut [Running], grace: Duration) {
+pub(crate) fn stop_all(procs: &mut [Running], grace: Duration) {
     for p in procs.iter_mut().filter(|p| p.status.is_none()) {
         let _ = signal::kill(Pid::from_raw(p.child.id() as i32), signal::Signal::SIGINT);
     }
@@ -232,32 +257,13 @@ pub fn run(args: LaunchArgs) -> Result<i32> {
             v.insert("i".into(), i.to_string());
             let name = substitute(&spec.name, &v)?;
             let argv: Vec<String> = spec.command.iter().map(|a| substitute(a, &v)).collect::<Result<_>>()?;
-            let mut cmd = Command::new(&argv[0]);
-            cmd.args(&argv[1..]).env("ROS_DOMAIN_ID", domain.to_string()).envs(&spec.env);
-            if std::env::var_os("ROS_DISTRO").is_none() {
-                // What a sourced ROS 2 Jazzy setup would set; ros2-client warns without it.
-                cmd.env("ROS_DISTRO", "jazzy");
-            }
-            // Own process group: a terminal Ctrl-C reaches only the launcher, which then
-            // stops the children once, in order.
-            std::os::unix::process::CommandExt::process_group(&mut cmd, 0);
-            if !spec.terminal {
-                cmd.stdout(Stdio::piped()).stderr(Stdio::piped());
-            }
-            let mut child = match cmd.spawn() {
+            let child = match spawn_child(&name, &argv, domain, &spec.env, spec.terminal) {
                 Ok(c) => c,
                 Err(e) => {
                     stop_all(&mut procs, grace);
-                    bail!("cannot start {name} ({}): {e}", argv.join(" "));
+                    return Err(e);
                 }
             };
-            if let Some(out) = child.stdout.take() {
-                pipe_lines(name.clone(), out, false);
-            }
-            if let Some(err) = child.stderr.take() {
-                pipe_lines(name.clone(), err, true);
-            }
-            eprintln!("[launch] started {name} (pid {}): {}", child.id(), argv.join(" "));
             procs.push(Running { name, main: spec.main, child, status: None });
         }
     }

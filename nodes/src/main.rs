@@ -6,6 +6,8 @@
 //! file), `macfn bag info` (what a bag holds).
 
 mod agent;
+mod bridge_client;
+mod eval;
 mod launch;
 mod record;
 mod ros;
@@ -36,6 +38,8 @@ enum Cmd {
     Record(record::RecordArgs),
     /// Train the flow networks centrally: the collect-train-deploy loop over ROS 2, or offline from bags (--bags).
     Train(train::TrainArgs),
+    /// Evaluate trained weights against the bridge: greedy return, diversity, distance to the reward-proportional target.
+    Eval(eval::EvalArgs),
     /// Start (part of) a run from a launch file and stop it cleanly.
     Launch(launch::LaunchArgs),
     /// Inspect bags.
@@ -70,6 +74,7 @@ fn main() -> std::process::ExitCode {
         Cmd::Record(a) => record::run(a).map(|()| 0),
         Cmd::Train(a) => train::run(a).map(|()| 0),
         Cmd::Launch(a) => launch::run(a),
+        Cmd::Eval(a) => eval::run(a).map(|()| 0),
         Cmd::Bag { command: BagCmd::Info { files } } => bag_info(&files),
     };
     match result {

@@ -15,12 +15,11 @@ use std::{
 };
 
 use anyhow::{bail, Context as _, Result};
-use futures::{FutureExt, StreamExt};
-use indicatif::{ProgressBar, ProgressStyle};
+use futures::FutureExt;
 use macfn_bags::{read_dataset_with, ReadOptions};
 use macfn_msgs::{
     contract::Contract,
-    payload::{self, ActMode, AgentStatus, BagEvent, Command, EpisodeEvent, TaskInfo},
+    payload::{self, ActMode, AgentStatus, BagEvent, TaskInfo},
     StringMsg, UInt8MultiArray,
 };
 use macfn_trainer::{
@@ -32,7 +31,10 @@ use macfn_trainer::{
 };
 use tracing::{info, warn};
 
-use crate::ros::{publish, RosNode, Shutdown};
+use crate::{
+    bridge_client::{bar, BridgeClient, EpisodeRecord},
+    ros::{publish, RosNode, Shutdown},
+};
 
 /// Options of `macfn train`.
 #[derive(Debug, Clone, clap::Args)]
@@ -91,17 +93,6 @@ fn load_config(args: &TrainArgs) -> Result<TrainConfig> {
         cfg.seed = s;
     }
     Ok(cfg)
-}
-
-fn bar(len: u64, what: &str) -> ProgressBar {
-    let pb = ProgressBar::new(len);
-    pb.set_style(
-        ProgressStyle::with_template("{prefix:>12} [{bar:30}] {pos}/{len} {per_sec} eta {eta} {msg}")
-            .expect("static template")
-            .progress_chars("=> "),
-    );
-    pb.set_prefix(what.to_owned());
-    pb
 }
 
 pub fn run(args: TrainArgs) -> Result<()> {
@@ -167,13 +158,6 @@ fn run_offline(args: TrainArgs, cfg: TrainConfig) -> Result<()> {
     Ok(())
 }
 
-struct LoopNode {
-    ros: RosNode,
-    c: &'static Contract,
-    cmd_pub: ros2_client::Publisher<StringMsg>,
-    policy_pubs: Vec<ros2_client::Publisher<UInt8MultiArray>>,
-    next_command: u64,
-}
 
 /// Receives JSON payloads from a String subscription.
 async fn next_json<T: for<'de> serde::Deserialize<'de>>(sub: &ros2_client::Subscription<StringMsg>, topic: &str, what: &'static str) -> Result<T> {
@@ -191,9 +175,8 @@ fn run_loop(args: TrainArgs, cfg: TrainConfig) -> Result<()> {
     let c = Contract::get();
     let mut ros = RosNode::new("/", "macfn_trainer", None)?;
     let task_sub = ros.subscription::<StringMsg>(&c.topics.task, true)?;
-    let ep_sub = ros.subscription::<StringMsg>(&c.topics.episode, false)?;
     let bag_sub = ros.subscription::<StringMsg>(&c.topics.bag, true)?;
-    let cmd_pub = ros.publisher::<StringMsg>(&c.topics.command, false)?;
+    let mut bridge = BridgeClient::new(&mut ros)?;
     let startup = Duration::from_secs_f64(args.startup_timeout_s);
 
     smol::block_on(async {
@@ -210,7 +193,6 @@ fn run_loop(args: TrainArgs, cfg: TrainConfig) -> Result<()> {
             policy_pubs.push(ros.publisher::<UInt8MultiArray>(&c.policy(i), true)?);
             status_subs.push(ros.subscription::<StringMsg>(&c.status(i), true)?);
         }
-        let mut node = LoopNode { ros, c, cmd_pub, policy_pubs, next_command: 1 };
         let (mut trainer, resumed) = Trainer::open(task.clone(), cfg, &args.out)?;
         let mut distinct = Distinct::new(args.distinct_threshold);
         let mut episodes_seen = 0usize;
@@ -234,13 +216,13 @@ fn run_loop(args: TrainArgs, cfg: TrainConfig) -> Result<()> {
         let mut statuses: Vec<Option<AgentStatus>> = vec![None; n];
         let deadline = Instant::now() + startup;
         let mut recorder_ready = false;
-        while statuses.iter().any(Option::is_none) || !recorder_ready || node.cmd_pub.get_subscription_count(&node.ros.node) == 0 {
+        while statuses.iter().any(Option::is_none) || !recorder_ready || !bridge.bridge_listening(&ros) {
             if Instant::now() > deadline {
                 let missing: Vec<String> = statuses.iter().enumerate().filter(|(_, s)| s.is_none()).map(|(i, _)| format!("agent_{i}")).collect();
                 bail!(
                     "not everything of the run came up within {startup:.0?}: missing agents [{}], recorder ready: {recorder_ready}, bridge listening: {}",
                     missing.join(", "),
-                    node.cmd_pub.get_subscription_count(&node.ros.node) > 0
+                    bridge.bridge_listening(&ros)
                 );
             }
             if shutdown.requested() {
@@ -261,13 +243,14 @@ fn run_loop(args: TrainArgs, cfg: TrainConfig) -> Result<()> {
         let mut rounds_log = CsvLog::open(&args.out.join("rounds.csv"), &ROUND_COLUMNS)?;
         let mut curve: Vec<[f64; 4]> = Vec::new(); // round, sample return, greedy return, distinct
 
-        let before = node.run_command(&ep_sub, args.eval_episodes, ActMode::Greedy, &shutdown, "eval before").await?;
-        let before_mean = mean(&before.0);
-        info!(mean = before_mean, episodes = before.0.len(), "greedy test return before training");
+        let before = returns(bridge.run(args.eval_episodes, ActMode::Greedy, &shutdown, "eval before", None).await?.0);
+        let before_mean = mean(&before);
+        info!(mean = before_mean, episodes = before.len(), "greedy test return before training");
         curve.push([0.0, f64::NAN, before_mean, distinct.count() as f64]);
         let mut last_weights = Vec::new();
         for round in 1..=args.rounds {
-            let (returns, command) = node.run_command(&ep_sub, args.episodes_per_round, ActMode::Sample, &shutdown, &format!("collect {round}/{}", args.rounds)).await?;
+            let (collected, command) = bridge.run(args.episodes_per_round, ActMode::Sample, &shutdown, &format!("collect {round}/{}", args.rounds), None).await?;
+            let sampled = mean(&returns(collected));
             let path = wait_bag_closed(&bag_sub, c, command, &shutdown).await?;
             let data = read_dataset_with(&[path.clone()], &ReadOptions::sample_only()).with_context(|| format!("reading {}", path.display()))?;
             for w in &data.warnings {
@@ -298,24 +281,24 @@ fn run_loop(args: TrainArgs, cfg: TrainConfig) -> Result<()> {
             let version = trainer.version();
             for (i, (_, bytes)) in saved.iter().enumerate() {
                 let msg = UInt8MultiArray { data: bytes.clone(), ..Default::default() };
-                publish(&node.policy_pubs[i], &c.policy(i), msg)?;
+                publish(&policy_pubs[i], &c.policy(i), msg)?;
             }
             wait_agents_have(&status_subs, &mut statuses, c, version, &shutdown).await?;
             info!(round, version, "every agent received the new policy");
             let greedy = if args.eval_every > 0 && round % args.eval_every == 0 && round < args.rounds {
-                let (r, _) = node.run_command(&ep_sub, args.eval_episodes, ActMode::Greedy, &shutdown, &format!("eval {round}/{}", args.rounds)).await?;
-                mean(&r)
+                let (r, _) = bridge.run(args.eval_episodes, ActMode::Greedy, &shutdown, &format!("eval {round}/{}", args.rounds), None).await?;
+                mean(&returns(r))
             } else {
                 f64::NAN
             };
-            info!(round, sampled = mean(&returns), greedy, distinct = distinct.count(), "round returns");
-            curve.push([round as f64, mean(&returns), greedy, distinct.count() as f64]);
+            info!(round, sampled, greedy, distinct = distinct.count(), "round returns");
+            curve.push([round as f64, sampled, greedy, distinct.count() as f64]);
             rounds_log.row(&[
                 round as f64,
                 version as f64,
                 episodes_seen as f64,
                 transitions_seen as f64,
-                mean(&returns),
+                sampled,
                 greedy,
                 distinct.count() as f64,
                 stats.updates as f64,
@@ -329,8 +312,8 @@ fn run_loop(args: TrainArgs, cfg: TrainConfig) -> Result<()> {
             plot_losses(&trainer)?;
             plot_rounds(&args.out, &curve)?;
         }
-        let after = node.run_command(&ep_sub, args.eval_episodes, ActMode::Greedy, &shutdown, "eval after").await?;
-        let after_mean = mean(&after.0);
+        let after = returns(bridge.run(args.eval_episodes, ActMode::Greedy, &shutdown, "eval after", None).await?.0);
+        let after_mean = mean(&after);
         if let Some(last) = curve.last_mut() {
             last[2] = after_mean;
         }
@@ -346,15 +329,15 @@ fn run_loop(args: TrainArgs, cfg: TrainConfig) -> Result<()> {
             "distinct_threshold": distinct.threshold(),
             "greedy_return_before": before_mean,
             "greedy_return_after": after_mean,
-            "greedy_returns_before": before.0,
-            "greedy_returns_after": after.0,
+            "greedy_returns_before": before,
+            "greedy_returns_after": after,
             "weights": last_weights.iter().map(|p| p.display().to_string()).collect::<Vec<_>>(),
         });
         macfn_trainer::write_atomic(&args.out.join("summary.json"), serde_json::to_string_pretty(&summary)?.as_bytes())?;
         println!();
         println!("== macfn: {} with {n} agents, {} rounds, {episodes_seen} training episodes, {} updates", task.task, args.rounds, trainer.version());
-        println!("   greedy test return before training: {before_mean:.3} (mean of {})", before.0.len());
-        println!("   greedy test return after training:  {after_mean:.3} (mean of {})", after.0.len());
+        println!("   greedy test return before training: {before_mean:.3} (mean of {})", before.len());
+        println!("   greedy test return after training:  {after_mean:.3} (mean of {})", after.len());
         println!("   run directory: {}", args.out.display());
         println!("   weights: {}", last_weights.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", "));
         println!("   bags: {}", args.out.join("bags").display());
@@ -362,8 +345,7 @@ fn run_loop(args: TrainArgs, cfg: TrainConfig) -> Result<()> {
         println!("   metrics: {}, {}", args.out.join("rounds.csv").display(), args.out.join("updates.csv").display());
         println!("   plots: {}, {}", args.out.join("loss.png").display(), args.out.join("returns.png").display());
         if !args.keep_bridge {
-            let cmd = Command::Shutdown { command: node.next_command };
-            publish(&node.cmd_pub, &c.topics.command, StringMsg::new(payload::to_json(&cmd)))?;
+            bridge.shutdown_bridge()?;
         }
         Ok(())
     })
@@ -412,7 +394,11 @@ fn plot_rounds(dir: &std::path::Path, curve: &[[f64; 4]]) -> Result<()> {
     Ok(())
 }
 
-fn mean(v: &[f64]) -> f64 {
+fn returns(eps: Vec<EpisodeRecord>) -> Vec<f64> {
+    eps.into_iter().map(|e| e.ret).collect()
+}
+
+pub(crate) fn mean(v: &[f64]) -> f64 {
     if v.is_empty() {
         f64::NAN
     } else {
@@ -471,57 +457,6 @@ async fn wait_bag_closed(sub: &ros2_client::Subscription<StringMsg>, c: &Contrac
         if let BagEvent::Closed { path, command: cmd, .. } = ev {
             if cmd == command {
                 return Ok(PathBuf::from(path));
-            }
-        }
-    }
-}
-
-impl LoopNode {
-    /// Asks the bridge for `episodes` episodes in `mode`; returns the complete episodes' returns and the command id.
-    async fn run_command(
-        &mut self,
-        ep_sub: &ros2_client::Subscription<StringMsg>,
-        episodes: usize,
-        mode: ActMode,
-        shutdown: &Shutdown,
-        what: &str,
-    ) -> Result<(Vec<f64>, u64)> {
-        let command = self.next_command;
-        self.next_command += 1;
-        let cmd = Command::Run { command, episodes, mode };
-        publish(&self.cmd_pub, &self.c.topics.command, StringMsg::new(payload::to_json(&cmd)))?;
-        let pb = bar(episodes as u64, what);
-        let mut stream = Box::pin(ep_sub.async_stream());
-        let mut last_progress = Instant::now();
-        loop {
-            let msg = futures::select! {
-                m = stream.select_next_some() => m,
-                _ = crate::ros::sleep(Duration::from_secs(5)).fuse() => {
-                    if last_progress.elapsed() > Duration::from_secs(120) {
-                        bail!("the bridge made no progress on command {command} for 120 s");
-                    }
-                    continue;
-                }
-                _ = shutdown.wait().fuse() => bail!("interrupted"),
-            };
-            let Ok((m, _)) = msg else { continue };
-            match payload::parse::<EpisodeEvent>(&self.c.topics.episode, "EpisodeEvent", &m.data) {
-                Ok(EpisodeEvent::End { command: cmd, status, reason, .. }) if cmd == command => {
-                    last_progress = Instant::now();
-                    pb.inc(1);
-                    if status == macfn_msgs::payload::EpisodeStatus::Aborted {
-                        warn!(command, "episode aborted: {reason}");
-                    }
-                }
-                Ok(EpisodeEvent::CommandDone { command: cmd, returns, aborted, .. }) if cmd == command => {
-                    pb.finish_and_clear();
-                    if aborted > 0 {
-                        warn!(command, aborted, "episodes aborted in {what}");
-                    }
-                    return Ok((returns, command));
-                }
-                Ok(_) => {}
-                Err(e) => warn!("{e}"),
             }
         }
     }

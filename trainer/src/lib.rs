@@ -9,6 +9,7 @@ pub mod dataset;
 pub mod diversity;
 pub mod metrics;
 pub mod plot;
+pub mod terminal;
 pub mod trainer;
 
 pub use config::TrainConfig;

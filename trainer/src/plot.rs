@@ -65,3 +65,45 @@ pub fn line_plot(path: &Path, title: &str, x_label: &str, y_label: &str, series:
     root.present().map_err(|e| err(e.to_string()))?;
     Ok(())
 }
+
+/// A mass on a regular 2-D grid of cells, `mass[row][col]`, rows along y.
+pub struct Grid<'a> {
+    pub title: &'a str,
+    pub mass: &'a [Vec<f64>],
+}
+
+/// Side-by-side heatmaps of grids over `[x0, x1] x [y0, y1]` (white = 0, dark = the
+/// largest cell of all panels), into a PNG at `path`.
+pub fn heatmaps(path: &Path, title: &str, range: ((f64, f64), (f64, f64)), grids: &[Grid<'_>]) -> Result<()> {
+    let err = |e: String| Error::Plot { path: path.display().to_string(), detail: e };
+    let ((x0, x1), (y0, y1)) = range;
+    let max = grids.iter().flat_map(|g| g.mass.iter().flatten()).fold(0.0f64, |a, &b| a.max(b)).max(1e-12);
+    let root = BitMapBackend::new(path, (460 * grids.len().max(1) as u32, 480)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
+    let root = root.titled(title, ("sans-serif", 20)).map_err(|e| err(e.to_string()))?;
+    for (area, g) in root.split_evenly((1, grids.len().max(1))).iter().zip(grids) {
+        let mut chart = ChartBuilder::on(area)
+            .caption(g.title, ("sans-serif", 16))
+            .margin(10)
+            .x_label_area_size(30)
+            .y_label_area_size(35)
+            .build_cartesian_2d(x0..x1, y0..y1)
+            .map_err(|e| err(e.to_string()))?;
+        chart.configure_mesh().disable_mesh().draw().map_err(|e| err(e.to_string()))?;
+        let rows = g.mass.len().max(1);
+        let cols = g.mass.first().map_or(1, Vec::len).max(1);
+        let (dx, dy) = ((x1 - x0) / cols as f64, (y1 - y0) / rows as f64);
+        chart
+            .draw_series(g.mass.iter().enumerate().flat_map(|(r, row)| {
+                row.iter().enumerate().map(move |(c, &m)| {
+                    let v = (m / max).clamp(0.0, 1.0);
+                    let shade = RGBColor((255.0 * (1.0 - 0.85 * v)) as u8, (255.0 * (1.0 - 0.6 * v)) as u8, 255);
+                    let (cx, cy) = (x0 + c as f64 * dx, y0 + r as f64 * dy);
+                    Rectangle::new([(cx, cy), (cx + dx, cy + dy)], shade.filled())
+                })
+            }))
+            .map_err(|e| err(e.to_string()))?;
+    }
+    root.present().map_err(|e| err(e.to_string()))?;
+    Ok(())
+}

@@ -1,0 +1,247 @@
+//! `macfn eval --weights <dir> --task <task>`: runs trained agents against the
+//! bridge in a private ROS domain and reports
+//! - the greedy test return (mean and std over seeds and episodes),
+//! - the number of distinctive trajectories among flow-sampled episodes
+//!   (`macfn_trainer::diversity`: mean per-step distance of global states above
+//!   a threshold; valid = complete, i.e. not aborted),
+//! - on point-robot and robot-navigation-sparse, the total variation distance
+//!   between the sampled terminal positions and the reward-proportional target
+//!   (`macfn_trainer::terminal`), with the uniform policy's distance beside it and
+//!   a picture of both (`terminal.png`).
+//! It starts the bridge and one agent process per weights file itself.
+
+use std::{
+    collections::BTreeMap,
+    path::PathBuf,
+    time::{Duration, Instant},
+};
+
+use anyhow::{bail, Context as _, Result};
+use macfn_flow::Policy;
+use macfn_msgs::{
+    contract::Contract,
+    payload::{self, ActMode, AgentStatus},
+    StringMsg,
+};
+use macfn_trainer::{
+    diversity::Distinct,
+    plot::{heatmaps, Grid},
+    terminal::Histogram,
+};
+use tracing::info;
+
+use crate::{
+    bridge_client::{BridgeClient, Collect, EpisodeRecord},
+    launch::{spawn_child, stop_all, Running},
+    ros::{RosNode, Shutdown},
+    train::mean,
+};
+
+/// Options of `macfn eval`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct EvalArgs {
+    /// Directory with `agent_<i>.safetensors`, one per agent (a run's `weights/`).
+    #[arg(long)]
+    pub weights: PathBuf,
+    /// Task to run (the bridge's --task); must match the weights.
+    #[arg(long)]
+    pub task: String,
+    /// Greedy episodes per seed.
+    #[arg(long, default_value_t = 16)]
+    pub episodes: usize,
+    /// Flow-sampled episodes per seed (distinctive trajectories, terminal distribution).
+    #[arg(long, default_value_t = 200)]
+    pub sampled: usize,
+    /// Bridge seeds, comma separated.
+    #[arg(long, value_delimiter = ',', default_value = "0")]
+    pub seeds: Vec<u64>,
+    /// Candidates per decision.
+    #[arg(long, default_value_t = 1000)]
+    pub k: usize,
+    /// Uniform-policy episodes for the reward-proportional target (point-robot, robot-navigation-sparse).
+    #[arg(long, default_value_t = 2000)]
+    pub target_episodes: usize,
+    /// Threshold of the distinctive-trajectory count.
+    #[arg(long, default_value_t = 1.0)]
+    pub threshold: f64,
+    /// Grid cell of the terminal distributions, in position units.
+    #[arg(long, default_value_t = 1.0)]
+    pub cell: f64,
+    /// ROS domain of the evaluation (default: ROS_DOMAIN_ID, else 0).
+    #[arg(long)]
+    pub domain_id: Option<u16>,
+    /// Where eval.json and terminal.png go (default: next to the weights directory).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+}
+
+/// A bridge and its agents, stopped on drop.
+struct Group(Vec<Running>);
+
+impl Drop for Group {
+    fn drop(&mut self) {
+        stop_all(&mut self.0, Duration::from_secs(5));
+    }
+}
+
+fn start_group(task: &str, n: usize, seed: u64, weights: Option<&[PathBuf]>, k: usize, domain: u16) -> Result<Group> {
+    let python = std::env::var("MACFN_PYTHON").unwrap_or_else(|_| "python3".into());
+    let me = std::env::current_exe().context("cannot locate the macfn binary")?.display().to_string();
+    let env = BTreeMap::new();
+    let mut g = Group(Vec::new());
+    let argv: Vec<String> = [python.as_str(), "-m", "macfn_bridge", "--task", task, "--agents", &n.to_string(), "--seed", &seed.to_string()]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+    g.0.push(Running { name: "bridge".into(), main: false, child: spawn_child("bridge", &argv, domain, &env, false)?, status: None });
+    for i in 0..n {
+        let mut argv = vec![me.clone(), "agent".into(), "--id".into(), i.to_string(), "--k".into(), k.to_string()];
+        if let Some(w) = weights {
+            argv.push("--weights".into());
+            argv.push(w[i].display().to_string());
+        }
+        let name = format!("agent_{i}");
+        g.0.push(Running { name: name.clone(), main: false, child: spawn_child(&name, &argv, domain, &env, false)?, status: None });
+    }
+    Ok(g)
+}
+
+/// Waits until the bridge listens and every agent published its status.
+async fn wait_ready(ros: &RosNode, bridge: &BridgeClient, status: &[ros2_client::Subscription<StringMsg>], c: &Contract, shutdown: &Shutdown) -> Result<()> {
+    let start = Instant::now();
+    let mut seen = vec![false; status.len()];
+    while !(bridge.bridge_listening(ros) && seen.iter().all(|s| *s)) {
+        for (i, sub) in status.iter().enumerate() {
+            while let Ok(Some((m, _))) = sub.take() {
+                seen[i] |= payload::parse::<AgentStatus>(&c.status(i), "AgentStatus", &m.data).is_ok();
+            }
+        }
+        if shutdown.requested() {
+            bail!("interrupted");
+        }
+        if start.elapsed() > Duration::from_secs(60) {
+            bail!("the bridge or the agents did not come up within 60 s (agents seen: {seen:?})");
+        }
+        crate::ros::sleep(Duration::from_millis(20)).await;
+    }
+    Ok(())
+}
+
+fn std_dev(v: &[f64]) -> f64 {
+    let m = mean(v);
+    (v.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / (v.len().max(2) - 1) as f64).sqrt()
+}
+
+/// Terminal positions: the first two entries of each agent's terminal
+/// observation are its (x, y) on point-robot and robot-navigation-sparse.
+fn histogram(eps: &[EpisodeRecord], weight: impl Fn(&EpisodeRecord) -> f64, cell: f64) -> Histogram {
+    let mut h = Histogram::new(-1.0, 13.0, cell);
+    for e in eps {
+        for o in &e.terminal_obs {
+            if o.len() >= 2 {
+                h.add(o[0], o[1], weight(e));
+            }
+        }
+    }
+    h
+}
+
+pub fn run(args: EvalArgs) -> Result<()> {
+    let shutdown = Shutdown::install()?;
+    let c = Contract::get();
+    let mut files = Vec::new();
+    while args.weights.join(format!("agent_{}.safetensors", files.len())).exists() {
+        files.push(args.weights.join(format!("agent_{}.safetensors", files.len())));
+    }
+    if files.is_empty() {
+        bail!("no agent_0.safetensors in {}: give a run's weights/ directory", args.weights.display());
+    }
+    for (i, f) in files.iter().enumerate() {
+        let p = Policy::from_bytes(&std::fs::read(f).with_context(|| format!("cannot read {}", f.display()))?)
+            .with_context(|| format!("{} is not a macfn policy file", f.display()))?;
+        if p.meta().task != args.task || p.meta().agent != i {
+            bail!("{} is agent {} of task {}, not agent {i} of task {}", f.display(), p.meta().agent, p.meta().task, args.task);
+        }
+    }
+    let n = files.len();
+    let domain = match args.domain_id {
+        Some(d) => d,
+        None => crate::ros::domain_id_from_env()?,
+    };
+    let out = args.out.clone().unwrap_or_else(|| args.weights.parent().unwrap_or(&args.weights).join("eval"));
+    std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
+    let mut ros = RosNode::in_domain(domain, "/", "macfn_eval", None)?;
+    let mut bridge = BridgeClient::new(&mut ros)?;
+    let collect = Collect::new(&mut ros, c, n)?;
+    let status: Vec<_> = (0..n).map(|i| ros.subscription::<StringMsg>(&c.status(i), true)).collect::<Result<_>>()?;
+    let computable = matches!(args.task.as_str(), "point-robot" | "robot-navigation-sparse");
+
+    smol::block_on(async {
+        let mut greedy = Vec::new();
+        let mut sampled: Vec<EpisodeRecord> = Vec::new();
+        for &seed in &args.seeds {
+            let _group = start_group(&args.task, n, seed, Some(&files), args.k, domain)?;
+            wait_ready(&ros, &bridge, &status, c, &shutdown).await?;
+            let (g, _) = bridge.run(args.episodes, ActMode::Greedy, &shutdown, &format!("greedy s{seed}"), None).await?;
+            greedy.extend(g.into_iter().map(|e| e.ret));
+            let (s, _) = bridge.run(args.sampled, ActMode::Sample, &shutdown, &format!("sampled s{seed}"), Some(&collect)).await?;
+            sampled.extend(s);
+            bridge.shutdown_bridge()?;
+        }
+        let mut distinct = Distinct::new(args.threshold);
+        for e in &sampled {
+            distinct.offer(&e.states);
+        }
+        let sampled_returns: Vec<f64> = sampled.iter().map(|e| e.ret).collect();
+        let mut report = serde_json::json!({
+            "task": args.task,
+            "agents": n,
+            "seeds": args.seeds,
+            "greedy_return_mean": mean(&greedy),
+            "greedy_return_std": std_dev(&greedy),
+            "greedy_episodes": greedy.len(),
+            "sampled_return_mean": mean(&sampled_returns),
+            "sampled_episodes": sampled.len(),
+            "distinct_trajectories": distinct.count(),
+            "distinct_threshold": args.threshold,
+        });
+        println!("== macfn eval: {} with {n} agents, seeds {:?}", args.task, args.seeds);
+        println!("   greedy test return: {:.3} +- {:.3} over {} episodes", mean(&greedy), std_dev(&greedy), greedy.len());
+        println!("   flow-sampled return: {:.3} over {} episodes", mean(&sampled_returns), sampled.len());
+        println!("   distinctive trajectories: {} of {} (threshold {})", distinct.count(), sampled.len(), args.threshold);
+        if computable {
+            // The target: uniform action sequences weighted by R, from the real simulator.
+            let _group = start_group(&args.task, n, args.seeds[0], None, args.k, domain)?;
+            wait_ready(&ros, &bridge, &status, c, &shutdown).await?;
+            let (uniform, _) = bridge.run(args.target_episodes, ActMode::Sample, &shutdown, "target", Some(&collect)).await?;
+            bridge.shutdown_bridge()?;
+            let target = histogram(&uniform, |e| e.ret.max(0.0), args.cell);
+            let random = histogram(&uniform, |_| 1.0, args.cell);
+            let ours = histogram(&sampled, |_| 1.0, args.cell);
+            let (tv, tv_random) = (ours.tv(&target), random.tv(&target));
+            println!("   terminal positions vs the reward-proportional target (uniform action sequences weighted by R, {} episodes, {}-unit grid):", uniform.len(), args.cell);
+            println!("     total variation, flow sampling: {tv:.3}; the uniform random policy: {tv_random:.3}");
+            report["terminal_tv"] = serde_json::json!(tv);
+            report["terminal_tv_uniform_policy"] = serde_json::json!(tv_random);
+            report["target_episodes"] = serde_json::json!(uniform.len());
+            let (t, s, r) = (target.normalized(), ours.normalized(), random.normalized());
+            let png = out.join("terminal.png");
+            heatmaps(
+                &png,
+                &format!("{}: terminal positions of all agents ({}-unit cells)", args.task, args.cell),
+                ((t.lo, t.hi), (t.lo, t.hi)),
+                &[
+                    Grid { title: "target: uniform sequences weighted by R", mass: &t.mass },
+                    Grid { title: &format!("flow sampling (TV {tv:.3})"), mass: &s.mass },
+                    Grid { title: &format!("uniform policy (TV {tv_random:.3})"), mass: &r.mass },
+                ],
+            )?;
+            println!("   picture: {}", png.display());
+        }
+        let path = out.join("eval.json");
+        macfn_trainer::write_atomic(&path, serde_json::to_string_pretty(&report)?.as_bytes())?;
+        println!("   report: {}", path.display());
+        info!("evaluation done");
+        Ok(())
+    })
+}
