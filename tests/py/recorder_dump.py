@@ -4,18 +4,25 @@
 Usage: recorder_dump.py FILE.mcap [...]
 
 Per message: {"file", "topic", "type", "sequence", "log_time", "publish_time", "msg"} with
-`msg` in the normalised form recorder_player.py takes. Asserts the ros2 profile, the
+`msg` in the normalised form recorder_player.py takes, except that JointState's float
+arrays are IEEE-754 bit patterns (u64), so that no JSON float parsing can blur them. Asserts the ros2 profile, the
 summary statistics and the rosbag2 metadata record of each file.
 """
 
 from __future__ import annotations
 
 import json
+import struct
 import sys
 from typing import Any
 
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
+
+
+def bits(xs: Any) -> list[int]:
+    """IEEE-754 bit patterns: exact through any JSON parser."""
+    return [struct.unpack("<Q", struct.pack("<d", float(x)))[0] for x in xs]
 
 
 def norm(type_name: str, m: Any) -> dict[str, Any]:
@@ -29,8 +36,7 @@ def norm(type_name: str, m: Any) -> dict[str, Any]:
         h = m.header
         return {
             "stamp": [h.stamp.sec, h.stamp.nanosec], "frame": h.frame_id, "name": list(m.name),
-            "position": [float(x) for x in m.position], "velocity": [float(x) for x in m.velocity],
-            "effort": [float(x) for x in m.effort],
+            "position": bits(m.position), "velocity": bits(m.velocity), "effort": bits(m.effort),
         }
     raise ValueError(f"unexpected type {type_name}")
 
