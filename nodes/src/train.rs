@@ -243,7 +243,11 @@ fn run_loop(args: TrainArgs, cfg: TrainConfig) -> Result<()> {
         let mut rounds_log = CsvLog::open(&args.out.join("rounds.csv"), &ROUND_COLUMNS)?;
         let mut curve: Vec<[f64; 4]> = Vec::new(); // round, sample return, greedy return, distinct
 
-        let before = returns(bridge.run(args.eval_episodes, ActMode::Greedy, &shutdown, "eval before", None).await?.0);
+        // Every command is followed by waiting for the recorder to close its bag, so
+        // the next command's messages can only land in the next file.
+        let (before, cmd) = bridge.run(args.eval_episodes, ActMode::Greedy, &shutdown, "eval before", None).await?;
+        wait_bag_closed(&bag_sub, c, cmd, &shutdown).await?;
+        let before = returns(before);
         let before_mean = mean(&before);
         info!(mean = before_mean, episodes = before.len(), "greedy test return before training");
         curve.push([0.0, f64::NAN, before_mean, distinct.count() as f64]);
@@ -286,7 +290,8 @@ fn run_loop(args: TrainArgs, cfg: TrainConfig) -> Result<()> {
             wait_agents_have(&status_subs, &mut statuses, c, version, &shutdown).await?;
             info!(round, version, "every agent received the new policy");
             let greedy = if args.eval_every > 0 && round % args.eval_every == 0 && round < args.rounds {
-                let (r, _) = bridge.run(args.eval_episodes, ActMode::Greedy, &shutdown, &format!("eval {round}/{}", args.rounds), None).await?;
+                let (r, cmd) = bridge.run(args.eval_episodes, ActMode::Greedy, &shutdown, &format!("eval {round}/{}", args.rounds), None).await?;
+                wait_bag_closed(&bag_sub, c, cmd, &shutdown).await?;
                 mean(&returns(r))
             } else {
                 f64::NAN
@@ -312,7 +317,9 @@ fn run_loop(args: TrainArgs, cfg: TrainConfig) -> Result<()> {
             plot_losses(&trainer)?;
             plot_rounds(&args.out, &curve)?;
         }
-        let after = returns(bridge.run(args.eval_episodes, ActMode::Greedy, &shutdown, "eval after", None).await?.0);
+        let (after, cmd) = bridge.run(args.eval_episodes, ActMode::Greedy, &shutdown, "eval after", None).await?;
+        wait_bag_closed(&bag_sub, c, cmd, &shutdown).await?;
+        let after = returns(after);
         let after_mean = mean(&after);
         if let Some(last) = curve.last_mut() {
             last[2] = after_mean;

@@ -58,14 +58,19 @@ command = ["{{macfn}}", "train", "--out", "{{run_dir}}", "--rounds", "2", "--epi
 
     // Every step of every episode in the bags has one action per agent with the
     // observation's stamp: the reader skips any episode where that fails.
-    let mut bags: Vec<_> = std::fs::read_dir(run_dir.join("bags"))?.filter_map(|e| e.ok()).map(|e| e.path()).collect();
+    let mut bags: Vec<_> = std::fs::read_dir(run_dir.join("bags"))?
+        .filter_map(|e| e.ok())
+        .map(|e| e.path())
+        .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
+        .collect();
     bags.sort();
     let data = read_dataset(&bags)?;
     assert_eq!(data.skipped_incomplete, 0, "incomplete episodes: {:?}", data.warnings);
     assert_eq!(data.skipped_aborted, 0);
     let sampled = data.episodes.iter().filter(|e| e.mode == ActMode::Sample).count();
     let greedy: Vec<_> = data.episodes.iter().filter(|e| e.mode == ActMode::Greedy).collect();
-    assert_eq!((sampled, greedy.len()), (16, 8), "episodes by mode");
+    // Greedy: 4 before training, 4 after round 1, 4 at the end.
+    assert_eq!((sampled, greedy.len()), (16, 12), "episodes by mode");
     for e in &data.episodes {
         assert_eq!(e.steps(), 12);
         for i in 0..2 {
@@ -115,7 +120,9 @@ command = ["{{macfn}}", "train", "--out", "{{run_dir}}", "--rounds", "2", "--epi
         }
         Ok(high as f64 / total as f64)
     };
-    let (before, after): (Vec<_>, Vec<_>) = greedy.iter().partition(|e| e.command == 1);
+    let last = greedy.iter().map(|e| e.command).max().expect("greedy episodes");
+    let before: Vec<_> = greedy.iter().filter(|e| e.command == 1).copied().collect();
+    let after: Vec<_> = greedy.iter().filter(|e| e.command == last).copied().collect();
     assert_eq!((before.len(), after.len()), (4, 4));
     for agent in 0..2 {
         let fb = frac(&before, agent)?;
@@ -139,6 +146,29 @@ command = ["{{macfn}}", "train", "--out", "{{run_dir}}", "--rounds", "2", "--epi
     let info = std::process::Command::new(&bin).args(["bag", "info"]).arg(&bags[1]).output()?;
     let text = String::from_utf8_lossy(&info.stdout);
     assert!(info.status.success() && text.contains("Closed:    yes") && text.contains("8 complete"), "{text}");
+
+    // `macfn eval` on the trained weights: the report's numbers are there and sane.
+    let eval_dir = dir.join("eval");
+    let out = std::process::Command::new(&bin)
+        .args(["eval", "--task", "robot-navigation-sparse", "--episodes", "4", "--sampled", "20", "--target-episodes", "60", "--k", "200"])
+        .args(["--domain-id", &(DOMAIN + 1).to_string(), "--weights"])
+        .arg(run_dir.join("weights"))
+        .arg("--out")
+        .arg(&eval_dir)
+        .env("MACFN_PYTHON", macfn_tests::python()?)
+        .output()?;
+    assert!(out.status.success(), "macfn eval failed: {}", String::from_utf8_lossy(&out.stderr));
+    let report: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(eval_dir.join("eval.json"))?)?;
+    assert_eq!(report["greedy_episodes"], 4, "{report}");
+    assert_eq!(report["sampled_episodes"], 20, "{report}");
+    let distinct = report["distinct_trajectories"].as_u64().expect("count");
+    assert!((1..=20).contains(&distinct), "{report}");
+    let tv = report["terminal_tv"].as_f64().expect("tv");
+    assert!((0.0..=1.0).contains(&tv), "{report}");
+    assert!(std::fs::metadata(eval_dir.join("terminal.png"))?.len() > 1000);
+    for png in ["loss.png", "returns.png"] {
+        assert!(std::fs::metadata(run_dir.join(png))?.len() > 1000, "{png} missing");
+    }
     std::fs::remove_dir_all(&dir).ok();
     Ok(())
 }
