@@ -253,9 +253,12 @@ fn run_loop(args: TrainArgs, cfg: TrainConfig) -> Result<()> {
         curve.push([0.0, f64::NAN, before_mean, distinct.count() as f64]);
         let mut last_weights = Vec::new();
         for round in 1..=args.rounds {
+            let t_collect = Instant::now();
             let (collected, command) = bridge.run(args.episodes_per_round, ActMode::Sample, &shutdown, &format!("collect {round}/{}", args.rounds), None).await?;
             let sampled = mean(&returns(collected));
             let path = wait_bag_closed(&bag_sub, c, command, &shutdown).await?;
+            let collect_s = t_collect.elapsed().as_secs_f64();
+            let t_read = Instant::now();
             let data = read_dataset_with(&[path.clone()], &ReadOptions::sample_only()).with_context(|| format!("reading {}", path.display()))?;
             for w in &data.warnings {
                 warn!("{w}");
@@ -268,6 +271,8 @@ fn run_loop(args: TrainArgs, cfg: TrainConfig) -> Result<()> {
             }
             info!(round, file = %path.display(), episodes = data.episodes.len(), aborted = data.skipped_aborted, incomplete = data.skipped_incomplete, "bag read");
             trainer.add_bag(&path, dataset::episodes(&data));
+            let read_s = t_read.elapsed().as_secs_f64();
+            let t_train = Instant::now();
             let pb = bar(updates_per_round as u64, &format!("train {round}/{}", args.rounds));
             let stats = trainer.train(updates_per_round, |_, loss| {
                 pb.inc(1);
@@ -281,6 +286,8 @@ fn run_loop(args: TrainArgs, cfg: TrainConfig) -> Result<()> {
                 return Ok(());
             }
             info!(round, first = stats.first_loss, last = stats.last_loss, mean = stats.mean_loss, inverse = stats.inverse_loss, ups = format!("{:.1}", stats.updates_per_s), "round trained");
+            let train_s = t_train.elapsed().as_secs_f64();
+            let t_deploy = Instant::now();
             let saved = trainer.save()?;
             let version = trainer.version();
             for (i, (_, bytes)) in saved.iter().enumerate() {
@@ -288,6 +295,7 @@ fn run_loop(args: TrainArgs, cfg: TrainConfig) -> Result<()> {
                 publish(&policy_pubs[i], &c.policy(i), msg)?;
             }
             wait_agents_have(&status_subs, &mut statuses, c, version, &shutdown).await?;
+            let deploy_s = t_deploy.elapsed().as_secs_f64();
             info!(round, version, "every agent received the new policy");
             let greedy = if args.eval_every > 0 && round % args.eval_every == 0 && round < args.rounds {
                 let (r, cmd) = bridge.run(args.eval_episodes, ActMode::Greedy, &shutdown, &format!("eval {round}/{}", args.rounds), None).await?;
@@ -312,6 +320,11 @@ fn run_loop(args: TrainArgs, cfg: TrainConfig) -> Result<()> {
                 f64::from(stats.mean_loss),
                 f64::from(stats.inverse_loss),
                 stats.updates_per_s,
+                collect_s,
+                read_s,
+                train_s,
+                deploy_s,
+                (data.episodes.iter().map(|e| e.steps()).sum::<usize>()) as f64 / collect_s.max(1e-9),
             ])?;
             last_weights = saved.into_iter().map(|(p, _)| p).collect();
             plot_losses(&trainer)?;
@@ -358,7 +371,7 @@ fn run_loop(args: TrainArgs, cfg: TrainConfig) -> Result<()> {
     })
 }
 
-const ROUND_COLUMNS: [&str; 13] = [
+const ROUND_COLUMNS: [&str; 18] = [
     "round",
     "version",
     "episodes_seen",
@@ -372,6 +385,13 @@ const ROUND_COLUMNS: [&str; 13] = [
     "loss_mean",
     "inverse_loss",
     "updates_per_s",
+    // Wall seconds of the round's phases: collecting (bridge, agents, recorder, until
+    // the bag is closed), reading the bag, training, writing and deploying the weights.
+    "collect_s",
+    "read_s",
+    "train_s",
+    "deploy_s",
+    "env_steps_per_s",
 ];
 
 /// `loss.png` from the run's updates.csv.
