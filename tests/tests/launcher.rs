@@ -1,0 +1,64 @@
+//! `macfn launch` with plain processes (no ROS): the domain reaches every child,
+//! output is prefixed, a failing child stops the rest and is named, `--only`
+//! starts one role, and a finished main process ends the run cleanly.
+
+use std::process::Command;
+
+use macfn_tests::{macfn_bin, temp_dir};
+
+fn launch(file_text: &str, extra: &[&str]) -> anyhow::Result<(i32, String, String, std::path::PathBuf)> {
+    let dir = temp_dir(&format!("launcher-{}", extra.join("-").replace(['-', ' '], "")))?;
+    let file = dir.join("run.toml");
+    std::fs::write(&file, file_text.replace("{dir}", &dir.display().to_string()))?;
+    let out = Command::new(macfn_bin()?).arg("launch").arg(&file).args(extra).output()?;
+    Ok((out.status.code().unwrap_or(-1), String::from_utf8_lossy(&out.stdout).into(), String::from_utf8_lossy(&out.stderr).into(), dir))
+}
+
+const FILE: &str = r#"
+[run]
+name = "t"
+run_dir = "{dir}/run"
+domain_id = 33
+stop_grace_s = 2.0
+[[process]]
+name = "sleeper_{i}"
+role = "agents"
+count = 2
+command = ["sh", "-c", "echo domain=$ROS_DOMAIN_ID id={i}; exec sleep 30"]
+[[process]]
+name = "worker"
+role = "trainer"
+main = true
+command = ["sh", "-c", "echo working; exit {code}"]
+"#;
+
+#[test]
+fn a_failing_child_stops_the_run_and_is_named() -> anyhow::Result<()> {
+    let (code, out, err, _) = launch(&FILE.replace("{code}", "3"), &[])?;
+    assert_eq!(code, 1, "stderr: {err}");
+    assert!(out.contains("[sleeper_0] domain=33 id=0") && out.contains("[sleeper_1] domain=33 id=1"), "{out}");
+    assert!(err.contains("run failed: worker exited with exit status: 3"), "{err}");
+    Ok(())
+}
+
+#[test]
+fn the_main_process_finishing_ends_the_run() -> anyhow::Result<()> {
+    let start = std::time::Instant::now();
+    let (code, out, err, _) = launch(&FILE.replace("{code}", "0"), &["--domain-id", "34"])?;
+    assert_eq!(code, 0, "stderr: {err}");
+    assert!(out.contains("[worker] working") && out.contains("domain=34"), "{out}");
+    assert!(start.elapsed().as_secs() < 20, "the sleepers were not stopped");
+    Ok(())
+}
+
+#[test]
+fn only_starts_the_processes_of_one_role() -> anyhow::Result<()> {
+    let file = FILE.replace("{code}", "0").replace("exec sleep 30", "exit 0");
+    let (code, out, err, _) = launch(&file, &["--only", "agents"])?;
+    assert_eq!(code, 0, "stderr: {err}");
+    assert!(out.contains("[sleeper_1]") && !out.contains("[worker]"), "{out}");
+    let (code, _, err, _) = launch(&file, &["--only", "nobody"])?;
+    assert_ne!(code, 0);
+    assert!(err.contains("no process has that role"), "{err}");
+    Ok(())
+}
