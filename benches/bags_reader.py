@@ -38,10 +38,13 @@ def main() -> None:
     a = ap.parse_args()
     rows = []
     for comp in ["zstd", "none"]:
-        path = f"{a.out}_{comp}.mcap"
+        path = str(Path(f"{a.out}_{comp}.mcap").resolve())  # cargo runs benches in bags/
         cmd = ["cargo", "bench", "-q", "-p", "macfn-bags", "--bench", "bags_reader", "--", "--out", path,
                "--episodes", str(a.episodes), "--steps", str(a.steps), "--agents", str(a.agents), "--compression", comp]
-        out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
+        p = subprocess.run(cmd, capture_output=True, text=True)
+        if p.returncode != 0:
+            raise SystemExit(f"{' '.join(cmd)} failed:\n{p.stderr}")
+        out = p.stdout
         r = json.loads(out.strip().splitlines()[-1])
         py_s, py_n = python_read(path)
         assert py_n == r["messages"], (py_n, r["messages"])
