@@ -70,7 +70,12 @@ fn policy(obs_dim: usize) -> Policy {
 
 /// (median, p99) seconds of one decision.
 fn decision(obs_dim: usize, k: usize, threads: usize, iters: usize) -> (f64, f64) {
+    decision_prec(obs_dim, k, threads, iters, false)
+}
+
+fn decision_prec(obs_dim: usize, k: usize, threads: usize, iters: usize, bf16: bool) -> (f64, f64) {
     par::set_threads(threads);
+    par::set_bf16_decisions(bf16);
     let p = policy(obs_dim);
     let mut rng = ChaCha8Rng::seed_from_u64(2);
     let mut s = ActScratch::default();
@@ -166,15 +171,29 @@ fn main() {
             println!("RESULT rust.decision.o{obs_dim}.t{t}.p99_ms {:.4}", p99 * 1e3);
         }
     }
+    println!("\n## decision, bf16 on AMX (hidden 256x256 layer), K = 1000 (ms)");
+    println!("| obs | threads | median | p99 |");
+    for obs_dim in [4, 18, 30] {
+        for &t in &thread_counts {
+            let (med, p99) = decision_prec(obs_dim, 1000, t, iters, true);
+            println!("| {obs_dim} | {t} | {:.3} | {:.3} |", med * 1e3, p99 * 1e3);
+            println!("RESULT rust.decision_bf16.o{obs_dim}.t{t}.median_ms {:.4}", med * 1e3);
+            println!("RESULT rust.decision_bf16.o{obs_dim}.t{t}.p99_ms {:.4}", p99 * 1e3);
+        }
+    }
+    par::set_bf16_decisions(false);
     println!("\n## decision vs K (obs 18)");
     println!("| K | threads | median ms | p99 ms |");
     for k in [100, 1000, 10000] {
         for &t in &thread_counts {
             let (med, p99) = decision(18, k, t, if k > 1000 { iters / 4 } else { iters });
-            println!("| {k} | {t} | {:.3} | {:.3} |", med * 1e3, p99 * 1e3);
+            let (mb, _) = decision_prec(18, k, t, if k > 1000 { iters / 4 } else { iters }, true);
+            println!("| {k} | {t} | {:.3} | {:.3} | bf16 median {:.3} |", med * 1e3, p99 * 1e3, mb * 1e3);
             println!("RESULT rust.decisionK.k{k}.t{t}.median_ms {:.4}", med * 1e3);
+            println!("RESULT rust.decisionK_bf16.k{k}.t{t}.median_ms {:.4}", mb * 1e3);
         }
     }
+    par::set_bf16_decisions(false);
 
     println!("\n## training update, 2 agents, 128 episodes x 12 steps, 99 + 1 samples (load {})", load());
     for &t in &thread_counts {

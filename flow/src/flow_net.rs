@@ -65,8 +65,20 @@ pub struct FlowCache {
 struct SharedObsBufs {
     bias0: Vec<f32>,
     w0a_t: Vec<f32>,
-    rows: Vec<(Vec<f32>, Vec<f32>)>,
+    rows: Vec<RowBufs>,
 }
+
+#[derive(Debug, Clone, Default)]
+struct RowBufs {
+    x: Vec<f32>,
+    y: Vec<f32>,
+    xb: Vec<u16>,
+}
+
+/// Hidden-to-hidden weights of a [`FlowNet`] packed for the bf16 AMX kernel (one entry
+/// per layer 1..L-2; `None` where the shape does not fit the kernel).
+#[derive(Debug, Clone)]
+pub(crate) struct Bf16Weights(Vec<Option<Vec<u16>>>);
 
 /// Sum of a[i] * b[i] with 16 independent lanes (vectorises without fast-math).
 #[inline]
@@ -130,6 +142,30 @@ impl FlowNet {
     /// the softplus are fused into one pass. Inputs are not validated here (see
     /// [`crate::policy::Policy::choose_among`]).
     pub fn log_flow_shared_obs(&self, obs: &[f32], act: &[f32], cache: &mut FlowCache, threads: usize) {
+        self.log_flow_shared_obs_with(obs, act, cache, threads, None)
+    }
+
+    /// The bf16 weights of [`FlowNet::log_flow_shared_obs_with`], or `None` where AMX is
+    /// not available.
+    pub(crate) fn bf16_weights(&self) -> Option<Bf16Weights> {
+        if !crate::amx::available() {
+            return None;
+        }
+        let sizes = self.mlp.sizes();
+        let mut off = Mlp::count(&sizes[..2]);
+        let mut out = Vec::new();
+        for l in 1..sizes.len().saturating_sub(2) {
+            let (i, o) = (sizes[l], sizes[l + 1]);
+            let w = &self.mlp.params()[off..off + o * i];
+            out.push(crate::amx::fits(i, o).then(|| crate::amx::pack_weight(w, o, i)));
+            off += o * i + o;
+        }
+        Some(Bf16Weights(out))
+    }
+
+    /// [`FlowNet::log_flow_shared_obs`], with the hidden-to-hidden layers in bf16 on AMX
+    /// where `bf16` has their packed weights.
+    pub(crate) fn log_flow_shared_obs_with(&self, obs: &[f32], act: &[f32], cache: &mut FlowCache, threads: usize, bf16: Option<&Bf16Weights>) {
         let (od, ad) = (self.obs_dim, self.act_dim);
         let sizes = self.mlp.sizes();
         let n = act.len() / ad.max(1);
@@ -164,8 +200,8 @@ impl FlowNet {
         rows.resize_with(threads, Default::default);
         let per = n.div_ceil(threads);
         let (bias0, w0a_t) = (&bias0[..], &w0a_t[..]);
-        let work = |(bufs, (out, a)): (&mut (Vec<f32>, Vec<f32>), (&mut [f32], &[f32]))| {
-            pulp::Arch::new().dispatch(|| self.shared_obs_rows(bias0, w0a_t, a, bufs, out));
+        let work = |(bufs, (out, a)): (&mut RowBufs, (&mut [f32], &[f32]))| {
+            pulp::Arch::new().dispatch(|| self.shared_obs_rows(bias0, w0a_t, a, bufs, out, bf16));
         };
         let jobs = rows.iter_mut().zip(cache.log_f.chunks_mut(per).zip(act.chunks(per * ad)));
         if threads == 1 {
@@ -179,13 +215,13 @@ impl FlowNet {
 
     /// Rows of [`FlowNet::log_flow_shared_obs`] on one thread.
     #[inline(always)]
-    fn shared_obs_rows(&self, bias0: &[f32], w0a_t: &[f32], act: &[f32], bufs: &mut (Vec<f32>, Vec<f32>), out: &mut [f32]) {
+    fn shared_obs_rows(&self, bias0: &[f32], w0a_t: &[f32], act: &[f32], bufs: &mut RowBufs, out: &mut [f32], bf16: Option<&Bf16Weights>) {
         let ad = self.act_dim;
         let sizes = self.mlp.sizes();
         let p = self.mlp.params();
         let n = out.len();
         let h0 = sizes[1];
-        let (x, y) = bufs;
+        let RowBufs { x, y, xb } = bufs;
         x.resize(n * h0, 0.0);
         for (row, a) in x.chunks_exact_mut(h0).zip(act.chunks_exact(ad)) {
             row.copy_from_slice(bias0);
@@ -203,9 +239,22 @@ impl FlowNet {
         for l in 1..layers - 1 {
             let (i, o) = (sizes[l], sizes[l + 1]);
             let (weight, bias) = p[off..off + o * i + o].split_at(o * i);
-            y.resize(n * o, 0.0);
-            gemm(n, i, o, 1.0, Mat { data: x, rs: i, cs: 1 }, Mat { data: weight, rs: 1, cs: i }, 0.0, y);
-            for row in y.chunks_exact_mut(o) {
+            match bf16.and_then(|b| b.0.get(l - 1)).and_then(|p| p.as_ref()) {
+                Some(packed) => {
+                    // bf16 inputs (rows padded to 32 with zeros), f32 accumulation on AMX.
+                    let n_pad = n.div_ceil(32) * 32;
+                    xb.clear();
+                    xb.extend(x[..n * i].iter().map(|&v| crate::amx::to_bf16(v)));
+                    xb.resize(n_pad * i, 0);
+                    y.resize(n_pad * o, 0.0);
+                    crate::amx::matmul_bt(n_pad, i, o, xb, packed, y);
+                }
+                None => {
+                    y.resize(n * o, 0.0);
+                    gemm(n, i, o, 1.0, Mat { data: x, rs: i, cs: 1 }, Mat { data: weight, rs: 1, cs: i }, 0.0, y);
+                }
+            }
+            for row in y[..n * o].chunks_exact_mut(o) {
                 for (v, b) in row.iter_mut().zip(bias) {
                     *v = (*v + b).max(0.0);
                 }
@@ -217,6 +266,7 @@ impl FlowNet {
         let (wl, bl) = (&p[off..off + i], p[off + i]);
         for (o, row) in out.iter_mut().zip(x.chunks_exact(i)) {
             *o = log_softplus(dot(row, wl) + bl);
+            // (rows past n, padding of the bf16 path, are not read: `out` has n entries)
         }
     }
 

@@ -21,6 +21,7 @@
 //! - [`learner::Learner`]: per-agent flows, inverses, Adam states and RNG;
 //!   `train_inverse`, `train_flows`, `policy(agent)`, `to_bytes` / `from_bytes` checkpoints.
 pub mod adam;
+mod amx;
 pub mod batch;
 pub mod decomposition;
 pub mod error;

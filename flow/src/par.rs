@@ -9,6 +9,27 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::OnceLock;
 
 static THREADS: AtomicUsize = AtomicUsize::new(0);
+/// 0 = not read yet, 1 = off, 2 = on.
+static BF16: AtomicUsize = AtomicUsize::new(0);
+
+/// Let decisions ([`crate::policy::Policy::act`]) run their hidden 256-wide layers in bf16
+/// on AMX where the CPU has it (inputs rounded to bf16, f32 accumulation; sampling
+/// distribution tested against f32). Default: off (f32), or `MACFN_BF16=1`.
+pub fn set_bf16_decisions(on: bool) {
+    BF16.store(if on { 2 } else { 1 }, Ordering::Relaxed);
+}
+
+/// Whether decisions use the bf16 path (when the CPU allows it).
+pub fn bf16_decisions() -> bool {
+    match BF16.load(Ordering::Relaxed) {
+        0 => {
+            let on = std::env::var("MACFN_BF16").map(|v| v == "1").unwrap_or(false);
+            set_bf16_decisions(on);
+            on
+        }
+        v => v == 2,
+    }
+}
 
 /// Set the number of threads (at least 1) for later calls.
 pub fn set_threads(n: usize) {

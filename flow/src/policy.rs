@@ -38,10 +38,18 @@ pub struct ActScratch {
 }
 
 /// A deployable flow policy: metadata plus the agent's edge-flow network.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone)]
 pub struct Policy {
     meta: PolicyMeta,
     net: FlowNet,
+    /// bf16 copy of the hidden weights, made on the first bf16 decision.
+    bf16: std::sync::OnceLock<Option<crate::flow_net::Bf16Weights>>,
+}
+
+impl PartialEq for Policy {
+    fn eq(&self, other: &Self) -> bool {
+        self.meta == other.meta && self.net == other.net
+    }
 }
 
 impl Policy {
@@ -54,7 +62,7 @@ impl Policy {
         if net.hidden() != meta.hidden.as_slice() {
             return Err(Error::Config(format!("network hidden {:?} disagrees with meta hidden {:?}", net.hidden(), meta.hidden)));
         }
-        Ok(Self { meta, net })
+        Ok(Self { meta, net, bf16: std::sync::OnceLock::new() })
     }
 
     /// The metadata.
@@ -115,7 +123,8 @@ impl Policy {
         }
         check_len("candidates (k * act_dim)", k * ad, candidates.len())?;
         check_finite("candidates", candidates)?;
-        self.net.log_flow_shared_obs(obs, candidates, cache, crate::par::threads());
+        let bf16 = if crate::par::bf16_decisions() { self.bf16.get_or_init(|| self.net.bf16_weights()).as_ref() } else { None };
+        self.net.log_flow_shared_obs_with(obs, candidates, cache, crate::par::threads(), bf16);
         Ok(choose(&cache.log_f, mode, rng))
     }
 }
@@ -123,7 +132,7 @@ impl Policy {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use rand::SeedableRng;
+    use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 
     pub(crate) fn tiny_policy(seed: u64, hidden: &[usize]) -> Policy {
@@ -170,6 +179,60 @@ mod tests {
         }
         let g = p.choose_among(&obs, &cands, Mode::Greedy, &mut rng, &mut cache).unwrap();
         assert_eq!(log_f[g], max);
+    }
+
+    #[test]
+    fn bf16_sampling_distribution_matches_f32() {
+        // Same candidates, f32 and bf16 (AMX) log-flows: the two softmax distributions
+        // over K = 1000 candidates must be close in total variation. bf16 keeps 8 bits of
+        // mantissa (relative error <= 2^-9 per input), so with 256-term sums the
+        // log-flows move by ~1e-2 at most and TV stays well under 0.05; a wrong kernel
+        // (layout, missing rows) gives TV near 1 or NaN.
+        let mut rng = ChaCha8Rng::seed_from_u64(21);
+        let net = FlowNet::new(18, 2, &[256, 256], &mut rng);
+        let Some(bw) = net.bf16_weights() else {
+            eprintln!("no AMX here: skipped");
+            return;
+        };
+        let mut net = net;
+        // Sharper flows than at init (output weights x 30, bias -3: log F ~ z, spread of
+        // several units), so the softmax is far from uniform.
+        let n = net.mlp.params().len();
+        net.mlp.params_mut()[n - 257..n - 1].iter_mut().for_each(|w| *w *= 30.0);
+        net.mlp.params_mut()[n - 1] = -3.0;
+        // Actions matter more (first-layer action columns x 10).
+        for j in 0..256 {
+            net.mlp.params_mut()[j * 20 + 18] *= 10.0;
+            net.mlp.params_mut()[j * 20 + 19] *= 10.0;
+        }
+        let bw2 = net.bf16_weights().unwrap();
+        drop(bw);
+        for trial in 0..3 {
+            let k = 1000 + trial * 7; // also rows that are not a multiple of 32
+            let obs: Vec<f32> = (0..18).map(|_| rng.gen_range(-1.0..1.0)).collect();
+            let mut cands = vec![0.0; k * 2];
+            fill_uniform(&[-1.0, -1.0], &[1.0, 1.0], &mut cands, &mut rng);
+            let mut c32 = FlowCache::default();
+            net.log_flow_shared_obs(&obs, &cands, &mut c32, 1);
+            let p32 = crate::decomposition::individual_policy(&c32.log_f);
+            for threads in [1, 2] {
+                let mut cb = FlowCache::default();
+                net.log_flow_shared_obs_with(&obs, &cands, &mut cb, threads, Some(&bw2));
+                let pb = crate::decomposition::individual_policy(&cb.log_f);
+                let tv: f64 = 0.5 * p32.iter().zip(&pb).map(|(a, b)| (a - b).abs()).sum::<f64>();
+                let max_dl = c32.log_f.iter().zip(&cb.log_f).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+                let top = p32.iter().cloned().fold(0.0, f64::max);
+                assert!(tv < 0.05 && max_dl < 0.1, "trial {trial} x{threads}: TV {tv}, max |dlogF| {max_dl}, top p {top}");
+                assert!(top > 5.0 / k as f64, "softmax should be far from uniform: top {top}");
+            }
+        }
+        // Through the policy, with the switch on.
+        let meta = PolicyMeta { format_version: 1, task: "t".into(), agent: 0, obs_dim: 18, act_dim: 2, action_low: vec![-1.0; 2], action_high: vec![1.0; 2], hidden: vec![256, 256], version: 0 };
+        let p = Policy::new(meta, net).unwrap();
+        crate::par::set_bf16_decisions(true);
+        let a = p.act(&[0.1; 18], 1000, Mode::Sample, &mut rng).unwrap();
+        crate::par::set_bf16_decisions(false);
+        assert!(a.iter().all(|x| (-1.0..=1.0).contains(x)));
     }
 
     #[test]
