@@ -163,3 +163,33 @@ mod tests {
         assert_eq!(to_bf16(-2.0), 0xc000);
     }
 }
+
+#[cfg(test)]
+mod timing {
+    use super::*;
+
+    /// Prints the time of one 1024 x 256 x 256 bf16 product (run with --ignored --nocapture).
+    #[test]
+    #[ignore]
+    fn amx_1024x256x256() {
+        if !available() {
+            return;
+        }
+        let (rows, k, n) = (1024, 256, 256);
+        let a = vec![0x3f80u16; rows * k];
+        let b = pack_weight(&vec![0.5f32; n * k], n, k);
+        let mut c = vec![0.0f32; rows * n];
+        let x = vec![0.3f32; rows * k];
+        let mut best = (f64::MAX, f64::MAX);
+        let mut xb = Vec::new();
+        for _ in 0..50 {
+            let t = std::time::Instant::now();
+            matmul_bt(rows, k, n, &a, &b, &mut c);
+            let t1 = std::time::Instant::now();
+            xb.clear();
+            pulp::Arch::new().dispatch(|| xb.extend(x.iter().map(|&v| to_bf16(v))));
+            best = (best.0.min((t1 - t).as_secs_f64()), best.1.min(t1.elapsed().as_secs_f64()));
+        }
+        eprintln!("AMX product {:.1} us ({:.0} GFLOP/s), bf16 conversion {:.1} us", best.0 * 1e6, 2.0 * (rows * k * n) as f64 / best.0 / 1e9, best.1 * 1e6);
+    }
+}

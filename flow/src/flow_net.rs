@@ -222,30 +222,47 @@ impl FlowNet {
         let n = out.len();
         let h0 = sizes[1];
         let RowBufs { x, y, xb } = bufs;
-        x.resize(n * h0, 0.0);
-        for (row, a) in x.chunks_exact_mut(h0).zip(act.chunks_exact(ad)) {
+        let layers = sizes.len() - 1;
+        let packed_of = |l: usize| bf16.and_then(|b| b.0.get(l - 1)).and_then(|p| p.as_ref());
+        // When layer 1 runs in bf16, layer 0 writes its rows straight into the bf16 buffer
+        // (rows padded to a multiple of 32 with zeros for the AMX tiles).
+        let first_bf16 = layers > 2 && packed_of(1).is_some();
+        x.resize(if first_bf16 { h0 } else { n * h0 }, 0.0);
+        if first_bf16 {
+            xb.clear();
+            xb.resize(n.div_ceil(32) * 32 * h0, 0);
+        }
+        for (r, a) in act.chunks_exact(ad).enumerate().take(n) {
+            let row = if first_bf16 { &mut x[..h0] } else { &mut x[r * h0..(r + 1) * h0] };
             row.copy_from_slice(bias0);
             for (d, &ad_v) in a.iter().enumerate() {
                 for (v, w) in row.iter_mut().zip(&w0a_t[d * h0..(d + 1) * h0]) {
                     *v += ad_v * w;
                 }
             }
-            for v in row.iter_mut() {
-                *v = v.max(0.0);
+            if first_bf16 {
+                for (b, v) in xb[r * h0..(r + 1) * h0].iter_mut().zip(row.iter()) {
+                    *b = crate::amx::to_bf16(v.max(0.0));
+                }
+            } else {
+                for v in row.iter_mut() {
+                    *v = v.max(0.0);
+                }
             }
         }
-        let layers = sizes.len() - 1;
         let mut off = Mlp::count(&sizes[..2]);
         for l in 1..layers - 1 {
             let (i, o) = (sizes[l], sizes[l + 1]);
             let (weight, bias) = p[off..off + o * i + o].split_at(o * i);
-            match bf16.and_then(|b| b.0.get(l - 1)).and_then(|p| p.as_ref()) {
+            match packed_of(l) {
                 Some(packed) => {
                     // bf16 inputs (rows padded to 32 with zeros), f32 accumulation on AMX.
                     let n_pad = n.div_ceil(32) * 32;
-                    xb.clear();
-                    xb.extend(x[..n * i].iter().map(|&v| crate::amx::to_bf16(v)));
-                    xb.resize(n_pad * i, 0);
+                    if l > 1 {
+                        xb.clear();
+                        xb.extend(x[..n * i].iter().map(|&v| crate::amx::to_bf16(v)));
+                        xb.resize(n_pad * i, 0);
+                    }
                     y.resize(n_pad * o, 0.0);
                     crate::amx::matmul_bt(n_pad, i, o, xb, packed, y);
                 }
@@ -254,19 +271,39 @@ impl FlowNet {
                     gemm(n, i, o, 1.0, Mat { data: x, rs: i, cs: 1 }, Mat { data: weight, rs: 1, cs: i }, 0.0, y);
                 }
             }
+            off += o * i + o;
+            if l == layers - 2 {
+                // Last hidden layer: bias, ReLU, the width-1 output and log softplus in
+                // one pass over the rows.
+                let (wl, bl) = (&p[off..off + o], p[off + o]);
+                for (out, row) in out.iter_mut().zip(y.chunks_exact(o)) {
+                    let mut acc = [0.0f32; 16];
+                    for ((yc, bc), wc) in row.chunks_exact(16).zip(bias.chunks_exact(16)).zip(wl.chunks_exact(16)) {
+                        for q in 0..16 {
+                            acc[q] += (yc[q] + bc[q]).max(0.0) * wc[q];
+                        }
+                    }
+                    let tail = o - o % 16;
+                    let mut z: f32 = acc.iter().sum();
+                    for q in tail..o {
+                        z += (row[q] + bias[q]).max(0.0) * wl[q];
+                    }
+                    *out = log_softplus(z + bl);
+                }
+                return;
+            }
             for row in y[..n * o].chunks_exact_mut(o) {
                 for (v, b) in row.iter_mut().zip(bias) {
                     *v = (*v + b).max(0.0);
                 }
             }
             std::mem::swap(x, y);
-            off += o * i + o;
         }
+        // One hidden layer only: its (f32) rows are in x.
         let i = sizes[layers - 1];
         let (wl, bl) = (&p[off..off + i], p[off + i]);
         for (o, row) in out.iter_mut().zip(x.chunks_exact(i)) {
             *o = log_softplus(dot(row, wl) + bl);
-            // (rows past n, padding of the bf16 path, are not read: `out` has n entries)
         }
     }
 

@@ -276,7 +276,7 @@ mod timing {
         let mut s = ActScratch::default();
         let obs = [0.1f32; 10];
         p.act_with(&obs, 1000, Mode::Sample, &mut rng, &mut s).unwrap();
-        let n = 50;
+        let n = 500;
         let t0 = std::time::Instant::now();
         for _ in 0..n {
             p.act_with(&obs, 1000, Mode::Sample, &mut rng, &mut s).unwrap();
