@@ -129,9 +129,77 @@ fn classify(path: &Path, ch: &Chan, contract: &Contract) -> Result<Kind> {
     Ok(kind)
 }
 
-/// Does the file end with a footer and a summary that parse?
+/// Does the file end with a valid footer whose summary section is a whole sequence of
+/// records, statistics among them? (mcap's `Summary::read` is not used: it trusts the
+/// length fields inside records, and a corrupt one makes it allocate gigabytes; found by
+/// the fuzz target in fuzz/.)
 fn closed_properly(buf: &[u8]) -> bool {
-    mcap::read::footer(buf).is_ok() && matches!(mcap::read::Summary::read(buf), Ok(Some(_)))
+    const FOOTER_RECORD: usize = 1 + 8 + 20;
+    let Ok(footer) = mcap::read::footer(buf) else { return false };
+    let footer_at = buf.len() - mcap::MAGIC.len() - FOOTER_RECORD;
+    let Some(start) = usize::try_from(footer.summary_start).ok().filter(|&s| s >= mcap::MAGIC.len() && s < footer_at) else {
+        return false;
+    };
+    let (mut off, mut statistics) = (start, false);
+    while off < footer_at {
+        let Some(head) = buf.get(off..off + 9) else { return false };
+        let len = u64::from_le_bytes([head[1], head[2], head[3], head[4], head[5], head[6], head[7], head[8]]);
+        let Some(end) = usize::try_from(len).ok().and_then(|l| (off + 9).checked_add(l)).filter(|&e| e <= footer_at) else {
+            return false;
+        };
+        statistics |= head[0] == 0x0B;
+        off = end;
+    }
+    statistics
+}
+
+/// The records the scan needs, parsed by mcap only after checking that the length of every
+/// string and map inside them fits the record (mcap allocates what a length field says
+/// before reading). Other records are skipped: `Ok(None)`.
+fn parse_bounded(opcode: u8, body: &[u8]) -> std::result::Result<Option<Record<'_>>, String> {
+    fn skip(body: &[u8], off: &mut usize, n: usize) -> std::result::Result<(), String> {
+        *off = off.checked_add(n).filter(|&e| e <= body.len()).ok_or_else(|| format!("record of {} bytes is too short", body.len()))?;
+        Ok(())
+    }
+    fn len32(body: &[u8], off: &mut usize) -> std::result::Result<usize, String> {
+        let b = body.get(*off..*off + 4).ok_or("record ends inside a length field")?;
+        *off += 4;
+        Ok(u32::from_le_bytes([b[0], b[1], b[2], b[3]]) as usize)
+    }
+    fn string(body: &[u8], off: &mut usize) -> std::result::Result<(), String> {
+        let n = len32(body, off)?;
+        skip(body, off, n).map_err(|_| format!("string of {n} bytes overruns its record"))
+    }
+    let mut off = 0usize;
+    match opcode {
+        0x01 => {
+            string(body, &mut off)?;
+            string(body, &mut off)?;
+        }
+        0x03 => {
+            skip(body, &mut off, 2)?;
+            string(body, &mut off)?;
+            string(body, &mut off)?;
+        }
+        0x04 => {
+            skip(body, &mut off, 4)?;
+            string(body, &mut off)?;
+            string(body, &mut off)?;
+            let n = len32(body, &mut off)?;
+            let end = off.checked_add(n).filter(|&e| e <= body.len()).ok_or_else(|| format!("map of {n} bytes overruns its record"))?;
+            while off < end {
+                string(&body[..end], &mut off)?;
+                string(&body[..end], &mut off)?;
+            }
+        }
+        0x06 => {
+            skip(body, &mut off, 8 + 8 + 8 + 4)?;
+            string(body, &mut off)?;
+        }
+        0x05 | 0x0F => {}
+        _ => return Ok(None),
+    }
+    mcap::read::parse_record(opcode, body).map(Some).map_err(|e| e.to_string())
 }
 
 pub(crate) fn scan_file(path: &Path) -> Result<Scan> {
@@ -259,8 +327,9 @@ impl State<'_> {
                         return Ok(Flow::Damaged(format!("record of {len} bytes overruns its chunk")));
                     };
                     off += 9 + body.len();
-                    let record = match mcap::read::parse_record(opcode, body) {
-                        Ok(r) => r,
+                    let record = match parse_bounded(opcode, body) {
+                        Ok(Some(r)) => r,
+                        Ok(None) => continue,
                         Err(e) => return Ok(Flow::Damaged(format!("record in chunk: {e}"))),
                     };
                     if let Record::Chunk { .. } = record {
@@ -360,13 +429,16 @@ fn scan_with(path: &Path, buf: &[u8], raw: bool) -> Result<(Scan, Vec<RawMessage
                 pos += m;
                 continue;
             }
-            Ok(LinearReadEvent::Record { opcode, data }) => mcap::read::parse_record(opcode, data),
-            Err(e) => Err(e),
+            Ok(LinearReadEvent::Record { opcode, data }) => parse_bounded(opcode, data),
+            Err(e) if first => return Err(mcap_err(path, e)),
+            Err(e) => Err(e.to_string()),
         };
         let flow = match parsed {
-            Err(e) if first => return Err(mcap_err(path, e)),
-            Err(e) => Flow::Damaged(e.to_string()),
-            Ok(record) if first => {
+            Err(e) if first => return Err(Error::Mcap { path: path.to_path_buf(), detail: e }),
+            Err(e) => Flow::Damaged(e),
+            Ok(None) if first => return Err(Error::Mcap { path: path.to_path_buf(), detail: "first record is not a header".into() }),
+            Ok(None) => Flow::Go,
+            Ok(Some(record)) if first => {
                 let Record::Header(h) = record else {
                     return Err(Error::Mcap { path: path.to_path_buf(), detail: "first record is not a header".into() });
                 };
@@ -378,8 +450,8 @@ fn scan_with(path: &Path, buf: &[u8], raw: bool) -> Result<(Scan, Vec<RawMessage
                 first = false;
                 Flow::Go
             }
-            Ok(Record::DataEnd(_)) => break,
-            Ok(record) => st.record(record)?,
+            Ok(Some(Record::DataEnd(_))) => break,
+            Ok(Some(record)) => st.record(record)?,
         };
         if let Flow::Damaged(detail) = flow {
             if closed {

@@ -83,3 +83,14 @@ fn byte_flips_and_random_bytes() {
     }
 }
 
+
+/// Regression (found by fuzz/read_bag): a corrupt string length inside a summary record made
+/// mcap's `Summary::read` allocate about 4 GiB. Reading it must fail or succeed with bounded memory.
+#[test]
+fn fuzz_oom_string_length_in_summary_is_bounded() {
+    let path = std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/fuzz_oom_string_length_in_summary.mcap"));
+    let bytes = std::fs::read(path).unwrap();
+    let _ = macfn_bags::bag_info_bytes(path, &bytes);
+    let _ = macfn_bags::read_bag_bytes(path, &bytes, &macfn_bags::ReadOptions::default());
+    let _ = macfn_bags::read_messages_bytes(path, &bytes);
+}
