@@ -23,7 +23,7 @@ pub(crate) fn available() -> bool {
 /// Weights `w` (`n x k`, row-major, as in `nn.Linear`) packed for [`matmul_bt`]:
 /// element (p, j, e) at `(p * n + j) * 2 + e` is bf16(w[j][2p + e]).
 pub(crate) fn pack_weight(w: &[f32], n: usize, k: usize) -> Vec<u16> {
-    assert!(k % 2 == 0 && w.len() == n * k);
+    assert!(k.is_multiple_of(2) && w.len() == n * k);
     let mut out = vec![0u16; n * k];
     for p in 0..k / 2 {
         for j in 0..n {
@@ -36,14 +36,14 @@ pub(crate) fn pack_weight(w: &[f32], n: usize, k: usize) -> Vec<u16> {
 
 /// Shapes the kernel handles: rows, k and n multiples of 32.
 pub(crate) fn fits(k: usize, n: usize) -> bool {
-    k % 32 == 0 && n % 32 == 0 && k > 0 && n > 0
+    k.is_multiple_of(32) && n.is_multiple_of(32) && k > 0 && n > 0
 }
 
 /// C = A B^T: `a` is `rows x k` bf16 row-major, `b` from [`pack_weight`] (`n x k`), `c` is
 /// `rows x n` f32 row-major. Requires [`available`], `rows`, `k`, `n` multiples of 32.
 pub(crate) fn matmul_bt(rows: usize, k: usize, n: usize, a: &[u16], b: &[u16], c: &mut [f32]) {
     assert!(available(), "AMX not available");
-    assert!(rows % 32 == 0 && fits(k, n), "AMX shapes must be multiples of 32");
+    assert!(rows.is_multiple_of(32) && fits(k, n), "AMX shapes must be multiples of 32");
     assert!(a.len() >= rows * k && b.len() >= n * k && c.len() >= rows * n, "AMX buffers too short");
     imp::matmul_bt(rows, k, n, a, b, c);
 }

@@ -15,6 +15,7 @@ fn max_index(rows: usize, cols: usize, rs: usize, cs: usize) -> usize {
 }
 
 /// C (m x n, row-major, contiguous) = alpha * A (m x k) * B (k x n) + beta * C, one thread.
+#[allow(clippy::too_many_arguments)]
 pub(crate) fn gemm(m: usize, k: usize, n: usize, alpha: f32, a: Mat<'_>, b: Mat<'_>, beta: f32, c: &mut [f32]) {
     gemm_par(m, k, n, alpha, a, b, beta, c, 1)
 }

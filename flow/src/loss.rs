@@ -279,8 +279,7 @@ pub fn flow_matching_loss<P: Parents + ?Sized>(
     ws.u_in.resize_with(n_agents, Vec::new);
     ws.u_out.resize_with(n_agents, Vec::new);
     ws.parents.resize_with(n_agents, Vec::new);
-    for i in 0..n_agents {
-        let ad = dims[i].1;
+    for (i, &(_, ad)) in dims.iter().enumerate() {
         let rows_in: usize = episodes.iter().map(|e| e.len() * k_hat).sum();
         let rows_out: usize = episodes.iter().map(|e| (e.len() - 1) * k_hat).sum();
         ws.u_in[i].resize(rows_in * ad, 0.0);
@@ -400,12 +399,15 @@ pub fn flow_matching_loss<P: Parents + ?Sized>(
     })
 }
 
+/// Per agent: inflow uniform actions, outflow uniform actions, parents (all episodes).
+type Samples<'a> = (&'a Vec<Vec<f32>>, &'a Vec<Vec<f32>>, &'a Vec<Vec<f32>>);
+
 /// Forward, loss and backward of one episode; gradients and sums into `chunk`.
 fn episode_pass(
     s: &Setup<'_>,
     ep: &EpisodeData,
     (start_in, start_out): (usize, usize),
-    (u_in, u_out, parents): (&Vec<Vec<f32>>, &Vec<Vec<f32>>, &Vec<Vec<f32>>),
+    (u_in, u_out, parents): Samples<'_>,
     wk: &mut Worker,
     chunk: &mut Chunk,
 ) {
