@@ -107,7 +107,8 @@ pub fn read_dataset(paths: &[PathBuf]) -> Result<Dataset> {
     read_dataset_with(paths, &ReadOptions::default())
 }
 
-/// Reads the bags one after the other (one in memory at a time) into complete episodes.
+/// Reads the bags one after the other, each streamed from disk (one chunk in memory at a
+/// time besides the decoded topics), into complete episodes.
 /// Fails if any file is not a readable ros2 bag of the contract, has no TaskInfo, or has a
 /// TaskInfo that differs from the first file's.
 pub fn read_dataset_with(paths: &[PathBuf], options: &ReadOptions) -> Result<Dataset> {

@@ -3,6 +3,7 @@
 //! end; one without (recorder killed) is read up to the first unreadable record.
 
 use std::collections::{BTreeMap, HashMap};
+use std::io::{Read, Seek, SeekFrom};
 use std::path::{Path, PathBuf};
 
 use macfn_msgs::contract::Contract;
@@ -130,27 +131,54 @@ fn classify(path: &Path, ch: &Chan, contract: &Contract) -> Result<Kind> {
 }
 
 /// Does the file end with a valid footer whose summary section is a whole sequence of
-/// records, statistics among them? (mcap's `Summary::read` is not used: it trusts the
-/// length fields inside records, and a corrupt one makes it allocate gigabytes; found by
-/// the fuzz target in fuzz/.)
-fn closed_properly(buf: &[u8]) -> bool {
-    const FOOTER_RECORD: usize = 1 + 8 + 20;
-    let Ok(footer) = mcap::read::footer(buf) else { return false };
-    let footer_at = buf.len() - mcap::MAGIC.len() - FOOTER_RECORD;
-    let Some(start) = usize::try_from(footer.summary_start).ok().filter(|&s| s >= mcap::MAGIC.len() && s < footer_at) else {
-        return false;
-    };
-    let (mut off, mut statistics) = (start, false);
-    while off < footer_at {
-        let Some(head) = buf.get(off..off + 9) else { return false };
-        let len = u64::from_le_bytes([head[1], head[2], head[3], head[4], head[5], head[6], head[7], head[8]]);
-        let Some(end) = usize::try_from(len).ok().and_then(|l| (off + 9).checked_add(l)).filter(|&e| e <= footer_at) else {
-            return false;
+/// records, statistics among them? Reads only the footer and the summary section.
+/// (mcap's `Summary::read` is not used: it trusts the length fields inside records, and a
+/// corrupt one makes it allocate gigabytes; found by the fuzz target in fuzz/.)
+fn closed_properly<R: Read + Seek>(r: &mut R, len: u64) -> std::io::Result<bool> {
+    const FOOTER_RECORD: u64 = 1 + 8 + 20;
+    let magic = mcap::MAGIC.len() as u64;
+    if len < 2 * magic + FOOTER_RECORD {
+        return Ok(false);
+    }
+    let footer_at = len - magic - FOOTER_RECORD;
+    let mut tail = [0u8; (FOOTER_RECORD as usize) + 8];
+    r.seek(SeekFrom::Start(footer_at))?;
+    r.read_exact(&mut tail)?;
+    let u64_at = |b: &[u8], k: usize| u64::from_le_bytes([b[k], b[k + 1], b[k + 2], b[k + 3], b[k + 4], b[k + 5], b[k + 6], b[k + 7]]);
+    if &tail[FOOTER_RECORD as usize..] != mcap::MAGIC || tail[0] != 0x02 || u64_at(&tail, 1) != 20 {
+        return Ok(false);
+    }
+    let start = u64_at(&tail, 9);
+    if start < magic || start >= footer_at {
+        return Ok(false);
+    }
+    let mut summary = vec![0u8; (footer_at - start) as usize];
+    r.seek(SeekFrom::Start(start))?;
+    r.read_exact(&mut summary)?;
+    let (mut off, mut statistics) = (0usize, false);
+    while off < summary.len() {
+        let Some(head) = summary.get(off..off + 9) else { return Ok(false) };
+        let Some(end) = usize::try_from(u64_at(head, 1)).ok().and_then(|l| (off + 9).checked_add(l)).filter(|&e| e <= summary.len()) else {
+            return Ok(false);
         };
         statistics |= head[0] == 0x0B;
         off = end;
     }
-    statistics
+    Ok(statistics)
+}
+
+/// Reads until `out` is full or the end of the input; returns the bytes read.
+fn read_full<R: Read>(r: &mut R, out: &mut [u8]) -> std::io::Result<usize> {
+    let mut n = 0;
+    while n < out.len() {
+        match r.read(&mut out[n..]) {
+            Ok(0) => break,
+            Ok(k) => n += k,
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+            Err(e) => return Err(e),
+        }
+    }
+    Ok(n)
 }
 
 /// The records the scan needs, parsed by mcap only after checking that the length of every
@@ -202,9 +230,12 @@ fn parse_bounded(opcode: u8, body: &[u8]) -> std::result::Result<Option<Record<'
     mcap::read::parse_record(opcode, body).map(Some).map_err(|e| e.to_string())
 }
 
+/// Streams the file (memory: one chunk at a time, plus the decoded contract topics).
 pub(crate) fn scan_file(path: &Path) -> Result<Scan> {
-    let buf = std::fs::read(path).map_err(|source| Error::Io { path: path.to_path_buf(), source })?;
-    scan_bytes(path, &buf)
+    let io = |source| Error::Io { path: path.to_path_buf(), source };
+    let file = std::fs::File::open(path).map_err(io)?;
+    let len = file.metadata().map_err(io)?.len();
+    Ok(scan_with(path, &mut std::io::BufReader::with_capacity(1 << 20, file), len, false)?.0)
 }
 
 /// Largest record or decompressed chunk we accept: generous for real files, but bounded,
@@ -347,7 +378,7 @@ impl State<'_> {
 }
 
 pub(crate) fn scan_bytes(path: &Path, buf: &[u8]) -> Result<Scan> {
-    Ok(scan_with(path, buf, false)?.0)
+    Ok(scan_with(path, &mut std::io::Cursor::new(buf), buf.len() as u64, false)?.0)
 }
 
 /// One message as stored, undecoded.
@@ -375,22 +406,29 @@ pub struct MessageLog {
 /// Reads every message of a bag (any topic) without interpreting the contract topics.
 /// A file that was not closed is read up to its last readable record.
 pub fn read_messages(path: &Path) -> Result<MessageLog> {
-    let buf = std::fs::read(path).map_err(|source| Error::Io { path: path.to_path_buf(), source })?;
-    read_messages_bytes(path, &buf)
+    let io = |source| Error::Io { path: path.to_path_buf(), source };
+    let file = std::fs::File::open(path).map_err(io)?;
+    let len = file.metadata().map_err(io)?.len();
+    let (scan, raw) = scan_with(path, &mut std::io::BufReader::with_capacity(1 << 20, file), len, true)?;
+    Ok(MessageLog { closed_properly: scan.closed_properly, stopped: scan.stopped, messages: raw })
 }
 
 /// [`read_messages`] for a bag in memory; `path` only names it in messages.
 pub fn read_messages_bytes(path: &Path, buf: &[u8]) -> Result<MessageLog> {
-    let (scan, raw) = scan_with(path, buf, true)?;
+    let (scan, raw) = scan_with(path, &mut std::io::Cursor::new(buf), buf.len() as u64, true)?;
     Ok(MessageLog { closed_properly: scan.closed_properly, stopped: scan.stopped, messages: raw })
 }
 
-fn scan_with(path: &Path, buf: &[u8], raw: bool) -> Result<(Scan, Vec<RawMessage>)> {
-    if !buf.starts_with(mcap::MAGIC) {
+fn scan_with<R: Read + Seek>(path: &Path, r: &mut R, len: u64, raw: bool) -> Result<(Scan, Vec<RawMessage>)> {
+    let io = |source| Error::Io { path: path.to_path_buf(), source };
+    let mut magic = [0u8; 8];
+    r.seek(SeekFrom::Start(0)).map_err(io)?;
+    if read_full(r, &mut magic).map_err(io)? < magic.len() || magic != *mcap::MAGIC {
         return Err(Error::NotMcap { path: path.to_path_buf() });
     }
-    let closed = closed_properly(buf);
-    let limit = record_limit(buf.len());
+    let closed = closed_properly(r, len).map_err(io)?;
+    r.seek(SeekFrom::Start(0)).map_err(io)?;
+    let limit = record_limit(usize::try_from(len).unwrap_or(usize::MAX));
     let mut st = State {
         scan: Scan {
             path: path.to_path_buf(),
@@ -418,15 +456,12 @@ fn scan_with(path: &Path, buf: &[u8], raw: bool) -> Result<(Scan, Vec<RawMessage
             .with_emit_chunks(true)
             .with_record_length_limit(limit),
     );
-    let mut pos = 0usize;
     let mut first = true;
     while let Some(event) = reader.next_event() {
         let parsed = match event {
             Ok(LinearReadEvent::ReadRequest(n)) => {
-                let m = n.min(buf.len() - pos);
-                reader.insert(m).copy_from_slice(&buf[pos..pos + m]);
+                let m = read_full(r, reader.insert(n)).map_err(io)?;
                 reader.notify_read(m);
-                pos += m;
                 continue;
             }
             Ok(LinearReadEvent::Record { opcode, data }) => parse_bounded(opcode, data),
