@@ -231,7 +231,7 @@ fn main() {
         }
         trainer.add_episodes(data);
         let t0 = Instant::now();
-        let stats = trainer.train(updates, |_, _| {}).expect("train");
+        let stats = trainer.train(updates, |_, _| true).expect("train");
         train_s += t0.elapsed().as_secs_f64();
         let p = trainer.policies().expect("policies");
         let greedy: Vec<f32> = (0..eval).map(|_| episode(Some(&p), k, Mode::Greedy, &mut rng).1).collect();
