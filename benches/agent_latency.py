@@ -52,8 +52,6 @@ from typing import Any
 ROOT = Path(__file__).resolve().parent.parent
 CONTRACT = tomllib.loads((ROOT / "msgs" / "topics.toml").read_text())
 TOPICS: dict[str, str] = CONTRACT["topics"]
-DEPTH: int = CONTRACT["qos"]["depth"]
-LATCHED = set(CONTRACT["qos"]["latched"])
 NS = 1_000_000_000
 STEP_NS = 10_000_000
 EPISODE_LEN = 12  # robot-navigation-sparse
@@ -72,15 +70,9 @@ def topic(key: str, i: int | None = None) -> str:
 
 
 def qos(key: str) -> Any:
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    from macfn_bridge.contract import load_contract
 
-    latched = key in LATCHED
-    return QoSProfile(
-        reliability=ReliabilityPolicy.RELIABLE,
-        history=HistoryPolicy.KEEP_LAST,
-        depth=1 if latched else DEPTH,
-        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
-    )
+    return load_contract(ROOT / "msgs" / "topics.toml").qos(key)
 
 
 def task_info(n: int) -> dict[str, Any]:

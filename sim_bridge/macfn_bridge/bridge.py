@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 from rclpy.duration import Duration
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import QoSProfile
 from builtin_interfaces.msg import Time
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -136,13 +136,7 @@ class Bridge:
         self.timing = Timing()
 
     def _qos(self, key: str) -> QoSProfile:
-        latched = self.contract.is_latched(key)
-        return QoSProfile(
-            reliability=ReliabilityPolicy.RELIABLE,
-            history=HistoryPolicy.KEEP_LAST,
-            depth=1 if latched else self.contract.depth,
-            durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
-        )
+        return self.contract.qos(key)
 
     # ---- callbacks (executor thread) ----
 

@@ -10,6 +10,10 @@ import os
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from rclpy.qos import QoSProfile
 
 ENV_VAR = "MACFN_TOPICS"
 
@@ -46,6 +50,19 @@ class Contract:
 
     def is_latched(self, key: str) -> bool:
         return key in self.latched
+
+    def qos(self, key: str) -> QoSProfile:
+        """The QoS of topic `key`: reliable; latched topics transient-local with depth 1,
+        the others volatile keep-last `depth`. Imports rclpy only when called."""
+        from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+        latched = self.is_latched(key)
+        return QoSProfile(
+            reliability=ReliabilityPolicy.RELIABLE,
+            history=HistoryPolicy.KEEP_LAST,
+            depth=1 if latched else self.depth,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
+        )
 
 
 def load_contract(path: Path | str | None = None) -> Contract:

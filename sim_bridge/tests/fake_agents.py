@@ -16,7 +16,6 @@ from typing import Any
 import rclpy
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
@@ -54,13 +53,7 @@ class FakeAgents:
         self.states: list[int] = []
         self.clock: list[int] = []
 
-        def qos(key: str) -> QoSProfile:
-            latched = self.c.is_latched(key)
-            return QoSProfile(
-                reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
-                depth=1 if latched else self.c.depth,
-                durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
-            )  # fmt: skip
+        qos = self.c.qos
 
         nd = self.node
         from rosgraph_msgs.msg import Clock

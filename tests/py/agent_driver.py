@@ -49,15 +49,16 @@ from typing import Any
 import rclpy
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from macfn_bridge.contract import load_contract
+from rclpy.qos import QoSProfile
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String, UInt8MultiArray
 
 ROOT = Path(__file__).resolve().parent.parent.parent
 CONTRACT = tomllib.loads((ROOT / "msgs" / "topics.toml").read_text())
 TOPICS: dict[str, str] = CONTRACT["topics"]
-DEPTH: int = CONTRACT["qos"]["depth"]
-LATCHED = set(CONTRACT["qos"]["latched"])
+# The one QoS definition, shared with the bridge.
+CONTRACT_QOS = load_contract(ROOT / "msgs" / "topics.toml")
 
 
 def topic(key: str, i: int | None = None) -> str:
@@ -66,13 +67,7 @@ def topic(key: str, i: int | None = None) -> str:
 
 
 def qos(key: str) -> QoSProfile:
-    latched = key in LATCHED
-    return QoSProfile(
-        reliability=ReliabilityPolicy.RELIABLE,
-        history=HistoryPolicy.KEEP_LAST,
-        depth=1 if latched else DEPTH,
-        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
-    )
+    return CONTRACT_QOS.qos(key)
 
 
 class Domain:

@@ -33,7 +33,8 @@ from typing import Any
 import rclpy
 from builtin_interfaces.msg import Time
 from rclpy.executors import SingleThreadedExecutor
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from macfn_bridge.contract import load_contract
+from rclpy.qos import QoSProfile
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String, UInt8MultiArray
@@ -41,8 +42,8 @@ from std_msgs.msg import String, UInt8MultiArray
 ROOT = Path(__file__).resolve().parent.parent.parent
 CONTRACT = tomllib.loads((ROOT / "msgs" / "topics.toml").read_text())
 TOPICS: dict[str, str] = CONTRACT["topics"]
-DEPTH: int = CONTRACT["qos"]["depth"]
-LATCHED = set(CONTRACT["qos"]["latched"])
+# The one QoS definition, shared with the bridge.
+CONTRACT_QOS = load_contract(ROOT / "msgs" / "topics.toml")
 TYPES = {"String": String, "JointState": JointState, "Clock": Clock, "UInt8MultiArray": UInt8MultiArray}
 KEY_TYPES = {
     "task": "String", "episode": "String", "command": "String", "state": "JointState",
@@ -52,13 +53,7 @@ KEY_TYPES = {
 
 
 def qos(key: str) -> QoSProfile:
-    latched = key in LATCHED
-    return QoSProfile(
-        reliability=ReliabilityPolicy.RELIABLE,
-        history=HistoryPolicy.KEEP_LAST,
-        depth=1 if latched else DEPTH,
-        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
-    )
+    return CONTRACT_QOS.qos(key)
 
 
 def stamp(v: list[int]) -> Time:
