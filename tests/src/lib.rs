@@ -73,3 +73,18 @@ pub fn launch(file: &Path, domain: u16, limit: Duration) -> Result<(i32, String)
     };
     Ok((code, std::fs::read_to_string(&log).unwrap_or_default()))
 }
+
+/// The lines a child prints on `stdout`, delivered on a channel by a reader thread
+/// (so a test can wait for a line with a deadline).
+pub fn stdout_lines(stdout: std::process::ChildStdout) -> std::sync::mpsc::Receiver<String> {
+    use std::io::BufRead;
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        for line in std::io::BufReader::new(stdout).lines().map_while(Result::ok) {
+            if tx.send(line).is_err() {
+                break;
+            }
+        }
+    });
+    rx
+}

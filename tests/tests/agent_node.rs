@@ -5,10 +5,8 @@
 //! ROS_DOMAIN_ID (82-95) for all of its processes.
 
 use std::{
-    io::{BufRead, BufReader},
     path::PathBuf,
     process::{Child, Command, Stdio},
-    sync::mpsc,
     time::{Duration, Instant},
 };
 
@@ -140,14 +138,7 @@ impl Procs {
             .context("cannot start the rclpy driver")?;
         let stdout = child.stdout.take().expect("piped");
         self.children.push(("driver".into(), child));
-        let (tx, rx) = mpsc::channel();
-        std::thread::spawn(move || {
-            for line in BufReader::new(stdout).lines().map_while(Result::ok) {
-                if tx.send(line).is_err() {
-                    break;
-                }
-            }
-        });
+        let rx = macfn_tests::stdout_lines(stdout);
         let deadline = Instant::now() + Duration::from_secs(45);
         loop {
             let left = deadline.saturating_duration_since(Instant::now());
