@@ -166,8 +166,22 @@ fn substitute(s: &str, vars: &BTreeMap<String, String>) -> Result<String> {
     Ok(out)
 }
 
+/// Threads copying children's output; [`drain_output`] lets them finish.
+static READERS: std::sync::Mutex<Vec<std::thread::JoinHandle<()>>> = std::sync::Mutex::new(Vec::new());
+
+/// Waits (at most `limit`) until every output-copying thread has reached the end of
+/// its pipe, so the last lines of stopped children are printed before we exit.
+pub(crate) fn drain_output(limit: Duration) {
+    let deadline = Instant::now() + limit;
+    let Ok(mut readers) = READERS.lock() else { return };
+    while Instant::now() < deadline && readers.iter().any(|h| !h.is_finished()) {
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    readers.retain(|h| !h.is_finished());
+}
+
 fn pipe_lines(name: String, reader: impl std::io::Read + Send + 'static, to_stderr: bool) {
-    std::thread::spawn(move || {
+    let handle = std::thread::spawn(move || {
         for line in BufReader::new(reader).lines() {
             let Ok(line) = line else { break };
             if to_stderr {
@@ -177,6 +191,9 @@ fn pipe_lines(name: String, reader: impl std::io::Read + Send + 'static, to_stde
             }
         }
     });
+    if let Ok(mut r) = READERS.lock() {
+        r.push(handle);
+    }
 }
 
 pub(crate) fn stop_all(procs: &mut [Running], grace: Duration) {
@@ -272,6 +289,7 @@ pub fn run(args: LaunchArgs) -> Result<i32> {
         if interrupted.load(Ordering::SeqCst) {
             eprintln!("[launch] interrupted: stopping {} processes", procs.iter().filter(|p| p.status.is_none()).count());
             stop_all(&mut procs, grace);
+            drain_output(Duration::from_secs(2));
             return Ok(130);
         }
         for idx in 0..procs.len() {
@@ -285,6 +303,7 @@ pub fn run(args: LaunchArgs) -> Result<i32> {
                     eprintln!("[launch] {name} failed ({status}); stopping the others");
                     stop_all(&mut procs, grace);
                     eprintln!("[launch] run failed: {name} exited with {status}");
+                    drain_output(Duration::from_secs(2));
                     return Ok(1);
                 }
                 eprintln!("[launch] {name} finished");
@@ -298,11 +317,13 @@ pub fn run(args: LaunchArgs) -> Result<i32> {
                     if !failed.is_empty() {
                         eprintln!("[launch] stopped after {name} finished; these did not exit cleanly: {}", failed.join(", "));
                     }
+                    drain_output(Duration::from_secs(2));
                     return Ok(0);
                 }
             }
         }
         if procs.iter().all(|p| p.status.is_some()) {
+            drain_output(Duration::from_secs(2));
             return Ok(0);
         }
         std::thread::sleep(Duration::from_millis(50));

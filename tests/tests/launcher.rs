@@ -29,7 +29,7 @@ command = ["sh", "-c", "echo domain=$ROS_DOMAIN_ID id={i}; exec sleep 30"]
 name = "worker"
 role = "trainer"
 main = true
-command = ["sh", "-c", "echo working; exit {code}"]
+command = ["sh", "-c", "echo working; sleep 0.3; exit {code}"]  # fails a moment after the others started
 "#;
 
 #[test]
