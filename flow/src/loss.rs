@@ -213,6 +213,20 @@ fn logsumexp(xs: &[f32]) -> f64 {
     m + xs.iter().map(|&x| (x as f64 - m).exp()).sum::<f64>().ln()
 }
 
+/// Log of the Monte Carlo estimate of one agent's integral of F_i(o, a) over its action
+/// box (paper Lemma 4, per agent): `log_volume` = log mu(A^i), `log_f` = log F_i at the
+/// M sampled actions, result = log mu(A^i) + log((1 / M) sum_k F_i(o, a_k)).
+///
+/// The loss estimates every inflow and outflow as the product over agents of these
+/// (in log space: their sum), the flow decomposition. With the actions uniform in the
+/// boxes and independent across agents, the product (not its log) is an unbiased
+/// estimate of the joint integral, and its error shrinks like 1 / sqrt(M) (Theorem 1);
+/// tested in `loss/tests.rs`. With `include_observed`, one of the M actions is the
+/// observed one instead of a uniform draw, as in the reference code.
+pub fn log_integral(log_f: &[f32], log_volume: f64) -> f64 {
+    logsumexp(log_f) + log_volume - (log_f.len() as f64).ln()
+}
+
 /// Shapes and constants shared by all episodes of one call.
 struct Setup<'a> {
     specs: &'a [AgentSpec],
@@ -222,7 +236,8 @@ struct Setup<'a> {
     m: usize,
     log_eps: f64,
     inv_states: f64,
-    scales: Vec<f64>,
+    /// log mu(A^i) per agent.
+    log_volumes: Vec<f64>,
 }
 
 /// Compute the loss over `episodes` and add its gradient (w.r.t. each agent's flow
@@ -271,7 +286,7 @@ pub fn flow_matching_loss<P: Parents + ?Sized>(
         m,
         log_eps: (cfg.eps as f64).ln(),
         inv_states: 1.0 / total_states as f64,
-        scales: specs.iter().map(|s| log_volume(&s.action_low, &s.action_high) - (m as f64).ln()).collect(),
+        log_volumes: specs.iter().map(|s| log_volume(&s.action_low, &s.action_high)).collect(),
     };
 
     // 1. Uniform samples, in the RNG order of one sequential pass: per episode, per agent,
@@ -471,11 +486,12 @@ fn episode_pass(
         lap(1, &mut wk.times);
         let lse = &mut wk.lse[i];
         lse.clear();
+        let log_vol = s.log_volumes[i];
         for t in 1..=t_len {
-            let lin = logsumexp(&log_f[(t - 1) * m..t * m]);
+            let lin = log_integral(&log_f[(t - 1) * m..t * m], log_vol);
             let lout = if t < t_len {
                 let o = t_len * m + (t - 1) * m;
-                logsumexp(&log_f[o..o + m])
+                log_integral(&log_f[o..o + m], log_vol)
             } else {
                 f64::NEG_INFINITY
             };
@@ -486,10 +502,11 @@ fn episode_pass(
     // Per-state loss and the gradient w.r.t. the summed logs.
     wk.g.clear();
     for t in 1..=t_len {
-        let log_in: f64 = (0..n_agents).map(|i| wk.lse[i][t - 1].0 + s.scales[i]).sum();
+        // The flow decomposition: log of the product over agents of their integrals.
+        let log_in: f64 = (0..n_agents).map(|i| wk.lse[i][t - 1].0).sum();
         let log_r = (ep.rewards[t - 1] as f64).ln();
         let (log_out, s_out) = if t < t_len {
-            let so: f64 = (0..n_agents).map(|i| wk.lse[i][t - 1].1 + s.scales[i]).sum();
+            let so: f64 = (0..n_agents).map(|i| wk.lse[i][t - 1].1).sum();
             (logaddexp(log_r, so), so)
         } else {
             (log_r, f64::NEG_INFINITY)
@@ -507,14 +524,17 @@ fn episode_pass(
         let g_out = if t < t_len { -2.0 * d * (log_out - b).exp() * (s_out - log_out).exp() * s.inv_states } else { 0.0 };
         wk.g.push((g_in, g_out));
     }
-    // Back to each row: d(logsumexp)/d(log F_k) = softmax weight.
+    // Back to each row: d(log_integral)/d(log F_k) = softmax weight
+    // exp(log F_k - logsumexp), where logsumexp = log_integral - log mu(A^i) + log M.
+    let log_m = (m as f64).ln();
     for i in 0..n_agents {
+        let unscale = log_m - s.log_volumes[i];
         let cache = &mut wk.caches[i];
         wk.dlog_f.clear();
         wk.dlog_f.resize(cache.log_f.len(), 0.0);
         for t in 1..=t_len {
             let (g_in, g_out) = wk.g[t - 1];
-            let (lin, lout) = wk.lse[i][t - 1];
+            let (lin, lout) = (wk.lse[i][t - 1].0 + unscale, wk.lse[i][t - 1].1 + unscale);
             let range = (t - 1) * m..t * m;
             for (d, &l) in wk.dlog_f[range.clone()].iter_mut().zip(&cache.log_f[range]) {
                 *d = (g_in * (l as f64 - lin).exp()) as f32;

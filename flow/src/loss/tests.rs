@@ -285,3 +285,148 @@ fn result_does_not_depend_on_thread_count() {
         assert_eq!(r, &results[0]);
     }
 }
+
+/// Agents of the Lemma 4 tests: action boxes of different shapes and volumes.
+fn lemma4_boxes() -> Vec<(Vec<f32>, Vec<f32>)> {
+    vec![(vec![-1.0, 0.0], vec![2.0, 0.5]), (vec![0.0], vec![1.0]), (vec![-0.5], vec![0.5])]
+}
+
+/// int over [low, high] of exp(w . a) da, in closed form.
+fn exp_integral(w: &[f64], low: &[f32], high: &[f32]) -> f64 {
+    w.iter().zip(low.iter().zip(high)).map(|(&w, (&l, &h))| ((w * h as f64).exp() - (w * l as f64).exp()) / w).product()
+}
+
+/// Mean, and root mean square error against `truth`, of `reps` draws of an estimator
+/// made with `k` samples per agent.
+fn estimator_stats(reps: usize, k: usize, truth: f64, rng: &mut ChaCha8Rng, mut estimate: impl FnMut(usize, &mut ChaCha8Rng) -> f64) -> (f64, f64, f64) {
+    let xs: Vec<f64> = (0..reps).map(|_| estimate(k, rng)).collect();
+    let mean = xs.iter().sum::<f64>() / reps as f64;
+    let sd = (xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (reps - 1) as f64).sqrt();
+    let rms = (xs.iter().map(|x| (x - truth).powi(2)).sum::<f64>() / reps as f64).sqrt();
+    (mean, sd, rms)
+}
+
+/// Lemma 4 and Theorem 1 for one estimator: at K = 16 and K = 256 samples per agent the
+/// mean of 4000 estimates is within 4 standard errors of the truth (unbiased), and the
+/// RMS error at 256 is 1/4 of that at 16 (1 / sqrt(K)) within a band of -20 %/+25 %
+/// (the RMS of 4000 draws is itself uncertain by a few per cent).
+fn check_unbiased_and_sqrt_k(name: &str, truth: f64, mut estimate: impl FnMut(usize, &mut ChaCha8Rng) -> f64) -> Vec<f64> {
+    let mut rng = ChaCha8Rng::seed_from_u64(44);
+    let reps = 4000;
+    let mut rms = Vec::new();
+    for k in [16usize, 256] {
+        let (mean, sd, r) = estimator_stats(reps, k, truth, &mut rng, &mut estimate);
+        let se = sd / (reps as f64).sqrt();
+        assert!((mean - truth).abs() < 4.0 * se, "{name}, K = {k}: mean {mean} vs true {truth} (standard error {se}): biased");
+        rms.push(r);
+    }
+    let ratio = rms[0] / rms[1];
+    assert!((3.2..=5.0).contains(&ratio), "{name}: RMS error {} at K = 16, {} at K = 256: ratio {ratio}, 1/sqrt(K) gives 4", rms[0], rms[1]);
+    rms
+}
+
+/// Uniform actions of one agent: `k x dim`.
+fn uniform_rows(low: &[f32], high: &[f32], k: usize, rng: &mut ChaCha8Rng) -> Vec<f32> {
+    let mut a = vec![0.0; k * low.len()];
+    crate::sample::fill_uniform(low, high, &mut a, rng);
+    a
+}
+
+#[test]
+fn lemma4_outflow_and_inflow_estimators_are_unbiased_with_error_like_one_over_sqrt_k() {
+    // Analytic flows F_i(o, a) = exp(c_i . o + w_i . a) and translation dynamics
+    // o' = o + a (obs dim = action dim), whose exact parent is G*(o', a) = o' - a.
+    let boxes = lemma4_boxes();
+    let c: Vec<Vec<f64>> = vec![vec![0.3, -0.2], vec![0.5], vec![-0.4]];
+    let w: Vec<Vec<f64>> = vec![vec![0.8, -1.5], vec![2.0], vec![-1.0]];
+    let o: Vec<Vec<f32>> = vec![vec![0.4, -1.0], vec![1.5], vec![0.2]];
+    let log_f = |i: usize, obs: &[f32], a: &[f32]| -> f32 {
+        let co: f64 = c[i].iter().zip(obs).map(|(c, &o)| c * o as f64).sum();
+        let wa: f64 = w[i].iter().zip(a).map(|(w, &a)| w * a as f64).sum();
+        (co + wa) as f32
+    };
+    let dot = |c: &[f64], o: &[f32]| -> f64 { c.iter().zip(o).map(|(c, &o)| c * o as f64).sum() };
+    // Outflow of s = (o^1, o^2, o^3): prod_i exp(c_i . o^i) int exp(w_i . a) da.
+    let true_out: f64 = (0..3).map(|i| dot(&c[i], &o[i]).exp() * exp_integral(&w[i], &boxes[i].0, &boxes[i].1)).product();
+    // Inflow of s' = o: prod_i exp(c_i . o^i) int exp((w_i - c_i) . a) da.
+    let true_in: f64 = (0..3)
+        .map(|i| {
+            let wc: Vec<f64> = w[i].iter().zip(&c[i]).map(|(w, c)| w - c).collect();
+            dot(&c[i], &o[i]).exp() * exp_integral(&wc, &boxes[i].0, &boxes[i].1)
+        })
+        .product();
+    // The estimators as the loss forms them: sum over agents of `log_integral`.
+    let outflow = |k: usize, rng: &mut ChaCha8Rng| -> f64 {
+        (0..3)
+            .map(|i| {
+                let (lo, hi) = &boxes[i];
+                let a = uniform_rows(lo, hi, k, rng);
+                let lf: Vec<f32> = a.chunks_exact(lo.len()).map(|a| log_f(i, &o[i], a)).collect();
+                log_integral(&lf, crate::sample::log_volume(lo, hi))
+            })
+            .sum::<f64>()
+            .exp()
+    };
+    let inflow = |k: usize, rng: &mut ChaCha8Rng| -> f64 {
+        (0..3)
+            .map(|i| {
+                let (lo, hi) = &boxes[i];
+                let a = uniform_rows(lo, hi, k, rng);
+                let lf: Vec<f32> = a
+                    .chunks_exact(lo.len())
+                    .map(|a| {
+                        let parent: Vec<f32> = o[i].iter().zip(a).map(|(o, a)| o - a).collect();
+                        log_f(i, &parent, a)
+                    })
+                    .collect();
+                log_integral(&lf, crate::sample::log_volume(lo, hi))
+            })
+            .sum::<f64>()
+            .exp()
+    };
+    let out_rms = check_unbiased_and_sqrt_k("outflow", true_out, outflow);
+    check_unbiased_and_sqrt_k("inflow", true_in, inflow);
+
+    // The test can fail: dividing by M + 1 instead of M (the reference code's scale
+    // with the observed edge left out) biases the estimate by (M / (M + 1))^3 at K = 16.
+    let mut rng = ChaCha8Rng::seed_from_u64(45);
+    let biased = |k: usize, rng: &mut ChaCha8Rng| outflow(k, rng) * (k as f64 / (k + 1) as f64).powi(3);
+    let (mean, sd, _) = estimator_stats(4000, 16, true_out, &mut rng, biased);
+    assert!((mean - true_out).abs() > 4.0 * sd / 4000f64.sqrt(), "the 4-standard-error band does not see a 17 % bias");
+    // ... and too few samples show as a wrong error rate: 16 vs 64 gives 2, not 4.
+    let (_, _, rms64) = estimator_stats(4000, 64, true_out, &mut rng, outflow);
+    assert!(!(3.2..=5.0).contains(&(out_rms[0] / rms64)), "the 1/sqrt(K) band accepts a ratio of K 4x apart");
+}
+
+#[test]
+fn lemma4_estimator_on_flow_networks_matches_quadrature() {
+    // Two agents with random flow networks, 1-D boxes; the joint outflow integral is the
+    // product of the agents' integrals (flow decomposition), each computed by the midpoint
+    // rule on 20000 points.
+    let mut rng = ChaCha8Rng::seed_from_u64(46);
+    let boxes = [(-1.0f32, 1.0f32), (0.0, 3.0)];
+    let nets: Vec<FlowNet> = (0..2).map(|_| FlowNet::new(2, 1, &[16, 16], &mut rng)).collect();
+    let o = [[0.3f32, 0.5], [-0.7, 0.1]];
+    let n_q = 20_000;
+    let truth: f64 = (0..2)
+        .map(|i| {
+            let (lo, hi) = boxes[i];
+            let h = (hi - lo) as f64 / n_q as f64;
+            let a: Vec<f32> = (0..n_q).map(|q| (lo as f64 + (q as f64 + 0.5) * h) as f32).collect();
+            let obs: Vec<f32> = (0..n_q).flat_map(|_| o[i]).collect();
+            nets[i].log_flow(&obs, &a).unwrap().iter().map(|&l| (l as f64).exp() * h).sum::<f64>()
+        })
+        .product();
+    let estimate = |k: usize, rng: &mut ChaCha8Rng| -> f64 {
+        (0..2)
+            .map(|i| {
+                let (lo, hi) = boxes[i];
+                let a = uniform_rows(&[lo], &[hi], k, rng);
+                let obs: Vec<f32> = (0..k).flat_map(|_| o[i]).collect();
+                log_integral(&nets[i].log_flow(&obs, &a).unwrap(), crate::sample::log_volume(&[lo], &[hi]))
+            })
+            .sum::<f64>()
+            .exp()
+    };
+    check_unbiased_and_sqrt_k("flow networks", truth, estimate);
+}
