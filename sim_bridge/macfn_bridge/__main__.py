@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import signal
 import sys
-import threading
 from types import FrameType
 
 from macfn_bridge.contract import ENV_VAR, load_contract
@@ -41,13 +40,14 @@ def main(argv: list[str] | None = None) -> int:
     env = make_env(args.task, args.agents)
 
     import rclpy
-    from rclpy.executors import SingleThreadedExecutor
     from rclpy.signals import SignalHandlerOptions
 
     from macfn_bridge.bridge import Bridge
 
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
-    node = rclpy.create_node("macfn_bridge")
+    # No executor spins this node (the bridge takes its subscriptions itself), so it
+    # offers no parameter services that nobody would answer.
+    node = rclpy.create_node("macfn_bridge", start_parameter_services=False)
     bridge = Bridge(node, env, contract, args.seed, args.action_timeout)
 
     def on_signal(signum: int, _frame: FrameType | None) -> None:
@@ -55,18 +55,12 @@ def main(argv: list[str] | None = None) -> int:
 
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
-    spinner = threading.Thread(target=executor.spin, name="rclpy-spin", daemon=True)
-    spinner.start()
     try:
         bridge.serve(args.episodes)
         bridge.flush()
     finally:
-        executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown()
-        spinner.join(timeout=2.0)
     return 0
 
 

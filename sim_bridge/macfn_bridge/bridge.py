@@ -4,16 +4,17 @@ Per step t (stamp = episode second + t * step_ns): Clock, global state, every ag
 observation; then wait for one valid action per agent carrying that stamp; step the env;
 reward [r, done] with the same stamp. After the last step the terminal state and
 observations go out, then the end event. sim_bridge/README.md has the full protocol.
+
+One thread: the episode loop takes the actions and commands itself from an rcl wait set
+(`Inbox`), so no executor runs and no callback crosses a thread.
 """
 
 from __future__ import annotations
 
-import array
 import json
-import queue
 import threading
 import time
-from collections import OrderedDict
+from collections import OrderedDict, deque
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -21,13 +22,14 @@ import numpy as np
 from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
-from builtin_interfaces.msg import Time
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from macfn_bridge.contract import Contract
 from macfn_bridge.envs import MultiAgentEnv, Vec, check_action
+from macfn_bridge.inbox import Inbox
+from macfn_bridge.wire import RawClock, RawJointState
 
 NS = 1_000_000_000
 MEMORY = 4096  # stamps remembered per agent to tell duplicates from stale actions
@@ -35,21 +37,6 @@ MEMORY = 4096  # stamps remembered per agent to tell duplicates from stale actio
 
 def stamp_json(ns: int) -> dict[str, int]:
     return {"sec": ns // NS, "nanosec": ns % NS}
-
-
-def to_time(ns: int) -> Time:
-    return Time(sec=ns // NS, nanosec=ns % NS)
-
-
-def set_stamp(t: Time, ns: int) -> None:
-    t.sec, t.nanosec = ns // NS, ns % NS
-
-
-def doubles(values: Vec) -> array.array[float]:
-    """float64 values as array('d'): rclpy takes it without checking every element."""
-    a = array.array("d")
-    a.frombytes(np.ascontiguousarray(values, dtype=np.float64).tobytes())
-    return a
 
 
 @dataclass
@@ -89,7 +76,7 @@ class Timing:
 
 @dataclass
 class _Step:
-    """What the action callbacks compare against; guarded by Bridge._lock."""
+    """What the action callbacks compare against."""
 
     stamp: int | None = None
     t: int = 0
@@ -107,11 +94,10 @@ class Bridge:
         self.episode = 0
         self.last_ns = 0
         self.stop = threading.Event()
-        self.commands: queue.Queue[dict[str, Any]] = queue.Queue()
+        self.commands: deque[dict[str, Any]] = deque()
         self._seen_commands: set[int] = set()
-        self._lock = threading.Lock()
-        self._ready = threading.Event()
         self._step = _Step()
+        self._missing = 0  # actions still to come for the current step
         self._answered: list[OrderedDict[int, None]] = [OrderedDict() for _ in range(n)]
         self._terminal: OrderedDict[int, None] = OrderedDict()
 
@@ -122,23 +108,27 @@ class Bridge:
         self.pub_state = pub(JointState, contract.topic("state"), self._qos("state"))
         self.pub_reward = pub(JointState, contract.topic("reward"), self._qos("reward"))
         self.pub_obs = [pub(JointState, contract.topic("observation", i), self._qos("observation")) for i in range(n)]
-        for i in range(n):
+        subs = [
             node.create_subscription(
                 JointState, contract.topic("action", i), lambda m, i=i: self._on_action(i, m), self._qos("action")
             )
-        node.create_subscription(String, contract.topic("command"), self._on_command, self._qos("command"))
-        # Messages built once and reused (publish serialises synchronously): per step only
-        # the stamps and the values change.
-        self._msg_clock = Clock()
-        self._msg_state = self._joint(0, "world", self.spec.state_labels, np.zeros(0))
-        self._msg_obs = [self._joint(0, f"agent_{i}", self.spec.obs_labels[i], np.zeros(0)) for i in range(n)]
-        self._msg_reward = self._joint(0, "world", ["reward", "done"], np.zeros(0))
+            for i in range(n)
+        ]
+        subs.append(node.create_subscription(String, contract.topic("command"), self._on_command, self._qos("command")))
+        # Every subscription is taken by the main thread through this wait set (no executor).
+        self.inbox = Inbox(node, subs)
+        # Messages serialised once (wire.py): per step only the stamps and the values are
+        # written into the CDR bytes, which are published as they are.
+        self._raw_clock = RawClock()
+        self._raw_state = RawJointState("world", self.spec.state_labels, self.spec.state_dim)
+        self._raw_obs = [RawJointState(f"agent_{i}", self.spec.obs_labels[i], self.spec.obs_dims[i]) for i in range(n)]
+        self._raw_reward = RawJointState("world", ["reward", "done"], 2)
         self.timing = Timing()
 
     def _qos(self, key: str) -> QoSProfile:
         return self.contract.qos(key)
 
-    # ---- callbacks (executor thread) ----
+    # ---- callbacks (main thread, from Inbox.poll) ----
 
     def _on_command(self, msg: String) -> None:
         try:
@@ -157,31 +147,29 @@ class Bridge:
             self.log.warning(f"ignoring duplicate command id {cid}")
             return
         self._seen_commands.add(cid)
-        self.commands.put(cmd)
+        self.commands.append(cmd)
 
     def _on_action(self, i: int, msg: JointState) -> None:
         ns = msg.header.stamp.sec * NS + msg.header.stamp.nanosec
-        with self._lock:
-            s = self._step
-            if ns in self._terminal and ns not in self._answered[i]:
-                self._remember(i, ns)  # the answer to a terminal observation: expected, unused
-            elif ns == s.stamp and s.actions[i] is None:
-                a = np.asarray(msg.effort, dtype=np.float64)
-                why = check_action(self.spec, i, a)
-                if why is not None:
-                    self.counters.rejected[i] += 1
-                    self.log.warning(f"rejected action of agent {i} at step {s.t} (episode {self.episode - 1}): {why}")
-                    return
-                s.actions[i] = a
-                self._remember(i, ns)
-                if all(x is not None for x in s.actions):
-                    self._ready.set()
-            elif ns in self._answered[i]:
-                self.counters.duplicate[i] += 1
-                self.log.debug(f"duplicate action of agent {i} for stamp {ns / NS:.9f}")
-            else:
-                self.counters.stale[i] += 1
-                self.log.debug(f"stale action of agent {i} for stamp {ns / NS:.9f}")
+        s = self._step
+        if ns in self._terminal and ns not in self._answered[i]:
+            self._remember(i, ns)  # the answer to a terminal observation: expected, unused
+        elif ns == s.stamp and s.actions[i] is None:
+            a = np.asarray(msg.effort, dtype=np.float64)
+            why = check_action(self.spec, i, a)
+            if why is not None:
+                self.counters.rejected[i] += 1
+                self.log.warning(f"rejected action of agent {i} at step {s.t} (episode {self.episode - 1}): {why}")
+                return
+            s.actions[i] = a
+            self._missing -= 1
+            self._remember(i, ns)
+        elif ns in self._answered[i]:
+            self.counters.duplicate[i] += 1
+            self.log.debug(f"duplicate action of agent {i} for stamp {ns / NS:.9f}")
+        else:
+            self.counters.stale[i] += 1
+            self.log.debug(f"stale action of agent {i} for stamp {ns / NS:.9f}")
 
     def _remember(self, i: int, ns: int) -> None:
         d = self._answered[i]
@@ -194,14 +182,6 @@ class Bridge:
     def _event(self, payload: dict[str, Any]) -> None:
         self.pub_episode.publish(String(data=json.dumps(payload)))
 
-    def _joint(self, ns: int, frame: str, names: list[str], values: Vec) -> JointState:
-        m = JointState()
-        m.header.stamp = to_time(ns)
-        m.header.frame_id = frame
-        m.name = names
-        m.position = doubles(values)
-        return m
-
     def publish_task(self) -> None:
         s = self.spec
         info = {
@@ -213,29 +193,20 @@ class Bridge:
         self.pub_task.publish(String(data=json.dumps(info)))
 
     def _publish_step(self, ns: int, obs: list[Vec], state: Vec) -> None:
-        set_stamp(self._msg_clock.clock, ns)
-        self.pub_clock.publish(self._msg_clock)
-        m = self._msg_state
-        set_stamp(m.header.stamp, ns)
-        m.position = doubles(state)
-        self.pub_state.publish(m)
-        for pub, m, o in zip(self.pub_obs, self._msg_obs, obs):
-            set_stamp(m.header.stamp, ns)
-            m.position = doubles(o)
-            pub.publish(m)
+        self.pub_clock.publish(self._raw_clock.pack(ns))
+        self.pub_state.publish(self._raw_state.pack(ns, state))
+        for pub, raw, o in zip(self.pub_obs, self._raw_obs, obs):
+            pub.publish(raw.pack(ns, o))
         self.last_ns = ns
 
     def _publish_reward(self, ns: int, reward: float, done: bool) -> None:
-        m = self._msg_reward
-        set_stamp(m.header.stamp, ns)
-        m.position = array.array("d", (reward, 1.0 if done else 0.0))
-        self.pub_reward.publish(m)
+        self.pub_reward.publish(self._raw_reward.pack(ns, np.array((reward, 1.0 if done else 0.0))))
 
     # ---- episodes (main thread) ----
 
     def wait_for_agents(self, timeout: float) -> bool:
-        """Polls (10 ms) until every observation topic has a subscriber and every action
-        topic a publisher; True when they do."""
+        """Checks every 10 ms until every observation topic has a subscriber and every
+        action topic a publisher; True when they do."""
         deadline = time.monotonic() + timeout
         n = self.spec.n_agents
         while not self.stop.is_set():
@@ -245,7 +216,7 @@ class Bridge:
                 return True
             if time.monotonic() > deadline:
                 return False
-            time.sleep(0.01)
+            self.inbox.poll(0.01)  # keeps taking commands (and early actions, counted stale)
         return False
 
     def run_episode(self, command: int, mode: str) -> tuple[bool, float]:
@@ -265,23 +236,21 @@ class Bridge:
         while True:
             ns = base + t * step_ns
             terminal = done or t >= cap
-            with self._lock:
-                self._ready.clear()
-                self._step = _Step(None if terminal else ns, t, [None] * n)
-                if terminal:
-                    self._terminal[ns] = None
-                    if len(self._terminal) > MEMORY:
-                        self._terminal.popitem(last=False)
+            self._step = _Step(None if terminal else ns, t, [None] * n)
+            self._missing = 0 if terminal else n
+            if terminal:
+                self._terminal[ns] = None
+                if len(self._terminal) > MEMORY:
+                    self._terminal.popitem(last=False)
             self._publish_step(ns, obs, state)
             t2 = clock()
             tm.sim_s += t1 - t0
             tm.publish_s += t2 - t1
             if terminal:
                 break
-            self._ready.wait(self.action_timeout)
-            with self._lock:
-                actions = self._step.actions
-                self._step = _Step(None, t, [])
+            self._await_actions(time.monotonic() + self.action_timeout)
+            actions = self._step.actions
+            self._step = _Step(None, t, [])
             t3 = clock()
             tm.wait_s += t3 - t2
             missing = [i for i, a in enumerate(actions) if a is None]
@@ -306,6 +275,15 @@ class Bridge:
         self._event({"event": "end", "episode": e, "command": command, "status": "complete", "reason": "",
                      "steps": t, "return": ret, "stamp": stamp_json(ns)})  # fmt: skip
         return True, ret
+
+    def _await_actions(self, deadline: float) -> None:
+        """Takes messages in this thread until the step has all its actions, the deadline
+        passes or the bridge is stopping."""
+        while self._missing > 0 and not self.stop.is_set():
+            left = deadline - time.monotonic()
+            if left <= 0:
+                return
+            self.inbox.poll(left)
 
     def run_command(self, command: int, episodes: int, mode: str) -> None:
         self.wait_for_agents(self.action_timeout)
@@ -339,10 +317,10 @@ class Bridge:
             self.run_command(0, episodes, "sample")
             return
         while not self.stop.is_set():
-            try:
-                cmd = self.commands.get(timeout=0.1)
-            except queue.Empty:
+            if not self.commands:
+                self.inbox.poll(0.1)
                 continue
+            cmd = self.commands.popleft()
             if cmd["op"] == "shutdown":
                 self.log.info(f"shutdown (command {cmd['command']})")
                 return
@@ -353,5 +331,5 @@ class Bridge:
         self.pub_episode.wait_for_all_acked(Duration(seconds=timeout))
 
     def request_stop(self) -> None:
+        """Safe from a signal handler: the main thread's waits last at most inbox.SLICE_S."""
         self.stop.set()
-        self._ready.set()

@@ -1,5 +1,6 @@
 """Fake agents in rclpy for the protocol tests: they answer observations and record every
-message of the bridge. Each instance has its own rclpy Context on its own domain id."""
+message of the bridge. Each instance has its own rclpy Context on its own domain id, and
+one thread that takes its subscriptions (macfn_bridge.inbox, no executor)."""
 
 from __future__ import annotations
 
@@ -15,11 +16,11 @@ from typing import Any
 
 import rclpy
 from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from macfn_bridge.contract import load_contract
+from macfn_bridge.inbox import Inbox
 
 SIM_BRIDGE = Path(__file__).resolve().parent.parent
 NS = 1_000_000_000
@@ -69,10 +70,15 @@ class FakeAgents:
         self.subs.append(nd.create_subscription(JointState, self.c.topic("reward"), self._on_reward, qos("reward")))
         self.subs.append(nd.create_subscription(JointState, self.c.topic("state"), lambda m: self.states.append(self._ns(m)), qos("state")))
         self.subs.append(nd.create_subscription(Clock, self.c.topic("clock"), lambda m: self.clock.append(m.clock.sec * NS + m.clock.nanosec), qos("clock")))
-        self.executor = SingleThreadedExecutor(context=self.ctx)
-        self.executor.add_node(nd)
-        self.thread = threading.Thread(target=self.executor.spin, daemon=True)
+        # One thread takes every subscription (no executor), as the bridge does.
+        self.inbox = Inbox(nd, self.subs)
+        self.closing = threading.Event()
+        self.thread = threading.Thread(target=self._serve, daemon=True)
         self.thread.start()
+
+    def _serve(self) -> None:
+        while not self.closing.is_set():
+            self.inbox.poll(0.05)
 
     @staticmethod
     def _ns(m: JointState) -> int:
@@ -128,6 +134,7 @@ class FakeAgents:
             return [e for e in self.events if e["event"] == "command_done"]
 
     def close(self) -> None:
-        self.executor.shutdown()
+        self.closing.set()
+        self.thread.join(timeout=2.0)
         self.node.destroy_node()
         rclpy.try_shutdown(context=self.ctx)

@@ -1,0 +1,58 @@
+"""The pre-serialised messages of the bridge (wire.py) are byte for byte what rclpy's own
+serializer makes of the same message, and read back as that message (no DDS)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from rclpy.serialization import deserialize_message, serialize_message
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+
+from macfn_bridge.envs import make_env
+from macfn_bridge.wire import NS, RawClock, RawJointState, stamp_of
+
+
+def joint(ns: int, frame: str, names: list[str], values: np.ndarray) -> JointState:
+    m = JointState()
+    m.header.stamp.sec, m.header.stamp.nanosec = ns // NS, ns % NS
+    m.header.frame_id = frame
+    m.name = names
+    m.position = [float(x) for x in values]
+    return m
+
+
+@pytest.mark.parametrize("task", ["point-robot", "food-collection-sparse", "predator-prey-sparse"])
+def test_raw_joint_state_matches_rclpy_serialization(task: str) -> None:
+    spec = make_env(task).spec
+    rng = np.random.default_rng(3)
+    cases = [("world", spec.state_labels, spec.state_dim)] + [
+        (f"agent_{i}", spec.obs_labels[i], spec.obs_dims[i]) for i in range(spec.n_agents)]  # fmt: skip
+    for frame, names, dim in cases:
+        raw = RawJointState(frame, names, dim)
+        for ns in (0, 7 * NS + 240_000_000, 2**31 * NS - 1):  # the stamp's full range, sec < 2^31
+            values = rng.normal(size=dim)
+            values[0] = -0.0
+            b = raw.pack(ns, values)
+            assert b == serialize_message(joint(ns, frame, names, values))
+            back = deserialize_message(b, JointState)
+            assert back.header.frame_id == frame and list(back.name) == names
+            assert np.array_equal(np.asarray(back.position), values) and stamp_of(b) == ns
+            assert len(back.velocity) == 0 and len(back.effort) == 0
+
+
+def test_raw_joint_state_checks_the_length_and_reward_layout() -> None:
+    raw = RawJointState("world", ["reward", "done"], 2)
+    with pytest.raises(ValueError, match="expected 2 values"):
+        raw.pack(0, np.zeros(3))
+    b = raw.pack(5 * NS + 120_000_000, np.array([1.5, 1.0]))
+    back = deserialize_message(b, JointState)
+    assert list(back.position) == [1.5, 1.0] and (back.header.stamp.sec, back.header.stamp.nanosec) == (5, 120_000_000)
+
+
+def test_raw_clock_matches_rclpy_serialization() -> None:
+    raw = RawClock()
+    for ns in (0, 3 * NS + 10_000_000):
+        m = Clock()
+        m.clock.sec, m.clock.nanosec = ns // NS, ns % NS
+        assert raw.pack(ns) == serialize_message(m) and stamp_of(raw.pack(ns)) == ns
