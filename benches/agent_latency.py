@@ -152,6 +152,7 @@ class Agents:
     macfn: Path
     domain: int
     logdir: Path
+    extra: list[str] = field(default_factory=list)
     procs: list[subprocess.Popen[bytes]] = field(default_factory=list)
     started_ns: list[int] = field(default_factory=list)
 
@@ -162,7 +163,7 @@ class Agents:
 
     def start(self, i: int, k: int, weights: Path, tag: str) -> subprocess.Popen[bytes]:
         log = open(self.logdir / f"{tag}-agent{i}.log", "wb")
-        cmd = [str(self.macfn), "agent", "--id", str(i), "--k", str(k), "--weights", str(weights)]
+        cmd = [str(self.macfn), "agent", "--id", str(i), "--k", str(k), "--weights", str(weights), *self.extra]
         self.started_ns.append(time.perf_counter_ns())
         p = subprocess.Popen(cmd, cwd=ROOT, env=self.env(), stdin=subprocess.DEVNULL, stdout=log, stderr=log)
         log.close()
@@ -341,7 +342,7 @@ def pct(xs: list[float], q: float) -> float:
 
 
 def run_config(a: argparse.Namespace, n: int, k: int, domain: int, weights: list[Path], logdir: Path) -> dict[str, Any]:
-    agents = Agents(a.macfn, domain, logdir)
+    agents = Agents(a.macfn, domain, logdir, shlex.split(a.agent_args))
     client = Client(domain, n)
     rng = random.Random(1000 * n + k)
     try:
@@ -423,7 +424,7 @@ def run_startup(a: argparse.Namespace, domain: int, k: int, weights: Path, logdi
         for r in range(a.startup_runs):
             # A random phase: a late-joining reader may wait for the TaskInfo writer's periodic heartbeat.
             time.sleep(random.Random(r).uniform(0.0, 3.0))
-            agents = Agents(a.macfn, domain, logdir)
+            agents = Agents(a.macfn, domain, logdir, shlex.split(a.agent_args))
             with client.lock:
                 client.first_action_ns, client.status, client.status_ns = None, [None], [None]
             p = agents.start(0, k, weights, f"startup{r}")
@@ -557,6 +558,7 @@ def main() -> int:
     ap.add_argument("--macfn", type=Path, default=ROOT / "target" / "release" / "macfn", help="the macfn binary")
     ap.add_argument("--configs", default="1x100,1x1000,1x4000,2x1000,5x1000,10x1000,20x1000",
                     help="comma-separated NxK configurations (agents x candidates); default: %(default)s")  # fmt: skip
+    ap.add_argument("--agent-args", default="", help="extra `macfn agent` arguments for every agent, e.g. '--bf16'")
     ap.add_argument("--steps", type=int, default=300, help="measured lockstep steps per configuration")
     ap.add_argument("--warmup", type=int, default=39, help="unmeasured steps first (3 episodes of 13)")
     ap.add_argument("--domain-base", type=int, default=60, help="configuration j runs in ROS domain base + j")

@@ -19,6 +19,11 @@ pub fn set_bf16_decisions(on: bool) {
     BF16.store(if on { 2 } else { 1 }, Ordering::Relaxed);
 }
 
+/// Whether this CPU and OS can run the bf16 decision path (AMX-BF16 tiles, Linux).
+pub fn bf16_available() -> bool {
+    crate::amx::available()
+}
+
 /// Whether decisions use the bf16 path (when the CPU allows it).
 pub fn bf16_decisions() -> bool {
     match BF16.load(Ordering::Relaxed) {

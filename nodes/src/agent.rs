@@ -53,6 +53,12 @@ pub struct AgentArgs {
     /// share a host, and one thread per agent avoids them fighting over cores.
     #[arg(long, default_value_t = 1)]
     pub threads: usize,
+    /// Run the decision's 256-wide hidden layers in bf16 on AMX tiles (inputs rounded
+    /// to bf16, f32 accumulation): about 2x faster at K = 1000 (BENCHMARKS.md), with a
+    /// sampling distribution tested against f32's in macfn-flow. Falls back to f32, with
+    /// a warning, on a CPU without AMX-BF16. Also on with MACFN_BF16=1.
+    #[arg(long)]
+    pub bf16: bool,
 }
 
 /// Counts of rejected inputs, logged rate-limited.
@@ -182,6 +188,14 @@ impl Agent {
 pub fn run(args: AgentArgs) -> Result<()> {
     let shutdown = Shutdown::install()?;
     macfn_flow::par::set_threads(args.threads);
+    if args.bf16 {
+        macfn_flow::par::set_bf16_decisions(true);
+    }
+    let bf16 = macfn_flow::par::bf16_decisions() && macfn_flow::par::bf16_available();
+    if macfn_flow::par::bf16_decisions() && !bf16 {
+        warn!("bf16 decisions asked for, but this CPU has no AMX-BF16: decisions run in f32");
+    }
+    info!(threads = args.threads, precision = if bf16 { "bf16 (AMX)" } else { "f32" }, "decision engine");
     let c = Contract::get();
     let id = args.id;
     let mut ros = RosNode::new(&args.namespace, &format!("macfn_agent_{id}"), args.qos_depth)?;
