@@ -1,4 +1,5 @@
-"""`python -m macfn_bridge`: the simulation bridge of macfn."""
+"""`python -m macfn_bridge`: the simulation bridge of macfn.
+`python -m macfn_bridge render ...`: one episode offline (no ROS) to a GIF or PNG."""
 
 from __future__ import annotations
 
@@ -26,18 +27,74 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--episodes", type=int, default=None, metavar="N",
                    help="run N sample-mode episodes at once (command id 0), then exit; no command needed")
     p.add_argument("--topics", default=None, metavar="PATH", help=f"topic contract (default: ${ENV_VAR} or ../msgs/topics.toml)")
+    p.add_argument("--render-dir", default=None, metavar="DIR",
+                   help="write every episode as DIR/episode_<e>.gif (slower; see render.py)")
+    p.add_argument("--render-size", type=int, default=256, metavar="PX", help="frame width in pixels (default 256)")
     a = p.parse_args(argv)
     if a.action_timeout <= 0:
         p.error("--action-timeout must be positive")
     if a.episodes is not None and a.episodes < 0:
         p.error("--episodes must be >= 0")
+    if a.render_size < 16:
+        p.error("--render-size must be >= 16")
     return a
 
 
+def render_main(argv: list[str]) -> int:
+    p = argparse.ArgumentParser(
+        prog="python -m macfn_bridge render",
+        description="Runs one episode of a task offline (no ROS) with a simple policy and writes it as a "
+        "GIF (every step) or a PNG (one frame, the terminal one unless --frame).",
+    )
+    p.add_argument("--task", required=True, choices=list(TASKS))
+    p.add_argument("--agents", type=int, default=None, help="number of agents (default: the task's default)")
+    p.add_argument("--seed", type=int, default=0, help="episode seed, and the random policy's (default 0)")
+    p.add_argument("--policy", choices=["random", "centre"], default="random",
+                   help="random: uniform in the action box; centre: the box centre (default random)")
+    p.add_argument("--size", type=int, default=256, metavar="PX", help="frame width in pixels (default 256)")
+    p.add_argument("--frame", type=int, default=-1, help="PNG only: which frame (0 = first state, default -1 = terminal)")
+    p.add_argument("--fps", type=float, default=8.0, help="GIF frames per second (default 8)")
+    p.add_argument("--out", required=True, help="output file, .gif or .png")
+    a = p.parse_args(argv)
+    if not a.out.lower().endswith((".gif", ".png")):
+        p.error("--out must end in .gif or .png")
+    if a.size < 16 or a.fps <= 0:
+        p.error("--size must be >= 16 and --fps > 0")
+    from macfn_bridge import render
+
+    try:
+        env = render.make_env_to_render(a.task, a.agents)
+        frames, ret = render.episode(env, a.seed, render.policies(env, a.seed)[a.policy], a.size)
+        if not -len(frames) <= a.frame < len(frames):
+            p.error(f"--frame {a.frame}: the episode has {len(frames)} frames")
+        out = render.write(frames, a.out, a.frame, a.fps)
+    except render.RenderError as e:
+        print(f"render: {e}", file=sys.stderr)
+        return 1
+    h, w = frames[0].shape[:2]
+    print(f"{out}: {len(frames) if out.suffix.lower() == '.gif' else 1} frame(s) of {w}x{h}, "
+          f"{a.task} seed {a.seed} policy {a.policy}, return {ret:.4f}")  # fmt: skip
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if argv[:1] == ["render"]:
+        return render_main(argv[1:])
     args = parse_args(argv)
     contract = load_contract(args.topics)
-    env = make_env(args.task, args.agents)
+    frames = None
+    if args.render_dir is not None:
+        from macfn_bridge.render import Frames, RenderError, make_env_to_render
+
+        try:
+            env = make_env_to_render(args.task, args.agents)
+            frames = Frames(env, args.render_size)
+        except RenderError as e:
+            print(f"--render-dir: {e}", file=sys.stderr)
+            return 2
+    else:
+        env = make_env(args.task, args.agents)
 
     import rclpy
     from rclpy.signals import SignalHandlerOptions
@@ -49,6 +106,8 @@ def main(argv: list[str] | None = None) -> int:
     # offers no parameter services that nobody would answer.
     node = rclpy.create_node("macfn_bridge", start_parameter_services=False)
     bridge = Bridge(node, env, contract, args.seed, args.action_timeout)
+    if frames is not None:
+        bridge.record_to(args.render_dir, frames)
 
     def on_signal(signum: int, _frame: FrameType | None) -> None:
         bridge.request_stop()

@@ -16,7 +16,8 @@ import threading
 import time
 from collections import OrderedDict, deque
 from dataclasses import dataclass, field
-from typing import Any
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from rclpy.duration import Duration
@@ -30,6 +31,9 @@ from macfn_bridge.contract import Contract
 from macfn_bridge.envs import MultiAgentEnv, Vec, check_action
 from macfn_bridge.inbox import Inbox
 from macfn_bridge.wire import RawClock, RawJointState
+
+if TYPE_CHECKING:
+    from macfn_bridge.render import Frames
 
 NS = 1_000_000_000
 MEMORY = 4096  # stamps remembered per agent to tell duplicates from stale actions
@@ -124,6 +128,12 @@ class Bridge:
         self._raw_obs = [RawJointState(f"agent_{i}", self.spec.obs_labels[i], self.spec.obs_dims[i]) for i in range(n)]
         self._raw_reward = RawJointState("world", ["reward", "done"], 2)
         self.timing = Timing()
+        self.render_dir: Path | None = None
+        self.frames: Frames | None = None
+
+    def record_to(self, directory: Path | str, frames: Frames) -> None:
+        """Renders every episode from now on to `directory`/episode_<e>.gif (render.py)."""
+        self.render_dir, self.frames = Path(directory), frames
 
     def _qos(self, key: str) -> QoSProfile:
         return self.contract.qos(key)
@@ -229,6 +239,7 @@ class Bridge:
         t0 = clock()
         obs = self.env.reset(seed)
         state = self.env.state()
+        imgs = self._render_start()
         t1 = clock()
         self._event({"event": "start", "episode": e, "command": command, "seed": seed, "mode": mode,
                      "stamp": stamp_json(base)})  # fmt: skip
@@ -259,11 +270,14 @@ class Bridge:
                     f"no valid action from agent(s) {', '.join(map(str, missing))} at step {t} "
                     f"within {self.action_timeout} s")  # fmt: skip
                 self.log.error(f"episode {e} aborted: {why}")
+                self._save_render(e, imgs)
                 self._event({"event": "end", "episode": e, "command": command, "status": "aborted", "reason": why,
                              "steps": t, "return": ret, "stamp": stamp_json(ns)})  # fmt: skip
                 return False, ret
             res = self.env.step([a for a in actions if a is not None])
             state = self.env.state()
+            if imgs is not None:
+                imgs.append(self.frames.frame(t + 1, res.reward))  # type: ignore[union-attr]
             t4 = clock()
             ret += res.reward
             done = res.done
@@ -272,9 +286,30 @@ class Bridge:
             t += 1
             tm.steps += 1
             t0, t1 = t3, t4  # the next publish_s counts from here, including the reward
+        self._save_render(e, imgs)
         self._event({"event": "end", "episode": e, "command": command, "status": "complete", "reason": "",
                      "steps": t, "return": ret, "stamp": stamp_json(ns)})  # fmt: skip
         return True, ret
+
+    def _render_start(self) -> list[Any] | None:
+        """The first frame of an episode when rendering (render time counts as sim time)."""
+        if self.frames is None:
+            return None
+        self.frames.reset()
+        return [self.frames.frame(0, 0.0)]
+
+    def _save_render(self, e: int, imgs: list[Any] | None) -> None:
+        """Writes the episode's GIF before its end event; a failure is logged, not fatal."""
+        if imgs is None or self.render_dir is None:
+            return
+        from macfn_bridge.render import write
+
+        path = self.render_dir / f"episode_{e}.gif"
+        try:
+            write(imgs, path)
+            self.log.info(f"episode {e}: {len(imgs)} frames rendered to {path}")
+        except OSError as err:
+            self.log.error(f"episode {e}: could not write {path}: {err}")
 
     def _await_actions(self, deadline: float) -> None:
         """Takes messages in this thread until the step has all its actions, the deadline
