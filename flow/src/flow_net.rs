@@ -411,4 +411,37 @@ mod tests {
         assert!(net.log_flow(&[0.0; 3], &[0.0; 2]).is_err());
         assert!(net.log_flow(&[0.0, f32::NAN], &[0.0]).is_err());
     }
+
+    #[test]
+    fn backward_matches_forward_mode_autodiff() {
+        // Reference shapes in small: [o; a] -> 64 -> 32 -> 1 -> log softplus, 300 rows.
+        // L = sum_r u_r log F_r; grad . v from the backward pass against the exact
+        // directional derivative along v from dual numbers (crate::mlp::dual_reference).
+        let mut rng = ChaCha8Rng::seed_from_u64(8);
+        let net = FlowNet::new(3, 2, &[64, 32], &mut rng);
+        let n = 300;
+        let obs: Vec<f32> = (0..n * 3).map(|_| rng.gen_range(-2.0..2.0)).collect();
+        let act: Vec<f32> = (0..n * 2).map(|_| rng.gen_range(-1.0..1.0)).collect();
+        let u: Vec<f32> = (0..n).map(|_| rng.gen_range(-1.0..1.0)).collect();
+        let mut cache = FlowCache::default();
+        let x = net.input_mut(&mut cache, n);
+        for r in 0..n {
+            x[r * 5..r * 5 + 3].copy_from_slice(&obs[r * 3..r * 3 + 3]);
+            x[r * 5 + 3..r * 5 + 5].copy_from_slice(&act[r * 2..r * 2 + 2]);
+        }
+        let input = x.to_vec();
+        net.forward_cached(&mut cache);
+        let mut g = vec![0.0; net.mlp.params().len()];
+        net.backward(&mut cache, &u, &mut g);
+        for _ in 0..6 {
+            let v: Vec<f64> = (0..g.len()).map(|_| rng.gen_range(-1.0..1.0)).collect();
+            let p = crate::mlp::dual_reference::seeded(net.mlp.params(), &v);
+            let z = crate::mlp::dual_reference::forward(net.mlp.sizes(), &p, &input);
+            // log softplus(z) = ln(ln(1 + e^z)) on duals.
+            use num_dual::DualNum;
+            let exact: f64 = z.iter().zip(&u).map(|(z, &u)| z.exp().ln_1p().ln().eps * f64::from(u)).sum();
+            let ours: f64 = g.iter().zip(&v).map(|(&g, v)| f64::from(g) * v).sum();
+            assert!((ours - exact).abs() <= 1e-4 * exact.abs().max(1.0), "grad . v {ours} vs autodiff {exact}");
+        }
+    }
 }

@@ -245,6 +245,44 @@ impl Mlp {
     }
 }
 
+/// The independent reference for the hand-written backward passes: the same forward
+/// pass on forward-mode dual numbers (`num-dual`), so that one pass gives the exact
+/// directional derivative of the output along the parameters' `eps` parts.
+#[cfg(test)]
+pub(crate) mod dual_reference {
+    use num_dual::Dual64;
+
+    /// Forward of an MLP with widths `sizes` and flat parameters `p` (layout of
+    /// [`super::Mlp::params`]) on `x` (`n x sizes[0]`), ReLU between layers.
+    pub(crate) fn forward(sizes: &[usize], p: &[Dual64], x: &[f32]) -> Vec<Dual64> {
+        let n = x.len() / sizes[0];
+        let mut h: Vec<Dual64> = x.iter().map(|&v| Dual64::from_re(f64::from(v))).collect();
+        let mut off = 0;
+        for l in 0..sizes.len() - 1 {
+            let (i, o) = (sizes[l], sizes[l + 1]);
+            let mut y = Vec::with_capacity(n * o);
+            for r in 0..n {
+                for j in 0..o {
+                    let mut s = p[off + o * i + j];
+                    for k in 0..i {
+                        s += h[r * i + k] * p[off + j * i + k];
+                    }
+                    let hidden = l + 2 < sizes.len();
+                    y.push(if hidden && s.re <= 0.0 { Dual64::from_re(0.0) } else { s });
+                }
+            }
+            off += o * i + o;
+            h = y;
+        }
+        h
+    }
+
+    /// Parameters as dual numbers with derivative parts `v`.
+    pub(crate) fn seeded(p: &[f32], v: &[f64]) -> Vec<Dual64> {
+        p.iter().zip(v).map(|(&p, &v)| Dual64::new(f64::from(p), v)).collect()
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -398,5 +436,28 @@ mod tests {
         assert!(mlp.params()[layout[0].2.clone()].iter().all(|w| w.abs() <= 0.25));
         assert!(mlp.params()[layout[2].2.clone()].iter().all(|w| w.abs() <= 0.5));
         assert_eq!(layout[3].2.end, mlp.params().len());
+    }
+
+    #[test]
+    fn backward_matches_forward_mode_autodiff() {
+        // Inverse-network shapes (width-3 output), enough rows for the blocked kernels:
+        // grad . v from the backward pass against the exact directional derivative.
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let sizes = [5, 64, 48, 3];
+        let mlp = Mlp::new(&sizes, &mut rng);
+        let n = 257;
+        let x: Vec<f32> = (0..n * 5).map(|_| rng.gen_range(-2.0..2.0)).collect();
+        let c: Vec<f32> = (0..n * 3).map(|_| rng.gen_range(-1.0..1.0)).collect();
+        let mut cache = MlpCache::default();
+        mlp.forward(&x, &mut cache);
+        let mut g = vec![0.0; mlp.params().len()];
+        mlp.backward(&mut cache, &c, &mut g);
+        for _ in 0..6 {
+            let v: Vec<f64> = (0..g.len()).map(|_| rng.gen_range(-1.0..1.0)).collect();
+            let y = dual_reference::forward(&sizes, &dual_reference::seeded(mlp.params(), &v), &x);
+            let exact: f64 = y.iter().zip(&c).map(|(y, &c)| y.eps * f64::from(c)).sum();
+            let ours: f64 = g.iter().zip(&v).map(|(&g, v)| f64::from(g) * v).sum();
+            assert!((ours - exact).abs() <= 1e-4 * exact.abs().max(1.0), "grad . v {ours} vs autodiff {exact}");
+        }
     }
 }
