@@ -30,7 +30,7 @@ from std_msgs.msg import String
 from macfn_bridge.contract import Contract
 from macfn_bridge.envs import MultiAgentEnv, Vec, check_action
 from macfn_bridge.inbox import Inbox
-from macfn_bridge.wire import RawClock, RawJointState
+from macfn_bridge.wire import Malformed, RawClock, RawJointState, read_joint_state
 
 if TYPE_CHECKING:
     from macfn_bridge.render import Frames
@@ -113,8 +113,9 @@ class Bridge:
         self.pub_reward = pub(JointState, contract.topic("reward"), self._qos("reward"))
         self.pub_obs = [pub(JointState, contract.topic("observation", i), self._qos("observation")) for i in range(n)]
         subs = [
-            node.create_subscription(
-                JointState, contract.topic("action", i), lambda m, i=i: self._on_action(i, m), self._qos("action")
+            node.create_subscription(  # raw: the CDR bytes, read by wire.read_joint_state
+                JointState, contract.topic("action", i), lambda m, i=i: self._on_action(i, m), self._qos("action"),
+                raw=True,
             )
             for i in range(n)
         ]
@@ -159,19 +160,23 @@ class Bridge:
         self._seen_commands.add(cid)
         self.commands.append(cmd)
 
-    def _on_action(self, i: int, msg: JointState) -> None:
-        ns = msg.header.stamp.sec * NS + msg.header.stamp.nanosec
+    def _on_action(self, i: int, raw: bytes) -> None:
         s = self._step
+        try:
+            ns, effort = read_joint_state(raw)
+        except Malformed as e:
+            self.counters.rejected[i] += 1
+            self.log.warning(f"rejected action of agent {i} at step {s.t} (episode {self.episode - 1}): {e}")
+            return
         if ns in self._terminal and ns not in self._answered[i]:
             self._remember(i, ns)  # the answer to a terminal observation: expected, unused
         elif ns == s.stamp and s.actions[i] is None:
-            a = np.asarray(msg.effort, dtype=np.float64)
-            why = check_action(self.spec, i, a)
+            why = check_action(self.spec, i, effort)
             if why is not None:
                 self.counters.rejected[i] += 1
                 self.log.warning(f"rejected action of agent {i} at step {s.t} (episode {self.episode - 1}): {why}")
                 return
-            s.actions[i] = a
+            s.actions[i] = np.array(effort, dtype=np.float64)
             self._missing -= 1
             self._remember(i, ns)
         elif ns in self._answered[i]:

@@ -86,3 +86,64 @@ def stamp_of(raw: bytes) -> int:
     `JointState` or a `Clock`), without deserialising it."""
     sec, nanosec = _STAMP.unpack_from(raw, _STAMP_AT)
     return sec * NS + nanosec
+
+
+class Malformed(ValueError):
+    pass
+
+
+_U32 = struct.Struct("<I")
+
+
+def read_joint_state(raw: bytes) -> tuple[int, tuple[float, ...]]:
+    """(header stamp in ns, effort) of a serialised `sensor_msgs/JointState`, read straight
+    from little-endian CDR (what Fast DDS and RustDDS send here); other encapsulations go
+    through rclpy's deserializer. Raises `Malformed` on bytes that are not a JointState."""
+    if raw[:2] != _LE:
+        return _read_slow(raw)
+    end = len(raw)
+
+    def u32(at: int) -> tuple[int, int]:
+        at = 4 + ((at - 4 + 3) & ~3)  # CDR aligns relative to the body, after the 4-byte header
+        if at + 4 > end:
+            raise Malformed(f"truncated JointState ({end} bytes)")
+        return _U32.unpack_from(raw, at)[0], at + 4
+
+    def skip_string(at: int) -> int:
+        n, at = u32(at)
+        if at + n > end:
+            raise Malformed(f"string of {n} bytes past the end of a {end}-byte JointState")
+        return at + n
+
+    def doubles(at: int) -> tuple[tuple[float, ...], int]:
+        n, at = u32(at)
+        if n == 0:
+            return (), at
+        at = 4 + ((at - 4 + 7) & ~7)
+        if at + 8 * n > end:
+            raise Malformed(f"{n} doubles past the end of a {end}-byte JointState")
+        return struct.unpack_from(f"<{n}d", raw, at), at + 8 * n
+
+    if end < 12:
+        raise Malformed(f"truncated JointState ({end} bytes)")
+    sec, nanosec = _STAMP.unpack_from(raw, _STAMP_AT)
+    at = skip_string(12)  # header.frame_id
+    names, at = u32(at)
+    if names > end:
+        raise Malformed(f"{names} names in a {end}-byte JointState")
+    for _ in range(names):
+        at = skip_string(at)
+    _, at = doubles(at)  # position
+    _, at = doubles(at)  # velocity
+    effort, _ = doubles(at)
+    return sec * NS + nanosec, effort
+
+
+def _read_slow(raw: bytes) -> tuple[int, tuple[float, ...]]:
+    from rclpy.serialization import deserialize_message
+
+    try:
+        m = deserialize_message(raw, JointState)
+    except Exception as e:  # rclpy raises plain RuntimeError/TypeError here
+        raise Malformed(f"not a JointState: {e}") from e
+    return m.header.stamp.sec * NS + m.header.stamp.nanosec, tuple(m.effort)

@@ -26,7 +26,7 @@ SIM_BRIDGE = Path(__file__).resolve().parent.parent
 NS = 1_000_000_000
 
 # policy(agent, stamp_ns, observation) -> list of effort vectors to send (each with that
-# stamp unless given as (stamp_ns, effort)); [] means no answer.
+# stamp unless given as (stamp_ns, effort); bytes are published raw); [] means no answer.
 Policy = Callable[[int, int, list[float]], list[Any]]
 
 
@@ -90,6 +90,11 @@ class FakeAgents:
         with self.lock:
             self.obs[i].append((ns, list(m.position), time.monotonic()))
         for item in self.policy(i, ns, list(m.position)):
+            if isinstance(item, bytes):  # raw bytes as they are (malformed CDR), counted under this stamp
+                with self.lock:
+                    self.sent[i].append((ns, time.monotonic()))
+                self.pub_act[i].publish(item)
+                continue
             stamp, effort = item if isinstance(item, tuple) else (ns, item)
             a = JointState()
             a.header.stamp.sec, a.header.stamp.nanosec = stamp // NS, stamp % NS

@@ -98,6 +98,9 @@ def test_food_collection_lockstep_bad_actions_and_sparse_reward(tmp_path: Path, 
             return [action(i, t)[:4], [math.nan] * 5, action(i, t)]  # wrong length, NaN, then valid
         if first and i == 0 and t == 7:
             return [[1.5, 0, 0, 0, 0], action(i, t)]  # outside the box, then valid
+        if first and i == 1 and t == 9:
+            # not a JointState: a frame_id string longer than the message (16 bytes: DDS pads to 4)
+            return [b"\x00\x01\x00\x00" + bytes(8) + b"\xff\xff\xff\xff", action(i, t)]
         return [action(i, t)]
 
     starts: list[int] = []
@@ -117,7 +120,7 @@ def test_food_collection_lockstep_bad_actions_and_sparse_reward(tmp_path: Path, 
     stamps = check_episodes(agents, "food-collection-sparse", [11, 12])
     done = agents.done_events()[0]
     assert (done["episodes"], done["aborted"], len(done["returns"])) == (2, 0, 2)
-    assert (done["rejected"], done["stale"], done["duplicate"]) == ([1, 0, 2], [0, 0, 0], [0, 0, 0])
+    assert (done["rejected"], done["stale"], done["duplicate"]) == ([1, 1, 2], [0, 0, 0], [0, 0, 0])
     assert done["timing"]["steps"] == 2 * T
     # Lockstep: no agent sees observation t+1 before every agent answered step t.
     sent = [dict(agents.sent[j]) for j in range(3)]
@@ -130,7 +133,8 @@ def test_food_collection_lockstep_bad_actions_and_sparse_reward(tmp_path: Path, 
     assert "rejected action of agent 2 at step 4 (episode 0): wrong length 4, expected 5" in text
     assert "rejected action of agent 2 at step 4 (episode 0): non-finite value in [nan, nan, nan, nan, nan]" in text
     assert "rejected action of agent 0 at step 7 (episode 0): [1.5, 0.0, 0.0, 0.0, 0.0] outside the box" in text
-    assert "rejected=[1, 0, 2] stale=[0, 0, 0] duplicate=[0, 0, 0]" in text
+    assert "rejected action of agent 1 at step 9 (episode 0): string of 4294967295 bytes past the end of a 16-byte JointState" in text
+    assert "rejected=[1, 1, 2] stale=[0, 0, 0] duplicate=[0, 0, 0]" in text
 
 
 def test_two_bridges_in_two_domains_run_at_once(tmp_path: Path, cleanup) -> None:

@@ -10,7 +10,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
 from macfn_bridge.envs import make_env
-from macfn_bridge.wire import NS, RawClock, RawJointState, stamp_of
+from macfn_bridge.wire import NS, Malformed, RawClock, RawJointState, read_joint_state, stamp_of
 
 
 def joint(ns: int, frame: str, names: list[str], values: np.ndarray) -> JointState:
@@ -56,3 +56,33 @@ def test_raw_clock_matches_rclpy_serialization() -> None:
         m = Clock()
         m.clock.sec, m.clock.nanosec = ns // NS, ns % NS
         assert raw.pack(ns) == serialize_message(m) and stamp_of(raw.pack(ns)) == ns
+
+
+def test_read_joint_state_matches_rclpy_on_random_messages() -> None:
+    """Stamp and effort read straight from the CDR bytes, for every padding case (string
+    and sequence lengths), and only `Malformed` out of truncated bytes."""
+    rng = np.random.default_rng(5)
+    for _ in range(500):
+        m = JointState()
+        m.header.stamp.sec, m.header.stamp.nanosec = int(rng.integers(2**31)), int(rng.integers(NS))
+        m.header.frame_id = "f" * int(rng.integers(0, 9))
+        m.name = ["n" * int(rng.integers(0, 7)) for _ in range(int(rng.integers(0, 4)))]
+        m.position = [float(x) for x in rng.normal(size=int(rng.integers(0, 4)))]
+        m.velocity = [float(x) for x in rng.normal(size=int(rng.integers(0, 3)))]
+        m.effort = [float(x) for x in rng.normal(size=int(rng.integers(0, 7)))]
+        raw = serialize_message(m)
+        assert read_joint_state(raw) == (m.header.stamp.sec * NS + m.header.stamp.nanosec, tuple(m.effort))
+        for cut in range(len(raw)):
+            try:
+                read_joint_state(raw[:cut])
+            except Malformed:
+                pass
+
+
+def test_read_joint_state_rejects_garbage() -> None:
+    with pytest.raises(Malformed, match="truncated"):
+        read_joint_state(b"\x00\x01\x00\x00\x01")
+    with pytest.raises(Malformed, match="string of 4294967295 bytes past the end"):
+        read_joint_state(b"\x00\x01\x00\x00" + b"\x00" * 8 + b"\xff\xff\xff\xff")
+    with pytest.raises(Malformed, match="not a JointState"):
+        read_joint_state(b"\x00\x00\x00\x00\x07")  # big-endian encapsulation: rclpy's deserializer, which fails

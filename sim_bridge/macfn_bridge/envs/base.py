@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -68,15 +70,21 @@ class MultiAgentEnv(Protocol):
         ...
 
 
-def check_action(spec: TaskSpec, agent: int, action: Vec) -> str | None:
-    """Why `action` is not a valid action of `agent`, or None when it is (no clipping)."""
+def check_action(spec: TaskSpec, agent: int, action: Vec | Sequence[float]) -> str | None:
+    """Why `action` is not a valid action of `agent`, or None when it is (no clipping).
+    Plain Python on the few values (the bridge calls it for every action it receives)."""
     d = spec.action_dims[agent]
-    if action.shape != (d,):
-        return f"wrong length {action.size}, expected {d}"
-    if not np.all(np.isfinite(action)):
-        return f"non-finite value in {action.tolist()}"
-    lo = np.asarray(spec.action_low[agent])
-    hi = np.asarray(spec.action_high[agent])
-    if np.any(action < lo) or np.any(action > hi):
-        return f"{action.tolist()} outside the box [{lo.tolist()}, {hi.tolist()}]"
+    if isinstance(action, np.ndarray):
+        if action.ndim != 1:
+            return f"wrong length {action.size}, expected {d}"
+        values = action.tolist()
+    else:
+        values = [float(x) for x in action]
+    if len(values) != d:
+        return f"wrong length {len(values)}, expected {d}"
+    if not all(math.isfinite(x) for x in values):
+        return f"non-finite value in {values}"
+    lo, hi = spec.action_low[agent], spec.action_high[agent]
+    if any(x < a or x > b for x, a, b in zip(values, lo, hi)):
+        return f"{values} outside the box [{lo}, {hi}]"
     return None
