@@ -2,15 +2,23 @@
 //! agents of the task announced on `/macfn/task`), or to the `--topics` given, and writes
 //! them, CDR-encoded as received, into rosbag2-layout MCAP files through `macfn-bags`.
 //!
-//! - Rotation: the file is closed and a new one opened after each command the bridge
-//!   completes (`command_done`, once the per-step topics caught up), and each closed file is
-//!   announced on `/macfn/bag` (`BagEvent::Closed`) so the trainer can read it. Every file
-//!   starts with the newest latched messages (task, policies, statuses), so it stands alone.
+//! - Files: `<prefix>_000.mcap`, `<prefix>_001.mcap`, ... A new file starts after each command
+//!   the bridge completes (`command_done`) and, with `--max-bag-size` / `--max-bag-duration`,
+//!   at the first episode end after the open file passed a limit (see [`split`]). Every file
+//!   starts with the newest latched messages (task, policies, statuses), so it stands alone,
+//!   and holds whole episodes only: messages are routed to a file by their sim-time stamp,
+//!   so the terminal actions of an episode that arrive after its `end` event still land in
+//!   the file of that episode.
+//! - Each closed file is announced on `/macfn/bag` (`BagEvent::Closed`): after a command with
+//!   that command's number (the trainer waits for it), after a size/duration split with
+//!   [`split::SPLIT_COMMAND`] (no command ended there).
 //! - Hard kills: the open chunk is finished after every episode end and after
 //!   `--flush-idle-ms` without messages, so a SIGKILL loses at most the episode in progress.
-//!   SIGINT/SIGTERM finish the file properly.
-//! - Drops: per publisher, messages received are counted against the DDS sequence numbers;
-//!   the report at the end (log and `<out>/<prefix>_drops.json`) says whether any were missed.
+//!   SIGINT/SIGTERM finish the files properly.
+//! - Drops: per publisher, messages received are counted against the DDS sequence numbers,
+//!   for the whole run across files; the report at the end (log and `<out>/<prefix>_drops.json`)
+//!   says whether any were missed. The latched messages re-written at the start of a file are
+//!   not received again and not counted.
 
 use std::{
     collections::{BTreeMap, HashMap},
@@ -34,6 +42,9 @@ use tracing::{info, warn};
 
 use crate::ros::{publish, RosNode, Shutdown};
 
+mod split;
+use split::{Files, Limits};
+
 /// Options of `macfn record`.
 #[derive(Debug, Clone, clap::Args)]
 pub struct RecordArgs {
@@ -53,6 +64,30 @@ pub struct RecordArgs {
     /// at episode ends).
     #[arg(long, default_value_t = 1000)]
     pub flush_idle_ms: u64,
+    /// Start a new file once the open one holds this many bytes (rosbag2's option name).
+    /// Plain bytes or with a unit: `64MiB`, `512KiB`, `1GiB` (powers of 1024), `500kB`, `20MB`,
+    /// `1GB` (powers of 1000). 0: no limit.
+    ///
+    /// The size is the file's size on disk plus the uncompressed bytes of its open chunk (the
+    /// summary and index written at close come on top). With
+    /// a bridge running (episode events seen), the file is split at the first episode end
+    /// after the limit is passed, so no episode is cut across two files (a replay-buffer reader
+    /// reads complete episodes per file): a file exceeds the limit by up to one episode. With
+    /// no episodes (no bridge), it is split at the limit itself, right after the message that
+    /// passed it. The next
+    /// file gets the next index, starts again with the newest latched messages (task,
+    /// policies, statuses), and the closed one is announced on /macfn/bag as
+    /// `closed {path, command: 18446744073709551615, messages}` (u64::MAX: closed by a split,
+    /// not at the end of a command; a command's last file is announced with its number).
+    #[arg(long, value_name = "BYTES", value_parser = split::parse_size, default_value = "0")]
+    pub max_bag_size: u64,
+    /// Start a new file once the open one has been recorded for this many seconds, wall
+    /// clock (log time; decimals allowed; rosbag2's option name). 0: no limit.
+    ///
+    /// Split at the first episode end after the limit is passed, or with no episodes at the
+    /// first message after it; as for --max-bag-size.
+    #[arg(long, value_name = "SECONDS", value_parser = split::parse_seconds, default_value = "0")]
+    pub max_bag_duration: f64,
     /// Record only these topics (comma-separated), instead of every topic of the contract:
     /// contract topics by name (`/agent_0/observation`), extra topics as `NAME:TYPE` with
     /// TYPE one of std_msgs/msg/String, sensor_msgs/msg/JointState, rosgraph_msgs/msg/Clock,
@@ -267,9 +302,16 @@ struct OpenBag {
     channels: Vec<Option<u16>>,
     sequences: Vec<u32>,
     messages: u64,
+    /// Messages of the latched prologue the file started with.
+    prologue: u64,
+    /// Bytes on disk after the last finished chunk.
+    disk_bytes: u64,
+    opened: Instant,
 }
 
-fn open_bag(args: &RecordArgs, index: usize, topics: &[TopicSpec], depth: usize) -> Result<OpenBag> {
+/// Creates file `index` and writes the latched prologue (`latched`: the newest message of
+/// each latched topic), so that the file stands alone.
+fn open_bag(args: &RecordArgs, index: usize, topics: &[TopicSpec], depth: usize, latched: &BTreeMap<usize, Item>) -> Result<OpenBag> {
     let path = args.out.join(format!("{}_{index:03}.mcap", args.prefix));
     let opts = WriterOptions {
         compression: match args.compression {
@@ -290,7 +332,12 @@ fn open_bag(args: &RecordArgs, index: usize, topics: &[TopicSpec], depth: usize)
         channels.push(Some(ch));
     }
     info!(file = %path.display(), "recording");
-    Ok(OpenBag { writer, path, sequences: vec![0; channels.len()], channels, messages: 0 })
+    let mut bag = OpenBag { writer, path, sequences: vec![0; channels.len()], channels, messages: 0, prologue: 0, disk_bytes: 0, opened: Instant::now() };
+    for it in latched.values() {
+        bag.write(it)?;
+    }
+    bag.prologue = bag.messages;
+    Ok(bag)
 }
 
 impl OpenBag {
@@ -303,6 +350,9 @@ impl OpenBag {
             .write(channel, seq, log_ns, it.publish_ns.unwrap_or(log_ns), &it.cdr)
             .with_context(|| format!("writing to {}", self.path.display()))?;
         self.messages += 1;
+        if self.writer.pending_bytes() == 0 {
+            self.chunk_finished(); // the write filled the chunk
+        }
         Ok(())
     }
 
@@ -310,8 +360,26 @@ impl OpenBag {
     fn flush(&mut self) -> Result<()> {
         if self.writer.pending_bytes() > 0 {
             self.writer.flush().with_context(|| format!("flushing {}", self.path.display()))?;
+            self.chunk_finished();
         }
         Ok(())
+    }
+
+    fn chunk_finished(&mut self) {
+        // On error keep the last known size: the limit is then checked late, never early.
+        if let Ok(m) = std::fs::metadata(&self.path) {
+            self.disk_bytes = m.len();
+        }
+    }
+
+    /// What `--max-bag-size` compares: bytes on disk plus the open chunk (uncompressed).
+    fn size(&self) -> u64 {
+        self.disk_bytes + self.writer.pending_bytes()
+    }
+
+    /// Messages received for this file, besides its latched prologue.
+    fn own_messages(&self) -> u64 {
+        self.messages - self.prologue
     }
 }
 
@@ -376,7 +444,8 @@ impl DropCounter {
     }
 
     /// Logs the report and writes it as JSON to `path`; returns the messages missed.
-    fn report(&self, path: &std::path::Path) -> Result<u64> {
+    /// `files`: the bag files of the run, named in the report.
+    fn report(&self, path: &std::path::Path, files: &[PathBuf]) -> Result<u64> {
         let mut rows: Vec<&PublisherStats> = self.stats.values().collect();
         rows.sort_by(|a, b| (&a.topic, &a.publisher).cmp(&(&b.topic, &b.publisher)));
         let received: u64 = rows.iter().map(|r| r.received).sum();
@@ -390,6 +459,7 @@ impl DropCounter {
         let json = serde_json::json!({
             "publishers": rows.len(), "received": received, "missing": missing,
             "out_of_order": odd, "before_first": before, "per_publisher": rows,
+            "files": files.iter().map(|f| f.display().to_string()).collect::<Vec<_>>(),
         });
         std::fs::write(path, serde_json::to_vec_pretty(&json)?).with_context(|| format!("cannot write {}", path.display()))?;
         if missing > 0 || odd > 0 {
@@ -453,21 +523,21 @@ pub fn run(args: RecordArgs) -> Result<()> {
             smol::Timer::after(Duration::from_millis(20)).await;
         }
 
-        let mut index = 0usize;
-        let mut bag = open_bag(&args, index, &specs, depth)?;
-        let ready = BagEvent::Ready { file: bag.path.display().to_string() };
+        let mut files = Files::open(&args, &specs, depth, i64::from(c.time.step_ns), &c.topics.reward)?;
+        let ready = BagEvent::Ready { file: files.current.path.display().to_string() };
         publish(&bag_pub, &c.topics.bag, StringMsg::new(payload::to_json(&ready)))?;
-        info!(agents = n, topics = specs.iter().filter(|s| s.write).count(), "recorder ready");
+        let limits = Limits::of(&args);
+        info!(agents = n, topics = specs.iter().filter(|s| s.write).count(), max_bag_size = ?limits.bytes, max_bag_duration = ?limits.duration, "recorder ready");
 
         let mut drops = DropCounter::default();
         let mut latched: BTreeMap<usize, Item> = BTreeMap::new();
-        let mut last_stamp: Vec<Option<Time>> = vec![None; specs.len()];
-        let mut last_end: Option<Time> = None;
+        // Per topic, the newest sim-time stamp received (ns).
+        let mut last_stamp: Vec<Option<i64>> = vec![None; specs.len()];
+        let mut last_end: Option<i64> = None;
+        // Episode events seen: size/duration splits wait for episode ends.
+        let mut bridge_seen = false;
         let mut last_message = Instant::now();
         let flush_idle = (args.flush_idle_ms > 0).then(|| Duration::from_millis(args.flush_idle_ms));
-        // (command, the last end stamp, when) of a completed command whose file is to be closed.
-        let mut rotate: Option<(u64, Time, Instant)> = None;
-        let step_ns = i64::from(c.time.step_ns);
         loop {
             let item = futures::select! {
                 it = merged.next().fuse() => match it {
@@ -481,53 +551,55 @@ pub fn run(args: RecordArgs) -> Result<()> {
                 last_message = Instant::now();
                 let spec = &specs[it.topic];
                 drops.add(&it, spec);
-                bag.write(&it)?;
                 if spec.latched {
                     latched.insert(it.topic, it.clone());
                 }
                 if let Some(s) = it.stamp {
-                    last_stamp[it.topic] = Some(s);
+                    let s = s.as_nanos();
+                    last_stamp[it.topic] = Some(last_stamp[it.topic].map_or(s, |l| l.max(s)));
                 }
                 match it.event {
-                    Some(EpisodeEvent::End { stamp, .. }) => {
-                        last_end = Some(stamp);
-                        // A hard kill from here on loses at most the next episode.
-                        bag.flush()?;
-                    }
                     Some(EpisodeEvent::CommandDone { command, .. }) => {
-                        rotate = Some((command, last_end.unwrap_or_default(), Instant::now()));
+                        bridge_seen = true;
+                        files.command_done(&it, command, last_end, &latched)?;
                     }
-                    _ => {}
+                    Some(EpisodeEvent::End { stamp, .. }) => {
+                        bridge_seen = true;
+                        let end = stamp.as_nanos();
+                        last_end = Some(end);
+                        // Flushed: a hard kill from here on loses at most the next episode.
+                        let current = files.write(&it, Some(end), true)?;
+                        if let Some(why) = limits.passed(&files.current).filter(|_| current) {
+                            files.cut(last_end, None, &latched, &why)?;
+                        }
+                    }
+                    Some(EpisodeEvent::Start { stamp, .. }) => {
+                        bridge_seen = true;
+                        files.write(&it, Some(stamp.as_nanos()), false)?;
+                    }
+                    None => {
+                        let current = files.write(&it, it.stamp.map(|s| s.as_nanos()), false)?;
+                        // No episodes to wait for: split at the limit itself.
+                        if current && !bridge_seen && files.current.own_messages() > 0 {
+                            if let Some(why) = limits.passed(&files.current) {
+                                files.cut(None, None, &latched, &why)?;
+                            }
+                        }
+                    }
                 }
             } else if flush_idle.is_some_and(|d| last_message.elapsed() >= d) {
-                bag.flush()?;
+                files.flush_all()?;
             }
-            if let Some((command, end, since)) = rotate {
-                // Close when every per-step topic has caught up with the last episode end
-                // (actions and rewards one step earlier), or after 2 s.
-                let caught_up = specs.iter().zip(&last_stamp).all(|(s, l)| {
-                    s.role != Role::Step || l.is_some_and(|t| t.as_nanos() >= end.as_nanos() - step_ns)
-                });
-                if caught_up || since.elapsed() > Duration::from_secs(2) {
-                    if !caught_up {
-                        warn!(command, "closing the bag although some topics did not reach the last episode's end stamp");
-                    }
-                    index += 1;
-                    let mut next = open_bag(&args, index, &specs, depth)?;
-                    // Each file stands alone: it starts with the latest latched messages (task, policies, statuses).
-                    for it in latched.values() {
-                        next.write(it)?;
-                    }
-                    let (path, messages) = close_bag(std::mem::replace(&mut bag, next))?;
-                    let ev = BagEvent::Closed { path: path.display().to_string(), command, messages };
-                    publish(&bag_pub, &c.topics.bag, StringMsg::new(payload::to_json(&ev)))?;
-                    rotate = None;
-                }
+            for ev in files.close_ready(&last_stamp, false)? {
+                publish(&bag_pub, &c.topics.bag, StringMsg::new(payload::to_json(&ev)))?;
             }
         }
-        let (path, messages) = close_bag(bag)?;
-        info!(file = %path.display(), messages, "recorder stopped");
-        drops.report(&args.out.join(format!("{}_drops.json", args.prefix)))?;
+        let (events, path, messages, closed) = files.finish(&last_stamp)?;
+        for ev in events {
+            publish(&bag_pub, &c.topics.bag, StringMsg::new(payload::to_json(&ev)))?;
+        }
+        info!(file = %path.display(), messages, files = closed.len(), "recorder stopped");
+        drops.report(&args.out.join(format!("{}_drops.json", args.prefix)), &closed)?;
         Ok(())
     })
 }

@@ -2,17 +2,18 @@
 //! (tests/py/recorder_player.py) publishes a run on the contract's topics, the recorder
 //! writes it, and the bags are read back with macfn_bags and with the Python `mcap` +
 //! `mcap-ros2-support` readers (tests/py/recorder_dump.py). Every decoded message is
-//! compared with what was published. Each test has its own ROS_DOMAIN_ID (70-79).
+//! compared with what was published. Each test has its own ROS_DOMAIN_ID (70-79, and
+//! 110-119 for the split and merge tests).
 
 use std::{
-    collections::BTreeMap,
+    collections::{BTreeMap, BTreeSet},
     path::{Path, PathBuf},
     process::{Child, Command, Stdio},
     time::{Duration, Instant, SystemTime},
 };
 
 use anyhow::{bail, Context, Result};
-use macfn_bags::{bag_info, read_dataset, read_messages, RawMessage};
+use macfn_bags::{bag_info, read_dataset, read_messages, Error as BagError, RawMessage};
 use macfn_msgs::{cdr, Clock, JointState, StringMsg, UInt8MultiArray};
 use macfn_tests::{macfn_bin, python, root, temp_dir};
 use serde_json::{json, Value};
@@ -48,6 +49,11 @@ struct Play {
     /// Messages in publication order, each with the index of the file it should land in.
     published: Vec<(usize, Pub)>,
     file: usize,
+    /// Publish the answers to the terminal observations after the `end` event, as real
+    /// agents do (the bridge does not wait for them).
+    late_terminal: bool,
+    /// Added to every value (tells the players of a merge apart).
+    offset: f64,
 }
 
 const JS: &str = "sensor_msgs/msg/JointState";
@@ -82,7 +88,11 @@ impl Play {
 
     /// Task, policies and statuses (latched), then waits for the recorder.
     fn prologue(&mut self) {
-        self.string("/macfn/task", &task());
+        self.prologue_with(&task());
+    }
+
+    fn prologue_with(&mut self, task: &Value) {
+        self.string("/macfn/task", task);
         self.put("/agent_0/policy", U8, json!({"hex": blob(0, 3000)}));
         self.put("/agent_1/policy", U8, json!({"hex": blob(1, 700)}));
         for i in 0..2 {
@@ -99,32 +109,37 @@ impl Play {
 
     fn episode_cut(&mut self, command: u64, e: u64, sec: i64, steps: usize, abort_at: Option<usize>, cut: Option<usize>) -> f64 {
         let stamp = |t: usize| (sec, t as u32 * 10 * MS);
+        let off = self.offset;
+        let v = |t: usize, i: usize, k: usize, kind: usize| value(e, t, i, k, kind) + off;
         let mode = if e % 2 == 0 { "greedy" } else { "sample" };
         self.string("/macfn/episode", &json!({"event": "start", "episode": e, "command": command, "seed": 100 + e, "mode": mode, "stamp": {"sec": sec, "nanosec": 0}}));
         let last = abort_at.unwrap_or(steps);
+        let act_labels: [&[&str]; 2] = [&["u"], &["v", "w"]];
+        let actions = |play: &mut Self, t: usize| {
+            for i in 0..2 {
+                let a = (0..[1, 2][i]).map(|k| v(t, i, k, 2)).collect();
+                play.put(&format!("/agent_{i}/action"), JS, joint(stamp(t), &format!("agent_{i}"), act_labels[i], vec![], a));
+            }
+        };
         let mut ret = 0.0;
         for t in 0..=last {
             let s = stamp(t);
             self.put("/clock", CL, json!({"stamp": [s.0, s.1]}));
-            self.put("/macfn/state", JS, joint(s, "world", &[], (0..4).map(|k| value(e, t, 0, k, 0)).collect(), vec![]));
+            self.put("/macfn/state", JS, joint(s, "world", &[], (0..4).map(|k| v(t, 0, k, 0)).collect(), vec![]));
             let labels: [&[&str]; 2] = [&["a", "b", "c"], &["d", "e"]];
-            let act_labels: [&[&str]; 2] = [&["u"], &["v", "w"]];
             for i in 0..2 {
-                let o = (0..[3, 2][i]).map(|k| value(e, t, i, k, 1)).collect();
+                let o = (0..[3, 2][i]).map(|k| v(t, i, k, 1)).collect();
                 self.put(&format!("/agent_{i}/observation"), JS, joint(s, &format!("agent_{i}"), labels[i], o, vec![]));
             }
             if cut == Some(t) {
                 return f64::NAN;
             }
-            if t == last && abort_at.is_some() {
-                break; // the agents did not answer
+            if t == last && (abort_at.is_some() || self.late_terminal) {
+                break; // the agents did not answer (yet)
             }
-            for i in 0..2 {
-                let a = (0..[1, 2][i]).map(|k| value(e, t, i, k, 2)).collect();
-                self.put(&format!("/agent_{i}/action"), JS, joint(s, &format!("agent_{i}"), act_labels[i], vec![], a));
-            }
+            actions(self, t);
             if t < steps {
-                let r = value(e, t, 0, 0, 3);
+                let r = v(t, 0, 0, 3);
                 ret += r;
                 let done = if t + 1 == steps { 1.0 } else { 0.0 };
                 self.put("/macfn/reward", JS, joint(s, "world", &["reward", "done"], vec![r, done], vec![]));
@@ -142,6 +157,9 @@ impl Play {
             "/macfn/episode",
             &json!({"event": "end", "episode": e, "command": command, "status": status, "reason": reason, "steps": n, "return": ret, "stamp": {"sec": end.0, "nanosec": end.1}}),
         );
+        if self.late_terminal && abort_at.is_none() {
+            actions(self, last);
+        }
         ret
     }
 
@@ -555,5 +573,331 @@ fn sigkill_leaves_the_file_readable_up_to_the_last_chunk() -> Result<()> {
     assert!(text.contains("warning:") && text.contains("not closed properly"), "{text}");
     let ds = read_dataset(std::slice::from_ref(&path))?;
     assert_eq!(ds.episodes.iter().map(|e| e.episode).collect::<Vec<_>>(), [1, 2, 3], "{:?}", ds.warnings);
+    Ok(())
+}
+
+/// `command` of the `closed` event of a file closed by a size/duration split.
+const SPLIT_COMMAND: u64 = u64::MAX;
+
+fn is_latched(topic: &str) -> bool {
+    topic == "/macfn/task" || topic.ends_with("/policy") || topic.ends_with("/status")
+}
+
+/// The bag files of a run, `run_000.mcap` on without gaps, and the drop report beside them.
+fn bag_files(p: &Procs) -> Result<Vec<PathBuf>> {
+    let mut listed: Vec<String> = std::fs::read_dir(p.bags())?.map(|e| Ok(e?.file_name().to_string_lossy().into_owned())).collect::<Result<_>>()?;
+    listed.sort();
+    assert_eq!(listed.last().map(String::as_str), Some("run_drops.json"), "{listed:?}");
+    let files: Vec<PathBuf> = (0..listed.len() - 1).map(|f| file(p, f)).collect();
+    let names: Vec<String> = files.iter().map(|f| f.file_name().unwrap_or_default().to_string_lossy().into_owned()).collect();
+    assert_eq!(names[..], listed[..listed.len() - 1], "bag files are numbered without gaps");
+    Ok(files)
+}
+
+/// What one file of a split run holds.
+#[derive(Debug)]
+struct FileCheck {
+    /// Complete episodes read from the file alone.
+    episodes: Vec<u64>,
+    aborted: usize,
+    /// Messages besides the latched prologue.
+    own: usize,
+    messages: usize,
+}
+
+/// Checks the files of a run recorded in one piece by the player but split by the recorder:
+/// each file is a closed bag that stands alone (it starts with the newest latched messages of
+/// the files before it), `read_dataset` of the file alone finds only complete or aborted
+/// episodes (none cut), every per-step message lies in the file of its episode, and the files
+/// together hold every published message exactly once, in order.
+fn check_split_files(files: &[PathBuf], play: &Play, window: (u64, u64)) -> Result<Vec<FileCheck>> {
+    let mut want: BTreeMap<String, Vec<Value>> = BTreeMap::new();
+    for (_, pb) in &play.published {
+        want.entry(pb.topic.clone()).or_default().push(pb.msg.clone());
+    }
+    let mut got: BTreeMap<String, Vec<Value>> = BTreeMap::new();
+    let mut newest_latched: BTreeMap<String, Value> = BTreeMap::new();
+    let mut out = Vec::new();
+    for path in files {
+        let name = path.display();
+        let log = read_messages(path)?;
+        assert!(log.closed_properly, "{name}: not closed properly");
+        let mut seq: BTreeMap<String, u32> = BTreeMap::new();
+        let (prologue, own) = log.messages.split_at(newest_latched.len().min(log.messages.len()));
+        // The prologue: the newest message of every latched topic so far, before anything else.
+        let mut pro: BTreeMap<String, Value> = BTreeMap::new();
+        for m in prologue {
+            pro.insert(m.topic.clone(), normalise(m)?);
+        }
+        assert_eq!(pro, newest_latched, "{name}: the latched prologue");
+        let mut episode_secs: BTreeSet<i64> = BTreeSet::new();
+        let mut stamped: Vec<(String, i64)> = Vec::new();
+        for m in &log.messages {
+            let n = seq.entry(m.topic.clone()).or_default();
+            assert_eq!(m.sequence, *n, "{name}: sequence of {} counts per channel from 0", m.topic);
+            *n += 1;
+            assert!((window.0..=window.1).contains(&m.log_time), "{name}: log time {} outside the test", m.log_time);
+        }
+        for m in own {
+            let v = normalise(m)?;
+            if is_latched(&m.topic) {
+                newest_latched.insert(m.topic.clone(), v.clone());
+            }
+            if m.topic == "/macfn/episode" {
+                let ev: Value = serde_json::from_str(v["data"].as_str().unwrap_or_default())?;
+                if ev["event"] == "start" {
+                    episode_secs.insert(ev["stamp"]["sec"].as_i64().unwrap_or(-1));
+                }
+            }
+            if let Some(sec) = v.get("stamp").and_then(|s| s[0].as_i64()) {
+                stamped.push((m.topic.clone(), sec));
+            }
+            got.entry(m.topic.clone()).or_default().push(v);
+        }
+        for (topic, sec) in &stamped {
+            assert!(episode_secs.contains(sec), "{name}: {topic} message of the episode at second {sec}, which did not start in this file");
+        }
+        let ds = read_dataset(std::slice::from_ref(path))?;
+        assert_eq!(ds.skipped_incomplete, 0, "{name}: an episode was cut: {:?}", ds.warnings);
+        assert!(ds.warnings.is_empty(), "{name}: {:?}", ds.warnings);
+        let published_task = play.published.iter().find(|(_, pb)| pb.topic == "/macfn/task").map(|(_, pb)| pb.msg["data"].as_str().unwrap_or_default());
+        assert_eq!(Some(serde_json::to_value(&ds.task)?), published_task.map(serde_json::from_str).transpose()?, "{name}: task");
+        out.push(FileCheck { episodes: ds.episodes.iter().map(|e| e.episode).collect(), aborted: ds.skipped_aborted, own: own.len(), messages: log.messages.len() });
+    }
+    for (topic, list) in &want {
+        let have = got.get(topic).map(Vec::as_slice).unwrap_or_default();
+        assert_eq!(have.len(), list.len(), "{topic}: messages over all files (no loss, no duplicates)");
+        for (k, (h, w)) in have.iter().zip(list).enumerate() {
+            assert_eq!(h, w, "{topic}: message {k} over all files");
+        }
+    }
+    assert_eq!(got.len(), want.len(), "topics over all files");
+    Ok(out)
+}
+
+/// The drop report of a split run: nothing missed, each published message received once
+/// (the re-written prologues are not received again), and the files named.
+fn check_drops(p: &Procs, play: &Play, files: &[PathBuf]) -> Result<()> {
+    let drops: Value = serde_json::from_slice(&std::fs::read(p.bags().join("run_drops.json"))?)?;
+    assert_eq!(drops["missing"], 0, "{drops}");
+    assert_eq!(drops["out_of_order"], 0, "{drops}");
+    let sent = play.ops.iter().filter(|o| o["op"] == "pub").count() as u64;
+    assert_eq!(drops["received"].as_u64(), Some(sent), "{drops}");
+    let named: Vec<String> = files.iter().map(|f| f.display().to_string()).collect();
+    assert_eq!(drops["files"], json!(named), "{drops}");
+    Ok(())
+}
+
+/// The `closed` events of a split run of one command: every file but the last was announced
+/// with its message count, by a split except the command's last file (`command`); the last
+/// file holds only the prologue (the recorder was stopped with SIGINT). Returns per file
+/// whether a split closed it.
+fn check_split_events(report: &Value, files: &[PathBuf], checks: &[FileCheck], command: u64) -> Result<Vec<bool>> {
+    let ev: Vec<Value> = report["bag_events"].as_array().cloned().unwrap_or_default();
+    let closed: Vec<&Value> = ev.iter().filter(|e| e["event"] == "closed").collect();
+    assert_eq!(closed.len(), files.len() - 1, "{ev:?}");
+    let mut by_split = Vec::new();
+    for (f, path) in files[..files.len() - 1].iter().enumerate() {
+        let want_cmd = if f + 2 == files.len() { command } else { SPLIT_COMMAND };
+        let want = json!({"event": "closed", "path": path.display().to_string(), "command": want_cmd, "messages": checks[f].messages});
+        assert_eq!(closed[f], &want, "closed event {f} of {ev:?}");
+        by_split.push(want_cmd == SPLIT_COMMAND);
+    }
+    let last = checks.last().expect("files");
+    assert_eq!(last.own, 0, "the file opened after the command's last holds only the prologue: {last:?}");
+    by_split.push(false);
+    Ok(by_split)
+}
+
+/// `--max-bag-size`: one command of 9 episodes (one aborted) recorded into several files,
+/// each split at the first episode end after the size passed the limit: each file reads
+/// alone with whole episodes only, and the files hold every episode (and message) once.
+#[test]
+fn size_limit_splits_at_episode_ends_and_loses_nothing() -> Result<()> {
+    let limit: u64 = 16 * 1024;
+    let mut p = Procs::new("recorder-split-size", 110)?;
+    let t0 = wall_ns();
+    p.record(&["--max-bag-size", "16KiB", "--compression", "none", "--chunk-size", "4096"])?;
+    let mut play = Play { late_terminal: true, ..Play::default() };
+    play.prologue();
+    play.string("/macfn/command", &json!({"op": "run", "command": 1, "episodes": 9, "mode": "sample"}));
+    let mut returns = Vec::new();
+    for e in 1..=9u64 {
+        let abort = (e == 5).then_some(4);
+        let r = play.episode(1, e, e as i64, 10, abort);
+        if abort.is_none() {
+            returns.push(r);
+        }
+        if e == 6 {
+            // A policy update between episodes: from the next file on it is the prologue's.
+            play.put("/agent_1/policy", U8, json!({"hex": blob(5, 900)}));
+        }
+    }
+    play.command_done(1, 9, 1, returns);
+    play.op(json!({"op": "wait_closed", "command": 1}));
+    let report = p.play(&play.ops, |_, l| bail!("unexpected signal {l}"))?;
+    assert_eq!(p.stop_recorder("INT")?, 0, "{}", p.recorder_log());
+    let window = (t0, wall_ns());
+
+    let files = bag_files(&p)?;
+    assert!(files.len() >= 4, "a 16 KiB limit should split ~8 KiB episodes several times: {files:?}\n{}", p.recorder_log());
+    let checks = check_split_files(&files, &play, window)?;
+    check_drops(&p, &play, &files)?;
+    let by_split = check_split_events(&report, &files, &checks, 1)?;
+    let mut all: Vec<u64> = Vec::new();
+    for ((path, c), split) in files.iter().zip(&checks).zip(&by_split) {
+        let size = std::fs::metadata(path)?.len();
+        if *split {
+            assert!(size >= limit, "{}: split at {size} B, before the limit {limit}", path.display());
+            assert!(!c.episodes.is_empty() || c.aborted > 0, "{}: a split file without an episode", path.display());
+        }
+        all.extend(&c.episodes);
+    }
+    assert_eq!(all, [1, 2, 3, 4, 6, 7, 8, 9], "every complete episode once, in order: {checks:?}");
+    assert_eq!(checks.iter().map(|c| c.aborted).sum::<usize>(), 1);
+    Ok(())
+}
+
+/// `--max-bag-duration`: the same with a 0.4 s limit on a run of about 2 s.
+#[test]
+fn duration_limit_splits_at_episode_ends_and_loses_nothing() -> Result<()> {
+    let limit = Duration::from_millis(400);
+    let mut p = Procs::new("recorder-split-duration", 111)?;
+    let t0 = wall_ns();
+    p.record(&["--max-bag-duration", "0.4"])?;
+    let mut play = Play { late_terminal: true, ..Play::default() };
+    play.prologue();
+    let mut returns = Vec::new();
+    for e in 1..=10u64 {
+        returns.push(play.episode(1, e, e as i64, 10, None));
+        play.op(json!({"op": "sleep", "s": 0.1}));
+    }
+    play.command_done(1, 10, 0, returns);
+    play.op(json!({"op": "wait_closed", "command": 1}));
+    let report = p.play(&play.ops, |_, l| bail!("unexpected signal {l}"))?;
+    assert_eq!(p.stop_recorder("TERM")?, 0, "{}", p.recorder_log());
+    let window = (t0, wall_ns());
+
+    let files = bag_files(&p)?;
+    assert!(files.len() >= 4, "a 0.4 s limit should split a 2 s run several times: {files:?}\n{}", p.recorder_log());
+    let checks = check_split_files(&files, &play, window)?;
+    check_drops(&p, &play, &files)?;
+    let by_split = check_split_events(&report, &files, &checks, 1)?;
+    for ((path, c), split) in files.iter().zip(&checks).zip(&by_split) {
+        if *split {
+            let info = bag_info(path)?;
+            assert!(Duration::from_nanos(info.duration_ns()) >= limit.mul_f64(0.9), "{}: split after {} ns: {info}", path.display(), info.duration_ns());
+            assert!(!c.episodes.is_empty(), "{}: a split file without an episode", path.display());
+        }
+    }
+    let all: Vec<u64> = checks.iter().flat_map(|c| c.episodes.clone()).collect();
+    assert_eq!(all, (1..=10).collect::<Vec<u64>>(), "every episode once, in order: {checks:?}");
+    Ok(())
+}
+
+/// With no bridge (no episode events), a size split happens at the limit itself: 40
+/// messages of ~400 B on a 3 KiB limit give several files, each starting with the task.
+#[test]
+fn size_limit_without_episodes_splits_at_the_limit() -> Result<()> {
+    let limit: u64 = 3 * 1024;
+    let mut p = Procs::new("recorder-split-noepisodes", 112)?;
+    let t0 = wall_ns();
+    p.record(&["--max-bag-size", "3KiB", "--compression", "none"])?;
+    let mut play = Play::default();
+    play.string("/macfn/task", &task());
+    play.op(json!({"op": "wait_ready"}));
+    for k in 0..40 {
+        play.string("/macfn/command", &json!({"op": "note", "k": k, "pad": "x".repeat(400)}));
+        play.op(json!({"op": "sleep", "s": 0.005}));
+    }
+    play.op(json!({"op": "sleep", "s": 0.3}));
+    let report = p.play(&play.ops, |_, l| bail!("unexpected signal {l}"))?;
+    assert_eq!(p.stop_recorder("INT")?, 0, "{}", p.recorder_log());
+    let files = bag_files(&p)?;
+    // 40 * ~450 B = 18 KB over 3 KiB files.
+    assert!(files.len() >= 5, "{files:?}\n{}", p.recorder_log());
+    let checks = check_split_files(&files, &play, (t0, wall_ns()))?;
+    check_drops(&p, &play, &files)?;
+    let ev: Vec<Value> = report["bag_events"].as_array().cloned().unwrap_or_default();
+    let closed: Vec<&Value> = ev.iter().filter(|e| e["event"] == "closed").collect();
+    assert_eq!(closed.len(), files.len() - 1, "{ev:?}");
+    for (f, path) in files[..files.len() - 1].iter().enumerate() {
+        let size = std::fs::metadata(path)?.len();
+        assert!(size >= limit, "{}: split at {size} B, before the limit {limit}", path.display());
+        assert_eq!(closed[f], &json!({"event": "closed", "path": path.display().to_string(), "command": SPLIT_COMMAND, "messages": checks[f].messages}));
+        // Split at the limit, not later: at most limit / 400 B messages (and at least one).
+        assert!((1..=limit / 400 + 1).contains(&(checks[f].own as u64)), "{}: {size} B, {} messages", path.display(), checks[f].own);
+    }
+    Ok(())
+}
+
+/// Parallel bridges: two players in two ROS domains, each with its own recorder (one of
+/// them splitting by size), publish the same task (seeds differ) with overlapping episode
+/// numbers and stamps; `read_dataset` over all the files merges every episode of both, each
+/// with its own player's values, and refuses a bag of another task.
+#[test]
+fn bags_of_parallel_bridges_merge_into_one_dataset() -> Result<()> {
+    let mut a = Procs::new("recorder-merge-a", 114)?;
+    let mut b = Procs::new("recorder-merge-b", 115)?;
+    let t0 = wall_ns();
+    a.record(&["--max-bag-size", "12KiB", "--compression", "none"])?;
+    b.record(&[])?;
+    let run = |offset: f64, seed: u64, episodes: u64| {
+        let mut play = Play { late_terminal: true, offset, ..Play::default() };
+        let mut t = task();
+        t["seed"] = json!(seed);
+        play.prologue_with(&t);
+        let mut returns = Vec::new();
+        for e in 0..episodes {
+            returns.push(play.episode(0, e, 1 + e as i64, 8, None));
+        }
+        play.command_done(0, episodes as usize, 0, returns);
+        play.op(json!({"op": "wait_closed", "command": 0}));
+        play
+    };
+    let (play_a, play_b) = (run(0.0, 7, 4), run(1000.0, 8, 3));
+    let (ra, rb) = std::thread::scope(|s| {
+        let ha = s.spawn(|| a.play(&play_a.ops, |_, l| bail!("unexpected signal {l}")));
+        let hb = s.spawn(|| b.play(&play_b.ops, |_, l| bail!("unexpected signal {l}")));
+        (ha.join(), hb.join())
+    });
+    let (ra, rb) = (ra.map_err(|_| anyhow::anyhow!("player thread A panicked"))??, rb.map_err(|_| anyhow::anyhow!("player thread B panicked"))??);
+    assert_eq!(a.stop_recorder("INT")?, 0, "{}", a.recorder_log());
+    assert_eq!(b.stop_recorder("INT")?, 0, "{}", b.recorder_log());
+    let window = (t0, wall_ns());
+    let (fa, fb) = (bag_files(&a)?, bag_files(&b)?);
+    assert!(fa.len() >= 3, "recorder A should have split: {fa:?}");
+    assert_eq!(fb.len(), 2, "recorder B: the command's file and the empty next one: {fb:?}");
+    let ca = check_split_files(&fa, &play_a, window)?;
+    let cb = check_split_files(&fb, &play_b, window)?;
+    check_split_events(&ra, &fa, &ca, 0)?;
+    check_split_events(&rb, &fb, &cb, 0)?;
+
+    let all: Vec<PathBuf> = fa.iter().chain(&fb).cloned().collect();
+    let ds = read_dataset(&all)?;
+    assert!(ds.warnings.is_empty(), "{:?}", ds.warnings);
+    assert_eq!(ds.skipped_incomplete, 0);
+    assert_eq!(ds.task.seed, 7, "the first file's task");
+    let ids: Vec<(u64, bool)> = ds.episodes.iter().map(|e| (e.episode, fa.contains(&e.file))).collect();
+    assert_eq!(ids, [(0, true), (1, true), (2, true), (3, true), (0, false), (1, false), (2, false)], "all episodes of both, A's files first");
+    for e in &ds.episodes {
+        let off = if fa.contains(&e.file) { 0.0 } else { 1000.0 };
+        assert_eq!(e.steps(), 8);
+        assert_eq!(e.states[3], (0..4).map(|k| value(e.episode, 3, 0, k, 0) + off).collect::<Vec<_>>(), "{}", e.file.display());
+        assert_eq!(e.obs[1][8], (0..2).map(|k| value(e.episode, 8, 1, k, 1) + off).collect::<Vec<_>>());
+        assert_eq!(e.actions[0][7], vec![value(e.episode, 7, 0, 0, 2) + off]);
+        assert_eq!(e.rewards[2], value(e.episode, 2, 0, 0, 3) + off);
+    }
+
+    // A bag of another task does not merge: the error names the field and both files.
+    let other = a.dir.join("other-task.mcap");
+    macfn_bags::testing::write_synthetic_run(&other, 2, &[macfn_bags::testing::SyntheticEpisode::complete(4)])?;
+    let mixed = [fa[0].clone(), other.clone()];
+    match read_dataset(&mixed) {
+        Err(BagError::TaskMismatch { field, first, other: o, .. }) => {
+            assert_eq!((field, first, o), ("task", fa[0].clone(), other));
+        }
+        r => bail!("expected a TaskMismatch, got {:?}", r.map(|d| d.episodes.len())),
+    }
     Ok(())
 }
