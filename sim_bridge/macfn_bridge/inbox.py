@@ -61,7 +61,11 @@ class Inbox:
         for ptr in ready:
             s = self._by_ptr[ptr]
             while True:
-                got = s.handle.take_message(s.msg_type, s.raw)
+                try:
+                    got = s.handle.take_message(s.msg_type, s.raw)
+                except Exception as e:  # rclpy raises plain RuntimeErrors for bytes it cannot decode
+                    self.node.get_logger().error(f"dropping an undecodable message on {s.topic_name}: {e}")
+                    break
                 if got is None:
                     break
                 n += 1
