@@ -44,6 +44,10 @@ pub fn parse_size(s: &str) -> Result<u64, String> {
     let t = s.trim();
     let split = t.find(|c: char| !(c.is_ascii_digit() || c == '.')).unwrap_or(t.len());
     let (num, unit) = (&t[..split], t[split..].trim());
+    let bad = || format!("{s:?}: not a size (a number of bytes, optionally with a unit: 64MiB, 500kB)");
+    if num.is_empty() {
+        return Err(bad());
+    }
     let factor: u64 = match unit.to_ascii_lowercase().as_str() {
         "" | "b" => 1,
         "kb" => 1_000,
@@ -56,10 +60,6 @@ pub fn parse_size(s: &str) -> Result<u64, String> {
         "tib" => 1 << 40,
         _ => return Err(format!("{s:?}: unknown unit {unit:?} (use bytes, kB, MB, GB, KiB, MiB or GiB)")),
     };
-    let bad = || format!("{s:?}: not a size (a number of bytes, optionally with a unit: 64MiB, 500kB)");
-    if num.is_empty() {
-        return Err(bad());
-    }
     if let Ok(n) = num.parse::<u64>() {
         return n.checked_mul(factor).ok_or_else(|| format!("{s:?}: too large"));
     }
