@@ -238,10 +238,23 @@ fn run_loop(args: TrainArgs, cfg: TrainConfig) -> Result<()> {
         }
         info!("bridge, {n} agents and the recorder are up");
 
+        let mut last_weights = Vec::new();
+        // round, sample return, greedy return, distinct; a resumed run continues its curve.
+        let mut curve = if resumed { previous_rounds(&args.out.join("rounds.csv"), trainer.version())? } else { Vec::new() };
+        if resumed {
+            // Collect and evaluate with the resumed policies, not with whatever the agents hold.
+            let saved = trainer.save()?;
+            deploy(&saved, &policy_pubs, c)?;
+            wait_agents_have(&status_subs, &mut statuses, c, trainer.version(), &shutdown).await?;
+            info!(version = trainer.version(), rounds_done = curve.len(), "every agent runs the resumed policy");
+            last_weights = saved.into_iter().map(|(p, _)| p).collect();
+        }
+        let first_round = curve.last().map_or(1, |r| r[0] as usize + 1);
+        let last_round = first_round + args.rounds - 1;
+
         let steps_per_episode = task.episode_len;
         let updates_per_round = args.updates_per_round.unwrap_or((args.episodes_per_round * steps_per_episode / 2).max(1));
         let mut rounds_log = CsvLog::open(&args.out.join("rounds.csv"), &ROUND_COLUMNS)?;
-        let mut curve: Vec<[f64; 4]> = Vec::new(); // round, sample return, greedy return, distinct
 
         // Every command is followed by waiting for the recorder to close its bag, so
         // the next command's messages can only land in the next file.
@@ -250,11 +263,13 @@ fn run_loop(args: TrainArgs, cfg: TrainConfig) -> Result<()> {
         let before = returns(before);
         let before_mean = mean(&before);
         info!(mean = before_mean, episodes = before.len(), "greedy test return before training");
-        curve.push([0.0, f64::NAN, before_mean, distinct.count() as f64]);
-        let mut last_weights = Vec::new();
-        for round in 1..=args.rounds {
+        if curve.is_empty() {
+            curve.push([0.0, f64::NAN, before_mean, distinct.count() as f64]);
+        }
+        let mut after = before.clone();
+        for round in first_round..=last_round {
             let t_collect = Instant::now();
-            let (collected, command) = bridge.run(args.episodes_per_round, ActMode::Sample, &shutdown, &format!("collect {round}/{}", args.rounds), None).await?;
+            let (collected, command) = bridge.run(args.episodes_per_round, ActMode::Sample, &shutdown, &format!("collect {round}/{last_round}"), None).await?;
             let sampled = mean(&returns(collected));
             let path = wait_bag_closed(&bag_sub, c, command, &shutdown).await?;
             let collect_s = t_collect.elapsed().as_secs_f64();
@@ -273,7 +288,7 @@ fn run_loop(args: TrainArgs, cfg: TrainConfig) -> Result<()> {
             trainer.add_bag(&path, dataset::episodes(&data));
             let read_s = t_read.elapsed().as_secs_f64();
             let t_train = Instant::now();
-            let pb = bar(updates_per_round as u64, &format!("train {round}/{}", args.rounds));
+            let pb = bar(updates_per_round as u64, &format!("train {round}/{last_round}"));
             let stats = trainer.train(updates_per_round, |_, loss| {
                 pb.inc(1);
                 pb.set_message(format!("loss {loss:.4}"));
@@ -290,17 +305,16 @@ fn run_loop(args: TrainArgs, cfg: TrainConfig) -> Result<()> {
             let t_deploy = Instant::now();
             let saved = trainer.save()?;
             let version = trainer.version();
-            for (i, (_, bytes)) in saved.iter().enumerate() {
-                let msg = UInt8MultiArray { data: bytes.clone(), ..Default::default() };
-                publish(&policy_pubs[i], &c.policy(i), msg)?;
-            }
+            deploy(&saved, &policy_pubs, c)?;
             wait_agents_have(&status_subs, &mut statuses, c, version, &shutdown).await?;
             let deploy_s = t_deploy.elapsed().as_secs_f64();
             info!(round, version, "every agent received the new policy");
-            let greedy = if args.eval_every > 0 && round % args.eval_every == 0 && round < args.rounds {
-                let (r, cmd) = bridge.run(args.eval_episodes, ActMode::Greedy, &shutdown, &format!("eval {round}/{}", args.rounds), None).await?;
+            // Every eval_every rounds, and always after the last one (the "after" return).
+            let greedy = if round == last_round || (args.eval_every > 0 && round % args.eval_every == 0) {
+                let (r, cmd) = bridge.run(args.eval_episodes, ActMode::Greedy, &shutdown, &format!("eval {round}/{last_round}"), None).await?;
                 wait_bag_closed(&bag_sub, c, cmd, &shutdown).await?;
-                mean(&returns(r))
+                after = returns(r);
+                mean(&after)
             } else {
                 f64::NAN
             };
@@ -330,18 +344,14 @@ fn run_loop(args: TrainArgs, cfg: TrainConfig) -> Result<()> {
             plot_losses(&trainer)?;
             plot_rounds(&args.out, &curve)?;
         }
-        let (after, cmd) = bridge.run(args.eval_episodes, ActMode::Greedy, &shutdown, "eval after", None).await?;
-        wait_bag_closed(&bag_sub, c, cmd, &shutdown).await?;
-        let after = returns(after);
         let after_mean = mean(&after);
-        if let Some(last) = curve.last_mut() {
-            last[2] = after_mean;
-        }
         plot_rounds(&args.out, &curve)?;
         let summary = serde_json::json!({
             "task": task.task,
             "agents": n,
             "rounds": args.rounds,
+            "first_round": first_round,
+            "resumed": resumed,
             "episodes_seen": episodes_seen,
             "updates": trainer.version(),
             "transitions_seen": transitions_seen,
@@ -393,6 +403,41 @@ const ROUND_COLUMNS: [&str; 18] = [
     "deploy_s",
     "env_steps_per_s",
 ];
+
+/// Publishes each agent's weights file on its latched policy topic.
+fn deploy(saved: &[(PathBuf, Vec<u8>)], pubs: &[ros2_client::Publisher<UInt8MultiArray>], c: &Contract) -> Result<()> {
+    for (i, (_, bytes)) in saved.iter().enumerate() {
+        let msg = UInt8MultiArray { data: bytes.clone(), ..Default::default() };
+        publish(&pubs[i], &c.policy(i), msg)?;
+    }
+    Ok(())
+}
+
+/// The rounds of a resumed run from its rounds.csv, as (round, sampled return, greedy
+/// return, distinct): rows up to the checkpoint's `version` are kept, later ones (trained
+/// after the last checkpoint and lost) are cut from the file, as the trainer cuts
+/// updates.csv.
+fn previous_rounds(path: &std::path::Path, version: u64) -> Result<Vec<[f64; 4]>> {
+    let Ok(text) = std::fs::read_to_string(path) else { return Ok(Vec::new()) };
+    let mut kept = Vec::new();
+    let mut curve = Vec::new();
+    for (i, line) in text.lines().enumerate() {
+        if i == 0 {
+            kept.push(line);
+            continue;
+        }
+        let f: Vec<f64> = line.split(',').map(|x| x.parse().unwrap_or(f64::NAN)).collect();
+        if f.len() != ROUND_COLUMNS.len() {
+            bail!("{} line {}: {} fields, expected {}; move the file away to start a new curve", path.display(), i + 1, f.len(), ROUND_COLUMNS.len());
+        }
+        if f[1] <= version as f64 {
+            kept.push(line);
+            curve.push([f[0], f[4], f[5], f[6]]);
+        }
+    }
+    macfn_trainer::write_atomic(path, format!("{}\n", kept.join("\n")).as_bytes())?;
+    Ok(curve)
+}
 
 /// `loss.png` from the run's updates.csv.
 fn plot_losses(trainer: &Trainer) -> Result<()> {
