@@ -15,7 +15,6 @@ twice); services, timers and guard conditions of the node are not served.
 
 from __future__ import annotations
 
-import time
 from collections.abc import Sequence
 from typing import Any
 
@@ -23,7 +22,7 @@ from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.subscription import Subscription
 
-SLICE_S = 0.1  # longest single rcl_wait: Python signal handlers run between slices
+SLICE_S = 0.1  # longest single rcl_wait: Python signal handlers run between two
 
 
 class Inbox:
@@ -35,22 +34,17 @@ class Inbox:
         self.taken = 0  # messages taken over the Inbox's life
 
     def poll(self, timeout: float) -> int:
-        """Waits up to `timeout` seconds (in slices of at most SLICE_S) for a message on any
+        """Waits up to `timeout` seconds, but never more than SLICE_S, for a message on any
         subscription, then takes and dispatches everything that is waiting. Returns the
-        number of messages dispatched (0 after a timeout)."""
-        deadline = time.monotonic() + max(timeout, 0.0)
+        number of messages dispatched (0 after a timeout). Callers loop, checking their
+        own stop conditions between calls: Python runs signal handlers only between them."""
         ws = self._ws
-        while True:
-            ws.clear_entities()
-            for s in self.subs:
-                ws.add_subscription(s.handle)
-            left = deadline - time.monotonic()
-            ws.wait(int(min(max(left, 0.0), SLICE_S) * 1e9))
-            ready = ws.get_ready_entities("subscription")
-            if ready:
-                return self._drain(ready)
-            if left <= SLICE_S:
-                return 0
+        ws.clear_entities()
+        for s in self.subs:
+            ws.add_subscription(s.handle)
+        ws.wait(int(min(max(timeout, 0.0), SLICE_S) * 1e9))
+        ready = ws.get_ready_entities("subscription")
+        return self._drain(ready) if ready else 0
 
     def drain(self) -> int:
         """Takes and dispatches everything already waiting, without blocking."""

@@ -1,5 +1,5 @@
 """The bridge's protocol over real DDS: a bridge subprocess and rclpy fake agents, each
-test on its own ROS_DOMAIN_ID (60-79)."""
+test on its own ROS_DOMAIN_ID (61-64, 107)."""
 
 from __future__ import annotations
 
@@ -192,3 +192,26 @@ def test_sigint_exits_cleanly(tmp_path: Path, cleanup) -> None:
     assert agents.task[0]["task"] == "point-robot" and agents.task[0]["obs_labels"] == [["x", "y"]]
     bridge.send_signal(signal.SIGINT)
     assert stop(bridge) == 0, log.read_text()
+
+
+def test_sigint_while_waiting_for_actions_aborts_and_exits_promptly(tmp_path: Path, cleanup) -> None:
+    """The main thread blocks in rcl_wait for the actions (no executor); SIGINT must still
+    end the wait within a slice, abort the episode ("bridge stopping") and exit 0."""
+    domain = 107
+    log = tmp_path / "bridge.log"
+    agents = FakeAgents(domain, 1, lambda i, ns, o: [])  # never answers
+    cleanup.append(agents)
+    bridge = start_bridge(domain, log, "--task", "point-robot", "--action-timeout", "60")
+    cleanup.append(bridge)
+    agents.wait_for_bridge()
+    agents.command({"op": "run", "command": 3, "episodes": 1, "mode": "sample"})
+    agents.wait_for(lambda: len(agents.obs[0]) >= 1, 20, "the first observation")
+    time.sleep(0.3)  # the bridge is now inside its wait for the action
+    t0 = time.monotonic()
+    bridge.send_signal(signal.SIGINT)
+    assert stop(bridge) == 0, log.read_text()
+    assert time.monotonic() - t0 < 5.0
+    agents.wait_for(lambda: any(e["event"] == "end" for e in agents.events), 5, "the end event")
+    end = next(e for e in agents.events if e["event"] == "end")
+    assert end["status"] == "aborted" and end["reason"] == "bridge stopping" and end["steps"] == 0
+    assert "episode 0 aborted: bridge stopping" in log.read_text()
