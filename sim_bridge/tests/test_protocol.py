@@ -1,5 +1,5 @@
 """The bridge's protocol over real DDS: a bridge subprocess and rclpy fake agents, each
-test on its own ROS_DOMAIN_ID (61-64, 107)."""
+test on its own ROS_DOMAIN_ID (61-65)."""
 
 from __future__ import annotations
 
@@ -197,7 +197,7 @@ def test_sigint_exits_cleanly(tmp_path: Path, cleanup) -> None:
 def test_sigint_while_waiting_for_actions_aborts_and_exits_promptly(tmp_path: Path, cleanup) -> None:
     """The main thread blocks in rcl_wait for the actions (no executor); SIGINT must still
     end the wait within a slice, abort the episode ("bridge stopping") and exit 0."""
-    domain = 107
+    domain = 65
     log = tmp_path / "bridge.log"
     agents = FakeAgents(domain, 1, lambda i, ns, o: [])  # never answers
     cleanup.append(agents)

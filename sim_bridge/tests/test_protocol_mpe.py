@@ -1,5 +1,5 @@
 """The protocol over real DDS on MPE tasks (N = 3): lockstep, stamps, bad actions, the
-sparse reward; and two bridges at once in two ROS domains (ROS_DOMAIN_ID 101-103)."""
+sparse reward; and two bridges at once in two ROS domains (ROS_DOMAIN_ID 66, 67, 69)."""
 
 from __future__ import annotations
 
@@ -86,7 +86,7 @@ def check_episodes(agents: FakeAgents, task: str, seeds: list[int]) -> list[int]
 
 
 def test_food_collection_lockstep_bad_actions_and_sparse_reward(tmp_path: Path, cleanup) -> None:
-    domain = 101
+    domain = 69
     log = tmp_path / "bridge.log"
 
     def policy(i: int, ns: int, obs: list[float]):
@@ -138,10 +138,10 @@ def test_food_collection_lockstep_bad_actions_and_sparse_reward(tmp_path: Path, 
 
 
 def test_two_bridges_in_two_domains_run_at_once(tmp_path: Path, cleanup) -> None:
-    """Food collection on domain 102 and predator-prey on 103, 8 episodes each, commanded
+    """Food collection on domain 66 and predator-prey on 67, 8 episodes each, commanded
     together: both complete, their episodes overlap in time, and each side receives only
     its own task, seeds and observations (same topic names on both domains)."""
-    sides = {102: ("food-collection-sparse", 100), 103: ("predator-prey-sparse", 200)}
+    sides = {66: ("food-collection-sparse", 100), 67: ("predator-prey-sparse", 200)}
     agents, bridges = {}, {}
     for d, (task, seed) in sides.items():
         agents[d] = FakeAgents(d, 3, lambda i, ns, o: [action(i, (ns % NS) // STEP_NS)])
@@ -169,5 +169,5 @@ def test_two_bridges_in_two_domains_run_at_once(tmp_path: Path, cleanup) -> None
         assert len(done) == 1 and done[0]["aborted"] == 0 and done[0]["stale"] == [0, 0, 0]
         assert done[0]["rejected"] == [0, 0, 0] and len(a.task) == 1
         spans[d] = (a.obs[0][0][2], a.obs[0][-1][2])
-    (a0, a1), (b0, b1) = spans[102], spans[103]
+    (a0, a1), (b0, b1) = spans[66], spans[67]
     assert a0 < b1 and b0 < a1, f"the two bridges did not run at the same time: {spans}"
