@@ -11,7 +11,8 @@
 //! = episodes), updates (per round), eval (episodes per evaluation), k (candidates),
 //! hidden (e.g. 64x64), inv_hidden, lr, inv_lr, batch, k_hat, eps, pretrain,
 //! observed (0/1), seed, replay, inv_check (1: report the inverse network's parent
-//! error on fresh uniform transitions after pre-training).
+//! error on fresh uniform transitions after pre-training), beta (train on R^beta: a
+//! sharper target; the greedy return is still measured on R).
 
 use std::time::Instant;
 
@@ -183,6 +184,7 @@ fn diagnostics(p: &[Policy], rng: &mut ChaCha8Rng) {
 fn main() {
     let mut cfg = TrainConfig::default();
     let mut diag = false;
+    let mut beta = 1.0f32;
     let (mut rounds, mut episodes, mut first, mut updates, mut eval, mut k, mut inv_check) = (6usize, 16usize, 0usize, 96usize, 16usize, 1000usize, false);
     for arg in std::env::args().skip(1) {
         let (key, v) = arg.split_once('=').unwrap_or_else(|| panic!("argument {arg:?} is not key=value"));
@@ -206,6 +208,7 @@ fn main() {
             "replay" => cfg.replay_episodes = v.parse().unwrap(),
             "inv_check" => inv_check = v != "0",
             "diag" => diag = v != "0",
+            "beta" => beta = v.parse().unwrap(),
             _ => panic!("unknown key {key}"),
         }
     }
@@ -225,7 +228,7 @@ fn main() {
         let n = if round == 0 { first } else { episodes };
         let collected: Vec<(EpisodeData, f32)> = (0..n).map(|_| episode(policies.as_deref(), k, Mode::Sample, &mut rng)).collect();
         let collect_r = mean(&collected.iter().map(|e| e.1).collect::<Vec<_>>());
-        let data: Vec<EpisodeData> = collected.into_iter().map(|e| e.0).collect();
+        let data: Vec<EpisodeData> = collected.into_iter().map(|mut e| { for r in e.0.rewards.iter_mut() { if *r > 0.0 { *r = r.powf(beta); } } e.0 }).collect();
         if round == 0 && inv_check {
             inverse_check(&cfg, &data, &mut rng);
         }
