@@ -2,13 +2,14 @@
 //! agents of the task announced on `/macfn/task`), or to the `--topics` given, and writes
 //! them, CDR-encoded as received, into rosbag2-layout MCAP files through `macfn-bags`.
 //!
-//! - Files: `<prefix>_000.mcap`, `<prefix>_001.mcap`, ... A new file starts after each command
-//!   the bridge completes (`command_done`) and, with `--max-bag-size` / `--max-bag-duration`,
-//!   at the first episode end after the open file passed a limit (see [`split`]). Every file
-//!   starts with the newest latched messages (task, policies, statuses), so it stands alone,
-//!   and holds whole episodes only: messages are routed to a file by their sim-time stamp,
-//!   so the terminal actions of an episode that arrive after its `end` event still land in
-//!   the file of that episode.
+//! - Files: `<prefix>_000.mcap`, `<prefix>_001.mcap`, ..., numbered on after the files an
+//!   earlier recorder left in the directory (never overwritten). A new file starts after
+//!   each command the bridge completes (`command_done`) and, with `--max-bag-size` /
+//!   `--max-bag-duration`, at the first episode end after the open file passed a limit
+//!   (see [`split`]). Every file starts with the newest latched messages (task, policies,
+//!   statuses), so it stands alone, and holds whole episodes only: messages are routed to a
+//!   file by their sim-time stamp, so the terminal actions of an episode that arrive after
+//!   its `end` event still land in the file of that episode.
 //! - Each closed file is announced on `/macfn/bag` (`BagEvent::Closed`): after a command with
 //!   that command's number (the trainer waits for it), after a size/duration split with
 //!   [`split::SPLIT_COMMAND`] (no command ended there).
@@ -52,6 +53,8 @@ pub struct RecordArgs {
     #[arg(long, default_value = "bags")]
     pub out: PathBuf,
     /// File name prefix; files are `<prefix>_<NNN>.mcap`, the drop report `<prefix>_drops.json`.
+    /// Numbering starts after the highest `<prefix>_<NNN>.mcap` already in --out, so a
+    /// recorder started again on the same directory adds files and overwrites none.
     #[arg(long, default_value = "run")]
     pub prefix: String,
     /// Chunk compression.

@@ -901,3 +901,34 @@ fn bags_of_parallel_bridges_merge_into_one_dataset() -> Result<()> {
     }
     Ok(())
 }
+
+/// A recorder started again on the same directory (a resumed run) numbers its files on
+/// after the earlier ones and leaves them byte for byte as they were.
+#[test]
+fn restarted_recorder_numbers_on_and_keeps_earlier_files() -> Result<()> {
+    let mut p = Procs::new("recorder-restart", 113)?;
+    let one_run = |p: &mut Procs, e: u64| -> Result<Play> {
+        p.record(&[])?;
+        let mut play = Play::default();
+        play.prologue();
+        let r = play.episode(1, e, e as i64, 6, None);
+        play.command_done(1, 1, 0, vec![r]);
+        play.op(json!({"op": "wait_closed", "command": 1}));
+        p.play(&play.ops, |_, l| bail!("unexpected signal {l}"))?;
+        assert_eq!(p.stop_recorder("INT")?, 0, "{}", p.recorder_log());
+        Ok(play)
+    };
+    one_run(&mut p, 1)?;
+    let first = bag_files(&p)?;
+    assert_eq!(first.len(), 2, "{first:?}");
+    let before: Vec<Vec<u8>> = first.iter().map(std::fs::read).collect::<std::io::Result<_>>()?;
+    one_run(&mut p, 2)?;
+    let all = bag_files(&p)?;
+    assert_eq!(all.len(), 4, "{all:?}\n{}", p.recorder_log());
+    for (path, bytes) in first.iter().zip(&before) {
+        assert!(&std::fs::read(path)? == bytes, "{} was rewritten by the second recorder", path.display());
+    }
+    let ds = read_dataset(&all)?;
+    assert_eq!(ds.episodes.iter().map(|e| (e.episode, e.file.clone())).collect::<Vec<_>>(), [(1, all[0].clone()), (2, all[2].clone())]);
+    Ok(())
+}

@@ -18,11 +18,11 @@
 
 use std::{
     collections::{BTreeMap, VecDeque},
-    path::PathBuf,
+    path::{Path, PathBuf},
     time::{Duration, Instant},
 };
 
-use anyhow::Result;
+use anyhow::{Context as _, Result};
 use macfn_msgs::payload::BagEvent;
 use tracing::{info, warn};
 
@@ -77,6 +77,24 @@ pub fn parse_seconds(s: &str) -> Result<f64, String> {
         Ok(x) if x.is_finite() && x >= 0.0 && x < 1e12 => Ok(x),
         _ => Err(format!("{s:?}: not a duration in seconds (a number >= 0, e.g. 600 or 0.5)")),
     }
+}
+
+/// One more than the highest NNN of the `<prefix>_NNN.mcap` files in `dir` (0 if none).
+fn first_free_index(dir: &Path, prefix: &str) -> Result<usize> {
+    let mut next = 0;
+    let entries = std::fs::read_dir(dir).with_context(|| format!("cannot list {}", dir.display()))?;
+    for entry in entries {
+        let name = entry.with_context(|| format!("cannot list {}", dir.display()))?.file_name();
+        let index = name
+            .to_str()
+            .and_then(|n| n.strip_prefix(prefix)?.strip_prefix('_')?.strip_suffix(".mcap"))
+            .filter(|d| !d.is_empty() && d.bytes().all(|b| b.is_ascii_digit()))
+            .and_then(|d| d.parse::<usize>().ok());
+        if let Some(i) = index {
+            next = next.max(i.saturating_add(1));
+        }
+    }
+    Ok(next)
 }
 
 /// The split limits of a run; 0 in an option means no limit.
@@ -135,10 +153,17 @@ pub struct Files<'a> {
 }
 
 impl<'a> Files<'a> {
+    /// Opens the first file: index 0, or the one after the highest `<prefix>_NNN.mcap`
+    /// already in the output directory (a recorder started again, e.g. for a resumed run,
+    /// adds files and never overwrites those of an earlier run).
     pub fn open(args: &'a RecordArgs, specs: &'a [TopicSpec], depth: usize, step_ns: i64, reward_topic: &str) -> Result<Self> {
-        let current = open_bag(args, 0, specs, depth, &BTreeMap::new())?;
+        let index = first_free_index(&args.out, &args.prefix)?;
+        if index > 0 {
+            info!(dir = %args.out.display(), index, "bag files of an earlier recording found; numbering on after them");
+        }
+        let current = open_bag(args, index, specs, depth, &BTreeMap::new())?;
         let lag = specs.iter().map(|s| (s.role == Role::Step).then_some(if s.name == reward_topic { step_ns } else { 0 })).collect();
-        Ok(Self { args, specs, depth, step_ns, lag, index: 0, current, closing: VecDeque::new(), closed: Vec::new(), warned_prologue: false })
+        Ok(Self { args, specs, depth, step_ns, lag, index, current, closing: VecDeque::new(), closed: Vec::new(), warned_prologue: false })
     }
 
     /// Writes `it` (sim-time stamp `stamp` in ns, of the message or of its episode event) to
@@ -268,6 +293,21 @@ mod tests {
         assert!(parse_size("1.2.3MB").unwrap_err().contains("not a size"));
         assert!(parse_size("20000000TiB").unwrap_err().contains("too large"));
         assert!(parse_size("99999999999999999999").unwrap_err().contains("too large"));
+    }
+
+    #[test]
+    fn numbering_goes_on_after_existing_files() -> Result<()> {
+        let dir = std::env::temp_dir().join(format!("macfn-record-index-{}", std::process::id()));
+        std::fs::create_dir_all(&dir)?;
+        assert_eq!(first_free_index(&dir, "run")?, 0);
+        for f in ["run_000.mcap", "run_007.mcap", "run_drops.json", "run_x.mcap", "other_020.mcap", "run_1000.mcap.bak"] {
+            std::fs::write(dir.join(f), b"")?;
+        }
+        assert_eq!(first_free_index(&dir, "run")?, 8);
+        assert_eq!(first_free_index(&dir, "other")?, 21);
+        assert_eq!(first_free_index(&dir, "ru")?, 0);
+        std::fs::remove_dir_all(&dir)?;
+        Ok(())
     }
 
     #[test]
