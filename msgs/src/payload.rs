@@ -105,6 +105,11 @@ pub enum BagEvent {
         /// The command after whose completion the file was closed.
         command: u64,
         messages: u64,
+        /// On a command's close: the files closed by size/duration splits since the
+        /// previous command's close, in order; they hold the earlier episodes of this
+        /// command (`path` the last ones). Empty (and not sent) without splits.
+        #[serde(default, skip_serializing_if = "Vec::is_empty")]
+        split_files: Vec<String>,
     },
 }
 

@@ -11,8 +11,9 @@
 //!   file by their sim-time stamp, so the terminal actions of an episode that arrive after
 //!   its `end` event still land in the file of that episode.
 //! - Each closed file is announced on `/macfn/bag` (`BagEvent::Closed`): after a command with
-//!   that command's number (the trainer waits for it), after a size/duration split with
-//!   [`split::SPLIT_COMMAND`] (no command ended there).
+//!   that command's number and the command's earlier files closed by splits
+//!   (`split_files`; the trainer waits for this event and reads them all), after a
+//!   size/duration split with [`split::SPLIT_COMMAND`] (no command ended there).
 //! - Hard kills: the open chunk is finished after every episode end and after
 //!   `--flush-idle-ms` without messages, so a SIGKILL loses at most the episode in progress.
 //!   SIGINT/SIGTERM finish the files properly.

@@ -271,21 +271,26 @@ fn run_loop(args: TrainArgs, cfg: TrainConfig) -> Result<()> {
             let t_collect = Instant::now();
             let (collected, command) = bridge.run(args.episodes_per_round, ActMode::Sample, &shutdown, &format!("collect {round}/{last_round}"), None).await?;
             let sampled = mean(&returns(collected));
-            let path = wait_bag_closed(&bag_sub, c, command, &shutdown).await?;
+            let files = wait_bag_closed(&bag_sub, c, command, &shutdown).await?;
             let collect_s = t_collect.elapsed().as_secs_f64();
             let t_read = Instant::now();
-            let data = read_dataset_with(&[path.clone()], &ReadOptions::sample_only()).with_context(|| format!("reading {}", path.display()))?;
-            for w in &data.warnings {
-                warn!("{w}");
+            let mut round_steps = 0usize;
+            // One file per command, or several when the recorder splits by size or duration.
+            for path in &files {
+                let data = read_dataset_with(std::slice::from_ref(path), &ReadOptions::sample_only()).with_context(|| format!("reading {}", path.display()))?;
+                for w in &data.warnings {
+                    warn!("{w}");
+                }
+                dataset::check_task(&task, &data)?;
+                episodes_seen += data.episodes.len();
+                for e in &data.episodes {
+                    distinct.offer(&e.states);
+                    transitions_seen += e.steps();
+                    round_steps += e.steps();
+                }
+                info!(round, file = %path.display(), episodes = data.episodes.len(), aborted = data.skipped_aborted, incomplete = data.skipped_incomplete, "bag read");
+                trainer.add_bag(path, dataset::episodes(&data));
             }
-            dataset::check_task(&task, &data)?;
-            episodes_seen += data.episodes.len();
-            for e in &data.episodes {
-                distinct.offer(&e.states);
-                transitions_seen += e.steps();
-            }
-            info!(round, file = %path.display(), episodes = data.episodes.len(), aborted = data.skipped_aborted, incomplete = data.skipped_incomplete, "bag read");
-            trainer.add_bag(&path, dataset::episodes(&data));
             let read_s = t_read.elapsed().as_secs_f64();
             let t_train = Instant::now();
             let pb = bar(updates_per_round as u64, &format!("train {round}/{last_round}"));
@@ -338,7 +343,7 @@ fn run_loop(args: TrainArgs, cfg: TrainConfig) -> Result<()> {
                 read_s,
                 train_s,
                 deploy_s,
-                (data.episodes.iter().map(|e| e.steps()).sum::<usize>()) as f64 / collect_s.max(1e-9),
+                round_steps as f64 / collect_s.max(1e-9),
             ])?;
             last_weights = saved.into_iter().map(|(p, _)| p).collect();
             plot_losses(&trainer)?;
@@ -519,16 +524,18 @@ async fn wait_agents_have(
     }
 }
 
-async fn wait_bag_closed(sub: &ros2_client::Subscription<StringMsg>, c: &Contract, command: u64, shutdown: &Shutdown) -> Result<PathBuf> {
+/// Waits for the recorder's `closed` event of `command`; returns the command's files in
+/// order (the split files first, then the one closed at the command's end).
+async fn wait_bag_closed(sub: &ros2_client::Subscription<StringMsg>, c: &Contract, command: u64, shutdown: &Shutdown) -> Result<Vec<PathBuf>> {
     loop {
         let ev: BagEvent = futures::select! {
             e = next_json(sub, &c.topics.bag, "BagEvent").fuse() => e?,
             _ = crate::ros::sleep(Duration::from_secs(30)).fuse() => bail!("the recorder did not close the bag of command {command} within 30 s"),
             _ = shutdown.wait().fuse() => bail!("interrupted"),
         };
-        if let BagEvent::Closed { path, command: cmd, .. } = ev {
+        if let BagEvent::Closed { path, command: cmd, split_files, .. } = ev {
             if cmd == command {
-                return Ok(PathBuf::from(path));
+                return Ok(split_files.into_iter().chain([path]).map(PathBuf::from).collect());
             }
         }
     }

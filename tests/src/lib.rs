@@ -88,3 +88,39 @@ pub fn stdout_lines(stdout: std::process::ChildStdout) -> std::sync::mpsc::Recei
     });
     rx
 }
+
+/// Fraction of the recorded actions of `agent` in `episodes` whose flow under the weights
+/// in `weights` is at or above the 90th percentile of the flows of 500 fresh uniform
+/// candidates in [-1, 1] at the same observation (1-D actions). A policy acting greedily
+/// with those weights scores near 1; a uniform policy about 0.1.
+pub fn top_decile_fraction(weights: &Path, episodes: &[&macfn_bags::Episode], agent: usize, rng: &mut impl rand::Rng) -> Result<f64> {
+    let policy = macfn_flow::Policy::from_bytes(&std::fs::read(weights).with_context(|| format!("reading {}", weights.display()))?)?;
+    let (mut high, mut total) = (0usize, 0usize);
+    for e in episodes {
+        for t in 0..e.steps() {
+            let o: Vec<f32> = e.obs[agent][t].iter().map(|&v| v as f32).collect();
+            let a = e.actions[agent][t][0] as f32;
+            let mut acts: Vec<f32> = (0..500).map(|_| rng.gen_range(-1.0f32..=1.0)).collect();
+            acts.push(a);
+            let obs: Vec<f32> = acts.iter().flat_map(|_| o.iter().copied()).collect();
+            let lf = policy.net().log_flow(&obs, &acts)?;
+            let mut sorted = lf[..500].to_vec();
+            sorted.sort_by(f32::total_cmp);
+            high += usize::from(lf[500] >= sorted[450]);
+            total += 1;
+        }
+    }
+    Ok(high as f64 / total.max(1) as f64)
+}
+
+/// The `.mcap` files in `dir`, sorted by name.
+pub fn bag_files(dir: &Path) -> Result<Vec<PathBuf>> {
+    let mut bags: Vec<PathBuf> = std::fs::read_dir(dir)
+        .with_context(|| format!("reading {}", dir.display()))?
+        .filter_map(|e| e.ok())
+        .map(|e| e.path())
+        .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
+        .collect();
+    bags.sort();
+    Ok(bags)
+}

@@ -8,7 +8,7 @@ use macfn_bags::{read_dataset, ReadOptions};
 use macfn_flow::Policy;
 use macfn_msgs::payload::ActMode;
 use macfn_tests::{launch, temp_dir};
-use rand::{Rng, SeedableRng};
+use rand::SeedableRng;
 
 const DOMAIN: u16 = 81;
 
@@ -58,12 +58,7 @@ command = ["{{macfn}}", "train", "--out", "{{run_dir}}", "--rounds", "2", "--epi
 
     // Every step of every episode in the bags has one action per agent with the
     // observation's stamp: the reader skips any episode where that fails.
-    let mut bags: Vec<_> = std::fs::read_dir(run_dir.join("bags"))?
-        .filter_map(|e| e.ok())
-        .map(|e| e.path())
-        .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
-        .collect();
-    bags.sort();
+    let bags = macfn_tests::bag_files(&run_dir.join("bags"))?;
     let data = read_dataset(&bags)?;
     assert_eq!(data.skipped_incomplete, 0, "incomplete episodes: {:?}", data.warnings);
     assert_eq!(data.skipped_aborted, 0);
@@ -95,30 +90,8 @@ command = ["{{macfn}}", "train", "--out", "{{run_dir}}", "--rounds", "2", "--epi
     // fresh uniform candidates under the final weights (the uniform initial policy
     // before training manages that only about 10% of the time).
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
-    let mut frac = |episodes: &[&macfn_bags::Episode], agent: usize| -> anyhow::Result<f64> {
-        let bytes = std::fs::read(run_dir.join(format!("weights/agent_{agent}.safetensors")))?;
-        let policy = Policy::from_bytes(&bytes)?;
-        let (mut high, mut total) = (0usize, 0usize);
-        for e in episodes {
-            for t in 0..e.steps() {
-                let o: Vec<f32> = e.obs[agent][t].iter().map(|&v| v as f32).collect();
-                let a = e.actions[agent][t][0] as f32;
-                let cands: Vec<f32> = (0..500).map(|_| rng.gen_range(-1.0f32..=1.0)).collect();
-                let mut obs = Vec::new();
-                for _ in 0..=cands.len() {
-                    obs.extend_from_slice(&o);
-                }
-                let mut acts = cands.clone();
-                acts.push(a);
-                let lf = policy.net().log_flow(&obs, &acts)?;
-                let mut sorted = lf[..cands.len()].to_vec();
-                sorted.sort_by(f32::total_cmp);
-                let p90 = sorted[sorted.len() * 9 / 10];
-                high += usize::from(lf[cands.len()] >= p90);
-                total += 1;
-            }
-        }
-        Ok(high as f64 / total as f64)
+    let mut frac = |episodes: &[&macfn_bags::Episode], agent: usize| {
+        macfn_tests::top_decile_fraction(&run_dir.join(format!("weights/agent_{agent}.safetensors")), episodes, agent, &mut rng)
     };
     let last = greedy.iter().map(|e| e.command).max().expect("greedy episodes");
     let before: Vec<_> = greedy.iter().filter(|e| e.command == 1).copied().collect();

@@ -2,8 +2,7 @@
 //! (tests/py/recorder_player.py) publishes a run on the contract's topics, the recorder
 //! writes it, and the bags are read back with macfn_bags and with the Python `mcap` +
 //! `mcap-ros2-support` readers (tests/py/recorder_dump.py). Every decoded message is
-//! compared with what was published. Each test has its own ROS_DOMAIN_ID (70-79, and
-//! 110-119 for the split and merge tests).
+//! compared with what was published. Each test has its own ROS_DOMAIN_ID (70-79).
 
 use std::{
     collections::{BTreeMap, BTreeSet},
@@ -699,7 +698,11 @@ fn check_split_events(report: &Value, files: &[PathBuf], checks: &[FileCheck], c
     let mut by_split = Vec::new();
     for (f, path) in files[..files.len() - 1].iter().enumerate() {
         let want_cmd = if f + 2 == files.len() { command } else { SPLIT_COMMAND };
-        let want = json!({"event": "closed", "path": path.display().to_string(), "command": want_cmd, "messages": checks[f].messages});
+        let mut want = json!({"event": "closed", "path": path.display().to_string(), "command": want_cmd, "messages": checks[f].messages});
+        if want_cmd == command && f > 0 {
+            // The command's close lists its earlier (split) files, for the trainer.
+            want["split_files"] = json!(files[..f].iter().map(|p| p.display().to_string()).collect::<Vec<_>>());
+        }
         assert_eq!(closed[f], &want, "closed event {f} of {ev:?}");
         by_split.push(want_cmd == SPLIT_COMMAND);
     }
@@ -715,7 +718,7 @@ fn check_split_events(report: &Value, files: &[PathBuf], checks: &[FileCheck], c
 #[test]
 fn size_limit_splits_at_episode_ends_and_loses_nothing() -> Result<()> {
     let limit: u64 = 16 * 1024;
-    let mut p = Procs::new("recorder-split-size", 110)?;
+    let mut p = Procs::new("recorder-split-size", 74)?;
     let t0 = wall_ns();
     p.record(&["--max-bag-size", "16KiB", "--compression", "none", "--chunk-size", "4096"])?;
     let mut play = Play { late_terminal: true, ..Play::default() };
@@ -762,7 +765,7 @@ fn size_limit_splits_at_episode_ends_and_loses_nothing() -> Result<()> {
 #[test]
 fn duration_limit_splits_at_episode_ends_and_loses_nothing() -> Result<()> {
     let limit = Duration::from_millis(400);
-    let mut p = Procs::new("recorder-split-duration", 111)?;
+    let mut p = Procs::new("recorder-split-duration", 75)?;
     let t0 = wall_ns();
     p.record(&["--max-bag-duration", "0.4"])?;
     let mut play = Play { late_terminal: true, ..Play::default() };
@@ -800,7 +803,7 @@ fn duration_limit_splits_at_episode_ends_and_loses_nothing() -> Result<()> {
 #[test]
 fn size_limit_without_episodes_splits_at_the_limit() -> Result<()> {
     let limit: u64 = 3 * 1024;
-    let mut p = Procs::new("recorder-split-noepisodes", 112)?;
+    let mut p = Procs::new("recorder-split-noepisodes", 76)?;
     let t0 = wall_ns();
     p.record(&["--max-bag-size", "3KiB", "--compression", "none"])?;
     let mut play = Play::default();
@@ -837,8 +840,8 @@ fn size_limit_without_episodes_splits_at_the_limit() -> Result<()> {
 /// with its own player's values, and refuses a bag of another task.
 #[test]
 fn bags_of_parallel_bridges_merge_into_one_dataset() -> Result<()> {
-    let mut a = Procs::new("recorder-merge-a", 114)?;
-    let mut b = Procs::new("recorder-merge-b", 115)?;
+    let mut a = Procs::new("recorder-merge-a", 78)?;
+    let mut b = Procs::new("recorder-merge-b", 79)?;
     let t0 = wall_ns();
     a.record(&["--max-bag-size", "12KiB", "--compression", "none"])?;
     b.record(&[])?;
@@ -906,7 +909,7 @@ fn bags_of_parallel_bridges_merge_into_one_dataset() -> Result<()> {
 /// after the earlier ones and leaves them byte for byte as they were.
 #[test]
 fn restarted_recorder_numbers_on_and_keeps_earlier_files() -> Result<()> {
-    let mut p = Procs::new("recorder-restart", 113)?;
+    let mut p = Procs::new("recorder-restart", 77)?;
     let one_run = |p: &mut Procs, e: u64| -> Result<Play> {
         p.record(&[])?;
         let mut play = Play::default();

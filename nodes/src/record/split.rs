@@ -149,6 +149,8 @@ pub struct Files<'a> {
     closing: VecDeque<Closing>,
     /// Every file closed so far.
     pub closed: Vec<PathBuf>,
+    /// Files closed by splits since the last command's close (its `split_files`).
+    split_since_command: Vec<String>,
     warned_prologue: bool,
 }
 
@@ -163,7 +165,7 @@ impl<'a> Files<'a> {
         }
         let current = open_bag(args, index, specs, depth, &BTreeMap::new())?;
         let lag = specs.iter().map(|s| (s.role == Role::Step).then_some(if s.name == reward_topic { step_ns } else { 0 })).collect();
-        Ok(Self { args, specs, depth, step_ns, lag, index, current, closing: VecDeque::new(), closed: Vec::new(), warned_prologue: false })
+        Ok(Self { args, specs, depth, step_ns, lag, index, current, closing: VecDeque::new(), closed: Vec::new(), split_since_command: Vec::new(), warned_prologue: false })
     }
 
     /// Writes `it` (sim-time stamp `stamp` in ns, of the message or of its episode event) to
@@ -246,7 +248,15 @@ impl<'a> Files<'a> {
             }
             let (path, messages) = close_bag(c.bag)?;
             self.closed.push(path.clone());
-            events.push(BagEvent::Closed { path: path.display().to_string(), command: c.command.unwrap_or(SPLIT_COMMAND), messages });
+            let path = path.display().to_string();
+            let event = match c.command {
+                Some(command) => BagEvent::Closed { path, command, messages, split_files: std::mem::take(&mut self.split_since_command) },
+                None => {
+                    self.split_since_command.push(path.clone());
+                    BagEvent::Closed { path, command: SPLIT_COMMAND, messages, split_files: Vec::new() }
+                }
+            };
+            events.push(event);
         }
         Ok(events)
     }
