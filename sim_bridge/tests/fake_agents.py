@@ -30,6 +30,16 @@ NS = 1_000_000_000
 Policy = Callable[[int, int, list[float]], list[Any]]
 
 
+def stop(proc: subprocess.Popen[bytes], timeout: float = 15.0) -> int:
+    """Waits for a process to exit and returns its code; kills it (and raises) after `timeout` s."""
+    try:
+        return proc.wait(timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+        raise
+
+
 def start_bridge(domain: int, log: Path, *args: str) -> subprocess.Popen[bytes]:
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain))
     env["PYTHONPATH"] = os.pathsep.join([str(SIM_BRIDGE), env.get("PYTHONPATH", "")])

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fake_agents import NS, FakeAgents, start_bridge
+from fake_agents import NS, FakeAgents, start_bridge, stop
 from macfn_bridge.envs.point import destinations, terminal_reward
 
 STEP_NS = 10_000_000
@@ -22,28 +22,6 @@ T = 12
 def heading(a: float) -> np.ndarray:
     ang = math.radians((a + 1) * 45)
     return np.array([math.cos(ang), math.sin(ang)])
-
-
-def stop(proc: subprocess.Popen[bytes], timeout: float = 10.0) -> int:
-    try:
-        return proc.wait(timeout)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.wait()
-        raise
-
-
-@pytest.fixture
-def cleanup():
-    items: list = []
-    yield items
-    for x in items:
-        if isinstance(x, subprocess.Popen):
-            if x.poll() is None:
-                x.kill()
-                x.wait()
-        else:
-            x.close()
 
 
 def test_lockstep_events_and_command_done(tmp_path: Path, cleanup) -> None:

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fake_agents import NS, FakeAgents, start_bridge
+from fake_agents import NS, FakeAgents, start_bridge, stop
 from macfn_bridge.envs import make_env
 
 STEP_NS = 10_000_000
@@ -20,28 +20,6 @@ T = 25
 def action(i: int, t: int) -> list[float]:
     """A deterministic action in [0, 1]^5 that differs by agent and step."""
     return [0.5 + 0.45 * math.sin(1.3 * t + 0.7 * i + k) for k in range(5)]
-
-
-def stop(proc: subprocess.Popen[bytes], timeout: float = 15.0) -> int:
-    try:
-        return proc.wait(timeout)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.wait()
-        raise
-
-
-@pytest.fixture
-def cleanup():
-    items: list = []
-    yield items
-    for x in items:
-        if isinstance(x, subprocess.Popen):
-            if x.poll() is None:
-                x.kill()
-                x.wait()
-        else:
-            x.close()
 
 
 def replay(task: str, seed: int) -> tuple[list[list[np.ndarray]], float]:
