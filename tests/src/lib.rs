@@ -124,3 +124,38 @@ pub fn bag_files(dir: &Path) -> Result<Vec<PathBuf>> {
     bags.sort();
     Ok(bags)
 }
+
+/// A launch file for the loop on robot-navigation-sparse with 2 agents: the bridge, one
+/// `macfn agent --k <agent_k>` per agent, `macfn record --out {run_dir}/bags
+/// <recorder_args>` and the main process `macfn train --out {run_dir} <trainer_args>`.
+pub fn nav_loop_launch(name: &str, run_dir: &Path, agent_k: usize, recorder_args: &[&str], trainer_args: &[&str]) -> String {
+    let list = |args: &[&str]| args.iter().map(|a| format!(", {a:?}")).collect::<String>();
+    format!(
+        r#"
+[run]
+name = "{name}"
+run_dir = "{run}"
+[[process]]
+name = "bridge"
+role = "bridge"
+command = ["{{python}}", "-m", "macfn_bridge", "--task", "robot-navigation-sparse", "--agents", "2", "--action-timeout", "10"]
+[[process]]
+name = "agent_{{i}}"
+role = "agents"
+count = 2
+command = ["{{macfn}}", "agent", "--id", "{{i}}", "--k", "{agent_k}"]
+[[process]]
+name = "recorder"
+role = "recorder"
+command = ["{{macfn}}", "record", "--out", "{{run_dir}}/bags"{rec}]
+[[process]]
+name = "trainer"
+role = "trainer"
+main = true
+command = ["{{macfn}}", "train", "--out", "{{run_dir}}"{train}]
+"#,
+        run = run_dir.display(),
+        rec = list(recorder_args),
+        train = list(trainer_args),
+    )
+}

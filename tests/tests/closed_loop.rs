@@ -17,36 +17,8 @@ fn closed_loop_records_trains_and_deploys() -> anyhow::Result<()> {
     let dir = temp_dir("closed-loop")?;
     let run_dir = dir.join("run");
     let file = dir.join("loop.toml");
-    std::fs::write(
-        &file,
-        format!(
-            r#"
-[run]
-name = "closed-loop-test"
-run_dir = "{run}"
-[[process]]
-name = "bridge"
-role = "bridge"
-command = ["{{python}}", "-m", "macfn_bridge", "--task", "robot-navigation-sparse", "--agents", "2", "--action-timeout", "10"]
-[[process]]
-name = "agent_{{i}}"
-role = "agents"
-count = 2
-command = ["{{macfn}}", "agent", "--id", "{{i}}", "--k", "200"]
-[[process]]
-name = "recorder"
-role = "recorder"
-command = ["{{macfn}}", "record", "--out", "{{run_dir}}/bags"]
-[[process]]
-name = "trainer"
-role = "trainer"
-main = true
-command = ["{{macfn}}", "train", "--out", "{{run_dir}}", "--rounds", "2", "--episodes-per-round", "8",
-           "--updates-per-round", "150", "--eval-episodes", "4"]
-"#,
-            run = run_dir.display()
-        ),
-    )?;
+    let trainer = ["--rounds", "2", "--episodes-per-round", "8", "--updates-per-round", "150", "--eval-episodes", "4"];
+    std::fs::write(&file, macfn_tests::nav_loop_launch("closed-loop-test", &run_dir, 200, &[], &trainer))?;
     let (code, output) = launch(&file, DOMAIN, Duration::from_secs(240))?;
     assert_eq!(code, 0, "macfn launch failed:\n{output}");
 

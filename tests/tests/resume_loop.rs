@@ -23,33 +23,9 @@ use rand::SeedableRng;
 const DOMAIN: u16 = 97;
 
 fn launch_file(run_dir: &std::path::Path, rounds: usize) -> String {
-    format!(
-        r#"
-[run]
-name = "learning-loop-test"
-run_dir = "{run}"
-[[process]]
-name = "bridge"
-role = "bridge"
-command = ["{{python}}", "-m", "macfn_bridge", "--task", "robot-navigation-sparse", "--agents", "2", "--action-timeout", "10"]
-[[process]]
-name = "agent_{{i}}"
-role = "agents"
-count = 2
-command = ["{{macfn}}", "agent", "--id", "{{i}}", "--k", "1000"]
-[[process]]
-name = "recorder"
-role = "recorder"
-command = ["{{macfn}}", "record", "--out", "{{run_dir}}/bags", "--max-bag-size", "100KiB"]
-[[process]]
-name = "trainer"
-role = "trainer"
-main = true
-command = ["{{macfn}}", "train", "--out", "{{run_dir}}", "--seed", "0", "--rounds", "{rounds}", "--episodes-per-round", "32",
-           "--updates-per-round", "1000", "--eval-episodes", "8", "--eval-every", "0"]
-"#,
-        run = run_dir.display()
-    )
+    let rounds = rounds.to_string();
+    let trainer = ["--seed", "0", "--rounds", &rounds, "--episodes-per-round", "32", "--updates-per-round", "1000", "--eval-episodes", "8", "--eval-every", "0"];
+    macfn_tests::nav_loop_launch("resume-loop-test", run_dir, 1000, &["--max-bag-size", "100KiB"], &trainer)
 }
 
 fn summary(run_dir: &std::path::Path) -> anyhow::Result<serde_json::Value> {
@@ -64,7 +40,7 @@ fn column(path: &std::path::Path, col: usize) -> anyhow::Result<Vec<f64>> {
 
 #[test]
 fn loop_trainer_resumes_from_its_checkpoint_and_continues_the_curve() -> anyhow::Result<()> {
-    let dir = temp_dir("learning-loop")?;
+    let dir = temp_dir("resume-loop")?;
     let run_dir = dir.join("run");
 
     // Two rounds.
