@@ -45,17 +45,98 @@ pub struct Contract {
     pub topics: Topics,
     pub qos: Qos,
     pub time: TimeConvention,
+    /// The run's namespace ("" for none): every topic above is already under it.
+    #[serde(skip)]
+    namespace: String,
+}
+
+/// Environment variable with the run's namespace (e.g. `/team_a`), read by every process
+/// (Rust and the Python bridge) as ROS_DOMAIN_ID is: every contract topic, `/clock`
+/// included, moves under it, so several runs can share one ROS domain. Unset or empty:
+/// no namespace.
+pub const NAMESPACE_ENV: &str = "MACFN_NAMESPACE";
+
+static NAMESPACE: std::sync::OnceLock<String> = std::sync::OnceLock::new();
+
+/// Checks a ROS namespace and returns it normalised: "" for none ("" or "/"), else
+/// "/seg[/seg...]" with segments of letters, digits and '_', not starting with a digit.
+pub fn parse_namespace(ns: &str) -> Result<String> {
+    let ns = ns.trim();
+    if ns.is_empty() || ns == "/" {
+        return Ok(String::new());
+    }
+    let bad = |why: &str| Err(Error::Contract(format!("namespace {ns:?} {why} (expected e.g. /team_a or /site/robots)")));
+    let Some(rest) = ns.strip_prefix('/') else { return bad("does not start with '/'") };
+    for seg in rest.split('/') {
+        let mut chars = seg.chars();
+        match chars.next() {
+            None => return bad("has an empty segment or ends with '/'"),
+            Some(c) if c.is_ascii_digit() => return bad("has a segment starting with a digit"),
+            _ => {}
+        }
+        if !seg.chars().all(|c| c.is_ascii_alphanumeric() || c == '_') {
+            return bad("has characters other than letters, digits, '_' and '/'");
+        }
+    }
+    Ok(ns.to_owned())
+}
+
+/// Sets the namespace of this process's contract (a `--namespace` flag); must come before
+/// the first [`Contract::get`]. Without it, [`NAMESPACE_ENV`] decides.
+pub fn set_namespace(ns: &str) -> Result<()> {
+    let ns = parse_namespace(ns)?;
+    NAMESPACE.set(ns.clone()).map_err(|old| Error::Contract(format!("the namespace is already {old:?}, cannot set {ns:?}")))
+}
+
+/// The namespace from [`NAMESPACE_ENV`], checked.
+pub fn namespace_from_env() -> Result<String> {
+    match std::env::var(NAMESPACE_ENV) {
+        Ok(v) => parse_namespace(&v).map_err(|e| Error::Contract(format!("{NAMESPACE_ENV}: {e}"))),
+        Err(_) => Ok(String::new()),
+    }
 }
 
 impl Contract {
-    /// The contract compiled into this binary.
+    /// The contract compiled into this binary, under the process's namespace
+    /// ([`set_namespace`], else [`NAMESPACE_ENV`]; check that with [`namespace_from_env`]
+    /// at start-up: an invalid value here means no namespace).
     pub fn get() -> &'static Contract {
         static C: std::sync::OnceLock<Contract> = std::sync::OnceLock::new();
-        C.get_or_init(|| Self::parse(TOPICS_TOML).expect("msgs/topics.toml is valid (tested)"))
+        C.get_or_init(|| {
+            let ns = NAMESPACE.get_or_init(|| namespace_from_env().unwrap_or_default());
+            Self::parse(TOPICS_TOML).expect("msgs/topics.toml is valid (tested)").under(ns)
+        })
     }
 
     pub fn parse(text: &str) -> Result<Contract> {
         toml::from_str(text).map_err(|e| Error::Contract(e.to_string()))
+    }
+
+    /// This contract with every topic moved under the (checked) namespace `ns`.
+    pub fn under(mut self, ns: &str) -> Contract {
+        let t = &mut self.topics;
+        for name in [
+            &mut t.clock, &mut t.task, &mut t.episode, &mut t.state, &mut t.reward, &mut t.command, &mut t.bag,
+            &mut t.observation, &mut t.action, &mut t.policy, &mut t.status,
+        ] {
+            *name = format!("{ns}{name}");
+        }
+        self.namespace = format!("{}{ns}", self.namespace);
+        self
+    }
+
+    /// The namespace the topics are under ("" for none).
+    pub fn namespace(&self) -> &str {
+        &self.namespace
+    }
+
+    /// The ROS node namespace for this run's nodes: the namespace, or "/".
+    pub fn node_namespace(&self) -> &str {
+        if self.namespace.is_empty() {
+            "/"
+        } else {
+            &self.namespace
+        }
     }
 
     pub fn observation(&self, agent: usize) -> String {
@@ -109,5 +190,23 @@ mod tests {
         assert_eq!(c.agent_topic("/agent_x/action"), None);
         assert!(c.is_latched("policy"));
         assert!(!c.is_latched("observation"));
+    }
+
+    #[test]
+    fn namespaces_are_checked_and_move_every_topic() {
+        assert_eq!(parse_namespace("").unwrap(), "");
+        assert_eq!(parse_namespace("/").unwrap(), "");
+        assert_eq!(parse_namespace(" /site/team_a ").unwrap(), "/site/team_a");
+        for bad in ["team", "/team/", "//x", "/9lives", "/a-b", "/a b"] {
+            let e = parse_namespace(bad).unwrap_err().to_string();
+            assert!(e.contains(bad.trim()) && e.contains("expected"), "{bad:?}: {e}");
+        }
+        let c = Contract::parse(TOPICS_TOML).unwrap().under("/team_a");
+        assert_eq!((c.namespace(), c.node_namespace()), ("/team_a", "/team_a"));
+        assert_eq!(c.observation(2), "/team_a/agent_2/observation");
+        assert_eq!((c.topics.clock.as_str(), c.topics.bag.as_str()), ("/team_a/clock", "/team_a/macfn/bag"));
+        assert_eq!(c.agent_topic("/team_a/agent_4/status"), Some((4, "status")));
+        assert_eq!(c.agent_topic("/agent_4/status"), None);
+        assert_eq!(Contract::parse(TOPICS_TOML).unwrap().node_namespace(), "/");
     }
 }

@@ -46,9 +46,6 @@ pub struct AgentArgs {
     /// Keep-last depth of the reliable topics (default from msgs/topics.toml).
     #[arg(long)]
     pub qos_depth: Option<usize>,
-    /// Node namespace.
-    #[arg(long, default_value = "/")]
-    pub namespace: String,
     /// Threads of one decision's forward pass. Default 1: several agents usually
     /// share a host, and one thread per agent avoids them fighting over cores.
     #[arg(long, default_value_t = 1)]
@@ -198,7 +195,7 @@ pub fn run(args: AgentArgs) -> Result<()> {
     info!(threads = args.threads, precision = if bf16 { "bf16 (AMX)" } else { "f32" }, "decision engine");
     let c = Contract::get();
     let id = args.id;
-    let mut ros = RosNode::new(&args.namespace, &format!("macfn_agent_{id}"), args.qos_depth)?;
+    let mut ros = RosNode::new(&format!("macfn_agent_{id}"), args.qos_depth)?;
     let (obs_topic, act_topic, pol_topic, st_topic) = (c.observation(id), c.action(id), c.policy(id), c.status(id));
     let obs_sub = ros.subscription::<JointState>(&obs_topic, false)?;
     let pol_sub = ros.subscription::<UInt8MultiArray>(&pol_topic, true)?;

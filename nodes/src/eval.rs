@@ -170,7 +170,7 @@ pub fn run(args: EvalArgs) -> Result<()> {
     };
     let out = args.out.clone().unwrap_or_else(|| args.weights.parent().unwrap_or(&args.weights).join("eval"));
     std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
-    let mut ros = RosNode::in_domain(domain, "/", "macfn_eval", None)?;
+    let mut ros = RosNode::in_domain(domain, "macfn_eval", None)?;
     let mut bridge = BridgeClient::new(&mut ros)?;
     let collect = Collect::new(&mut ros, c, n)?;
     let status: Vec<_> = (0..n).map(|i| ros.subscription::<StringMsg>(&c.status(i), true)).collect::<Result<_>>()?;

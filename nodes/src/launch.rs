@@ -17,6 +17,7 @@ use std::{
 };
 
 use anyhow::{bail, Context as _, Result};
+use macfn_msgs::contract::{self, Contract, NAMESPACE_ENV};
 use nix::{sys::signal, unistd::Pid};
 use serde::Deserialize;
 
@@ -59,6 +60,9 @@ pub struct RunSection {
     pub name: String,
     /// ROS domain of every child; default: ROS_DOMAIN_ID, else 0.
     pub domain_id: Option<u16>,
+    /// Namespace of every child's topics and nodes (e.g. "/team_a"), for several runs in
+    /// one domain; `--namespace` and MACFN_NAMESPACE override it. Default: none.
+    pub namespace: Option<String>,
     /// Run directory; `{name}` and `{time}` are substituted. Default `runs/{name}__{time}`.
     pub run_dir: Option<String>,
     /// Seconds a child gets to exit after SIGINT before SIGKILL.
@@ -133,7 +137,8 @@ pub(crate) struct Running {
 /// prefixed with `name` unless `terminal`.
 pub(crate) fn spawn_child(name: &str, argv: &[String], domain: u16, env: &BTreeMap<String, String>, terminal: bool) -> Result<Child> {
     let mut cmd = Command::new(&argv[0]);
-    cmd.args(&argv[1..]).env("ROS_DOMAIN_ID", domain.to_string()).envs(env);
+    let namespace = Contract::get().namespace();
+    cmd.args(&argv[1..]).env("ROS_DOMAIN_ID", domain.to_string()).env(NAMESPACE_ENV, namespace).envs(env);
     if std::env::var_os("ROS_DISTRO").is_none() {
         // What a sourced ROS 2 Jazzy setup would set; ros2-client warns without it.
         cmd.env("ROS_DISTRO", "jazzy");
@@ -244,6 +249,14 @@ pub fn run(args: LaunchArgs) -> Result<i32> {
         Some(d) => d,
         None => crate::ros::domain_id_from_env()?,
     };
+    if let Some(ns) = &file.run.namespace {
+        // The file's namespace unless --namespace (already set) or MACFN_NAMESPACE say otherwise.
+        if contract::namespace_from_env()?.is_empty() {
+            let checked = contract::parse_namespace(ns).with_context(|| format!("{}: run.namespace", args.file.display()))?;
+            let _ = contract::set_namespace(&checked);
+        }
+    }
+    let namespace = Contract::get().namespace();
     let time = chrono_like_now();
     let mut vars = file.run.vars.clone();
     vars.insert("name".into(), file.run.name.clone());
@@ -265,7 +278,7 @@ pub fn run(args: LaunchArgs) -> Result<i32> {
     let flag = interrupted.clone();
     ctrlc::set_handler(move || flag.store(true, Ordering::SeqCst)).context("cannot install the Ctrl-C handler")?;
 
-    eprintln!("[launch] run directory {run_dir}, ROS_DOMAIN_ID={domain}");
+    eprintln!("[launch] run directory {run_dir}, ROS_DOMAIN_ID={domain}, namespace {}", if namespace.is_empty() { "/" } else { namespace });
     let grace = Duration::from_secs_f64(file.run.stop_grace_s.max(0.1));
     let mut procs: Vec<Running> = Vec::new();
     for spec in file.processes.iter().filter(|p| args.only.is_empty() || args.only.contains(&p.role)) {

@@ -22,10 +22,17 @@ use tracing_subscriber::EnvFilter;
     version,
     about = "MACFN multi-agent continuous GFlowNets on ROS 2: agent nodes, recorder, trainer, launcher",
     long_about = "MACFN multi-agent continuous GFlowNets on ROS 2.\n\n\
-        Every ROS process honours ROS_DOMAIN_ID. Logs go to stderr; set RUST_LOG (e.g. RUST_LOG=debug) for more.\n\
+        Every ROS process honours ROS_DOMAIN_ID, and MACFN_NAMESPACE (or --namespace): every topic of the\n\
+        run moves under that namespace, so several runs can share a domain. Logs go to stderr; set RUST_LOG\n\
+        (e.g. RUST_LOG=debug) for more.\n\
         Topics and QoS: msgs/README.md. A whole run: `macfn launch launch/demo.toml`."
 )]
 struct Cli {
+    /// Namespace of the run (e.g. /team_a): every topic and node of the run moves under it.
+    /// Default: MACFN_NAMESPACE, else none. The launcher and `macfn eval` pass it to their
+    /// children.
+    #[arg(long, global = true)]
+    namespace: Option<String>,
     #[command(subcommand)]
     command: Cmd,
 }
@@ -69,6 +76,14 @@ fn main() -> std::process::ExitCode {
         .with_target(false)
         .init();
     let cli = Cli::parse();
+    let namespace = match &cli.namespace {
+        Some(ns) => macfn_msgs::contract::set_namespace(ns),
+        None => macfn_msgs::contract::namespace_from_env().map(|_| ()),
+    };
+    if let Err(e) = namespace {
+        eprintln!("error: {e}");
+        return std::process::ExitCode::from(2);
+    }
     let result = match cli.command {
         Cmd::Agent(a) => agent::run(a).map(|()| 0),
         Cmd::Record(a) => record::run(a).map(|()| 0),

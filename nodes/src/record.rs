@@ -485,7 +485,7 @@ pub fn run(args: RecordArgs) -> Result<()> {
     let shutdown = Shutdown::install()?;
     let c = Contract::get();
     std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
-    let mut ros = RosNode::new("/", "macfn_recorder", None)?;
+    let mut ros = RosNode::new("macfn_recorder", None)?;
     let depth = c.qos.depth;
     let bag_pub = ros.publisher::<StringMsg>(&c.topics.bag, true)?;
     let task_sub = ros.subscription::<StringMsg>(&c.topics.task, true)?;

@@ -36,13 +36,14 @@ pub struct RosNode {
 }
 
 impl RosNode {
-    /// Creates node `name` in namespace `namespace` (e.g. "/") in the domain of `ROS_DOMAIN_ID`.
-    pub fn new(namespace: &str, name: &str, depth: Option<usize>) -> Result<Self> {
-        Self::in_domain(domain_id_from_env()?, namespace, name, depth)
+    /// Creates node `name` in the run's namespace (the contract's) in the domain of `ROS_DOMAIN_ID`.
+    pub fn new(name: &str, depth: Option<usize>) -> Result<Self> {
+        Self::in_domain(domain_id_from_env()?, name, depth)
     }
 
     /// Creates a node in an explicit ROS domain.
-    pub fn in_domain(domain: u16, namespace: &str, name: &str, depth: Option<usize>) -> Result<Self> {
+    pub fn in_domain(domain: u16, name: &str, depth: Option<usize>) -> Result<Self> {
+        let namespace = Contract::get().node_namespace();
         let context = Context::with_options(ContextOptions::new().domain_id(domain))
             .with_context(|| format!("cannot create a DDS participant in ROS domain {domain}"))?;
         let node_name = NodeName::new(namespace, name).map_err(|e| anyhow::anyhow!("bad node name {namespace}/{name}: {e}"))?;

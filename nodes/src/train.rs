@@ -173,7 +173,7 @@ async fn next_json<T: for<'de> serde::Deserialize<'de>>(sub: &ros2_client::Subsc
 fn run_loop(args: TrainArgs, cfg: TrainConfig) -> Result<()> {
     let shutdown = Shutdown::install()?;
     let c = Contract::get();
-    let mut ros = RosNode::new("/", "macfn_trainer", None)?;
+    let mut ros = RosNode::new("macfn_trainer", None)?;
     let task_sub = ros.subscription::<StringMsg>(&c.topics.task, true)?;
     let bag_sub = ros.subscription::<StringMsg>(&c.topics.bag, true)?;
     let mut bridge = BridgeClient::new(&mut ros)?;

@@ -8,7 +8,7 @@ import signal
 import sys
 from types import FrameType
 
-from macfn_bridge.contract import ENV_VAR, load_contract
+from macfn_bridge.contract import ENV_VAR, NAMESPACE_ENV, load_contract
 from macfn_bridge.envs import TASKS, make_env
 
 
@@ -27,6 +27,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--episodes", type=int, default=None, metavar="N",
                    help="run N sample-mode episodes at once (command id 0), then exit; no command needed")
     p.add_argument("--topics", default=None, metavar="PATH", help=f"topic contract (default: ${ENV_VAR} or ../msgs/topics.toml)")
+    p.add_argument("--namespace", default=None, metavar="NS",
+                   help=f"namespace of every topic and of the node, e.g. /team_a, for several runs in one domain (default: ${NAMESPACE_ENV}, else none)")  # fmt: skip
     p.add_argument("--render-dir", default=None, metavar="DIR",
                    help="write every episode as DIR/episode_<e>.gif (slower; see render.py)")
     p.add_argument("--render-size", type=int, default=256, metavar="PX", help="frame width in pixels (default 256)")
@@ -82,7 +84,11 @@ def main(argv: list[str] | None = None) -> int:
     if argv[:1] == ["render"]:
         return render_main(argv[1:])
     args = parse_args(argv)
-    contract = load_contract(args.topics)
+    try:
+        contract = load_contract(args.topics, args.namespace)
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
     frames = None
     if args.render_dir is not None:
         from macfn_bridge.render import Frames, RenderError, make_env_to_render
@@ -104,7 +110,7 @@ def main(argv: list[str] | None = None) -> int:
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     # No executor spins this node (the bridge takes its subscriptions itself), so it
     # offers no parameter services that nobody would answer.
-    node = rclpy.create_node("macfn_bridge", start_parameter_services=False)
+    node = rclpy.create_node("macfn_bridge", namespace=contract.namespace or "/", start_parameter_services=False)
     bridge = Bridge(node, env, contract, args.seed, args.action_timeout)
     if frames is not None:
         bridge.record_to(args.render_dir, frames)

@@ -1,12 +1,15 @@
 """The topic contract (msgs/topics.toml), read at run time so that no topic name is a literal here.
 
 Found through the environment variable MACFN_TOPICS, else at ../msgs/topics.toml relative to
-the sim_bridge/ directory of the repository this package lives in.
+the sim_bridge/ directory of the repository this package lives in. The run's namespace
+(MACFN_NAMESPACE, as the Rust nodes read it, or the bridge's --namespace) moves every topic
+under it.
 """
 
 from __future__ import annotations
 
 import os
+import re
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -16,6 +19,19 @@ if TYPE_CHECKING:
     from rclpy.qos import QoSProfile
 
 ENV_VAR = "MACFN_TOPICS"
+NAMESPACE_ENV = "MACFN_NAMESPACE"
+_SEGMENT = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
+
+
+def parse_namespace(ns: str) -> str:
+    """A ROS namespace normalised: "" for none ("" or "/"), else "/seg[/seg...]" with
+    segments of letters, digits and "_" not starting with a digit (the Rust side's rule)."""
+    ns = ns.strip()
+    if ns in ("", "/"):
+        return ""
+    if not ns.startswith("/") or not all(_SEGMENT.fullmatch(s) for s in ns[1:].split("/")):
+        raise ValueError(f"namespace {ns!r} is not a ROS namespace (expected e.g. /team_a or /site/robots)")
+    return ns
 
 
 def default_path() -> Path:
@@ -35,6 +51,7 @@ class Contract:
     latched: frozenset[str]
     step_ns: int
     path: Path
+    namespace: str = ""
 
     def topic(self, key: str, agent: int | None = None) -> str:
         """Name of topic `key`; per-agent topics (with `{i}`) need `agent`."""
@@ -65,14 +82,17 @@ class Contract:
         )
 
 
-def load_contract(path: Path | str | None = None) -> Contract:
+def load_contract(path: Path | str | None = None, namespace: str | None = None) -> Contract:
+    """The contract at `path` (default: MACFN_TOPICS or the repository's), every topic under
+    `namespace` (default: MACFN_NAMESPACE, else none)."""
     p = Path(path) if path is not None else default_path()
+    ns = parse_namespace(namespace if namespace is not None else os.environ.get(NAMESPACE_ENV, ""))
     try:
         with open(p, "rb") as f:
             raw = tomllib.load(f)
     except FileNotFoundError:
         raise FileNotFoundError(f"topic contract not found at {p} (set {ENV_VAR})") from None
-    topics = {str(k): str(v) for k, v in raw["topics"].items()}
+    topics = {str(k): ns + str(v) for k, v in raw["topics"].items()}
     qos = raw.get("qos", {})
     depth = int(qos.get("depth", 10))
     latched = frozenset(str(x) for x in qos.get("latched", []))
@@ -82,4 +102,4 @@ def load_contract(path: Path | str | None = None) -> Contract:
     step_ns = int(raw["time"]["step_ns"])
     if not 0 < step_ns < 1_000_000_000 or depth < 1:
         raise ValueError(f"{p}: need 0 < time.step_ns < 1e9 and qos.depth >= 1, got {step_ns}, {depth}")
-    return Contract(topics=topics, depth=depth, latched=latched, step_ns=step_ns, path=p)
+    return Contract(topics=topics, depth=depth, latched=latched, step_ns=step_ns, path=p, namespace=ns)

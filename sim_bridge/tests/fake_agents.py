@@ -49,8 +49,8 @@ def start_bridge(domain: int, log: Path, *args: str) -> subprocess.Popen[bytes]:
 
 
 class FakeAgents:
-    def __init__(self, domain: int, n: int, policy: Policy):
-        self.c = load_contract()
+    def __init__(self, domain: int, n: int, policy: Policy, namespace: str | None = None):
+        self.c = load_contract(namespace=namespace)
         self.n, self.policy = n, policy
         self.ctx = Context()
         rclpy.init(context=self.ctx, domain_id=domain)

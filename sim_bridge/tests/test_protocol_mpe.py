@@ -115,16 +115,22 @@ def test_food_collection_lockstep_bad_actions_and_sparse_reward(tmp_path: Path, 
     assert "rejected=[1, 1, 2] stale=[0, 0, 0] duplicate=[0, 0, 0]" in text
 
 
-def test_two_bridges_in_two_domains_run_at_once(tmp_path: Path, cleanup) -> None:
-    """Food collection on domain 66 and predator-prey on 67, 8 episodes each, commanded
-    together: both complete, their episodes overlap in time, and each side receives only
-    its own task, seeds and observations (same topic names on both domains)."""
+@pytest.mark.parametrize(
+    "places",
+    [pytest.param({66: (66, ""), 67: (67, "")}, id="two-domains"), pytest.param({66: (60, "/team_a"), 67: (60, "/team_b")}, id="one-domain-two-namespaces")],
+)
+def test_two_bridges_run_at_once(tmp_path: Path, cleanup, places) -> None:
+    """Food collection and predator-prey, 8 episodes each, commanded together, either in
+    two ROS domains (66, 67) with the same topic names, or in one domain (60) under the
+    namespaces /team_a and /team_b: both complete, their episodes overlap in time, and each
+    side receives only its own task, seeds and observations."""
     sides = {66: ("food-collection-sparse", 100), 67: ("predator-prey-sparse", 200)}
     agents, bridges = {}, {}
     for d, (task, seed) in sides.items():
-        agents[d] = FakeAgents(d, 3, lambda i, ns, o: [action(i, (ns % NS) // STEP_NS)])
+        domain, ns = places[d]
+        agents[d] = FakeAgents(domain, 3, lambda i, ns, o: [action(i, (ns % NS) // STEP_NS)], namespace=ns)
         cleanup.append(agents[d])
-        bridges[d] = start_bridge(d, tmp_path / f"bridge{d}.log", "--task", task, "--seed", str(seed))
+        bridges[d] = start_bridge(domain, tmp_path / f"bridge{d}.log", "--task", task, "--seed", str(seed), "--namespace", ns or "/")
         cleanup.append(bridges[d])
     for a in agents.values():
         a.wait_for_bridge()

@@ -41,7 +41,6 @@ import json
 import sys
 import threading
 import time
-import tomllib
 import traceback
 from pathlib import Path
 from typing import Any
@@ -55,10 +54,10 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String, UInt8MultiArray
 
 ROOT = Path(__file__).resolve().parent.parent.parent
-CONTRACT = tomllib.loads((ROOT / "msgs" / "topics.toml").read_text())
-TOPICS: dict[str, str] = CONTRACT["topics"]
-# The one QoS definition, shared with the bridge.
+# The contract as the bridge reads it: names (under MACFN_NAMESPACE if set) and the one
+# QoS definition.
 CONTRACT_QOS = load_contract(ROOT / "msgs" / "topics.toml")
+TOPICS: dict[str, str] = CONTRACT_QOS.topics
 
 
 def topic(key: str, i: int | None = None) -> str:

@@ -2,7 +2,7 @@
 //! real DDS on loopback, driven by an rclpy driver (tests/py/agent_driver.py) that
 //! plays the bridge (task, episode events, observations) and the trainer (policies)
 //! and reports every action and status it saw as JSON. Each test has its own
-//! ROS_DOMAIN_ID (82-95) for all of its processes.
+//! ROS_DOMAIN_ID (80, 82-95) for all of its processes.
 
 use std::{
     path::PathBuf,
@@ -65,16 +65,21 @@ fn linear_policy(meta_agent: usize, dims_of: usize, obs_dim: usize, version: u64
 struct Procs {
     dir: PathBuf,
     children: Vec<(String, Child)>,
+    /// MACFN_NAMESPACE of the driver (None: unset).
+    driver_namespace: Option<String>,
 }
 
 impl Procs {
     fn new(name: &str) -> Result<Self> {
-        Ok(Self { dir: temp_dir(name)?, children: Vec::new() })
+        Ok(Self { dir: temp_dir(name)?, children: Vec::new(), driver_namespace: None })
     }
 
     /// Starts `macfn agent --id <id> <extra>` in `domain`, its log in the test directory.
     fn agent(&mut self, domain: u16, id: usize, extra: &[&str]) -> Result<()> {
-        let name = format!("agent{id}-d{domain}");
+        let mut name = format!("agent{id}-d{domain}");
+        if self.children.iter().any(|(n, _)| *n == name) {
+            name = format!("{name}-{}", self.children.len());
+        }
         let log = std::fs::File::create(self.dir.join(format!("{name}.log")))?;
         let child = Command::new(macfn_bin()?)
             .args(["agent", "--id", &id.to_string()])
@@ -131,6 +136,7 @@ impl Procs {
             .arg(root().join("tests/py/agent_driver.py"))
             .arg(&path)
             .env("ROS_DOMAIN_ID", domains[0].to_string())
+            .env("MACFN_NAMESPACE", self.driver_namespace.as_deref().unwrap_or(""))
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
             .stderr(Stdio::from(err))
@@ -501,5 +507,34 @@ fn agents_in_different_domains_are_isolated() -> Result<()> {
     let stamps = |d| r.actions(d, 0).iter().map(|a| a.stamp).collect::<Vec<_>>();
     assert_eq!(stamps(X), [(1, 10 * MS), (1, 30 * MS), (1, 50 * MS)], "domain {X}");
     assert_eq!(stamps(Y), [(1, 20 * MS), (1, 40 * MS)], "domain {Y}");
+    Ok(())
+}
+
+/// Case 7: namespaces. In one ROS domain, agent 0 under `--namespace /team_a` serves the
+/// driver's /team_a topics (task, observations, status), while agent 0 under /team_b,
+/// same id and same domain, hears none of it: it never gets the task and never answers.
+#[test]
+fn agents_in_different_namespaces_of_one_domain_are_isolated() -> Result<()> {
+    const D: u16 = 80;
+    let mut p = Procs::new("agent-namespaces")?;
+    p.agent(D, 0, &["--k", "50", "--namespace", "/team_a"])?;
+    p.agent(D, 0, &["--k", "50", "--namespace", "/team_b"])?;
+    p.driver_namespace = Some("/team_a".into());
+    let ops = vec![
+        set_task(),
+        discover(0),
+        obs(0, 1, 10 * MS, json!([0.0, 0.0, 0.0]), true),
+        obs(0, 1, 20 * MS, json!([0.0, 0.0, 0.0]), true),
+        json!({"op": "quiet", "s": 0.5}),
+    ];
+    let r = p.drive(&[D], &[0], ops, no_signal)?;
+    p.assert_alive();
+    let stamps: Vec<_> = r.actions(D, 0).iter().map(|a| a.stamp).collect();
+    assert_eq!(stamps, [(1, 10 * MS), (1, 20 * MS)], "the /team_a agent answers each observation once");
+    let log = |name: &str| std::fs::read_to_string(p.dir.join(format!("{name}.log"))).unwrap_or_default();
+    let (a, b) = (log("agent0-d80"), log("agent0-d80-1"));
+    assert!(a.contains("/team_a/macfn/task") && a.contains("agent ready on /team_a/agent_0/observation"), "agent /team_a:\n{a}");
+    assert!(b.contains("/team_b/macfn/task") && !b.contains("agent ready"), "agent /team_b heard /team_a's task:\n{b}");
+    assert!(r.statuses(D, 0).iter().all(|s| s["agent"] == 0), "statuses on /team_a");
     Ok(())
 }

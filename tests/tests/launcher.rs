@@ -1,4 +1,4 @@
-//! `macfn launch` with plain processes (no ROS): the domain reaches every child,
+//! `macfn launch` with plain processes (no ROS): the domain and namespace reach every child,
 //! output is prefixed, a failing child stops the rest and is named, `--only`
 //! starts one role, and a finished main process ends the run cleanly.
 
@@ -19,12 +19,13 @@ const FILE: &str = r#"
 name = "t"
 run_dir = "{dir}/run"
 domain_id = 33
+namespace = "/team_a"
 stop_grace_s = 2.0
 [[process]]
 name = "sleeper_{i}"
 role = "agents"
 count = 2
-command = ["sh", "-c", "echo domain=$ROS_DOMAIN_ID id={i}; exec sleep 30"]
+command = ["sh", "-c", "echo domain=$ROS_DOMAIN_ID ns=$MACFN_NAMESPACE id={i}; exec sleep 30"]
 [[process]]
 name = "worker"
 role = "trainer"
@@ -36,7 +37,7 @@ command = ["sh", "-c", "echo working; sleep 0.3; exit {code}"]  # fails a moment
 fn a_failing_child_stops_the_run_and_is_named() -> anyhow::Result<()> {
     let (code, out, err, _) = launch(&FILE.replace("{code}", "3"), &[])?;
     assert_eq!(code, 1, "stderr: {err}");
-    assert!(out.contains("[sleeper_0] domain=33 id=0") && out.contains("[sleeper_1] domain=33 id=1"), "{out}");
+    assert!(out.contains("[sleeper_0] domain=33 ns=/team_a id=0") && out.contains("[sleeper_1] domain=33 ns=/team_a id=1"), "{out}");
     assert!(err.contains("run failed: worker exited with exit status: 3"), "{err}");
     Ok(())
 }
@@ -44,9 +45,9 @@ fn a_failing_child_stops_the_run_and_is_named() -> anyhow::Result<()> {
 #[test]
 fn the_main_process_finishing_ends_the_run() -> anyhow::Result<()> {
     let start = std::time::Instant::now();
-    let (code, out, err, _) = launch(&FILE.replace("{code}", "0"), &["--domain-id", "34"])?;
+    let (code, out, err, _) = launch(&FILE.replace("{code}", "0"), &["--domain-id", "34", "--namespace", "/team_b"])?;
     assert_eq!(code, 0, "stderr: {err}");
-    assert!(out.contains("[worker] working") && out.contains("domain=34"), "{out}");
+    assert!(out.contains("[worker] working") && out.contains("domain=34 ns=/team_b"), "{out}");
     assert!(start.elapsed().as_secs() < 20, "the sleepers were not stopped");
     Ok(())
 }
@@ -60,5 +61,8 @@ fn only_starts_the_processes_of_one_role() -> anyhow::Result<()> {
     let (code, _, err, _) = launch(&file, &["--only", "nobody"])?;
     assert_ne!(code, 0);
     assert!(err.contains("no process has that role"), "{err}");
+    let (code, _, err, _) = launch(&file, &["--namespace", "team a"])?;
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("namespace \"team a\" does not start with '/'"), "{err}");
     Ok(())
 }
