@@ -315,6 +315,26 @@ struct OpenBag {
 
 /// Creates file `index` and writes the latched prologue (`latched`: the newest message of
 /// each latched topic), so that the file stands alone.
+/// Bound of the messages held back for a pending split (about 20 s of 16 agents at 200 Hz).
+const MAX_HELD: usize = 200_000;
+/// Longest a pending split holds messages back.
+const MAX_HOLD: Duration = Duration::from_secs(2);
+
+/// Writes the held messages with stamps up to `until` (all of them if `None`), in arrival
+/// order, each to the file its stamp belongs to; keeps the others held.
+fn release(files: &mut split::Files<'_>, held: &mut Vec<(Item, i64)>, until: Option<i64>) -> Result<()> {
+    let mut keep = Vec::new();
+    for (it, stamp) in held.drain(..) {
+        if until.is_some_and(|u| stamp > u) {
+            keep.push((it, stamp));
+        } else {
+            files.write(&it, Some(stamp), false)?;
+        }
+    }
+    *held = keep;
+    Ok(())
+}
+
 fn open_bag(args: &RecordArgs, index: usize, topics: &[TopicSpec], depth: usize, latched: &BTreeMap<usize, Item>) -> Result<OpenBag> {
     let path = args.out.join(format!("{}_{index:03}.mcap", args.prefix));
     let opts = WriterOptions {
@@ -541,6 +561,12 @@ pub fn run(args: RecordArgs) -> Result<()> {
         // Episode events seen: size/duration splits wait for episode ends.
         let mut bridge_seen = false;
         let mut last_message = Instant::now();
+        // Stamped messages held back while a size/duration split waits for the episode end:
+        // topics are not ordered against each other, so the next episode's first messages
+        // can arrive before the current episode's `end` event; held, they are routed by
+        // stamp once that event decides the cut (see `release`).
+        let mut held: Vec<(Item, i64)> = Vec::new();
+        let mut held_since = Instant::now();
         let flush_idle = (args.flush_idle_ms > 0).then(|| Duration::from_millis(args.flush_idle_ms));
         loop {
             let item = futures::select! {
@@ -565,6 +591,7 @@ pub fn run(args: RecordArgs) -> Result<()> {
                 match it.event {
                     Some(EpisodeEvent::CommandDone { command, .. }) => {
                         bridge_seen = true;
+                        release(&mut files, &mut held, None)?;
                         files.command_done(&it, command, last_end, &latched)?;
                     }
                     Some(EpisodeEvent::End { stamp, .. }) => {
@@ -573,13 +600,29 @@ pub fn run(args: RecordArgs) -> Result<()> {
                         last_end = Some(end);
                         // Flushed: a hard kill from here on loses at most the next episode.
                         let current = files.write(&it, Some(end), true)?;
+                        // Held messages of this episode go to its file before the cut.
+                        release(&mut files, &mut held, Some(end))?;
                         if let Some(why) = limits.passed(&files.current).filter(|_| current) {
                             files.cut(last_end, None, &latched, &why)?;
                         }
+                        release(&mut files, &mut held, None)?;
                     }
                     Some(EpisodeEvent::Start { stamp, .. }) => {
                         bridge_seen = true;
                         files.write(&it, Some(stamp.as_nanos()), false)?;
+                    }
+                    None if bridge_seen && it.stamp.is_some() && limits.passed(&files.current).is_some() => {
+                        if held.is_empty() {
+                            held_since = Instant::now();
+                        }
+                        let stamp = it.stamp.map_or(0, |s| s.as_nanos());
+                        held.push((it, stamp));
+                        if held.len() > MAX_HELD || held_since.elapsed() > MAX_HOLD {
+                            // No episode end is coming (the bridge stopped mid-episode?):
+                            // write what is held where it belongs now.
+                            warn!(held = held.len(), "a split waited too long for an episode end; writing the held messages");
+                            release(&mut files, &mut held, None)?;
+                        }
                     }
                     None => {
                         let current = files.write(&it, it.stamp.map(|s| s.as_nanos()), false)?;
@@ -598,6 +641,7 @@ pub fn run(args: RecordArgs) -> Result<()> {
                 publish(&bag_pub, &c.topics.bag, StringMsg::new(payload::to_json(&ev)))?;
             }
         }
+        release(&mut files, &mut held, None)?;
         let (events, path, messages, closed) = files.finish(&last_stamp)?;
         for ev in events {
             publish(&bag_pub, &c.topics.bag, StringMsg::new(payload::to_json(&ev)))?;
