@@ -53,6 +53,13 @@ struct Play {
     late_terminal: bool,
     /// Added to every value (tells the players of a merge apart).
     offset: f64,
+    /// Publish the next episode's first clock, state and observations before this
+    /// episode's `end` event: topics are not ordered against each other, so a recorder can
+    /// receive them in that order from a real bridge.
+    early_next: bool,
+    /// With `early_next`: the ops and messages of the last `end` event (and what followed
+    /// it), published after the next episode's first messages or before `command_done`.
+    deferred: Option<(Vec<Value>, Vec<(usize, Pub)>)>,
 }
 
 const JS: &str = "sensor_msgs/msg/JointState";
@@ -84,6 +91,12 @@ impl Play {
     fn string(&mut self, topic: &str, data: &Value) {
         self.put(topic, ST, json!({"data": data.to_string()}));
     }
+    fn flush_deferred(&mut self) {
+        if let Some((ops, published)) = self.deferred.take() {
+            self.ops.extend(ops);
+            self.published.extend(published);
+        }
+    }
 
     /// Task, policies and statuses (latched), then waits for the recorder.
     fn prologue(&mut self) {
@@ -111,6 +124,22 @@ impl Play {
         let off = self.offset;
         let v = |t: usize, i: usize, k: usize, kind: usize| value(e, t, i, k, kind) + off;
         let mode = if e % 2 == 0 { "greedy" } else { "sample" };
+        let labels: [&[&str]; 2] = [&["a", "b", "c"], &["d", "e"]];
+        let first_msgs = |play: &mut Self, t: usize| {
+            let s = stamp(t);
+            play.put("/clock", CL, json!({"stamp": [s.0, s.1]}));
+            play.put("/macfn/state", JS, joint(s, "world", &[], (0..4).map(|k| v(t, 0, k, 0)).collect(), vec![]));
+            for i in 0..2 {
+                let o = (0..[3, 2][i]).map(|k| v(t, i, k, 1)).collect();
+                play.put(&format!("/agent_{i}/observation"), JS, joint(s, &format!("agent_{i}"), labels[i], o, vec![]));
+            }
+        };
+        let early = self.deferred.is_some();
+        if early {
+            // This episode's first messages, then the previous episode's end.
+            first_msgs(self, 0);
+            self.flush_deferred();
+        }
         self.string("/macfn/episode", &json!({"event": "start", "episode": e, "command": command, "seed": 100 + e, "mode": mode, "stamp": {"sec": sec, "nanosec": 0}}));
         let last = abort_at.unwrap_or(steps);
         let act_labels: [&[&str]; 2] = [&["u"], &["v", "w"]];
@@ -123,12 +152,8 @@ impl Play {
         let mut ret = 0.0;
         for t in 0..=last {
             let s = stamp(t);
-            self.put("/clock", CL, json!({"stamp": [s.0, s.1]}));
-            self.put("/macfn/state", JS, joint(s, "world", &[], (0..4).map(|k| v(t, 0, k, 0)).collect(), vec![]));
-            let labels: [&[&str]; 2] = [&["a", "b", "c"], &["d", "e"]];
-            for i in 0..2 {
-                let o = (0..[3, 2][i]).map(|k| v(t, i, k, 1)).collect();
-                self.put(&format!("/agent_{i}/observation"), JS, joint(s, &format!("agent_{i}"), labels[i], o, vec![]));
+            if !(early && t == 0) {
+                first_msgs(self, t);
             }
             if cut == Some(t) {
                 return f64::NAN;
@@ -152,6 +177,7 @@ impl Play {
             None => ("complete", String::new(), steps),
         };
         let end = stamp(n);
+        let mark = (self.ops.len(), self.published.len());
         self.string(
             "/macfn/episode",
             &json!({"event": "end", "episode": e, "command": command, "status": status, "reason": reason, "steps": n, "return": ret, "stamp": {"sec": end.0, "nanosec": end.1}}),
@@ -159,10 +185,14 @@ impl Play {
         if self.late_terminal && abort_at.is_none() {
             actions(self, last);
         }
+        if self.early_next {
+            self.deferred = Some((self.ops.split_off(mark.0), self.published.split_off(mark.1)));
+        }
         ret
     }
 
     fn command_done(&mut self, command: u64, episodes: usize, aborted: usize, returns: Vec<f64>) {
+        self.flush_deferred();
         self.op(json!({"op": "sleep", "s": 0.05}));
         self.string("/macfn/episode", &json!({"event": "command_done", "command": command, "episodes": episodes, "aborted": aborted, "returns": returns}));
     }
@@ -721,7 +751,7 @@ fn size_limit_splits_at_episode_ends_and_loses_nothing() -> Result<()> {
     let mut p = Procs::new("recorder-split-size", 74)?;
     let t0 = wall_ns();
     p.record(&["--max-bag-size", "16KiB", "--compression", "none", "--chunk-size", "4096"])?;
-    let mut play = Play { late_terminal: true, ..Play::default() };
+    let mut play = Play { late_terminal: true, early_next: true, ..Play::default() };
     play.prologue();
     play.string("/macfn/command", &json!({"op": "run", "command": 1, "episodes": 9, "mode": "sample"}));
     let mut returns = Vec::new();
