@@ -9,9 +9,9 @@
 //!
 //! Not asserted here: that the greedy return beats the uniform policy's by a margin.
 //! On this task's flat reward it does not do so reliably at a budget a test can afford:
-//! after 3000 updates, 13 runs of `trainer/examples/tune_nav.rs` (the same loop without
-//! ROS; seeds 1-6 and lr, batch, eps, K_hat and measure variants) ended between 0.67 and
-//! 1.84 against 0.92-0.94 for the uniform policy, and three of them below it (issue 6).
+//! after 3000 updates, 18 runs of `trainer/examples/tune_nav.rs` (the same loop without
+//! ROS; seeds 1-6 and lr, batch, eps, hidden and measure variants) ended between 0.67 and
+//! 1.84 against 0.92-0.94 for the uniform policy, three of them at or below it (issue 6).
 
 use std::time::Duration;
 
