@@ -104,13 +104,18 @@ impl Play {
     }
 
     fn prologue_with(&mut self, task: &Value) {
+        // The task first (the recorder subscribes to the per-agent topics once it knows N),
+        // then, once every subscription is matched, the other latched messages: published
+        // before the match, Fast DDS delivers their history only with its next periodic
+        // heartbeat (up to 3 s later; see BENCHMARKS.md, agent start-up), which can come
+        // after a short run has ended.
         self.string("/macfn/task", task);
+        self.op(json!({"op": "wait_ready"}));
         self.put("/agent_0/policy", U8, json!({"hex": blob(0, 3000)}));
         self.put("/agent_1/policy", U8, json!({"hex": blob(1, 700)}));
         for i in 0..2 {
             self.string(&format!("/agent_{i}/status"), &json!({"agent": i, "received_version": 1, "running_version": 1, "rejected": 0}));
         }
-        self.op(json!({"op": "wait_ready"}));
     }
 
     /// Episode `e` of `command` at whole second `sec` with `steps` steps: complete, aborted
