@@ -40,13 +40,20 @@ impl InverseNet {
         Self { obs_dim, act_dim, mlp, adam: Adam::new(adam, n), cache: MlpCache::default(), grads: vec![0.0; n], diff: Vec::new() }
     }
 
-    fn fill(&mut self, o_next: &[f32], a: &[f32]) -> Result<usize> {
+    /// Number of rows of (`o_next`, `a`), after checking their lengths and values.
+    fn rows(&self, o_next: &[f32], a: &[f32]) -> Result<usize> {
         let (od, ad) = (self.obs_dim, self.act_dim);
         let n = o_next.len() / od.max(1);
         check_len("inverse net: o_next (n * obs_dim)", n * od, o_next.len())?;
         check_len("inverse net: actions (n * act_dim)", n * ad, a.len())?;
         check_finite("inverse net: o_next", o_next)?;
         check_finite("inverse net: actions", a)?;
+        Ok(n)
+    }
+
+    fn fill(&mut self, o_next: &[f32], a: &[f32]) -> Result<usize> {
+        let (od, ad) = (self.obs_dim, self.act_dim);
+        let n = self.rows(o_next, a)?;
         let x = self.mlp.input_mut(&mut self.cache, n);
         for (r, row) in x.chunks_exact_mut(od + ad).enumerate() {
             row[..od].copy_from_slice(&o_next[r * od..(r + 1) * od]);
@@ -64,11 +71,7 @@ impl InverseNet {
     /// [`InverseNet::predict`] into `out`, rows split over up to `threads` threads.
     pub fn predict_into(&mut self, o_next: &[f32], a: &[f32], out: &mut Vec<f32>, threads: usize) -> Result<()> {
         let (od, ad) = (self.obs_dim, self.act_dim);
-        let n = o_next.len() / od.max(1);
-        check_len("inverse net: o_next (n * obs_dim)", n * od, o_next.len())?;
-        check_len("inverse net: actions (n * act_dim)", n * ad, a.len())?;
-        check_finite("inverse net: o_next", o_next)?;
-        check_finite("inverse net: actions", a)?;
+        let n = self.rows(o_next, a)?;
         out.clear();
         out.resize(n * od, 0.0);
         // Row blocks of a fixed size keep activations in cache and make the work items

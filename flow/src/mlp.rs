@@ -327,19 +327,24 @@ mod tests {
         }
     }
 
-    #[test]
-    fn backward_matches_finite_differences() {
-        let mut rng = ChaCha8Rng::seed_from_u64(2);
-        let sizes = [3, 6, 5, 2];
-        let mlp = Mlp::new(&sizes, &mut rng);
-        let n = 4;
-        let x: Vec<f32> = (0..n * 3).map(|_| rng.gen_range(-1.0..1.0)).collect();
-        let c: Vec<f32> = (0..n * 2).map(|_| rng.gen_range(-1.0..1.0)).collect();
-        // L = sum c * y, so dL/dy = c.
+    /// A random MLP with widths `sizes`, `n` random input rows in +-`x_range`, upstream
+    /// weights `c` of L = sum c * y (so dL/dy = c), and the backward pass's gradient of L.
+    fn random_gradient(seed: u64, sizes: &[usize], n: usize, x_range: f32) -> (ChaCha8Rng, Mlp, Vec<f32>, Vec<f32>, Vec<f32>) {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mlp = Mlp::new(sizes, &mut rng);
+        let x: Vec<f32> = (0..n * sizes[0]).map(|_| rng.gen_range(-x_range..x_range)).collect();
+        let c: Vec<f32> = (0..n * sizes[sizes.len() - 1]).map(|_| rng.gen_range(-1.0..1.0)).collect();
         let mut cache = MlpCache::default();
         mlp.forward(&x, &mut cache);
         let mut g = vec![0.0; mlp.params().len()];
         mlp.backward(&mut cache, &c, &mut g);
+        (rng, mlp, x, c, g)
+    }
+
+    #[test]
+    fn backward_matches_finite_differences() {
+        let sizes = [3, 6, 5, 2];
+        let (_, mlp, x, c, g) = random_gradient(2, &sizes, 4, 1.0);
         let p64: Vec<f64> = mlp.params().iter().map(|&v| v as f64).collect();
         let x64: Vec<f64> = x.iter().map(|&v| v as f64).collect();
         let loss = |p: &[f64]| -> f64 {
@@ -442,16 +447,8 @@ mod tests {
     fn backward_matches_forward_mode_autodiff() {
         // Inverse-network shapes (width-3 output), enough rows for the blocked kernels:
         // grad . v from the backward pass against the exact directional derivative.
-        let mut rng = ChaCha8Rng::seed_from_u64(7);
         let sizes = [5, 64, 48, 3];
-        let mlp = Mlp::new(&sizes, &mut rng);
-        let n = 257;
-        let x: Vec<f32> = (0..n * 5).map(|_| rng.gen_range(-2.0..2.0)).collect();
-        let c: Vec<f32> = (0..n * 3).map(|_| rng.gen_range(-1.0..1.0)).collect();
-        let mut cache = MlpCache::default();
-        mlp.forward(&x, &mut cache);
-        let mut g = vec![0.0; mlp.params().len()];
-        mlp.backward(&mut cache, &c, &mut g);
+        let (mut rng, mlp, x, c, g) = random_gradient(7, &sizes, 257, 2.0);
         for _ in 0..6 {
             let v: Vec<f64> = (0..g.len()).map(|_| rng.gen_range(-1.0..1.0)).collect();
             let y = dual_reference::forward(&sizes, &dual_reference::seeded(mlp.params(), &v), &x);
