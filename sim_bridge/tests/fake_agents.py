@@ -48,6 +48,17 @@ def start_bridge(domain: int, log: Path, *args: str) -> subprocess.Popen[bytes]:
     )
 
 
+def start_run(cleanup: list, domain: int, n: int, policy: Policy, log: Path, *bridge_args: str) -> tuple[FakeAgents, subprocess.Popen[bytes]]:
+    """N fake agents and a bridge started with `bridge_args` in `domain`, both handed to
+    `cleanup`; returns once the agents have the bridge's task."""
+    agents = FakeAgents(domain, n, policy)
+    cleanup.append(agents)
+    bridge = start_bridge(domain, log, *bridge_args)
+    cleanup.append(bridge)
+    agents.wait_for_bridge()
+    return agents, bridge
+
+
 class FakeAgents:
     def __init__(self, domain: int, n: int, policy: Policy, namespace: str | None = None):
         self.c = load_contract(namespace=namespace)

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fake_agents import NS, FakeAgents, start_bridge, stop
+from fake_agents import NS, FakeAgents, start_bridge, start_run, stop
 from macfn_bridge.envs.point import destinations, terminal_reward
 
 STEP_NS = 10_000_000
@@ -34,11 +34,7 @@ def test_lockstep_events_and_command_done(tmp_path: Path, cleanup) -> None:
             time.sleep(0.002)  # a slower agent: the bridge must wait for it
         return [[actions[i]]]
 
-    agents = FakeAgents(domain, 2, policy)
-    cleanup.append(agents)
-    bridge = start_bridge(domain, log, "--task", "robot-navigation-sparse", "--agents", "2", "--seed", "5")
-    cleanup.append(bridge)
-    agents.wait_for_bridge()
+    agents, bridge = start_run(cleanup, domain, 2, policy, log, "--task", "robot-navigation-sparse", "--agents", "2", "--seed", "5")
     info = agents.task[0]
     assert info["task"] == "robot-navigation-sparse" and info["n_agents"] == 2 and info["seed"] == 5
     assert info["obs_dims"] == [3, 3] and info["action_low"] == [[-1.0], [-1.0]] and info["episode_len"] == 12
@@ -111,11 +107,7 @@ def test_timeout_aborts_and_bad_actions_are_rejected(tmp_path: Path, cleanup) ->
             return [[0.0], [0.0], (123, [0.0])]  # a duplicate and a stale action
         return [[0.0]]
 
-    agents = FakeAgents(domain, 2, policy)
-    cleanup.append(agents)
-    bridge = start_bridge(domain, log, "--task", "robot-navigation-sparse", "--action-timeout", "0.5")
-    cleanup.append(bridge)
-    agents.wait_for_bridge()
+    agents, bridge = start_run(cleanup, domain, 2, policy, log, "--task", "robot-navigation-sparse", "--action-timeout", "0.5")
     agents.command({"op": "run", "command": 1, "episodes": 2, "mode": "sample"})
     agents.wait_for(lambda: len(agents.done_events()) >= 1, 20, "command_done")
     ev = agents.events
@@ -162,11 +154,7 @@ def test_episodes_flag_runs_and_exits_and_throughput(tmp_path: Path, cleanup) ->
 def test_sigint_exits_cleanly(tmp_path: Path, cleanup) -> None:
     domain = 64
     log = tmp_path / "bridge.log"
-    agents = FakeAgents(domain, 1, lambda i, ns, o: [[0.0]])
-    cleanup.append(agents)
-    bridge = start_bridge(domain, log, "--task", "point-robot")
-    cleanup.append(bridge)
-    agents.wait_for_bridge()
+    agents, bridge = start_run(cleanup, domain, 1, lambda i, ns, o: [[0.0]], log, "--task", "point-robot")
     assert agents.task[0]["task"] == "point-robot" and agents.task[0]["obs_labels"] == [["x", "y"]]
     bridge.send_signal(signal.SIGINT)
     assert stop(bridge) == 0, log.read_text()
@@ -177,11 +165,7 @@ def test_sigint_while_waiting_for_actions_aborts_and_exits_promptly(tmp_path: Pa
     end the wait within a slice, abort the episode ("bridge stopping") and exit 0."""
     domain = 65
     log = tmp_path / "bridge.log"
-    agents = FakeAgents(domain, 1, lambda i, ns, o: [])  # never answers
-    cleanup.append(agents)
-    bridge = start_bridge(domain, log, "--task", "point-robot", "--action-timeout", "60")
-    cleanup.append(bridge)
-    agents.wait_for_bridge()
+    agents, bridge = start_run(cleanup, domain, 1, lambda i, ns, o: [], log, "--task", "point-robot", "--action-timeout", "60")  # never answers
     agents.command({"op": "run", "command": 3, "episodes": 1, "mode": "sample"})
     agents.wait_for(lambda: len(agents.obs[0]) >= 1, 20, "the first observation")
     time.sleep(0.3)  # the bridge is now inside its wait for the action

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fake_agents import NS, FakeAgents, start_bridge, stop
+from fake_agents import NS, FakeAgents, start_bridge, start_run, stop
 from macfn_bridge.envs import make_env
 
 STEP_NS = 10_000_000
@@ -82,11 +82,7 @@ def test_food_collection_lockstep_bad_actions_and_sparse_reward(tmp_path: Path, 
         return [action(i, t)]
 
     starts: list[int] = []
-    agents = FakeAgents(domain, 3, policy)
-    cleanup.append(agents)
-    bridge = start_bridge(domain, log, "--task", "food-collection-sparse", "--seed", "11", "--action-timeout", "5")
-    cleanup.append(bridge)
-    agents.wait_for_bridge()
+    agents, bridge = start_run(cleanup, domain, 3, policy, log, "--task", "food-collection-sparse", "--seed", "11", "--action-timeout", "5")
     info = agents.task[0]
     assert (info["task"], info["n_agents"], info["seed"], info["obs_dims"]) == ("food-collection-sparse", 3, 11, [20] * 3)
     assert info["action_low"] == [[0.0] * 5] * 3 and info["action_high"] == [[1.0] * 5] * 3 and info["episode_len"] == T
