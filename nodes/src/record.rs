@@ -611,7 +611,7 @@ pub fn run(args: RecordArgs) -> Result<()> {
                         bridge_seen = true;
                         files.write(&it, Some(stamp.as_nanos()), false)?;
                     }
-                    None if bridge_seen && it.stamp.is_some() && limits.passed(&files.current).is_some() => {
+                    None if bridge_seen && it.stamp.is_some() && limits.is_passed(&files.current) => {
                         if held.is_empty() {
                             held_since = Instant::now();
                         }

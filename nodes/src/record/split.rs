@@ -112,6 +112,12 @@ impl Limits {
         }
     }
 
+    /// Whether `bag` is due for a split (cheap: no message text; per message while a split
+    /// is pending).
+    pub fn is_passed(&self, bag: &OpenBag) -> bool {
+        self.bytes.is_some_and(|b| bag.size() >= b) || self.duration.is_some_and(|d| bag.opened.elapsed() >= d)
+    }
+
     /// Why `bag` is due for a split, if it is.
     pub fn passed(&self, bag: &OpenBag) -> Option<String> {
         if let Some(b) = self.bytes.filter(|b| bag.size() >= *b) {
