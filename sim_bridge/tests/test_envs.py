@@ -83,7 +83,8 @@ def test_navigation_reward_zero_before_end_and_formula_at_end() -> None:
     assert rewards[:-1] == [0.0] * 11
     pos = np.array([o[:2] for o in all_obs[-1]])
     goals = [(5.0, 10.0), (10.0, 5.0)]
-    expected = sum(1 / (min(float(np.sum((p - g) ** 2)) for p in pos) ** 0.3 + 0.5) for g in np.array(goals))
+    # exponent 1 on the squared distance (point-robot keeps the reference's 0.3)
+    expected = sum(1 / (min(float(np.sum((p - g) ** 2)) for p in pos) + 0.5) for g in np.array(goals))
     assert rewards[-1] == pytest.approx(expected)
     assert env.state() == pytest.approx(list(pos.reshape(-1)) + [1.0])
 
@@ -115,9 +116,9 @@ def test_going_to_the_destinations_beats_random(n: int) -> None:
     assert np.array([o[:2] for o in all_obs[-1]]) == pytest.approx(goals)
     best = rewards[-1]
     assert best == pytest.approx(2.0 * n)  # every term 1 / (0 + 0.5): the maximum
-    # heading straight overshoots radius 11.18 by 0.82: n / ((0.82^2)^0.3 + 0.5)
+    # heading straight overshoots radius 11.18 by 0.82: n / (0.82^2 + 0.5)
     _, straight, _ = rollout(env, lambda t, o: straight_actions(goals))
-    assert straight[-1] == pytest.approx(n / ((12 - math.sqrt(125)) ** 0.6 + 0.5))
+    assert straight[-1] == pytest.approx(n / ((12 - math.sqrt(125)) ** 2 + 0.5))
     rng = np.random.default_rng(0)
     rand = [rollout(env, lambda t, o: [rng.uniform(-1, 1, 1) for _ in range(n)])[1][-1] for _ in range(200)]
     assert best > max(rand) and straight[-1] > float(np.mean(rand))
@@ -145,4 +146,5 @@ def test_observation_contains_nothing_of_the_others() -> None:
         if base is None:
             base = res.observations[0]
         assert np.array_equal(res.observations[0], base)
-    assert terminal_reward(np.zeros((1, 2)), np.array([[3.0, 4.0]])) == pytest.approx(1 / (25**0.3 + 0.5))
+    assert terminal_reward(np.zeros((1, 2)), np.array([[3.0, 4.0]]), 0.3) == pytest.approx(1 / (25**0.3 + 0.5))
+    assert terminal_reward(np.zeros((1, 2)), np.array([[3.0, 4.0]]), 1.0) == pytest.approx(1 / 25.5)

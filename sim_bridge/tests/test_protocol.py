@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from fake_agents import NS, FakeAgents, start_bridge, start_run, stop
-from macfn_bridge.envs.point import destinations, terminal_reward
+from macfn_bridge.envs.point import NAVIGATION_EXPONENT, destinations, terminal_reward
 
 STEP_NS = 10_000_000
 T = 12
@@ -50,7 +50,7 @@ def test_lockstep_events_and_command_done(tmp_path: Path, cleanup) -> None:
     kinds = [e["event"] for e in ev]
     assert kinds == ["start", "end", "start", "end", "command_done", "start", "end", "command_done"]
     p = np.array([heading(actions[0]) * 12, heading(actions[1]) * 12])
-    r = terminal_reward(p, destinations(2))
+    r = terminal_reward(p, destinations(2), NAVIGATION_EXPONENT)
     starts, ends = [e for e in ev if e["event"] == "start"], [e for e in ev if e["event"] == "end"]
     assert [(s["episode"], s["command"], s["seed"], s["mode"]) for s in starts] == [
         (0, 7, 5, "sample"), (1, 7, 6, "sample"), (2, 8, 7, "greedy")]  # fmt: skip

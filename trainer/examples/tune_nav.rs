@@ -1,7 +1,8 @@
 //! Tuning experiment: Algorithm 1 on a Rust re-implementation of the demo task
 //! robot-navigation-sparse (2 agents from (0, 0), 12 unit steps, heading (a + 1) * 45
 //! degrees, observation (x_i, y_i, t / 12), reward at step 12 only:
-//! R = sum over g in {(5, 10), (10, 5)} of 1 / ((min_i |p_i - g|^2)^0.3 + 0.5)),
+//! R = sum over g in {(5, 10), (10, 5)} of 1 / ((min_i |p_i - g|^2)^k + 0.5), k = 1 as
+//! in sim_bridge's robot-navigation-sparse),
 //! run the way the ROS loop does: rounds of E episodes with the current policies
 //! (Mode::Sample, K candidates; uniform actions before the first training), added to a
 //! `Trainer`, then `train(updates)`; after each round the greedy and sampled returns.
@@ -12,7 +13,10 @@
 //! hidden (e.g. 64x64), inv_hidden, lr, inv_lr, batch, k_hat, eps, pretrain,
 //! observed (0/1), seed, replay, inv_check (1: report the inverse network's parent
 //! error on fresh uniform transitions after pre-training), beta (train on R^beta: a
-//! sharper target; the greedy return is still measured on R).
+//! sharper target; the greedy return is still measured on R), n (agents, default 2; the
+//! destinations stay (5, 10) and (10, 5)), p
+//! (the reward's exponent k). The run prints the uniform policy's return, the untrained
+//! networks' greedy return ("initial") and, per round, the greedy and sampled returns.
 
 use std::time::Instant;
 
@@ -22,16 +26,29 @@ use macfn_trainer::{TrainConfig, Trainer};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-const N: usize = 2;
+static AGENTS: std::sync::OnceLock<usize> = std::sync::OnceLock::new();
+
+/// Number of agents (key `n`, default 2).
+fn n_agents() -> usize {
+    *AGENTS.get().unwrap_or(&2)
+}
 const T: usize = 12;
 const GOALS: [(f32, f32); 2] = [(5.0, 10.0), (10.0, 5.0)];
+
+static EXPONENT: std::sync::OnceLock<f32> = std::sync::OnceLock::new();
+
+/// Exponent k on the squared distance in the reward (key `p`; default the task's 1; the
+/// point-robot reference's 0.3 gives the flat reward of issue 6).
+fn exponent() -> f32 {
+    *EXPONENT.get().unwrap_or(&1.0)
+}
 
 fn reward(pos: &[(f32, f32)]) -> f32 {
     GOALS
         .iter()
         .map(|&(gx, gy)| {
             let d2 = pos.iter().map(|&(x, y)| (x - gx).powi(2) + (y - gy).powi(2)).fold(f32::INFINITY, f32::min);
-            1.0 / (d2.powf(0.3) + 0.5)
+            1.0 / (d2.powf(exponent()) + 0.5)
         })
         .sum()
 }
@@ -42,10 +59,10 @@ fn obs(p: (f32, f32), t: usize) -> Vec<f32> {
 
 /// One episode; `policies` None = uniform actions.
 fn episode(policies: Option<&[Policy]>, k: usize, mode: Mode, rng: &mut ChaCha8Rng) -> (EpisodeData, f32) {
-    let mut pos = [(0.0f32, 0.0f32); N];
-    let mut ep = EpisodeData { obs: vec![Vec::new(); N], actions: vec![Vec::new(); N], rewards: Vec::new() };
+    let mut pos = vec![(0.0f32, 0.0f32); n_agents()];
+    let mut ep = EpisodeData { obs: vec![Vec::new(); n_agents()], actions: vec![Vec::new(); n_agents()], rewards: Vec::new() };
     for t in 0..T {
-        for i in 0..N {
+        for i in 0..n_agents() {
             let o = obs(pos[i], t);
             let a = match policies {
                 Some(p) => p[i].act(&o, k, mode, rng).expect("act"),
@@ -59,7 +76,7 @@ fn episode(policies: Option<&[Policy]>, k: usize, mode: Mode, rng: &mut ChaCha8R
         }
         ep.rewards.push(if t + 1 == T { reward(&pos) } else { 0.0 });
     }
-    for i in 0..N {
+    for i in 0..n_agents() {
         ep.obs[i].push(obs(pos[i], T));
     }
     let r = ep.rewards[T - 1];
@@ -73,16 +90,16 @@ fn mean(v: &[f32]) -> f32 {
 fn task_info() -> TaskInfo {
     TaskInfo {
         task: "robot-navigation-sparse".into(),
-        n_agents: N,
-        obs_dims: vec![3; N],
-        action_dims: vec![1; N],
-        action_low: vec![vec![-1.0]; N],
-        action_high: vec![vec![1.0]; N],
-        state_dim: 2 * N + 1,
+        n_agents: n_agents(),
+        obs_dims: vec![3; n_agents()],
+        action_dims: vec![1; n_agents()],
+        action_low: vec![vec![-1.0]; n_agents()],
+        action_high: vec![vec![1.0]; n_agents()],
+        state_dim: 2 * n_agents() + 1,
         episode_len: T,
         seed: 0,
-        obs_labels: vec![vec!["x".into(), "y".into(), "t".into()]; N],
-        action_labels: vec![vec!["a".into()]; N],
+        obs_labels: vec![vec!["x".into(), "y".into(), "t".into()]; n_agents()],
+        action_labels: vec![vec!["a".into()]; n_agents()],
     }
 }
 
@@ -94,7 +111,7 @@ fn widths(s: &str) -> Vec<usize> {
 /// on fresh uniform transitions: RMS of (x, y) and of t / 12.
 fn inverse_check(cfg: &TrainConfig, data: &[EpisodeData], rng: &mut ChaCha8Rng) {
     let task = task_info();
-    let agents: Vec<AgentSpec> = (0..N).map(|_| AgentSpec { obs_dim: 3, act_dim: 1, action_low: vec![-1.0], action_high: vec![1.0] }).collect();
+    let agents: Vec<AgentSpec> = (0..n_agents()).map(|_| AgentSpec { obs_dim: 3, act_dim: 1, action_low: vec![-1.0], action_high: vec![1.0] }).collect();
     let mut lc = LearnerConfig::new(&task.task, agents, cfg.seed);
     lc.hidden = cfg.hidden.clone();
     lc.inverse_hidden = cfg.inverse_hidden.clone();
@@ -138,9 +155,9 @@ fn inverse_check(cfg: &TrainConfig, data: &[EpisodeData], rng: &mut ChaCha8Rng) 
 /// Greedy end points, and how well the learned terminal inflow (true parents, 64
 /// uniform actions) matches log R on uniform episodes (correlation and RMS).
 fn diagnostics(p: &[Policy], rng: &mut ChaCha8Rng) {
-    let mut pos = [(0.0f32, 0.0f32); N];
+    let mut pos = vec![(0.0f32, 0.0f32); n_agents()];
     for t in 0..T {
-        for i in 0..N {
+        for i in 0..n_agents() {
             let a = p[i].act(&obs(pos[i], t), 1000, Mode::Greedy, rng).unwrap();
             let ang = ((a[0] + 1.0) * 45.0).to_radians();
             pos[i].0 += ang.cos();
@@ -151,7 +168,7 @@ fn diagnostics(p: &[Policy], rng: &mut ChaCha8Rng) {
     for _ in 0..128 {
         let (ep, r) = episode(None, 0, Mode::Sample, rng);
         let mut h = 0.0f64;
-        for i in 0..N {
+        for i in 0..n_agents() {
             let o = &ep.obs[i][T];
             let (mut po, mut pa) = (Vec::new(), Vec::new());
             for k in 0..64 {
@@ -167,6 +184,23 @@ fn diagnostics(p: &[Policy], rng: &mut ChaCha8Rng) {
         xs.push(h);
         ys.push(f64::from(r).ln());
     }
+    // Last step from uniform o_11: the reward of the greedy child against the best child.
+    let (mut got, mut best, mut uni) = (0.0f64, 0.0f64, 0.0f64);
+    for _ in 0..64 {
+        let (ep, _) = episode(None, 0, Mode::Sample, rng);
+        let o = &ep.obs[0][T - 1];
+        let child = |a: f32| {
+            let ang = ((a + 1.0) * 45.0f32).to_radians();
+            let mut pos: Vec<(f32, f32)> = (0..n_agents()).map(|i| (ep.obs[i][T][0], ep.obs[i][T][1])).collect();
+            pos[0] = (o[0] + ang.cos(), o[1] + ang.sin());
+            reward(&pos)
+        };
+        let a = p[0].act(o, 1000, Mode::Greedy, rng).unwrap()[0];
+        got += f64::from(child(a));
+        best += f64::from((0..=200).map(|k| child(-1.0 + k as f32 / 100.0)).fold(0.0, f32::max));
+        uni += f64::from((0..=200).map(|k| child(-1.0 + k as f32 / 100.0)).sum::<f32>() / 201.0);
+    }
+    eprintln!("  last step of agent 0 from uniform states: greedy child R {:.3}, best {:.3}, uniform {:.3}", got / 64.0, best / 64.0, uni / 64.0);
     let n = xs.len() as f64;
     let (mx, my) = (xs.iter().sum::<f64>() / n, ys.iter().sum::<f64>() / n);
     let cov: f64 = xs.iter().zip(&ys).map(|(x, y)| (x - mx) * (y - my)).sum::<f64>() / n;
@@ -209,6 +243,8 @@ fn main() {
             "inv_check" => inv_check = v != "0",
             "diag" => diag = v != "0",
             "beta" => beta = v.parse().unwrap(),
+            "p" => EXPONENT.set(v.parse().unwrap()).expect("p given twice"),
+            "n" => AGENTS.set(v.parse().unwrap()).expect("n given twice"),
             _ => panic!("unknown key {key}"),
         }
     }
@@ -221,6 +257,9 @@ fn main() {
     let mut trainer = Trainer::new(task_info(), cfg.clone(), &dir).expect("trainer");
     let uniform: Vec<f32> = (0..256).map(|_| episode(None, k, Mode::Sample, &mut rng).1).collect();
     eprintln!("uniform random return (256 episodes): {:.3}", mean(&uniform));
+    let p0 = trainer.policies().expect("policies");
+    let initial = mean(&(0..eval).map(|_| episode(Some(&p0), k, Mode::Greedy, &mut rng).1).collect::<Vec<_>>());
+    eprintln!("initial (untrained) greedy return: {initial:.3}");
     let (mut train_s, total_s) = (0.0f64, Instant::now());
     let mut policies: Option<Vec<Policy>> = None;
     let mut last = (0.0, 0.0);
@@ -254,7 +293,7 @@ fn main() {
         policies = Some(p);
     }
     println!(
-        "RESULT greedy {:.3} sampled {:.3} train_s {train_s:.1} total_s {:.1} | {}",
+        "RESULT initial {initial:.3} greedy {:.3} sampled {:.3} train_s {train_s:.1} total_s {:.1} | {}",
         last.0,
         last.1,
         total_s.elapsed().as_secs_f64(),

@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from macfn_bridge.envs.base import StepResult, TaskSpec, Vec
-from macfn_bridge.envs.point import terminal_reward
+from macfn_bridge.envs.point import REFERENCE_EXPONENT, terminal_reward
 
 EPISODE_LEN = 25
 ACTION_LABELS = ["noop", "-x", "+x", "-y", "+y"]  # mpe2: u = (a[2] - a[1], a[4] - a[3])
@@ -157,7 +157,7 @@ class FoodCollectionSparse(_Mpe):
 
     def reward(self) -> float:
         pos, foods = self.positions()
-        return terminal_reward(pos, foods)
+        return terminal_reward(pos, foods, REFERENCE_EXPONENT)
 
 
 def prey_action(prey: np.ndarray, predators: np.ndarray) -> np.ndarray:

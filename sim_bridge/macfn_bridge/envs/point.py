@@ -4,12 +4,16 @@ Every agent starts at (0, 0) and makes `EPISODE_LEN` = 12 unit steps; its action
 a in [-1, 1] sets the heading angle = (a + 1) * 45 degrees, so p <- p + (cos, sin)(angle).
 Reward is 0 before the last step; at step 12 (and only there)
 
-    R = sum_j 1 / ((min_i |p_i - g_j|^2)^0.3 + 0.5)
+    R = sum_j 1 / ((min_i |p_i - g_j|^2)^k + 0.5)
 
-over the destinations g_j (the exponent applies to the squared distance, as in the
-reference code). With one agent and the goals (5, 10), (10, 5) this is exactly the
-single-agent reference reward. The formula is our choice following the paper's words
-("from the minimum distances between the N destinations and the agents").
+over the destinations g_j (the exponent k applies to the squared distance, as in the
+reference code). `point-robot` uses the reference's k = 0.3 with one agent and the goals
+(5, 10), (10, 5): exactly the single-agent reference reward. `robot-navigation-sparse`
+uses k = 1 (R = sum_j 1 / (d_j^2 + 0.5)): our choice following the paper's words ("from
+the minimum distances between the N destinations and the agents"), sharper than the
+reference so that reaching the destinations shows within a small training budget (with
+k = 0.3 the uniform policy's terminal rewards lie within about 20 % of each other;
+sim_bridge/README.md, issue 6).
 """
 
 from __future__ import annotations
@@ -22,6 +26,9 @@ from macfn_bridge.envs.base import StepResult, TaskSpec, Vec
 
 EPISODE_LEN = 12
 GOALS_2 = ((5.0, 10.0), (10.0, 5.0))
+# The exponent k on the squared distance: the CFlowNets reference's, and robot-navigation-sparse's.
+REFERENCE_EXPONENT = 0.3
+NAVIGATION_EXPONENT = 1.0
 
 
 def destinations(n: int) -> np.ndarray:
@@ -38,10 +45,10 @@ def destinations(n: int) -> np.ndarray:
     return np.array([(r * math.cos(a), r * math.sin(a)) for a in angles], dtype=np.float64)
 
 
-def terminal_reward(positions: np.ndarray, goals: np.ndarray) -> float:
-    """sum_j 1 / ((min_i |p_i - g_j|^2)^0.3 + 0.5); positions (N, 2), goals (M, 2)."""
+def terminal_reward(positions: np.ndarray, goals: np.ndarray, exponent: float) -> float:
+    """sum_j 1 / ((min_i |p_i - g_j|^2)^exponent + 0.5); positions (N, 2), goals (M, 2)."""
     d2 = ((positions[:, None, :] - goals[None, :, :]) ** 2).sum(axis=-1)  # (N, M)
-    return float((1.0 / (d2.min(axis=0) ** 0.3 + 0.5)).sum())
+    return float((1.0 / (d2.min(axis=0) ** exponent + 0.5)).sum())
 
 
 def heading(action: float) -> np.ndarray:
@@ -52,11 +59,12 @@ def heading(action: float) -> np.ndarray:
 class _PointRobots:
     """N point robots from (0, 0) towards fixed goals; subclasses choose observations."""
 
-    def __init__(self, task: str, n_agents: int, goals: np.ndarray, obs_labels: list[str], state_labels: list[str]):
+    def __init__(self, task: str, n_agents: int, goals: np.ndarray, exponent: float, obs_labels: list[str], state_labels: list[str]):
         if n_agents < 1:
             raise ValueError(f"{task}: need at least one agent, got {n_agents}")
         self.n = n_agents
         self.goals = goals
+        self.exponent = exponent
         self.pos = np.zeros((n_agents, 2))
         self.t = 0
         self.seed = 0
@@ -94,7 +102,7 @@ class _PointRobots:
             self.pos[i] += heading(float(a[0]))
         self.t += 1
         done = self.t == EPISODE_LEN
-        reward = terminal_reward(self.pos, self.goals) if done else 0.0
+        reward = terminal_reward(self.pos, self.goals, self.exponent) if done else 0.0
         return StepResult(self.observations(), reward, done)
 
     def observations(self) -> list[Vec]:
@@ -111,7 +119,7 @@ class PointRobot(_PointRobots):
     def __init__(self, n_agents: int = 1):
         if n_agents != 1:
             raise ValueError(f"point-robot has exactly one agent, got {n_agents}")
-        super().__init__("point-robot", 1, np.array(GOALS_2), ["x", "y"], ["x", "y"])
+        super().__init__("point-robot", 1, np.array(GOALS_2), REFERENCE_EXPONENT, ["x", "y"], ["x", "y"])
 
     def observations(self) -> list[Vec]:
         return [self.pos[0].copy()]
@@ -121,12 +129,12 @@ class PointRobot(_PointRobots):
 
 
 class RobotNavigationSparse(_PointRobots):
-    """`robot-navigation-sparse`: N agents, N destinations. Observation of agent i:
+    """`robot-navigation-sparse`: N agents, N destinations, reward exponent 1. Observation of agent i:
     (x_i, y_i, t/12), nothing of the others; state (x_0, y_0, ..., x_{N-1}, y_{N-1}, t/12)."""
 
     def __init__(self, n_agents: int = 2):
         labels = [f"{c}_{i}" for i in range(n_agents) for c in ("x", "y")] + ["t"]
-        super().__init__("robot-navigation-sparse", n_agents, destinations(n_agents), ["x", "y", "t"], labels)
+        super().__init__("robot-navigation-sparse", n_agents, destinations(n_agents), NAVIGATION_EXPONENT, ["x", "y", "t"], labels)
 
     def observations(self) -> list[Vec]:
         tau = self.t / EPISODE_LEN

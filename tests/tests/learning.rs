@@ -1,0 +1,90 @@
+//! Learning in the real loop (bridge, one agent process per agent, recorder, trainer
+//! over DDS): after a tiny budget the greedy test return beats the initial policy's by
+//! a stated margin, on robot-navigation-sparse (2 agents) and point-robot (1 agent).
+//!
+//! The "initial policy" is what the agents run before any training, measured by the
+//! same loop before the first round (`greedy_return_before` in summary.json). The
+//! default `TrainConfig`, K = 1000 candidates, 32 flow-sampled episodes per round, 8
+//! greedy episodes before and after, trainer seed 0. Both tasks are deterministic and
+//! the trainer is seeded, so a run gives the same numbers on this machine; each margin
+//! is set from the spread over several seeds (below), not from seed 0 alone.
+//!
+//! - robot-navigation-sparse, N = 2 (reward exponent k = 1, sim_bridge/README.md):
+//!   3 rounds of 1000 updates, about 30 s. Seed 0 went from 0.72 to 2.84 (maximum 4).
+//!   Without ROS (`trainer/examples/tune_nav.rs`, the same loop and budget), 11 of 12
+//!   seeds ended 0.9-3.0 against 0.04-0.88 for the untrained networks (the twelfth at
+//!   0.47); the uniform policy scores 0.48. Margin 0.3.
+//! - point-robot, the flat CFlowNets reference reward (k = 0.3): 5 rounds of 3000
+//!   updates, about 60 s. Seeds 0, 1, 2 went from 0.886 to 1.127, 1.129 and 1.150 (the
+//!   greedy return of every round was 1.01-1.33; maximum about 2.3). Margin 0.15.
+
+use std::{path::Path, sync::Mutex, time::Duration};
+
+use macfn_tests::{launch, temp_dir};
+
+/// The loops share two cores: one at a time.
+static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
+
+fn launch_file(task: &str, agents: usize, rounds: usize, updates: usize, run_dir: &Path) -> String {
+    format!(
+        r#"
+[run]
+name = "learning-{task}"
+run_dir = "{run}"
+[[process]]
+name = "bridge"
+role = "bridge"
+command = ["{{python}}", "-m", "macfn_bridge", "--task", "{task}", "--agents", "{agents}", "--action-timeout", "10"]
+[[process]]
+name = "agent_{{i}}"
+role = "agents"
+count = {agents}
+command = ["{{macfn}}", "agent", "--id", "{{i}}", "--k", "1000"]
+[[process]]
+name = "recorder"
+role = "recorder"
+command = ["{{macfn}}", "record", "--out", "{{run_dir}}/bags"]
+[[process]]
+name = "trainer"
+role = "trainer"
+main = true
+command = ["{{macfn}}", "train", "--out", "{{run_dir}}", "--seed", "0", "--rounds", "{rounds}", "--episodes-per-round", "32",
+           "--updates-per-round", "{updates}", "--eval-episodes", "8", "--eval-every", "0"]
+"#,
+        run = run_dir.display(),
+    )
+}
+
+/// Runs the loop and returns (greedy return before, after).
+fn before_and_after(task: &str, agents: usize, rounds: usize, updates: usize, domain: u16) -> anyhow::Result<(f64, f64)> {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = temp_dir(&format!("learning-{task}"))?;
+    let run_dir = dir.join("run");
+    let file = dir.join("loop.toml");
+    std::fs::write(&file, launch_file(task, agents, rounds, updates, &run_dir))?;
+    let (code, output) = launch(&file, domain, Duration::from_secs(600))?;
+    assert_eq!(code, 0, "macfn launch failed:\n{output}");
+    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(run_dir.join("summary.json"))?)?;
+    assert_eq!(summary["updates"].as_u64(), Some((rounds * updates) as u64), "{summary}");
+    let get = |k: &str| summary[k].as_f64().unwrap_or_else(|| panic!("summary.json has no {k}: {summary}"));
+    let (before, after) = (get("greedy_return_before"), get("greedy_return_after"));
+    eprintln!("{task}, {agents} agent(s): greedy test return {before:.3} before training, {after:.3} after");
+    std::fs::remove_dir_all(&dir).ok();
+    Ok((before, after))
+}
+
+#[test]
+fn robot_navigation_two_agents_greedy_return_rises_by_the_margin() -> anyhow::Result<()> {
+    const MARGIN: f64 = 0.3;
+    let (before, after) = before_and_after("robot-navigation-sparse", 2, 3, 1000, 98)?;
+    assert!(after >= before + MARGIN, "greedy test return {after:.3} after training is not {MARGIN} above the initial policy's {before:.3}");
+    Ok(())
+}
+
+#[test]
+fn point_robot_greedy_return_rises_by_the_margin() -> anyhow::Result<()> {
+    const MARGIN: f64 = 0.15;
+    let (before, after) = before_and_after("point-robot", 1, 5, 3000, 99)?;
+    assert!(after >= before + MARGIN, "greedy test return {after:.3} after training is not {MARGIN} above the initial policy's {before:.3}");
+    Ok(())
+}
