@@ -74,7 +74,7 @@ impl BridgeClient {
 
     /// Is a bridge subscribed to the command topic?
     pub fn bridge_listening(&self, ros: &RosNode) -> bool {
-        self.cmd_pub.get_subscription_count(&ros.node) > 0
+        ros.matched_subscriptions(&self.c.topics.command, &self.cmd_pub) > 0
     }
 
     /// Asks the bridge to stop.

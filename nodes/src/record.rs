@@ -38,7 +38,7 @@ use macfn_msgs::{
     ros::RosMessage,
     Clock, JointState, StringMsg, Time, UInt8MultiArray,
 };
-use ros2_client::{Node, Subscription};
+use ros2_client::Subscription;
 use serde::de::DeserializeOwned;
 use tracing::{info, warn};
 
@@ -196,12 +196,12 @@ impl AnySub {
         })
     }
 
-    fn publisher_count(&self, node: &Node) -> usize {
+    fn publisher_count(&self, ros: &RosNode, topic: &str) -> usize {
         match self {
-            Self::Str(s) => s.get_publisher_count(node),
-            Self::Joint(s) => s.get_publisher_count(node),
-            Self::Clock(s) => s.get_publisher_count(node),
-            Self::Bytes(s) => s.get_publisher_count(node),
+            Self::Str(s) => ros.matched_publishers(topic, s),
+            Self::Joint(s) => ros.matched_publishers(topic, s),
+            Self::Clock(s) => ros.matched_publishers(topic, s),
+            Self::Bytes(s) => ros.matched_publishers(topic, s),
         }
     }
 
@@ -535,8 +535,8 @@ pub fn run(args: RecordArgs) -> Result<()> {
 
         // Ready once the bridge's and the agents' publishers are matched.
         let start = Instant::now();
-        let waits: Vec<&AnySub> = subs.iter().zip(&specs[1..]).filter(|(_, s)| s.wait_for_publisher).map(|(a, _)| a).collect();
-        while !waits.iter().all(|s| s.publisher_count(&ros.node) > 0) {
+        let waits: Vec<(&AnySub, &str)> = subs.iter().zip(&specs[1..]).filter(|(_, s)| s.wait_for_publisher).map(|(a, s)| (a, s.name.as_str())).collect();
+        while !waits.iter().all(|(s, topic)| s.publisher_count(&ros, topic) > 0) {
             if shutdown.requested() {
                 return Ok(());
             }

@@ -98,6 +98,26 @@ impl RosNode {
     }
 }
 
+impl RosNode {
+    /// Subscriptions matched with `publisher` (on `topic`). ros2-client logs an error
+    /// when asked about an endpoint before its first match event; until discovery has
+    /// seen a reader on the topic the answer is 0 anyway, so it is not asked then.
+    pub fn matched_subscriptions<M: Serialize>(&self, topic: &str, publisher: &Publisher<M>) -> usize {
+        if self.node.subscription_count(topic) == 0 {
+            return 0;
+        }
+        publisher.get_subscription_count(&self.node)
+    }
+
+    /// Publishers matched with `subscription` (on `topic`); see [`Self::matched_subscriptions`].
+    pub fn matched_publishers<M: DeserializeOwned + 'static>(&self, topic: &str, subscription: &Subscription<M>) -> usize {
+        if self.node.publisher_count(topic) == 0 {
+            return 0;
+        }
+        subscription.get_publisher_count(&self.node)
+    }
+}
+
 /// Publishes, turning ros2-client's error into one that names the topic.
 pub fn publish<M: Serialize + std::fmt::Debug>(publisher: &Publisher<M>, topic: &str, msg: M) -> Result<()> {
     publisher.publish(msg).map_err(|e| anyhow::anyhow!("publishing on {topic} failed: {e:?}"))
