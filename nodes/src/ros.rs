@@ -96,9 +96,7 @@ impl RosNode {
         let (t, qos) = self.topic::<M>(topic, latched)?;
         self.node.create_subscription(&t, Some(qos)).map_err(|e| anyhow::anyhow!("cannot subscribe to {topic}: {e:?}"))
     }
-}
 
-impl RosNode {
     /// Subscriptions matched with `publisher` (on `topic`). ros2-client logs an error
     /// when asked about an endpoint before its first match event; until discovery has
     /// seen a reader on the topic the answer is 0 anyway, so it is not asked then.

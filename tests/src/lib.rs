@@ -125,10 +125,25 @@ pub fn bag_files(dir: &Path) -> Result<Vec<PathBuf>> {
     Ok(bags)
 }
 
-/// A launch file for the loop on robot-navigation-sparse with 2 agents: the bridge, one
-/// `macfn agent --k <agent_k>` per agent, `macfn record --out {run_dir}/bags
+/// What a loop launch file runs: `task` with `agents` agents, `macfn agent --k <agent_k>`.
+#[derive(Debug, Clone, Copy)]
+pub struct LoopTask<'a> {
+    pub task: &'a str,
+    pub agents: usize,
+    pub agent_k: usize,
+}
+
+impl LoopTask<'_> {
+    /// robot-navigation-sparse with 2 agents.
+    pub fn nav(agent_k: usize) -> Self {
+        LoopTask { task: "robot-navigation-sparse", agents: 2, agent_k }
+    }
+}
+
+/// A launch file for the loop: the bridge on `t.task` with `t.agents` agents, one
+/// `macfn agent --k <t.agent_k>` per agent, `macfn record --out {run_dir}/bags
 /// <recorder_args>` and the main process `macfn train --out {run_dir} <trainer_args>`.
-pub fn nav_loop_launch(name: &str, run_dir: &Path, agent_k: usize, recorder_args: &[&str], trainer_args: &[&str]) -> String {
+pub fn loop_launch(name: &str, run_dir: &Path, t: LoopTask<'_>, recorder_args: &[&str], trainer_args: &[&str]) -> String {
     let list = |args: &[&str]| args.iter().map(|a| format!(", {a:?}")).collect::<String>();
     format!(
         r#"
@@ -138,11 +153,11 @@ run_dir = "{run}"
 [[process]]
 name = "bridge"
 role = "bridge"
-command = ["{{python}}", "-m", "macfn_bridge", "--task", "robot-navigation-sparse", "--agents", "2", "--action-timeout", "10"]
+command = ["{{python}}", "-m", "macfn_bridge", "--task", "{task}", "--agents", "{agents}", "--action-timeout", "10"]
 [[process]]
 name = "agent_{{i}}"
 role = "agents"
-count = 2
+count = {agents}
 command = ["{{macfn}}", "agent", "--id", "{{i}}", "--k", "{agent_k}"]
 [[process]]
 name = "recorder"
@@ -155,6 +170,9 @@ main = true
 command = ["{{macfn}}", "train", "--out", "{{run_dir}}"{train}]
 "#,
         run = run_dir.display(),
+        task = t.task,
+        agents = t.agents,
+        agent_k = t.agent_k,
         rec = list(recorder_args),
         train = list(trainer_args),
     )

@@ -18,7 +18,7 @@ fn closed_loop_records_trains_and_deploys() -> anyhow::Result<()> {
     let run_dir = dir.join("run");
     let file = dir.join("loop.toml");
     let trainer = ["--rounds", "2", "--episodes-per-round", "8", "--updates-per-round", "150", "--eval-episodes", "4"];
-    std::fs::write(&file, macfn_tests::nav_loop_launch("closed-loop-test", &run_dir, 200, &[], &trainer))?;
+    std::fs::write(&file, macfn_tests::loop_launch("closed-loop-test", &run_dir, macfn_tests::LoopTask::nav(200), &[], &trainer))?;
     let (code, output) = launch(&file, DOMAIN, Duration::from_secs(240))?;
     assert_eq!(code, 0, "macfn launch failed:\n{output}");
 

@@ -18,42 +18,12 @@
 //!   updates, about 60 s. Seeds 0, 1, 2 went from 0.886 to 1.127, 1.129 and 1.150 (the
 //!   greedy return of every round was 1.01-1.33; maximum about 2.3). Margin 0.15.
 
-use std::{path::Path, sync::Mutex, time::Duration};
+use std::{sync::Mutex, time::Duration};
 
-use macfn_tests::{launch, temp_dir};
+use macfn_tests::{launch, loop_launch, temp_dir, LoopTask};
 
 /// The loops share two cores: one at a time.
 static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
-
-fn launch_file(task: &str, agents: usize, rounds: usize, updates: usize, run_dir: &Path) -> String {
-    format!(
-        r#"
-[run]
-name = "learning-{task}"
-run_dir = "{run}"
-[[process]]
-name = "bridge"
-role = "bridge"
-command = ["{{python}}", "-m", "macfn_bridge", "--task", "{task}", "--agents", "{agents}", "--action-timeout", "10"]
-[[process]]
-name = "agent_{{i}}"
-role = "agents"
-count = {agents}
-command = ["{{macfn}}", "agent", "--id", "{{i}}", "--k", "1000"]
-[[process]]
-name = "recorder"
-role = "recorder"
-command = ["{{macfn}}", "record", "--out", "{{run_dir}}/bags"]
-[[process]]
-name = "trainer"
-role = "trainer"
-main = true
-command = ["{{macfn}}", "train", "--out", "{{run_dir}}", "--seed", "0", "--rounds", "{rounds}", "--episodes-per-round", "32",
-           "--updates-per-round", "{updates}", "--eval-episodes", "8", "--eval-every", "0"]
-"#,
-        run = run_dir.display(),
-    )
-}
 
 /// Runs the loop and returns (greedy return before, after).
 fn before_and_after(task: &str, agents: usize, rounds: usize, updates: usize, domain: u16) -> anyhow::Result<(f64, f64)> {
@@ -61,7 +31,9 @@ fn before_and_after(task: &str, agents: usize, rounds: usize, updates: usize, do
     let dir = temp_dir(&format!("learning-{task}"))?;
     let run_dir = dir.join("run");
     let file = dir.join("loop.toml");
-    std::fs::write(&file, launch_file(task, agents, rounds, updates, &run_dir))?;
+    let (rounds_s, updates_s) = (rounds.to_string(), updates.to_string());
+    let trainer = ["--seed", "0", "--rounds", &rounds_s, "--episodes-per-round", "32", "--updates-per-round", &updates_s, "--eval-episodes", "8", "--eval-every", "0"];
+    std::fs::write(&file, loop_launch(&format!("learning-{task}"), &run_dir, LoopTask { task, agents, agent_k: 1000 }, &[], &trainer))?;
     let (code, output) = launch(&file, domain, Duration::from_secs(600))?;
     assert_eq!(code, 0, "macfn launch failed:\n{output}");
     let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(run_dir.join("summary.json"))?)?;

@@ -21,7 +21,7 @@ const DOMAIN: u16 = 97;
 fn launch_file(run_dir: &std::path::Path, rounds: usize) -> String {
     let rounds = rounds.to_string();
     let trainer = ["--seed", "0", "--rounds", &rounds, "--episodes-per-round", "32", "--updates-per-round", "1000", "--eval-episodes", "8", "--eval-every", "0"];
-    macfn_tests::nav_loop_launch("resume-loop-test", run_dir, 1000, &["--max-bag-size", "100KiB"], &trainer)
+    macfn_tests::loop_launch("resume-loop-test", run_dir, macfn_tests::LoopTask::nav(1000), &["--max-bag-size", "100KiB"], &trainer)
 }
 
 fn summary(run_dir: &std::path::Path) -> anyhow::Result<serde_json::Value> {
