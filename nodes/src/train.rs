@@ -54,6 +54,11 @@ pub struct TrainArgs {
     /// Offline mode: number of updates.
     #[arg(long, default_value_t = 500)]
     pub updates: usize,
+    /// Offline mode: also stop after this many seconds of training, whichever of this
+    /// and --updates comes first; weights and checkpoint are written either way, and the
+    /// same command again resumes (e.g. --updates 1000000 --max-duration 600).
+    #[arg(long, value_name = "SECONDS", value_parser = positive_seconds)]
+    pub max_duration: Option<f64>,
     /// Loop mode: collect-train-deploy rounds.
     #[arg(long, default_value_t = 3)]
     pub rounds: usize,
@@ -79,6 +84,13 @@ pub struct TrainArgs {
     /// distance between global states, in state units).
     #[arg(long, default_value_t = 1.0)]
     pub distinct_threshold: f64,
+}
+
+fn positive_seconds(s: &str) -> std::result::Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if v.is_finite() && v > 0.0 => Ok(v),
+        _ => Err(format!("{s:?} is not a positive number of seconds")),
+    }
 }
 
 fn load_config(args: &TrainArgs) -> Result<TrainConfig> {
@@ -140,12 +152,18 @@ fn run_offline(args: TrainArgs, cfg: TrainConfig) -> Result<()> {
     trainer.add_episodes(dataset::episodes(&data));
     let shutdown = Shutdown::install()?;
     let pb = bar(args.updates as u64, "updates");
+    let deadline = args.max_duration.map(|s| Instant::now() + Duration::from_secs_f64(s));
+    let mut out_of_time = false;
     let stats = trainer.train(args.updates, |_, loss| {
         pb.inc(1);
         pb.set_message(format!("loss {loss:.4}"));
-        !shutdown.requested()
+        out_of_time = deadline.is_some_and(|d| Instant::now() >= d);
+        !shutdown.requested() && !out_of_time
     })?;
     pb.finish_and_clear();
+    if out_of_time && stats.updates < args.updates {
+        info!(updates = stats.updates, max_duration_s = args.max_duration, "time budget reached; run the same command again to continue");
+    }
     let saved = trainer.save()?;
     plot_losses(&trainer)?;
     if shutdown.requested() {
