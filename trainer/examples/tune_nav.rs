@@ -32,6 +32,7 @@ static AGENTS: std::sync::OnceLock<usize> = std::sync::OnceLock::new();
 fn n_agents() -> usize {
     *AGENTS.get().unwrap_or(&2)
 }
+
 const T: usize = 12;
 const GOALS: [(f32, f32); 2] = [(5.0, 10.0), (10.0, 5.0)];
 
