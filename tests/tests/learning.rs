@@ -10,13 +10,14 @@
 //! is set from the spread over several seeds (below), not from seed 0 alone.
 //!
 //! - robot-navigation-sparse, N = 2 (reward exponent k = 1, sim_bridge/README.md):
-//!   3 rounds of 1000 updates, about 30 s. Seed 0 went from 0.72 to 2.84 (maximum 4).
-//!   Without ROS (`trainer/examples/tune_nav.rs`, the same loop and budget), 11 of 12
-//!   seeds ended 0.9-3.0 against 0.04-0.88 for the untrained networks (the twelfth at
-//!   0.47); the uniform policy scores 0.48. Margin 0.3.
+//!   3 rounds of 1000 updates, about 30 s. Seed 0 went from 0.72 to 1.08, seeds 1, 2, 3
+//!   (same launch, not run here) to 2.03, 2.53, 2.00 (maximum 4). Without ROS
+//!   (`trainer/examples/tune_nav.rs`, the same loop and budget), 12 of 12 seeds ended
+//!   1.23-3.45 against 0.04-0.88 for the untrained networks; the uniform policy scores
+//!   0.48. Margin 0.3.
 //! - point-robot, the flat CFlowNets reference reward (k = 0.3): 5 rounds of 3000
-//!   updates, about 60 s. Seeds 0, 1, 2 went from 0.886 to 1.127, 1.129 and 1.150 (the
-//!   greedy return of every round was 1.01-1.33; maximum about 2.3). Margin 0.15.
+//!   updates, about 60 s. Seeds 0 and 1 went from 0.886 to 1.128 and 1.299 (maximum
+//!   about 2.3). Margin 0.15.
 
 use std::{sync::Mutex, time::Duration};
 

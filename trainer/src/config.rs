@@ -21,7 +21,11 @@ pub struct TrainConfig {
     pub k_hat: usize,
     /// Add the observed edge to the sums, as the reference code does.
     pub include_observed: bool,
-    /// The eps of log(eps + flow) (reference code: 1.0).
+    /// The eps of log(eps + flow) (reference code: 1.0). 0.01 here: with 1.0, flows
+    /// below about 1 are matched only loosely, and most of robot-navigation-sparse's
+    /// rewards are below 1. Over 12 seeds of `examples/tune_nav.rs` (3000 updates) the
+    /// greedy return ended 1.23-3.45 (mean 2.31) with 0.01 against 0.47-2.96 (mean 1.69)
+    /// with 1.0; point-robot and food-collection-sparse trained as stably with either.
     pub eps: f32,
     /// Inverse-network updates on all data before the first flow update.
     pub inverse_pretrain_updates: usize,
@@ -41,7 +45,7 @@ impl Default for TrainConfig {
             batch_episodes: 16,
             k_hat: 15,
             include_observed: true,
-            eps: 1.0,
+            eps: 0.01,
             inverse_pretrain_updates: 200,
             seed: 0,
             replay_episodes: 0,
