@@ -26,8 +26,9 @@ use macfn_tests::{launch, loop_launch, temp_dir, LoopTask};
 /// The loops share two cores: one at a time.
 static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
 
-/// Runs the loop and returns (greedy return before, after).
-fn before_and_after(task: &str, agents: usize, rounds: usize, updates: usize, domain: u16) -> anyhow::Result<(f64, f64)> {
+/// Runs the loop (`rounds` x `updates` updates) and asserts that the greedy test return
+/// after training is at least `margin` above the one before.
+fn greedy_return_rises(task: &str, agents: usize, rounds: usize, updates: usize, domain: u16, margin: f64) -> anyhow::Result<()> {
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let dir = temp_dir(&format!("learning-{task}"))?;
     let run_dir = dir.join("run");
@@ -42,22 +43,17 @@ fn before_and_after(task: &str, agents: usize, rounds: usize, updates: usize, do
     let get = |k: &str| summary[k].as_f64().unwrap_or_else(|| panic!("summary.json has no {k}: {summary}"));
     let (before, after) = (get("greedy_return_before"), get("greedy_return_after"));
     eprintln!("{task}, {agents} agent(s): greedy test return {before:.3} before training, {after:.3} after");
+    assert!(after >= before + margin, "{task}: greedy test return {after:.3} after training is not {margin} above the initial policy's {before:.3}");
     std::fs::remove_dir_all(&dir).ok();
-    Ok((before, after))
+    Ok(())
 }
 
 #[test]
 fn robot_navigation_two_agents_greedy_return_rises_by_the_margin() -> anyhow::Result<()> {
-    const MARGIN: f64 = 0.3;
-    let (before, after) = before_and_after("robot-navigation-sparse", 2, 3, 1000, 98)?;
-    assert!(after >= before + MARGIN, "greedy test return {after:.3} after training is not {MARGIN} above the initial policy's {before:.3}");
-    Ok(())
+    greedy_return_rises("robot-navigation-sparse", 2, 3, 1000, 98, 0.3)
 }
 
 #[test]
 fn point_robot_greedy_return_rises_by_the_margin() -> anyhow::Result<()> {
-    const MARGIN: f64 = 0.15;
-    let (before, after) = before_and_after("point-robot", 1, 5, 3000, 99)?;
-    assert!(after >= before + MARGIN, "greedy test return {after:.3} after training is not {MARGIN} above the initial policy's {before:.3}");
-    Ok(())
+    greedy_return_rises("point-robot", 1, 5, 3000, 99, 0.15)
 }
