@@ -18,8 +18,9 @@
 //!   `--flush-idle-ms` without messages, so a SIGKILL loses at most the episode in progress.
 //!   SIGINT/SIGTERM finish the files properly.
 //! - Drops: per publisher, messages received are counted against the DDS sequence numbers,
-//!   for the whole run across files; the report at the end (log and `<out>/<prefix>_drops.json`)
-//!   says whether any were missed. The latched messages re-written at the start of a file are
+//!   for the whole run across files; the report at the end (log and `<out>/<prefix>_drops.json`,
+//!   or `<prefix>_drops_<NNN>.json` for a recorder started again whose first file is NNN,
+//!   so the earlier report stays) says whether any were missed. The latched messages re-written at the start of a file are
 //!   not received again and not counted.
 
 use std::{
@@ -53,7 +54,8 @@ pub struct RecordArgs {
     /// Directory for the MCAP files (created if missing).
     #[arg(long, default_value = "bags")]
     pub out: PathBuf,
-    /// File name prefix; files are `<prefix>_<NNN>.mcap`, the drop report `<prefix>_drops.json`.
+    /// File name prefix; files are `<prefix>_<NNN>.mcap`, the drop report `<prefix>_drops.json`
+    /// (`<prefix>_drops_<NNN>.json` when this recorder's first file NNN follows earlier ones).
     /// Numbering starts after the highest `<prefix>_<NNN>.mcap` already in --out, so a
     /// recorder started again on the same directory adds files and overwrites none.
     #[arg(long, default_value = "run")]
@@ -500,6 +502,15 @@ impl DropCounter {
     }
 }
 
+/// Where the drop report of a recording whose first file is `first_index` goes.
+fn drops_report_path(args: &RecordArgs, first_index: usize) -> PathBuf {
+    let name = match first_index {
+        0 => format!("{}_drops.json", args.prefix),
+        n => format!("{}_drops_{n:03}.json", args.prefix),
+    };
+    args.out.join(name)
+}
+
 /// Runs the recorder until SIGINT/SIGTERM; always closes the open file.
 pub fn run(args: RecordArgs) -> Result<()> {
     let shutdown = Shutdown::install()?;
@@ -642,12 +653,13 @@ pub fn run(args: RecordArgs) -> Result<()> {
             }
         }
         release(&mut files, &mut held, None)?;
+        let first_index = files.first_index;
         let (events, path, messages, closed) = files.finish(&last_stamp)?;
         for ev in events {
             publish(&bag_pub, &c.topics.bag, StringMsg::new(payload::to_json(&ev)))?;
         }
         info!(file = %path.display(), messages, files = closed.len(), "recorder stopped");
-        drops.report(&args.out.join(format!("{}_drops.json", args.prefix)), &closed)?;
+        drops.report(&drops_report_path(&args, first_index), &closed)?;
         Ok(())
     })
 }

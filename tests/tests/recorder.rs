@@ -621,10 +621,12 @@ fn is_latched(topic: &str) -> bool {
 fn bag_files(p: &Procs) -> Result<Vec<PathBuf>> {
     let mut listed: Vec<String> = std::fs::read_dir(p.bags())?.map(|e| Ok(e?.file_name().to_string_lossy().into_owned())).collect::<Result<_>>()?;
     listed.sort();
-    assert_eq!(listed.last().map(String::as_str), Some("run_drops.json"), "{listed:?}");
-    let files: Vec<PathBuf> = (0..listed.len() - 1).map(|f| file(p, f)).collect();
+    let reports = listed.iter().filter(|n| n.ends_with(".json")).count();
+    assert!(reports >= 1 && listed.iter().any(|n| n == "run_drops.json"), "no drop report: {listed:?}");
+    let bags = &listed[..listed.len() - reports];
+    let files: Vec<PathBuf> = (0..bags.len()).map(|f| file(p, f)).collect();
     let names: Vec<String> = files.iter().map(|f| f.file_name().unwrap_or_default().to_string_lossy().into_owned()).collect();
-    assert_eq!(names[..], listed[..listed.len() - 1], "bag files are numbered without gaps");
+    assert_eq!(names[..], bags[..], "bag files are numbered without gaps, the reports after them: {listed:?}");
     Ok(files)
 }
 
@@ -959,6 +961,8 @@ fn restarted_recorder_numbers_on_and_keeps_earlier_files() -> Result<()> {
     one_run(&mut p, 1)?;
     let first = bag_files(&p)?;
     assert_eq!(first.len(), 2, "{first:?}");
+    let report = p.bags().join("run_drops.json");
+    let first_report = std::fs::read(&report)?;
     let before: Vec<Vec<u8>> = first.iter().map(std::fs::read).collect::<std::io::Result<_>>()?;
     one_run(&mut p, 2)?;
     let all = bag_files(&p)?;
@@ -966,6 +970,12 @@ fn restarted_recorder_numbers_on_and_keeps_earlier_files() -> Result<()> {
     for (path, bytes) in first.iter().zip(&before) {
         assert!(&std::fs::read(path)? == bytes, "{} was rewritten by the second recorder", path.display());
     }
+    // The first recording's drop report stays; the second has its own, for its files.
+    assert!(std::fs::read(&report)? == first_report, "the second recorder overwrote run_drops.json");
+    let second: Value = serde_json::from_slice(&std::fs::read(p.bags().join("run_drops_002.json"))?)?;
+    let names: Vec<String> = all[2..].iter().map(|f| f.display().to_string()).collect();
+    assert_eq!(second["files"], json!(names), "{second}");
+    assert_eq!(second["missing"], 0, "{second}");
     let ds = read_dataset(&all)?;
     assert_eq!(ds.episodes.iter().map(|e| (e.episode, e.file.clone())).collect::<Vec<_>>(), [(1, all[0].clone()), (2, all[2].clone())]);
     Ok(())

@@ -151,6 +151,8 @@ pub struct Files<'a> {
     /// without per-step stamps.
     lag: Vec<Option<i64>>,
     index: usize,
+    /// Index of the first file this recorder opened (0, or after an earlier recording's).
+    pub first_index: usize,
     pub current: OpenBag,
     closing: VecDeque<Closing>,
     /// Every file closed so far.
@@ -171,7 +173,7 @@ impl<'a> Files<'a> {
         }
         let current = open_bag(args, index, specs, depth, &BTreeMap::new())?;
         let lag = specs.iter().map(|s| (s.role == Role::Step).then_some(if s.name == reward_topic { step_ns } else { 0 })).collect();
-        Ok(Self { args, specs, depth, step_ns, lag, index, current, closing: VecDeque::new(), closed: Vec::new(), split_since_command: Vec::new(), warned_prologue: false })
+        Ok(Self { args, specs, depth, step_ns, lag, index, first_index: index, current, closing: VecDeque::new(), closed: Vec::new(), split_since_command: Vec::new(), warned_prologue: false })
     }
 
     /// Writes `it` (sim-time stamp `stamp` in ns, of the message or of its episode event) to
