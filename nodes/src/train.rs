@@ -152,7 +152,8 @@ fn run_offline(args: TrainArgs, cfg: TrainConfig) -> Result<()> {
     trainer.add_episodes(dataset::episodes(&data));
     let shutdown = Shutdown::install()?;
     let pb = bar(args.updates as u64, "updates");
-    let deadline = args.max_duration.map(|s| Instant::now() + Duration::from_secs_f64(s));
+    // (A budget too large for an Instant is no budget, not a panic.)
+    let deadline = args.max_duration.and_then(|s| Instant::now().checked_add(Duration::try_from_secs_f64(s).ok()?));
     let mut out_of_time = false;
     let stats = trainer.train(args.updates, |_, loss| {
         pb.inc(1);
