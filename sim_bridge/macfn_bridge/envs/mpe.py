@@ -29,16 +29,11 @@ from typing import Any
 import numpy as np
 
 from macfn_bridge.envs.base import StepResult, TaskSpec, Vec
-from macfn_bridge.envs.point import REFERENCE_EXPONENT, terminal_reward
+from macfn_bridge.envs.point import REFERENCE_EXPONENT, closeness, terminal_reward
 
 EPISODE_LEN = 25
 ACTION_LABELS = ["noop", "-x", "+x", "-y", "+y"]  # mpe2: u = (a[2] - a[1], a[4] - a[3])
 VIEW_RADIUS = 1.0
-
-
-def closeness(d2: np.ndarray) -> np.ndarray:
-    """1 / ((d^2)^0.3 + 0.5), elementwise: 2 at distance 0, decreasing."""
-    return 1.0 / (d2**0.3 + 0.5)
 
 
 class _Mpe:
@@ -217,4 +212,4 @@ class PredatorPreySparse(_Mpe):
 
     def reward(self) -> float:
         pred, prey = self.predators_and_prey()
-        return float(closeness(((pred - prey) ** 2).sum(axis=1)).mean())
+        return float(closeness(((pred - prey) ** 2).sum(axis=1), REFERENCE_EXPONENT).mean())

@@ -45,10 +45,15 @@ def destinations(n: int) -> np.ndarray:
     return np.array([(r * math.cos(a), r * math.sin(a)) for a in angles], dtype=np.float64)
 
 
+def closeness(d2: np.ndarray, exponent: float) -> np.ndarray:
+    """1 / ((d^2)^exponent + 0.5), elementwise: 2 at distance 0, decreasing."""
+    return 1.0 / (d2**exponent + 0.5)
+
+
 def terminal_reward(positions: np.ndarray, goals: np.ndarray, exponent: float) -> float:
-    """sum_j 1 / ((min_i |p_i - g_j|^2)^exponent + 0.5); positions (N, 2), goals (M, 2)."""
+    """sum_j closeness(min_i |p_i - g_j|^2); positions (N, 2), goals (M, 2)."""
     d2 = ((positions[:, None, :] - goals[None, :, :]) ** 2).sum(axis=-1)  # (N, M)
-    return float((1.0 / (d2.min(axis=0) ** exponent + 0.5)).sum())
+    return float(closeness(d2.min(axis=0), exponent).sum())
 
 
 def heading(action: float) -> np.ndarray:
