@@ -66,14 +66,7 @@ fn stamp_str(ns: i64) -> String {
 }
 
 /// Outcomes in the order the episodes appear in the bag; `warnings` gets non-fatal notes.
-pub(crate) fn assemble(
-    file: &Path,
-    events: &[EpisodeEvent],
-    steps: &StepData,
-    task: &TaskInfo,
-    step_ns: i64,
-    warnings: &mut Vec<String>,
-) -> Vec<Outcome> {
+pub(crate) fn assemble(file: &Path, events: &[EpisodeEvent], steps: &StepData, task: &TaskInfo, step_ns: i64, warnings: &mut Vec<String>) -> Vec<Outcome> {
     let f = file.display();
     let mut pending: HashMap<(u64, u64), (usize, Start)> = HashMap::new();
     let mut out: Vec<(usize, Outcome)> = Vec::new();
@@ -82,12 +75,7 @@ pub(crate) fn assemble(
             EpisodeEvent::Start { episode, command, seed, mode, stamp } => {
                 let start = Start { seed: *seed, mode: *mode, stamp: *stamp };
                 if let Some((i, _)) = pending.insert((*command, *episode), (idx, start)) {
-                    out.push((
-                        i,
-                        Outcome::Incomplete(format!(
-                            "{f}: episode {episode} (command {command}): started again before its end event"
-                        )),
-                    ));
+                    out.push((i, Outcome::Incomplete(format!("{f}: episode {episode} (command {command}): started again before its end event"))));
                 }
             }
             EpisodeEvent::End { episode, command, status, steps: t_len, ret, stamp, .. } => {
@@ -99,9 +87,7 @@ pub(crate) fn assemble(
                 let Some((i, start)) = start else {
                     out.push((
                         idx,
-                        Outcome::Incomplete(format!(
-                            "{f}: episode {episode} (command {command}): end event without start event (bag begins mid-episode?)"
-                        )),
+                        Outcome::Incomplete(format!("{f}: episode {episode} (command {command}): end event without start event (bag begins mid-episode?)")),
                     ));
                     continue;
                 };
@@ -112,10 +98,7 @@ pub(crate) fn assemble(
         }
     }
     for ((command, episode), (i, _)) in pending {
-        out.push((
-            i,
-            Outcome::Incomplete(format!("{f}: episode {episode} (command {command}): no end event (bag cut?)")),
-        ));
+        out.push((i, Outcome::Incomplete(format!("{f}: episode {episode} (command {command}): no end event (bag cut?)"))));
     }
     out.sort_by_key(|(i, _)| *i);
     out.into_iter().map(|(_, o)| o).collect()
@@ -172,11 +155,7 @@ fn build(
         return incomplete(format!("{t_len} steps overflow the stamp range"));
     };
     if end_stamp.as_nanos() != last {
-        return incomplete(format!(
-            "end stamp {} is not start {} + {t_len} steps",
-            stamp_str(end_stamp.as_nanos()),
-            stamp_str(s0)
-        ));
+        return incomplete(format!("end stamp {} is not start {} + {t_len} steps", stamp_str(end_stamp.as_nanos()), stamp_str(s0)));
     }
     let n = task.n_agents;
     let mut problems = Vec::new();
@@ -223,16 +202,5 @@ fn build(
     if (sum - ret).abs() > 1e-6 * ret.abs().max(1.0) {
         warnings.push(format!("{name}: end event return {ret} differs from the sum of rewards {sum}"));
     }
-    Outcome::Complete(Episode {
-        file: file.to_path_buf(),
-        episode,
-        command,
-        seed: start.seed,
-        mode: start.mode,
-        states,
-        obs,
-        actions,
-        rewards,
-        ret,
-    })
+    Outcome::Complete(Episode { file: file.to_path_buf(), episode, command, seed: start.seed, mode: start.mode, states, obs, actions, rewards, ret })
 }

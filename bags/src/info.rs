@@ -91,11 +91,7 @@ fn info_of(scan: Scan) -> Result<BagInfo> {
         library: scan.library,
         closed_properly: scan.closed_properly,
         stopped: scan.stopped,
-        topics: scan
-            .topics
-            .into_iter()
-            .map(|(topic, s)| TopicInfo { topic, type_name: s.type_name, message_count: s.count })
-            .collect(),
+        topics: scan.topics.into_iter().map(|(topic, s)| TopicInfo { topic, type_name: s.type_name, message_count: s.count }).collect(),
         message_count: scan.message_count,
         start_ns: scan.log_bounds.map(|b| b.0),
         end_ns: scan.log_bounds.map(|b| b.1),
@@ -133,11 +129,7 @@ impl fmt::Display for BagInfo {
             )?,
             None => writeln!(f, "Task:      none")?,
         }
-        writeln!(
-            f,
-            "Episodes:  {} complete, {} aborted, {} incomplete",
-            self.episodes_complete, self.episodes_aborted, self.episodes_incomplete
-        )?;
+        writeln!(f, "Episodes:  {} complete, {} aborted, {} incomplete", self.episodes_complete, self.episodes_aborted, self.episodes_incomplete)?;
         let tw = self.topics.iter().map(|t| t.topic.len()).max().unwrap_or(5).max(5);
         let yw = self.topics.iter().map(|t| t.type_name.len()).max().unwrap_or(4).max(4);
         writeln!(f, "  {:<tw$}  {:<yw$}  {:>8}", "topic", "type", "messages")?;

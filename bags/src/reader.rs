@@ -56,12 +56,9 @@ pub fn task_difference(a: &TaskInfo, b: &TaskInfo) -> Option<(&'static str, Stri
 pub(crate) fn validate_task(path: &Path, t: &TaskInfo) -> Result<()> {
     let bad = |detail: String| Err(Error::InvalidTask { path: path.to_path_buf(), detail });
     let n = t.n_agents;
-    for (name, len) in [
-        ("obs_dims", t.obs_dims.len()),
-        ("action_dims", t.action_dims.len()),
-        ("action_low", t.action_low.len()),
-        ("action_high", t.action_high.len()),
-    ] {
+    for (name, len) in
+        [("obs_dims", t.obs_dims.len()), ("action_dims", t.action_dims.len()), ("action_low", t.action_low.len()), ("action_high", t.action_high.len())]
+    {
         if len != n {
             return bad(format!("{name} has {len} entries for n_agents = {n}"));
         }
@@ -76,10 +73,7 @@ pub(crate) fn validate_task(path: &Path, t: &TaskInfo) -> Result<()> {
 
 /// The TaskInfo of a scanned bag, checked.
 pub(crate) fn task_of(scan: &Scan) -> Result<&TaskInfo> {
-    let task = scan.task.as_ref().ok_or_else(|| Error::NoTask {
-        path: scan.path.clone(),
-        topic: Contract::get().topics.task.clone(),
-    })?;
+    let task = scan.task.as_ref().ok_or_else(|| Error::NoTask { path: scan.path.clone(), topic: Contract::get().topics.task.clone() })?;
     validate_task(&scan.path, task)?;
     Ok(task)
 }
@@ -144,13 +138,7 @@ impl Acc {
             None => self.first = Some((path.clone(), task.clone())),
             Some((first_path, first_task)) => {
                 if let Some((field, first_value, other_value)) = task_difference(first_task, task) {
-                    return Err(Error::TaskMismatch {
-                        first: first_path.clone(),
-                        other: path.clone(),
-                        field,
-                        first_value,
-                        other_value,
-                    });
+                    return Err(Error::TaskMismatch { first: first_path.clone(), other: path.clone(), field, first_value, other_value });
                 }
             }
         }

@@ -304,12 +304,7 @@ impl State<'_> {
                 } else {
                     match self.schemas.get(&c.schema_id) {
                         Some(s) => Some(s.clone()),
-                        None => {
-                            return Ok(Flow::Damaged(format!(
-                                "channel {} ({}) references unknown schema {}",
-                                c.id, c.topic, c.schema_id
-                            )))
-                        }
+                        None => return Ok(Flow::Damaged(format!("channel {} ({}) references unknown schema {}", c.id, c.topic, c.schema_id))),
                     }
                 };
                 let chan = Chan { topic: c.topic, schema, message_encoding: c.message_encoding };
@@ -450,12 +445,8 @@ fn scan_with<R: Read + Seek>(path: &Path, r: &mut R, len: u64, raw: bool) -> Res
         raw: raw.then(Vec::new),
     };
     // Top-level records only (chunks whole), each at most `limit` bytes.
-    let mut reader = LinearReader::new_with_options(
-        LinearReaderOptions::default()
-            .with_skip_end_magic(true)
-            .with_emit_chunks(true)
-            .with_record_length_limit(limit),
-    );
+    let mut reader =
+        LinearReader::new_with_options(LinearReaderOptions::default().with_skip_end_magic(true).with_emit_chunks(true).with_record_length_limit(limit));
     let mut first = true;
     while let Some(event) = reader.next_event() {
         let parsed = match event {

@@ -20,11 +20,19 @@ pub enum Fate {
     /// End event with status aborted after the given steps.
     Aborted,
     /// The action of `agent` at step `t` is not published.
-    MissingAction { agent: usize, t: usize },
+    MissingAction {
+        agent: usize,
+        t: usize,
+    },
     /// The observation of `agent` at step `t` is not published.
-    MissingObs { agent: usize, t: usize },
+    MissingObs {
+        agent: usize,
+        t: usize,
+    },
     /// The state at step `t` has a NaN.
-    NanState { t: usize },
+    NanState {
+        t: usize,
+    },
     /// No end event (the bag was cut).
     NoEnd,
     /// No start event (the bag begins mid-episode).
@@ -105,14 +113,7 @@ impl Out {
 
 impl SyntheticRun {
     pub fn new(n_agents: usize, episodes: Vec<SyntheticEpisode>) -> Self {
-        Self {
-            task: synthetic_task(n_agents),
-            episodes,
-            writer: WriterOptions::default(),
-            command: 1,
-            first_episode: 0,
-            start_sec: 1,
-        }
+        Self { task: synthetic_task(n_agents), episodes, writer: WriterOptions::default(), command: 1, first_episode: 0, start_sec: 1 }
     }
 
     /// Writes and closes the bag; returns the episodes a reader must find complete.

@@ -175,16 +175,7 @@ impl BagWriter {
             .chunk_size(None)
             .create(BufWriter::new(file))
             .map_err(|source| Error::Write { path: path.clone(), source })?;
-        Ok(Self {
-            path,
-            inner: Some(inner),
-            options,
-            pending_bytes: 0,
-            schemas: HashMap::new(),
-            channels: BTreeMap::new(),
-            bounds: None,
-            message_count: 0,
-        })
+        Ok(Self { path, inner: Some(inner), options, pending_bytes: 0, schemas: HashMap::new(), channels: BTreeMap::new(), bounds: None, message_count: 0 })
     }
 
     pub fn path(&self) -> &Path {
@@ -205,8 +196,8 @@ impl BagWriter {
     /// Adds a channel for `topic` of ROS type `type_name` (e.g. `sensor_msgs/msg/JointState`);
     /// returns its id for [`write`](Self::write). The same arguments give the same id.
     pub fn add_channel(&mut self, topic: &str, type_name: &str, qos: &QosProfileInfo) -> Result<u16> {
-        let definition = macfn_msgs::schema::definition_of(type_name)
-            .ok_or_else(|| Error::UnknownType { topic: topic.to_owned(), type_name: type_name.to_owned() })?;
+        let definition =
+            macfn_msgs::schema::definition_of(type_name).ok_or_else(|| Error::UnknownType { topic: topic.to_owned(), type_name: type_name.to_owned() })?;
         let schema_id = match self.schemas.get(type_name) {
             Some(&id) => id,
             None => {
@@ -216,18 +207,10 @@ impl BagWriter {
                 id
             }
         };
-        let metadata = BTreeMap::from([
-            ("offered_qos_profiles".to_owned(), qos.to_yaml()),
-            ("topic_type_hash".to_owned(), String::new()),
-        ]);
+        let metadata = BTreeMap::from([("offered_qos_profiles".to_owned(), qos.to_yaml()), ("topic_type_hash".to_owned(), String::new())]);
         let r = self.mcap()?.add_channel(schema_id, topic, "cdr", &metadata);
         let id = r.map_err(self.werr())?;
-        self.channels.entry(id).or_insert_with(|| ChannelRec {
-            topic: topic.to_owned(),
-            type_name: type_name.to_owned(),
-            qos: *qos,
-            count: 0,
-        });
+        self.channels.entry(id).or_insert_with(|| ChannelRec { topic: topic.to_owned(), type_name: type_name.to_owned(), qos: *qos, count: 0 });
         Ok(id)
     }
 
@@ -316,10 +299,7 @@ impl BagWriter {
         let path = self.path.clone();
         let werr = |source| Error::Write { path: path.clone(), source };
         let Some(mut w) = self.inner.take() else { return Ok(()) };
-        let metadata = Metadata {
-            name: "rosbag2".to_owned(),
-            metadata: BTreeMap::from([("serialized_metadata".to_owned(), yaml)]),
-        };
+        let metadata = Metadata { name: "rosbag2".to_owned(), metadata: BTreeMap::from([("serialized_metadata".to_owned(), yaml)]) };
         w.write_metadata(&metadata).map_err(werr)?;
         w.finish().map_err(werr)?;
         let mut file = w.into_inner();

@@ -83,7 +83,6 @@ fn byte_flips_and_random_bytes() {
     }
 }
 
-
 /// Regression (found by fuzz/read_bag): a corrupt string length inside a summary record made
 /// mcap's `Summary::read` allocate about 4 GiB. Reading it must fail or succeed with bounded memory.
 #[test]

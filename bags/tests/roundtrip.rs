@@ -78,7 +78,16 @@ fn file_has_ros2_profile_statistics_and_rosbag2_metadata() {
     let idx = summary.metadata_indexes.iter().find(|m| m.name == "rosbag2").expect("rosbag2 in metadata index");
     let md = mcap::read::metadata(&buf, idx).unwrap();
     let yaml = &md.metadata["serialized_metadata"];
-    for key in ["version: 9", "storage_identifier: mcap", "ros_distro: jazzy", "relative_file_paths:", "- path: a.mcap", "name: /agent_1/action", "custom_data:", "compression_format:"] {
+    for key in [
+        "version: 9",
+        "storage_identifier: mcap",
+        "ros_distro: jazzy",
+        "relative_file_paths:",
+        "- path: a.mcap",
+        "name: /agent_1/action",
+        "custom_data:",
+        "compression_format:",
+    ] {
         assert!(yaml.contains(key), "missing {key} in\n{yaml}");
     }
     assert!(yaml.contains(&format!("message_count: {}", stats.message_count)));

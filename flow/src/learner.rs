@@ -211,10 +211,9 @@ impl Learner {
         meta.insert("rng_word_pos".to_string(), json(&self.rng.get_word_pos().to_string()));
         let mut steps = Vec::new();
         for i in 0..self.flows.len() {
-            for (prefix, mlp, adam) in [
-                (format!("flow{i}."), &self.flows[i].mlp, &self.flow_adam[i]),
-                (format!("inverse{i}."), &self.inverses[i].mlp, &self.inverses[i].adam),
-            ] {
+            for (prefix, mlp, adam) in
+                [(format!("flow{i}."), &self.flows[i].mlp, &self.flow_adam[i]), (format!("inverse{i}."), &self.inverses[i].mlp, &self.inverses[i].adam)]
+            {
                 tensors.extend(mlp_tensors(mlp, &prefix));
                 tensors.push((format!("{prefix}adam_m"), vec![adam.m.len()], f32_bytes(&adam.m)));
                 tensors.push((format!("{prefix}adam_v"), vec![adam.v.len()], f32_bytes(&adam.v)));
@@ -239,10 +238,9 @@ impl Learner {
             l.flows[i].mlp = read_mlp(&st, &format!("flow{i}."), &sizes, "from config")?;
             let sizes = l.inverses[i].mlp.sizes().to_vec();
             l.inverses[i].mlp = read_mlp(&st, &format!("inverse{i}."), &sizes, "from config")?;
-            for (prefix, adam, t) in [
-                (format!("flow{i}."), &mut l.flow_adam[i], steps[2 * i]),
-                (format!("inverse{i}."), &mut l.inverses[i].adam, steps[2 * i + 1]),
-            ] {
+            for (prefix, adam, t) in
+                [(format!("flow{i}."), &mut l.flow_adam[i], steps[2 * i]), (format!("inverse{i}."), &mut l.inverses[i].adam, steps[2 * i + 1])]
+            {
                 let n = adam.m.len();
                 adam.m = read_f32(&st, &format!("{prefix}adam_m"), &[n], "one per parameter")?;
                 adam.v = read_f32(&st, &format!("{prefix}adam_v"), &[n], "one per parameter")?;

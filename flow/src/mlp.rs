@@ -347,9 +347,7 @@ mod tests {
         let (_, mlp, x, c, g) = random_gradient(2, &sizes, 4, 1.0);
         let p64: Vec<f64> = mlp.params().iter().map(|&v| v as f64).collect();
         let x64: Vec<f64> = x.iter().map(|&v| v as f64).collect();
-        let loss = |p: &[f64]| -> f64 {
-            forward_f64(&sizes, p, &x64).iter().zip(&c).map(|(y, c)| y * *c as f64).sum()
-        };
+        let loss = |p: &[f64]| -> f64 { forward_f64(&sizes, p, &x64).iter().zip(&c).map(|(y, c)| y * *c as f64).sum() };
         let h = 1e-6;
         for k in 0..p64.len() {
             let mut pp = p64.clone();

@@ -63,11 +63,5 @@ const MAX_POOLS: usize = 64;
 pub(crate) fn pool(n: usize) -> &'static rayon::ThreadPool {
     static POOLS: [OnceLock<rayon::ThreadPool>; MAX_POOLS] = [const { OnceLock::new() }; MAX_POOLS];
     let n = n.clamp(1, MAX_POOLS);
-    POOLS[n - 1].get_or_init(|| {
-        rayon::ThreadPoolBuilder::new()
-            .num_threads(n)
-            .thread_name(|i| format!("macfn-flow-{i}"))
-            .build()
-            .expect("rayon thread pool")
-    })
+    POOLS[n - 1].get_or_init(|| rayon::ThreadPoolBuilder::new().num_threads(n).thread_name(|i| format!("macfn-flow-{i}")).build().expect("rayon thread pool"))
 }

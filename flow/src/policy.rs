@@ -227,7 +227,17 @@ mod tests {
             }
         }
         // Through the policy, with the switch on.
-        let meta = PolicyMeta { format_version: 1, task: "t".into(), agent: 0, obs_dim: 18, act_dim: 2, action_low: vec![-1.0; 2], action_high: vec![1.0; 2], hidden: vec![256, 256], version: 0 };
+        let meta = PolicyMeta {
+            format_version: 1,
+            task: "t".into(),
+            agent: 0,
+            obs_dim: 18,
+            act_dim: 2,
+            action_low: vec![-1.0; 2],
+            action_high: vec![1.0; 2],
+            hidden: vec![256, 256],
+            version: 0,
+        };
         let p = Policy::new(meta, net).unwrap();
         crate::par::set_bf16_decisions(true);
         let a = p.act(&[0.1; 18], 1000, Mode::Sample, &mut rng).unwrap();
@@ -271,7 +281,17 @@ mod timing {
     fn decision_time_k1000_h256() {
         let mut rng = ChaCha8Rng::seed_from_u64(1);
         let net = FlowNet::new(10, 2, &[256, 256], &mut rng);
-        let meta = PolicyMeta { format_version: 1, task: "t".into(), agent: 0, obs_dim: 10, act_dim: 2, action_low: vec![-1.0; 2], action_high: vec![1.0; 2], hidden: vec![256, 256], version: 0 };
+        let meta = PolicyMeta {
+            format_version: 1,
+            task: "t".into(),
+            agent: 0,
+            obs_dim: 10,
+            act_dim: 2,
+            action_low: vec![-1.0; 2],
+            action_high: vec![1.0; 2],
+            hidden: vec![256, 256],
+            version: 0,
+        };
         let p = Policy::new(meta, net).unwrap();
         let mut s = ActScratch::default();
         let obs = [0.1f32; 10];

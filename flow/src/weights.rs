@@ -24,10 +24,8 @@ pub(crate) fn f32_bytes(xs: &[f32]) -> Vec<u8> {
 
 /// Serialise named F32 tensors with metadata.
 pub(crate) fn write_tensors(tensors: &[(String, Vec<usize>, Vec<u8>)], meta: HashMap<String, String>) -> Vec<u8> {
-    let views: Vec<(String, TensorView<'_>)> = tensors
-        .iter()
-        .filter_map(|(name, shape, data)| TensorView::new(Dtype::F32, shape.clone(), data).ok().map(|v| (name.clone(), v)))
-        .collect();
+    let views: Vec<(String, TensorView<'_>)> =
+        tensors.iter().filter_map(|(name, shape, data)| TensorView::new(Dtype::F32, shape.clone(), data).ok().map(|v| (name.clone(), v))).collect();
     debug_assert_eq!(views.len(), tensors.len(), "tensor byte lengths match their shapes by construction");
     // serialize only fails on invalid views or a header over 100 MB, neither possible here.
     safetensors::serialize(views, Some(meta)).unwrap_or_default()
@@ -69,21 +67,14 @@ pub(crate) fn json<T: serde::Serialize>(v: &T) -> String {
 pub(crate) fn read_f32(st: &SafeTensors<'_>, name: &str, shape: &[usize], why: &str) -> Result<Vec<f32>> {
     let t = st.tensor(name).map_err(|_| Error::MissingTensor { name: name.into() })?;
     if t.dtype() != Dtype::F32 || t.shape() != shape {
-        return Err(Error::Tensor {
-            name: name.into(),
-            expected: format!("F32 {shape:?} ({why})"),
-            got: format!("{:?} {:?}", t.dtype(), t.shape()),
-        });
+        return Err(Error::Tensor { name: name.into(), expected: format!("F32 {shape:?} ({why})"), got: format!("{:?} {:?}", t.dtype(), t.shape()) });
     }
     Ok(t.data().chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect())
 }
 
 /// Tensors of an MLP, with names prefixed by `prefix`.
 pub(crate) fn mlp_tensors(mlp: &Mlp, prefix: &str) -> Vec<(String, Vec<usize>, Vec<u8>)> {
-    mlp.tensor_layout()
-        .into_iter()
-        .map(|(name, shape, range)| (format!("{prefix}{name}"), shape, f32_bytes(&mlp.params()[range])))
-        .collect()
+    mlp.tensor_layout().into_iter().map(|(name, shape, range)| (format!("{prefix}{name}"), shape, f32_bytes(&mlp.params()[range]))).collect()
 }
 
 /// Read an MLP of widths `sizes` stored under `prefix`.

@@ -116,8 +116,17 @@ impl Contract {
     pub fn under(mut self, ns: &str) -> Contract {
         let t = &mut self.topics;
         for name in [
-            &mut t.clock, &mut t.task, &mut t.episode, &mut t.state, &mut t.reward, &mut t.command, &mut t.bag,
-            &mut t.observation, &mut t.action, &mut t.policy, &mut t.status,
+            &mut t.clock,
+            &mut t.task,
+            &mut t.episode,
+            &mut t.state,
+            &mut t.reward,
+            &mut t.command,
+            &mut t.bag,
+            &mut t.observation,
+            &mut t.action,
+            &mut t.policy,
+            &mut t.status,
         ] {
             *name = format!("{ns}{name}");
         }
@@ -161,12 +170,9 @@ impl Contract {
     }
     /// Which agent, if any, a topic name belongs to, and which per-agent key it is.
     pub fn agent_topic(&self, topic: &str) -> Option<(usize, &'static str)> {
-        for (key, pattern) in [
-            ("observation", &self.topics.observation),
-            ("action", &self.topics.action),
-            ("policy", &self.topics.policy),
-            ("status", &self.topics.status),
-        ] {
+        for (key, pattern) in
+            [("observation", &self.topics.observation), ("action", &self.topics.action), ("policy", &self.topics.policy), ("status", &self.topics.status)]
+        {
             let (pre, post) = pattern.split_once("{i}")?;
             if let Some(rest) = topic.strip_prefix(pre).and_then(|r| r.strip_suffix(post)) {
                 if !rest.is_empty() && rest.bytes().all(|b| b.is_ascii_digit()) {

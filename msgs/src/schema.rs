@@ -20,13 +20,9 @@ fn parts(type_name: &str) -> Option<(&'static str, Vec<(&'static str, &'static s
     Some(match type_name {
         "builtin_interfaces/msg/Time" => (TIME, vec![]),
         "std_msgs/msg/Header" => (HEADER, vec![("builtin_interfaces/Time", TIME)]),
-        "sensor_msgs/msg/JointState" => {
-            (JOINT_STATE, vec![("std_msgs/Header", HEADER), ("builtin_interfaces/Time", TIME)])
-        }
+        "sensor_msgs/msg/JointState" => (JOINT_STATE, vec![("std_msgs/Header", HEADER), ("builtin_interfaces/Time", TIME)]),
         "std_msgs/msg/String" => (STRING, vec![]),
-        "std_msgs/msg/UInt8MultiArray" => {
-            (UINT8_ARRAY, vec![("std_msgs/MultiArrayLayout", LAYOUT), ("std_msgs/MultiArrayDimension", DIM)])
-        }
+        "std_msgs/msg/UInt8MultiArray" => (UINT8_ARRAY, vec![("std_msgs/MultiArrayLayout", LAYOUT), ("std_msgs/MultiArrayDimension", DIM)]),
         "rosgraph_msgs/msg/Clock" => (CLOCK, vec![("builtin_interfaces/Time", TIME)]),
         _ => return None,
     })

@@ -109,15 +109,11 @@ impl Agent {
     }
 
     fn check_policy(&self, p: &Policy) -> Result<(), String> {
-        p.check_matches(&self.task.task, self.id, self.obs_dim(), self.task.action_dims[self.id])
-            .map_err(|e| e.to_string())?;
+        p.check_matches(&self.task.task, self.id, self.obs_dim(), self.task.action_dims[self.id]).map_err(|e| e.to_string())?;
         let (lo, hi) = (&self.task.action_low[self.id], &self.task.action_high[self.id]);
         let same = |a: &[f32], b: &[f64]| a.len() == b.len() && a.iter().zip(b).all(|(x, y)| (f64::from(*x) - y).abs() < 1e-6);
         if !same(&p.meta().action_low, lo) || !same(&p.meta().action_high, hi) {
-            return Err(format!(
-                "policy action box {:?}..{:?} differs from the task's {lo:?}..{hi:?}",
-                p.meta().action_low, p.meta().action_high
-            ));
+            return Err(format!("policy action box {:?}..{:?} differs from the task's {lo:?}..{hi:?}", p.meta().action_low, p.meta().action_high));
         }
         Ok(())
     }

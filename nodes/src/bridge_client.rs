@@ -21,11 +21,7 @@ use crate::ros::{publish, sleep, RosNode, Shutdown};
 /// A progress bar with rate and ETA.
 pub fn bar(len: u64, what: &str) -> ProgressBar {
     let pb = ProgressBar::new(len);
-    pb.set_style(
-        ProgressStyle::with_template("{prefix:>12} [{bar:30}] {pos}/{len} {per_sec} eta {eta} {msg}")
-            .expect("static template")
-            .progress_chars("=> "),
-    );
+    pb.set_style(ProgressStyle::with_template("{prefix:>12} [{bar:30}] {pos}/{len} {per_sec} eta {eta} {msg}").expect("static template").progress_chars("=> "));
     pb.set_prefix(what.to_owned());
     pb
 }
@@ -104,7 +100,9 @@ impl BridgeClient {
         let never = || futures::stream::pending().boxed_local().fuse();
         let mut states = collect.map_or_else(never, |k| k.state.async_stream().boxed_local().fuse());
         let mut obs = match collect {
-            Some(k) => futures::stream::select_all(k.obs.iter().enumerate().map(|(i, s)| s.async_stream().map(move |r| (i, r)).boxed_local())).boxed_local().fuse(),
+            Some(k) => {
+                futures::stream::select_all(k.obs.iter().enumerate().map(|(i, s)| s.async_stream().map(move |r| (i, r)).boxed_local())).boxed_local().fuse()
+            }
             None => futures::stream::pending().boxed_local().fuse(),
         };
         // Messages by stamp until their episode ends.

@@ -219,7 +219,11 @@ pub fn run(args: EvalArgs) -> Result<()> {
             let random = histogram(&uniform, |_| 1.0, args.cell);
             let ours = histogram(&sampled, |_| 1.0, args.cell);
             let (tv, tv_random) = (ours.tv(&target), random.tv(&target));
-            println!("   terminal positions vs the reward-proportional target (uniform action sequences weighted by R, {} episodes, {}-unit grid):", uniform.len(), args.cell);
+            println!(
+                "   terminal positions vs the reward-proportional target (uniform action sequences weighted by R, {} episodes, {}-unit grid):",
+                uniform.len(),
+                args.cell
+            );
             println!("     total variation, flow sampling: {tv:.3}; the uniform random policy: {tv_random:.3}");
             report["terminal_tv"] = serde_json::json!(tv);
             report["terminal_tv_uniform_policy"] = serde_json::json!(tv_random);

@@ -372,9 +372,7 @@ impl OpenBag {
         let log_ns = now_ns();
         let seq = self.sequences[it.topic];
         self.sequences[it.topic] = seq.wrapping_add(1);
-        self.writer
-            .write(channel, seq, log_ns, it.publish_ns.unwrap_or(log_ns), &it.cdr)
-            .with_context(|| format!("writing to {}", self.path.display()))?;
+        self.writer.write(channel, seq, log_ns, it.publish_ns.unwrap_or(log_ns), &it.cdr).with_context(|| format!("writing to {}", self.path.display()))?;
         self.messages += 1;
         if self.writer.pending_bytes() == 0 {
             self.chunk_finished(); // the write filled the chunk
@@ -496,7 +494,10 @@ impl DropCounter {
                 "drop report: no messages missed (every sequence number from each publisher's first message on was received)");
         }
         if before > 0 {
-            info!(before_first = before, "drop report: {before} messages were published before the recorder matched their publisher (not recorded, not counted as missed)");
+            info!(
+                before_first = before,
+                "drop report: {before} messages were published before the recorder matched their publisher (not recorded, not counted as missed)"
+            );
         }
         Ok(missing)
     }

@@ -47,9 +47,7 @@ impl RosNode {
         let context = Context::with_options(ContextOptions::new().domain_id(domain))
             .with_context(|| format!("cannot create a DDS participant in ROS domain {domain}"))?;
         let node_name = NodeName::new(namespace, name).map_err(|e| anyhow::anyhow!("bad node name {namespace}/{name}: {e}"))?;
-        let mut node = context
-            .new_node(node_name, NodeOptions::new().enable_rosout(true))
-            .map_err(|e| anyhow::anyhow!("cannot create node {name}: {e:?}"))?;
+        let mut node = context.new_node(node_name, NodeOptions::new().enable_rosout(true)).map_err(|e| anyhow::anyhow!("cannot create node {name}: {e:?}"))?;
         let spinner = node.spinner().map_err(|e| anyhow::anyhow!("cannot create spinner: {e:?}"))?;
         std::thread::Builder::new()
             .name("ros-spinner".into())
@@ -88,11 +86,7 @@ impl RosNode {
         self.node.create_publisher(&t, Some(qos)).map_err(|e| anyhow::anyhow!("cannot publish on {topic}: {e:?}"))
     }
 
-    pub fn subscription<M: RosMessage + DeserializeOwned + 'static>(
-        &mut self,
-        topic: &str,
-        latched: bool,
-    ) -> Result<Subscription<M>> {
+    pub fn subscription<M: RosMessage + DeserializeOwned + 'static>(&mut self, topic: &str, latched: bool) -> Result<Subscription<M>> {
         let (t, qos) = self.topic::<M>(topic, latched)?;
         self.node.create_subscription(&t, Some(qos)).map_err(|e| anyhow::anyhow!("cannot subscribe to {topic}: {e:?}"))
     }
@@ -129,8 +123,7 @@ impl Shutdown {
     pub fn install() -> Result<Self> {
         let flag = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
         let f = flag.clone();
-        ctrlc::set_handler(move || f.store(true, std::sync::atomic::Ordering::SeqCst))
-            .context("cannot install the SIGINT/SIGTERM handler")?;
+        ctrlc::set_handler(move || f.store(true, std::sync::atomic::Ordering::SeqCst)).context("cannot install the SIGINT/SIGTERM handler")?;
         Ok(Self(flag))
     }
     pub fn requested(&self) -> bool {

@@ -135,15 +135,13 @@ fn run_offline(args: TrainArgs, cfg: TrainConfig) -> Result<()> {
     for w in &data.warnings {
         warn!("{w}");
     }
-    info!(
-        files = files.len(),
-        episodes = data.episodes.len(),
-        aborted = data.skipped_aborted,
-        incomplete = data.skipped_incomplete,
-        "dataset read"
-    );
+    info!(files = files.len(), episodes = data.episodes.len(), aborted = data.skipped_aborted, incomplete = data.skipped_incomplete, "dataset read");
     if data.episodes.is_empty() {
-        bail!("the bags hold no complete flow-sampled episodes ({} aborted, {} incomplete): nothing to train on", data.skipped_aborted, data.skipped_incomplete);
+        bail!(
+            "the bags hold no complete flow-sampled episodes ({} aborted, {} incomplete): nothing to train on",
+            data.skipped_aborted,
+            data.skipped_incomplete
+        );
     }
     let (mut trainer, resumed) = Trainer::open(data.task.clone(), cfg, &args.out)?;
     if resumed {
@@ -176,7 +174,6 @@ fn run_offline(args: TrainArgs, cfg: TrainConfig) -> Result<()> {
     }
     Ok(())
 }
-
 
 /// Receives JSON payloads from a String subscription.
 async fn next_json<T: for<'de> serde::Deserialize<'de>>(sub: &ros2_client::Subscription<StringMsg>, topic: &str, what: &'static str) -> Result<T> {
@@ -324,7 +321,15 @@ fn run_loop(args: TrainArgs, cfg: TrainConfig) -> Result<()> {
                 warn!(version = trainer.version(), "interrupted: checkpoint saved in {}; start the trainer again to resume", args.out.display());
                 return Ok(());
             }
-            info!(round, first = stats.first_loss, last = stats.last_loss, mean = stats.mean_loss, inverse = stats.inverse_loss, ups = format!("{:.1}", stats.updates_per_s), "round trained");
+            info!(
+                round,
+                first = stats.first_loss,
+                last = stats.last_loss,
+                mean = stats.mean_loss,
+                inverse = stats.inverse_loss,
+                ups = format!("{:.1}", stats.updates_per_s),
+                "round trained"
+            );
             let train_s = t_train.elapsed().as_secs_f64();
             let t_deploy = Instant::now();
             let saved = trainer.save()?;

@@ -34,7 +34,8 @@ fn greedy_return_rises(task: &str, agents: usize, rounds: usize, updates: usize,
     let run_dir = dir.join("run");
     let file = dir.join("loop.toml");
     let (rounds_s, updates_s) = (rounds.to_string(), updates.to_string());
-    let trainer = ["--seed", "0", "--rounds", &rounds_s, "--episodes-per-round", "32", "--updates-per-round", &updates_s, "--eval-episodes", "8", "--eval-every", "0"];
+    let trainer =
+        ["--seed", "0", "--rounds", &rounds_s, "--episodes-per-round", "32", "--updates-per-round", &updates_s, "--eval-episodes", "8", "--eval-every", "0"];
     std::fs::write(&file, loop_launch(&format!("learning-{task}"), &run_dir, LoopTask { task, agents, agent_k: 1000 }, &[], &trainer))?;
     let (code, output) = launch(&file, domain, Duration::from_secs(600))?;
     assert_eq!(code, 0, "macfn launch failed:\n{output}");

@@ -3,7 +3,10 @@
 //! (byte-for-byte comparison is not possible: rclpy leaves alignment padding
 //! uninitialised), and the embedded `.msg` texts are the installed ones.
 
-use std::{io::Write, process::{Command, Stdio}};
+use std::{
+    io::Write,
+    process::{Command, Stdio},
+};
 
 use macfn_msgs::{cdr, Clock, Header, JointState, MultiArrayDimension, MultiArrayLayout, StringMsg, Time, UInt8MultiArray};
 use macfn_tests::{python, root};
@@ -78,8 +81,20 @@ fn mirrors_serialise_like_rclpy_and_embed_the_installed_definitions() -> anyhow:
     let out = child.wait_with_output()?;
     assert!(out.status.success(), "rclpy could not decode our CDR");
     let got: serde_json::Value = serde_json::from_slice(&out.stdout)?;
-    let want = serde_json::json!([7, 30000000, "agent_1", ["x", "y", "t"], [1.5, -2.25, 0.5], [], [0.125],
-        "{\"event\":\"start\"}", [1, 2, 3, 250], [["bytes", 4, 4]], 3, 10]);
+    let want = serde_json::json!([
+        7,
+        30000000,
+        "agent_1",
+        ["x", "y", "t"],
+        [1.5, -2.25, 0.5],
+        [],
+        [0.125],
+        "{\"event\":\"start\"}",
+        [1, 2, 3, 250],
+        [["bytes", 4, 4]],
+        3,
+        10
+    ]);
     assert_eq!(got, want);
 
     let share = std::path::Path::new(lines[4]);

@@ -145,7 +145,10 @@ impl Play {
             first_msgs(self, 0);
             self.flush_deferred();
         }
-        self.string("/macfn/episode", &json!({"event": "start", "episode": e, "command": command, "seed": 100 + e, "mode": mode, "stamp": {"sec": sec, "nanosec": 0}}));
+        self.string(
+            "/macfn/episode",
+            &json!({"event": "start", "episode": e, "command": command, "seed": 100 + e, "mode": mode, "stamp": {"sec": sec, "nanosec": 0}}),
+        );
         let last = abort_at.unwrap_or(steps);
         let act_labels: [&[&str]; 2] = [&["u"], &["v", "w"]];
         let actions = |play: &mut Self, t: usize| {
@@ -391,7 +394,13 @@ fn check_file(path: &Path, expected: &BTreeMap<String, Vec<Value>>, window: (u64
         let list = got.entry(m.topic.clone()).or_default();
         assert_eq!(m.sequence as usize, list.len(), "{}: sequence of {} counts per channel from 0", path.display(), m.topic);
         assert!((window.0..=window.1).contains(&m.log_time), "{}: log time {} outside the test", path.display(), m.log_time);
-        assert!((window.0..=m.log_time).contains(&m.publish_time), "{}: publish time {} not in [test start, log time {}]", path.display(), m.publish_time, m.log_time);
+        assert!(
+            (window.0..=m.log_time).contains(&m.publish_time),
+            "{}: publish time {} not in [test start, log time {}]",
+            path.display(),
+            m.publish_time,
+            m.log_time
+        );
         list.push(normalise(m)?);
     }
     for (topic, want) in expected {
@@ -698,7 +707,12 @@ fn check_split_files(files: &[PathBuf], play: &Play, window: (u64, u64)) -> Resu
         assert!(ds.warnings.is_empty(), "{name}: {:?}", ds.warnings);
         let published_task = play.published.iter().find(|(_, pb)| pb.topic == "/macfn/task").map(|(_, pb)| pb.msg["data"].as_str().unwrap_or_default());
         assert_eq!(Some(serde_json::to_value(&ds.task)?), published_task.map(serde_json::from_str).transpose()?, "{name}: task");
-        out.push(FileCheck { episodes: ds.episodes.iter().map(|e| e.episode).collect(), aborted: ds.skipped_aborted, own: own.len(), messages: log.messages.len() });
+        out.push(FileCheck {
+            episodes: ds.episodes.iter().map(|e| e.episode).collect(),
+            aborted: ds.skipped_aborted,
+            own: own.len(),
+            messages: log.messages.len(),
+        });
     }
     for (topic, list) in &want {
         let have = got.get(topic).map(Vec::as_slice).unwrap_or_default();

@@ -20,7 +20,8 @@ const DOMAIN: u16 = 97;
 
 fn launch_file(run_dir: &std::path::Path, rounds: usize) -> String {
     let rounds = rounds.to_string();
-    let trainer = ["--seed", "0", "--rounds", &rounds, "--episodes-per-round", "32", "--updates-per-round", "1000", "--eval-episodes", "8", "--eval-every", "0"];
+    let trainer =
+        ["--seed", "0", "--rounds", &rounds, "--episodes-per-round", "32", "--updates-per-round", "1000", "--eval-episodes", "8", "--eval-every", "0"];
     macfn_tests::loop_launch("resume-loop-test", run_dir, macfn_tests::LoopTask::nav(1000), &["--max-bag-size", "100KiB"], &trainer)
 }
 
@@ -79,7 +80,12 @@ fn loop_trainer_resumes_from_its_checkpoint_and_continues_the_curve() -> anyhow:
     assert_eq!(&all_bags[..first_bags.len()], &first_bags[..], "bag files renamed or lost");
     let again = read_dataset(&first_bags)?;
     let digest = |d: &macfn_bags::Dataset| d.episodes.iter().map(|e| (e.command, e.seed, e.ret)).collect::<Vec<_>>();
-    assert!(again.episodes == first_data.episodes, "the first run's bags changed: (command, seed, return) {:?} became {:?}", digest(&first_data), digest(&again));
+    assert!(
+        again.episodes == first_data.episodes,
+        "the first run's bags changed: (command, seed, return) {:?} became {:?}",
+        digest(&first_data),
+        digest(&again)
+    );
     let new_bags = &all_bags[first_bags.len()..];
     let second_data = read_dataset(new_bags)?;
     let count = |d: &macfn_bags::Dataset, m: ActMode| d.episodes.iter().filter(|e| e.mode == m).count();

@@ -268,7 +268,17 @@ fn main() {
         let n = if round == 0 { first } else { episodes };
         let collected: Vec<(EpisodeData, f32)> = (0..n).map(|_| episode(policies.as_deref(), k, Mode::Sample, &mut rng)).collect();
         let collect_r = mean(&collected.iter().map(|e| e.1).collect::<Vec<_>>());
-        let data: Vec<EpisodeData> = collected.into_iter().map(|mut e| { for r in e.0.rewards.iter_mut() { if *r > 0.0 { *r = r.powf(beta); } } e.0 }).collect();
+        let data: Vec<EpisodeData> = collected
+            .into_iter()
+            .map(|mut e| {
+                for r in e.0.rewards.iter_mut() {
+                    if *r > 0.0 {
+                        *r = r.powf(beta);
+                    }
+                }
+                e.0
+            })
+            .collect();
         if round == 0 && inv_check {
             inverse_check(&cfg, &data, &mut rng);
         }
@@ -281,7 +291,13 @@ fn main() {
         let sampled: Vec<f32> = (0..eval).map(|_| episode(Some(&p), k, Mode::Sample, &mut rng).1).collect();
         // Terminal vs non-terminal parts of the loss, from the trainer's updates.csv.
         let csv = std::fs::read_to_string(dir.join("updates.csv")).unwrap_or_default();
-        let rows: Vec<Vec<f64>> = csv.lines().filter(|l| !l.starts_with("update")).rev().take(updates.max(1)).map(|l| l.split(',').filter_map(|x| x.parse().ok()).collect()).collect();
+        let rows: Vec<Vec<f64>> = csv
+            .lines()
+            .filter(|l| !l.starts_with("update"))
+            .rev()
+            .take(updates.max(1))
+            .map(|l| l.split(',').filter_map(|x| x.parse().ok()).collect())
+            .collect();
         let col = |c: usize| rows.iter().filter_map(|r| r.get(c)).sum::<f64>() / rows.len().max(1) as f64;
         eprintln!(
             "round {round}: collected {collect_r:.3} | loss {:.5} -> {:.5} (mean {:.5}; terminal {:.5}, non-terminal {:.5}; in {:.2} out {:.2}) inv {:.5} | greedy {:.3} sampled {:.3} | {:.1} upd/s, train {train_s:.1}s",

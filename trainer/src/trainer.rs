@@ -60,8 +60,7 @@ const CHECKPOINT: &str = "checkpoint.safetensors";
 const STATE: &str = "trainer_state.json";
 const CONFIG: &str = "train_config.json";
 
-const UPDATE_COLUMNS: [&str; 8] =
-    ["update", "loss", "terminal", "non_terminal", "mean_log_inflow", "mean_log_outflow", "inverse_loss", "episodes"];
+const UPDATE_COLUMNS: [&str; 8] = ["update", "loss", "terminal", "non_terminal", "mean_log_inflow", "mean_log_outflow", "inverse_loss", "episodes"];
 
 impl Trainer {
     /// A fresh trainer writing into `dir` (created), or the run in `dir` resumed
@@ -271,7 +270,6 @@ impl Trainer {
         &self.dir
     }
 }
-
 
 #[cfg(test)]
 mod tests {

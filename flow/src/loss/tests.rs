@@ -163,9 +163,7 @@ fn bump(x: f32) -> f32 {
 
 /// Bin masses over 8 bins of width 0.5 on [-2, 2] of a density (midpoint rule).
 fn bin_masses(density: impl Fn(f32) -> f64) -> Vec<f64> {
-    let mut m: Vec<f64> = (0..8)
-        .map(|b| (0..200).map(|j| density(-2.0 + 0.5 * b as f32 + 0.5 * (j as f32 + 0.5) / 200.0)).sum::<f64>())
-        .collect();
+    let mut m: Vec<f64> = (0..8).map(|b| (0..200).map(|j| density(-2.0 + 0.5 * b as f32 + 0.5 * (j as f32 + 0.5) / 200.0)).sum::<f64>()).collect();
     let z: f64 = m.iter().sum();
     m.iter_mut().for_each(|x| *x /= z);
     m
@@ -233,8 +231,7 @@ fn learns_reward_proportional_terminal_distribution() {
     let mut last = 0.0;
     for step in 0..400 {
         let pols = if step % 20 == 0 || step < 100 { None } else { Some(policies(&flows)) };
-        let batch: Vec<EpisodeData> =
-            (0..32).map(|j| rollout(if j % 2 == 0 { None } else { pols.as_deref() }, 32, &mut rng)).collect();
+        let batch: Vec<EpisodeData> = (0..32).map(|j| rollout(if j % 2 == 0 { None } else { pols.as_deref() }, 32, &mut rng)).collect();
         grads.iter_mut().for_each(|g| g.iter_mut().for_each(|x| *x = 0.0));
         last = flow_matching_loss(&specs, &flows, &mut Translation, &batch, &cfg, &mut rng, &mut ws, &mut grads).unwrap().loss;
         for ((f, a), g) in flows.iter_mut().zip(&mut adams).zip(&mut grads) {
@@ -266,17 +263,20 @@ fn result_does_not_depend_on_thread_count() {
     let mut rng = ChaCha8Rng::seed_from_u64(77);
     let specs = [spec(-1.0, 1.0), spec(-0.5, 1.5)];
     let flows = vec![FlowNet::new(2, 1, &[12, 10], &mut rng), FlowNet::new(2, 1, &[12, 10], &mut rng)];
-    let mut inverses: Vec<InverseNet> =
-        (0..2).map(|_| InverseNet::new(2, 1, &[8], crate::adam::AdamConfig::with_lr(1e-3), &mut rng)).collect();
-    let eps: Vec<EpisodeData> = (0..3 * CHUNK_EPISODES + 1).map(|e| episode(&mut rng, &specs, 2 + e % 3, vec![0.0, 0.5, 1.5, 0.7][..2 + e % 3].to_vec())).collect();
+    let mut inverses: Vec<InverseNet> = (0..2).map(|_| InverseNet::new(2, 1, &[8], crate::adam::AdamConfig::with_lr(1e-3), &mut rng)).collect();
+    let eps: Vec<EpisodeData> =
+        (0..3 * CHUNK_EPISODES + 1).map(|e| episode(&mut rng, &specs, 2 + e % 3, vec![0.0, 0.5, 1.5, 0.7][..2 + e % 3].to_vec())).collect();
     let cfg = LossConfig { k_hat: 300, ..LossConfig::default() };
     let mut results = Vec::new();
     for threads in [1, 2, 3] {
         crate::par::set_threads(threads);
         let mut grads: Vec<Vec<f32>> = flows.iter().map(|f| vec![0.0; f.mlp.params().len()]).collect();
         let mut g2 = grads.clone();
-        let s = flow_matching_loss(&specs, &flows, &mut Translation, &eps, &cfg, &mut ChaCha8Rng::seed_from_u64(3), &mut LossWorkspace::default(), &mut grads).unwrap();
-        let s2 = flow_matching_loss(&specs, &flows, inverses.as_mut_slice(), &eps, &cfg, &mut ChaCha8Rng::seed_from_u64(3), &mut LossWorkspace::default(), &mut g2).unwrap();
+        let s = flow_matching_loss(&specs, &flows, &mut Translation, &eps, &cfg, &mut ChaCha8Rng::seed_from_u64(3), &mut LossWorkspace::default(), &mut grads)
+            .unwrap();
+        let s2 =
+            flow_matching_loss(&specs, &flows, inverses.as_mut_slice(), &eps, &cfg, &mut ChaCha8Rng::seed_from_u64(3), &mut LossWorkspace::default(), &mut g2)
+                .unwrap();
         results.push((s, grads, s2, g2));
     }
     crate::par::set_threads(2);

@@ -173,7 +173,20 @@ impl<'a> Files<'a> {
         }
         let current = open_bag(args, index, specs, depth, &BTreeMap::new())?;
         let lag = specs.iter().map(|s| (s.role == Role::Step).then_some(if s.name == reward_topic { step_ns } else { 0 })).collect();
-        Ok(Self { args, specs, depth, step_ns, lag, index, first_index: index, current, closing: VecDeque::new(), closed: Vec::new(), split_since_command: Vec::new(), warned_prologue: false })
+        Ok(Self {
+            args,
+            specs,
+            depth,
+            step_ns,
+            lag,
+            index,
+            first_index: index,
+            current,
+            closing: VecDeque::new(),
+            closed: Vec::new(),
+            split_since_command: Vec::new(),
+            warned_prologue: false,
+        })
     }
 
     /// Writes `it` (sim-time stamp `stamp` in ns, of the message or of its episode event) to
@@ -242,9 +255,7 @@ impl<'a> Files<'a> {
             let ready = match c.end {
                 None => true,
                 Some(e) => {
-                    self.reached(e, last_stamp, 0)
-                        || (waited >= LAST_STEP_GRACE && self.reached(e, last_stamp, self.step_ns))
-                        || waited >= CATCH_UP_LIMIT
+                    self.reached(e, last_stamp, 0) || (waited >= LAST_STEP_GRACE && self.reached(e, last_stamp, self.step_ns)) || waited >= CATCH_UP_LIMIT
                 }
             };
             if !(ready || force) {
