@@ -71,6 +71,7 @@ pub fn synthetic_task(n_agents: usize) -> TaskInfo {
         state_dim: 3,
         episode_len: 25,
         seed: 7,
+        arena: None,
     }
 }
 

@@ -26,6 +26,23 @@ pub struct TaskInfo {
     /// Labels of the observation and action entries, per agent.
     pub obs_labels: Vec<Vec<String>>,
     pub action_labels: Vec<Vec<String>>,
+    /// Where the agents are, on tasks played on a planar field (absent otherwise):
+    /// what `macfn eval` needs for terminal-position distributions.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub arena: Option<Arena>,
+}
+
+/// A planar field the agents move on.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Arena {
+    /// Indices of x and y in every agent's observation.
+    pub position: [usize; 2],
+    /// Lower and upper bound of both coordinates of the field (a square).
+    pub bounds: [f64; 2],
+    /// Whether the reward-proportional terminal distribution is estimated by weighting
+    /// uniform-policy episodes by their reward (a sparse reward of the terminal positions).
+    pub proportional_target: bool,
 }
 
 /// Outcome of an episode.
@@ -98,12 +115,15 @@ pub struct AgentStatus {
 pub enum BagEvent {
     /// Subscribed to every topic of the run and matched their publishers.
     Ready { file: String },
-    /// A bag file was closed after a command completed; it is complete and readable.
+    /// A bag file was closed; it is complete and readable.
     Closed {
         /// Path of the closed MCAP file.
         path: String,
-        /// The command after whose completion the file was closed.
-        command: u64,
+        /// Why it was closed: a command completed, or a size/duration split.
+        closed_by: ClosedBy,
+        /// The command after whose completion the file was closed (absent for a split).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        command: Option<u64>,
         messages: u64,
         /// On a command's close: the files closed by size/duration splits since the
         /// previous command's close, in order; they hold the earlier episodes of this
@@ -111,6 +131,16 @@ pub enum BagEvent {
         #[serde(default, skip_serializing_if = "Vec::is_empty")]
         split_files: Vec<String>,
     },
+}
+
+/// Why the recorder closed a bag file.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ClosedBy {
+    /// The bridge's command completed (`command` says which).
+    Command,
+    /// A size or duration limit was passed at an episode end; the command goes on in the next file.
+    Split,
 }
 
 /// Parses a JSON payload received on `topic`.

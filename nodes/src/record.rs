@@ -13,7 +13,7 @@
 //! - Each closed file is announced on `/macfn/bag` (`BagEvent::Closed`): after a command with
 //!   that command's number and the command's earlier files closed by splits
 //!   (`split_files`; the trainer waits for this event and reads them all), after a
-//!   size/duration split with [`split::SPLIT_COMMAND`] (no command ended there).
+//!   size/duration split with `closed_by: split` and no command.
 //! - Hard kills: the open chunk is finished after every episode end and after
 //!   `--flush-idle-ms` without messages, so a SIGKILL loses at most the episode in progress.
 //!   SIGINT/SIGTERM finish the files properly.
@@ -83,8 +83,8 @@ pub struct RecordArgs {
     /// passed it. The next
     /// file gets the next index, starts again with the newest latched messages (task,
     /// policies, statuses), and the closed one is announced on /macfn/bag as
-    /// `closed {path, command: 18446744073709551615, messages}` (u64::MAX: closed by a split,
-    /// not at the end of a command; a command's last file is announced with its number).
+    /// `closed {path, closed_by: "split", messages}` (not at the end of a command; a
+    /// command's last file is announced with `closed_by: "command"` and its number).
     #[arg(long, value_name = "BYTES", value_parser = split::parse_size, default_value = "0")]
     pub max_bag_size: u64,
     /// Start a new file once the open one has been recorded for this many seconds, wall

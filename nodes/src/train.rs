@@ -557,7 +557,7 @@ async fn wait_bag_closed(sub: &ros2_client::Subscription<StringMsg>, c: &Contrac
             _ = crate::ros::sleep(Duration::from_secs(30)).fuse() => bail!("the recorder did not close the bag of command {command} within 30 s"),
             _ = shutdown.wait().fuse() => bail!("interrupted"),
         };
-        if let BagEvent::Closed { path, command: cmd, split_files, .. } = ev {
+        if let BagEvent::Closed { path, command: Some(cmd), split_files, .. } = ev {
             if cmd == command {
                 return Ok(split_files.into_iter().chain([path]).map(PathBuf::from).collect());
             }

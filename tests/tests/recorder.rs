@@ -620,7 +620,6 @@ fn sigkill_leaves_the_file_readable_up_to_the_last_chunk() -> Result<()> {
 }
 
 /// `command` of the `closed` event of a file closed by a size/duration split.
-const SPLIT_COMMAND: u64 = u64::MAX;
 
 fn is_latched(topic: &str) -> bool {
     topic == "/macfn/task" || topic.ends_with("/policy") || topic.ends_with("/status")
@@ -748,14 +747,18 @@ fn check_split_events(report: &Value, files: &[PathBuf], checks: &[FileCheck], c
     assert_eq!(closed.len(), files.len() - 1, "{ev:?}");
     let mut by_split = Vec::new();
     for (f, path) in files[..files.len() - 1].iter().enumerate() {
-        let want_cmd = if f + 2 == files.len() { command } else { SPLIT_COMMAND };
-        let mut want = json!({"event": "closed", "path": path.display().to_string(), "command": want_cmd, "messages": checks[f].messages});
-        if want_cmd == command && f > 0 {
+        let by_command = f + 2 == files.len();
+        let mut want = if by_command {
+            json!({"event": "closed", "path": path.display().to_string(), "closed_by": "command", "command": command, "messages": checks[f].messages})
+        } else {
+            json!({"event": "closed", "path": path.display().to_string(), "closed_by": "split", "messages": checks[f].messages})
+        };
+        if by_command && f > 0 {
             // The command's close lists its earlier (split) files, for the trainer.
             want["split_files"] = json!(files[..f].iter().map(|p| p.display().to_string()).collect::<Vec<_>>());
         }
         assert_eq!(closed[f], &want, "closed event {f} of {ev:?}");
-        by_split.push(want_cmd == SPLIT_COMMAND);
+        by_split.push(!by_command);
     }
     let last = checks.last().expect("files");
     assert_eq!(last.own, 0, "the file opened after the command's last holds only the prologue: {last:?}");
@@ -878,7 +881,7 @@ fn size_limit_without_episodes_splits_at_the_limit() -> Result<()> {
     for (f, path) in files[..files.len() - 1].iter().enumerate() {
         let size = std::fs::metadata(path)?.len();
         assert!(size >= limit, "{}: split at {size} B, before the limit {limit}", path.display());
-        assert_eq!(closed[f], &json!({"event": "closed", "path": path.display().to_string(), "command": SPLIT_COMMAND, "messages": checks[f].messages}));
+        assert_eq!(closed[f], &json!({"event": "closed", "path": path.display().to_string(), "closed_by": "split", "messages": checks[f].messages}));
         // Split at the limit, not later: at most limit / 400 B messages (and at least one).
         assert!((1..=limit / 400 + 1).contains(&(checks[f].own as u64)), "{}: {size} B, {} messages", path.display(), checks[f].own);
     }

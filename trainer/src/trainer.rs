@@ -289,6 +289,7 @@ mod tests {
             seed: 0,
             obs_labels: vec![vec!["x".into(), "t".into()]; 2],
             action_labels: vec![vec!["a".into()]; 2],
+            arena: None,
         }
     }
 

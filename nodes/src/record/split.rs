@@ -13,8 +13,8 @@
 //!   the last step's answers are missing (an aborted episode has none), and after 2 s in any
 //!   case (with a warning).
 //! - A command's `command_done` goes to the file of the command's last episode, which is
-//!   closed as above and announced with the command's number; a file closed by a split is
-//!   announced with [`SPLIT_COMMAND`].
+//!   closed as above and announced with `closed_by: command` and the command's number; a
+//!   file closed by a split is announced with `closed_by: split` and no command.
 
 use std::{
     collections::{BTreeMap, VecDeque},
@@ -23,15 +23,10 @@ use std::{
 };
 
 use anyhow::{Context as _, Result};
-use macfn_msgs::payload::BagEvent;
+use macfn_msgs::payload::{BagEvent, ClosedBy};
 use tracing::{info, warn};
 
 use super::{close_bag, open_bag, Item, OpenBag, RecordArgs, Role, TopicSpec};
-
-/// `command` of the `closed` event of a file closed by a size/duration split: no command
-/// ended with it (u64::MAX, which no bridge command uses). The loop trainer waits for the
-/// `closed` event carrying its command's number and so is not misled by a split.
-pub const SPLIT_COMMAND: u64 = u64::MAX;
 
 /// A closed file waits at most this long for the per-step topics to catch up.
 const CATCH_UP_LIMIT: Duration = Duration::from_secs(2);
@@ -269,10 +264,16 @@ impl<'a> Files<'a> {
             self.closed.push(path.clone());
             let path = path.display().to_string();
             let event = match c.command {
-                Some(command) => BagEvent::Closed { path, command, messages, split_files: std::mem::take(&mut self.split_since_command) },
+                Some(command) => BagEvent::Closed {
+                    path,
+                    closed_by: ClosedBy::Command,
+                    command: Some(command),
+                    messages,
+                    split_files: std::mem::take(&mut self.split_since_command),
+                },
                 None => {
                     self.split_since_command.push(path.clone());
-                    BagEvent::Closed { path, command: SPLIT_COMMAND, messages, split_files: Vec::new() }
+                    BagEvent::Closed { path, closed_by: ClosedBy::Split, command: None, messages, split_files: Vec::new() }
                 }
             };
             events.push(event);
