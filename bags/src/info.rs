@@ -3,10 +3,10 @@
 use std::fmt;
 use std::path::{Path, PathBuf};
 
-use macfn_msgs::payload::TaskInfo;
+use macfn_msgs::{contract::Contract, payload::TaskInfo};
 
 use crate::episodes::{assemble, Outcome};
-use crate::reader::{step_ns, task_of, unclosed_warning};
+use crate::reader::{task_of, unclosed_warning};
 use crate::scan::{scan_bytes, scan_file, Scan};
 use crate::Result;
 
@@ -51,24 +51,31 @@ impl BagInfo {
 
 /// Scans one bag. A bag without TaskInfo is reported (episodes not counted), not refused;
 /// a file that is not a readable ros2 bag is an error.
+/// Topics are those of the compiled-in contract without a namespace; see [`bag_info_with`].
 pub fn bag_info(path: impl AsRef<Path>) -> Result<BagInfo> {
-    info_of(scan_file(path.as_ref())?)
+    bag_info_with(path, &Contract::default())
+}
+
+/// [`bag_info`] of a bag recorded under `contract` (a run's namespace, say).
+pub fn bag_info_with(path: impl AsRef<Path>, contract: &Contract) -> Result<BagInfo> {
+    info_of(scan_file(path.as_ref(), contract)?, contract)
 }
 
 /// [`bag_info`] for a bag already in memory; `path` only names it in messages.
 pub fn bag_info_bytes(path: &Path, bytes: &[u8]) -> Result<BagInfo> {
-    info_of(scan_bytes(path, bytes)?)
+    let contract = Contract::default();
+    info_of(scan_bytes(path, bytes, &contract)?, &contract)
 }
 
-fn info_of(scan: Scan) -> Result<BagInfo> {
+fn info_of(scan: Scan, contract: &Contract) -> Result<BagInfo> {
     let path = scan.path.clone();
     let path = path.as_path();
     let mut warnings = Vec::new();
     warnings.extend(unclosed_warning(&scan));
     let (mut complete, mut aborted, mut incomplete) = (0, 0, 0);
-    let task = match task_of(&scan) {
+    let task = match task_of(&scan, contract) {
         Ok(task) => {
-            for o in assemble(path, &scan.events, &scan.steps, task, step_ns(), &mut warnings) {
+            for o in assemble(path, &scan.events, &scan.steps, &task, i64::from(contract.time.step_ns), &mut warnings) {
                 match o {
                     Outcome::Complete(_) => complete += 1,
                     Outcome::Aborted => aborted += 1,
@@ -78,7 +85,7 @@ fn info_of(scan: Scan) -> Result<BagInfo> {
                     }
                 }
             }
-            Some(task.clone())
+            Some(task.into())
         }
         Err(e) => {
             warnings.push(format!("{e}; episodes not counted"));

@@ -19,7 +19,7 @@ pub mod testing;
 pub mod writer;
 
 pub use episodes::Episode;
-pub use info::{bag_info, bag_info_bytes, BagInfo, TopicInfo};
+pub use info::{bag_info, bag_info_bytes, bag_info_with, BagInfo, TopicInfo};
 pub use reader::{read_bag_bytes, read_dataset, read_dataset_with, Dataset, ReadOptions};
 pub use scan::{read_messages, read_messages_bytes, MessageLog, RawMessage};
 pub use writer::{BagSummary, BagWriter, Compression, Durability, History, QosProfileInfo, Reliability, WriterOptions};

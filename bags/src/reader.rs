@@ -2,31 +2,38 @@
 
 use std::path::{Path, PathBuf};
 
-use macfn_msgs::contract::Contract;
-use macfn_msgs::payload::{ActMode, TaskInfo};
+use macfn_msgs::{contract::Contract, payload::ActMode, Task};
 
 use crate::episodes::{assemble, Episode, Outcome};
 use crate::scan::{scan_bytes, scan_file, Scan};
 use crate::{Error, Result};
 
-/// Which episodes to keep.
-#[derive(Clone, Debug, Default, PartialEq, Eq)]
+/// How to read: the contract the bags were recorded under, and which episodes to keep.
+#[derive(Clone, Debug, Default)]
 pub struct ReadOptions {
+    /// Topic names (namespace included) and the sim-time convention of the recording;
+    /// the default is the compiled-in contract without a namespace.
+    pub contract: Contract,
     /// Keep only episodes run in one of these modes; `None` keeps all.
     pub modes: Option<Vec<ActMode>>,
 }
 
 impl ReadOptions {
+    /// Every episode of bags recorded under `contract`.
+    pub fn new(contract: Contract) -> Self {
+        Self { contract, modes: None }
+    }
+
     /// Only flow-sampled episodes (training data).
-    pub fn sample_only() -> Self {
-        Self { modes: Some(vec![ActMode::Sample]) }
+    pub fn sample_only(self) -> Self {
+        Self { modes: Some(vec![ActMode::Sample]), ..self }
     }
 }
 
 /// Complete episodes of one or many bags of the same task.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Dataset {
-    pub task: TaskInfo,
+    pub task: Task,
     /// In file order, then bag order.
     pub episodes: Vec<Episode>,
     pub skipped_aborted: usize,
@@ -38,44 +45,10 @@ pub struct Dataset {
     pub files: Vec<PathBuf>,
 }
 
-/// The first field in which two TaskInfo differ that matters for merging bags:
-/// (field, value in `a`, value in `b`).
-pub fn task_difference(a: &TaskInfo, b: &TaskInfo) -> Option<(&'static str, String, String)> {
-    macro_rules! cmp {
-        ($($field:ident),*) => {$(
-            if a.$field != b.$field {
-                return Some((stringify!($field), format!("{:?}", a.$field), format!("{:?}", b.$field)));
-            }
-        )*};
-    }
-    cmp!(task, n_agents, state_dim, obs_dims, action_dims, action_low, action_high, episode_len);
-    None
-}
-
-/// Checks the TaskInfo is self-consistent, so that indexing by agent is safe.
-pub(crate) fn validate_task(path: &Path, t: &TaskInfo) -> Result<()> {
-    let bad = |detail: String| Err(Error::InvalidTask { path: path.to_path_buf(), detail });
-    let n = t.n_agents;
-    for (name, len) in
-        [("obs_dims", t.obs_dims.len()), ("action_dims", t.action_dims.len()), ("action_low", t.action_low.len()), ("action_high", t.action_high.len())]
-    {
-        if len != n {
-            return bad(format!("{name} has {len} entries for n_agents = {n}"));
-        }
-    }
-    for i in 0..n {
-        if t.action_low[i].len() != t.action_dims[i] || t.action_high[i].len() != t.action_dims[i] {
-            return bad(format!("action bounds of agent {i} do not have action_dims[{i}] = {} entries", t.action_dims[i]));
-        }
-    }
-    Ok(())
-}
-
-/// The TaskInfo of a scanned bag, checked.
-pub(crate) fn task_of(scan: &Scan) -> Result<&TaskInfo> {
-    let task = scan.task.as_ref().ok_or_else(|| Error::NoTask { path: scan.path.clone(), topic: Contract::get().topics.task.clone() })?;
-    validate_task(&scan.path, task)?;
-    Ok(task)
+/// The TaskInfo of a scanned bag, validated into a [`Task`], so that indexing by agent is safe.
+pub(crate) fn task_of(scan: &Scan, contract: &Contract) -> Result<Task> {
+    let task = scan.task.as_ref().ok_or_else(|| Error::NoTask { path: scan.path.clone(), topic: contract.topics.task.clone() })?;
+    Task::try_from(task.clone()).map_err(|e| Error::InvalidTask { path: scan.path.clone(), detail: e.to_string() })
 }
 
 /// A warning line for a bag the recorder did not close, or `None`.
@@ -91,11 +64,6 @@ pub(crate) fn unclosed_warning(scan: &Scan) -> Option<String> {
     ))
 }
 
-/// The step length of the contract, in ns.
-pub(crate) fn step_ns() -> i64 {
-    i64::from(Contract::get().time.step_ns)
-}
-
 /// [`read_dataset_with`] keeping every mode.
 pub fn read_dataset(paths: &[PathBuf]) -> Result<Dataset> {
     read_dataset_with(paths, &ReadOptions::default())
@@ -108,7 +76,7 @@ pub fn read_dataset(paths: &[PathBuf]) -> Result<Dataset> {
 pub fn read_dataset_with(paths: &[PathBuf], options: &ReadOptions) -> Result<Dataset> {
     let mut acc = Acc::default();
     for path in paths {
-        acc.add(scan_file(path)?, options)?;
+        acc.add(scan_file(path, &options.contract)?, options)?;
     }
     acc.finish(paths.to_vec())
 }
@@ -116,13 +84,13 @@ pub fn read_dataset_with(paths: &[PathBuf], options: &ReadOptions) -> Result<Dat
 /// [`read_dataset_with`] for one bag already in memory; `path` only names it in messages.
 pub fn read_bag_bytes(path: &Path, bytes: &[u8], options: &ReadOptions) -> Result<Dataset> {
     let mut acc = Acc::default();
-    acc.add(scan_bytes(path, bytes)?, options)?;
+    acc.add(scan_bytes(path, bytes, &options.contract)?, options)?;
     acc.finish(vec![path.to_path_buf()])
 }
 
 #[derive(Default)]
 struct Acc {
-    first: Option<(PathBuf, TaskInfo)>,
+    first: Option<(PathBuf, Task)>,
     episodes: Vec<Episode>,
     aborted: usize,
     incomplete: usize,
@@ -133,15 +101,16 @@ struct Acc {
 impl Acc {
     fn add(&mut self, scan: Scan, options: &ReadOptions) -> Result<()> {
         let path = &scan.path;
-        let task = task_of(&scan)?;
-        match &self.first {
-            None => self.first = Some((path.clone(), task.clone())),
+        let task = task_of(&scan, &options.contract)?;
+        let task = match &self.first {
+            None => &self.first.insert((path.clone(), task)).1,
             Some((first_path, first_task)) => {
-                if let Some((field, first_value, other_value)) = task_difference(first_task, task) {
+                if let Some((field, first_value, other_value)) = first_task.difference(&task) {
                     return Err(Error::TaskMismatch { first: first_path.clone(), other: path.clone(), field, first_value, other_value });
                 }
+                first_task
             }
-        }
+        };
         self.warnings.extend(unclosed_warning(&scan));
         for agent in scan.steps.obs.keys().chain(scan.steps.actions.keys()) {
             if *agent >= task.n_agents {
@@ -149,7 +118,7 @@ impl Acc {
                 break;
             }
         }
-        for outcome in assemble(path, &scan.events, &scan.steps, task, step_ns(), &mut self.warnings) {
+        for outcome in assemble(path, &scan.events, &scan.steps, task, i64::from(options.contract.time.step_ns), &mut self.warnings) {
             match outcome {
                 Outcome::Complete(e) => {
                     if options.modes.as_ref().is_some_and(|m| !m.contains(&e.mode)) {

@@ -231,11 +231,11 @@ fn parse_bounded(opcode: u8, body: &[u8]) -> std::result::Result<Option<Record<'
 }
 
 /// Streams the file (memory: one chunk at a time, plus the decoded contract topics).
-pub(crate) fn scan_file(path: &Path) -> Result<Scan> {
+pub(crate) fn scan_file(path: &Path, contract: &Contract) -> Result<Scan> {
     let io = |source| Error::Io { path: path.to_path_buf(), source };
     let file = std::fs::File::open(path).map_err(io)?;
     let len = file.metadata().map_err(io)?.len();
-    Ok(scan_with(path, &mut std::io::BufReader::with_capacity(1 << 20, file), len, false)?.0)
+    Ok(scan_with(path, &mut std::io::BufReader::with_capacity(1 << 20, file), len, false, contract)?.0)
 }
 
 /// Largest record or decompressed chunk we accept: generous for real files, but bounded,
@@ -372,8 +372,8 @@ impl State<'_> {
     }
 }
 
-pub(crate) fn scan_bytes(path: &Path, buf: &[u8]) -> Result<Scan> {
-    Ok(scan_with(path, &mut std::io::Cursor::new(buf), buf.len() as u64, false)?.0)
+pub(crate) fn scan_bytes(path: &Path, buf: &[u8], contract: &Contract) -> Result<Scan> {
+    Ok(scan_with(path, &mut std::io::Cursor::new(buf), buf.len() as u64, false, contract)?.0)
 }
 
 /// One message as stored, undecoded.
@@ -404,17 +404,18 @@ pub fn read_messages(path: &Path) -> Result<MessageLog> {
     let io = |source| Error::Io { path: path.to_path_buf(), source };
     let file = std::fs::File::open(path).map_err(io)?;
     let len = file.metadata().map_err(io)?.len();
-    let (scan, raw) = scan_with(path, &mut std::io::BufReader::with_capacity(1 << 20, file), len, true)?;
+    let (scan, raw) = scan_with(path, &mut std::io::BufReader::with_capacity(1 << 20, file), len, true, &Contract::default())?;
     Ok(MessageLog { closed_properly: scan.closed_properly, stopped: scan.stopped, messages: raw })
 }
 
 /// [`read_messages`] for a bag in memory; `path` only names it in messages.
 pub fn read_messages_bytes(path: &Path, buf: &[u8]) -> Result<MessageLog> {
-    let (scan, raw) = scan_with(path, &mut std::io::Cursor::new(buf), buf.len() as u64, true)?;
+    let (scan, raw) = scan_with(path, &mut std::io::Cursor::new(buf), buf.len() as u64, true, &Contract::default())?;
     Ok(MessageLog { closed_properly: scan.closed_properly, stopped: scan.stopped, messages: raw })
 }
 
-fn scan_with<R: Read + Seek>(path: &Path, r: &mut R, len: u64, raw: bool) -> Result<(Scan, Vec<RawMessage>)> {
+/// `contract` names the topics to decode (unused when `raw`).
+fn scan_with<R: Read + Seek>(path: &Path, r: &mut R, len: u64, raw: bool, contract: &Contract) -> Result<(Scan, Vec<RawMessage>)> {
     let io = |source| Error::Io { path: path.to_path_buf(), source };
     let mut magic = [0u8; 8];
     r.seek(SeekFrom::Start(0)).map_err(io)?;
@@ -438,7 +439,7 @@ fn scan_with<R: Read + Seek>(path: &Path, r: &mut R, len: u64, raw: bool) -> Res
             events: Vec::new(),
             steps: StepData::default(),
         },
-        contract: Contract::get(),
+        contract,
         schemas: HashMap::new(),
         channels: HashMap::new(),
         limit,
@@ -520,7 +521,7 @@ impl Scan {
                 match &self.task {
                     None => self.task = Some(task),
                     Some(prev) => {
-                        if let Some((field, _, _)) = crate::reader::task_difference(prev, &task) {
+                        if let Some((field, _, _)) = prev.difference(&task) {
                             return Err(Error::TaskConflict { path: path.clone(), field });
                         }
                     }

@@ -135,7 +135,7 @@ impl SyntheticRun {
 
     #[allow(clippy::needless_range_loop)]
     fn write_open(&self, path: &Path, killed: bool) -> Result<(Out, Vec<Episode>)> {
-        let c = Contract::get();
+        let c = &Contract::default();
         let t = &c.topics;
         let task = &self.task;
         let mut w = BagWriter::create(path, self.writer)?;

@@ -50,6 +50,49 @@ pub struct Contract {
     namespace: String,
 }
 
+/// A topic of the contract, by its key in `topics.toml` (and agent index where per agent).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Topic {
+    Clock,
+    Task,
+    Episode,
+    State,
+    Reward,
+    Command,
+    Bag,
+    Observation(usize),
+    Action(usize),
+    Policy(usize),
+    Status(usize),
+}
+
+impl Topic {
+    /// The key of the topic in `topics.toml` (`"task"`, `"policy"`, ...).
+    pub fn key(self) -> &'static str {
+        match self {
+            Topic::Clock => "clock",
+            Topic::Task => "task",
+            Topic::Episode => "episode",
+            Topic::State => "state",
+            Topic::Reward => "reward",
+            Topic::Command => "command",
+            Topic::Bag => "bag",
+            Topic::Observation(_) => "observation",
+            Topic::Action(_) => "action",
+            Topic::Policy(_) => "policy",
+            Topic::Status(_) => "status",
+        }
+    }
+}
+
+/// The QoS of a contract topic: every topic is reliable; a latched one is transient-local
+/// with depth 1, the others volatile, keep-last `depth`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct TopicQos {
+    pub latched: bool,
+    pub depth: usize,
+}
+
 /// Environment variable with the run's namespace (e.g. `/team_a`), read by every process
 /// (Rust and the Python bridge) as ROS_DOMAIN_ID is: every contract topic, `/clock`
 /// included, moves under it, so several runs can share one ROS domain. Unset or empty:
@@ -96,6 +139,13 @@ pub fn namespace_from_env() -> Result<String> {
     }
 }
 
+impl Default for Contract {
+    /// The compiled-in contract with no namespace.
+    fn default() -> Self {
+        Self::parse(TOPICS_TOML).expect("msgs/topics.toml is valid (tested)")
+    }
+}
+
 impl Contract {
     /// The contract compiled into this binary, under the process's namespace
     /// ([`set_namespace`], else [`NAMESPACE_ENV`]; check that with [`namespace_from_env`]
@@ -106,6 +156,13 @@ impl Contract {
             let ns = NAMESPACE.get_or_init(|| namespace_from_env().unwrap_or_default());
             Self::parse(TOPICS_TOML).expect("msgs/topics.toml is valid (tested)").under(ns)
         })
+    }
+
+    /// The contract compiled into this binary (`msgs/topics.toml`), every topic under the
+    /// namespace `ns` (checked by [`parse_namespace`]; "" for none).
+    pub fn new(ns: &str) -> Result<Contract> {
+        let ns = parse_namespace(ns)?;
+        Ok(Self::parse(TOPICS_TOML)?.under(&ns))
     }
 
     pub fn parse(text: &str) -> Result<Contract> {
@@ -164,6 +221,31 @@ impl Contract {
     pub fn is_latched(&self, key: &str) -> bool {
         self.qos.latched.iter().any(|k| k == key)
     }
+    /// The resolved name of a contract topic.
+    pub fn name(&self, topic: Topic) -> String {
+        let t = &self.topics;
+        match topic {
+            Topic::Clock => t.clock.clone(),
+            Topic::Task => t.task.clone(),
+            Topic::Episode => t.episode.clone(),
+            Topic::State => t.state.clone(),
+            Topic::Reward => t.reward.clone(),
+            Topic::Command => t.command.clone(),
+            Topic::Bag => t.bag.clone(),
+            Topic::Observation(i) => self.observation(i),
+            Topic::Action(i) => self.action(i),
+            Topic::Policy(i) => self.policy(i),
+            Topic::Status(i) => self.status(i),
+        }
+    }
+    /// The QoS the contract gives a topic.
+    pub fn qos_of(&self, topic: Topic) -> TopicQos {
+        if self.is_latched(topic.key()) {
+            TopicQos { latched: true, depth: 1 }
+        } else {
+            TopicQos { latched: false, depth: self.qos.depth }
+        }
+    }
     /// The frame id of agent `i`'s observation and action messages.
     pub fn agent_frame(agent: usize) -> String {
         format!("agent_{agent}")
@@ -190,8 +272,14 @@ mod tests {
 
     #[test]
     fn contract_parses_and_names_agent_topics() {
-        let c = Contract::get();
+        let c = Contract::new("").unwrap();
         assert_eq!(c.observation(3), "/agent_3/observation");
+        assert_eq!(c.name(Topic::Status(4)), "/agent_4/status");
+        assert_eq!(c.qos_of(Topic::Policy(2)), TopicQos { latched: true, depth: 1 });
+        assert_eq!(c.qos_of(Topic::Action(2)), TopicQos { latched: false, depth: 100 });
+        assert_eq!(c.qos_of(Topic::Bag).latched, true);
+        assert_eq!(Contract::new("/team_b").unwrap().name(Topic::Task), "/team_b/macfn/task");
+        assert!(Contract::new("team_b").is_err());
         assert_eq!(c.agent_topic("/agent_12/action"), Some((12, "action")));
         assert_eq!(c.agent_topic("/agent_x/action"), None);
         assert!(c.is_latched("policy"));

@@ -11,13 +11,16 @@
 //! - [`schema`]: the MCAP schema text in rosbag2's concatenated `ros2msg` form.
 //! - [`contract`]: topic names and QoS from `msgs/topics.toml` (shared with the Python bridge).
 //! - [`payload`]: the JSON payloads carried in `std_msgs/String` topics.
+//! - [`task`]: [`Task`], the one validated form of the `TaskInfo` payload.
 
 pub mod cdr;
 pub mod contract;
 pub mod payload;
 pub mod ros;
 pub mod schema;
+pub mod task;
 
+pub use task::Task;
 pub use ros::{Clock, Header, JointState, MultiArrayDimension, MultiArrayLayout, StringMsg, Time, UInt8MultiArray};
 
 /// Errors of this crate; messages carry the offending values.
@@ -31,6 +34,8 @@ pub enum Error {
     Encapsulation([u8; 2]),
     #[error("JSON payload on {topic} is not a valid {what}: {detail}")]
     Json { topic: String, what: &'static str, detail: String },
+    #[error("task {task}: {detail}")]
+    Task { task: String, detail: String },
     #[error("topic contract: {0}")]
     Contract(String),
 }

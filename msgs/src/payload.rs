@@ -32,6 +32,23 @@ pub struct TaskInfo {
     pub arena: Option<Arena>,
 }
 
+impl TaskInfo {
+    /// The first field in which two tasks differ that matters for sharing data between
+    /// them (merging bags, resuming a run): (field, value here, value in `other`).
+    /// Labels, the seed and the arena may differ.
+    pub fn difference(&self, other: &TaskInfo) -> Option<(&'static str, String, String)> {
+        macro_rules! cmp {
+            ($($field:ident),*) => {$(
+                if self.$field != other.$field {
+                    return Some((stringify!($field), format!("{:?}", self.$field), format!("{:?}", other.$field)));
+                }
+            )*};
+        }
+        cmp!(task, n_agents, state_dim, obs_dims, action_dims, action_low, action_high, episode_len);
+        None
+    }
+}
+
 /// A planar field the agents move on.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]

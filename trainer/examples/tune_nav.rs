@@ -256,7 +256,7 @@ fn main() {
     eprintln!("config {cfg:?}; rounds {rounds}, episodes {episodes} (first {first}), updates {updates}, eval {eval}, K {k}");
     let dir = std::env::temp_dir().join(format!("tune_nav_{}_{}", std::process::id(), cfg.seed));
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed.wrapping_add(1000));
-    let mut trainer = Trainer::new(task_info(), cfg.clone(), &dir).expect("trainer");
+    let mut trainer = Trainer::new(task_info().try_into().expect("a valid task"), cfg.clone(), &dir).expect("trainer");
     let uniform: Vec<f32> = (0..256).map(|_| episode(None, k, Mode::Sample, &mut rng).1).collect();
     eprintln!("uniform random return (256 episodes): {:.3}", mean(&uniform));
     let p0 = trainer.policies().expect("policies");

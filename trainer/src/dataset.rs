@@ -3,31 +3,23 @@
 
 use macfn_bags::Dataset;
 use macfn_flow::{batch::EpisodeData, AgentSpec};
-use macfn_msgs::payload::TaskInfo;
+use macfn_msgs::Task;
 
 use crate::{Error, Result};
 
 /// The per-agent specs (dimensions, action box) of a task.
-pub fn agent_specs(task: &TaskInfo) -> Result<Vec<AgentSpec>> {
-    let n = task.n_agents;
-    for (what, len) in [
-        ("obs_dims", task.obs_dims.len()),
-        ("action_dims", task.action_dims.len()),
-        ("action_low", task.action_low.len()),
-        ("action_high", task.action_high.len()),
-    ] {
-        if len != n {
-            return Err(Error::Mismatch(format!("task {} has {n} agents but {what} has {len} entries", task.task)));
-        }
-    }
-    Ok((0..n)
-        .map(|i| AgentSpec {
-            obs_dim: task.obs_dims[i],
-            act_dim: task.action_dims[i],
-            action_low: task.action_low[i].iter().map(|&v| v as f32).collect(),
-            action_high: task.action_high[i].iter().map(|&v| v as f32).collect(),
+pub fn agent_specs(task: &Task) -> Vec<AgentSpec> {
+    (0..task.n_agents)
+        .map(|i| {
+            let (low, high) = task.action_box(i);
+            AgentSpec {
+                obs_dim: task.obs_dims[i],
+                act_dim: task.action_dims[i],
+                action_low: low.iter().map(|&v| v as f32).collect(),
+                action_high: high.iter().map(|&v| v as f32).collect(),
+            }
         })
-        .collect())
+        .collect()
 }
 
 /// The episodes of a dataset in the flow crate's form.
@@ -45,8 +37,8 @@ pub fn episodes(data: &Dataset) -> Vec<EpisodeData> {
 
 /// Checks that `data` is of the task the trainer was built for (the same
 /// comparison the bag reader uses to merge files).
-pub fn check_task(trainer_task: &TaskInfo, data: &Dataset) -> Result<()> {
-    match macfn_bags::reader::task_difference(trainer_task, &data.task) {
+pub fn check_task(trainer_task: &Task, data: &Dataset) -> Result<()> {
+    match trainer_task.difference(&data.task) {
         None => Ok(()),
         Some((field, ours, theirs)) => Err(Error::Mismatch(format!(
             "the bags are of another task than the trainer's: {field} is {theirs} in the bags, {ours} in the trainer ({})",

@@ -32,6 +32,8 @@ pub enum Error {
     Plot { path: String, detail: String },
     #[error("cannot resume from {path}: {detail}")]
     Resume { path: String, detail: String },
+    #[error("{path}: {detail}")]
+    Csv { path: String, detail: String },
     #[error("{path}: {source}")]
     Io { path: String, source: std::io::Error },
 }

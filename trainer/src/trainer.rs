@@ -5,11 +5,16 @@
 use std::path::{Path, PathBuf};
 
 use macfn_flow::{batch::EpisodeData, learner::Learner, loss::KHatRule, LearnerConfig, LossConfig, Policy};
-use macfn_msgs::payload::TaskInfo;
+use macfn_msgs::Task;
 use rand::{seq::index::sample, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use crate::{config::TrainConfig, dataset, metrics::CsvLog, write_atomic, Error, Result};
+use crate::{
+    config::TrainConfig,
+    dataset,
+    metrics::{truncate_rows, CsvLog, UpdateRow},
+    write_atomic, Error, Result,
+};
 
 /// Summary of one round of updates.
 #[derive(Debug, Clone, Default, serde::Serialize)]
@@ -26,13 +31,13 @@ pub struct RoundStats {
 
 /// Learner, replay data and metrics of one run directory.
 pub struct Trainer {
-    pub task: TaskInfo,
+    pub task: Task,
     pub config: TrainConfig,
     learner: Learner,
     replay: Vec<EpisodeData>,
     rng: ChaCha8Rng,
     dir: PathBuf,
-    updates_log: CsvLog,
+    updates_log: CsvLog<UpdateRow>,
     pretrained: bool,
     total_updates: u64,
     /// Bag files whose episodes are in the replay data, in order (for resuming).
@@ -51,7 +56,7 @@ pub struct TrainerState {
     /// u128 as text (JSON numbers lose precision).
     pub rng_word_pos: String,
     pub bags: Vec<String>,
-    pub task: TaskInfo,
+    pub task: Task,
 }
 
 /// A loss above this is treated as divergence (flows are O(reward); losses are squared log ratios).
@@ -60,14 +65,12 @@ const CHECKPOINT: &str = "checkpoint.safetensors";
 const STATE: &str = "trainer_state.json";
 const CONFIG: &str = "train_config.json";
 
-const UPDATE_COLUMNS: [&str; 8] = ["update", "loss", "terminal", "non_terminal", "mean_log_inflow", "mean_log_outflow", "inverse_loss", "episodes"];
-
 impl Trainer {
     /// A fresh trainer writing into `dir` (created), or the run in `dir` resumed
     /// exactly (networks, Adam moments, update count, RNGs) when it holds a
     /// checkpoint; then the saved configuration is used and `config` only checked.
     /// Returns whether it resumed.
-    pub fn open(task: TaskInfo, config: TrainConfig, dir: &Path) -> Result<(Self, bool)> {
+    pub fn open(task: Task, config: TrainConfig, dir: &Path) -> Result<(Self, bool)> {
         if dir.join(CHECKPOINT).exists() {
             return Ok((Self::resume(task, dir)?, true));
         }
@@ -75,8 +78,8 @@ impl Trainer {
     }
 
     /// A fresh trainer writing into `dir` (created).
-    pub fn new(task: TaskInfo, config: TrainConfig, dir: &Path) -> Result<Self> {
-        let agents = dataset::agent_specs(&task)?;
+    pub fn new(task: Task, config: TrainConfig, dir: &Path) -> Result<Self> {
+        let agents = dataset::agent_specs(&task);
         let mut lc = LearnerConfig::new(&task.task, agents, config.seed);
         lc.hidden = config.hidden.clone();
         lc.inverse_hidden = config.inverse_hidden.clone();
@@ -91,7 +94,7 @@ impl Trainer {
         if path.exists() {
             std::fs::remove_file(&path).map_err(|source| Error::Io { path: path.display().to_string(), source })?;
         }
-        let updates_log = CsvLog::open(&path, &UPDATE_COLUMNS)?;
+        let updates_log = CsvLog::open(&path)?;
         Ok(Self {
             rng: ChaCha8Rng::seed_from_u64(config.seed ^ 0x5eed),
             task,
@@ -106,13 +109,13 @@ impl Trainer {
         })
     }
 
-    fn resume(task: TaskInfo, dir: &Path) -> Result<Self> {
+    fn resume(task: Task, dir: &Path) -> Result<Self> {
         let fail = |what: &str, detail: String| Error::Resume { path: dir.join(what).display().to_string(), detail };
         let read = |name: &str| std::fs::read(dir.join(name)).map_err(|e| fail(name, e.to_string()));
         let state: TrainerState = serde_json::from_slice(&read(STATE)?).map_err(|e| fail(STATE, e.to_string()))?;
         let config: TrainConfig = serde_json::from_slice(&read(CONFIG)?).map_err(|e| fail(CONFIG, e.to_string()))?;
         let learner = Learner::from_bytes(&read(CHECKPOINT)?).map_err(|e| fail(CHECKPOINT, e.to_string()))?;
-        if let Some((field, saved, now)) = macfn_bags::reader::task_difference(&state.task, &task) {
+        if let Some((field, saved, now)) = state.task.difference(&task) {
             return Err(fail(STATE, format!("the run was trained on another task: {field} is {saved} there and {now} in the data now")));
         }
         if learner.version() != state.learner_version {
@@ -124,16 +127,8 @@ impl Trainer {
         rng.set_word_pos(pos);
         // Keep only the metrics up to the checkpoint, so the curve continues without repeats.
         let path = dir.join("updates.csv");
-        if let Ok(text) = std::fs::read_to_string(&path) {
-            let kept: Vec<&str> = text
-                .lines()
-                .enumerate()
-                .filter(|(i, l)| *i == 0 || l.split(',').next().and_then(|u| u.parse::<u64>().ok()).is_some_and(|u| u <= state.total_updates))
-                .map(|(_, l)| l)
-                .collect();
-            write_atomic(&path, format!("{}\n", kept.join("\n")).as_bytes())?;
-        }
-        let updates_log = CsvLog::open(&path, &UPDATE_COLUMNS)?;
+        truncate_rows(&path, |r: &UpdateRow| r.update <= state.total_updates)?;
+        let updates_log = CsvLog::open(&path)?;
         Ok(Self {
             task,
             config,
@@ -209,16 +204,16 @@ impl Trainer {
             stats.last_loss = s.loss;
             stats.inverse_loss = inv;
             sum += f64::from(s.loss);
-            self.updates_log.row(&[
-                self.total_updates as f64,
-                f64::from(s.loss),
-                f64::from(s.terminal),
-                f64::from(s.non_terminal),
-                f64::from(s.mean_log_inflow),
-                f64::from(s.mean_log_outflow),
-                f64::from(inv),
-                self.replay.len() as f64,
-            ])?;
+            self.updates_log.row(&UpdateRow {
+                update: self.total_updates,
+                loss: s.loss,
+                terminal: s.terminal,
+                non_terminal: s.non_terminal,
+                mean_log_inflow: s.mean_log_inflow,
+                mean_log_outflow: s.mean_log_outflow,
+                inverse_loss: inv,
+                episodes: self.replay.len(),
+            })?;
             stats.updates = u + 1;
             if !progress(u, s.loss) {
                 break;
@@ -274,9 +269,14 @@ impl Trainer {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use macfn_msgs::payload::TaskInfo;
     use rand::Rng;
 
-    fn task() -> TaskInfo {
+    fn task() -> Task {
+        info().try_into().unwrap()
+    }
+
+    fn info() -> TaskInfo {
         TaskInfo {
             task: "line".into(),
             n_agents: 2,
@@ -373,9 +373,10 @@ mod tests {
         assert_eq!(pa.net().mlp.params(), pb.net().mlp.params());
 
         // Another task at resume is refused before any training.
-        let mut other = task();
+        let mut other = info();
         other.obs_dims = vec![3, 3];
-        let err = Trainer::open(other, cfg, &b).err().expect("must refuse");
+        other.obs_labels = vec![vec!["x".into(), "v".into(), "t".into()]; 2];
+        let err = Trainer::open(other.try_into().unwrap(), cfg, &b).err().expect("must refuse");
         assert!(err.to_string().contains("obs_dims"), "{err}");
         std::fs::remove_dir_all(&base).ok();
     }
