@@ -1,4 +1,5 @@
-//! Assembles complete episodes from one bag's decoded topics, matching by stamp.
+//! Assembles complete episodes from decoded topics, matching by stamp: one bag's (the
+//! reader), or a live run's ([`Assembler`], fed message by message by `macfn eval`).
 //!
 //! An episode `e` that starts at stamp `s` and ends complete after `T` steps has, at
 //! stamps `s + t * step_ns`: the state and every agent's observation for `t = 0..=T`,
@@ -6,13 +7,95 @@
 //! observation are ignored). Nothing is padded: any missing, duplicated, mis-sized or
 //! non-finite piece makes the episode incomplete.
 
-use std::collections::HashMap;
+use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
 
 use macfn_msgs::payload::{ActMode, EpisodeEvent, EpisodeStatus, TaskInfo};
 use macfn_msgs::Time;
 
-use crate::scan::{Series, StepData};
+/// Vectors keyed by stamp (ns); a second message at a stamp is recorded in `duplicates`.
+#[derive(Debug, Default)]
+pub(crate) struct Series {
+    pub by_stamp: BTreeMap<i64, Vec<f64>>,
+    pub duplicates: BTreeMap<i64, usize>,
+}
+
+impl Series {
+    pub(crate) fn insert(&mut self, stamp: i64, v: Vec<f64>) {
+        match self.by_stamp.entry(stamp) {
+            std::collections::btree_map::Entry::Occupied(_) => *self.duplicates.entry(stamp).or_insert(0) += 1,
+            std::collections::btree_map::Entry::Vacant(e) => {
+                e.insert(v);
+            }
+        }
+    }
+}
+
+/// The per-step topics of a run, keyed by stamp.
+#[derive(Debug, Default)]
+pub(crate) struct StepData {
+    pub states: Series,
+    /// `[reward, done]` as published.
+    pub rewards: Series,
+    pub obs: BTreeMap<usize, Series>,
+    pub actions: BTreeMap<usize, Series>,
+}
+
+/// Complete episodes from messages as they arrive (sans I/O): feed the episode events and
+/// the stamped per-step messages in any order, then ask for the episodes. The same rules as
+/// for a bag apply: nothing is padded, a missing or broken piece leaves an episode incomplete.
+#[derive(Debug, Default)]
+pub struct Assembler {
+    events: Vec<EpisodeEvent>,
+    steps: StepData,
+}
+
+/// What [`Assembler::episodes`] found.
+#[derive(Debug, Default)]
+pub struct Assembled {
+    pub complete: Vec<Episode>,
+    pub aborted: usize,
+    /// One line per incomplete episode, saying what is missing.
+    pub incomplete: Vec<String>,
+    /// Non-fatal notes (a return that differs from the sum of the rewards).
+    pub warnings: Vec<String>,
+}
+
+impl Assembler {
+    /// An event of `/macfn/episode`.
+    pub fn event(&mut self, e: EpisodeEvent) {
+        self.events.push(e);
+    }
+    /// `/macfn/state` at `stamp`.
+    pub fn state(&mut self, stamp: Time, position: Vec<f64>) {
+        self.steps.states.insert(stamp.as_nanos(), position);
+    }
+    /// `/macfn/reward` (`[reward, done]`) at `stamp`.
+    pub fn reward(&mut self, stamp: Time, position: Vec<f64>) {
+        self.steps.rewards.insert(stamp.as_nanos(), position);
+    }
+    /// Agent `i`'s observation at `stamp`.
+    pub fn observation(&mut self, agent: usize, stamp: Time, position: Vec<f64>) {
+        self.steps.obs.entry(agent).or_default().insert(stamp.as_nanos(), position);
+    }
+    /// Agent `i`'s action at `stamp`.
+    pub fn action(&mut self, agent: usize, stamp: Time, effort: Vec<f64>) {
+        self.steps.actions.entry(agent).or_default().insert(stamp.as_nanos(), effort);
+    }
+
+    /// The episodes ended so far, in start order; `source` names them in messages.
+    pub fn episodes(&self, source: &Path, task: &TaskInfo, step_ns: i64) -> Assembled {
+        let mut out = Assembled::default();
+        for o in assemble(source, &self.events, &self.steps, task, step_ns, &mut out.warnings) {
+            match o {
+                Outcome::Complete(e) => out.complete.push(e),
+                Outcome::Aborted => out.aborted += 1,
+                Outcome::Incomplete(w) => out.incomplete.push(w),
+            }
+        }
+        out
+    }
+}
 
 /// One complete episode.
 #[derive(Clone, Debug, PartialEq)]
@@ -203,4 +286,52 @@ fn build(
         warnings.push(format!("{name}: end event return {ret} differs from the sum of rewards {sum}"));
     }
     Outcome::Complete(Episode { file: file.to_path_buf(), episode, command, seed: start.seed, mode: start.mode, states, obs, actions, rewards, ret })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use macfn_msgs::Task;
+
+    const STEP: i64 = 10_000_000;
+
+    /// A two-step episode of `synthetic_task(2)` fed message by message, out of order;
+    /// `skip` leaves out agent 1's action at t = 1.
+    fn feed(skip: bool) -> Assembler {
+        let task = crate::testing::synthetic_task(2);
+        let mut a = Assembler::default();
+        let t0 = Time::new(3, 0);
+        let at = |t: i64| Time::from_nanos(t0.as_nanos() + t * STEP);
+        a.event(EpisodeEvent::Start { episode: 4, command: 2, seed: 9, mode: ActMode::Greedy, stamp: t0 });
+        for t in (0..=2).rev() {
+            a.state(at(t), vec![t as f64; task.state_dim]);
+            for i in 0..2 {
+                a.observation(i, at(t), vec![(10 * i) as f64 + t as f64; task.obs_dims[i]]);
+                if t < 2 && !(skip && i == 1 && t == 1) {
+                    a.action(i, at(t), vec![0.5; 2]);
+                }
+            }
+            if t < 2 {
+                a.reward(at(t), vec![t as f64, (t == 1) as u8 as f64]);
+            }
+        }
+        a.event(EpisodeEvent::End { episode: 4, command: 2, status: EpisodeStatus::Complete, reason: String::new(), steps: 2, ret: 1.0, stamp: at(2) });
+        a
+    }
+
+    #[test]
+    fn a_live_episode_is_assembled_like_a_bag_one() {
+        let task = Task::try_from(crate::testing::synthetic_task(2)).unwrap();
+        let got = feed(false).episodes(Path::new("live"), &task, STEP);
+        assert_eq!((got.complete.len(), got.aborted, got.incomplete.len()), (1, 0, 0), "{got:?}");
+        let e = &got.complete[0];
+        assert_eq!((e.episode, e.command, e.seed, e.mode, e.steps()), (4, 2, 9, ActMode::Greedy, 2));
+        assert_eq!(e.states, [vec![0.0; 3], vec![1.0; 3], vec![2.0; 3]]);
+        assert_eq!(e.obs[1][2], [12.0; 3]);
+        assert_eq!(e.rewards, [0.0, 1.0]);
+
+        let got = feed(true).episodes(Path::new("live"), &task, STEP);
+        assert_eq!((got.complete.len(), got.incomplete.len()), (0, 1));
+        assert!(got.incomplete[0].contains("action of agent 1 missing at t=1"), "{:?}", got.incomplete);
+    }
 }

@@ -18,7 +18,7 @@ mod scan;
 pub mod testing;
 pub mod writer;
 
-pub use episodes::Episode;
+pub use episodes::{Assembled, Assembler, Episode};
 pub use info::{bag_info, bag_info_bytes, bag_info_with, BagInfo, TopicInfo};
 pub use reader::{read_bag_bytes, read_dataset, read_dataset_with, Dataset, ReadOptions};
 pub use scan::{read_messages, read_messages_bytes, MessageLog, RawMessage};

@@ -13,6 +13,7 @@ use macfn_msgs::{cdr, JointState, StringMsg};
 use mcap::records::Record;
 use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
 
+use crate::episodes::StepData;
 use crate::{Error, Result};
 
 /// Per-topic facts.
@@ -20,33 +21,6 @@ use crate::{Error, Result};
 pub(crate) struct TopicStat {
     pub type_name: String,
     pub count: u64,
-}
-
-/// Vectors keyed by stamp (ns); a second message at a stamp is recorded in `duplicates`.
-#[derive(Debug, Default)]
-pub(crate) struct Series {
-    pub by_stamp: BTreeMap<i64, Vec<f64>>,
-    pub duplicates: BTreeMap<i64, usize>,
-}
-
-impl Series {
-    fn insert(&mut self, stamp: i64, v: Vec<f64>) {
-        match self.by_stamp.entry(stamp) {
-            std::collections::btree_map::Entry::Occupied(_) => *self.duplicates.entry(stamp).or_insert(0) += 1,
-            std::collections::btree_map::Entry::Vacant(e) => {
-                e.insert(v);
-            }
-        }
-    }
-}
-
-#[derive(Debug, Default)]
-pub(crate) struct StepData {
-    pub states: Series,
-    /// `[reward, done]` as published.
-    pub rewards: Series,
-    pub obs: BTreeMap<usize, Series>,
-    pub actions: BTreeMap<usize, Series>,
 }
 
 #[derive(Debug)]

@@ -20,8 +20,8 @@ pub mod ros;
 pub mod schema;
 pub mod task;
 
-pub use task::Task;
 pub use ros::{Clock, Header, JointState, MultiArrayDimension, MultiArrayLayout, StringMsg, Time, UInt8MultiArray};
+pub use task::Task;
 
 /// Errors of this crate; messages carry the offending values.
 #[derive(Debug, thiserror::Error)]

@@ -15,8 +15,8 @@ use futures::{FutureExt, StreamExt};
 use macfn_flow::{policy::ActScratch, Mode, Policy};
 use macfn_msgs::{
     contract::Contract,
-    payload::{self, ActMode, AgentStatus, EpisodeEvent, TaskInfo},
-    JointState, StringMsg, Time, UInt8MultiArray,
+    payload::{self, ActMode, AgentStatus, EpisodeEvent},
+    JointState, StringMsg, Task, Time, UInt8MultiArray,
 };
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -81,7 +81,7 @@ struct Agent {
     id: usize,
     k: usize,
     force_greedy: bool,
-    task: TaskInfo,
+    task: Task,
     running: Option<Policy>,
     pending: Option<Policy>,
     received_version: u64,
@@ -110,7 +110,7 @@ impl Agent {
 
     fn check_policy(&self, p: &Policy) -> Result<(), String> {
         p.check_matches(&self.task.task, self.id, self.obs_dim(), self.task.action_dims[self.id]).map_err(|e| e.to_string())?;
-        let (lo, hi) = (&self.task.action_low[self.id], &self.task.action_high[self.id]);
+        let (lo, hi) = self.task.action_box(self.id);
         let same = |a: &[f32], b: &[f64]| a.len() == b.len() && a.iter().zip(b).all(|(x, y)| (f64::from(*x) - y).abs() < 1e-6);
         if !same(&p.meta().action_low, lo) || !same(&p.meta().action_high, hi) {
             return Err(format!("policy action box {:?}..{:?} differs from the task's {lo:?}..{hi:?}", p.meta().action_low, p.meta().action_high));
@@ -205,7 +205,7 @@ pub fn run(args: AgentArgs) -> Result<()> {
         let task = futures::select! {
             r = task_sub.async_take().fuse() => {
                 let (m, _) = r.map_err(|e| anyhow::anyhow!("reading {}: {e:?}", c.topics.task))?;
-                payload::parse::<TaskInfo>(&c.topics.task, "TaskInfo", &m.data)?
+                Task::parse(&c.topics.task, &m.data)?
             }
             _ = shutdown.wait().fuse() => return Ok(()),
         };

@@ -3,15 +3,16 @@
 //! and each agent's terminal observation) for evaluation. Used by `macfn train`
 //! and `macfn eval`.
 
-use std::{collections::HashMap, time::Duration, time::Instant};
+use std::{time::Duration, time::Instant};
 
 use anyhow::{bail, Result};
-use futures::{FutureExt, StreamExt};
+use futures::{stream::LocalBoxStream, FutureExt, StreamExt};
 use indicatif::{ProgressBar, ProgressStyle};
+use macfn_bags::{Assembler, Episode};
 use macfn_msgs::{
-    contract::Contract,
+    contract::{Contract, Topic},
     payload::{self, ActMode, Command, EpisodeEvent, EpisodeStatus},
-    JointState, StringMsg, Time,
+    JointState, StringMsg, Task,
 };
 use ros2_client::{Publisher, Subscription};
 use tracing::warn;
@@ -30,23 +31,51 @@ pub fn bar(len: u64, what: &str) -> ProgressBar {
 #[derive(Debug, Clone)]
 pub struct EpisodeRecord {
     pub ret: f64,
-    /// Global states s_0..s_T (when collecting).
-    pub states: Vec<Vec<f64>>,
-    /// Each agent's terminal observation (when collecting).
-    pub terminal_obs: Vec<Vec<f64>>,
+    /// The whole episode (when collecting): states, observations, actions, rewards.
+    pub episode: Option<Episode>,
 }
 
-/// Subscriptions to collect episode contents with.
+/// Subscriptions to collect episode contents with; the bags crate's [`Assembler`] puts
+/// them together, by the same rules as for a recorded bag.
 pub struct Collect {
-    pub state: Subscription<JointState>,
-    pub obs: Vec<Subscription<JointState>>,
+    state: Subscription<JointState>,
+    reward: Subscription<JointState>,
+    obs: Vec<Subscription<JointState>>,
+    actions: Vec<Subscription<JointState>>,
 }
 
 impl Collect {
-    pub fn new(ros: &mut RosNode, c: &Contract, n_agents: usize) -> Result<Self> {
-        let state = ros.subscription::<JointState>(&c.topics.state, false)?;
-        let obs = (0..n_agents).map(|i| ros.subscription::<JointState>(&c.observation(i), false)).collect::<Result<_>>()?;
-        Ok(Self { state, obs })
+    /// Subscribes to the per-step topics of `n` agents (before the bridge starts, so that
+    /// discovery is done when the first episode runs).
+    pub fn new(ros: &mut RosNode, c: &Contract, n: usize) -> Result<Self> {
+        Ok(Self {
+            state: ros.subscription::<JointState>(&c.topics.state, false)?,
+            reward: ros.subscription::<JointState>(&c.topics.reward, false)?,
+            obs: (0..n).map(|i| ros.subscription::<JointState>(&c.observation(i), false)).collect::<Result<_>>()?,
+            actions: (0..n).map(|i| ros.subscription::<JointState>(&c.action(i), false)).collect::<Result<_>>()?,
+        })
+    }
+
+    /// Every per-step message as one stream, already routed into the assembler's calls.
+    fn messages(&self) -> LocalBoxStream<'_, (Topic, JointState)> {
+        fn tag(t: Topic, s: &Subscription<JointState>) -> LocalBoxStream<'_, (Topic, JointState)> {
+            s.async_stream().filter_map(move |r| futures::future::ready(r.ok().map(|(m, _)| (t, m)))).boxed_local()
+        }
+        let mut all = vec![tag(Topic::State, &self.state), tag(Topic::Reward, &self.reward)];
+        all.extend(self.obs.iter().enumerate().map(|(i, s)| tag(Topic::Observation(i), s)));
+        all.extend(self.actions.iter().enumerate().map(|(i, s)| tag(Topic::Action(i), s)));
+        futures::stream::select_all(all).boxed_local()
+    }
+}
+
+fn feed(asm: &mut Assembler, topic: Topic, m: JointState) {
+    let stamp = m.header.stamp;
+    match topic {
+        Topic::State => asm.state(stamp, m.position),
+        Topic::Reward => asm.reward(stamp, m.position),
+        Topic::Observation(i) => asm.observation(i, stamp, m.position),
+        Topic::Action(i) => asm.action(i, stamp, m.effort),
+        _ => {}
     }
 }
 
@@ -81,15 +110,14 @@ impl BridgeClient {
     }
 
     /// Runs `episodes` episodes in `mode` and waits for them; returns the complete
-    /// episodes (with states and terminal observations when `collect` is given)
-    /// and the command id.
+    /// episodes (whole, assembled for `task`, when `collect` is given) and the command id.
     pub async fn run(
         &mut self,
         episodes: usize,
         mode: ActMode,
         shutdown: &Shutdown,
         what: &str,
-        collect: Option<&Collect>,
+        collect: Option<(&Collect, &Task)>,
     ) -> Result<(Vec<EpisodeRecord>, u64)> {
         let command = self.next_command;
         self.next_command += 1;
@@ -97,39 +125,30 @@ impl BridgeClient {
         publish(&self.cmd_pub, &self.c.topics.command, StringMsg::new(payload::to_json(&cmd)))?;
         let pb = bar(episodes as u64, what);
         let mut events = Box::pin(self.ep_sub.async_stream());
-        let never = || futures::stream::pending().boxed_local().fuse();
-        let mut states = collect.map_or_else(never, |k| k.state.async_stream().boxed_local().fuse());
-        let mut obs = match collect {
-            Some(k) => {
-                futures::stream::select_all(k.obs.iter().enumerate().map(|(i, s)| s.async_stream().map(move |r| (i, r)).boxed_local())).boxed_local().fuse()
-            }
+        let mut messages = match collect {
+            Some((k, _)) => k.messages().fuse(),
             None => futures::stream::pending().boxed_local().fuse(),
         };
-        // Messages by stamp until their episode ends.
-        let mut state_at: HashMap<Time, Vec<f64>> = HashMap::new();
-        let mut obs_at: HashMap<(usize, Time), Vec<f64>> = HashMap::new();
-        let mut starts: HashMap<u64, Time> = HashMap::new();
-        let mut ends: Vec<(Time, Time, f64)> = Vec::new();
-        let mut out = Vec::new();
+        let mut asm = Assembler::default();
+        // (start seen, return) of the command's complete episodes, in end order.
+        let mut ends: Vec<f64> = Vec::new();
         let mut last_progress = Instant::now();
-        let n_agents = collect.map_or(0, |k| k.obs.len());
-        let step_ns = i64::from(self.c.time.step_ns);
         loop {
             futures::select! {
                 m = events.select_next_some() => {
                     let Ok((m, _)) = m else { continue };
                     match payload::parse::<EpisodeEvent>(&self.c.topics.episode, "EpisodeEvent", &m.data) {
-                        Ok(EpisodeEvent::Start { command: cmd, episode, stamp, .. }) if cmd == command => {
-                            starts.insert(episode, stamp);
-                        }
-                        Ok(EpisodeEvent::End { command: cmd, episode, status, reason, ret, stamp, .. }) if cmd == command => {
+                        Ok(e @ EpisodeEvent::Start { command: cmd, .. }) if cmd == command => asm.event(e),
+                        Ok(e @ EpisodeEvent::End { command: cmd, .. }) if cmd == command => {
                             last_progress = Instant::now();
                             pb.inc(1);
-                            match (status, starts.remove(&episode)) {
-                                (EpisodeStatus::Complete, Some(start)) => ends.push((start, stamp, ret)),
-                                (EpisodeStatus::Complete, None) => warn!(command, episode, "episode ended without a start event; left out"),
-                                (EpisodeStatus::Aborted, _) => warn!(command, episode, "episode aborted: {reason}"),
+                            if let EpisodeEvent::End { episode, status, reason, ret, .. } = &e {
+                                match status {
+                                    EpisodeStatus::Complete => ends.push(*ret),
+                                    EpisodeStatus::Aborted => warn!(command, episode, "episode aborted: {reason}"),
+                                }
                             }
+                            asm.event(e);
                         }
                         Ok(EpisodeEvent::CommandDone { command: cmd, aborted, .. }) if cmd == command => {
                             pb.finish_and_clear();
@@ -142,8 +161,7 @@ impl BridgeClient {
                         Err(e) => warn!("{e}"),
                     }
                 }
-                s = states.select_next_some() => if let Ok((m, _)) = s { state_at.insert(m.header.stamp, m.position); },
-                o = obs.select_next_some() => if let (i, Ok((m, _))) = o { obs_at.insert((i, m.header.stamp), m.position); },
+                m = messages.select_next_some() => feed(&mut asm, m.0, m.1),
                 _ = sleep(Duration::from_secs(5)).fuse() => {
                     if last_progress.elapsed() > Duration::from_secs(120) {
                         bail!("the bridge made no progress on command {command} for 120 s");
@@ -152,36 +170,30 @@ impl BridgeClient {
                 _ = shutdown.wait().fuse() => bail!("interrupted"),
             }
         }
+        let Some((_, task)) = collect else {
+            return Ok((ends.into_iter().map(|ret| EpisodeRecord { ret, episode: None }).collect(), command));
+        };
         // Messages of the last steps may still be in flight: drain briefly.
-        if collect.is_some() {
-            let deadline = Instant::now() + Duration::from_millis(500);
-            while Instant::now() < deadline && ends.iter().any(|(_, e, _)| !state_at.contains_key(e) || (0..n_agents).any(|i| !obs_at.contains_key(&(i, *e)))) {
-                futures::select! {
-                    s = states.select_next_some() => if let Ok((m, _)) = s { state_at.insert(m.header.stamp, m.position); },
-                    o = obs.select_next_some() => if let (i, Ok((m, _))) = o { obs_at.insert((i, m.header.stamp), m.position); },
-                    _ = sleep(Duration::from_millis(20)).fuse() => {}
-                }
+        let source = std::path::PathBuf::from(format!("{what} (command {command})"));
+        let step_ns = i64::from(self.c.time.step_ns);
+        let deadline = Instant::now() + Duration::from_millis(500);
+        let mut got = asm.episodes(&source, task, step_ns);
+        while got.complete.len() < ends.len() && Instant::now() < deadline {
+            futures::select! {
+                m = messages.select_next_some() => feed(&mut asm, m.0, m.1),
+                _ = sleep(Duration::from_millis(20)).fuse() => got = asm.episodes(&source, task, step_ns),
             }
         }
-        for (start, end, ret) in ends {
-            let mut rec = EpisodeRecord { ret, states: Vec::new(), terminal_obs: Vec::new() };
-            if collect.is_some() {
-                let steps = (end.as_nanos() - start.as_nanos()) / step_ns;
-                let st: Option<Vec<Vec<f64>>> = (0..=steps).map(|t| state_at.remove(&Time::from_nanos(start.as_nanos() + t * step_ns))).collect();
-                let ob: Option<Vec<Vec<f64>>> = (0..n_agents).map(|i| obs_at.get(&(i, end)).cloned()).collect();
-                match (st, ob) {
-                    (Some(st), Some(ob)) => {
-                        rec.states = st;
-                        rec.terminal_obs = ob;
-                    }
-                    _ => {
-                        warn!(command, "an episode's states or terminal observations did not all arrive; left out of the evaluation");
-                        continue;
-                    }
-                }
-            }
-            out.push(rec);
+        let got = asm.episodes(&source, task, step_ns);
+        if !got.incomplete.is_empty() {
+            warn!(
+                command,
+                missing = got.incomplete.len(),
+                "episodes whose messages did not all arrive are left out of the evaluation; first: {}",
+                got.incomplete[0]
+            );
         }
+        let out = got.complete.into_iter().map(|e| EpisodeRecord { ret: e.ret, episode: Some(e) }).collect();
         Ok((out, command))
     }
 }

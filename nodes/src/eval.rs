@@ -4,7 +4,8 @@
 //! - the number of distinctive trajectories among flow-sampled episodes
 //!   (`macfn_trainer::diversity`: mean per-step distance of global states above
 //!   a threshold; valid = complete, i.e. not aborted),
-//! - on point-robot and robot-navigation-sparse, the total variation distance
+//! - on tasks whose TaskInfo has an `arena` with `proportional_target` (the point
+//!   robots), the total variation distance
 //!   between the sampled terminal positions and the reward-proportional target
 //!   (`macfn_trainer::terminal`), with the uniform policy's distance beside it and
 //!   a picture of both (`terminal.png`).
@@ -17,15 +18,17 @@ use std::{
 };
 
 use anyhow::{bail, Context as _, Result};
+use macfn_bags::Episode;
 use macfn_flow::Policy;
 use macfn_msgs::{
     contract::Contract,
-    payload::{self, ActMode, AgentStatus},
-    StringMsg,
+    payload::{self, ActMode, AgentStatus, Arena},
+    StringMsg, Task,
 };
 use macfn_trainer::{
     diversity::Distinct,
     plot::{heatmaps, Grid},
+    rounds::mean,
     terminal::Histogram,
 };
 use tracing::info;
@@ -34,7 +37,6 @@ use crate::{
     bridge_client::{BridgeClient, Collect, EpisodeRecord},
     launch::{spawn_child, stop_all, Running},
     ros::{RosNode, Shutdown},
-    train::mean,
 };
 
 /// Options of `macfn eval`.
@@ -106,11 +108,31 @@ fn start_group(task: &str, n: usize, seed: u64, weights: Option<&[PathBuf]>, k: 
     Ok(g)
 }
 
-/// Waits until the bridge listens and every agent published its status.
-async fn wait_ready(ros: &RosNode, bridge: &BridgeClient, status: &[ros2_client::Subscription<StringMsg>], c: &Contract, shutdown: &Shutdown) -> Result<()> {
+/// Waits until the bridge listens and published its task, and every agent published its
+/// status; returns the task.
+async fn wait_ready(
+    ros: &RosNode,
+    bridge: &BridgeClient,
+    task_sub: &ros2_client::Subscription<StringMsg>,
+    status: &[ros2_client::Subscription<StringMsg>],
+    c: &Contract,
+    shutdown: &Shutdown,
+) -> Result<Task> {
     let start = Instant::now();
     let mut seen = vec![false; status.len()];
-    while !(bridge.bridge_listening(ros) && seen.iter().all(|s| *s)) {
+    let mut task = None;
+    loop {
+        while let Ok(Some((m, _))) = task_sub.take() {
+            task = Some(Task::parse(&c.topics.task, &m.data).with_context(|| format!("the bridge's task metadata on {}", c.topics.task))?);
+        }
+        if let Some(t) = &task {
+            if bridge.bridge_listening(ros) && seen.iter().all(|s| *s) {
+                if t.n_agents != status.len() {
+                    bail!("the bridge runs {} with {} agents, but {} weights files were given", t.task, t.n_agents, status.len());
+                }
+                return Ok(task.take().expect("checked"));
+            }
+        }
         for (i, sub) in status.iter().enumerate() {
             while let Ok(Some((m, _))) = sub.take() {
                 seen[i] |= payload::parse::<AgentStatus>(&c.status(i), "AgentStatus", &m.data).is_ok();
@@ -120,11 +142,10 @@ async fn wait_ready(ros: &RosNode, bridge: &BridgeClient, status: &[ros2_client:
             bail!("interrupted");
         }
         if start.elapsed() > Duration::from_secs(60) {
-            bail!("the bridge or the agents did not come up within 60 s (agents seen: {seen:?})");
+            bail!("the bridge or the agents did not come up within 60 s (task seen: {}, agents seen: {seen:?})", task.is_some());
         }
         crate::ros::sleep(Duration::from_millis(20)).await;
     }
-    Ok(())
 }
 
 fn std_dev(v: &[f64]) -> f64 {
@@ -132,18 +153,23 @@ fn std_dev(v: &[f64]) -> f64 {
     (v.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / (v.len().max(2) - 1) as f64).sqrt()
 }
 
-/// Terminal positions: the first two entries of each agent's terminal
-/// observation are its (x, y) on point-robot and robot-navigation-sparse.
-fn histogram(eps: &[EpisodeRecord], weight: impl Fn(&EpisodeRecord) -> f64, cell: f64) -> Histogram {
-    let mut h = Histogram::new(-1.0, 13.0, cell);
+/// Terminal positions of every agent, at the arena's position entries of each terminal
+/// observation, on the arena's square.
+fn histogram(eps: &[Episode], arena: &Arena, weight: impl Fn(&Episode) -> f64, cell: f64) -> Histogram {
+    let [lo, hi] = arena.bounds;
+    let [x, y] = arena.position;
+    let mut h = Histogram::new(lo, hi, cell);
     for e in eps {
-        for o in &e.terminal_obs {
-            if o.len() >= 2 {
-                h.add(o[0], o[1], weight(e));
-            }
+        for o in e.obs.iter().filter_map(|per_t| per_t.last()) {
+            h.add(o[x], o[y], weight(e));
         }
     }
     h
+}
+
+/// The whole episodes of a collecting run.
+fn whole(records: Vec<EpisodeRecord>) -> Vec<Episode> {
+    records.into_iter().filter_map(|r| r.episode).collect()
 }
 
 pub fn run(args: EvalArgs) -> Result<()> {
@@ -173,21 +199,23 @@ pub fn run(args: EvalArgs) -> Result<()> {
     let mut ros = RosNode::in_domain(domain, "macfn_eval", None)?;
     let mut bridge = BridgeClient::new(&mut ros)?;
     let collect = Collect::new(&mut ros, c, n)?;
+    let task_sub = ros.subscription::<StringMsg>(&c.topics.task, true)?;
     let status: Vec<_> = (0..n).map(|i| ros.subscription::<StringMsg>(&c.status(i), true)).collect::<Result<_>>()?;
-    let computable = matches!(args.task.as_str(), "point-robot" | "robot-navigation-sparse");
 
     smol::block_on(async {
         let mut greedy = Vec::new();
-        let mut sampled: Vec<EpisodeRecord> = Vec::new();
+        let mut sampled: Vec<Episode> = Vec::new();
+        let mut task = None;
         for &seed in &args.seeds {
             let _group = start_group(&args.task, n, seed, Some(&files), args.k, domain)?;
-            wait_ready(&ros, &bridge, &status, c, &shutdown).await?;
+            let t = task.insert(wait_ready(&ros, &bridge, &task_sub, &status, c, &shutdown).await?);
             let (g, _) = bridge.run(args.episodes, ActMode::Greedy, &shutdown, &format!("greedy s{seed}"), None).await?;
             greedy.extend(g.into_iter().map(|e| e.ret));
-            let (s, _) = bridge.run(args.sampled, ActMode::Sample, &shutdown, &format!("sampled s{seed}"), Some(&collect)).await?;
-            sampled.extend(s);
+            let (s, _) = bridge.run(args.sampled, ActMode::Sample, &shutdown, &format!("sampled s{seed}"), Some((&collect, t))).await?;
+            sampled.extend(whole(s));
             bridge.shutdown_bridge()?;
         }
+        let task = task.context("no seed to evaluate (--seeds is empty)")?;
         let mut distinct = Distinct::new(args.threshold);
         for e in &sampled {
             distinct.offer(&e.states);
@@ -209,15 +237,16 @@ pub fn run(args: EvalArgs) -> Result<()> {
         println!("   greedy test return: {:.3} +- {:.3} over {} episodes", mean(&greedy), std_dev(&greedy), greedy.len());
         println!("   flow-sampled return: {:.3} over {} episodes", mean(&sampled_returns), sampled.len());
         println!("   distinctive trajectories: {} of {} (threshold {})", distinct.count(), sampled.len(), args.threshold);
-        if computable {
+        if let Some(arena) = task.arena.as_ref().filter(|a| a.proportional_target) {
             // The target: uniform action sequences weighted by R, from the real simulator.
             let _group = start_group(&args.task, n, args.seeds[0], None, args.k, domain)?;
-            wait_ready(&ros, &bridge, &status, c, &shutdown).await?;
-            let (uniform, _) = bridge.run(args.target_episodes, ActMode::Sample, &shutdown, "target", Some(&collect)).await?;
+            wait_ready(&ros, &bridge, &task_sub, &status, c, &shutdown).await?;
+            let (uniform, _) = bridge.run(args.target_episodes, ActMode::Sample, &shutdown, "target", Some((&collect, &task))).await?;
+            let uniform = whole(uniform);
             bridge.shutdown_bridge()?;
-            let target = histogram(&uniform, |e| e.ret.max(0.0), args.cell);
-            let random = histogram(&uniform, |_| 1.0, args.cell);
-            let ours = histogram(&sampled, |_| 1.0, args.cell);
+            let target = histogram(&uniform, arena, |e| e.ret.max(0.0), args.cell);
+            let random = histogram(&uniform, arena, |_| 1.0, args.cell);
+            let ours = histogram(&sampled, arena, |_| 1.0, args.cell);
             let (tv, tv_random) = (ours.tv(&target), random.tv(&target));
             println!(
                 "   terminal positions vs the reward-proportional target (uniform action sequences weighted by R, {} episodes, {}-unit grid):",

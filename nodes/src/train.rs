@@ -1,12 +1,12 @@
 //! `macfn train`: the centralised trainer.
 //!
 //! - Loop mode (default): a ROS 2 node beside the bridge, the agents and the
-//!   recorder, running Algorithm 1 over the deployed topology. Each round asks
-//!   the bridge for episodes with flow sampling (`/macfn/command`), waits for the
-//!   recorder to close that bag (`/macfn/bag`), reads it, trains, writes the
-//!   weights and publishes each agent's network on its own latched
-//!   `/agent_<i>/policy` topic, then waits until every agent reports it has it.
-//!   Greedy evaluation episodes run before the first and after the last round.
+//!   recorder, running Algorithm 1 over the deployed topology. The round loop itself
+//!   is `macfn_trainer::rounds` (no ROS inside); this file is its two adapters:
+//!   [`RosCollect`] asks the bridge for episodes (`/macfn/command`) and waits for the
+//!   recorder to close their bags (`/macfn/bag`); [`RosDeploy`] publishes each agent's
+//!   network on its own latched `/agent_<i>/policy` topic and waits until every agent
+//!   reports it has it (`/agent_<i>/status`).
 //! - Offline mode (`--bags`): trains from recorded bags and writes the weights.
 
 use std::{
@@ -16,23 +16,23 @@ use std::{
 
 use anyhow::{bail, Context as _, Result};
 use futures::FutureExt;
+use indicatif::ProgressBar;
 use macfn_bags::{read_dataset_with, ReadOptions};
 use macfn_msgs::{
     contract::Contract,
-    payload::{self, ActMode, AgentStatus, BagEvent, TaskInfo},
-    StringMsg, UInt8MultiArray,
+    payload::{self, ActMode, AgentStatus, BagEvent},
+    StringMsg, Task, UInt8MultiArray,
 };
 use macfn_trainer::{
     dataset,
-    diversity::Distinct,
-    metrics::CsvLog,
-    plot::{line_plot, Series},
+    rounds::{self, Collect, Collected, Deploy, External, LoopConfig, Outcome, Progress},
     TrainConfig, Trainer,
 };
+use ros2_client::{Publisher, Subscription};
 use tracing::{info, warn};
 
 use crate::{
-    bridge_client::{bar, BridgeClient, EpisodeRecord},
+    bridge_client::{bar, BridgeClient},
     ros::{publish, RosNode, Shutdown},
 };
 
@@ -131,7 +131,7 @@ fn expand(globs: &[String]) -> Result<Vec<PathBuf>> {
 
 fn run_offline(args: TrainArgs, cfg: TrainConfig) -> Result<()> {
     let files = expand(&args.bags)?;
-    let data = read_dataset_with(&files, &ReadOptions::sample_only()).context("reading the bags")?;
+    let data = read_dataset_with(&files, &ReadOptions::new(Contract::get().clone()).sample_only()).context("reading the bags")?;
     for w in &data.warnings {
         warn!("{w}");
     }
@@ -164,7 +164,7 @@ fn run_offline(args: TrainArgs, cfg: TrainConfig) -> Result<()> {
         info!(updates = stats.updates, max_duration_s = args.max_duration, "time budget reached; run the same command again to continue");
     }
     let saved = trainer.save()?;
-    plot_losses(&trainer)?;
+    rounds::plot_losses(trainer.dir())?;
     if shutdown.requested() {
         warn!(updates = stats.updates, version = trainer.version(), "interrupted: checkpoint saved; run the same command again to resume");
     }
@@ -176,7 +176,7 @@ fn run_offline(args: TrainArgs, cfg: TrainConfig) -> Result<()> {
 }
 
 /// Receives JSON payloads from a String subscription.
-async fn next_json<T: for<'de> serde::Deserialize<'de>>(sub: &ros2_client::Subscription<StringMsg>, topic: &str, what: &'static str) -> Result<T> {
+async fn next_json<T: for<'de> serde::Deserialize<'de>>(sub: &Subscription<StringMsg>, topic: &str, what: &'static str) -> Result<T> {
     loop {
         let (m, _) = sub.async_take().await.map_err(|e| anyhow::anyhow!("reading {topic}: {e:?}"))?;
         match payload::parse::<T>(topic, what, &m.data) {
@@ -192,365 +192,191 @@ fn run_loop(args: TrainArgs, cfg: TrainConfig) -> Result<()> {
     let mut ros = RosNode::new("macfn_trainer", None)?;
     let task_sub = ros.subscription::<StringMsg>(&c.topics.task, true)?;
     let bag_sub = ros.subscription::<StringMsg>(&c.topics.bag, true)?;
-    let mut bridge = BridgeClient::new(&mut ros)?;
+    let bridge = BridgeClient::new(&mut ros)?;
     let startup = Duration::from_secs_f64(args.startup_timeout_s);
 
-    smol::block_on(async {
-        info!(topic = %c.topics.task, "trainer waiting for the task metadata");
-        let task: TaskInfo = futures::select! {
-            t = next_json(&task_sub, &c.topics.task, "TaskInfo").fuse() => t?,
+    info!(topic = %c.topics.task, "trainer waiting for the task metadata");
+    let task = smol::block_on(async {
+        futures::select! {
+            t = next_json::<macfn_msgs::payload::TaskInfo>(&task_sub, &c.topics.task, "TaskInfo").fuse() => Ok(Some(t?)),
             _ = crate::ros::sleep(startup).fuse() => bail!("no task metadata on {} within {:.0?}: is the bridge running in this ROS domain?", c.topics.task, startup),
-            _ = shutdown.wait().fuse() => return Ok(()),
-        };
-        let n = task.n_agents;
-        let mut policy_pubs = Vec::new();
-        let mut status_subs = Vec::new();
-        for i in 0..n {
-            policy_pubs.push(ros.publisher::<UInt8MultiArray>(&c.policy(i), true)?);
-            status_subs.push(ros.subscription::<StringMsg>(&c.status(i), true)?);
+            _ = shutdown.wait().fuse() => Ok(None),
         }
-        let (mut trainer, resumed) = Trainer::open(task.clone(), cfg, &args.out)?;
-        let mut distinct = Distinct::new(args.distinct_threshold);
-        let mut episodes_seen = 0usize;
-        let mut transitions_seen = 0usize;
-        if resumed {
-            // The replay data are the bags the run had used, read again.
-            let files: Vec<PathBuf> = trainer.bags().iter().map(PathBuf::from).collect();
-            let data = read_dataset_with(&files, &ReadOptions::sample_only()).context("re-reading the run's bags to resume")?;
-            dataset::check_task(&task, &data)?;
-            for e in &data.episodes {
-                distinct.offer(&e.states);
-                transitions_seen += e.steps();
-            }
-            episodes_seen = data.episodes.len();
-            trainer.add_episodes(dataset::episodes(&data));
-            info!(version = trainer.version(), episodes = episodes_seen, "resumed the run in {}", args.out.display());
-        }
-        info!(task = %task.task, agents = n, dir = %args.out.display(), "trainer up");
+    })?;
+    let Some(task) = task else { return Ok(()) };
+    let task = Task::try_from(task).with_context(|| format!("the task metadata on {}", c.topics.task))?;
+    let n = task.n_agents;
+    let mut deploy = RosDeploy { pubs: Vec::new(), subs: Vec::new(), statuses: vec![None; n], c, shutdown: shutdown.clone() };
+    for i in 0..n {
+        deploy.pubs.push(ros.publisher::<UInt8MultiArray>(&c.policy(i), true)?);
+        deploy.subs.push(ros.subscription::<StringMsg>(&c.status(i), true)?);
+    }
+    let (mut trainer, resumed) = Trainer::open(task.clone(), cfg, &args.out)?;
+    info!(task = %task.task, agents = n, dir = %args.out.display(), resumed, "trainer up");
 
-        // Wait for the agents (their latched status), the recorder and the bridge.
-        let mut statuses: Vec<Option<AgentStatus>> = vec![None; n];
-        let deadline = Instant::now() + startup;
-        let mut recorder_ready = false;
-        while statuses.iter().any(Option::is_none) || !recorder_ready || !bridge.bridge_listening(&ros) {
-            if Instant::now() > deadline {
-                let missing: Vec<String> = statuses.iter().enumerate().filter(|(_, s)| s.is_none()).map(|(i, _)| format!("agent_{i}")).collect();
-                bail!(
-                    "not everything of the run came up within {startup:.0?}: missing agents [{}], recorder ready: {recorder_ready}, bridge listening: {}",
-                    missing.join(", "),
-                    bridge.bridge_listening(&ros)
-                );
-            }
-            if shutdown.requested() {
-                return Ok(());
-            }
-            poll_statuses(&status_subs, &mut statuses, c);
-            while let Ok(Some((m, _))) = bag_sub.take() {
-                if matches!(payload::parse::<BagEvent>(&c.topics.bag, "BagEvent", &m.data), Ok(BagEvent::Ready { .. })) {
-                    recorder_ready = true;
-                }
-            }
-            smol::Timer::after(Duration::from_millis(20)).await;
-        }
-        info!("bridge, {n} agents and the recorder are up");
-
-        let mut last_weights = Vec::new();
-        // round, sample return, greedy return, distinct; a resumed run continues its curve.
-        let mut curve = if resumed { previous_rounds(&args.out.join("rounds.csv"), trainer.version())? } else { Vec::new() };
-        if resumed {
-            // Collect and evaluate with the resumed policies, not with whatever the agents hold.
-            let saved = trainer.save()?;
-            deploy(&saved, &policy_pubs, c)?;
-            wait_agents_have(&status_subs, &mut statuses, c, trainer.version(), &shutdown).await?;
-            info!(version = trainer.version(), rounds_done = curve.len(), "every agent runs the resumed policy");
-            last_weights = saved.into_iter().map(|(p, _)| p).collect();
-        }
-        let first_round = curve.last().map_or(1, |r| r[0] as usize + 1);
-        let last_round = first_round + args.rounds - 1;
-
-        let steps_per_episode = task.episode_len;
-        let updates_per_round = args.updates_per_round.unwrap_or((args.episodes_per_round * steps_per_episode / 2).max(1));
-        let mut rounds_log = CsvLog::open(&args.out.join("rounds.csv"), &ROUND_COLUMNS)?;
-
-        // Every command is followed by waiting for the recorder to close its bag, so
-        // the next command's messages can only land in the next file.
-        let (before, cmd) = bridge.run(args.eval_episodes, ActMode::Greedy, &shutdown, "eval before", None).await?;
-        wait_bag_closed(&bag_sub, c, cmd, &shutdown).await?;
-        let before = returns(before);
-        let before_mean = mean(&before);
-        info!(mean = before_mean, episodes = before.len(), "greedy test return before training");
-        if curve.is_empty() {
-            curve.push([0.0, f64::NAN, before_mean, distinct.count() as f64]);
-        }
-        let mut after = before.clone();
-        for round in first_round..=last_round {
-            let t_collect = Instant::now();
-            let (collected, command) = bridge.run(args.episodes_per_round, ActMode::Sample, &shutdown, &format!("collect {round}/{last_round}"), None).await?;
-            let sampled = mean(&returns(collected));
-            let files = wait_bag_closed(&bag_sub, c, command, &shutdown).await?;
-            let collect_s = t_collect.elapsed().as_secs_f64();
-            let t_read = Instant::now();
-            let mut round_steps = 0usize;
-            // One file per command, or several when the recorder splits by size or duration.
-            for path in &files {
-                let data = read_dataset_with(std::slice::from_ref(path), &ReadOptions::sample_only()).with_context(|| format!("reading {}", path.display()))?;
-                for w in &data.warnings {
-                    warn!("{w}");
-                }
-                dataset::check_task(&task, &data)?;
-                episodes_seen += data.episodes.len();
-                for e in &data.episodes {
-                    distinct.offer(&e.states);
-                    transitions_seen += e.steps();
-                    round_steps += e.steps();
-                }
-                info!(round, file = %path.display(), episodes = data.episodes.len(), aborted = data.skipped_aborted, incomplete = data.skipped_incomplete, "bag read");
-                trainer.add_bag(path, dataset::episodes(&data));
-            }
-            let read_s = t_read.elapsed().as_secs_f64();
-            let t_train = Instant::now();
-            let pb = bar(updates_per_round as u64, &format!("train {round}/{last_round}"));
-            let stats = trainer.train(updates_per_round, |_, loss| {
-                pb.inc(1);
-                pb.set_message(format!("loss {loss:.4}"));
-                !shutdown.requested()
-            })?;
-            pb.finish_and_clear();
-            if shutdown.requested() {
-                trainer.save()?;
-                warn!(version = trainer.version(), "interrupted: checkpoint saved in {}; start the trainer again to resume", args.out.display());
-                return Ok(());
-            }
-            info!(
-                round,
-                first = stats.first_loss,
-                last = stats.last_loss,
-                mean = stats.mean_loss,
-                inverse = stats.inverse_loss,
-                ups = format!("{:.1}", stats.updates_per_s),
-                "round trained"
+    // Wait for the agents (their latched status), the recorder and the bridge.
+    let deadline = Instant::now() + startup;
+    let mut recorder_ready = false;
+    while deploy.statuses.iter().any(Option::is_none) || !recorder_ready || !bridge.bridge_listening(&ros) {
+        if Instant::now() > deadline {
+            let missing: Vec<String> = deploy.statuses.iter().enumerate().filter(|(_, s)| s.is_none()).map(|(i, _)| format!("agent_{i}")).collect();
+            bail!(
+                "not everything of the run came up within {startup:.0?}: missing agents [{}], recorder ready: {recorder_ready}, bridge listening: {}",
+                missing.join(", "),
+                bridge.bridge_listening(&ros)
             );
-            let train_s = t_train.elapsed().as_secs_f64();
-            let t_deploy = Instant::now();
-            let saved = trainer.save()?;
-            let version = trainer.version();
-            deploy(&saved, &policy_pubs, c)?;
-            wait_agents_have(&status_subs, &mut statuses, c, version, &shutdown).await?;
-            let deploy_s = t_deploy.elapsed().as_secs_f64();
-            info!(round, version, "every agent received the new policy");
-            // Every eval_every rounds, and always after the last one (the "after" return).
-            let greedy = if round == last_round || (args.eval_every > 0 && round % args.eval_every == 0) {
-                let (r, cmd) = bridge.run(args.eval_episodes, ActMode::Greedy, &shutdown, &format!("eval {round}/{last_round}"), None).await?;
-                wait_bag_closed(&bag_sub, c, cmd, &shutdown).await?;
-                after = returns(r);
-                mean(&after)
-            } else {
-                f64::NAN
-            };
-            info!(round, sampled, greedy, distinct = distinct.count(), "round returns");
-            curve.push([round as f64, sampled, greedy, distinct.count() as f64]);
-            rounds_log.row(&[
-                round as f64,
-                version as f64,
-                episodes_seen as f64,
-                transitions_seen as f64,
-                sampled,
-                greedy,
-                distinct.count() as f64,
-                stats.updates as f64,
-                f64::from(stats.first_loss),
-                f64::from(stats.last_loss),
-                f64::from(stats.mean_loss),
-                f64::from(stats.inverse_loss),
-                stats.updates_per_s,
-                collect_s,
-                read_s,
-                train_s,
-                deploy_s,
-                round_steps as f64 / collect_s.max(1e-9),
-            ])?;
-            last_weights = saved.into_iter().map(|(p, _)| p).collect();
-            plot_losses(&trainer)?;
-            plot_rounds(&args.out, &curve)?;
-        }
-        let after_mean = mean(&after);
-        plot_rounds(&args.out, &curve)?;
-        let summary = serde_json::json!({
-            "task": task.task,
-            "agents": n,
-            "rounds": args.rounds,
-            "first_round": first_round,
-            "resumed": resumed,
-            "episodes_seen": episodes_seen,
-            "updates": trainer.version(),
-            "transitions_seen": transitions_seen,
-            "distinct_trajectories": distinct.count(),
-            "distinct_threshold": distinct.threshold(),
-            "greedy_return_before": before_mean,
-            "greedy_return_after": after_mean,
-            "greedy_returns_before": before,
-            "greedy_returns_after": after,
-            "weights": last_weights.iter().map(|p| p.display().to_string()).collect::<Vec<_>>(),
-        });
-        macfn_trainer::write_atomic(&args.out.join("summary.json"), serde_json::to_string_pretty(&summary)?.as_bytes())?;
-        println!();
-        println!("== macfn: {} with {n} agents, {} rounds, {episodes_seen} training episodes, {} updates", task.task, args.rounds, trainer.version());
-        println!("   greedy test return before training: {before_mean:.3} (mean of {})", before.len());
-        println!("   greedy test return after training:  {after_mean:.3} (mean of {})", after.len());
-        println!("   run directory: {}", args.out.display());
-        println!("   weights: {}", last_weights.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", "));
-        println!("   bags: {}", args.out.join("bags").display());
-        println!("   distinctive trajectories among the {episodes_seen} sampled: {} (threshold {})", distinct.count(), distinct.threshold());
-        println!("   metrics: {}, {}", args.out.join("rounds.csv").display(), args.out.join("updates.csv").display());
-        println!("   plots: {}, {}", args.out.join("loss.png").display(), args.out.join("returns.png").display());
-        if !args.keep_bridge {
-            bridge.shutdown_bridge()?;
-        }
-        Ok(())
-    })
-}
-
-const ROUND_COLUMNS: [&str; 18] = [
-    "round",
-    "version",
-    "episodes_seen",
-    "transitions_seen",
-    "sample_return_mean",
-    "greedy_return_mean",
-    "distinct_trajectories",
-    "updates",
-    "loss_first",
-    "loss_last",
-    "loss_mean",
-    "inverse_loss",
-    "updates_per_s",
-    // Wall seconds of the round's phases: collecting (bridge, agents, recorder, until
-    // the bag is closed), reading the bag, training, writing and deploying the weights.
-    "collect_s",
-    "read_s",
-    "train_s",
-    "deploy_s",
-    "env_steps_per_s",
-];
-
-/// Publishes each agent's weights file on its latched policy topic.
-fn deploy(saved: &[(PathBuf, Vec<u8>)], pubs: &[ros2_client::Publisher<UInt8MultiArray>], c: &Contract) -> Result<()> {
-    for (i, (_, bytes)) in saved.iter().enumerate() {
-        let msg = UInt8MultiArray { data: bytes.clone(), ..Default::default() };
-        publish(&pubs[i], &c.policy(i), msg)?;
-    }
-    Ok(())
-}
-
-/// The rounds of a resumed run from its rounds.csv, as (round, sampled return, greedy
-/// return, distinct): rows up to the checkpoint's `version` are kept, later ones (trained
-/// after the last checkpoint and lost) are cut from the file, as the trainer cuts
-/// updates.csv.
-fn previous_rounds(path: &std::path::Path, version: u64) -> Result<Vec<[f64; 4]>> {
-    let Ok(text) = std::fs::read_to_string(path) else { return Ok(Vec::new()) };
-    let mut kept = Vec::new();
-    let mut curve = Vec::new();
-    for (i, line) in text.lines().enumerate() {
-        if i == 0 {
-            kept.push(line);
-            continue;
-        }
-        let f: Vec<f64> = line.split(',').map(|x| x.parse().unwrap_or(f64::NAN)).collect();
-        if f.len() != ROUND_COLUMNS.len() {
-            bail!("{} line {}: {} fields, expected {}; move the file away to start a new curve", path.display(), i + 1, f.len(), ROUND_COLUMNS.len());
-        }
-        if f[1] <= version as f64 {
-            kept.push(line);
-            curve.push([f[0], f[4], f[5], f[6]]);
-        }
-    }
-    macfn_trainer::write_atomic(path, format!("{}\n", kept.join("\n")).as_bytes())?;
-    Ok(curve)
-}
-
-/// `loss.png` from the run's updates.csv.
-fn plot_losses(trainer: &Trainer) -> Result<()> {
-    let text = std::fs::read_to_string(trainer.dir().join("updates.csv")).unwrap_or_default();
-    let mut loss = Vec::new();
-    let mut inverse = Vec::new();
-    for line in text.lines().skip(1) {
-        let f: Vec<f64> = line.split(',').filter_map(|x| x.parse().ok()).collect();
-        if f.len() >= 7 {
-            loss.push((f[0], f[1]));
-            inverse.push((f[0], f[6]));
-        }
-    }
-    let series = [Series { name: "flow-matching loss", points: loss }, Series { name: "inverse-network MSE", points: inverse }];
-    line_plot(&trainer.dir().join("loss.png"), "training losses", "update", "loss", &series, true)?;
-    Ok(())
-}
-
-/// `returns.png`: sampled and greedy return and the distinctive-trajectory count per round.
-fn plot_rounds(dir: &std::path::Path, curve: &[[f64; 4]]) -> Result<()> {
-    let pick = |k: usize| curve.iter().map(|r| (r[0], r[k])).filter(|p| p.1.is_finite()).collect::<Vec<_>>();
-    let series = [Series { name: "flow-sampled return (collected)", points: pick(1) }, Series { name: "greedy test return", points: pick(2) }];
-    line_plot(&dir.join("returns.png"), "returns per round", "round", "return", &series, false)?;
-    let series = [Series { name: "distinctive trajectories", points: pick(3) }];
-    line_plot(&dir.join("distinct.png"), "distinctive trajectories so far", "round", "count", &series, false)?;
-    Ok(())
-}
-
-fn returns(eps: Vec<EpisodeRecord>) -> Vec<f64> {
-    eps.into_iter().map(|e| e.ret).collect()
-}
-
-pub(crate) fn mean(v: &[f64]) -> f64 {
-    if v.is_empty() {
-        f64::NAN
-    } else {
-        v.iter().sum::<f64>() / v.len() as f64
-    }
-}
-
-fn poll_statuses(subs: &[ros2_client::Subscription<StringMsg>], statuses: &mut [Option<AgentStatus>], c: &Contract) {
-    for (i, sub) in subs.iter().enumerate() {
-        while let Ok(Some((m, _))) = sub.take() {
-            match payload::parse::<AgentStatus>(&c.status(i), "AgentStatus", &m.data) {
-                Ok(s) if s.agent == i => statuses[i] = Some(s),
-                Ok(s) => warn!("{} carries the status of agent {}", c.status(i), s.agent),
-                Err(e) => warn!("{e}"),
-            }
-        }
-    }
-}
-
-async fn wait_agents_have(
-    subs: &[ros2_client::Subscription<StringMsg>],
-    statuses: &mut [Option<AgentStatus>],
-    c: &Contract,
-    version: u64,
-    shutdown: &Shutdown,
-) -> Result<()> {
-    let start = Instant::now();
-    loop {
-        poll_statuses(subs, statuses, c);
-        if statuses.iter().all(|s| s.as_ref().is_some_and(|s| s.received_version >= version)) {
-            return Ok(());
         }
         if shutdown.requested() {
-            bail!("interrupted");
+            return Ok(());
         }
-        if start.elapsed() > Duration::from_secs(30) {
-            let late: Vec<String> = statuses
-                .iter()
-                .enumerate()
-                .filter(|(_, s)| !s.as_ref().is_some_and(|s| s.received_version >= version))
-                .map(|(i, s)| format!("agent_{i} (has {})", s.as_ref().map_or(0, |s| s.received_version)))
-                .collect();
-            bail!("agents did not confirm policy version {version} within 30 s: {}", late.join(", "));
+        deploy.poll();
+        while let Ok(Some((m, _))) = bag_sub.take() {
+            if matches!(payload::parse::<BagEvent>(&c.topics.bag, "BagEvent", &m.data), Ok(BagEvent::Ready { .. })) {
+                recorder_ready = true;
+            }
         }
-        smol::Timer::after(Duration::from_millis(10)).await;
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    info!("bridge, {n} agents and the recorder are up");
+
+    let config = LoopConfig {
+        rounds: args.rounds,
+        episodes_per_round: args.episodes_per_round,
+        updates_per_round: args.updates_per_round,
+        eval_episodes: args.eval_episodes,
+        eval_every: args.eval_every,
+        distinct_threshold: args.distinct_threshold,
+        read: ReadOptions::new(c.clone()),
+    };
+    let mut collect = RosCollect { bridge, bag_sub, c, shutdown: shutdown.clone() };
+    let mut progress = Bar { pb: None, shutdown: shutdown.clone() };
+    let outcome = rounds::run_rounds(&mut trainer, resumed, &config, &mut collect, &mut deploy, &mut progress)?;
+    let Outcome::Finished(s) = outcome else { return Ok(()) };
+    let weights = s.weights.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", ");
+    println!();
+    println!("== macfn: {} with {n} agents, {} rounds, {} training episodes, {} updates", s.task, s.rounds, s.episodes_seen, s.updates);
+    println!("   greedy test return before training: {:.3} (mean of {})", s.greedy_return_before, s.greedy_returns_before.len());
+    println!("   greedy test return after training:  {:.3} (mean of {})", s.greedy_return_after, s.greedy_returns_after.len());
+    println!("   run directory: {}", args.out.display());
+    println!("   weights: {weights}");
+    println!("   bags: {}", args.out.join("bags").display());
+    println!("   distinctive trajectories among the {} sampled: {} (threshold {})", s.episodes_seen, s.distinct_trajectories, s.distinct_threshold);
+    println!("   metrics: {}, {}", args.out.join("rounds.csv").display(), args.out.join("updates.csv").display());
+    println!("   plots: {}, {}", args.out.join("loss.png").display(), args.out.join("returns.png").display());
+    if !args.keep_bridge {
+        collect.bridge.shutdown_bridge()?;
+    }
+    Ok(())
+}
+
+/// Episodes from the bridge, in bags closed by the recorder.
+struct RosCollect {
+    bridge: BridgeClient,
+    bag_sub: Subscription<StringMsg>,
+    c: &'static Contract,
+    shutdown: Shutdown,
+}
+
+impl Collect for RosCollect {
+    fn collect(&mut self, episodes: usize, mode: ActMode, label: &str) -> std::result::Result<Collected, External> {
+        smol::block_on(async {
+            let (records, command) = self.bridge.run(episodes, mode, &self.shutdown, label, None).await?;
+            // Every command is followed by waiting for the recorder to close its bag, so
+            // the next command's messages can only land in the next file.
+            let files = wait_bag_closed(&self.bag_sub, self.c, command, &self.shutdown).await?;
+            Ok(Collected { returns: records.into_iter().map(|e| e.ret).collect(), files })
+        })
+        .map_err(|e: anyhow::Error| e.into())
+    }
+}
+
+/// Policies on the agents' latched topics, confirmed by their statuses.
+struct RosDeploy {
+    pubs: Vec<Publisher<UInt8MultiArray>>,
+    subs: Vec<Subscription<StringMsg>>,
+    statuses: Vec<Option<AgentStatus>>,
+    c: &'static Contract,
+    shutdown: Shutdown,
+}
+
+impl RosDeploy {
+    /// Takes the newest status of every agent.
+    fn poll(&mut self) {
+        for (i, sub) in self.subs.iter().enumerate() {
+            while let Ok(Some((m, _))) = sub.take() {
+                match payload::parse::<AgentStatus>(&self.c.status(i), "AgentStatus", &m.data) {
+                    Ok(s) if s.agent == i => self.statuses[i] = Some(s),
+                    Ok(s) => warn!("{} carries the status of agent {}", self.c.status(i), s.agent),
+                    Err(e) => warn!("{e}"),
+                }
+            }
+        }
+    }
+
+    fn deploy_and_wait(&mut self, version: u64, weights: &[(PathBuf, Vec<u8>)]) -> Result<()> {
+        for (i, (_, bytes)) in weights.iter().enumerate() {
+            let msg = UInt8MultiArray { data: bytes.clone(), ..Default::default() };
+            publish(&self.pubs[i], &self.c.policy(i), msg)?;
+        }
+        let start = Instant::now();
+        loop {
+            self.poll();
+            if self.statuses.iter().all(|s| s.as_ref().is_some_and(|s| s.received_version >= version)) {
+                return Ok(());
+            }
+            if self.shutdown.requested() {
+                bail!("interrupted");
+            }
+            if start.elapsed() > Duration::from_secs(30) {
+                let late: Vec<String> = self
+                    .statuses
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, s)| !s.as_ref().is_some_and(|s| s.received_version >= version))
+                    .map(|(i, s)| format!("agent_{i} (has {})", s.as_ref().map_or(0, |s| s.received_version)))
+                    .collect();
+                bail!("agents did not confirm policy version {version} within 30 s: {}", late.join(", "));
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    }
+}
+
+impl Deploy for RosDeploy {
+    fn deploy(&mut self, version: u64, weights: &[(PathBuf, Vec<u8>)]) -> std::result::Result<(), External> {
+        self.deploy_and_wait(version, weights).map_err(|e| e.into())
+    }
+}
+
+/// A progress bar per training phase; Ctrl-C interrupts.
+struct Bar {
+    pb: Option<ProgressBar>,
+    shutdown: Shutdown,
+}
+
+impl Progress for Bar {
+    fn start(&mut self, label: &str, len: u64) {
+        self.pb = Some(bar(len, label));
+    }
+    fn update(&mut self, loss: f32) {
+        if let Some(pb) = &self.pb {
+            pb.inc(1);
+            pb.set_message(format!("loss {loss:.4}"));
+        }
+    }
+    fn finish(&mut self) {
+        if let Some(pb) = self.pb.take() {
+            pb.finish_and_clear();
+        }
+    }
+    fn interrupted(&self) -> bool {
+        self.shutdown.requested()
     }
 }
 
 /// Waits for the recorder's `closed` event of `command`; returns the command's files in
 /// order (the split files first, then the one closed at the command's end).
-async fn wait_bag_closed(sub: &ros2_client::Subscription<StringMsg>, c: &Contract, command: u64, shutdown: &Shutdown) -> Result<Vec<PathBuf>> {
+async fn wait_bag_closed(sub: &Subscription<StringMsg>, c: &Contract, command: u64, shutdown: &Shutdown) -> Result<Vec<PathBuf>> {
     loop {
         let ev: BagEvent = futures::select! {
             e = next_json(sub, &c.topics.bag, "BagEvent").fuse() => e?,

@@ -9,6 +9,7 @@ pub mod dataset;
 pub mod diversity;
 pub mod metrics;
 pub mod plot;
+pub mod rounds;
 pub mod terminal;
 pub mod trainer;
 
@@ -34,6 +35,8 @@ pub enum Error {
     Resume { path: String, detail: String },
     #[error("{path}: {detail}")]
     Csv { path: String, detail: String },
+    #[error("{what}: {source}")]
+    External { what: &'static str, source: crate::rounds::External },
     #[error("{path}: {source}")]
     Io { path: String, source: std::io::Error },
 }

@@ -1,0 +1,349 @@
+//! The round loop of Algorithm 1 (its centralised half), with no ROS inside: each round
+//! collects episodes with flow sampling, reads the bags that hold them, trains the flows,
+//! saves the weights and deploys them to the agents; greedy test episodes run before the
+//! first round, every `eval_every` rounds and after the last one.
+//!
+//! The world is behind two small traits: [`Collect`] runs episodes and says which bag files
+//! hold them (over ROS: the bridge, the agents and the recorder), [`Deploy`] hands every agent
+//! its weights and returns once each runs them (over ROS: the latched policy topics and the
+//! agents' statuses). [`Progress`] shows what happens and says whether to stop. The loop
+//! writes `rounds.csv` ([`RoundRow`]), `summary.json` ([`Summary`]), `returns.png`,
+//! `distinct.png` and `loss.png`; a run directory with a checkpoint resumes where it stopped.
+
+use std::{
+    path::{Path, PathBuf},
+    time::Instant,
+};
+
+use macfn_bags::{read_dataset_with, ReadOptions};
+use macfn_msgs::payload::ActMode;
+use serde::Serialize;
+use tracing::{info, warn};
+
+use crate::{
+    dataset,
+    diversity::Distinct,
+    metrics::{read_rows, truncate_rows, CsvLog, RoundRow, UpdateRow},
+    plot::{line_plot, Series},
+    write_atomic, Error, Result, Trainer,
+};
+
+/// An error of the world outside the loop (the ROS side), carried through it.
+pub type External = Box<dyn std::error::Error + Send + Sync>;
+
+/// What a [`Collect::collect`] call ran.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Collected {
+    /// The return of every complete episode.
+    pub returns: Vec<f64>,
+    /// The bag files that hold the episodes, in order, all closed.
+    pub files: Vec<PathBuf>,
+}
+
+/// Runs episodes: `episodes` of them with the agents acting in `mode`; returns once the
+/// bags that hold them are closed. `label` names the phase for progress output.
+pub trait Collect {
+    fn collect(&mut self, episodes: usize, mode: ActMode, label: &str) -> std::result::Result<Collected, External>;
+}
+
+/// Hands agent i the weights file `weights[i]` (path, bytes) of flow version `version`;
+/// returns once every agent runs it for its next episode.
+pub trait Deploy {
+    fn deploy(&mut self, version: u64, weights: &[(PathBuf, Vec<u8>)]) -> std::result::Result<(), External>;
+}
+
+/// Progress of the long phases, and the request to stop (Ctrl-C).
+pub trait Progress {
+    /// A training phase of `len` updates starts.
+    fn start(&mut self, _label: &str, _len: u64) {}
+    /// One update is done, with its loss.
+    fn update(&mut self, _loss: f32) {}
+    /// The phase ended.
+    fn finish(&mut self) {}
+    /// Stop at the next update (the checkpoint is saved first).
+    fn interrupted(&self) -> bool {
+        false
+    }
+}
+
+/// No output, never interrupted.
+pub struct Quiet;
+impl Progress for Quiet {}
+
+/// The loop's schedule.
+#[derive(Clone, Debug)]
+pub struct LoopConfig {
+    /// Rounds to run in this call (a resumed run goes on from its last round).
+    pub rounds: usize,
+    /// Flow-sampled episodes collected per round.
+    pub episodes_per_round: usize,
+    /// Updates per round; `None`: one per two environment steps collected, as in the paper.
+    pub updates_per_round: Option<usize>,
+    /// Greedy test episodes per evaluation.
+    pub eval_episodes: usize,
+    /// Greedy evaluation after every this many rounds (0: only before and after).
+    pub eval_every: usize,
+    /// Distance threshold of the distinctive-trajectory count.
+    pub distinct_threshold: f64,
+    /// How the bags are read (their contract); only flow-sampled episodes are trained on.
+    pub read: ReadOptions,
+}
+
+impl LoopConfig {
+    /// Updates per round for episodes of `episode_len` steps.
+    pub fn updates_per_round(&self, episode_len: usize) -> usize {
+        self.updates_per_round.unwrap_or((self.episodes_per_round * episode_len / 2).max(1))
+    }
+}
+
+/// `summary.json`: what the run did.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Summary {
+    pub task: String,
+    pub agents: usize,
+    pub rounds: usize,
+    pub first_round: usize,
+    pub resumed: bool,
+    pub episodes_seen: usize,
+    pub updates: u64,
+    pub transitions_seen: usize,
+    pub distinct_trajectories: usize,
+    pub distinct_threshold: f64,
+    pub greedy_return_before: f64,
+    pub greedy_return_after: f64,
+    pub greedy_returns_before: Vec<f64>,
+    pub greedy_returns_after: Vec<f64>,
+    pub weights: Vec<PathBuf>,
+}
+
+/// How [`run_rounds`] ended.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Outcome {
+    /// Every round ran; `summary.json` is written.
+    Finished(Summary),
+    /// Stopped by [`Progress::interrupted`] while training; the checkpoint at `version` is saved.
+    Interrupted { version: u64 },
+}
+
+/// Episodes and transitions trained on so far, and the distinctive trajectories among them.
+struct Tally {
+    episodes: usize,
+    transitions: usize,
+    distinct: Distinct,
+}
+
+impl Tally {
+    /// Reads `files`, adds their flow-sampled episodes to the trainer (and the files to its
+    /// list of bags unless they are already on it: `known`); returns the transitions added.
+    fn add_bags(&mut self, trainer: &mut Trainer, files: &[PathBuf], read: &ReadOptions, known: bool) -> Result<usize> {
+        let mut steps = 0;
+        for path in files {
+            let data = read_dataset_with(std::slice::from_ref(path), read)?;
+            for w in &data.warnings {
+                warn!("{w}");
+            }
+            dataset::check_task(&trainer.task, &data)?;
+            for e in &data.episodes {
+                self.distinct.offer(&e.states);
+                steps += e.steps();
+            }
+            self.episodes += data.episodes.len();
+            self.transitions += steps;
+            info!(file = %path.display(), episodes = data.episodes.len(), aborted = data.skipped_aborted, incomplete = data.skipped_incomplete, "bag read");
+            if known {
+                trainer.add_episodes(dataset::episodes(&data));
+            } else {
+                trainer.add_bag(path, dataset::episodes(&data));
+            }
+        }
+        Ok(steps)
+    }
+}
+
+/// One point of `returns.png` / `distinct.png`.
+struct Point {
+    round: f64,
+    sampled: f64,
+    greedy: f64,
+    distinct: f64,
+}
+
+impl From<&RoundRow> for Point {
+    fn from(r: &RoundRow) -> Self {
+        Self { round: r.round as f64, sampled: r.sample_return_mean, greedy: r.greedy_return_mean, distinct: r.distinct_trajectories as f64 }
+    }
+}
+
+fn external(what: &'static str) -> impl FnOnce(External) -> Error {
+    move |source| Error::External { what, source }
+}
+
+/// Runs `config.rounds` rounds of Algorithm 1 on `trainer` (opened on its run directory;
+/// `resumed` as [`Trainer::open`] said). A resumed run first re-reads the bags it had
+/// trained on, cuts `rounds.csv` to its checkpoint and deploys the checkpoint's policies,
+/// so that it collects with them rather than with whatever the agents hold.
+pub fn run_rounds(
+    trainer: &mut Trainer,
+    resumed: bool,
+    config: &LoopConfig,
+    collect: &mut impl Collect,
+    deploy: &mut impl Deploy,
+    progress: &mut impl Progress,
+) -> Result<Outcome> {
+    let read = config.read.clone().sample_only();
+    let dir = trainer.dir().to_owned();
+    let rounds_path = dir.join("rounds.csv");
+    let mut tally = Tally { episodes: 0, transitions: 0, distinct: Distinct::new(config.distinct_threshold) };
+    let mut curve: Vec<Point> = Vec::new();
+    let mut weights: Vec<PathBuf> = Vec::new();
+    if resumed {
+        // The replay data are the bags the run had used, read again.
+        let files: Vec<PathBuf> = trainer.bags().iter().map(PathBuf::from).collect();
+        tally.add_bags(trainer, &files, &read, true)?;
+        info!(version = trainer.version(), episodes = tally.episodes, "resumed the run in {}", dir.display());
+        let version = trainer.version();
+        curve = truncate_rows(&rounds_path, |r: &RoundRow| r.version <= version)?.iter().map(Point::from).collect();
+        let saved = trainer.save()?;
+        deploy.deploy(version, &saved).map_err(external("deploying the resumed policies"))?;
+        info!(version, rounds_done = curve.len(), "every agent runs the resumed policy");
+        weights = saved.into_iter().map(|(p, _)| p).collect();
+    }
+    let first_round = curve.last().map_or(1, |p| p.round as usize + 1);
+    let last_round = first_round + config.rounds - 1;
+    let updates_per_round = config.updates_per_round(trainer.task.episode_len);
+    let mut rounds_log = CsvLog::<RoundRow>::open(&rounds_path)?;
+
+    let before = collect.collect(config.eval_episodes, ActMode::Greedy, "eval before").map_err(external("greedy evaluation before training"))?.returns;
+    let before_mean = mean(&before);
+    info!(mean = before_mean, episodes = before.len(), "greedy test return before training");
+    if curve.is_empty() {
+        curve.push(Point { round: 0.0, sampled: f64::NAN, greedy: before_mean, distinct: tally.distinct.count() as f64 });
+    }
+    let mut after = before.clone();
+    for round in first_round..=last_round {
+        let t_collect = Instant::now();
+        let collected =
+            collect.collect(config.episodes_per_round, ActMode::Sample, &format!("collect {round}/{last_round}")).map_err(external("collecting episodes"))?;
+        let sampled = mean(&collected.returns);
+        let collect_s = t_collect.elapsed().as_secs_f64();
+        let t_read = Instant::now();
+        let round_steps = tally.add_bags(trainer, &collected.files, &read, false)?;
+        let read_s = t_read.elapsed().as_secs_f64();
+
+        let t_train = Instant::now();
+        progress.start(&format!("train {round}/{last_round}"), updates_per_round as u64);
+        let stats = trainer.train(updates_per_round, |_, loss| {
+            progress.update(loss);
+            !progress.interrupted()
+        })?;
+        progress.finish();
+        if progress.interrupted() {
+            trainer.save()?;
+            warn!(version = trainer.version(), "interrupted: checkpoint saved in {}; start the trainer again to resume", dir.display());
+            return Ok(Outcome::Interrupted { version: trainer.version() });
+        }
+        info!(
+            round,
+            first = stats.first_loss,
+            last = stats.last_loss,
+            mean = stats.mean_loss,
+            inverse = stats.inverse_loss,
+            ups = format!("{:.1}", stats.updates_per_s),
+            "round trained"
+        );
+        let train_s = t_train.elapsed().as_secs_f64();
+
+        let t_deploy = Instant::now();
+        let saved = trainer.save()?;
+        let version = trainer.version();
+        deploy.deploy(version, &saved).map_err(external("deploying the new policies"))?;
+        let deploy_s = t_deploy.elapsed().as_secs_f64();
+        info!(round, version, "every agent received the new policy");
+        // Every eval_every rounds, and always after the last one (the "after" return).
+        let greedy = if round == last_round || (config.eval_every > 0 && round % config.eval_every == 0) {
+            after =
+                collect.collect(config.eval_episodes, ActMode::Greedy, &format!("eval {round}/{last_round}")).map_err(external("greedy evaluation"))?.returns;
+            mean(&after)
+        } else {
+            f64::NAN
+        };
+        info!(round, sampled, greedy, distinct = tally.distinct.count(), "round returns");
+        let row = RoundRow {
+            round,
+            version,
+            episodes_seen: tally.episodes,
+            transitions_seen: tally.transitions,
+            sample_return_mean: sampled,
+            greedy_return_mean: greedy,
+            distinct_trajectories: tally.distinct.count(),
+            updates: stats.updates,
+            loss_first: stats.first_loss,
+            loss_last: stats.last_loss,
+            loss_mean: stats.mean_loss,
+            inverse_loss: stats.inverse_loss,
+            updates_per_s: stats.updates_per_s,
+            collect_s,
+            read_s,
+            train_s,
+            deploy_s,
+            env_steps_per_s: round_steps as f64 / collect_s.max(1e-9),
+        };
+        rounds_log.row(&row)?;
+        curve.push(Point::from(&row));
+        weights = saved.into_iter().map(|(p, _)| p).collect();
+        plot_losses(&dir)?;
+        plot_rounds(&dir, &curve)?;
+    }
+    plot_rounds(&dir, &curve)?;
+    let summary = Summary {
+        task: trainer.task.task.clone(),
+        agents: trainer.task.n_agents,
+        rounds: config.rounds,
+        first_round,
+        resumed,
+        episodes_seen: tally.episodes,
+        updates: trainer.version(),
+        transitions_seen: tally.transitions,
+        distinct_trajectories: tally.distinct.count(),
+        distinct_threshold: tally.distinct.threshold(),
+        greedy_return_before: before_mean,
+        greedy_return_after: mean(&after),
+        greedy_returns_before: before,
+        greedy_returns_after: after,
+        weights,
+    };
+    let text = serde_json::to_string_pretty(&summary).expect("the summary serialises");
+    write_atomic(&dir.join("summary.json"), text.as_bytes())?;
+    Ok(Outcome::Finished(summary))
+}
+
+/// `loss.png` from the run's `updates.csv`.
+pub fn plot_losses(dir: &Path) -> Result<()> {
+    let rows: Vec<UpdateRow> = read_rows(&dir.join("updates.csv"))?;
+    let loss = rows.iter().map(|r| (r.update as f64, f64::from(r.loss))).collect();
+    let inverse = rows.iter().map(|r| (r.update as f64, f64::from(r.inverse_loss))).collect();
+    let series = [Series { name: "flow-matching loss", points: loss }, Series { name: "inverse-network MSE", points: inverse }];
+    line_plot(&dir.join("loss.png"), "training losses", "update", "loss", &series, true)
+}
+
+/// `returns.png`: sampled and greedy return per round; `distinct.png`: the distinctive-trajectory count.
+fn plot_rounds(dir: &Path, curve: &[Point]) -> Result<()> {
+    let pick = |f: fn(&Point) -> f64| curve.iter().map(|p| (p.round, f(p))).filter(|p| p.1.is_finite()).collect::<Vec<_>>();
+    let series =
+        [Series { name: "flow-sampled return (collected)", points: pick(|p| p.sampled) }, Series { name: "greedy test return", points: pick(|p| p.greedy) }];
+    line_plot(&dir.join("returns.png"), "returns per round", "round", "return", &series, false)?;
+    let series = [Series { name: "distinctive trajectories", points: pick(|p| p.distinct) }];
+    line_plot(&dir.join("distinct.png"), "distinctive trajectories so far", "round", "count", &series, false)
+}
+
+/// The mean, NaN for none.
+pub fn mean(v: &[f64]) -> f64 {
+    if v.is_empty() {
+        f64::NAN
+    } else {
+        v.iter().sum::<f64>() / v.len() as f64
+    }
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,258 @@
+//! The round loop driven by in-memory fakes of the world: a collector that writes synthetic
+//! bags (`macfn_bags::testing`) and a deployer that checks what it is handed.
+
+use std::{cell::RefCell, rc::Rc};
+
+use macfn_bags::testing::{SyntheticEpisode, SyntheticRun};
+use macfn_flow::Policy;
+use macfn_msgs::Task;
+
+use super::*;
+use crate::TrainConfig;
+
+#[derive(Clone, Debug, PartialEq)]
+enum Event {
+    Collect { episodes: usize, mode: ActMode, label: String },
+    Deploy { version: u64 },
+}
+
+type Log = Rc<RefCell<Vec<Event>>>;
+
+/// Writes one synthetic bag per flow-sampled command; greedy commands return `greedy`.
+struct FakeCollect {
+    dir: PathBuf,
+    log: Log,
+    commands: u64,
+    steps: usize,
+    greedy: Vec<f64>,
+    fail_on: Option<u64>,
+}
+
+impl Collect for FakeCollect {
+    fn collect(&mut self, episodes: usize, mode: ActMode, label: &str) -> std::result::Result<Collected, External> {
+        self.log.borrow_mut().push(Event::Collect { episodes, mode, label: label.into() });
+        self.commands += 1;
+        if self.fail_on == Some(self.commands) {
+            return Err("the bridge made no progress for 120 s".into());
+        }
+        if mode == ActMode::Greedy {
+            return Ok(Collected { returns: self.greedy.clone(), files: Vec::new() });
+        }
+        let mut run = SyntheticRun::new(2, vec![SyntheticEpisode::complete(self.steps); episodes]);
+        run.command = self.commands;
+        let path = self.dir.join(format!("run_{:03}.mcap", self.commands));
+        let written = run.write(&path)?;
+        Ok(Collected { returns: written.iter().map(|e| e.rewards.iter().sum()).collect(), files: vec![path] })
+    }
+}
+
+/// Checks that agent i gets its own weights of the announced version.
+struct FakeDeploy {
+    log: Log,
+}
+
+impl Deploy for FakeDeploy {
+    fn deploy(&mut self, version: u64, weights: &[(PathBuf, Vec<u8>)]) -> std::result::Result<(), External> {
+        assert_eq!(weights.len(), 2);
+        for (i, (path, bytes)) in weights.iter().enumerate() {
+            assert_eq!(&std::fs::read(path)?, bytes, "{} is not what was deployed", path.display());
+            let p = Policy::from_bytes(bytes)?;
+            assert_eq!((p.meta().agent, p.meta().version), (i, version));
+        }
+        self.log.borrow_mut().push(Event::Deploy { version });
+        Ok(())
+    }
+}
+
+/// Interrupts after `after` updates.
+struct StopAfter {
+    after: usize,
+    seen: usize,
+}
+
+impl Progress for StopAfter {
+    fn update(&mut self, _loss: f32) {
+        self.seen += 1;
+    }
+    fn interrupted(&self) -> bool {
+        self.seen >= self.after
+    }
+}
+
+struct Fixture {
+    dir: PathBuf,
+    log: Log,
+}
+
+impl Fixture {
+    fn new(name: &str) -> Self {
+        let dir = std::env::temp_dir().join(format!("macfn-rounds-{name}-{}", std::process::id()));
+        std::fs::remove_dir_all(&dir).ok();
+        std::fs::create_dir_all(dir.join("bags")).unwrap();
+        Self { dir, log: Rc::default() }
+    }
+
+    fn trainer(&self) -> (Trainer, bool) {
+        let task = Task::try_from(macfn_bags::testing::synthetic_task(2)).unwrap();
+        let cfg = TrainConfig { hidden: vec![8], inverse_hidden: vec![8], inverse_pretrain_updates: 2, batch_episodes: 4, k_hat: 3, ..TrainConfig::default() };
+        Trainer::open(task, cfg, &self.dir).unwrap()
+    }
+
+    fn world(&self, commands: u64) -> (FakeCollect, FakeDeploy) {
+        let collect = FakeCollect { dir: self.dir.join("bags"), log: self.log.clone(), commands, steps: 3, greedy: vec![1.0, 2.0], fail_on: None };
+        (collect, FakeDeploy { log: self.log.clone() })
+    }
+
+    fn events(&self) -> Vec<Event> {
+        std::mem::take(&mut self.log.borrow_mut())
+    }
+
+    fn rows(&self) -> Vec<RoundRow> {
+        read_rows(&self.dir.join("rounds.csv")).unwrap()
+    }
+}
+
+impl Drop for Fixture {
+    fn drop(&mut self) {
+        std::fs::remove_dir_all(&self.dir).ok();
+    }
+}
+
+fn config(rounds: usize) -> LoopConfig {
+    LoopConfig {
+        rounds,
+        episodes_per_round: 4,
+        updates_per_round: Some(5),
+        eval_episodes: 2,
+        eval_every: 2,
+        distinct_threshold: 1.0,
+        read: ReadOptions::default(),
+    }
+}
+
+fn collect(episodes: usize, mode: ActMode, label: &str) -> Event {
+    Event::Collect { episodes, mode, label: label.into() }
+}
+
+#[test]
+fn a_fresh_run_collects_trains_deploys_and_evaluates_on_schedule() {
+    let fx = Fixture::new("fresh");
+    let (mut trainer, resumed) = fx.trainer();
+    assert!(!resumed);
+    let (mut c, mut d) = fx.world(0);
+    let out = run_rounds(&mut trainer, false, &config(3), &mut c, &mut d, &mut Quiet).unwrap();
+
+    use ActMode::{Greedy, Sample};
+    assert_eq!(
+        fx.events(),
+        [
+            collect(2, Greedy, "eval before"),
+            collect(4, Sample, "collect 1/3"),
+            Event::Deploy { version: 5 },
+            collect(4, Sample, "collect 2/3"),
+            Event::Deploy { version: 10 },
+            collect(2, Greedy, "eval 2/3"),
+            collect(4, Sample, "collect 3/3"),
+            Event::Deploy { version: 15 },
+            collect(2, Greedy, "eval 3/3"),
+        ]
+    );
+    let rows = fx.rows();
+    assert_eq!(
+        rows.iter().map(|r| (r.round, r.version, r.episodes_seen, r.transitions_seen, r.updates)).collect::<Vec<_>>(),
+        [(1, 5, 4, 12, 5), (2, 10, 8, 24, 5), (3, 15, 12, 36, 5)]
+    );
+    // Greedy only where evaluated; the sampled return is the collected episodes' mean.
+    assert!(rows[0].greedy_return_mean.is_nan());
+    assert_eq!((rows[1].greedy_return_mean, rows[2].greedy_return_mean), (1.5, 1.5));
+    assert!(rows.iter().all(|r| r.sample_return_mean.is_finite() && r.sample_return_mean > 0.0));
+    let Outcome::Finished(s) = out else { panic!("not finished: {out:?}") };
+    assert_eq!((s.first_round, s.rounds, s.updates, s.episodes_seen, s.transitions_seen), (1, 3, 15, 12, 36));
+    assert_eq!((s.greedy_returns_before.clone(), s.greedy_return_after), (vec![1.0, 2.0], 1.5));
+    assert_eq!(s.weights, [fx.dir.join("weights/agent_0.safetensors"), fx.dir.join("weights/agent_1.safetensors")]);
+    assert_eq!(trainer.bags().len(), 3, "every collected bag is remembered for a resume");
+    for f in ["summary.json", "returns.png", "distinct.png", "loss.png", "updates.csv"] {
+        assert!(fx.dir.join(f).is_file(), "{f} missing");
+    }
+    let summary: serde_json::Value = serde_json::from_slice(&std::fs::read(fx.dir.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["updates"], 15);
+    assert_eq!(summary["greedy_return_after"], 1.5);
+}
+
+#[test]
+fn the_default_updates_per_round_are_one_per_two_steps() {
+    let cfg = LoopConfig { updates_per_round: None, ..config(1) };
+    assert_eq!(cfg.updates_per_round(25), 50);
+    assert_eq!(LoopConfig { episodes_per_round: 0, ..cfg.clone() }.updates_per_round(25), 1);
+    assert_eq!(LoopConfig { updates_per_round: Some(7), ..cfg }.updates_per_round(25), 7);
+}
+
+#[test]
+fn a_resumed_run_deploys_its_checkpoint_first_and_continues_its_curves() {
+    let fx = Fixture::new("resume");
+    let (mut trainer, _) = fx.trainer();
+    let (mut c, mut d) = fx.world(0);
+    run_rounds(&mut trainer, false, &config(2), &mut c, &mut d, &mut Quiet).unwrap();
+    // Trained on after the last checkpoint, then lost in a crash: a row and 5 updates.
+    trainer.train(5, |_, _| true).unwrap();
+    let mut lost = fx.rows()[1].clone();
+    (lost.round, lost.version) = (3, 15);
+    CsvLog::open(&fx.dir.join("rounds.csv")).unwrap().row(&lost).unwrap();
+    drop(trainer);
+    fx.events();
+
+    let (mut trainer, resumed) = fx.trainer();
+    assert!(resumed);
+    assert_eq!(trainer.version(), 10);
+    let (mut c, mut d) = fx.world(c.commands);
+    let Outcome::Finished(s) = run_rounds(&mut trainer, true, &config(1), &mut c, &mut d, &mut Quiet).unwrap() else { panic!() };
+    let events = fx.events();
+    assert_eq!(events[0], Event::Deploy { version: 10 }, "the resumed policies go out before anything is collected: {events:?}");
+    assert_eq!(events[1], collect(2, ActMode::Greedy, "eval before"));
+    assert_eq!(events[2], collect(4, ActMode::Sample, "collect 3/3"));
+    let rows = fx.rows();
+    assert_eq!(rows.iter().map(|r| (r.round, r.version, r.episodes_seen)).collect::<Vec<_>>(), [(1, 5, 4), (2, 10, 8), (3, 15, 12)]);
+    assert_eq!((s.first_round, s.resumed, s.episodes_seen, s.updates), (3, true, 12, 15));
+    assert_eq!(trainer.bags().len(), 3, "re-read bags are not listed twice");
+    let updates: Vec<u64> = read_rows::<UpdateRow>(&fx.dir.join("updates.csv")).unwrap().iter().map(|r| r.update).collect();
+    assert_eq!(updates, (1..=15).collect::<Vec<_>>(), "updates.csv is one continuous curve");
+}
+
+#[test]
+fn an_interrupt_while_training_saves_the_checkpoint_and_deploys_nothing() {
+    let fx = Fixture::new("interrupt");
+    let (mut trainer, _) = fx.trainer();
+    let (mut c, mut d) = fx.world(0);
+    let out = run_rounds(&mut trainer, false, &config(3), &mut c, &mut d, &mut StopAfter { after: 7, seen: 0 }).unwrap();
+    assert_eq!(out, Outcome::Interrupted { version: 7 });
+    assert!(!fx.events().iter().any(|e| matches!(e, Event::Deploy { version: 7 })));
+    let (trainer, resumed) = fx.trainer();
+    assert!(resumed && trainer.version() == 7, "the checkpoint holds the interrupted round's updates");
+    assert_eq!(fx.rows().len(), 1, "the interrupted round writes no row");
+}
+
+#[test]
+fn a_failing_world_is_reported_with_the_phase() {
+    let fx = Fixture::new("fail");
+    let (mut trainer, _) = fx.trainer();
+    let (mut c, mut d) = fx.world(0);
+    c.fail_on = Some(2);
+    let e = run_rounds(&mut trainer, false, &config(1), &mut c, &mut d, &mut Quiet).unwrap_err().to_string();
+    assert_eq!(e, "collecting episodes: the bridge made no progress for 120 s");
+    // Bags of another task are refused, not trained on.
+    let fx = Fixture::new("other-task");
+    let (mut trainer, _) = fx.trainer();
+    let mut run = SyntheticRun::new(3, vec![SyntheticEpisode::complete(3); 2]);
+    run.command = 1;
+    let path = fx.dir.join("bags/other.mcap");
+    run.write(&path).unwrap();
+    struct Other(PathBuf);
+    impl Collect for Other {
+        fn collect(&mut self, _: usize, _: ActMode, _: &str) -> std::result::Result<Collected, External> {
+            Ok(Collected { returns: vec![0.0], files: vec![self.0.clone()] })
+        }
+    }
+    let e = run_rounds(&mut trainer, false, &config(1), &mut Other(path), &mut FakeDeploy { log: fx.log.clone() }, &mut Quiet).unwrap_err().to_string();
+    assert!(e.contains("n_agents is 3 in the bags, 2 in the trainer"), "{e}");
+    assert_eq!(trainer.replay_len(), 0);
+}
