@@ -24,9 +24,10 @@ impl ReadOptions {
         Self { contract, modes: None }
     }
 
-    /// Only flow-sampled episodes (training data).
-    pub fn sample_only(self) -> Self {
-        Self { modes: Some(vec![ActMode::Sample]), ..self }
+    /// Only flow-sampled episodes (training data), of bags recorded under the default
+    /// contract; `ReadOptions { contract, ..ReadOptions::sample_only() }` for another.
+    pub fn sample_only() -> Self {
+        Self { contract: Contract::default(), modes: Some(vec![ActMode::Sample]) }
     }
 }
 

@@ -45,7 +45,7 @@ fn round_trip_every_field_and_skips_counted() {
     assert!(w.contains("episode 9 (command 1): no end event"), "{w}");
     assert_eq!(ds.warnings.len(), 5, "{w}");
 
-    let sample = read_dataset_with(std::slice::from_ref(&path), &ReadOptions::default().sample_only()).unwrap();
+    let sample = read_dataset_with(std::slice::from_ref(&path), &ReadOptions::sample_only()).unwrap();
     assert_eq!(sample.episodes.len(), 3);
     assert_eq!(sample.skipped_mode, 1);
     assert!(sample.episodes.iter().all(|e| e.mode == ActMode::Sample));

@@ -131,7 +131,7 @@ fn expand(globs: &[String]) -> Result<Vec<PathBuf>> {
 
 fn run_offline(args: TrainArgs, cfg: TrainConfig) -> Result<()> {
     let files = expand(&args.bags)?;
-    let data = read_dataset_with(&files, &ReadOptions::new(Contract::get().clone()).sample_only()).context("reading the bags")?;
+    let data = read_dataset_with(&files, &ReadOptions { contract: Contract::get().clone(), ..ReadOptions::sample_only() }).context("reading the bags")?;
     for w in &data.warnings {
         warn!("{w}");
     }
@@ -246,7 +246,7 @@ fn run_loop(args: TrainArgs, cfg: TrainConfig) -> Result<()> {
         eval_episodes: args.eval_episodes,
         eval_every: args.eval_every,
         distinct_threshold: args.distinct_threshold,
-        read: ReadOptions::new(c.clone()),
+        contract: c.clone(),
     };
     let mut collect = RosCollect { bridge, bag_sub, c, shutdown: shutdown.clone() };
     let mut progress = Bar { pb: None, shutdown: shutdown.clone() };

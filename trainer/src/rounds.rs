@@ -16,7 +16,7 @@ use std::{
 };
 
 use macfn_bags::{read_dataset_with, ReadOptions};
-use macfn_msgs::payload::ActMode;
+use macfn_msgs::{contract::Contract, payload::ActMode};
 use serde::Serialize;
 use tracing::{info, warn};
 
@@ -85,8 +85,9 @@ pub struct LoopConfig {
     pub eval_every: usize,
     /// Distance threshold of the distinctive-trajectory count.
     pub distinct_threshold: f64,
-    /// How the bags are read (their contract); only flow-sampled episodes are trained on.
-    pub read: ReadOptions,
+    /// The contract the bags were recorded under (topic names, sim-time step); only their
+    /// flow-sampled episodes are trained on.
+    pub contract: Contract,
 }
 
 impl LoopConfig {
@@ -190,7 +191,7 @@ pub fn run_rounds(
     deploy: &mut impl Deploy,
     progress: &mut impl Progress,
 ) -> Result<Outcome> {
-    let read = config.read.clone().sample_only();
+    let read = ReadOptions { contract: config.contract.clone(), ..ReadOptions::sample_only() };
     let dir = trainer.dir().to_owned();
     let rounds_path = dir.join("rounds.csv");
     let mut tally = Tally { episodes: 0, transitions: 0, distinct: Distinct::new(config.distinct_threshold) };

@@ -126,7 +126,7 @@ fn config(rounds: usize) -> LoopConfig {
         eval_episodes: 2,
         eval_every: 2,
         distinct_threshold: 1.0,
-        read: ReadOptions::default(),
+        contract: Contract::default(),
     }
 }
 
