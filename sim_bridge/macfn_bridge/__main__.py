@@ -104,6 +104,7 @@ def main(argv: list[str] | None = None) -> int:
 
     import rclpy
     from rclpy.signals import SignalHandlerOptions
+    from rclpy.utilities import try_shutdown
 
     from macfn_bridge.bridge import Bridge
 
@@ -125,7 +126,7 @@ def main(argv: list[str] | None = None) -> int:
         bridge.flush()
     finally:
         node.destroy_node()
-        rclpy.try_shutdown()
+        try_shutdown()
     return 0
 
 

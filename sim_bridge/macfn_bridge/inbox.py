@@ -16,7 +16,6 @@ twice); services, timers and guard conditions of the node are not served.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
 
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
@@ -26,7 +25,7 @@ SLICE_S = 0.1  # longest single rcl_wait: Python signal handlers run between two
 
 
 class Inbox:
-    def __init__(self, node: Node, subscriptions: Sequence[Subscription[Any]]):
+    def __init__(self, node: Node, subscriptions: Sequence[Subscription]):
         self.node = node
         self.subs = list(subscriptions)
         self._by_ptr = {s.handle.pointer: s for s in self.subs}

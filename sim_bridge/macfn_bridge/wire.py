@@ -85,7 +85,7 @@ def stamp_of(raw: bytes) -> int:
     """The header stamp (ns) of a serialised message whose first field is a Time (a
     `JointState` or a `Clock`), without deserialising it."""
     sec, nanosec = _STAMP.unpack_from(raw, _STAMP_AT)
-    return sec * NS + nanosec
+    return int(sec) * NS + int(nanosec)
 
 
 class Malformed(ValueError):

@@ -47,7 +47,7 @@ MUJOCO_TASKS = {
 
 def reach_reward(d: float, unit: float = 0.1) -> float:
     """1 / ((d / unit)^0.6 + 0.5): 2 on the target."""
-    return 1.0 / ((d / unit) ** 0.6 + 0.5)
+    return float(1.0 / ((d / unit) ** 0.6 + 0.5))
 
 
 def forward_reward(dx: float, width: float) -> float:
