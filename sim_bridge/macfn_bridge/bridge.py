@@ -11,11 +11,11 @@ One thread: the episode loop takes the actions and commands itself from an rcl w
 
 from __future__ import annotations
 
-import json
 import threading
 import time
 from collections import OrderedDict, deque
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -30,6 +30,8 @@ from std_msgs.msg import String
 from macfn_bridge.contract import Contract
 from macfn_bridge.envs import MultiAgentEnv, Vec, check_action
 from macfn_bridge.inbox import Inbox
+from macfn_bridge.payload import Command, CommandDone, End, EpisodeEvent, Mode, PayloadError, Shutdown, Stamp, Start, parse_command
+from macfn_bridge.payload import Timing as TimingPayload
 from macfn_bridge.wire import Malformed, RawClock, RawJointState, read_joint_state
 
 if TYPE_CHECKING:
@@ -37,10 +39,6 @@ if TYPE_CHECKING:
 
 NS = 1_000_000_000
 MEMORY = 4096  # stamps remembered per agent to tell duplicates from stale actions
-
-
-def stamp_json(ns: int) -> dict[str, int]:
-    return {"sec": ns // NS, "nanosec": ns % NS}
 
 
 @dataclass
@@ -56,7 +54,9 @@ class Counters:
         return cls([0] * n, [0] * n, [0] * n)
 
     def since(self, before: Counters) -> Counters:
-        d = lambda a, b: [x - y for x, y in zip(a, b)]  # noqa: E731
+        def d(a: list[int], b: list[int]) -> list[int]:
+            return [x - y for x, y in zip(a, b)]
+
         return Counters(d(self.rejected, before.rejected), d(self.stale, before.stale), d(self.duplicate, before.duplicate))
 
     def copy(self) -> Counters:
@@ -73,9 +73,8 @@ class Timing:
     wait_s: float = 0.0
     steps: int = 0
 
-    def json(self) -> dict[str, float]:
-        return {"sim_s": round(self.sim_s, 6), "publish_s": round(self.publish_s, 6),
-                "wait_s": round(self.wait_s, 6), "steps": self.steps}  # fmt: skip
+    def payload(self) -> TimingPayload:
+        return TimingPayload(round(self.sim_s, 6), round(self.publish_s, 6), round(self.wait_s, 6), self.steps)
 
 
 @dataclass
@@ -98,7 +97,7 @@ class Bridge:
         self.episode = 0
         self.last_ns = 0
         self.stop = threading.Event()
-        self.commands: deque[dict[str, Any]] = deque()
+        self.commands: deque[Command] = deque()
         self._seen_commands: set[int] = set()
         self._step = _Step()
         self._missing = 0  # actions still to come for the current step
@@ -114,7 +113,7 @@ class Bridge:
         self.pub_obs = [pub(JointState, contract.topic("observation", i), self._qos("observation")) for i in range(n)]
         subs = [
             node.create_subscription(  # raw: the CDR bytes, read by wire.read_joint_state
-                JointState, contract.topic("action", i), lambda m, i=i: self._on_action(i, m), self._qos("action"),
+                JointState, contract.topic("action", i), partial(self._on_action, i), self._qos("action"),
                 raw=True,
             )
             for i in range(n)
@@ -143,17 +142,11 @@ class Bridge:
 
     def _on_command(self, msg: String) -> None:
         try:
-            cmd = json.loads(msg.data)
-            op, cid = cmd["op"], int(cmd["command"])
-            if op == "run":
-                cmd["episodes"] = int(cmd["episodes"])
-                if cmd.get("mode", "sample") not in ("sample", "greedy") or cmd["episodes"] < 0:
-                    raise ValueError("mode must be sample|greedy and episodes >= 0")
-            elif op != "shutdown":
-                raise ValueError(f"unknown op {op!r}")
-        except (ValueError, KeyError, TypeError) as e:
+            cmd = parse_command(msg.data)
+        except PayloadError as e:
             self.log.error(f"ignoring malformed command {msg.data!r}: {e}")
             return
+        cid = cmd.command
         if cid in self._seen_commands:
             self.log.warning(f"ignoring duplicate command id {cid}")
             return
@@ -194,18 +187,11 @@ class Bridge:
 
     # ---- publishing ----
 
-    def _event(self, payload: dict[str, Any]) -> None:
-        self.pub_episode.publish(String(data=json.dumps(payload)))
+    def _event(self, event: EpisodeEvent) -> None:
+        self.pub_episode.publish(String(data=event.to_json()))
 
     def publish_task(self) -> None:
-        s = self.spec
-        info = {
-            "task": s.task, "n_agents": s.n_agents, "obs_dims": s.obs_dims, "action_dims": s.action_dims,
-            "action_low": s.action_low, "action_high": s.action_high, "state_dim": s.state_dim,
-            "episode_len": s.episode_len, "seed": self.seed, "obs_labels": s.obs_labels,
-            "action_labels": s.action_labels,
-        }  # fmt: skip
-        self.pub_task.publish(String(data=json.dumps(info)))
+        self.pub_task.publish(String(data=self.spec.task_info(self.seed).to_json()))
 
     def _publish_step(self, ns: int, obs: list[Vec], state: Vec) -> None:
         self.pub_clock.publish(self._raw_clock.pack(ns))
@@ -234,7 +220,7 @@ class Bridge:
             self.inbox.poll(0.01)  # keeps taking commands (and early actions, counted stale)
         return False
 
-    def run_episode(self, command: int, mode: str) -> tuple[bool, float]:
+    def run_episode(self, command: int, mode: Mode) -> tuple[bool, float]:
         """Runs one episode; returns (complete, return)."""
         e, seed = self.episode, self.seed + self.episode
         self.episode += 1
@@ -246,8 +232,7 @@ class Bridge:
         state = self.env.state()
         imgs = self._render_start()
         t1 = clock()
-        self._event({"event": "start", "episode": e, "command": command, "seed": seed, "mode": mode,
-                     "stamp": stamp_json(base)})  # fmt: skip
+        self._event(Start(e, command, seed, mode, Stamp.of_ns(base)))
         ret, t, done = 0.0, 0, False
         while True:
             ns = base + t * step_ns
@@ -276,8 +261,7 @@ class Bridge:
                     f"within {self.action_timeout} s")  # fmt: skip
                 self.log.error(f"episode {e} aborted: {why}")
                 self._save_render(e, imgs)
-                self._event({"event": "end", "episode": e, "command": command, "status": "aborted", "reason": why,
-                             "steps": t, "return": ret, "stamp": stamp_json(ns)})  # fmt: skip
+                self._event(End(e, command, "aborted", why, t, ret, Stamp.of_ns(ns)))
                 return False, ret
             res = self.env.step([a for a in actions if a is not None])
             state = self.env.state()
@@ -292,8 +276,7 @@ class Bridge:
             tm.steps += 1
             t0, t1 = t3, t4  # the next publish_s counts from here, including the reward
         self._save_render(e, imgs)
-        self._event({"event": "end", "episode": e, "command": command, "status": "complete", "reason": "",
-                     "steps": t, "return": ret, "stamp": stamp_json(ns)})  # fmt: skip
+        self._event(End(e, command, "complete", "", t, ret, Stamp.of_ns(ns)))
         return True, ret
 
     def _render_start(self) -> list[Any] | None:
@@ -325,7 +308,7 @@ class Bridge:
                 return
             self.inbox.poll(left)
 
-    def run_command(self, command: int, episodes: int, mode: str) -> None:
+    def run_command(self, command: int, episodes: int, mode: Mode) -> None:
         self.wait_for_agents(self.action_timeout)
         before = self.counters.copy()
         self.timing = Timing()
@@ -342,9 +325,7 @@ class Bridge:
         c = self.counters.since(before)
         # rejected/stale/duplicate (per agent, this command) and timing are extra fields:
         # the Rust EpisodeEvent parser ignores unknown fields.
-        self._event({"event": "command_done", "command": command, "episodes": episodes, "aborted": aborted,
-                     "returns": returns, "rejected": c.rejected, "stale": c.stale, "duplicate": c.duplicate,
-                     "timing": self.timing.json()})  # fmt: skip
+        self._event(CommandDone(command, episodes, aborted, returns, c.rejected, c.stale, c.duplicate, self.timing.payload()))
         self.log.info(f"command {command} done: episodes={episodes} aborted={aborted} "
                       f"rejected={c.rejected} stale={c.stale} duplicate={c.duplicate}")  # fmt: skip
 
@@ -361,10 +342,10 @@ class Bridge:
                 self.inbox.poll(0.1)
                 continue
             cmd = self.commands.popleft()
-            if cmd["op"] == "shutdown":
-                self.log.info(f"shutdown (command {cmd['command']})")
+            if isinstance(cmd, Shutdown):
+                self.log.info(f"shutdown (command {cmd.command})")
                 return
-            self.run_command(int(cmd["command"]), cmd["episodes"], cmd.get("mode", "sample"))
+            self.run_command(cmd.command, cmd.episodes, cmd.mode)
 
     def flush(self, timeout: float = 2.0) -> None:
         """Waits until the reliable events have been acknowledged (before the process exits)."""

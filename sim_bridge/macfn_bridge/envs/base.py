@@ -10,6 +10,8 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import NDArray
 
+from macfn_bridge.payload import Arena, TaskInfo
+
 Vec = NDArray[np.float64]
 
 
@@ -28,6 +30,8 @@ class TaskSpec:
     obs_labels: list[list[str]]
     action_labels: list[list[str]]
     state_labels: list[str]
+    # Where the agents are on a planar field (point robots), for `macfn eval`; None elsewhere.
+    arena: Arena | None = None
 
     def __post_init__(self) -> None:
         n = self.n_agents
@@ -42,6 +46,19 @@ class TaskSpec:
                 raise ValueError(f"{self.task}: agent {i} action box/labels do not match dim {d}")
         if len(self.state_labels) != self.state_dim:
             raise ValueError(f"{self.task}: {len(self.state_labels)} state labels, state_dim {self.state_dim}")
+        if self.arena is not None:
+            lo, hi = self.arena.bounds
+            if not all(0 <= j < d for j in self.arena.position for d in self.obs_dims) or not lo < hi:
+                raise ValueError(f"{self.task}: arena {self.arena} does not fit obs dims {self.obs_dims}")
+
+    def task_info(self, seed: int) -> TaskInfo:
+        """What the bridge publishes on the task topic, with its base seed."""
+        return TaskInfo(
+            task=self.task, n_agents=self.n_agents, obs_dims=self.obs_dims, action_dims=self.action_dims,
+            action_low=self.action_low, action_high=self.action_high, state_dim=self.state_dim,
+            episode_len=self.episode_len, seed=seed, obs_labels=self.obs_labels, action_labels=self.action_labels,
+            arena=self.arena,
+        )  # fmt: skip
 
 
 @dataclass(frozen=True)

@@ -23,8 +23,13 @@ import math
 import numpy as np
 
 from macfn_bridge.envs.base import StepResult, TaskSpec, Vec
+from macfn_bridge.payload import Arena
 
 EPISODE_LEN = 12
+# The field of TaskInfo.arena: a robot's x and y stay in [0, EPISODE_LEN] (unit steps,
+# headings in [0, 90] degrees, from (0, 0)); one unit of margin each side, the grid that
+# `macfn eval` used before TaskInfo carried it.
+FIELD = (-1.0, EPISODE_LEN + 1.0)
 GOALS_2 = ((5.0, 10.0), (10.0, 5.0))
 # The exponent k on the squared distance: the CFlowNets reference's, and robot-navigation-sparse's.
 REFERENCE_EXPONENT = 0.3
@@ -85,6 +90,8 @@ class _PointRobots:
             obs_labels=[list(obs_labels) for _ in range(n_agents)],
             action_labels=[["heading"] for _ in range(n_agents)],
             state_labels=state_labels,
+            # x and y by their labels; the reward is a sparse function of the terminal positions
+            arena=Arena((obs_labels.index("x"), obs_labels.index("y")), FIELD, proportional_target=True),
         )
 
     @property
@@ -127,10 +134,10 @@ class PointRobot(_PointRobots):
         super().__init__("point-robot", 1, np.array(GOALS_2), REFERENCE_EXPONENT, ["x", "y"], ["x", "y"])
 
     def observations(self) -> list[Vec]:
-        return [self.pos[0].copy()]
+        return [np.array(self.pos[0], dtype=np.float64)]
 
     def state(self) -> Vec:
-        return self.pos[0].copy()
+        return np.array(self.pos[0], dtype=np.float64)
 
 
 class RobotNavigationSparse(_PointRobots):

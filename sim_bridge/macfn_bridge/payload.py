@@ -1,0 +1,526 @@
+"""The JSON payloads of the `std_msgs/String` topics, one class each, as in
+msgs/src/payload.rs (the Rust types are the contract; msgs/tests/data/ holds fixtures
+that both sides parse and re-encode, msgs/tests/fixtures.rs and tests/test_payload.py).
+
+`to_json()` writes what the bridge has always written: `json.dumps` with its default
+separators and the keys in the order of the fields here. `from_json()` / the `parse_*`
+functions accept what serde accepts for the Rust type, no more: integers must be JSON
+integers in the Rust type's range, floats may be integers, strings are strings, an enum
+value must be one of its names, a missing field is an error unless the Rust field has a
+default, and unknown fields are ignored (except in `Arena`, which denies them, like the
+Rust type). NaN/Infinity literals and duplicate keys are refused, as serde_json does.
+A value that does not fit raises `PayloadError` naming the payload, the field and the value.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from typing import Any, Literal, TypeAlias, TypeVar, cast
+
+NS = 1_000_000_000
+U64 = 2**64 - 1
+
+Mode: TypeAlias = Literal["sample", "greedy"]
+Status: TypeAlias = Literal["complete", "aborted"]
+ClosedByName: TypeAlias = Literal["command", "split"]
+MODES: tuple[Mode, ...] = ("sample", "greedy")
+STATUSES: tuple[Status, ...] = ("complete", "aborted")
+CLOSED_BY: tuple[ClosedByName, ...] = ("command", "split")
+
+Obj: TypeAlias = dict[str, Any]
+E = TypeVar("E", bound=str)
+
+
+class PayloadError(ValueError):
+    """A JSON text that is not the payload it should be."""
+
+
+# ---- reading JSON values, with the checks serde makes ----
+
+
+def _refuse_constant(name: str) -> float:
+    raise PayloadError(f"{name} is not JSON")
+
+
+def _no_duplicates(pairs: list[tuple[str, Any]]) -> Obj:
+    d: Obj = {}
+    for k, v in pairs:
+        if k in d:
+            raise PayloadError(f"duplicate field {k!r}")
+        d[k] = v
+    return d
+
+
+def loads(text: str | bytes, what: str) -> Obj:
+    """The JSON object in `text` (strict JSON: no NaN/Infinity, no duplicate keys)."""
+    try:
+        v = json.loads(text, parse_constant=_refuse_constant, object_pairs_hook=_no_duplicates)
+    except PayloadError as e:
+        raise PayloadError(f"{what}: {e}") from None
+    except (ValueError, TypeError) as e:  # json.JSONDecodeError, UnicodeDecodeError
+        raise PayloadError(f"{what}: not JSON: {e}") from None
+    if not isinstance(v, dict):
+        raise PayloadError(f"{what}: expected a JSON object, got {type(v).__name__}")
+    return cast(Obj, v)
+
+
+class _Reader:
+    """Typed access to the fields of one JSON object, errors naming `what` and the field."""
+
+    def __init__(self, d: Any, what: str):
+        if not isinstance(d, dict):
+            raise PayloadError(f"{what}: expected a JSON object, got {d!r}")
+        self.d, self.what = cast(Obj, d), what
+
+    def _get(self, key: str) -> Any:
+        if key not in self.d:
+            raise PayloadError(f"{self.what}: missing field {key!r}")
+        return self.d[key]
+
+    def fail(self, key: str, expected: str, v: Any) -> PayloadError:
+        return PayloadError(f"{self.what}: field {key!r} must be {expected}, got {v!r}")
+
+    def integer(self, key: str, lo: int = 0, hi: int = U64) -> int:
+        v = self._get(key)
+        if not _is_int(v) or not lo <= v <= hi:
+            raise self.fail(key, f"an integer in [{lo}, {hi}]", v)
+        return cast(int, v)
+
+    def number(self, key: str) -> float:
+        v = self._get(key)
+        if not _is_number(v):
+            raise self.fail(key, "a finite number", v)
+        return float(v)
+
+    def string(self, key: str, default: str | None = None) -> str:
+        if default is not None and key not in self.d:
+            return default
+        v = self._get(key)
+        if not isinstance(v, str):
+            raise self.fail(key, "a string", v)
+        return v
+
+    def boolean(self, key: str) -> bool:
+        v = self._get(key)
+        if not isinstance(v, bool):
+            raise self.fail(key, "true or false", v)
+        return v
+
+    def enum(self, key: str, names: tuple[E, ...]) -> E:
+        v = self._get(key)
+        if v not in names:
+            raise self.fail(key, " or ".join(repr(n) for n in names), v)
+        return cast(E, v)
+
+    def ints(self, key: str) -> list[int]:
+        v = self._get(key)
+        if not isinstance(v, list) or not all(_is_int(x) and 0 <= x <= U64 for x in v):
+            raise self.fail(key, "a list of integers >= 0", v)
+        return list(v)
+
+    def floats(self, key: str) -> list[float]:
+        v = self._get(key)
+        if not isinstance(v, list) or not all(_is_number(x) for x in v):
+            raise self.fail(key, "a list of finite numbers", v)
+        return [float(x) for x in v]
+
+    def strs(self, key: str, optional: bool = False) -> list[str]:
+        """A list of strings; `optional`: absent means empty (serde's default Vec, which
+        has no null)."""
+        if optional and key not in self.d:
+            return []
+        v = self._get(key)
+        if not isinstance(v, list) or not all(isinstance(x, str) for x in v):
+            raise self.fail(key, "a list of strings", v)
+        return list(v)
+
+    def obj(self, key: str) -> Any:
+        return self._get(key)
+
+    def float_rows(self, key: str) -> list[list[float]]:
+        v = self._get(key)
+        if not isinstance(v, list) or not all(isinstance(r, list) and all(_is_number(x) for x in r) for r in v):
+            raise self.fail(key, "a list of lists of finite numbers", v)
+        return [[float(x) for x in r] for r in v]
+
+    def str_rows(self, key: str) -> list[list[str]]:
+        v = self._get(key)
+        if not isinstance(v, list) or not all(isinstance(r, list) and all(isinstance(x, str) for x in r) for r in v):
+            raise self.fail(key, "a list of lists of strings", v)
+        return [list(r) for r in v]
+
+    def pair(self, key: str) -> list[Any]:
+        v = self._get(key)
+        if not isinstance(v, list) or len(v) != 2:
+            raise self.fail(key, "a list of 2 values", v)
+        return v
+
+    def deny_unknown(self, known: tuple[str, ...]) -> None:
+        extra = sorted(set(self.d) - set(known))
+        if extra:
+            raise PayloadError(f"{self.what}: unknown field(s) {', '.join(map(repr, extra))}")
+
+
+def _is_int(v: Any) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _is_number(v: Any) -> bool:
+    """A JSON number that fits a finite f64 (json.loads makes 1e400 inf; serde_json refuses it)."""
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        return False
+    try:
+        return math.isfinite(v)
+    except OverflowError:  # an int beyond the f64 range
+        return False
+
+
+def _tag(d: Obj, tag: str, what: str) -> str:
+    t = d.get(tag)
+    if t is None:
+        raise PayloadError(f"{what}: missing field {tag!r}")
+    if not isinstance(t, str):
+        raise PayloadError(f"{what}: field {tag!r} must be a string, got {t!r}")
+    return t
+
+
+def dumps(d: Obj) -> str:
+    return json.dumps(d)
+
+
+# ---- the payloads ----
+
+
+@dataclass(frozen=True)
+class Stamp:
+    """builtin_interfaces/Time as JSON: {"sec": s, "nanosec": n}."""
+
+    sec: int
+    nanosec: int
+
+    @classmethod
+    def of_ns(cls, ns: int) -> Stamp:
+        return cls(ns // NS, ns % NS)
+
+    def to_dict(self) -> Obj:
+        return {"sec": self.sec, "nanosec": self.nanosec}
+
+    @classmethod
+    def from_dict(cls, d: Any, what: str) -> Stamp:
+        r = _Reader(d, what)
+        return cls(r.integer("sec", -(2**31), 2**31 - 1), r.integer("nanosec", 0, 2**32 - 1))
+
+
+@dataclass(frozen=True)
+class Arena:
+    """A planar field the agents move on (TaskInfo.arena): what `macfn eval` needs."""
+
+    position: tuple[int, int]  # indices of x and y in every agent's observation
+    bounds: tuple[float, float]  # lower and upper bound of both coordinates (a square)
+    proportional_target: bool  # the reward-proportional terminal distribution is estimable
+
+    def to_dict(self) -> Obj:
+        return {"position": list(self.position), "bounds": list(self.bounds), "proportional_target": self.proportional_target}
+
+    @classmethod
+    def from_dict(cls, d: Any, what: str = "Arena") -> Arena:
+        r = _Reader(d, what)
+        r.deny_unknown(("position", "bounds", "proportional_target"))
+        p, b = r.pair("position"), r.pair("bounds")
+        if not all(_is_int(x) and 0 <= x <= U64 for x in p):
+            raise r.fail("position", "2 integers >= 0", p)
+        if not all(_is_number(x) for x in b):
+            raise r.fail("bounds", "2 finite numbers", b)
+        return cls((p[0], p[1]), (float(b[0]), float(b[1])), r.boolean("proportional_target"))
+
+
+@dataclass(frozen=True)
+class TaskInfo:
+    """`/macfn/task`, latched: everything needed to interpret the other topics."""
+
+    task: str
+    n_agents: int
+    obs_dims: list[int]
+    action_dims: list[int]
+    action_low: list[list[float]]
+    action_high: list[list[float]]
+    state_dim: int
+    episode_len: int
+    seed: int
+    obs_labels: list[list[str]]
+    action_labels: list[list[str]]
+    arena: Arena | None = None  # sent only when present
+
+    def to_dict(self) -> Obj:
+        d: Obj = {
+            "task": self.task, "n_agents": self.n_agents, "obs_dims": self.obs_dims, "action_dims": self.action_dims,
+            "action_low": self.action_low, "action_high": self.action_high, "state_dim": self.state_dim,
+            "episode_len": self.episode_len, "seed": self.seed, "obs_labels": self.obs_labels,
+            "action_labels": self.action_labels,
+        }  # fmt: skip
+        if self.arena is not None:
+            d["arena"] = self.arena.to_dict()
+        return d
+
+    def to_json(self) -> str:
+        return dumps(self.to_dict())
+
+    @classmethod
+    def from_dict(cls, d: Any) -> TaskInfo:
+        r = _Reader(d, "TaskInfo")
+        arena = r.d.get("arena")
+        return cls(
+            task=r.string("task"),
+            n_agents=r.integer("n_agents"),
+            obs_dims=r.ints("obs_dims"),
+            action_dims=r.ints("action_dims"),
+            action_low=r.float_rows("action_low"),
+            action_high=r.float_rows("action_high"),
+            state_dim=r.integer("state_dim"),
+            episode_len=r.integer("episode_len"),
+            seed=r.integer("seed"),
+            obs_labels=r.str_rows("obs_labels"),
+            action_labels=r.str_rows("action_labels"),
+            arena=None if arena is None else Arena.from_dict(arena, "TaskInfo: arena"),
+        )
+
+    @classmethod
+    def from_json(cls, text: str | bytes) -> TaskInfo:
+        return cls.from_dict(loads(text, "TaskInfo"))
+
+
+# -- /macfn/command: Command, tagged by "op" --
+
+
+@dataclass(frozen=True)
+class Run:
+    """Run `episodes` episodes with the agents in `mode`."""
+
+    command: int
+    episodes: int
+    mode: Mode
+
+    def to_dict(self) -> Obj:
+        return {"op": "run", "command": self.command, "episodes": self.episodes, "mode": self.mode}
+
+    def to_json(self) -> str:
+        return dumps(self.to_dict())
+
+
+@dataclass(frozen=True)
+class Shutdown:
+    """Stop the bridge."""
+
+    command: int
+
+    def to_dict(self) -> Obj:
+        return {"op": "shutdown", "command": self.command}
+
+    def to_json(self) -> str:
+        return dumps(self.to_dict())
+
+
+Command: TypeAlias = Run | Shutdown
+
+
+def parse_command(text: str | bytes) -> Command:
+    """A `/macfn/command` payload; `PayloadError` says what is wrong with any other text."""
+    d = loads(text, "Command")
+    op = _tag(d, "op", "Command")
+    if op == "run":
+        r = _Reader(d, "Command run")
+        return Run(r.integer("command"), r.integer("episodes"), r.enum("mode", MODES))
+    if op == "shutdown":
+        return Shutdown(_Reader(d, "Command shutdown").integer("command"))
+    raise PayloadError(f"Command: unknown op {op!r}, expected 'run' or 'shutdown'")
+
+
+# -- /macfn/episode: EpisodeEvent, tagged by "event" --
+
+
+@dataclass(frozen=True)
+class Start:
+    """Before the episode's first observation; `stamp` is that observation's stamp."""
+
+    episode: int
+    command: int
+    seed: int
+    mode: Mode
+    stamp: Stamp
+
+    def to_dict(self) -> Obj:
+        return {"event": "start", "episode": self.episode, "command": self.command, "seed": self.seed, "mode": self.mode,
+                "stamp": self.stamp.to_dict()}  # fmt: skip
+
+    def to_json(self) -> str:
+        return dumps(self.to_dict())
+
+
+@dataclass(frozen=True)
+class End:
+    """After the last step: `stamp` is the terminal observation's (complete) or the failed
+    step's (aborted)."""
+
+    episode: int
+    command: int
+    status: Status
+    reason: str
+    steps: int
+    ret: float  # "return" on the wire
+    stamp: Stamp
+
+    def to_dict(self) -> Obj:
+        return {"event": "end", "episode": self.episode, "command": self.command, "status": self.status, "reason": self.reason,
+                "steps": self.steps, "return": self.ret, "stamp": self.stamp.to_dict()}  # fmt: skip
+
+    def to_json(self) -> str:
+        return dumps(self.to_dict())
+
+
+@dataclass(frozen=True)
+class Timing:
+    """Seconds the episode loop spent during a command, over `steps` steps (bridge only)."""
+
+    sim_s: float
+    publish_s: float
+    wait_s: float
+    steps: int
+
+    def to_dict(self) -> Obj:
+        return {"sim_s": self.sim_s, "publish_s": self.publish_s, "wait_s": self.wait_s, "steps": self.steps}
+
+    @classmethod
+    def from_dict(cls, d: Any) -> Timing:
+        r = _Reader(d, "command_done: timing")
+        return cls(r.number("sim_s"), r.number("publish_s"), r.number("wait_s"), r.integer("steps"))
+
+
+@dataclass(frozen=True)
+class CommandDone:
+    """All episodes of a command have run. `rejected`, `stale`, `duplicate` (per agent,
+    this command) and `timing` are the bridge's extra fields, which the Rust type ignores;
+    they are sent when set (the bridge always sets them)."""
+
+    command: int
+    episodes: int
+    aborted: int
+    returns: list[float]
+    rejected: list[int] | None = None
+    stale: list[int] | None = None
+    duplicate: list[int] | None = None
+    timing: Timing | None = None
+
+    def to_dict(self) -> Obj:
+        d: Obj = {"event": "command_done", "command": self.command, "episodes": self.episodes, "aborted": self.aborted,
+                  "returns": self.returns}  # fmt: skip
+        for k in ("rejected", "stale", "duplicate"):
+            v = getattr(self, k)
+            if v is not None:
+                d[k] = v
+        if self.timing is not None:
+            d["timing"] = self.timing.to_dict()
+        return d
+
+    def to_json(self) -> str:
+        return dumps(self.to_dict())
+
+
+EpisodeEvent: TypeAlias = Start | End | CommandDone
+
+
+def parse_episode_event(text: str | bytes) -> EpisodeEvent:
+    d = loads(text, "EpisodeEvent")
+    ev = _tag(d, "event", "EpisodeEvent")
+    if ev == "start":
+        r = _Reader(d, "EpisodeEvent start")
+        return Start(r.integer("episode"), r.integer("command"), r.integer("seed"), r.enum("mode", MODES), Stamp.from_dict(r.obj("stamp"), "start: stamp"))
+    if ev == "end":
+        r = _Reader(d, "EpisodeEvent end")
+        return End(r.integer("episode"), r.integer("command"), r.enum("status", STATUSES), r.string("reason", default=""), r.integer("steps"),
+                   r.number("return"), Stamp.from_dict(r.obj("stamp"), "end: stamp"))  # fmt: skip
+    if ev == "command_done":
+        r = _Reader(d, "EpisodeEvent command_done")
+        extra = {k: r.ints(k) if k in d else None for k in ("rejected", "stale", "duplicate")}
+        timing = Timing.from_dict(d["timing"]) if "timing" in d else None
+        return CommandDone(r.integer("command"), r.integer("episodes"), r.integer("aborted"), r.floats("returns"), extra["rejected"],
+                           extra["stale"], extra["duplicate"], timing)  # fmt: skip
+    raise PayloadError(f"EpisodeEvent: unknown event {ev!r}, expected 'start', 'end' or 'command_done'")
+
+
+# -- /agent_<i>/status and /macfn/bag (written by the Rust nodes; read here by tests and tools) --
+
+
+@dataclass(frozen=True)
+class AgentStatus:
+    """`/agent_<i>/status`, latched: what an agent node runs."""
+
+    agent: int
+    received_version: int
+    running_version: int
+    rejected: int
+
+    def to_dict(self) -> Obj:
+        return {"agent": self.agent, "received_version": self.received_version, "running_version": self.running_version,
+                "rejected": self.rejected}  # fmt: skip
+
+    def to_json(self) -> str:
+        return dumps(self.to_dict())
+
+    @classmethod
+    def from_json(cls, text: str | bytes) -> AgentStatus:
+        r = _Reader(loads(text, "AgentStatus"), "AgentStatus")
+        return cls(r.integer("agent"), r.integer("received_version"), r.integer("running_version"), r.integer("rejected"))
+
+
+@dataclass(frozen=True)
+class BagReady:
+    """The recorder subscribed to every topic of the run and matched their publishers."""
+
+    file: str
+
+    def to_dict(self) -> Obj:
+        return {"event": "ready", "file": self.file}
+
+    def to_json(self) -> str:
+        return dumps(self.to_dict())
+
+
+@dataclass(frozen=True)
+class BagClosed:
+    """A bag file was closed. `command` only for closed_by "command"; `split_files` (the
+    files split off since the previous command's close) only when there are some."""
+
+    path: str
+    closed_by: ClosedByName
+    command: int | None
+    messages: int
+    split_files: list[str] = field(default_factory=list)
+
+    def to_dict(self) -> Obj:
+        d: Obj = {"event": "closed", "path": self.path, "closed_by": self.closed_by}
+        if self.command is not None:
+            d["command"] = self.command
+        d["messages"] = self.messages
+        if self.split_files:
+            d["split_files"] = self.split_files
+        return d
+
+    def to_json(self) -> str:
+        return dumps(self.to_dict())
+
+
+BagEvent: TypeAlias = BagReady | BagClosed
+
+
+def parse_bag_event(text: str | bytes) -> BagEvent:
+    d = loads(text, "BagEvent")
+    ev = _tag(d, "event", "BagEvent")
+    if ev == "ready":
+        return BagReady(_Reader(d, "BagEvent ready").string("file"))
+    if ev == "closed":
+        r = _Reader(d, "BagEvent closed")
+        command = None if d.get("command") is None else r.integer("command")
+        return BagClosed(r.string("path"), r.enum("closed_by", CLOSED_BY), command, r.integer("messages"), r.strs("split_files", optional=True))
+    raise PayloadError(f"BagEvent: unknown event {ev!r}, expected 'ready' or 'closed'")
