@@ -1,0 +1,129 @@
+"""The payload classes (macfn_bridge/payload.py) against the wire fixtures shared with the
+Rust types (msgs/tests/data/, README there; msgs/tests/fixtures.rs reads the same files),
+and against the exact strings the bridge published before these classes existed."""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib.util
+import json
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from macfn_bridge.envs import make_env
+from macfn_bridge.payload import (
+    AgentStatus, Arena, CommandDone, End, PayloadError, Run, Shutdown, Stamp, Start, TaskInfo, Timing, parse_bag_event,
+    parse_command, parse_episode_event,
+)  # fmt: skip
+
+DATA = Path(__file__).resolve().parents[2] / "msgs" / "tests" / "data"
+PARSERS: dict[str, Callable[[str], Any]] = {
+    "task": TaskInfo.from_json,
+    "command": parse_command,
+    "episode": parse_episode_event,
+    "bag": parse_bag_event,
+    "status": AgentStatus.from_json,
+}
+BRIDGE_SENDS = ("task", "episode")  # fixtures in the bridge's own bytes; the others are serde_json's
+
+
+def kind(name: str) -> str:
+    return name.removeprefix("bad_").split("_")[0]
+
+
+GOOD = sorted(p.name for p in DATA.glob("*.json") if not p.name.startswith("bad_"))
+BAD = sorted(p.name for p in DATA.glob("bad_*.json"))
+
+
+def test_the_fixtures_are_there() -> None:
+    assert len(GOOD) >= 16 and len(BAD) >= 20, (GOOD, BAD)
+    assert {kind(n) for n in GOOD} == {kind(n) for n in BAD} == set(PARSERS)
+
+
+@pytest.mark.parametrize("name", GOOD)
+def test_fixture_parses_and_re_encodes_to_the_same_json(name: str) -> None:
+    text = (DATA / name).read_text()
+    assert text.endswith("}\n") and text.count("\n") == 1, f"{name}: one payload, one newline"
+    line = text[:-1]
+    again = PARSERS[kind(name)](line).to_json()
+    if kind(name) in BRIDGE_SENDS:
+        assert again == line  # byte for byte what the bridge sends
+    else:
+        # the same value with the same key order (Python's separators, not serde_json's)
+        assert again == json.dumps(json.loads(line))
+
+
+@pytest.mark.parametrize("name", BAD)
+def test_bad_fixture_is_refused(name: str) -> None:
+    with pytest.raises(PayloadError):
+        PARSERS[kind(name)]((DATA / name).read_text().rstrip("\n"))
+
+
+def test_generated_fixtures_are_what_the_bridge_writes() -> None:
+    """task_* and episode_* come from generate.py: a changed task spec or payload class
+    shows here until the fixtures are written again (and then in the Rust test too)."""
+    spec = importlib.util.spec_from_file_location("generate_fixtures", DATA / "generate.py")
+    assert spec is not None and spec.loader is not None
+    gen = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(gen)
+    made = gen.bridge_fixtures()
+    assert set(made) == {n for n in GOOD if kind(n) in BRIDGE_SENDS}
+    for name, text in made.items():
+        assert (DATA / name).read_text() == text, f"{name}: run msgs/tests/data/generate.py"
+
+
+# What the bridge published over DDS before payload.py (captured from its subscribers, same
+# arguments; the timing seconds, wall-clock, made up): the classes must write exactly these bytes.
+BEFORE = {
+    "point-robot": '{"task": "point-robot", "n_agents": 1, "obs_dims": [2], "action_dims": [1], "action_low": [[-1.0]], '
+    '"action_high": [[1.0]], "state_dim": 2, "episode_len": 12, "seed": 0, "obs_labels": [["x", "y"]], "action_labels": [["heading"]]}',
+    "start": '{"event": "start", "episode": 2, "command": 8, "seed": 7, "mode": "greedy", "stamp": {"sec": 3, "nanosec": 0}}',
+    "end": '{"event": "end", "episode": 0, "command": 7, "status": "aborted", "reason": "no valid action from agent(s) 1 at step 3 '
+    'within 0.5 s", "steps": 3, "return": 0.0, "stamp": {"sec": 1, "nanosec": 30000000}}',
+    "done": '{"event": "command_done", "command": 7, "episodes": 2, "aborted": 1, "returns": [0.3324660771008842], "rejected": '
+    '[0, 1], "stale": [0, 0], "duplicate": [0, 0], "timing": {"sim_s": 0.002731, "publish_s": 0.001904, "wait_s": 0.514466, "steps": 15}}',
+}
+ARENA = ', "arena": {"position": [0, 1], "bounds": [-1.0, 13.0], "proportional_target": true}}'
+
+
+def test_the_bridge_writes_the_bytes_it_wrote_before() -> None:
+    # the TaskInfo of before, with the new arena as the last key
+    assert make_env("point-robot").spec.task_info(0).to_json() == BEFORE["point-robot"][:-1] + ARENA
+    assert Start(2, 8, 7, "greedy", Stamp.of_ns(3_000_000_000)).to_json() == BEFORE["start"]
+    why = "no valid action from agent(s) 1 at step 3 within 0.5 s"
+    assert End(0, 7, "aborted", why, 3, 0.0, Stamp.of_ns(1_030_000_000)).to_json() == BEFORE["end"]
+    done = CommandDone(7, 2, 1, [0.3324660771008842], [0, 1], [0, 0], [0, 0], Timing(0.002731, 0.001904, 0.514466, 15))
+    assert done.to_json() == BEFORE["done"]
+
+
+def test_arena_only_on_the_point_robot_tasks() -> None:
+    for task in ("point-robot", "robot-navigation-sparse"):
+        spec = make_env(task).spec
+        assert spec.arena is not None and spec.arena.bounds == (-1.0, 13.0) and spec.arena.proportional_target
+        assert all(labels[spec.arena.position[0]] == "x" and labels[spec.arena.position[1]] == "y" for labels in spec.obs_labels)
+    assert make_env("food-collection-sparse").spec.arena is None
+    spec = make_env("point-robot").spec
+    with pytest.raises(ValueError, match=r"point-robot: arena .* does not fit obs dims \[2\]"):
+        dataclasses.replace(spec, arena=Arena((0, 2), (-1.0, 13.0), True))
+
+
+def test_commands_parse_and_errors_name_the_field() -> None:
+    assert parse_command('{"op": "run", "command": 7, "episodes": 2, "mode": "greedy", "extra": 1}') == Run(7, 2, "greedy")
+    assert parse_command(b'{"op":"shutdown","command":9}') == Shutdown(9)
+    for text, why in [
+        ('{"op": "run", "command": 7, "episodes": 2}', "Command run: missing field 'mode'"),
+        ('{"op": "run", "command": 7, "episodes": -2, "mode": "sample"}', "Command run: field 'episodes' must be an integer in [0, "),
+        ('{"op": "run", "command": true, "episodes": 2, "mode": "sample"}', "Command run: field 'command' must be an integer"),
+        ('{"op": "run", "command": 7, "episodes": 2, "mode": "best"}', "field 'mode' must be 'sample' or 'greedy', got 'best'"),
+        ('{"op": "jump", "command": 7}', "Command: unknown op 'jump', expected 'run' or 'shutdown'"),
+        ('{"op": "shutdown", "command": 7, "command": 8}', "Command: duplicate field 'command'"),
+        ('{"op": "shutdown"', "Command: not JSON"),
+        ("[1, 2]", "Command: expected a JSON object, got list"),
+        ("\xff", "Command: not JSON"),
+    ]:
+        with pytest.raises(PayloadError) as e:
+            parse_command(text)
+        assert why in str(e.value), (text, str(e.value))
