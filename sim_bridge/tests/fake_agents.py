@@ -28,6 +28,8 @@ NS = 1_000_000_000
 # policy(agent, stamp_ns, observation) -> list of effort vectors to send (each with that
 # stamp unless given as (stamp_ns, effort); bytes are published raw); [] means no answer.
 Policy = Callable[[int, int, list[float]], list[Any]]
+# The `domain` fixture of conftest.py: domain(test name, base id) -> ROS domain id.
+Domain = Callable[[str, int], int]
 
 
 def stop(proc: subprocess.Popen[bytes], timeout: float = 15.0) -> int:

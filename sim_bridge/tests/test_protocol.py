@@ -1,5 +1,5 @@
 """The bridge's protocol over real DDS: a bridge subprocess and rclpy fake agents, each
-test on its own ROS_DOMAIN_ID (61-65)."""
+test on its own ROS_DOMAIN_ID (61-65 plus $MACFN_DOMAIN_OFFSET, conftest.domain_id)."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fake_agents import NS, FakeAgents, start_bridge, start_run, stop
+from fake_agents import NS, Domain, FakeAgents, start_bridge, start_run, stop
 from macfn_bridge.envs.point import NAVIGATION_EXPONENT, destinations, terminal_reward
 
 STEP_NS = 10_000_000
@@ -24,8 +24,8 @@ def heading(a: float) -> np.ndarray:
     return np.array([math.cos(ang), math.sin(ang)])
 
 
-def test_lockstep_events_and_command_done(tmp_path: Path, cleanup) -> None:
-    domain = 61
+def test_lockstep_events_and_command_done(tmp_path: Path, cleanup, domain: Domain) -> None:
+    ros_domain = domain("bridge-lockstep", 61)
     log = tmp_path / "bridge.log"
     actions = {0: 0.5, 1: -0.25}
 
@@ -34,11 +34,12 @@ def test_lockstep_events_and_command_done(tmp_path: Path, cleanup) -> None:
             time.sleep(0.002)  # a slower agent: the bridge must wait for it
         return [[actions[i]]]
 
-    agents, bridge = start_run(cleanup, domain, 2, policy, log, "--task", "robot-navigation-sparse", "--agents", "2", "--seed", "5")
+    agents, bridge = start_run(cleanup, ros_domain, 2, policy, log, "--task", "robot-navigation-sparse", "--agents", "2", "--seed", "5")
     info = agents.task[0]
     assert info["task"] == "robot-navigation-sparse" and info["n_agents"] == 2 and info["seed"] == 5
     assert info["obs_dims"] == [3, 3] and info["action_low"] == [[-1.0], [-1.0]] and info["episode_len"] == 12
 
+    agents.command({"op": "run", "command": 6, "episodes": 1})  # malformed (no mode): ignored, id 6 not taken
     agents.command({"op": "run", "command": 7, "episodes": 2, "mode": "sample"})
     agents.command({"op": "run", "command": 7, "episodes": 5, "mode": "sample"})  # duplicate id: ignored
     agents.command({"op": "run", "command": 8, "episodes": 1, "mode": "greedy"})
@@ -89,10 +90,11 @@ def test_lockstep_events_and_command_done(tmp_path: Path, cleanup) -> None:
     text = log.read_text()
     assert "rejected=[0, 0] stale=[0, 0] duplicate=[0, 0]" in text
     assert "ignoring duplicate command id 7" in text
+    assert """ignoring malformed command '{"op": "run", "command": 6, "episodes": 1}': Command run: missing field 'mode'""" in text
 
 
-def test_timeout_aborts_and_bad_actions_are_rejected(tmp_path: Path, cleanup) -> None:
-    domain = 62
+def test_timeout_aborts_and_bad_actions_are_rejected(tmp_path: Path, cleanup, domain: Domain) -> None:
+    ros_domain = domain("bridge-timeout", 62)
     log = tmp_path / "bridge.log"
     seen_start = []
 
@@ -107,7 +109,7 @@ def test_timeout_aborts_and_bad_actions_are_rejected(tmp_path: Path, cleanup) ->
             return [[0.0], [0.0], (123, [0.0])]  # a duplicate and a stale action
         return [[0.0]]
 
-    agents, bridge = start_run(cleanup, domain, 2, policy, log, "--task", "robot-navigation-sparse", "--action-timeout", "0.5")
+    agents, bridge = start_run(cleanup, ros_domain, 2, policy, log, "--task", "robot-navigation-sparse", "--action-timeout", "0.5")
     agents.command({"op": "run", "command": 1, "episodes": 2, "mode": "sample"})
     agents.wait_for(lambda: len(agents.done_events()) >= 1, 20, "command_done")
     ev = agents.events
@@ -133,39 +135,49 @@ def test_timeout_aborts_and_bad_actions_are_rejected(tmp_path: Path, cleanup) ->
     assert "rejected=[0, 4] stale=[1, 0] duplicate=[1, 0]" in text
 
 
-def test_episodes_flag_runs_and_exits_and_throughput(tmp_path: Path, cleanup) -> None:
-    domain = 63
+def test_episodes_flag_runs_and_exits(tmp_path: Path, cleanup, domain: Domain) -> None:
+    """`--episodes 25`: 25 sample episodes under command id 0 without any command, then a
+    clean exit. (Its throughput is a benchmark: benches/bridge_lockstep.py.)"""
+    ros_domain = domain("bridge-episodes-flag", 63)
     log = tmp_path / "bridge.log"
-    agents = FakeAgents(domain, 2, lambda i, ns, o: [[0.0]])
+    agents = FakeAgents(ros_domain, 2, lambda i, ns, o: [[0.0]])
     cleanup.append(agents)
-    bridge = start_bridge(domain, log, "--task", "robot-navigation-sparse", "--episodes", "25", "--action-timeout", "5")
+    bridge = start_bridge(ros_domain, log, "--task", "robot-navigation-sparse", "--episodes", "25", "--action-timeout", "5")
     cleanup.append(bridge)
     agents.wait_for(lambda: len(agents.done_events()) >= 1, 40, "command_done")
     assert stop(bridge) == 0, log.read_text()
     done = agents.done_events()[0]
-    assert done["command"] == 0 and done["episodes"] == 25 and done["aborted"] == 0
-    t0 = next(t for ns, _, t in agents.obs[0] if ns % NS == 0)
-    t1 = agents.obs[0][-1][2]
-    rate = 25 * T / (t1 - t0)
-    print(f"lockstep throughput: {rate:.0f} steps/s with 2 fake rclpy agents")
-    assert rate > 50
+    assert (done["command"], done["episodes"], done["aborted"], len(done["returns"])) == (0, 25, 0, 25)
+    # Observations: the bridge starts once they have subscribers, so all 25 x 13 arrive, in
+    # 25 episodes of T + 1 stamps each.
+    for i in range(2):
+        stamps = [ns for ns, _, _ in agents.obs[i]]
+        firsts = [ns for ns in stamps if ns % NS == 0]
+        assert len(stamps) == 25 * (T + 1) and len(firsts) == 25
+        assert stamps == [f + t * STEP_NS for f in firsts for t in range(T + 1)]
+    # Events are volatile and the bridge does not wait for their subscriber: the first few
+    # may be missed, the ones received are the tail of the whole sequence.
+    ev = agents.events
+    expected = [x for k in range(25) for x in ((k, "start"), (k, "end"))] + [(None, "command_done")]
+    assert [(e.get("episode"), e["event"]) for e in ev] == expected[len(expected) - len(ev) :]
+    assert all(e["command"] == 0 and (e["event"] != "start" or (e["seed"], e["mode"]) == (e["episode"], "sample")) for e in ev)
 
 
-def test_sigint_exits_cleanly(tmp_path: Path, cleanup) -> None:
-    domain = 64
+def test_sigint_exits_cleanly(tmp_path: Path, cleanup, domain: Domain) -> None:
+    ros_domain = domain("bridge-sigint", 64)
     log = tmp_path / "bridge.log"
-    agents, bridge = start_run(cleanup, domain, 1, lambda i, ns, o: [[0.0]], log, "--task", "point-robot")
+    agents, bridge = start_run(cleanup, ros_domain, 1, lambda i, ns, o: [[0.0]], log, "--task", "point-robot")
     assert agents.task[0]["task"] == "point-robot" and agents.task[0]["obs_labels"] == [["x", "y"]]
     bridge.send_signal(signal.SIGINT)
     assert stop(bridge) == 0, log.read_text()
 
 
-def test_sigint_while_waiting_for_actions_aborts_and_exits_promptly(tmp_path: Path, cleanup) -> None:
+def test_sigint_while_waiting_for_actions_aborts_and_exits_promptly(tmp_path: Path, cleanup, domain: Domain) -> None:
     """The main thread blocks in rcl_wait for the actions (no executor); SIGINT must still
     end the wait within a slice, abort the episode ("bridge stopping") and exit 0."""
-    domain = 65
+    ros_domain = domain("bridge-sigint-waiting", 65)
     log = tmp_path / "bridge.log"
-    agents, bridge = start_run(cleanup, domain, 1, lambda i, ns, o: [], log, "--task", "point-robot", "--action-timeout", "60")  # never answers
+    agents, bridge = start_run(cleanup, ros_domain, 1, lambda i, ns, o: [], log, "--task", "point-robot", "--action-timeout", "60")  # never answers
     agents.command({"op": "run", "command": 3, "episodes": 1, "mode": "sample"})
     agents.wait_for(lambda: len(agents.obs[0]) >= 1, 20, "the first observation")
     time.sleep(0.3)  # the bridge is now inside its wait for the action

@@ -1,5 +1,6 @@
 """The protocol over real DDS on MPE tasks (N = 3): lockstep, stamps, bad actions, the
-sparse reward; and two bridges at once in two ROS domains (ROS_DOMAIN_ID 66, 67, 69)."""
+sparse reward; and two bridges at once in two ROS domains (ROS_DOMAIN_ID 66, 67, 69, 60 plus
+$MACFN_DOMAIN_OFFSET, conftest.domain_id)."""
 
 from __future__ import annotations
 
@@ -10,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fake_agents import NS, FakeAgents, start_bridge, start_run, stop
+from fake_agents import NS, Domain, FakeAgents, start_bridge, start_run, stop
 from macfn_bridge.envs import make_env
 
 STEP_NS = 10_000_000
@@ -63,8 +64,8 @@ def check_episodes(agents: FakeAgents, task: str, seeds: list[int]) -> list[int]
     return stamps
 
 
-def test_food_collection_lockstep_bad_actions_and_sparse_reward(tmp_path: Path, cleanup) -> None:
-    domain = 69
+def test_food_collection_lockstep_bad_actions_and_sparse_reward(tmp_path: Path, cleanup, domain: Domain) -> None:
+    ros_domain = domain("bridge-mpe-food", 69)
     log = tmp_path / "bridge.log"
 
     def policy(i: int, ns: int, obs: list[float]):
@@ -82,7 +83,7 @@ def test_food_collection_lockstep_bad_actions_and_sparse_reward(tmp_path: Path, 
         return [action(i, t)]
 
     starts: list[int] = []
-    agents, bridge = start_run(cleanup, domain, 3, policy, log, "--task", "food-collection-sparse", "--seed", "11", "--action-timeout", "5")
+    agents, bridge = start_run(cleanup, ros_domain, 3, policy, log, "--task", "food-collection-sparse", "--seed", "11", "--action-timeout", "5")
     info = agents.task[0]
     assert (info["task"], info["n_agents"], info["seed"], info["obs_dims"]) == ("food-collection-sparse", 3, 11, [20] * 3)
     assert info["action_low"] == [[0.0] * 5] * 3 and info["action_high"] == [[1.0] * 5] * 3 and info["episode_len"] == T
@@ -113,9 +114,12 @@ def test_food_collection_lockstep_bad_actions_and_sparse_reward(tmp_path: Path, 
 
 @pytest.mark.parametrize(
     "places",
-    [pytest.param({66: (66, ""), 67: (67, "")}, id="two-domains"), pytest.param({66: (60, "/team_a"), 67: (60, "/team_b")}, id="one-domain-two-namespaces")],
+    [
+        pytest.param({66: (("bridge-two-domains-a", 66), ""), 67: (("bridge-two-domains-b", 67), "")}, id="two-domains"),
+        pytest.param({66: (("bridge-namespaces", 60), "/team_a"), 67: (("bridge-namespaces", 60), "/team_b")}, id="one-domain-two-namespaces"),
+    ],
 )
-def test_two_bridges_run_at_once(tmp_path: Path, cleanup, places) -> None:
+def test_two_bridges_run_at_once(tmp_path: Path, cleanup, domain: Domain, places) -> None:
     """Food collection and predator-prey, 8 episodes each, commanded together, either in
     two ROS domains (66, 67) with the same topic names, or in one domain (60) under the
     namespaces /team_a and /team_b: both complete, their episodes overlap in time, and each
@@ -123,10 +127,11 @@ def test_two_bridges_run_at_once(tmp_path: Path, cleanup, places) -> None:
     sides = {66: ("food-collection-sparse", 100), 67: ("predator-prey-sparse", 200)}
     agents, bridges = {}, {}
     for d, (task, seed) in sides.items():
-        domain, ns = places[d]
-        agents[d] = FakeAgents(domain, 3, lambda i, ns, o: [action(i, (ns % NS) // STEP_NS)], namespace=ns)
+        (name, base), ns = places[d]
+        ros_domain = domain(name, base)
+        agents[d] = FakeAgents(ros_domain, 3, lambda i, ns, o: [action(i, (ns % NS) // STEP_NS)], namespace=ns)
         cleanup.append(agents[d])
-        bridges[d] = start_bridge(domain, tmp_path / f"bridge{d}.log", "--task", task, "--seed", str(seed), "--namespace", ns or "/")
+        bridges[d] = start_bridge(ros_domain, tmp_path / f"bridge{d}.log", "--task", task, "--seed", str(seed), "--namespace", ns or "/")
         cleanup.append(bridges[d])
     for a in agents.values():
         a.wait_for_bridge()

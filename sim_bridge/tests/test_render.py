@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
-from fake_agents import SIM_BRIDGE, FakeAgents, start_bridge
+from fake_agents import SIM_BRIDGE, Domain, FakeAgents, start_bridge
 from macfn_bridge.render import CAPTION_H
 
 
@@ -75,11 +75,11 @@ def test_render_rejects_a_bad_output_name(tmp_path: Path) -> None:
     assert not (tmp_path / "x.jpg").exists()
 
 
-def test_bridge_render_dir_writes_one_gif_per_episode(tmp_path: Path) -> None:
-    domain = 68
+def test_bridge_render_dir_writes_one_gif_per_episode(tmp_path: Path, domain: Domain) -> None:
+    ros_domain = domain("bridge-render", 68)
     out = tmp_path / "render"
-    agents = FakeAgents(domain, 2, lambda i, ns, o: [[0.5 if i == 0 else -0.5]])
-    bridge = start_bridge(domain, tmp_path / "bridge.log", "--task", "robot-navigation-sparse", "--episodes", "2",
+    agents = FakeAgents(ros_domain, 2, lambda i, ns, o: [[0.5 if i == 0 else -0.5]])
+    bridge = start_bridge(ros_domain, tmp_path / "bridge.log", "--task", "robot-navigation-sparse", "--episodes", "2",
                           "--render-dir", str(out), "--render-size", "64")  # fmt: skip
     try:
         agents.wait_for(lambda: len(agents.done_events()) >= 1, 60, "command_done")

@@ -58,10 +58,38 @@ def test_raw_clock_matches_rclpy_serialization() -> None:
         assert raw.pack(ns) == serialize_message(m) and stamp_of(raw.pack(ns)) == ns
 
 
+def cdr_length(m: JointState) -> int:
+    """Bytes of the little-endian CDR of `m`, 4-byte encapsulation header included: the
+    fields in .msg order, each aligned to its size relative to the body (after the header)."""
+
+    def align(at: int, n: int) -> int:
+        return (at + n - 1) // n * n
+
+    def string(at: int, s: str) -> int:
+        return align(at, 4) + 4 + len(s.encode()) + 1  # uint32 length (NUL included), bytes, NUL
+
+    at = string(8, m.header.frame_id)  # after header.stamp: int32 sec, uint32 nanosec
+    at = align(at, 4) + 4  # uint32 count of `name`
+    for s in m.name:
+        at = string(at, s)
+    for seq in (m.position, m.velocity, m.effort):
+        at = align(at, 4) + 4
+        if len(seq):
+            at = align(at, 8) + 8 * len(seq)
+    return 4 + at
+
+
 def test_read_joint_state_matches_rclpy_on_random_messages() -> None:
     """Stamp and effort read straight from the CDR bytes, for every padding case (string
-    and sequence lengths), and only `Malformed` out of truncated bytes."""
+    and sequence lengths); every truncation into the CDR content is refused with
+    `Malformed`, at the same length where rclpy's own deserializer starts to refuse.
+
+    Truncations that parse exist by construction: `serialize_message` returns a buffer of
+    rmw_fastrtps' *estimated* size, 0 to 12 bytes longer than the CDR content (the tail is
+    stale memory). Cutting only into that tail leaves the whole message, so exactly the
+    lengths >= `cdr_length` parse, each to the same stamp and effort."""
     rng = np.random.default_rng(5)
+    tails = set()
     for _ in range(500):
         m = JointState()
         m.header.stamp.sec, m.header.stamp.nanosec = int(rng.integers(2**31)), int(rng.integers(NS))
@@ -71,12 +99,21 @@ def test_read_joint_state_matches_rclpy_on_random_messages() -> None:
         m.velocity = [float(x) for x in rng.normal(size=int(rng.integers(0, 3)))]
         m.effort = [float(x) for x in rng.normal(size=int(rng.integers(0, 7)))]
         raw = serialize_message(m)
-        assert read_joint_state(raw) == (m.header.stamp.sec * NS + m.header.stamp.nanosec, tuple(m.effort))
-        for cut in range(len(raw)):
-            try:
-                read_joint_state(raw[:cut])
-            except Malformed:
-                pass
+        want = (m.header.stamp.sec * NS + m.header.stamp.nanosec, tuple(m.effort))
+        end = cdr_length(m)
+        assert 0 <= len(raw) - end <= 12 and (len(raw) - end) % 4 == 0, (len(raw), end)
+        tails.add(len(raw) - end)
+        for cut in range(len(raw) + 1):
+            if cut < end:
+                with pytest.raises(Malformed):
+                    read_joint_state(raw[:cut])
+            else:
+                assert read_joint_state(raw[:cut]) == want, cut
+        # the same boundary as rclpy's deserializer (which prints its refusal to stderr)
+        assert list(deserialize_message(raw[:end], JointState).effort) == list(m.effort)
+        with pytest.raises(Exception):
+            deserialize_message(raw[: end - 1], JointState)
+    assert tails == {0, 4, 8, 12}  # every tail length occurred: the cases above are all exercised
 
 
 def test_read_joint_state_rejects_garbage() -> None:
