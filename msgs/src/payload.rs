@@ -126,9 +126,10 @@ pub struct AgentStatus {
     pub rejected: u64,
 }
 
-/// `/macfn/bag`, latched: what the recorder is doing.
+/// `/macfn/bag`, latched: what the recorder is doing. A `closed` event has a `command`
+/// exactly when it is `closed_by: command`, and `split_files` only then.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "event", rename_all = "snake_case")]
+#[serde(tag = "event", rename_all = "snake_case", try_from = "BagEventWire")]
 pub enum BagEvent {
     /// Subscribed to every topic of the run and matched their publishers.
     Ready { file: String },
@@ -150,6 +151,50 @@ pub enum BagEvent {
     },
 }
 
+/// [`BagEvent`] as read, before its fields are checked against each other.
+#[derive(Deserialize)]
+#[serde(tag = "event", rename_all = "snake_case")]
+enum BagEventWire {
+    // Subscribed to every topic of the run and matched their publishers.
+    Ready {
+        file: String,
+    },
+    // A bag file was closed; it is complete and readable.
+    Closed {
+        // Path of the closed MCAP file.
+        path: String,
+        // Why it was closed: a command completed, or a size/duration split.
+        closed_by: ClosedBy,
+        // The command after whose completion the file was closed (absent for a split).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        command: Option<u64>,
+        messages: u64,
+        // On a command's close: the files closed by size/duration splits since the
+        // previous command's close, in order; they hold the earlier episodes of this
+        // command (`path` the last ones). Empty (and not sent) without splits.
+        #[serde(default, skip_serializing_if = "Vec::is_empty")]
+        split_files: Vec<String>,
+    },
+}
+
+impl TryFrom<BagEventWire> for BagEvent {
+    type Error = String;
+    fn try_from(w: BagEventWire) -> std::result::Result<Self, String> {
+        Ok(match w {
+            BagEventWire::Ready { file } => BagEvent::Ready { file },
+            BagEventWire::Closed { path, closed_by, command, messages, split_files } => {
+                match (closed_by, command) {
+                    (ClosedBy::Command, None) => return Err(format!("closed {path}: closed_by command without a command")),
+                    (ClosedBy::Split, Some(c)) => return Err(format!("closed {path}: closed_by split with command {c}")),
+                    (ClosedBy::Split, None) if !split_files.is_empty() => return Err(format!("closed {path}: closed_by split with split_files")),
+                    _ => {}
+                }
+                BagEvent::Closed { path, closed_by, command, messages, split_files }
+            }
+        })
+    }
+}
+
 /// Why the recorder closed a bag file.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -160,9 +205,14 @@ pub enum ClosedBy {
     Split,
 }
 
-/// Parses a JSON payload received on `topic`.
+/// Parses a JSON payload received on `topic`. A payload is a JSON object (serde would also
+/// read an array of the fields in order; the Python side does not, so neither does this).
 pub fn parse<T: for<'de> Deserialize<'de>>(topic: &str, what: &'static str, data: &str) -> Result<T> {
-    serde_json::from_str(data).map_err(|e| Error::Json { topic: topic.to_owned(), what, detail: e.to_string() })
+    let err = |detail: String| Error::Json { topic: topic.to_owned(), what, detail };
+    if !data.trim_start().starts_with('{') {
+        return Err(err(format!("expected a JSON object, got {:?}", data.chars().take(40).collect::<String>())));
+    }
+    serde_json::from_str(data).map_err(|e| err(e.to_string()))
 }
 
 /// Serialises a payload to JSON text.

@@ -150,19 +150,3 @@ fn the_fixtures_mean_what_their_names_say() {
         e => panic!("not a command close with splits: {e:?}"),
     }
 }
-
-/// serde's derived structs and internally tagged enums also read a JSON array of the fields
-/// in declaration order (after the tag), so Rust accepts these; the Python payload classes
-/// refuse them (a payload is a JSON object). Pinned here so that a stricter `payload::parse`
-/// shows up: then move them to `bad_*.json` fixtures.
-#[test]
-fn serde_reads_arrays_of_fields_which_python_refuses() {
-    assert_eq!(
-        payload::parse::<Command>("t", "command", r#"["run",3,32,"sample"]"#).ok(),
-        Some(Command::Run { command: 3, episodes: 32, mode: ActMode::Sample })
-    );
-    assert_eq!(
-        payload::parse::<AgentStatus>("t", "status", "[1,3,2,4]").ok(),
-        Some(AgentStatus { agent: 1, received_version: 3, running_version: 2, rejected: 4 })
-    );
-}

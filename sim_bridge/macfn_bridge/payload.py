@@ -522,5 +522,10 @@ def parse_bag_event(text: str | bytes) -> BagEvent:
     if ev == "closed":
         r = _Reader(d, "BagEvent closed")
         command = None if d.get("command") is None else r.integer("command")
-        return BagClosed(r.string("path"), r.enum("closed_by", CLOSED_BY), command, r.integer("messages"), r.strs("split_files", optional=True))
+        closed = BagClosed(r.string("path"), r.enum("closed_by", CLOSED_BY), command, r.integer("messages"), r.strs("split_files", optional=True))
+        if closed.closed_by == "command" and command is None:
+            raise PayloadError(f"BagEvent closed {closed.path}: closed_by command without a command")
+        if closed.closed_by == "split" and (command is not None or closed.split_files):
+            raise PayloadError(f"BagEvent closed {closed.path}: closed_by split with a command or split_files")
+        return closed
     raise PayloadError(f"BagEvent: unknown event {ev!r}, expected 'ready' or 'closed'")
