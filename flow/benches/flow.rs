@@ -74,9 +74,8 @@ fn decision(obs_dim: usize, k: usize, threads: usize, iters: usize) -> (f64, f64
 }
 
 fn decision_prec(obs_dim: usize, k: usize, threads: usize, iters: usize, bf16: bool) -> (f64, f64) {
-    par::set_threads(threads);
-    par::set_bf16_decisions(bf16);
-    let p = policy(obs_dim);
+    let mut p = policy(obs_dim);
+    p.set_engine(par::Engine { threads, bf16 });
     let mut rng = ChaCha8Rng::seed_from_u64(2);
     let mut s = ActScratch::default();
     let obs: Vec<f32> = (0..obs_dim).map(|_| rng.gen_range(-1.0..1.0)).collect();
@@ -117,11 +116,11 @@ struct Train {
 const PHASES: [&str; 8] = ["sampling", "parents(G fwd)", "fill inputs", "forward F", "loss+dlogF", "backward F", "reduce grads", "adam"];
 
 fn training(n_agents: usize, k_hat: usize, threads: usize, reps: usize) -> Train {
-    par::set_threads(threads);
     let (obs_dim, batch, t_len) = (18, 128, 12);
     let spec = AgentSpec { obs_dim, act_dim: ACT, action_low: vec![-1.0; ACT], action_high: vec![1.0; ACT] };
     let mut cfg = LearnerConfig::new("bench", vec![spec; n_agents], 3);
     cfg.loss.k_hat = k_hat;
+    cfg.loss.threads = threads;
     let mut l = Learner::new(cfg).unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(4);
     let eps: Vec<EpisodeData> = (0..batch).map(|_| random_episode(&mut rng, n_agents, obs_dim, t_len)).collect();
@@ -181,7 +180,6 @@ fn main() {
             println!("RESULT rust.decision_bf16.o{obs_dim}.t{t}.p99_ms {:.4}", p99 * 1e3);
         }
     }
-    par::set_bf16_decisions(false);
     println!("\n## decision vs K (obs 18)");
     println!("| K | threads | median ms | p99 ms |");
     for k in [100, 1000, 10000] {
@@ -193,7 +191,6 @@ fn main() {
             println!("RESULT rust.decisionK_bf16.k{k}.t{t}.median_ms {:.4}", mb * 1e3);
         }
     }
-    par::set_bf16_decisions(false);
 
     println!("\n## training update, 2 agents, 128 episodes x 12 steps, 99 + 1 samples (load {})", load());
     for &t in &thread_counts {

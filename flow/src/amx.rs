@@ -1,7 +1,7 @@
 //! bf16 matrix products on Intel AMX (x86-64, Linux), for the decision's hidden layers:
 //! C (rows x n, f32) = A (rows x k, bf16) B^T with B (n x k) packed once into AMX's
 //! pair-interleaved ("VNNI") layout. Inputs are rounded to bf16 (8-bit mantissa), products
-//! accumulate in f32. Used only where [`crate::par::bf16_decisions`] asks for it and
+//! accumulate in f32. Used only where a policy's [`crate::par::Engine`] asks for it and
 //! [`available`] says the CPU and the kernel allow it; the f32 path is the reference (the
 //! tests compare the two sampling distributions).
 

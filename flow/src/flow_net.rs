@@ -6,7 +6,7 @@
 use rand_chacha::ChaCha8Rng;
 
 use crate::error::{check_finite, check_len, Result};
-use crate::gemm::{gemm, Mat};
+use crate::gemm::{dot, gemm, Mat};
 use crate::mlp::{Mlp, MlpCache};
 
 /// Default hidden widths: [o; a] -> 256 -> 256 -> 1 (paper / reference code).
@@ -79,24 +79,6 @@ struct RowBufs {
 /// per layer 1..L-2; `None` where the shape does not fit the kernel).
 #[derive(Debug, Clone)]
 pub(crate) struct Bf16Weights(Vec<Option<Vec<u16>>>);
-
-/// Sum of a[i] * b[i] with 16 independent lanes (vectorises without fast-math).
-#[inline]
-pub(crate) fn dot(a: &[f32], b: &[f32]) -> f32 {
-    let mut acc = [0.0f32; 16];
-    let (ac, bc) = (a.chunks_exact(16), b.chunks_exact(16));
-    let (ar, br) = (ac.remainder(), bc.remainder());
-    for (x, y) in ac.zip(bc) {
-        for l in 0..16 {
-            acc[l] += x[l] * y[l];
-        }
-    }
-    let mut s: f32 = acc.iter().sum();
-    for (x, y) in ar.iter().zip(br) {
-        s += x * y;
-    }
-    s
-}
 
 impl FlowNet {
     /// New network with PyTorch-default init.

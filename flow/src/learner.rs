@@ -109,6 +109,11 @@ impl Learner {
     }
 
     /// The configuration.
+    /// Threads of the loss from now on (the results do not depend on them).
+    pub fn set_threads(&mut self, threads: usize) {
+        self.config.loss.threads = threads.max(1);
+    }
+
     pub fn config(&self) -> &LearnerConfig {
         &self.config
     }

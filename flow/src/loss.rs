@@ -52,11 +52,14 @@ pub struct LossConfig {
     /// reference code adds 1.0 (`epi = torch.Tensor([1.0])`), so flows far below 1 are
     /// matched only loosely, which keeps log-space gradients bounded early in training.
     pub eps: f32,
+    /// Threads of the loss (the result does not depend on them); not saved with a checkpoint.
+    #[serde(skip, default = "crate::par::default_threads")]
+    pub threads: usize,
 }
 
 impl Default for LossConfig {
     fn default() -> Self {
-        Self { k_hat: 99, k_hat_rule: KHatRule::Fixed, include_observed: true, eps: 1.0 }
+        Self { k_hat: 99, k_hat_rule: KHatRule::Fixed, include_observed: true, eps: 1.0, threads: crate::par::default_threads() }
     }
 }
 
@@ -242,7 +245,7 @@ struct Setup<'a> {
 
 /// Compute the loss over `episodes` and add its gradient (w.r.t. each agent's flow
 /// parameters) into `grads[i]`. Episodes are validated first. Uses
-/// [`crate::par::threads`] threads; the result does not depend on that number.
+/// `cfg.threads` threads; the result does not depend on that number.
 #[allow(clippy::too_many_arguments)]
 pub fn flow_matching_loss<P: Parents + ?Sized>(
     specs: &[AgentSpec],
@@ -255,7 +258,7 @@ pub fn flow_matching_loss<P: Parents + ?Sized>(
     grads: &mut [Vec<f32>],
 ) -> Result<LossStats> {
     let t0 = std::time::Instant::now();
-    let threads = crate::par::threads();
+    let threads = cfg.threads.max(1);
     let n_agents = specs.len();
     cfg.validate(n_agents)?;
     if flows.len() != n_agents || grads.len() != n_agents {

@@ -8,8 +8,7 @@
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
-use crate::flow_net::dot;
-use crate::gemm::{gemm, Mat};
+use crate::gemm::{dot, gemm, Mat};
 
 /// A multilayer perceptron with ReLU between layers and a linear output.
 #[derive(Debug, Clone, PartialEq)]

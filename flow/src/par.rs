@@ -1,22 +1,16 @@
-//! Thread count of the library's parallel passes (decisions and the loss).
-//!
-//! Default: `MACFN_THREADS` from the environment if set, else the machine's available
-//! parallelism. Results of the loss do not depend on the thread count (work is split into
-//! fixed chunks whose gradients are summed in a fixed order); a decision's log-flows do not
-//! either (rows are split, each row is computed the same way).
+//! Threads of the library's parallel passes (decisions and the loss), as values: a
+//! [`crate::policy::Policy`] decides on its [`Engine`]'s threads, the loss runs on
+//! [`crate::loss::LossConfig::threads`]. Nothing here reads the environment; a binary that
+//! offers `MACFN_THREADS` or `MACFN_BF16` reads them once and passes the values in.
+//! Results of the loss do not depend on the thread count (work is split into fixed chunks
+//! whose gradients are summed in a fixed order); a decision's log-flows do not either (rows
+//! are split, each row is computed the same way).
 
-use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::OnceLock;
 
-static THREADS: AtomicUsize = AtomicUsize::new(0);
-/// 0 = not read yet, 1 = off, 2 = on.
-static BF16: AtomicUsize = AtomicUsize::new(0);
-
-/// Let decisions ([`crate::policy::Policy::act`]) run their hidden 256-wide layers in bf16
-/// on AMX where the CPU has it (inputs rounded to bf16, f32 accumulation; sampling
-/// distribution tested against f32). Default: off (f32), or `MACFN_BF16=1`.
-pub fn set_bf16_decisions(on: bool) {
-    BF16.store(if on { 2 } else { 1 }, Ordering::Relaxed);
+/// The machine's available parallelism (at least 1).
+pub fn default_threads() -> usize {
+    std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)
 }
 
 /// Whether this CPU and OS can run the bf16 decision path (AMX-BF16 tiles, Linux).
@@ -24,36 +18,21 @@ pub fn bf16_available() -> bool {
     crate::amx::available()
 }
 
-/// Whether decisions use the bf16 path (when the CPU allows it).
-pub fn bf16_decisions() -> bool {
-    match BF16.load(Ordering::Relaxed) {
-        0 => {
-            let on = std::env::var("MACFN_BF16").map(|v| v == "1").unwrap_or(false);
-            set_bf16_decisions(on);
-            on
-        }
-        v => v == 2,
-    }
+/// How a policy computes its decisions.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Engine {
+    /// Threads of one decision (rows of candidates split between them); at least 1.
+    pub threads: usize,
+    /// Run the hidden 256-wide layers in bf16 on AMX where the CPU has it (inputs rounded
+    /// to bf16, f32 accumulation; sampling distribution tested against f32); ignored (f32)
+    /// where [`bf16_available`] is false.
+    pub bf16: bool,
 }
 
-/// Set the number of threads (at least 1) for later calls.
-pub fn set_threads(n: usize) {
-    THREADS.store(n.max(1), Ordering::Relaxed);
-}
-
-/// The number of threads the library uses.
-pub fn threads() -> usize {
-    match THREADS.load(Ordering::Relaxed) {
-        0 => {
-            let n = std::env::var("MACFN_THREADS")
-                .ok()
-                .and_then(|v| v.parse::<usize>().ok())
-                .unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1))
-                .max(1);
-            THREADS.store(n, Ordering::Relaxed);
-            n
-        }
-        n => n,
+impl Default for Engine {
+    /// One thread, f32: exactly the trained network.
+    fn default() -> Self {
+        Self { threads: 1, bf16: false }
     }
 }
 

@@ -42,6 +42,7 @@ pub struct ActScratch {
 pub struct Policy {
     meta: PolicyMeta,
     net: FlowNet,
+    engine: crate::par::Engine,
     /// bf16 copy of the hidden weights, made on the first bf16 decision.
     bf16: std::sync::OnceLock<Option<crate::flow_net::Bf16Weights>>,
 }
@@ -62,7 +63,18 @@ impl Policy {
         if net.hidden() != meta.hidden.as_slice() {
             return Err(Error::Config(format!("network hidden {:?} disagrees with meta hidden {:?}", net.hidden(), meta.hidden)));
         }
-        Ok(Self { meta, net, bf16: std::sync::OnceLock::new() })
+        Ok(Self { meta, net, engine: crate::par::Engine::default(), bf16: std::sync::OnceLock::new() })
+    }
+
+    /// Sets how decisions are computed (threads, bf16 on AMX); bf16 falls back to f32 on a
+    /// CPU without AMX-BF16 ([`crate::par::bf16_available`]).
+    pub fn set_engine(&mut self, engine: crate::par::Engine) {
+        self.engine = crate::par::Engine { threads: engine.threads.max(1), bf16: engine.bf16 && crate::par::bf16_available() };
+    }
+
+    /// How decisions are computed.
+    pub fn engine(&self) -> crate::par::Engine {
+        self.engine
     }
 
     /// The metadata.
@@ -123,8 +135,8 @@ impl Policy {
         }
         check_len("candidates (k * act_dim)", k * ad, candidates.len())?;
         check_finite("candidates", candidates)?;
-        let bf16 = if crate::par::bf16_decisions() { self.bf16.get_or_init(|| self.net.bf16_weights()).as_ref() } else { None };
-        self.net.log_flow_shared_obs_with(obs, candidates, cache, crate::par::threads(), bf16);
+        let bf16 = if self.engine.bf16 { self.bf16.get_or_init(|| self.net.bf16_weights()).as_ref() } else { None };
+        self.net.log_flow_shared_obs_with(obs, candidates, cache, self.engine.threads.max(1), bf16);
         Ok(choose(&cache.log_f, mode, rng))
     }
 }
@@ -238,10 +250,9 @@ mod tests {
             hidden: vec![256, 256],
             version: 0,
         };
-        let p = Policy::new(meta, net).unwrap();
-        crate::par::set_bf16_decisions(true);
+        let mut p = Policy::new(meta, net).unwrap();
+        p.set_engine(crate::par::Engine { threads: 1, bf16: true });
         let a = p.act(&[0.1; 18], 1000, Mode::Sample, &mut rng).unwrap();
-        crate::par::set_bf16_decisions(false);
         assert!(a.iter().all(|x| (-1.0..=1.0).contains(x)));
     }
 

@@ -12,7 +12,7 @@ use std::{collections::HashMap, path::PathBuf, time::Duration};
 
 use anyhow::{Context as _, Result};
 use futures::{FutureExt, StreamExt};
-use macfn_flow::{policy::ActScratch, Mode, Policy};
+use macfn_flow::{par::Engine, policy::ActScratch, Mode, Policy};
 use macfn_msgs::{
     contract::Contract,
     payload::{self, ActMode, AgentStatus, EpisodeEvent},
@@ -53,8 +53,8 @@ pub struct AgentArgs {
     /// Run the decision's 256-wide hidden layers in bf16 on AMX tiles (inputs rounded
     /// to bf16, f32 accumulation): about 2x faster at K = 1000 (BENCHMARKS.md), with a
     /// sampling distribution tested against f32's in macfn-flow. Falls back to f32, with
-    /// a warning, on a CPU without AMX-BF16. Also on with MACFN_BF16=1.
-    #[arg(long)]
+    /// a warning, on a CPU without AMX-BF16.
+    #[arg(long, env = "MACFN_BF16")]
     pub bf16: bool,
 }
 
@@ -90,6 +90,8 @@ struct Agent {
     starts: HashMap<Time, ActMode>,
     rng: ChaCha8Rng,
     rejected: Rejections,
+    /// How decisions are computed (threads, bf16).
+    engine: Engine,
     /// Candidate and activation buffers reused by every decision.
     scratch: ActScratch,
 }
@@ -121,7 +123,8 @@ impl Agent {
     /// Takes a policy file's bytes; returns true if it was accepted.
     fn offer_policy(&mut self, bytes: &[u8], source: &str) -> bool {
         match Policy::from_bytes(bytes).map_err(|e| e.to_string()).and_then(|p| self.check_policy(&p).map(|()| p)) {
-            Ok(p) => {
+            Ok(mut p) => {
+                p.set_engine(self.engine);
                 let v = p.meta().version;
                 if v <= self.received_version {
                     self.rejected.reject("old-policy", || format!("policy version {v} from {source} is not newer than {}", self.received_version));
@@ -180,14 +183,11 @@ impl Agent {
 /// Runs the agent node until SIGINT/SIGTERM.
 pub fn run(args: AgentArgs) -> Result<()> {
     let shutdown = Shutdown::install()?;
-    macfn_flow::par::set_threads(args.threads);
-    if args.bf16 {
-        macfn_flow::par::set_bf16_decisions(true);
-    }
-    let bf16 = macfn_flow::par::bf16_decisions() && macfn_flow::par::bf16_available();
-    if macfn_flow::par::bf16_decisions() && !bf16 {
+    let bf16 = args.bf16 && macfn_flow::par::bf16_available();
+    if args.bf16 && !bf16 {
         warn!("bf16 decisions asked for, but this CPU has no AMX-BF16: decisions run in f32");
     }
+    let engine = Engine { threads: args.threads.max(1), bf16 };
     info!(threads = args.threads, precision = if bf16 { "bf16 (AMX)" } else { "f32" }, "decision engine");
     let c = Contract::get();
     let id = args.id;
@@ -223,6 +223,7 @@ pub fn run(args: AgentArgs) -> Result<()> {
             starts: HashMap::new(),
             rng: ChaCha8Rng::seed_from_u64(args.seed.unwrap_or(id as u64)),
             rejected: Rejections::default(),
+            engine,
             scratch: ActScratch::default(),
             task,
         };

@@ -80,6 +80,9 @@ pub struct TrainArgs {
     /// Loop mode: greedy evaluation after every this many rounds (0: only before and after).
     #[arg(long, default_value_t = 1)]
     pub eval_every: usize,
+    /// Threads of the training updates (default: every core; the results do not depend on it).
+    #[arg(long, env = "MACFN_THREADS")]
+    pub threads: Option<usize>,
     /// Distance threshold of the distinctive-trajectory count (mean per-step
     /// distance between global states, in state units).
     #[arg(long, default_value_t = 1.0)]
@@ -144,6 +147,9 @@ fn run_offline(args: TrainArgs, cfg: TrainConfig) -> Result<()> {
         );
     }
     let (mut trainer, resumed) = Trainer::open(data.task.clone(), cfg, &args.out)?;
+    if let Some(t) = args.threads {
+        trainer.set_threads(t);
+    }
     if resumed {
         info!(dir = %args.out.display(), version = trainer.version(), "resuming the run in this directory (its saved config is used)");
     }
@@ -212,6 +218,9 @@ fn run_loop(args: TrainArgs, cfg: TrainConfig) -> Result<()> {
         deploy.subs.push(ros.subscription::<StringMsg>(&c.status(i), true)?);
     }
     let (mut trainer, resumed) = Trainer::open(task.clone(), cfg, &args.out)?;
+    if let Some(t) = args.threads {
+        trainer.set_threads(t);
+    }
     info!(task = %task.task, agents = n, dir = %args.out.display(), resumed, "trainer up");
 
     // Wait for the agents (their latched status), the recorder and the bridge.

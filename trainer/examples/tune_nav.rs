@@ -118,7 +118,8 @@ fn inverse_check(cfg: &TrainConfig, data: &[EpisodeData], rng: &mut ChaCha8Rng) 
     lc.hidden = cfg.hidden.clone();
     lc.inverse_hidden = cfg.inverse_hidden.clone();
     lc.inverse_adam.lr = cfg.inverse_lr;
-    lc.loss = LossConfig { k_hat: cfg.k_hat, k_hat_rule: macfn_flow::KHatRule::Fixed, include_observed: cfg.include_observed, eps: cfg.eps };
+    lc.loss =
+        LossConfig { k_hat: cfg.k_hat, k_hat_rule: macfn_flow::KHatRule::Fixed, include_observed: cfg.include_observed, eps: cfg.eps, ..LossConfig::default() };
     let mut l = Learner::new(lc).expect("learner");
     let mut brng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0x5eed);
     for u in 0..cfg.inverse_pretrain_updates.max(1) {

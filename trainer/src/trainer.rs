@@ -85,7 +85,13 @@ impl Trainer {
         lc.inverse_hidden = config.inverse_hidden.clone();
         lc.flow_adam.lr = config.lr;
         lc.inverse_adam.lr = config.inverse_lr;
-        lc.loss = LossConfig { k_hat: config.k_hat, k_hat_rule: KHatRule::Fixed, include_observed: config.include_observed, eps: config.eps };
+        lc.loss = LossConfig {
+            k_hat: config.k_hat,
+            k_hat_rule: KHatRule::Fixed,
+            include_observed: config.include_observed,
+            eps: config.eps,
+            ..LossConfig::default()
+        };
         let learner = Learner::new(lc)?;
         std::fs::create_dir_all(dir.join("weights")).map_err(|source| Error::Io { path: dir.display().to_string(), source })?;
         let cfg_text = serde_json::to_string_pretty(&config).unwrap_or_default();
@@ -141,6 +147,11 @@ impl Trainer {
             total_updates: state.total_updates,
             bags: state.bags,
         })
+    }
+
+    /// Threads of the updates from now on (default: every core; the results do not depend on them).
+    pub fn set_threads(&mut self, threads: usize) {
+        self.learner.set_threads(threads);
     }
 
     /// Bag files already in the replay data (empty for a fresh trainer).

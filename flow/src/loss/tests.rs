@@ -266,10 +266,9 @@ fn result_does_not_depend_on_thread_count() {
     let mut inverses: Vec<InverseNet> = (0..2).map(|_| InverseNet::new(2, 1, &[8], crate::adam::AdamConfig::with_lr(1e-3), &mut rng)).collect();
     let eps: Vec<EpisodeData> =
         (0..3 * CHUNK_EPISODES + 1).map(|e| episode(&mut rng, &specs, 2 + e % 3, vec![0.0, 0.5, 1.5, 0.7][..2 + e % 3].to_vec())).collect();
-    let cfg = LossConfig { k_hat: 300, ..LossConfig::default() };
     let mut results = Vec::new();
     for threads in [1, 2, 3] {
-        crate::par::set_threads(threads);
+        let cfg = LossConfig { k_hat: 300, threads, ..LossConfig::default() };
         let mut grads: Vec<Vec<f32>> = flows.iter().map(|f| vec![0.0; f.mlp.params().len()]).collect();
         let mut g2 = grads.clone();
         let s = flow_matching_loss(&specs, &flows, &mut Translation, &eps, &cfg, &mut ChaCha8Rng::seed_from_u64(3), &mut LossWorkspace::default(), &mut grads)
@@ -279,7 +278,6 @@ fn result_does_not_depend_on_thread_count() {
                 .unwrap();
         results.push((s, grads, s2, g2));
     }
-    crate::par::set_threads(2);
     assert!(results[0].0.loss > 0.0 && results[0].2.loss > 0.0);
     for r in &results[1..] {
         assert_eq!(r, &results[0]);
