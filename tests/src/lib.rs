@@ -1,10 +1,20 @@
-//! Helpers for the cross-process tests: where the `macfn` binary and the
-//! venv's python are, and running a launch file with a deadline.
+//! The one cross-process harness of the tests and benches (tests/README.md): the domain
+//! table ([`domain`]), the processes of a test ([`Run`]: spawn with a domain, wait by sync
+//! points, stop, kill and clean up on drop), scenarios for the Python scenario player
+//! ([`Scenario`], [`op`], [`Report`]), launch files of the loop, and where the `macfn`
+//! binary and the venv's python are.
+
+pub mod domains;
+pub mod player;
+pub mod procs;
+
+pub use domains::{domain, domain_at};
+pub use player::{op, Act, Report, Scenario};
+pub use procs::{wait_until, Run};
 
 use std::{
     path::{Path, PathBuf},
-    process::{Command, Stdio},
-    time::{Duration, Instant},
+    time::Duration,
 };
 
 use anyhow::{bail, Context, Result};
@@ -42,36 +52,13 @@ pub fn temp_dir(name: &str) -> Result<PathBuf> {
     Ok(d)
 }
 
-/// Runs `macfn launch <file>` in `domain`, killing it after `limit`; returns the exit code and output.
+/// Runs `macfn launch <file>` in `domain` until it exits, stopping it (and so its children)
+/// after `limit`; returns the exit code and output. The log stays beside the file.
 pub fn launch(file: &Path, domain: u16, limit: Duration) -> Result<(i32, String)> {
-    let log = file.with_extension("log");
-    let out = std::fs::File::create(&log)?;
-    let mut child = Command::new(macfn_bin()?)
-        .arg("launch")
-        .arg(file)
-        .arg("--domain-id")
-        .arg(domain.to_string())
-        .env("MACFN_PYTHON", python()?)
-        .env("MACFN_TOPICS", root().join("msgs/topics.toml"))
-        .current_dir(root())
-        .stdout(Stdio::from(out.try_clone()?))
-        .stderr(Stdio::from(out))
-        .spawn()
-        .context("cannot start macfn launch")?;
-    let start = Instant::now();
-    let code = loop {
-        if let Some(s) = child.try_wait()? {
-            break s.code().unwrap_or(-1);
-        }
-        if start.elapsed() > limit {
-            let _ = child.kill();
-            let _ = child.wait();
-            let text = std::fs::read_to_string(&log).unwrap_or_default();
-            bail!("macfn launch ran past {limit:?}; its output:\n{text}");
-        }
-        std::thread::sleep(Duration::from_millis(100));
-    };
-    Ok((code, std::fs::read_to_string(&log).unwrap_or_default()))
+    let name = file.file_stem().map_or("launch".into(), |s| s.to_string_lossy().into_owned());
+    let dir = file.parent().context("a launch file in a directory")?;
+    let mut run = Run::in_dir(dir);
+    run.launch(&name, file, domain, limit)
 }
 
 /// The lines a child prints on `stdout`, delivered on a channel by a reader thread

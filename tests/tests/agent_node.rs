@@ -1,18 +1,11 @@
 //! The agent node (`macfn agent`) as a black box: real `macfn agent` processes over
-//! real DDS on loopback, driven by an rclpy driver (tests/py/agent_driver.py) that
-//! plays the bridge (task, episode events, observations) and the trainer (policies)
-//! and reports every action and status it saw as JSON. Each test has its own
-//! ROS_DOMAIN_ID (80, 82-95) for all of its processes.
+//! real DDS on loopback, driven by the scenario player (tests/py/player.py) playing the
+//! bridge (task, episode events, observations) and the trainer (policies), which reports
+//! every action and status it saw. Each test has its own domains (tests/domains.toml).
 
-use std::{
-    path::PathBuf,
-    process::{Child, Command, Stdio},
-    time::{Duration, Instant},
-};
-
-use anyhow::{bail, Context, Result};
+use anyhow::{bail, Result};
 use macfn_flow::{FlowNet, Policy, PolicyMeta};
-use macfn_tests::{macfn_bin, python, root, temp_dir};
+use macfn_tests::{domain, op, Report, Run, Scenario};
 use rand::SeedableRng;
 use serde_json::{json, Value};
 
@@ -61,211 +54,57 @@ fn linear_policy(meta_agent: usize, dims_of: usize, obs_dim: usize, version: u64
     Policy::new(meta, net).expect("consistent policy").to_bytes()
 }
 
-/// Child processes of one test, killed (and reaped) when the test ends, pass or fail.
-struct Procs {
-    dir: PathBuf,
-    children: Vec<(String, Child)>,
-    /// MACFN_NAMESPACE of the driver (None: unset).
-    driver_namespace: Option<String>,
-}
-
-impl Procs {
-    fn new(name: &str) -> Result<Self> {
-        Ok(Self { dir: temp_dir(name)?, children: Vec::new(), driver_namespace: None })
-    }
-
-    /// Starts `macfn agent --id <id> <extra>` in `domain`, its log in the test directory.
-    fn agent(&mut self, domain: u16, id: usize, extra: &[&str]) -> Result<()> {
-        let mut name = format!("agent{id}-d{domain}");
-        if self.children.iter().any(|(n, _)| *n == name) {
-            name = format!("{name}-{}", self.children.len());
-        }
-        let log = std::fs::File::create(self.dir.join(format!("{name}.log")))?;
-        let child = Command::new(macfn_bin()?)
-            .args(["agent", "--id", &id.to_string()])
-            .args(extra)
-            .env("ROS_DOMAIN_ID", domain.to_string())
-            .env("ROS_DISTRO", "jazzy")
-            .current_dir(root())
-            .stdin(Stdio::null())
-            .stdout(Stdio::from(log.try_clone()?))
-            .stderr(Stdio::from(log))
-            .spawn()
-            .context("cannot start macfn agent")?;
-        self.children.push((name, child));
-        Ok(())
-    }
-
-    /// Writes `bytes` to a file in the test directory and returns its path.
-    fn file(&self, name: &str, bytes: &[u8]) -> Result<String> {
-        let p = self.dir.join(name);
-        std::fs::write(&p, bytes)?;
-        Ok(p.display().to_string())
-    }
-
-    /// The agents' logs, for failure messages.
-    fn logs(&self) -> String {
-        let mut s = String::new();
-        for (name, _) in &self.children {
-            if let Ok(t) = std::fs::read_to_string(self.dir.join(format!("{name}.log"))) {
-                s += &format!("--- {name}.log ---\n{t}\n");
-            }
-        }
-        s
-    }
-
-    /// Checks that every agent is still running (none crashed on bad input).
-    fn assert_alive(&mut self) {
-        for (name, c) in &mut self.children {
-            if let Ok(Some(st)) = c.try_wait() {
-                panic!("{name} exited with {st}");
-            }
-        }
-        let logs = self.logs();
-        assert!(!logs.contains("panicked"), "a node panicked:\n{logs}");
-    }
-
-    /// Runs the driver on `domains` with `ops`; `on_signal` is called for each `signal` op
-    /// (the driver waits for nothing: a signal only lets the test start a process).
-    fn drive(&mut self, domains: &[u16], agents: &[usize], ops: Vec<Value>, mut on_signal: impl FnMut(&mut Self, &str) -> Result<()>) -> Result<Report> {
-        let scenario = json!({ "domains": domains, "agents": agents, "ops": ops, "timeout": 10.0 });
-        let path = self.dir.join("scenario.json");
-        std::fs::write(&path, serde_json::to_vec_pretty(&scenario)?)?;
-        let err = std::fs::File::create(self.dir.join("driver.log"))?;
-        let mut child = Command::new(python()?)
-            .arg(root().join("tests/py/agent_driver.py"))
-            .arg(&path)
-            .env("ROS_DOMAIN_ID", domains[0].to_string())
-            .env("MACFN_NAMESPACE", self.driver_namespace.as_deref().unwrap_or(""))
-            .stdin(Stdio::null())
-            .stdout(Stdio::piped())
-            .stderr(Stdio::from(err))
-            .spawn()
-            .context("cannot start the rclpy driver")?;
-        let stdout = child.stdout.take().expect("piped");
-        self.children.push(("driver".into(), child));
-        let rx = macfn_tests::stdout_lines(stdout);
-        let deadline = Instant::now() + Duration::from_secs(45);
-        loop {
-            let left = deadline.saturating_duration_since(Instant::now());
-            let line = match rx.recv_timeout(left) {
-                Ok(l) => l,
-                Err(e) => bail!("driver gave no report ({e:?}); driver.log:\n{}\n{}", self.driver_log(), self.logs()),
-            };
-            if let Some(label) = line.strip_prefix("SIGNAL ") {
-                on_signal(self, label)?;
-            } else if let Some(r) = line.strip_prefix("REPORT ") {
-                let v: Value = serde_json::from_str(r)?;
-                if v["ok"] != true {
-                    bail!("driver failed: {}\nagent logs:\n{}", v["error"].as_str().unwrap_or("?"), self.logs());
-                }
-                return Ok(Report(v));
-            }
-        }
-    }
-
-    fn driver_log(&self) -> String {
-        std::fs::read_to_string(self.dir.join("driver.log")).unwrap_or_default()
-    }
-}
-
-impl Drop for Procs {
-    fn drop(&mut self) {
-        for (_, c) in &mut self.children {
-            let _ = c.kill();
-            let _ = c.wait();
-        }
-        if !std::thread::panicking() {
-            std::fs::remove_dir_all(&self.dir).ok();
-        }
-    }
-}
-
-/// One action as the driver received it.
-#[derive(Debug, Clone)]
-struct Act {
-    stamp: (i64, u32),
-    frame: String,
-    effort: Vec<f64>,
-    names: Vec<String>,
-    phase: String,
-}
-
-/// The driver's JSON report.
-struct Report(Value);
-
-impl Report {
-    fn actions(&self, domain: u16, agent: usize) -> Vec<Act> {
-        let list = &self.0["actions"][format!("{domain}/{agent}")];
-        list.as_array()
-            .unwrap_or_else(|| panic!("no action list for {domain}/{agent}"))
-            .iter()
-            .map(|a| Act {
-                stamp: (a["stamp"][0].as_i64().expect("sec"), a["stamp"][1].as_u64().expect("ns") as u32),
-                frame: a["frame"].as_str().expect("frame").into(),
-                effort: a["effort"].as_array().expect("effort").iter().map(|v| v.as_f64().expect("f64")).collect(),
-                names: a["names"].as_array().expect("names").iter().map(|v| v.as_str().expect("str").into()).collect(),
-                phase: a["after"].as_str().expect("phase").into(),
-            })
-            .collect()
-    }
-    fn statuses(&self, domain: u16, agent: usize) -> Vec<Value> {
-        self.0["statuses"][format!("{domain}/{agent}")].as_array().cloned().unwrap_or_default()
-    }
-    fn snapshot(&self, label: &str) -> &Value {
-        &self.0["snapshots"][label]
-    }
-}
-
-fn stamp(sec: i64, ns: u32) -> Value {
-    json!([sec, ns])
+fn stamp(sec: i64, ns: u32) -> (i64, u32) {
+    (sec, ns)
 }
 fn obs(agent: usize, sec: i64, ns: u32, position: Value, expect: bool) -> Value {
-    json!({"op": "obs", "agent": agent, "stamp": stamp(sec, ns), "position": position, "expect": expect})
-}
-fn start(episode: u64, sec: i64, mode: &str) -> Value {
-    json!({"op": "start", "episode": episode, "stamp": stamp(sec, 0), "mode": mode})
-}
-fn discover(agent: usize) -> Value {
-    json!({"op": "discover", "agent": agent, "policy": true})
+    op::obs(agent, (sec, ns), position, expect)
 }
 fn set_task() -> Value {
-    json!({"op": "task", "task": task()})
+    op::task(&task())
 }
 
-fn no_signal(_: &mut Procs, label: &str) -> Result<()> {
-    bail!("unexpected signal {label}")
+/// Starts `macfn agent --id <id> <extra>` in `domain` as `name`.
+fn agent(run: &mut Run, name: &str, domain: u16, id: usize, extra: &[&str]) -> Result<()> {
+    let id = id.to_string();
+    let args: Vec<&str> = ["agent", "--id", id.as_str()].into_iter().chain(extra.iter().copied()).collect();
+    run.macfn(name, domain, &args)
+}
+
+/// Plays `ops` as the bridge and trainer of `agents` in `domains`, failing on any signal.
+fn drive(run: &mut Run, domains: &[u16], agents: &[usize], ops: Vec<Value>) -> Result<Report> {
+    run.play(&Scenario::bridge_side(domains, agents).with_ops(ops), |_, l| bail!("unexpected signal {l}"))
 }
 
 /// Case 1: Every valid observation is answered exactly once, with its stamp, frame `agent_1`,
 /// the task's action labels and an action inside the box; lock-step and in a burst.
 #[test]
 fn answers_every_observation_once_with_its_stamp_inside_the_box() -> Result<()> {
-    const D: u16 = 82;
-    let mut p = Procs::new("agent-answers")?;
-    p.agent(D, 1, &["--k", "50"])?;
-    let mut ops = vec![set_task(), discover(1)];
+    let d = domain("agent_answers")?;
+    let mut run = Run::new("agent-answers")?;
+    agent(&mut run, "agent1", d, 1, &["--k", "50"])?;
+    let mut ops = vec![set_task(), op::discover(1)];
     let mut sent = Vec::new();
     // Episode 1 lock-step (as the bridge does), episode 2 as a burst, then a sentinel
     // observation: answers arrive in order on one writer, so any duplicate answer
     // would have arrived before the sentinel's.
-    ops.push(start(1, 1, "sample"));
+    ops.push(op::start(1, 1, "sample"));
     for t in 0..12u32 {
         ops.push(obs(1, 1, t * 10 * MS, json!([0.1 * f64::from(t), -0.5]), true));
         sent.push((1, t * 10 * MS));
     }
-    ops.push(start(2, 2, "greedy"));
+    ops.push(op::start(2, 2, "greedy"));
     for t in 0..12u32 {
         ops.push(obs(1, 2, t * 10 * MS, json!([1.0, f64::from(t)]), false));
         sent.push((2, t * 10 * MS));
     }
-    ops.push(json!({"op": "wait_actions", "agent": 1, "count": 24}));
+    ops.push(op::wait_actions(1, 24));
     ops.push(obs(1, 2, 990 * MS, json!([0.0, 0.0]), true));
     sent.push((2, 990 * MS));
-    let r = p.drive(&[D], &[0, 1], ops, no_signal)?;
-    p.assert_alive();
+    let r = drive(&mut run, &[d], &[0, 1], ops)?;
+    run.assert_alive();
 
-    let acts = r.actions(D, 1);
+    let acts = r.actions(d, 1);
     let mut got: Vec<_> = acts.iter().map(|a| a.stamp).collect();
     got.sort();
     sent.sort();
@@ -279,32 +118,37 @@ fn answers_every_observation_once_with_its_stamp_inside_the_box() -> Result<()> 
             assert!((f64::from(lo[k])..=f64::from(hi[k])).contains(&a.effort[k]), "action outside the box: {a:?}");
         }
     }
-    assert!(r.actions(D, 0).is_empty(), "agent 1 answered on agent 0's topic");
-    let st = r.statuses(D, 1);
+    assert!(r.actions(d, 0).is_empty(), "agent 1 answered on agent 0's topic");
+    let st = r.statuses(d, 1);
     assert_eq!(st.last().expect("a status")["agent"], 1);
     assert_eq!(st.last().expect("a status")["rejected"], 0);
     Ok(())
 }
 
-/// Case 2: Agent 0 does not hear /agent_1/observation (even observations that would fit it).
+/// Case 2: Agent 0 does not hear /agent_1/observation (even observations that would fit it):
+/// it has no reader there, and answers only its own observations.
 #[test]
 fn ignores_another_agents_observations() -> Result<()> {
-    const D: u16 = 83;
-    let mut p = Procs::new("agent-foreign-topic")?;
-    p.agent(D, 0, &["--k", "50"])?;
-    let mut ops = vec![set_task(), discover(0)];
+    let d = domain("agent_foreign_topic")?;
+    let mut run = Run::new("agent-foreign-topic")?;
+    agent(&mut run, "agent0", d, 0, &["--k", "50"])?;
+    let mut ops = vec![set_task(), op::discover(0)];
     for t in 1..6u32 {
         // Agent 0's length (3) on agent 1's topic.
         ops.push(json!({"op": "obs", "agent": 0, "topic_agent": 1, "stamp": stamp(1, t * 10 * MS), "position": [0.0, 1.0, 2.0]}));
     }
     ops.push(obs(0, 1, 60 * MS, json!([0.0, 1.0, 2.0]), true));
-    ops.push(json!({"op": "quiet", "s": 0.4}));
+    // The window of the negative check: an answer to the foreign observations would come now.
+    ops.push(op::sleep(0.4));
     ops.push(obs(0, 1, 70 * MS, json!([0.0, 1.0, 2.0]), true));
-    let r = p.drive(&[D], &[0, 1], ops, no_signal)?;
-    p.assert_alive();
-    let stamps: Vec<_> = r.actions(D, 0).iter().map(|a| a.stamp).collect();
+    ops.push(op::counts("end"));
+    let r = drive(&mut run, &[d], &[0, 1], ops)?;
+    run.assert_alive();
+    let stamps: Vec<_> = r.actions(d, 0).iter().map(|a| a.stamp).collect();
     assert_eq!(stamps, [(1, 60 * MS), (1, 70 * MS)], "agent 0 answered only its own observations");
-    assert!(r.actions(D, 1).is_empty(), "someone answered on /agent_1/action");
+    assert!(r.actions(d, 1).is_empty(), "someone answered on /agent_1/action");
+    let c = r.counts("end");
+    assert_eq!((c["observation/0"].as_u64(), c["observation/1"].as_u64()), (Some(1), Some(0)), "readers of /agent_i/observation: {c}");
     Ok(())
 }
 
@@ -313,14 +157,14 @@ fn ignores_another_agents_observations() -> Result<()> {
 /// valid observations, and its status counts every rejection.
 #[test]
 fn survives_and_counts_bad_inputs() -> Result<()> {
-    const D: u16 = 84;
-    let mut p = Procs::new("agent-bad-inputs")?;
-    p.agent(D, 0, &["--k", "50"])?;
-    let foreign = p.file("foreign.safetensors", &linear_policy(1, 0, 3, 5, 1.0))?;
-    let misfit = p.file("misfit.safetensors", &linear_policy(0, 0, 4, 6, 1.0))?;
-    let garbage = p.file("garbage.safetensors", b"\x08\x00\x00\x00\x00\x00\x00\x00not a safetensors file at all")?;
-    let good = p.file("good.safetensors", &linear_policy(0, 0, 3, 3, 1.0))?;
-    let mut ops = vec![set_task(), discover(0), obs(0, 1, 10 * MS, json!([0.0, 0.0, 0.0]), true)];
+    let d = domain("agent_bad_inputs")?;
+    let mut run = Run::new("agent-bad-inputs")?;
+    agent(&mut run, "agent0", d, 0, &["--k", "50"])?;
+    let foreign = run.write("foreign.safetensors", &linear_policy(1, 0, 3, 5, 1.0))?;
+    let misfit = run.write("misfit.safetensors", &linear_policy(0, 0, 4, 6, 1.0))?;
+    let garbage = run.write("garbage.safetensors", b"\x08\x00\x00\x00\x00\x00\x00\x00not a safetensors file at all")?;
+    let good = run.write("good.safetensors", &linear_policy(0, 0, 3, 3, 1.0))?;
+    let mut ops = vec![set_task(), op::discover(0), obs(0, 1, 10 * MS, json!([0.0, 0.0, 0.0]), true)];
     let bad_obs = [json!([1.0, 2.0]), json!([1.0, 2.0, 3.0, 4.0]), json!([0.0, "nan", 0.0]), json!(["inf", 0.0, 0.0]), json!([0.0, 0.0, "-inf"])];
     for (k, o) in bad_obs.iter().enumerate() {
         ops.push(obs(0, 1, (20 + k as u32) * MS, o.clone(), false));
@@ -328,26 +172,27 @@ fn survives_and_counts_bad_inputs() -> Result<()> {
     // Answers come in order: the next valid observation's answer closes the window
     // in which an answer to the bad ones could arrive.
     ops.push(obs(0, 1, 30 * MS, json!([0.5, 0.5, 0.5]), true));
+    ops.push(op::wait_status(0, json!({"rejected": 5})));
     // Policies are latched (keep-last 1 on both ends): a burst could collapse into its
-    // last file, so give the node time to take each one.
-    for f in [&foreign, &misfit, &garbage] {
-        ops.push(json!({"op": "policy", "agent": 0, "file": f}));
-        ops.push(json!({"op": "quiet", "s": 0.3}));
+    // last file, so each waits until the status counts its rejection.
+    for (k, f) in [&foreign, &misfit, &garbage].into_iter().enumerate() {
+        ops.push(op::policy(0, f));
+        ops.push(op::wait_status(0, json!({"rejected": 6 + k})));
     }
     ops.push(obs(0, 1, 40 * MS, json!([0.5, 0.5, 0.5]), true));
     // A valid policy makes the node publish its status, which carries the count.
-    ops.push(json!({"op": "policy", "agent": 0, "file": good}));
-    ops.push(json!({"op": "wait_status", "agent": 0, "until": {"received_version": 3}}));
-    ops.push(json!({"op": "snapshot", "agent": 0, "label": "after"}));
+    ops.push(op::policy(0, &good));
+    ops.push(op::wait_status(0, json!({"received_version": 3})));
+    ops.push(op::snapshot(0, "after"));
     ops.push(obs(0, 1, 50 * MS, json!([0.5, 0.5, 0.5]), true));
-    let r = p.drive(&[D], &[0], ops, no_signal)?;
-    p.assert_alive();
-    let stamps: Vec<_> = r.actions(D, 0).iter().map(|a| a.stamp).collect();
+    let r = drive(&mut run, &[d], &[0], ops)?;
+    run.assert_alive();
+    let stamps: Vec<_> = r.actions(d, 0).iter().map(|a| a.stamp).collect();
     assert_eq!(stamps, [(1, 10 * MS), (1, 30 * MS), (1, 40 * MS), (1, 50 * MS)], "only the valid observations are answered");
     let s = r.snapshot("after");
-    assert_eq!(s["rejected"], 8, "5 bad observations + 3 bad policies: {s}\n{}", p.logs());
+    assert_eq!(s["rejected"], 8, "5 bad observations + 3 bad policies: {s}\n{}", run.logs());
     assert_eq!(s["running_version"], 0, "{s}");
-    let logs = p.logs();
+    let logs = run.logs();
     for kind in ["kind=\"length\"", "kind=\"non-finite\"", "kind=\"policy\""] {
         assert!(logs.contains(kind), "no {kind} rejection logged:\n{logs}");
     }
@@ -358,32 +203,36 @@ fn survives_and_counts_bad_inputs() -> Result<()> {
 /// without waiting for some later accepted policy.
 #[test]
 fn status_reports_each_rejection_promptly() -> Result<()> {
-    const D: u16 = 85;
-    let mut p = Procs::new("agent-rejected-status")?;
-    p.agent(D, 0, &["--k", "50"])?;
-    let garbage = p.file("garbage.safetensors", b"garbage")?;
-    let misfit = p.file("misfit.safetensors", &linear_policy(0, 0, 4, 6, 1.0))?;
-    let r = p.drive(
-        &[D],
+    let d = domain("agent_rejected_status")?;
+    let mut run = Run::new("agent-rejected-status")?;
+    agent(&mut run, "agent0", d, 0, &["--k", "50"])?;
+    let garbage = run.write("garbage.safetensors", b"garbage")?;
+    let misfit = run.write("misfit.safetensors", &linear_policy(0, 0, 4, 6, 1.0))?;
+    let within = |mut op: Value| {
+        op["timeout"] = json!(3.0);
+        op
+    };
+    let r = drive(
+        &mut run,
+        &[d],
         &[0],
         vec![
             set_task(),
-            discover(0),
-            json!({"op": "wait_status", "agent": 0, "until": {"rejected": 0}}),
+            op::discover(0),
+            op::wait_status(0, json!({"rejected": 0})),
             obs(0, 1, 10 * MS, json!([1.0]), false),
-            json!({"op": "wait_status", "agent": 0, "until": {"rejected": 1}, "timeout": 3.0}),
+            within(op::wait_status(0, json!({"rejected": 1}))),
             obs(0, 1, 20 * MS, json!(["nan", 0.0, 0.0]), false),
-            json!({"op": "wait_status", "agent": 0, "until": {"rejected": 2}, "timeout": 3.0}),
-            json!({"op": "policy", "agent": 0, "file": garbage}),
-            json!({"op": "wait_status", "agent": 0, "until": {"rejected": 3}, "timeout": 3.0}),
-            json!({"op": "policy", "agent": 0, "file": misfit}),
-            json!({"op": "wait_status", "agent": 0, "until": {"rejected": 4}, "timeout": 3.0}),
+            within(op::wait_status(0, json!({"rejected": 2}))),
+            op::policy(0, &garbage),
+            within(op::wait_status(0, json!({"rejected": 3}))),
+            op::policy(0, &misfit),
+            within(op::wait_status(0, json!({"rejected": 4}))),
             obs(0, 1, 30 * MS, json!([0.0, 0.0, 0.0]), true),
         ],
-        no_signal,
     )?;
-    p.assert_alive();
-    assert_eq!(r.actions(D, 0).len(), 1);
+    run.assert_alive();
+    assert_eq!(r.actions(d, 0).len(), 1);
     Ok(())
 }
 
@@ -392,37 +241,42 @@ fn status_reports_each_rejection_promptly() -> Result<()> {
 /// (policy B) from the next start on; running_version changes only then.
 #[test]
 fn policy_received_mid_episode_takes_effect_at_the_next_episode() -> Result<()> {
-    const D: u16 = 86;
-    let mut p = Procs::new("agent-swap")?;
-    p.agent(D, 0, &["--k", "1000"])?;
-    let a = p.file("a.safetensors", &linear_policy(0, 0, 3, 1, -8.0))?;
-    let b = p.file("b.safetensors", &linear_policy(0, 0, 3, 2, 8.0))?;
+    let d = domain("agent_swap")?;
+    let mut run = Run::new("agent-swap")?;
+    agent(&mut run, "agent0", d, 0, &["--k", "1000"])?;
+    let a = run.write("a.safetensors", &linear_policy(0, 0, 3, 1, -8.0))?;
+    let b = run.write("b.safetensors", &linear_policy(0, 0, 3, 2, 8.0))?;
     let o = |sec, t: u32| obs(0, sec, t * 10 * MS, json!([0.2, -0.1, f64::from(t)]), true);
     let mut ops = vec![
         set_task(),
-        discover(0),
-        json!({"op": "policy", "agent": 0, "file": a}),
-        json!({"op": "wait_status", "agent": 0, "until": {"received_version": 1}}),
-        json!({"op": "snapshot", "agent": 0, "label": "a-received"}),
-        start(1, 1, "greedy"),
-        json!({"op": "obs", "agent": 0, "stamp": stamp(1, 0), "position": [0.2, -0.1, 0.0], "expect": true, "phase": "ep1"}),
-        json!({"op": "wait_status", "agent": 0, "until": {"running_version": 1}}),
+        op::discover(0),
+        op::policy(0, &a),
+        op::wait_status(0, json!({"received_version": 1})),
+        op::snapshot(0, "a-received"),
+        op::start(1, 1, "greedy"),
+        op::phase("ep1", obs(0, 1, 0, json!([0.2, -0.1, 0.0]), true)),
+        op::wait_status(0, json!({"running_version": 1})),
         o(1, 1),
         o(1, 2),
-        json!({"op": "policy", "agent": 0, "file": b, "phase": "ep1-b-received"}),
-        json!({"op": "wait_status", "agent": 0, "until": {"received_version": 2}}),
-        json!({"op": "snapshot", "agent": 0, "label": "b-received"}),
+        op::phase("ep1-b-received", op::policy(0, &b)),
+        op::wait_status(0, json!({"received_version": 2})),
+        op::snapshot(0, "b-received"),
     ];
     ops.extend((3..8).map(|t| o(1, t)));
-    ops.push(json!({"op": "end", "episode": 1, "stamp": stamp(1, 70 * MS), "steps": 7}));
-    ops.push(json!({"op": "snapshot", "agent": 0, "label": "ep1-end"}));
-    ops.push(json!({"op": "start", "episode": 2, "stamp": stamp(2, 0), "mode": "greedy", "phase": "ep2"}));
+    ops.push(op::end(1, stamp(1, 70 * MS), 7));
+    // Sync point: a bad observation's rejection is counted in a status published after
+    // everything the node did in episode 1, so every status of episode 1 has arrived once
+    // this one has (one writer, reliable, in order; our reader keeps them all).
+    ops.push(obs(0, 1, 75 * MS, json!([0.0]), false));
+    ops.push(op::wait_status(0, json!({"rejected": 1})));
+    ops.push(op::snapshot(0, "ep1-end"));
+    ops.push(op::phase("ep2", op::start(2, 2, "greedy")));
     ops.extend((0..5).map(|t| o(2, t)));
-    ops.push(json!({"op": "wait_status", "agent": 0, "until": {"running_version": 2}}));
-    let r = p.drive(&[D], &[0], ops, no_signal)?;
-    p.assert_alive();
+    ops.push(op::wait_status(0, json!({"running_version": 2})));
+    let r = drive(&mut run, &[d], &[0], ops)?;
+    run.assert_alive();
 
-    let acts = r.actions(D, 0);
+    let acts = r.actions(d, 0);
     assert_eq!(acts.len(), 13, "{acts:?}");
     for a in &acts {
         let u = a.effort[0];
@@ -437,12 +291,16 @@ fn policy_received_mid_episode_takes_effect_at_the_next_episode() -> Result<()> 
     assert_eq!((v("a-received", "received_version"), v("a-received", "running_version")), (Some(1), Some(0)));
     assert_eq!((v("b-received", "received_version"), v("b-received", "running_version")), (Some(2), Some(1)));
     assert_eq!((v("ep1-end", "received_version"), v("ep1-end", "running_version")), (Some(2), Some(1)));
-    let last = r.statuses(D, 0).last().cloned().expect("a status");
+    let last = r.statuses(d, 0).last().cloned().expect("a status");
     assert_eq!((last["received_version"].as_u64(), last["running_version"].as_u64()), (Some(2), Some(2)), "{last}");
-    // No status ever claimed version 2 running before episode 2.
-    let st = r.statuses(D, 0);
-    let first_running_2 = st.iter().position(|s| s["running_version"] == 2).expect("running 2");
-    assert_eq!(first_running_2, st.len() - 1, "{st:?}");
+    // No status ever claimed version 2 running before episode 2: every status the node
+    // published arrived (see the sync point), each with the phase it arrived in.
+    let st = r.payloads(d, "status/0");
+    let early: Vec<_> = st.iter().filter(|(s, phase)| phase != "ep2" && s["running_version"] != 0 && s["running_version"] != 1).collect();
+    assert!(early.is_empty(), "running a version other than 0 or 1 before episode 2: {early:?} of {st:?}");
+    let running: Vec<u64> = st.iter().filter_map(|(s, _)| s["running_version"].as_u64()).collect();
+    assert!(running.windows(2).all(|w| w[0] <= w[1]) && running.contains(&1), "running versions {running:?}");
+    assert_eq!(running.iter().filter(|&&v| v == 2).count(), 1, "version 2 runs from episode 2's first observation on: {st:?}");
     Ok(())
 }
 
@@ -450,28 +308,28 @@ fn policy_received_mid_episode_takes_effect_at_the_next_episode() -> Result<()> 
 /// (latched): it reports the published version and runs it from the next episode.
 #[test]
 fn late_node_gets_the_latched_policy() -> Result<()> {
-    const D: u16 = 87;
-    let mut p = Procs::new("agent-late")?;
-    let pol = p.file("p.safetensors", &linear_policy(0, 0, 3, 7, 8.0))?;
+    let d = domain("agent_late")?;
+    let mut run = Run::new("agent-late")?;
+    let pol = run.write("p.safetensors", &linear_policy(0, 0, 3, 7, 8.0))?;
     let ops = vec![
         set_task(),
-        json!({"op": "policy", "agent": 0, "file": pol}),
-        json!({"op": "signal", "label": "published"}),
-        discover(0),
-        json!({"op": "wait_status", "agent": 0, "until": {"received_version": 7}}),
-        json!({"op": "snapshot", "agent": 0, "label": "received"}),
-        start(1, 1, "greedy"),
+        op::policy(0, &pol),
+        op::signal("published"),
+        op::discover(0),
+        op::wait_status(0, json!({"received_version": 7})),
+        op::snapshot(0, "received"),
+        op::start(1, 1, "greedy"),
         obs(0, 1, 0, json!([0.0, 0.0, 0.0]), true),
-        json!({"op": "wait_status", "agent": 0, "until": {"running_version": 7}}),
+        op::wait_status(0, json!({"running_version": 7})),
     ];
-    let r = p.drive(&[D], &[0], ops, |p, label| {
+    let r = run.play(&Scenario::bridge_side(&[d], &[0]).with_ops(ops), |run, label| {
         assert_eq!(label, "published");
-        p.agent(D, 0, &["--k", "1000"])
+        agent(run, "agent0", d, 0, &["--k", "1000"])
     })?;
-    p.assert_alive();
+    run.assert_alive();
     let s = r.snapshot("received");
     assert_eq!((s["received_version"].as_u64(), s["running_version"].as_u64()), (Some(7), Some(0)), "{s}");
-    let acts = r.actions(D, 0);
+    let acts = r.actions(d, 0);
     assert_eq!(acts.len(), 1);
     assert!(acts[0].effort[0] > 0.9, "the first episode runs the latched policy: {:?}", acts[0]);
     Ok(())
@@ -481,60 +339,57 @@ fn late_node_gets_the_latched_policy() -> Result<()> {
 /// the observations of its own domain.
 #[test]
 fn agents_in_different_domains_are_isolated() -> Result<()> {
-    const X: u16 = 88;
-    const Y: u16 = 89;
-    let mut p = Procs::new("agent-domains")?;
-    p.agent(X, 0, &["--k", "50"])?;
-    p.agent(Y, 0, &["--k", "50", "--seed", "9"])?;
-    let in_dom = |d: u16, mut op: Value| {
-        op["domain"] = json!(d);
-        op
-    };
+    let (x, y) = (domain("agent_domains_x")?, domain("agent_domains_y")?);
+    let mut run = Run::new("agent-domains")?;
+    agent(&mut run, "agent0-x", x, 0, &["--k", "50"])?;
+    agent(&mut run, "agent0-y", y, 0, &["--k", "50", "--seed", "9"])?;
     let ops = vec![
-        in_dom(X, set_task()),
-        in_dom(Y, set_task()),
-        in_dom(X, discover(0)),
-        in_dom(Y, discover(0)),
-        in_dom(X, obs(0, 1, 10 * MS, json!([0.0, 0.0, 0.0]), true)),
-        in_dom(Y, obs(0, 1, 20 * MS, json!([0.0, 0.0, 0.0]), true)),
-        in_dom(X, obs(0, 1, 30 * MS, json!([0.0, 0.0, 0.0]), true)),
-        in_dom(X, json!({"op": "quiet", "s": 0.5})),
-        in_dom(Y, obs(0, 1, 40 * MS, json!([0.0, 0.0, 0.0]), true)),
-        in_dom(X, obs(0, 1, 50 * MS, json!([0.0, 0.0, 0.0]), true)),
+        op::in_domain(x, set_task()),
+        op::in_domain(y, set_task()),
+        op::in_domain(x, op::discover(0)),
+        op::in_domain(y, op::discover(0)),
+        op::in_domain(x, obs(0, 1, 10 * MS, json!([0.0, 0.0, 0.0]), true)),
+        op::in_domain(y, obs(0, 1, 20 * MS, json!([0.0, 0.0, 0.0]), true)),
+        op::in_domain(x, obs(0, 1, 30 * MS, json!([0.0, 0.0, 0.0]), true)),
+        // The window of the negative check: a cross-domain answer would come now.
+        op::in_domain(x, op::sleep(0.5)),
+        op::in_domain(y, obs(0, 1, 40 * MS, json!([0.0, 0.0, 0.0]), true)),
+        op::in_domain(x, obs(0, 1, 50 * MS, json!([0.0, 0.0, 0.0]), true)),
     ];
-    let r = p.drive(&[X, Y], &[0], ops, no_signal)?;
-    p.assert_alive();
+    let r = drive(&mut run, &[x, y], &[0], ops)?;
+    run.assert_alive();
     let stamps = |d| r.actions(d, 0).iter().map(|a| a.stamp).collect::<Vec<_>>();
-    assert_eq!(stamps(X), [(1, 10 * MS), (1, 30 * MS), (1, 50 * MS)], "domain {X}");
-    assert_eq!(stamps(Y), [(1, 20 * MS), (1, 40 * MS)], "domain {Y}");
+    assert_eq!(stamps(x), [(1, 10 * MS), (1, 30 * MS), (1, 50 * MS)], "domain {x}");
+    assert_eq!(stamps(y), [(1, 20 * MS), (1, 40 * MS)], "domain {y}");
     Ok(())
 }
 
 /// Case 7: namespaces. In one ROS domain, agent 0 under `--namespace /team_a` serves the
-/// driver's /team_a topics (task, observations, status), while agent 0 under /team_b,
+/// player's /team_a topics (task, observations, status), while agent 0 under /team_b,
 /// same id and same domain, hears none of it: it never gets the task and never answers.
 #[test]
 fn agents_in_different_namespaces_of_one_domain_are_isolated() -> Result<()> {
-    const D: u16 = 80;
-    let mut p = Procs::new("agent-namespaces")?;
-    p.agent(D, 0, &["--k", "50", "--namespace", "/team_a"])?;
-    p.agent(D, 0, &["--k", "50", "--namespace", "/team_b"])?;
-    p.driver_namespace = Some("/team_a".into());
-    let ops = vec![
+    let d = domain("agent_namespaces")?;
+    let mut run = Run::new("agent-namespaces")?;
+    agent(&mut run, "agent0-a", d, 0, &["--k", "50", "--namespace", "/team_a"])?;
+    agent(&mut run, "agent0-b", d, 0, &["--k", "50", "--namespace", "/team_b"])?;
+    let mut scenario = Scenario::bridge_side(&[d], &[0]).with_ops([
         set_task(),
-        discover(0),
+        op::discover(0),
         obs(0, 1, 10 * MS, json!([0.0, 0.0, 0.0]), true),
         obs(0, 1, 20 * MS, json!([0.0, 0.0, 0.0]), true),
-        json!({"op": "quiet", "s": 0.5}),
-    ];
-    let r = p.drive(&[D], &[0], ops, no_signal)?;
-    p.assert_alive();
-    let stamps: Vec<_> = r.actions(D, 0).iter().map(|a| a.stamp).collect();
+        // The window of the negative check: the /team_b agent would log its task now.
+        op::sleep(0.5),
+    ]);
+    scenario.namespace = Some("/team_a".into());
+    let r = run.play(&scenario, |_, l| bail!("unexpected signal {l}"))?;
+    run.assert_alive();
+    let stamps: Vec<_> = r.actions(d, 0).iter().map(|a| a.stamp).collect();
     assert_eq!(stamps, [(1, 10 * MS), (1, 20 * MS)], "the /team_a agent answers each observation once");
-    let log = |name: &str| std::fs::read_to_string(p.dir.join(format!("{name}.log"))).unwrap_or_default();
-    let (a, b) = (log("agent0-d80"), log("agent0-d80-1"));
+    let (a, b) = (run.log("agent0-a"), run.log("agent0-b"));
     assert!(a.contains("/team_a/macfn/task") && a.contains("agent ready on /team_a/agent_0/observation"), "agent /team_a:\n{a}");
     assert!(b.contains("/team_b/macfn/task") && !b.contains("agent ready"), "agent /team_b heard /team_a's task:\n{b}");
-    assert!(r.statuses(D, 0).iter().all(|s| s["agent"] == 0), "statuses on /team_a");
+    let st = r.statuses(d, 0);
+    assert!(!st.is_empty() && st.iter().all(|s| s["agent"] == 0), "statuses on /team_a: {st:?}");
     Ok(())
 }
