@@ -83,13 +83,37 @@ fn byte_flips_and_random_bytes() {
     }
 }
 
+/// Set in the child process that reads the fuzz input under the address-space limit.
+const LIMITED: &str = "MACFN_BAGS_TEST_UNDER_RLIMIT_AS";
+/// The child's address-space limit (RLIMIT_AS, `ulimit -v`, in KiB). The test binary runs
+/// in well under 100 MiB; the bug asked for about 4 GiB in one allocation.
+const LIMIT_KIB: u64 = 512 * 1024;
+
 /// Regression (found by fuzz/read_bag): a corrupt string length inside a summary record made
-/// mcap's `Summary::read` allocate about 4 GiB. Reading it must fail or succeed with bounded memory.
+/// mcap's `Summary::read` allocate about 4 GiB. Reading it must fail or succeed with bounded
+/// memory: this test runs itself again in a child process under RLIMIT_AS, where such an
+/// allocation fails and aborts the child.
 #[test]
 fn fuzz_oom_string_length_in_summary_is_bounded() {
     let path = std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/fuzz_oom_string_length_in_summary.mcap"));
-    let bytes = std::fs::read(path).unwrap();
-    let _ = macfn_bags::bag_info_bytes(path, &bytes);
-    let _ = macfn_bags::read_bag_bytes(path, &bytes, &macfn_bags::ReadOptions::default());
-    let _ = macfn_bags::read_messages_bytes(path, &bytes);
+    if std::env::var_os(LIMITED).is_some() {
+        let bytes = std::fs::read(path).unwrap();
+        let _ = macfn_bags::bag_info_bytes(path, &bytes);
+        let _ = macfn_bags::read_bag_bytes(path, &bytes, &macfn_bags::ReadOptions::default());
+        let _ = macfn_bags::read_messages_bytes(path, &bytes);
+        println!("read the fuzz input under RLIMIT_AS");
+        return;
+    }
+    let name = "fuzz_oom_string_length_in_summary_is_bounded";
+    let out = std::process::Command::new("sh")
+        .arg("-c")
+        .arg(format!("ulimit -v {LIMIT_KIB} && exec \"$0\" \"$@\""))
+        .arg(std::env::current_exe().unwrap())
+        .args(["--exact", name, "--test-threads", "1", "--nocapture"])
+        .env(LIMITED, "1")
+        .output()
+        .unwrap();
+    let (stdout, stderr) = (String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    assert!(out.status.success(), "reading the fuzz input under a {LIMIT_KIB} KiB address-space limit failed ({}):\n{stdout}\n{stderr}", out.status);
+    assert!(stdout.contains("read the fuzz input under RLIMIT_AS") && stdout.contains("1 passed"), "the child did not run the test:\n{stdout}\n{stderr}");
 }

@@ -152,13 +152,13 @@ mod tests {
         sources(&crate::root().join("benches"), "py", &mut files);
         let mut users: BTreeMap<String, Vec<String>> = BTreeMap::new();
         for f in &files {
-            for name in names_used(&std::fs::read_to_string(f).unwrap()) {
+            let text = std::fs::read_to_string(f).unwrap();
+            for name in names_used(&text) {
                 assert!(t.entries.contains_key(&name), "{} asks for domain {name:?}, which tests/domains.toml lacks", f.display());
-                let list = users.entry(name).or_default();
-                let f = f.display().to_string();
-                if !list.contains(&f) {
-                    list.push(f);
-                }
+            }
+            // A user names the entry as a string literal (passed to `domain` directly or not).
+            for name in t.entries.keys().filter(|n| text.contains(&format!("\"{n}\""))) {
+                users.entry(name.clone()).or_default().push(f.display().to_string());
             }
         }
         for name in t.entries.keys() {

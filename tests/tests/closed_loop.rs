@@ -2,15 +2,25 @@
 //! Rust agent processes, the recorder and the trainer over real DDS on
 //! loopback, real MCAP bags and real training, at a tiny budget.
 
-use std::time::Duration;
+use std::{collections::BTreeSet, path::Path, time::Duration};
 
+use anyhow::Context;
 use macfn_bags::{read_dataset, ReadOptions};
 use macfn_flow::Policy;
 use macfn_msgs::payload::ActMode;
-use macfn_tests::{launch, temp_dir};
+use macfn_tests::{domain, launch, temp_dir};
 use rand::SeedableRng;
 
-const DOMAIN: u16 = 81;
+/// Decodes the PNG at `path`; returns its size and how many distinct pixel values it has.
+fn picture(path: &Path) -> anyhow::Result<((u32, u32), usize)> {
+    let file = std::fs::File::open(path).with_context(|| format!("opening {}", path.display()))?;
+    let mut reader = png::Decoder::new(file).read_info().with_context(|| format!("{} is not a PNG", path.display()))?;
+    let mut buf = vec![0; reader.output_buffer_size()];
+    let info = reader.next_frame(&mut buf).with_context(|| format!("decoding {}", path.display()))?;
+    let samples = info.color_type.samples() * usize::from(info.bit_depth as u8).div_ceil(8);
+    let colours: BTreeSet<&[u8]> = buf[..info.buffer_size()].chunks(samples).collect();
+    Ok(((info.width, info.height), colours.len()))
+}
 
 #[test]
 fn closed_loop_records_trains_and_deploys() -> anyhow::Result<()> {
@@ -19,7 +29,7 @@ fn closed_loop_records_trains_and_deploys() -> anyhow::Result<()> {
     let file = dir.join("loop.toml");
     let trainer = ["--rounds", "2", "--episodes-per-round", "8", "--updates-per-round", "150", "--eval-episodes", "4"];
     std::fs::write(&file, macfn_tests::loop_launch("closed-loop-test", &run_dir, macfn_tests::LoopTask::nav(200), &[], &trainer))?;
-    let (code, output) = launch(&file, DOMAIN, Duration::from_secs(240))?;
+    let (code, output) = launch(&file, domain("closed_loop")?, Duration::from_secs(240))?;
     assert_eq!(code, 0, "macfn launch failed:\n{output}");
 
     // Summary printed and written.
@@ -115,7 +125,7 @@ fn closed_loop_records_trains_and_deploys() -> anyhow::Result<()> {
     let eval_dir = dir.join("eval");
     let out = std::process::Command::new(&bin)
         .args(["eval", "--task", "robot-navigation-sparse", "--episodes", "4", "--sampled", "20", "--target-episodes", "60", "--k", "200"])
-        .args(["--domain-id", &(DOMAIN + 1).to_string(), "--weights"])
+        .args(["--domain-id", &domain("closed_loop_eval")?.to_string(), "--weights"])
         .arg(run_dir.join("weights"))
         .arg("--out")
         .arg(&eval_dir)
@@ -125,13 +135,32 @@ fn closed_loop_records_trains_and_deploys() -> anyhow::Result<()> {
     let report: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(eval_dir.join("eval.json"))?)?;
     assert_eq!(report["greedy_episodes"], 4, "{report}");
     assert_eq!(report["sampled_episodes"], 20, "{report}");
+    eprintln!("macfn eval: {report}");
+    assert_eq!(report["target_episodes"], 60, "every target episode was collected: {report}");
+    for k in ["greedy_return_mean", "sampled_return_mean"] {
+        assert!(report[k].as_f64().is_some_and(f64::is_finite), "{k}: {report}");
+    }
+    // Flow sampling is stochastic: 20 sampled episodes are not all one trajectory (a
+    // greedy or seed-less sampler would give 1 distinctive trajectory).
     let distinct = report["distinct_trajectories"].as_u64().expect("count");
-    assert!((1..=20).contains(&distinct), "{report}");
-    let tv = report["terminal_tv"].as_f64().expect("tv");
-    assert!((0.0..=1.0).contains(&tv), "{report}");
-    assert!(std::fs::metadata(eval_dir.join("terminal.png"))?.len() > 1000);
+    assert!((2..=20).contains(&distinct), "{report}");
+    // Both distributions overlap the reward-proportional target without matching it: TV 0
+    // would mean a constant reward or empty histograms, TV 1 disjoint supports (no
+    // terminal positions read, or the wrong entries).
+    for k in ["terminal_tv", "terminal_tv_uniform_policy"] {
+        let tv = report[k].as_f64().expect("tv");
+        assert!(tv > 0.0 && tv < 1.0, "{k}: {report}");
+    }
+    // The pictures decode, have the plotting code's sizes and show something (a blank
+    // canvas has one colour).
+    let (size, colours) = picture(&eval_dir.join("terminal.png"))?;
+    eprintln!("terminal.png: {size:?}, {colours} colours");
+    assert_eq!(size, (3 * 460, 480), "terminal.png: three panels");
+    assert!(colours > 20, "terminal.png has {colours} colours: no heat map drawn");
     for png in ["loss.png", "returns.png"] {
-        assert!(std::fs::metadata(run_dir.join(png))?.len() > 1000, "{png} missing");
+        let (size, colours) = picture(&run_dir.join(png))?;
+        assert_eq!(size, (900, 480), "{png}");
+        assert!(colours > 3, "{png} has {colours} colours: no curve drawn");
     }
     std::fs::remove_dir_all(&dir).ok();
     Ok(())

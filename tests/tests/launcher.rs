@@ -1,4 +1,4 @@
-//! `macfn launch` with plain processes (no ROS): the domain and namespace reach every child,
+//! `macfn launch` with plain processes (no ROS; the domain ids here are only printed): the domain and namespace reach every child,
 //! output is prefixed, a failing child stops the rest and is named, `--only`
 //! starts one role, and a finished main process ends the run cleanly.
 
@@ -25,12 +25,14 @@ stop_grace_s = 2.0
 name = "sleeper_{i}"
 role = "agents"
 count = 2
-command = ["sh", "-c", "echo domain=$ROS_DOMAIN_ID ns=$MACFN_NAMESPACE id={i}; exec sleep 30"]
+command = ["sh", "-c", "echo domain=$ROS_DOMAIN_ID ns=$MACFN_NAMESPACE id={i}; touch {dir}/up_{i}; exec sleep 30"]
 [[process]]
 name = "worker"
 role = "trainer"
 main = true
-command = ["sh", "-c", "echo working; sleep 0.3; exit {code}"]  # fails a moment after the others started
+# Ends (with {code}) as soon as both sleepers have printed their line and marked it with a
+# file (a sync point; it gives up after 10 s with 9).
+command = ["sh", "-c", "for t in $(seq 1000); do if [ -e {dir}/up_0 ] && [ -e {dir}/up_1 ]; then echo working; exit {code}; fi; sleep 0.01; done; exit 9"]
 "#;
 
 #[test]
@@ -38,6 +40,7 @@ fn a_failing_child_stops_the_run_and_is_named() -> anyhow::Result<()> {
     let (code, out, err, _) = launch(&FILE.replace("{code}", "3"), &[])?;
     assert_eq!(code, 1, "stderr: {err}");
     assert!(out.contains("[sleeper_0] domain=33 ns=/team_a id=0") && out.contains("[sleeper_1] domain=33 ns=/team_a id=1"), "{out}");
+    assert!(out.contains("[worker] working"), "the worker did not see both sleepers start: {out}");
     assert!(err.contains("run failed: worker exited with exit status: 3"), "{err}");
     Ok(())
 }

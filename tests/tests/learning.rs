@@ -28,7 +28,7 @@ static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
 
 /// Runs the loop (`rounds` x `updates` updates) and asserts that the greedy test return
 /// after training is at least `margin` above the one before.
-fn greedy_return_rises(task: &str, agents: usize, rounds: usize, updates: usize, domain: u16, margin: f64) -> anyhow::Result<()> {
+fn greedy_return_rises(task: &str, agents: usize, rounds: usize, updates: usize, domain: &str, margin: f64) -> anyhow::Result<()> {
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let dir = temp_dir(&format!("learning-{task}"))?;
     let run_dir = dir.join("run");
@@ -37,7 +37,7 @@ fn greedy_return_rises(task: &str, agents: usize, rounds: usize, updates: usize,
     let trainer =
         ["--seed", "0", "--rounds", &rounds_s, "--episodes-per-round", "32", "--updates-per-round", &updates_s, "--eval-episodes", "8", "--eval-every", "0"];
     std::fs::write(&file, loop_launch(&format!("learning-{task}"), &run_dir, LoopTask { task, agents, agent_k: 1000 }, &[], &trainer))?;
-    let (code, output) = launch(&file, domain, Duration::from_secs(600))?;
+    let (code, output) = launch(&file, macfn_tests::domain(domain)?, Duration::from_secs(600))?;
     assert_eq!(code, 0, "macfn launch failed:\n{output}");
     let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(run_dir.join("summary.json"))?)?;
     assert_eq!(summary["updates"].as_u64(), Some((rounds * updates) as u64), "{summary}");
@@ -51,10 +51,10 @@ fn greedy_return_rises(task: &str, agents: usize, rounds: usize, updates: usize,
 
 #[test]
 fn robot_navigation_two_agents_greedy_return_rises_by_the_margin() -> anyhow::Result<()> {
-    greedy_return_rises("robot-navigation-sparse", 2, 3, 1000, 98, 0.3)
+    greedy_return_rises("robot-navigation-sparse", 2, 3, 1000, "learning_nav", 0.3)
 }
 
 #[test]
 fn point_robot_greedy_return_rises_by_the_margin() -> anyhow::Result<()> {
-    greedy_return_rises("point-robot", 1, 5, 3000, 99, 0.15)
+    greedy_return_rises("point-robot", 1, 5, 3000, "learning_point", 0.15)
 }

@@ -16,8 +16,6 @@ use macfn_msgs::payload::ActMode;
 use macfn_tests::{bag_files, launch, temp_dir, top_decile_fraction};
 use rand::SeedableRng;
 
-const DOMAIN: u16 = 97;
-
 fn launch_file(run_dir: &std::path::Path, rounds: usize) -> String {
     let rounds = rounds.to_string();
     let trainer =
@@ -37,13 +35,14 @@ fn column(path: &std::path::Path, col: usize) -> anyhow::Result<Vec<f64>> {
 
 #[test]
 fn loop_trainer_resumes_from_its_checkpoint_and_continues_the_curve() -> anyhow::Result<()> {
+    let domain = macfn_tests::domain("resume_loop")?;
     let dir = temp_dir("resume-loop")?;
     let run_dir = dir.join("run");
 
     // Two rounds.
     let file = dir.join("first.toml");
     std::fs::write(&file, launch_file(&run_dir, 2))?;
-    let (code, output) = launch(&file, DOMAIN, Duration::from_secs(600))?;
+    let (code, output) = launch(&file, domain, Duration::from_secs(600))?;
     assert_eq!(code, 0, "first macfn launch failed:\n{output}");
     let first = summary(&run_dir)?;
     assert_eq!((first["updates"].as_u64(), first["resumed"].as_bool()), (Some(2000), Some(false)), "{first}");
@@ -67,7 +66,7 @@ fn loop_trainer_resumes_from_its_checkpoint_and_continues_the_curve() -> anyhow:
     // The trainer again on the same directory, one more round: it resumes.
     let file = dir.join("second.toml");
     std::fs::write(&file, launch_file(&run_dir, 1))?;
-    let (code, output) = launch(&file, DOMAIN, Duration::from_secs(600))?;
+    let (code, output) = launch(&file, domain, Duration::from_secs(600))?;
     assert_eq!(code, 0, "second macfn launch failed:\n{output}");
     assert!(output.contains("every agent runs the resumed policy"), "the resumed policies were not deployed first:\n{output}");
     let second = summary(&run_dir)?;
