@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import argparse
 import datetime as dt
+import functools
 import glob
 import json
 import os
@@ -44,14 +45,13 @@ import sys
 import tempfile
 import threading
 import time
-import tomllib
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 ROOT = Path(__file__).resolve().parent.parent
-CONTRACT = tomllib.loads((ROOT / "msgs" / "topics.toml").read_text())
-TOPICS: dict[str, str] = CONTRACT["topics"]
+sys.path.insert(0, str(ROOT / "tests" / "py"))
+import player  # noqa: E402  (the harness shared with the tests: domains, endpoints, processes)
+
 NS = 1_000_000_000
 STEP_NS = 10_000_000
 EPISODE_LEN = 12  # robot-navigation-sparse
@@ -59,21 +59,6 @@ TASK = "robot-navigation-sparse"
 SECTION = "## Agent node latency (issue 4)"
 BEGIN, END = "<!-- agent_latency.py: begin generated -->", "<!-- agent_latency.py: end generated -->"
 GOAL_MEDIAN_MS, GOAL_P99_MS, GOAL_RSS_MB = 3.0, 10.0, 50.0
-
-# rclpy is imported lazily (main), so --help works without a ROS environment.
-rclpy: Any = None
-
-
-def topic(key: str, i: int | None = None) -> str:
-    t = TOPICS[key]
-    return t.replace("{i}", str(i)) if i is not None else t
-
-
-def qos(key: str) -> Any:
-    from macfn_bridge.contract import load_contract
-
-    return load_contract(ROOT / "msgs" / "topics.toml").qos(key)
-
 
 def task_info(n: int) -> dict[str, Any]:
     return {
@@ -147,46 +132,15 @@ def per_agent_weights(src: Path, n: int, work: Path) -> list[Path]:
 # ---------------------------------------------------------------- processes
 
 
-@dataclass
-class Agents:
-    macfn: Path
-    domain: int
-    logdir: Path
-    extra: list[str] = field(default_factory=list)
-    procs: list[subprocess.Popen[bytes]] = field(default_factory=list)
-    started_ns: list[int] = field(default_factory=list)
+class Agents(player.Processes):
+    """The bench's `macfn agent` processes (the harness's process set, in one domain)."""
 
-    def env(self) -> dict[str, str]:
-        e = dict(os.environ)
-        e.update(ROS_DOMAIN_ID=str(self.domain), ROS_DISTRO="jazzy", MACFN_TOPICS=str(ROOT / "msgs" / "topics.toml"))
-        return e
+    def __init__(self, macfn: Path, domain: int, logdir: Path, extra: list[str]) -> None:
+        super().__init__(macfn, domain, logdir)
+        self.extra = extra
 
-    def start(self, i: int, k: int, weights: Path, tag: str) -> subprocess.Popen[bytes]:
-        log = open(self.logdir / f"{tag}-agent{i}.log", "wb")
-        cmd = [str(self.macfn), "agent", "--id", str(i), "--k", str(k), "--weights", str(weights), *self.extra]
-        self.started_ns.append(time.perf_counter_ns())
-        p = subprocess.Popen(cmd, cwd=ROOT, env=self.env(), stdin=subprocess.DEVNULL, stdout=log, stderr=log)
-        log.close()
-        self.procs.append(p)
-        return p
-
-    def stop(self) -> None:
-        for p in self.procs:
-            if p.poll() is None:
-                p.send_signal(signal.SIGINT)
-        deadline = time.monotonic() + 5
-        for p in self.procs:
-            try:
-                p.wait(max(0.1, deadline - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait()
-        self.procs.clear()
-
-    def check_alive(self) -> None:
-        for i, p in enumerate(self.procs):
-            if p.poll() is not None:
-                raise RuntimeError(f"agent process {i} (pid {p.pid}) exited with {p.returncode}; logs in {self.logdir}")
+    def start_agent(self, i: int, k: int, weights: Path, tag: str) -> subprocess.Popen[bytes]:
+        return self.start(["agent", "--id", str(i), "--k", str(k), "--weights", str(weights), *self.extra], f"{tag}-agent{i}.log")
 
 
 def proc_status_kb(pid: int, key: str) -> int:
@@ -210,19 +164,14 @@ TICK_MS = 1000.0 / os.sysconf("SC_CLK_TCK")
 
 
 class Client:
-    """One rclpy node in one domain playing the bridge for agents 0..n-1."""
+    """The harness's endpoints in one domain playing the bridge for agents 0..n-1, with
+    receive-time hooks on the actions and statuses (nothing else recorded)."""
 
     def __init__(self, domain: int, n: int):
-        from rclpy.context import Context
-        from rclpy.executors import SingleThreadedExecutor
-        from sensor_msgs.msg import JointState
-        from std_msgs.msg import String
-
-        self.JointState, self.String = JointState, String
+        self.JointState, self.String = player.msg_class("JointState"), player.msg_class("String")
         self.n = n
-        self.ctx = Context()
-        rclpy.init(context=self.ctx, domain_id=domain)
-        self.node = nd = rclpy.create_node(f"agent_latency_bench_{domain}", context=self.ctx)
+        self.ep = player.Endpoints(domain, list(range(n)), ["task", "episode", "observation"], ["action", "status"],
+                                   record=False, name="agent_latency_bench")  # fmt: skip
         self.lock = threading.Lock()
         self.done = threading.Event()
         self.current = -1  # stamp (ns) being waited for
@@ -232,24 +181,15 @@ class Client:
         self.stray = 0
         self.status: list[dict[str, Any] | None] = [None] * n
         self.status_ns: list[int | None] = [None] * n
-        self.pub_task = nd.create_publisher(String, topic("task"), qos("task"))
-        self.pub_ep = nd.create_publisher(String, topic("episode"), qos("episode"))
-        self.pub_obs = [nd.create_publisher(JointState, topic("observation", i), qos("observation")) for i in range(n)]
-        self.sub_act = [
-            nd.create_subscription(JointState, topic("action", i), lambda m, i=i: self._on_action(i, m), qos("action"))
-            for i in range(n)
-        ]
-        self.sub_st = [
-            nd.create_subscription(String, topic("status", i), lambda m, i=i: self._on_status(i, m), qos("status"))
-            for i in range(n)
-        ]
-        self.executor = SingleThreadedExecutor(context=self.ctx)
-        self.executor.add_node(nd)
-        self.thread = threading.Thread(target=self.executor.spin, daemon=True)
-        self.thread.start()
+        self.pub_task = self.ep.pubs["task"]
+        self.pub_ep = self.ep.pubs["episode"]
+        self.pub_obs = [self.ep.pubs[f"observation/{i}"] for i in range(n)]
+        self.sub_act = [self.ep.subs[f"action/{i}"] for i in range(n)]
+        for i in range(n):
+            self.ep.hooks[f"action/{i}"] = functools.partial(self._on_action, i)
+            self.ep.hooks[f"status/{i}"] = functools.partial(self._on_status, i)
 
-    def _on_action(self, i: int, m: Any) -> None:
-        t = time.perf_counter_ns()
+    def _on_action(self, i: int, m: Any, t: int) -> None:
         ns = m.header.stamp.sec * NS + m.header.stamp.nanosec
         with self.lock:
             if self.first_action_ns is None:
@@ -262,8 +202,7 @@ class Client:
             else:
                 self.stray += 1
 
-    def _on_status(self, i: int, m: Any) -> None:
-        t = time.perf_counter_ns()
+    def _on_status(self, i: int, m: Any, t: int) -> None:
         with self.lock:
             self.status[i] = json.loads(m.data)
             if self.status_ns[i] is None:
@@ -327,9 +266,7 @@ class Client:
         return [r - s for r, s in zip(recv, send)]
 
     def close(self) -> None:
-        self.executor.shutdown()
-        self.node.destroy_node()
-        rclpy.try_shutdown(context=self.ctx)
+        self.ep.close()
 
 
 # ---------------------------------------------------------------- runs
@@ -348,7 +285,7 @@ def run_config(a: argparse.Namespace, n: int, k: int, domain: int, weights: list
     try:
         client.publish_task(n)
         for i in range(n):
-            agents.start(i, k, weights[i], f"n{n}-k{k}")
+            agents.start_agent(i, k, weights[i], f"n{n}-k{k}")
         client.wait_ready(agents, a.discovery_timeout)
         lat: list[int] = []
         lat_first: list[int] = []
@@ -419,7 +356,8 @@ def run_startup(a: argparse.Namespace, domain: int, k: int, weights: Path, logdi
     client = Client(domain, 1)
     client.publish_task(1)
     time.sleep(0.5)
-    first, ready = [], []
+    first: list[float] = []
+    ready: list[float] = []
     try:
         for r in range(a.startup_runs):
             # A random phase: a late-joining reader may wait for the TaskInfo writer's periodic heartbeat.
@@ -427,7 +365,7 @@ def run_startup(a: argparse.Namespace, domain: int, k: int, weights: Path, logdi
             agents = Agents(a.macfn, domain, logdir, shlex.split(a.agent_args))
             with client.lock:
                 client.first_action_ns, client.status, client.status_ns = None, [None], [None]
-            p = agents.start(0, k, weights, f"startup{r}")
+            p = agents.start_agent(0, k, weights, f"startup{r}")
             t0 = agents.started_ns[0]
             deadline = time.monotonic() + a.discovery_timeout
             ns = (5000 + 10 * r) * NS + STEP_NS
@@ -545,6 +483,21 @@ def write_md(path: Path, body: str) -> None:
     path.write_text(text)
 
 
+class Domains:
+    """Hands out fresh domains: from `base` on if given, else the bench's block of the table."""
+
+    def __init__(self, base: int | None) -> None:
+        self.base, self.used = base, 0
+
+    def next(self) -> int:
+        k, self.used = self.used, self.used + 1
+        if self.base is not None:
+            return self.base + k
+        if k >= player.domain_count("bench_agent_latency"):
+            sys.exit("the bench_agent_latency block of tests/domains.toml is used up (configurations + retries + start-up): enlarge it")
+        return player.domain("bench_agent_latency", k)
+
+
 def parse_configs(s: str) -> list[tuple[int, int]]:
     out = []
     for part in s.split(","):
@@ -561,7 +514,9 @@ def main() -> int:
     ap.add_argument("--agent-args", default="", help="extra `macfn agent` arguments for every agent, e.g. '--bf16'")
     ap.add_argument("--steps", type=int, default=300, help="measured lockstep steps per configuration")
     ap.add_argument("--warmup", type=int, default=39, help="unmeasured steps first (3 episodes of 13)")
-    ap.add_argument("--domain-base", type=int, default=60, help="configuration j runs in ROS domain base + j")
+    ap.add_argument("--domain-base", type=int,
+                    help="configurations, retries and the start-up runs take ROS domains base, base + 1, ... "
+                         "(default: the bench_agent_latency block of tests/domains.toml, shifted by MACFN_DOMAIN_OFFSET)")  # fmt: skip
     ap.add_argument("--weights-src", type=Path, help="directory with a reference-shape agent_0.safetensors")
     ap.add_argument("--bags", help="bag glob for making the weights with `macfn train` (default: newest run's bags)")
     ap.add_argument("--startup-runs", type=int, default=5, help="fresh agent processes timed for start-up (0: skip)")
@@ -574,10 +529,6 @@ def main() -> int:
     ap.add_argument("--write-md", type=Path, help=f"write the table into this file under {SECTION!r}")
     a = ap.parse_args()
 
-    global rclpy
-    import rclpy as _rclpy
-
-    rclpy = _rclpy
     if not a.macfn.exists():
         sys.exit(f"{a.macfn} is missing: cargo build --release -p macfn-nodes")
     configs = parse_configs(a.configs)
@@ -590,17 +541,19 @@ def main() -> int:
     load_before = " ".join(f"{x:.2f}" for x in os.getloadavg())
     print(f"load average {load_before}; work dir {work}", file=sys.stderr)
 
+    domains = Domains(a.domain_base)
     results = []
-    for j, (n, k) in enumerate(configs):
+    for n, k in configs:
         t0 = time.monotonic()
         failures: list[str] = []
         for attempt in range(a.retries + 1):
-            # A retry runs in a fresh domain: base + 10 * attempt + j.
+            # Every attempt (a retry too) runs in a fresh domain.
+            d = domains.next()
             try:
-                r = run_config(a, n, k, a.domain_base + 10 * attempt + j, weights, logdir)
+                r = run_config(a, n, k, d, weights, logdir)
                 break
             except TimeoutError as e:
-                failures.append(f"domain {a.domain_base + 10 * attempt + j}: {e}")
+                failures.append(f"domain {d}: {e}")
                 print(f"N={n} K={k}: attempt {attempt + 1} failed: {e}", file=sys.stderr)
         else:
             sys.exit(f"N={n} K={k}: every attempt failed:\n" + "\n".join(failures))
@@ -611,7 +564,7 @@ def main() -> int:
               f"({time.monotonic() - t0:.0f} s)", file=sys.stderr)  # fmt: skip
     startup = None
     if a.startup_runs > 0:
-        startup = run_startup(a, a.domain_base + len(configs), a.startup_k, weights[0], logdir)
+        startup = run_startup(a, domains.next(), a.startup_k, weights[0], logdir)
         print(f"start-up: {startup}", file=sys.stderr)
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
     argv = sys.argv[1:]

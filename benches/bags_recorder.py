@@ -4,7 +4,7 @@ JointState of 20 floats) at 200 Hz each over real DDS on loopback, zstd on and o
 Reports messages/s and MB/s written, the recorder's CPU, and drops two ways: the
 recorder's own report (sequence numbers, <prefix>_drops.json) and sent vs stored counts.
 
-Usage: benches/bags_recorder.py [--agents 16] [--hz 200] [--seconds 10] [--procs 2] [--domain 75]
+Usage: benches/bags_recorder.py [--agents 16] [--hz 200] [--seconds 10] [--procs 2] [--domain D]
 Run from the workspace root (needs target/release/macfn) with the venv python (rclpy, mcap).
 """
 from __future__ import annotations
@@ -21,6 +21,8 @@ import tomllib
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "tests" / "py"))
+import player  # noqa: E402  (the domain table)
 CONTRACT = tomllib.loads((ROOT / "msgs" / "topics.toml").read_text())
 TOPICS = CONTRACT["topics"]
 
@@ -156,10 +158,12 @@ def main() -> None:
     ap.add_argument("--hz", type=float, default=200.0)
     ap.add_argument("--seconds", type=float, default=10.0)
     ap.add_argument("--procs", type=int, default=2)
-    ap.add_argument("--domain", type=int, default=75)
+    ap.add_argument("--domain", type=int, help="ROS domain (default: bench_bags_recorder of tests/domains.toml)")
     ap.add_argument("--worker")
     ap.add_argument("--leader", action="store_true")
     a = ap.parse_args()
+    if a.domain is None:
+        a.domain = player.domain("bench_bags_recorder")
     if a.worker is not None:
         worker([int(x) for x in a.worker.split(",")], a.agents, a.hz, a.seconds, a.leader)
         return

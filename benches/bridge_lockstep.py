@@ -4,7 +4,7 @@ per second (their ratio is the overhead of ROS), and the bridge's own per-step b
 (simulator, publishing, waiting for actions) from the `timing` field of `command_done`.
 
     .venv/bin/python benches/bridge_lockstep.py [--task food-collection-sparse] [--agents 2 3 5 10]
-                                                [--episodes 40] [--domain 90]
+                                                [--episodes 40] [--domain D]
 
 The bridge runs as its own process (`python -m macfn_bridge`), the N agents share one
 process (one node, no executor: the main thread takes the observations from an rcl wait
@@ -26,6 +26,8 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "sim_bridge"))
+sys.path.insert(0, str(ROOT / "tests" / "py"))
+import player  # noqa: E402  (the domain table)
 
 import rclpy  # noqa: E402
 from rclpy.context import Context  # noqa: E402
@@ -150,7 +152,7 @@ def main() -> None:
     p.add_argument("--task", default="food-collection-sparse")
     p.add_argument("--agents", type=int, nargs="+", default=[2, 3, 5, 10])
     p.add_argument("--episodes", type=int, default=40)
-    p.add_argument("--domain", type=int, default=90)
+    p.add_argument("--domain", type=int, help="N number k runs in ROS domain DOMAIN + k (default: the bench_bridge_lockstep block of tests/domains.toml)")
     p.add_argument("--decode", action="store_true",
                    help="agents deserialise each observation and publish a JointState (default: CDR bytes in and out)")
     a = p.parse_args()
@@ -160,7 +162,7 @@ def main() -> None:
     print("| --- | --- | --- | --- | --- | --- | --- | --- |")
     for k, n in enumerate(a.agents):
         bare = bare_steps_per_s(a.task, n, a.episodes)
-        r = lockstep(a.task, n, a.episodes, a.domain + k, a.decode)
+        r = lockstep(a.task, n, a.episodes, a.domain + k if a.domain is not None else player.domain("bench_bridge_lockstep", k), a.decode)
         tm, per = r["timing"], 1e3 / r["steps"]
         sim, pub, wait = (tm.get(x, float("nan")) * per for x in ("sim_s", "publish_s", "wait_s"))
         other = 1e3 / r["steps_per_s"] - sim - pub - wait

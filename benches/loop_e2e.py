@@ -20,6 +20,9 @@ import sys
 import time
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, os.path.join(ROOT, "tests", "py"))
+import player  # noqa: E402  (the domain table)
+
 LAUNCH = {"robot-navigation-sparse": ("launch/demo.toml", 2), "food-collection-sparse": ("launch/food-collection-sparse.toml", 3)}
 
 
@@ -54,12 +57,14 @@ def main() -> None:
     ap.add_argument("--tasks", nargs="+", default=list(LAUNCH))
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--episodes", type=int, default=32, help="flow-sampled episodes per round")
-    ap.add_argument("--domain", type=int, default=57)
+    ap.add_argument("--domain", type=int, help="task k runs in ROS domain DOMAIN + k (default: the bench_loop_e2e block of tests/domains.toml)")
     a = ap.parse_args()
     print("| task | N | rounds x episodes | updates/round | env steps/s (collecting) | updates/s (training) | collect | read bag | train | deploy | wall s |")
     print("|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+    if a.domain is None and len(a.tasks) > player.domain_count("bench_loop_e2e"):
+        sys.exit("more tasks than ids in the bench_loop_e2e block of tests/domains.toml")
     for k, t in enumerate(a.tasks):
-        r = run(t, a.rounds, a.episodes, a.domain + k)
+        r = run(t, a.rounds, a.episodes, a.domain + k if a.domain is not None else player.domain("bench_loop_e2e", k))
         print(f"| {t} | {r['agents']} | {a.rounds} x {a.episodes} | {r['updates']} | {r['env_steps_per_s']:.0f} | {r['updates_per_s']:.1f} | "
               f"{100*r['collect']:.0f}% | {100*r['read']:.1f}% | {100*r['train']:.0f}% | {100*r['deploy']:.1f}% | {r['wall_s']:.0f} |")
 
