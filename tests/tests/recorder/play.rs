@@ -30,6 +30,9 @@ pub struct Pub {
     pub msg: Value,
 }
 
+/// Ops and published messages held back (see `Play::deferred`).
+pub type Deferred = (Vec<Value>, Vec<(usize, Pub)>);
+
 /// Builds the player's ops and remembers every message it publishes, per file of the recorder.
 #[derive(Default)]
 pub struct Play {
@@ -48,7 +51,7 @@ pub struct Play {
     pub early_next: bool,
     /// With `early_next`: the ops and messages of the last `end` event (and what followed
     /// it), published after the next episode's first messages or before `command_done`.
-    pub deferred: Option<(Vec<Value>, Vec<(usize, Pub)>)>,
+    pub deferred: Option<Deferred>,
 }
 
 pub const JS: &str = "sensor_msgs/msg/JointState";
@@ -117,7 +120,7 @@ impl Play {
         let stamp = |t: usize| (sec, t as u32 * 10 * MS);
         let off = self.offset;
         let v = |t: usize, i: usize, k: usize, kind: usize| value(e, t, i, k, kind) + off;
-        let mode = if e % 2 == 0 { "greedy" } else { "sample" };
+        let mode = if e.is_multiple_of(2) { "greedy" } else { "sample" };
         let labels: [&[&str]; 2] = [&["a", "b", "c"], &["d", "e"]];
         let first_msgs = |play: &mut Self, t: usize| {
             let s = stamp(t);
