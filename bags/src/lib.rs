@@ -14,6 +14,7 @@
 pub mod episodes;
 pub mod info;
 pub mod reader;
+pub mod record;
 mod scan;
 pub mod testing;
 pub mod writer;
