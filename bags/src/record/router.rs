@@ -9,7 +9,8 @@
 //!   in one file; without episode events, right after the message that passed it.
 //! - Hold-back: while the open file waits for an episode end to split, stamped messages are
 //!   held (topics are not ordered against each other, so the next episode's first messages
-//!   can arrive before this episode's `end`); the `end` then routes them by stamp. Held
+//!   can arrive before this episode's `end`); the `end` then routes them by stamp. A message
+//!   that a file being closed takes (below) is written there at once, never held. Held
 //!   longer than [`MAX_HOLD`] (or more than [`MAX_HELD`]), they are written where they belong
 //!   now.
 //! - Cutting at an end stamp E: the next file opens at once, with the latched prologue. Until
@@ -203,7 +204,8 @@ impl Router {
                 self.write(&m, Some(stamp), false, now)?;
             }
             None => match m.stamp {
-                Some(stamp) if self.bridge_seen && self.is_passed(now) => {
+                // Held: a stamp that a closing file takes is decided already.
+                Some(stamp) if self.bridge_seen && self.is_passed(now) && !self.closing_takes(stamp) => {
                     if self.held.is_empty() {
                         self.held_since = now.mono;
                     }
@@ -284,6 +286,11 @@ impl Router {
             bag.flush()?;
         }
         Ok(current)
+    }
+
+    /// Whether a file being closed takes messages stamped `stamp` (at or before its end).
+    fn closing_takes(&self, stamp: i64) -> bool {
+        self.closing.iter().any(|c| c.end.is_some_and(|e| stamp <= e))
     }
 
     /// Writes the held messages with stamps up to `until` (all of them if `None`), in arrival

@@ -334,17 +334,17 @@ fn command_done_after_a_split_at_its_last_end_claims_that_file() -> Result<()> {
     Ok(())
 }
 
-/// Ending while a file is closing and messages are held: the held ones are written by
-/// stamp (the terminal action to the closing file), the closing file is announced, the open
-/// one closed without an event.
+/// Ending while a file is closing and a message is held: the held one is written, the
+/// closing file is announced, the open one closed without an event.
 #[test]
 fn finish_closes_everything() -> Result<()> {
-    let mut r = cut_at(200)?; // the action two steps behind: closes at 3000 ms at the latest
-                              // The new file (opened at 1000 ms) is past its limit at 2100 ms: both are held
-                              // (the clock-like note, not waited for, has a stamp of the closing file's episode).
+    // The action two steps behind: the cut file closes at 3000 ms at the latest.
+    let mut r = cut_at(200)?;
+    // The new file (opened at 1000 ms) is past its limit at 2100 ms: its message is held;
+    // the clock-like note (not waited for) has a stamp of the closing file's, written there.
     r.step(2100, OBS, 300)?;
     r.step(2100, NOTE, 150)?;
-    assert_eq!((r.router.held(), r.router.closing()), (2, 1));
+    assert_eq!((r.router.held(), r.router.closing()), (1, 1));
     let (path0, path1) = (r.path(0), r.path(1));
     let (fin, _dir) = r.finish(2200)?;
     assert_eq!(fin.events, [split(&path0, 7)]);
@@ -431,5 +431,32 @@ fn drops_are_counted_by_sequence_number() -> Result<()> {
     let json: serde_json::Value = serde_json::from_str(&text).map_err(|e| io(&fin.drops_path)(e.into()))?;
     assert_eq!((json["missing"].as_u64(), json["publishers"].as_u64()), (Some(3), Some(3)));
     assert_eq!(json["files"], serde_json::json!([dir.path().join("run_005.mcap").display().to_string()]));
+    Ok(())
+}
+
+/// Regression: with the next file past its limit at once (here its latched prologue alone
+/// passes the size; a duration under the catch-up time does the same), the terminal action
+/// that arrives after the cut was held for the next split, the cut file closed without it
+/// (its topic's stamp counted as arrived), and the action landed in the next episode's file,
+/// leaving both episodes incomplete. It belongs to the cut file: written there at once.
+#[test]
+fn terminal_action_after_a_cut_goes_to_the_cut_file_when_the_next_is_past_its_limit() -> Result<()> {
+    let mut r = Rig::new(|o| o.max_bytes = Some(100))?;
+    // No episodes seen yet: split right after the task; every file starts past the limit.
+    assert_eq!(r.plain(0, TASK, &"t".repeat(200))?, [split(&r.path(0), 1)]);
+    r.start(0, 0, 0)?;
+    for (topic, stamp) in [(OBS, 0), (ACT, 0), (REWARD, 100), (OBS, 100)] {
+        r.step(0, topic, stamp)?;
+    }
+    assert!(r.end(0, 0, 100)?.is_empty());
+    assert_eq!(r.step(0, ACT, 100)?, [split(&r.path(1), 8)]);
+    assert_eq!(r.router.held(), 0);
+    r.start(0, 1, 200)?;
+    r.step(0, OBS, 200)?;
+    assert_eq!(r.router.held(), 1, "the next file is past its limit: its own messages wait for its end");
+    let (fin, _dir) = r.finish(0)?;
+    // The held messages follow the end event that released them.
+    assert_eq!(labels(&fin.files[1])?[1..], ["start 0", "end 0", "obs 0", "act 0", "reward 100", "obs 100", "act 100"]);
+    assert_eq!(labels(&fin.files[2])?[1..], ["start 1", "obs 200"]);
     Ok(())
 }
