@@ -93,13 +93,11 @@ pub struct TopicQos {
     pub depth: usize,
 }
 
-/// Environment variable with the run's namespace (e.g. `/team_a`), read by every process
-/// (Rust and the Python bridge) as ROS_DOMAIN_ID is: every contract topic, `/clock`
+/// Environment variable with the run's namespace (e.g. `/team_a`), read by every process's
+/// entry point (the `macfn` binary, the Python bridge) as ROS_DOMAIN_ID is: every contract topic, `/clock`
 /// included, moves under it, so several runs can share one ROS domain. Unset or empty:
 /// no namespace.
 pub const NAMESPACE_ENV: &str = "MACFN_NAMESPACE";
-
-static NAMESPACE: std::sync::OnceLock<String> = std::sync::OnceLock::new();
 
 /// Checks a ROS namespace and returns it normalised: "" for none ("" or "/"), else
 /// "/seg[/seg...]" with segments of letters, digits and '_', not starting with a digit.
@@ -124,21 +122,6 @@ pub fn parse_namespace(ns: &str) -> Result<String> {
     Ok(ns.to_owned())
 }
 
-/// Sets the namespace of this process's contract (a `--namespace` flag); must come before
-/// the first [`Contract::get`]. Without it, [`NAMESPACE_ENV`] decides.
-pub fn set_namespace(ns: &str) -> Result<()> {
-    let ns = parse_namespace(ns)?;
-    NAMESPACE.set(ns.clone()).map_err(|old| Error::Contract(format!("the namespace is already {old:?}, cannot set {ns:?}")))
-}
-
-/// The namespace from [`NAMESPACE_ENV`], checked.
-pub fn namespace_from_env() -> Result<String> {
-    match std::env::var(NAMESPACE_ENV) {
-        Ok(v) => parse_namespace(&v).map_err(|e| Error::Contract(format!("{NAMESPACE_ENV}: {e}"))),
-        Err(_) => Ok(String::new()),
-    }
-}
-
 impl Default for Contract {
     /// The compiled-in contract with no namespace.
     fn default() -> Self {
@@ -147,17 +130,6 @@ impl Default for Contract {
 }
 
 impl Contract {
-    /// The contract compiled into this binary, under the process's namespace
-    /// ([`set_namespace`], else [`NAMESPACE_ENV`]; check that with [`namespace_from_env`]
-    /// at start-up: an invalid value here means no namespace).
-    pub fn get() -> &'static Contract {
-        static C: std::sync::OnceLock<Contract> = std::sync::OnceLock::new();
-        C.get_or_init(|| {
-            let ns = NAMESPACE.get_or_init(|| namespace_from_env().unwrap_or_default());
-            Self::parse(TOPICS_TOML).expect("msgs/topics.toml is valid (tested)").under(ns)
-        })
-    }
-
     /// The contract compiled into this binary (`msgs/topics.toml`), every topic under the
     /// namespace `ns` (checked by [`parse_namespace`]; "" for none).
     pub fn new(ns: &str) -> Result<Contract> {

@@ -14,7 +14,7 @@ use anyhow::{Context as _, Result};
 use futures::{FutureExt, StreamExt};
 use macfn_flow::{par::Engine, policy::ActScratch, Mode, Policy};
 use macfn_msgs::{
-    contract::Contract,
+    contract::{Contract, Topic},
     payload::{self, ActMode, AgentStatus, EpisodeEvent},
     JointState, StringMsg, Task, Time, UInt8MultiArray,
 };
@@ -181,7 +181,7 @@ impl Agent {
 }
 
 /// Runs the agent node until SIGINT/SIGTERM.
-pub fn run(args: AgentArgs) -> Result<()> {
+pub fn run(args: AgentArgs, c: &Contract) -> Result<()> {
     let shutdown = Shutdown::install()?;
     let bf16 = args.bf16 && macfn_flow::par::bf16_available();
     if args.bf16 && !bf16 {
@@ -189,16 +189,15 @@ pub fn run(args: AgentArgs) -> Result<()> {
     }
     let engine = Engine { threads: args.threads.max(1), bf16 };
     info!(threads = args.threads, precision = if bf16 { "bf16 (AMX)" } else { "f32" }, "decision engine");
-    let c = Contract::get();
     let id = args.id;
-    let mut ros = RosNode::new(&format!("macfn_agent_{id}"), args.qos_depth)?;
+    let mut ros = RosNode::new(c, &format!("macfn_agent_{id}"), args.qos_depth)?;
     let (obs_topic, act_topic, pol_topic, st_topic) = (c.observation(id), c.action(id), c.policy(id), c.status(id));
-    let obs_sub = ros.subscription::<JointState>(&obs_topic, false)?;
-    let pol_sub = ros.subscription::<UInt8MultiArray>(&pol_topic, true)?;
-    let task_sub = ros.subscription::<StringMsg>(&c.topics.task, true)?;
-    let ep_sub = ros.subscription::<StringMsg>(&c.topics.episode, false)?;
-    let act_pub = ros.publisher::<JointState>(&act_topic, false)?;
-    let st_pub = ros.publisher::<StringMsg>(&st_topic, true)?;
+    let obs_sub = ros.subscription::<JointState>(Topic::Observation(id))?;
+    let pol_sub = ros.subscription::<UInt8MultiArray>(Topic::Policy(id))?;
+    let task_sub = ros.subscription::<StringMsg>(Topic::Task)?;
+    let ep_sub = ros.subscription::<StringMsg>(Topic::Episode)?;
+    let act_pub = ros.publisher::<JointState>(Topic::Action(id))?;
+    let st_pub = ros.publisher::<StringMsg>(Topic::Status(id))?;
 
     smol::block_on(async {
         info!(agent = id, topic = %c.topics.task, "waiting for the task metadata");

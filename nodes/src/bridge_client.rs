@@ -47,12 +47,12 @@ pub struct Collect {
 impl Collect {
     /// Subscribes to the per-step topics of `n` agents (before the bridge starts, so that
     /// discovery is done when the first episode runs).
-    pub fn new(ros: &mut RosNode, c: &Contract, n: usize) -> Result<Self> {
+    pub fn new(ros: &mut RosNode, n: usize) -> Result<Self> {
         Ok(Self {
-            state: ros.subscription::<JointState>(&c.topics.state, false)?,
-            reward: ros.subscription::<JointState>(&c.topics.reward, false)?,
-            obs: (0..n).map(|i| ros.subscription::<JointState>(&c.observation(i), false)).collect::<Result<_>>()?,
-            actions: (0..n).map(|i| ros.subscription::<JointState>(&c.action(i), false)).collect::<Result<_>>()?,
+            state: ros.subscription::<JointState>(Topic::State)?,
+            reward: ros.subscription::<JointState>(Topic::Reward)?,
+            obs: (0..n).map(|i| ros.subscription::<JointState>(Topic::Observation(i))).collect::<Result<_>>()?,
+            actions: (0..n).map(|i| ros.subscription::<JointState>(Topic::Action(i))).collect::<Result<_>>()?,
         })
     }
 
@@ -80,7 +80,7 @@ fn feed(asm: &mut Assembler, topic: Topic, m: JointState) {
 }
 
 pub struct BridgeClient {
-    pub c: &'static Contract,
+    pub c: Contract,
     cmd_pub: Publisher<StringMsg>,
     ep_sub: Subscription<StringMsg>,
     next_command: u64,
@@ -88,11 +88,10 @@ pub struct BridgeClient {
 
 impl BridgeClient {
     pub fn new(ros: &mut RosNode) -> Result<Self> {
-        let c = Contract::get();
         Ok(Self {
-            cmd_pub: ros.publisher::<StringMsg>(&c.topics.command, false)?,
-            ep_sub: ros.subscription::<StringMsg>(&c.topics.episode, false)?,
-            c,
+            cmd_pub: ros.publisher::<StringMsg>(Topic::Command)?,
+            ep_sub: ros.subscription::<StringMsg>(Topic::Episode)?,
+            c: ros.contract().clone(),
             next_command: 1,
         })
     }

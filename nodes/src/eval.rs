@@ -21,7 +21,7 @@ use anyhow::{bail, Context as _, Result};
 use macfn_bags::Episode;
 use macfn_flow::Policy;
 use macfn_msgs::{
-    contract::Contract,
+    contract::{Contract, Topic},
     payload::{self, ActMode, AgentStatus, Arena},
     StringMsg, Task,
 };
@@ -86,7 +86,7 @@ impl Drop for Group {
     }
 }
 
-fn start_group(task: &str, n: usize, seed: u64, weights: Option<&[PathBuf]>, k: usize, domain: u16) -> Result<Group> {
+fn start_group(task: &str, n: usize, seed: u64, weights: Option<&[PathBuf]>, k: usize, domain: u16, namespace: &str) -> Result<Group> {
     let python = std::env::var("MACFN_PYTHON").unwrap_or_else(|_| "python3".into());
     let me = std::env::current_exe().context("cannot locate the macfn binary")?.display().to_string();
     let env = BTreeMap::new();
@@ -95,7 +95,7 @@ fn start_group(task: &str, n: usize, seed: u64, weights: Option<&[PathBuf]>, k: 
         .iter()
         .map(|s| s.to_string())
         .collect();
-    g.0.push(Running { name: "bridge".into(), main: false, child: spawn_child("bridge", &argv, domain, &env, false)?, status: None });
+    g.0.push(Running { name: "bridge".into(), main: false, child: spawn_child("bridge", &argv, domain, namespace, &env, false)?, status: None });
     for i in 0..n {
         let mut argv = vec![me.clone(), "agent".into(), "--id".into(), i.to_string(), "--k".into(), k.to_string()];
         if let Some(w) = weights {
@@ -103,7 +103,7 @@ fn start_group(task: &str, n: usize, seed: u64, weights: Option<&[PathBuf]>, k: 
             argv.push(w[i].display().to_string());
         }
         let name = format!("agent_{i}");
-        g.0.push(Running { name: name.clone(), main: false, child: spawn_child(&name, &argv, domain, &env, false)?, status: None });
+        g.0.push(Running { name: name.clone(), main: false, child: spawn_child(&name, &argv, domain, namespace, &env, false)?, status: None });
     }
     Ok(g)
 }
@@ -172,9 +172,8 @@ fn whole(records: Vec<EpisodeRecord>) -> Vec<Episode> {
     records.into_iter().filter_map(|r| r.episode).collect()
 }
 
-pub fn run(args: EvalArgs) -> Result<()> {
+pub fn run(args: EvalArgs, c: &Contract) -> Result<()> {
     let shutdown = Shutdown::install()?;
-    let c = Contract::get();
     let mut files = Vec::new();
     while args.weights.join(format!("agent_{}.safetensors", files.len())).exists() {
         files.push(args.weights.join(format!("agent_{}.safetensors", files.len())));
@@ -196,18 +195,18 @@ pub fn run(args: EvalArgs) -> Result<()> {
     };
     let out = args.out.clone().unwrap_or_else(|| args.weights.parent().unwrap_or(&args.weights).join("eval"));
     std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
-    let mut ros = RosNode::in_domain(domain, "macfn_eval", None)?;
+    let mut ros = RosNode::in_domain(domain, c, "macfn_eval", None)?;
     let mut bridge = BridgeClient::new(&mut ros)?;
-    let collect = Collect::new(&mut ros, c, n)?;
-    let task_sub = ros.subscription::<StringMsg>(&c.topics.task, true)?;
-    let status: Vec<_> = (0..n).map(|i| ros.subscription::<StringMsg>(&c.status(i), true)).collect::<Result<_>>()?;
+    let collect = Collect::new(&mut ros, n)?;
+    let task_sub = ros.subscription::<StringMsg>(Topic::Task)?;
+    let status: Vec<_> = (0..n).map(|i| ros.subscription::<StringMsg>(Topic::Status(i))).collect::<Result<_>>()?;
 
     smol::block_on(async {
         let mut greedy = Vec::new();
         let mut sampled: Vec<Episode> = Vec::new();
         let mut task = None;
         for &seed in &args.seeds {
-            let _group = start_group(&args.task, n, seed, Some(&files), args.k, domain)?;
+            let _group = start_group(&args.task, n, seed, Some(&files), args.k, domain, c.namespace())?;
             let t = task.insert(wait_ready(&ros, &bridge, &task_sub, &status, c, &shutdown).await?);
             let (g, _) = bridge.run(args.episodes, ActMode::Greedy, &shutdown, &format!("greedy s{seed}"), None).await?;
             greedy.extend(g.into_iter().map(|e| e.ret));
@@ -239,7 +238,7 @@ pub fn run(args: EvalArgs) -> Result<()> {
         println!("   distinctive trajectories: {} of {} (threshold {})", distinct.count(), sampled.len(), args.threshold);
         if let Some(arena) = task.arena.as_ref().filter(|a| a.proportional_target) {
             // The target: uniform action sequences weighted by R, from the real simulator.
-            let _group = start_group(&args.task, n, args.seeds[0], None, args.k, domain)?;
+            let _group = start_group(&args.task, n, args.seeds[0], None, args.k, domain, c.namespace())?;
             wait_ready(&ros, &bridge, &task_sub, &status, c, &shutdown).await?;
             let (uniform, _) = bridge.run(args.target_episodes, ActMode::Sample, &shutdown, "target", Some((&collect, &task))).await?;
             let uniform = whole(uniform);

@@ -17,7 +17,7 @@ use std::{
 };
 
 use anyhow::{bail, Context as _, Result};
-use macfn_msgs::contract::{self, Contract, NAMESPACE_ENV};
+use macfn_msgs::contract::{self, NAMESPACE_ENV};
 use nix::{sys::signal, unistd::Pid};
 use serde::Deserialize;
 
@@ -135,9 +135,8 @@ pub(crate) struct Running {
 /// Starts one child in `domain` in its own process group (a terminal Ctrl-C
 /// reaches only us, and we stop the children once, in order), its output
 /// prefixed with `name` unless `terminal`.
-pub(crate) fn spawn_child(name: &str, argv: &[String], domain: u16, env: &BTreeMap<String, String>, terminal: bool) -> Result<Child> {
+pub(crate) fn spawn_child(name: &str, argv: &[String], domain: u16, namespace: &str, env: &BTreeMap<String, String>, terminal: bool) -> Result<Child> {
     let mut cmd = Command::new(&argv[0]);
-    let namespace = Contract::get().namespace();
     cmd.args(&argv[1..]).env("ROS_DOMAIN_ID", domain.to_string()).env(NAMESPACE_ENV, namespace).envs(env);
     if std::env::var_os("ROS_DISTRO").is_none() {
         // What a sourced ROS 2 Jazzy setup would set; ros2-client warns without it.
@@ -237,7 +236,9 @@ pub fn load(path: &Path) -> Result<LaunchFile> {
 }
 
 /// Runs a launch file; returns the exit code for the launcher.
-pub fn run(args: LaunchArgs) -> Result<i32> {
+/// `namespace`: the caller's (`--namespace` or MACFN_NAMESPACE, checked), which wins over
+/// the file's `[run] namespace`.
+pub fn run(args: LaunchArgs, namespace: Option<&str>) -> Result<i32> {
     let file = load(&args.file)?;
     let roles: Vec<&str> = file.processes.iter().map(|p| p.role.as_str()).collect();
     for r in &args.only {
@@ -249,14 +250,12 @@ pub fn run(args: LaunchArgs) -> Result<i32> {
         Some(d) => d,
         None => crate::ros::domain_id_from_env()?,
     };
-    if let Some(ns) = &file.run.namespace {
-        // The file's namespace unless --namespace (already set) or MACFN_NAMESPACE say otherwise.
-        if contract::namespace_from_env()?.is_empty() {
-            let checked = contract::parse_namespace(ns).with_context(|| format!("{}: run.namespace", args.file.display()))?;
-            let _ = contract::set_namespace(&checked);
-        }
-    }
-    let namespace = Contract::get().namespace();
+    let namespace = match (namespace, &file.run.namespace) {
+        (Some(ns), _) => ns.to_owned(),
+        (None, Some(ns)) => contract::parse_namespace(ns).with_context(|| format!("{}: run.namespace", args.file.display()))?,
+        (None, None) => String::new(),
+    };
+    let namespace = namespace.as_str();
     let time = chrono_like_now();
     let mut vars = file.run.vars.clone();
     vars.insert("name".into(), file.run.name.clone());
@@ -287,7 +286,7 @@ pub fn run(args: LaunchArgs) -> Result<i32> {
             v.insert("i".into(), i.to_string());
             let name = substitute(&spec.name, &v)?;
             let argv: Vec<String> = spec.command.iter().map(|a| substitute(a, &v)).collect::<Result<_>>()?;
-            let child = match spawn_child(&name, &argv, domain, &spec.env, spec.terminal) {
+            let child = match spawn_child(&name, &argv, domain, namespace, &spec.env, spec.terminal) {
                 Ok(c) => c,
                 Err(e) => {
                     stop_all(&mut procs, grace);

@@ -14,6 +14,7 @@ mod ros;
 mod train;
 
 use clap::{Parser, Subcommand};
+use macfn_msgs::contract::{self, Contract};
 use tracing_subscriber::EnvFilter;
 
 #[derive(Parser)]
@@ -31,7 +32,7 @@ struct Cli {
     /// Namespace of the run (e.g. /team_a): every topic and node of the run moves under it.
     /// Default: MACFN_NAMESPACE, else none. The launcher and `macfn eval` pass it to their
     /// children.
-    #[arg(long, global = true)]
+    #[arg(long, global = true, env = "MACFN_NAMESPACE")]
     namespace: Option<String>,
     #[command(subcommand)]
     command: Cmd,
@@ -76,21 +77,28 @@ fn main() -> std::process::ExitCode {
         .with_target(false)
         .init();
     let cli = Cli::parse();
-    let namespace = match &cli.namespace {
-        Some(ns) => macfn_msgs::contract::set_namespace(ns),
-        None => macfn_msgs::contract::namespace_from_env().map(|_| ()),
+    // The run's namespace, read once here: --namespace, else MACFN_NAMESPACE (clap's env), checked.
+    let namespace = match cli.namespace.as_deref().map(contract::parse_namespace).transpose() {
+        Ok(ns) => ns.filter(|ns| !ns.is_empty()),
+        Err(e) => {
+            eprintln!("error: {}{e}", if std::env::var_os(contract::NAMESPACE_ENV).is_some() { "MACFN_NAMESPACE: " } else { "" });
+            return std::process::ExitCode::from(2);
+        }
     };
-    if let Err(e) = namespace {
-        eprintln!("error: {e}");
-        return std::process::ExitCode::from(2);
-    }
+    let c = match Contract::new(namespace.as_deref().unwrap_or("")) {
+        Ok(c) => c,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return std::process::ExitCode::from(2);
+        }
+    };
     let result = match cli.command {
-        Cmd::Agent(a) => agent::run(a).map(|()| 0),
-        Cmd::Record(a) => record::run(a).map(|()| 0),
-        Cmd::Train(a) => train::run(a).map(|()| 0),
-        Cmd::Launch(a) => launch::run(a),
-        Cmd::Eval(a) => eval::run(a).map(|()| 0),
-        Cmd::Bag { command: BagCmd::Info { files } } => bag_info(&files),
+        Cmd::Agent(a) => agent::run(a, &c).map(|()| 0),
+        Cmd::Record(a) => record::run(a, &c).map(|()| 0),
+        Cmd::Train(a) => train::run(a, &c).map(|()| 0),
+        Cmd::Launch(a) => launch::run(a, namespace.as_deref()),
+        Cmd::Eval(a) => eval::run(a, &c).map(|()| 0),
+        Cmd::Bag { command: BagCmd::Info { files } } => bag_info(&files, &c),
     };
     match result {
         Ok(code) => std::process::ExitCode::from(code as u8),
@@ -101,10 +109,10 @@ fn main() -> std::process::ExitCode {
     }
 }
 
-fn bag_info(files: &[std::path::PathBuf]) -> anyhow::Result<i32> {
+fn bag_info(files: &[std::path::PathBuf], c: &Contract) -> anyhow::Result<i32> {
     let mut code = 0;
     for f in files {
-        match macfn_bags::bag_info(f) {
+        match macfn_bags::bag_info_with(f, c) {
             Ok(info) => println!("{info}"),
             Err(e) => {
                 eprintln!("error: {e}");

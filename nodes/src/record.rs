@@ -32,7 +32,7 @@ use futures::{stream::LocalBoxStream, FutureExt, StreamExt};
 use macfn_bags::record::{CatchUp, Message, Now, Router, Topic};
 use macfn_msgs::{
     cdr,
-    contract::Contract,
+    contract::{self, Contract, TopicQos},
     payload::{self, BagEvent, EpisodeEvent, TaskInfo},
     ros::RosMessage,
     Clock, JointState, StringMsg, Time, UInt8MultiArray,
@@ -110,12 +110,13 @@ enum AnySub {
 
 impl AnySub {
     fn new(ros: &mut RosNode, spec: &TopicSpec) -> Result<Self> {
-        let (name, latched) = (spec.topic.name.as_str(), spec.topic.latched);
+        let name = spec.topic.name.as_str();
+        let q = TopicQos { latched: spec.topic.latched, depth: if spec.topic.latched { 1 } else { ros.contract().qos.depth } };
         Ok(match spec.topic.type_name.as_str() {
-            t if t == StringMsg::type_name() => Self::Str(ros.subscription(name, latched)?),
-            t if t == JointState::type_name() => Self::Joint(ros.subscription(name, latched)?),
-            t if t == Clock::type_name() => Self::Clock(ros.subscription(name, latched)?),
-            t if t == UInt8MultiArray::type_name() => Self::Bytes(ros.subscription(name, latched)?),
+            t if t == StringMsg::type_name() => Self::Str(ros.subscription_named(name, q)?),
+            t if t == JointState::type_name() => Self::Joint(ros.subscription_named(name, q)?),
+            t if t == Clock::type_name() => Self::Clock(ros.subscription_named(name, q)?),
+            t if t == UInt8MultiArray::type_name() => Self::Bytes(ros.subscription_named(name, q)?),
             t => bail!("topic {name}: the recorder cannot record type {t}"),
         })
     }
@@ -148,30 +149,31 @@ fn known_type(t: &str) -> bool {
 
 /// Every topic of the contract for `n` agents. Index 0 is the task, 1 the episode topic.
 fn contract_topics(c: &Contract, n: usize) -> Vec<TopicSpec> {
-    let t = &c.topics;
-    let spec = |name: &str, type_name: String, latched: bool, role: Role| {
-        let catch_up = match role {
-            Role::Step if name == t.reward => CatchUp::ToLastStep,
-            Role::Step => CatchUp::ToEnd,
+    use contract::Topic as T;
+    let spec = |key: T, type_name: String, role: Role| {
+        let catch_up = match (role, key) {
+            (Role::Step, T::Reward) => CatchUp::ToLastStep,
+            (Role::Step, _) => CatchUp::ToEnd,
             _ => CatchUp::No,
         };
-        let topic = Topic { name: name.to_owned(), type_name, latched, write: true, catch_up };
+        let latched = c.qos_of(key).latched;
+        let topic = Topic { name: c.name(key), type_name, latched, write: true, catch_up };
         TopicSpec { topic, role, wait_for_publisher: !latched && matches!(role, Role::Episode | Role::Step) }
     };
     let (st, js) = (StringMsg::type_name(), JointState::type_name());
     let mut v = vec![
-        spec(&t.task, st.clone(), true, Role::Task),
-        spec(&t.episode, st.clone(), false, Role::Episode),
-        spec(&t.command, st.clone(), false, Role::Plain),
-        spec(&t.state, js.clone(), false, Role::Step),
-        spec(&t.reward, js.clone(), false, Role::Step),
-        spec(&t.clock, Clock::type_name(), false, Role::Clock),
+        spec(T::Task, st.clone(), Role::Task),
+        spec(T::Episode, st.clone(), Role::Episode),
+        spec(T::Command, st.clone(), Role::Plain),
+        spec(T::State, js.clone(), Role::Step),
+        spec(T::Reward, js.clone(), Role::Step),
+        spec(T::Clock, Clock::type_name(), Role::Clock),
     ];
     for i in 0..n {
-        v.push(spec(&c.observation(i), js.clone(), false, Role::Step));
-        v.push(spec(&c.action(i), js.clone(), false, Role::Step));
-        v.push(spec(&c.policy(i), UInt8MultiArray::type_name(), true, Role::Plain));
-        v.push(spec(&c.status(i), st.clone(), true, Role::Plain));
+        v.push(spec(T::Observation(i), js.clone(), Role::Step));
+        v.push(spec(T::Action(i), js.clone(), Role::Step));
+        v.push(spec(T::Policy(i), UInt8MultiArray::type_name(), Role::Plain));
+        v.push(spec(T::Status(i), st.clone(), Role::Plain));
     }
     v
 }
@@ -223,15 +225,14 @@ fn announce(bag_pub: &Publisher<StringMsg>, topic: &str, events: Vec<BagEvent>) 
 }
 
 /// Runs the recorder until SIGINT/SIGTERM; always closes the open file.
-pub fn run(args: RecordArgs) -> Result<()> {
+pub fn run(args: RecordArgs, c: &Contract) -> Result<()> {
     let shutdown = Shutdown::install()?;
-    let c = Contract::get();
     let options = args.options(c);
     options.validate().context("macfn record")?;
     std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
-    let mut ros = RosNode::new("macfn_recorder", None)?;
-    let bag_pub = ros.publisher::<StringMsg>(&c.topics.bag, true)?;
-    let task_sub = ros.subscription::<StringMsg>(&c.topics.task, true)?;
+    let mut ros = RosNode::new(c, "macfn_recorder", None)?;
+    let bag_pub = ros.publisher::<StringMsg>(contract::Topic::Bag)?;
+    let task_sub = ros.subscription::<StringMsg>(contract::Topic::Task)?;
 
     smol::block_on(async {
         info!(topic = %c.topics.task, "recorder waiting for the task metadata");
@@ -305,7 +306,7 @@ mod tests {
 
     #[test]
     fn topic_selection_keeps_task_and_episode_for_rotation() {
-        let c = Contract::get();
+        let c = &Contract::default();
         let all = select_topics(c, 2, &[]).unwrap();
         assert_eq!(all.len(), 6 + 2 * 4);
         assert!(all.iter().all(|s| s.topic.write));

@@ -1,11 +1,15 @@
 //! The one place that touches the ROS client: a node on `ros2-client` in the
 //! domain given by `ROS_DOMAIN_ID`, its spinner thread, and publishers and
-//! subscriptions with the contract's QoS (`msgs/topics.toml`).
+//! subscriptions of the run's contract topics, named and QoS'd by the contract
+//! (`msgs/topics.toml`) from their [`Topic`] key.
 
 use std::time::Duration;
 
 use anyhow::{bail, Context as _, Result};
-use macfn_msgs::{contract::Contract, ros::RosMessage};
+use macfn_msgs::{
+    contract::{Contract, Topic, TopicQos},
+    ros::RosMessage,
+};
 use ros2_client::{
     qos::{Durability, History, WhenFull},
     Context, ContextOptions, MessageTypeName, Name, Node, NodeName, NodeOptions, Publisher, QosProfile, Subscription,
@@ -32,18 +36,21 @@ pub struct RosNode {
     pub node: Node,
     // Keeps the context alive for as long as the node.
     _context: Context,
+    contract: Contract,
+    /// Keep-last depth of the non-latched topics.
     depth: usize,
 }
 
 impl RosNode {
-    /// Creates node `name` in the run's namespace (the contract's) in the domain of `ROS_DOMAIN_ID`.
-    pub fn new(name: &str, depth: Option<usize>) -> Result<Self> {
-        Self::in_domain(domain_id_from_env()?, name, depth)
+    /// Creates node `name` in the contract's namespace in the domain of `ROS_DOMAIN_ID`;
+    /// `depth` overrides the contract's keep-last depth of the non-latched topics.
+    pub fn new(contract: &Contract, name: &str, depth: Option<usize>) -> Result<Self> {
+        Self::in_domain(domain_id_from_env()?, contract, name, depth)
     }
 
     /// Creates a node in an explicit ROS domain.
-    pub fn in_domain(domain: u16, name: &str, depth: Option<usize>) -> Result<Self> {
-        let namespace = Contract::get().node_namespace();
+    pub fn in_domain(domain: u16, contract: &Contract, name: &str, depth: Option<usize>) -> Result<Self> {
+        let namespace = contract.node_namespace();
         let context = Context::with_options(ContextOptions::new().domain_id(domain))
             .with_context(|| format!("cannot create a DDS participant in ROS domain {domain}"))?;
         let node_name = NodeName::new(namespace, name).map_err(|e| anyhow::anyhow!("bad node name {namespace}/{name}: {e}"))?;
@@ -58,22 +65,28 @@ impl RosNode {
             })
             .context("cannot start the spinner thread")?;
         tracing::debug!(domain, node = name, "ROS node up");
-        Ok(Self { node, _context: context, depth: depth.unwrap_or(Contract::get().qos.depth) })
+        Ok(Self { node, _context: context, depth: depth.unwrap_or(contract.qos.depth), contract: contract.clone() })
     }
 
-    /// QoS of a contract topic: reliable; latched keys are transient-local, depth 1.
-    pub fn qos(&self, latched: bool) -> QosProfile {
+    /// The run's contract.
+    pub fn contract(&self) -> &Contract {
+        &self.contract
+    }
+
+    /// The DDS QoS of `q`: reliable; latched is transient-local, depth 1; the others
+    /// volatile, keep-last with the node's depth.
+    fn qos(&self, q: TopicQos) -> QosProfile {
         let base = QosProfile::publisher_default().reliability_reliable(WhenFull::Wait(Duration::from_millis(500)));
-        if latched {
+        if q.latched {
             base.durability(Durability::TransientLocal).history(History::KeepLast { depth: 1 })
         } else {
             base.durability(Durability::Volatile).history(History::KeepLast { depth: self.depth })
         }
     }
 
-    fn topic<M: RosMessage>(&self, topic: &str, latched: bool) -> Result<(ros2_client::dds::rustdds::Topic, QosProfile)> {
+    fn topic<M: RosMessage>(&self, topic: &str, q: TopicQos) -> Result<(ros2_client::dds::rustdds::Topic, QosProfile)> {
         let name = Name::parse(topic).map_err(|e| anyhow::anyhow!("bad topic name {topic}: {e}"))?;
-        let qos = self.qos(latched);
+        let qos = self.qos(q);
         let t = self
             .node
             .create_topic(&name, MessageTypeName::new(M::PACKAGE, M::NAME), &qos)
@@ -81,13 +94,22 @@ impl RosNode {
         Ok((t, qos))
     }
 
-    pub fn publisher<M: RosMessage + Serialize>(&mut self, topic: &str, latched: bool) -> Result<Publisher<M>> {
-        let (t, qos) = self.topic::<M>(topic, latched)?;
-        self.node.create_publisher(&t, Some(qos)).map_err(|e| anyhow::anyhow!("cannot publish on {topic}: {e:?}"))
+    /// A publisher on a contract topic, with the contract's name and QoS for it.
+    pub fn publisher<M: RosMessage + Serialize>(&mut self, topic: Topic) -> Result<Publisher<M>> {
+        let (name, q) = (self.contract.name(topic), self.contract.qos_of(topic));
+        let (t, qos) = self.topic::<M>(&name, q)?;
+        self.node.create_publisher(&t, Some(qos)).map_err(|e| anyhow::anyhow!("cannot publish on {name}: {e:?}"))
     }
 
-    pub fn subscription<M: RosMessage + DeserializeOwned + 'static>(&mut self, topic: &str, latched: bool) -> Result<Subscription<M>> {
-        let (t, qos) = self.topic::<M>(topic, latched)?;
+    /// A subscription to a contract topic, with the contract's name and QoS for it.
+    pub fn subscription<M: RosMessage + DeserializeOwned + 'static>(&mut self, topic: Topic) -> Result<Subscription<M>> {
+        let (name, q) = (self.contract.name(topic), self.contract.qos_of(topic));
+        self.subscription_named(&name, q)
+    }
+
+    /// A subscription to any topic by its resolved name (the recorder's extra topics).
+    pub fn subscription_named<M: RosMessage + DeserializeOwned + 'static>(&mut self, topic: &str, q: TopicQos) -> Result<Subscription<M>> {
+        let (t, qos) = self.topic::<M>(topic, q)?;
         self.node.create_subscription(&t, Some(qos)).map_err(|e| anyhow::anyhow!("cannot subscribe to {topic}: {e:?}"))
     }
 

@@ -19,7 +19,7 @@ use futures::FutureExt;
 use indicatif::ProgressBar;
 use macfn_bags::{read_dataset_with, ReadOptions};
 use macfn_msgs::{
-    contract::Contract,
+    contract::{Contract, Topic},
     payload::{self, ActMode, AgentStatus, BagEvent},
     StringMsg, Task, UInt8MultiArray,
 };
@@ -110,13 +110,13 @@ fn load_config(args: &TrainArgs) -> Result<TrainConfig> {
     Ok(cfg)
 }
 
-pub fn run(args: TrainArgs) -> Result<()> {
+pub fn run(args: TrainArgs, c: &Contract) -> Result<()> {
     let cfg = load_config(&args)?;
     std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
     if args.bags.is_empty() {
-        run_loop(args, cfg)
+        run_loop(args, cfg, c)
     } else {
-        run_offline(args, cfg)
+        run_offline(args, cfg, c)
     }
 }
 
@@ -132,9 +132,9 @@ fn expand(globs: &[String]) -> Result<Vec<PathBuf>> {
     Ok(files)
 }
 
-fn run_offline(args: TrainArgs, cfg: TrainConfig) -> Result<()> {
+fn run_offline(args: TrainArgs, cfg: TrainConfig, c: &Contract) -> Result<()> {
     let files = expand(&args.bags)?;
-    let data = read_dataset_with(&files, &ReadOptions { contract: Contract::get().clone(), ..ReadOptions::sample_only() }).context("reading the bags")?;
+    let data = read_dataset_with(&files, &ReadOptions { contract: c.clone(), ..ReadOptions::sample_only() }).context("reading the bags")?;
     for w in &data.warnings {
         warn!("{w}");
     }
@@ -192,12 +192,11 @@ async fn next_json<T: for<'de> serde::Deserialize<'de>>(sub: &Subscription<Strin
     }
 }
 
-fn run_loop(args: TrainArgs, cfg: TrainConfig) -> Result<()> {
+fn run_loop(args: TrainArgs, cfg: TrainConfig, c: &Contract) -> Result<()> {
     let shutdown = Shutdown::install()?;
-    let c = Contract::get();
-    let mut ros = RosNode::new("macfn_trainer", None)?;
-    let task_sub = ros.subscription::<StringMsg>(&c.topics.task, true)?;
-    let bag_sub = ros.subscription::<StringMsg>(&c.topics.bag, true)?;
+    let mut ros = RosNode::new(c, "macfn_trainer", None)?;
+    let task_sub = ros.subscription::<StringMsg>(Topic::Task)?;
+    let bag_sub = ros.subscription::<StringMsg>(Topic::Bag)?;
     let bridge = BridgeClient::new(&mut ros)?;
     let startup = Duration::from_secs_f64(args.startup_timeout_s);
 
@@ -212,10 +211,10 @@ fn run_loop(args: TrainArgs, cfg: TrainConfig) -> Result<()> {
     let Some(task) = task else { return Ok(()) };
     let task = Task::try_from(task).with_context(|| format!("the task metadata on {}", c.topics.task))?;
     let n = task.n_agents;
-    let mut deploy = RosDeploy { pubs: Vec::new(), subs: Vec::new(), statuses: vec![None; n], c, shutdown: shutdown.clone() };
+    let mut deploy = RosDeploy { pubs: Vec::new(), subs: Vec::new(), statuses: vec![None; n], c: c.clone(), shutdown: shutdown.clone() };
     for i in 0..n {
-        deploy.pubs.push(ros.publisher::<UInt8MultiArray>(&c.policy(i), true)?);
-        deploy.subs.push(ros.subscription::<StringMsg>(&c.status(i), true)?);
+        deploy.pubs.push(ros.publisher::<UInt8MultiArray>(Topic::Policy(i))?);
+        deploy.subs.push(ros.subscription::<StringMsg>(Topic::Status(i))?);
     }
     let (mut trainer, resumed) = Trainer::open(task.clone(), cfg, &args.out)?;
     if let Some(t) = args.threads {
@@ -257,7 +256,7 @@ fn run_loop(args: TrainArgs, cfg: TrainConfig) -> Result<()> {
         distinct_threshold: args.distinct_threshold,
         contract: c.clone(),
     };
-    let mut collect = RosCollect { bridge, bag_sub, c, shutdown: shutdown.clone() };
+    let mut collect = RosCollect { bridge, bag_sub, c: c.clone(), shutdown: shutdown.clone() };
     let mut progress = Bar { pb: None, shutdown: shutdown.clone() };
     let outcome = rounds::run_rounds(&mut trainer, resumed, &config, &mut collect, &mut deploy, &mut progress)?;
     let Outcome::Finished(s) = outcome else { return Ok(()) };
@@ -282,7 +281,7 @@ fn run_loop(args: TrainArgs, cfg: TrainConfig) -> Result<()> {
 struct RosCollect {
     bridge: BridgeClient,
     bag_sub: Subscription<StringMsg>,
-    c: &'static Contract,
+    c: Contract,
     shutdown: Shutdown,
 }
 
@@ -292,7 +291,7 @@ impl Collect for RosCollect {
             let (records, command) = self.bridge.run(episodes, mode, &self.shutdown, label, None).await?;
             // Every command is followed by waiting for the recorder to close its bag, so
             // the next command's messages can only land in the next file.
-            let files = wait_bag_closed(&self.bag_sub, self.c, command, &self.shutdown).await?;
+            let files = wait_bag_closed(&self.bag_sub, &self.c, command, &self.shutdown).await?;
             Ok(Collected { returns: records.into_iter().map(|e| e.ret).collect(), files })
         })
         .map_err(|e: anyhow::Error| e.into())
@@ -304,7 +303,7 @@ struct RosDeploy {
     pubs: Vec<Publisher<UInt8MultiArray>>,
     subs: Vec<Subscription<StringMsg>>,
     statuses: Vec<Option<AgentStatus>>,
-    c: &'static Contract,
+    c: Contract,
     shutdown: Shutdown,
 }
 
