@@ -199,7 +199,7 @@ pub fn run(args: AgentArgs, c: &Contract) -> Result<()> {
     let act_pub = ros.publisher::<JointState>(Topic::Action(id))?;
     let st_pub = ros.publisher::<StringMsg>(Topic::Status(id))?;
 
-    smol::block_on(async {
+    crate::ros::block_on(async {
         info!(agent = id, topic = %c.topics.task, "waiting for the task metadata");
         let task = futures::select! {
             r = task_sub.async_take().fuse() => {
@@ -244,7 +244,8 @@ pub fn run(args: AgentArgs, c: &Contract) -> Result<()> {
         let mut obs_stream = Box::pin(obs_sub.async_stream());
         let mut pol_stream = Box::pin(pol_sub.async_stream());
         let mut ep_stream = Box::pin(ep_sub.async_stream());
-        let mut tick = smol::Timer::interval(Duration::from_millis(20));
+        let mut tick = tokio::time::interval(Duration::from_millis(20));
+        tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
         let mut published_rejected = 0u64;
         loop {
             let mut status_changed = false;
@@ -272,7 +273,7 @@ pub fn run(args: AgentArgs, c: &Contract) -> Result<()> {
                     Ok((m, _)) => to_serve = Some(m),
                     Err(e) => agent.rejected.reject("observation-cdr", || format!("{obs_topic}: {e:?}")),
                 },
-                _ = tick.next().fuse() => {
+                _ = tick.tick().fuse() => {
                     if deferred.as_ref().is_some_and(|(_, t)| t.elapsed() > Duration::from_secs(1)) {
                         let (o, _) = deferred.take().expect("checked");
                         warn!(agent = id, stamp = ?o.header.stamp, "no start event for this episode's first observation after 1 s; starting the episode anyway, in the previous episode's mode");
@@ -314,5 +315,5 @@ pub fn run(args: AgentArgs, c: &Contract) -> Result<()> {
         }
         info!(agent = id, rejected = agent.rejected.total, "agent stopping");
         Ok(())
-    })
+    })?
 }

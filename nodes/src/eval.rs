@@ -201,7 +201,7 @@ pub fn run(args: EvalArgs, c: &Contract) -> Result<()> {
     let task_sub = ros.subscription::<StringMsg>(Topic::Task)?;
     let status: Vec<_> = (0..n).map(|i| ros.subscription::<StringMsg>(Topic::Status(i))).collect::<Result<_>>()?;
 
-    smol::block_on(async {
+    crate::ros::block_on(async {
         let mut greedy = Vec::new();
         let mut sampled: Vec<Episode> = Vec::new();
         let mut task = None;
@@ -275,5 +275,5 @@ pub fn run(args: EvalArgs, c: &Contract) -> Result<()> {
         println!("   report: {}", path.display());
         info!("evaluation done");
         Ok(())
-    })
+    })?
 }

@@ -234,7 +234,7 @@ pub fn run(args: RecordArgs, c: &Contract) -> Result<()> {
     let bag_pub = ros.publisher::<StringMsg>(contract::Topic::Bag)?;
     let task_sub = ros.subscription::<StringMsg>(contract::Topic::Task)?;
 
-    smol::block_on(async {
+    crate::ros::block_on(async {
         info!(topic = %c.topics.task, "recorder waiting for the task metadata");
         let first_task = futures::select! {
             r = task_sub.async_take().fuse() => r.map_err(|e| anyhow::anyhow!("reading {}: {e:?}", c.topics.task))?,
@@ -297,7 +297,7 @@ pub fn run(args: RecordArgs, c: &Contract) -> Result<()> {
         info!(file = %fin.last.display(), messages = fin.messages, files = fin.files.len(), "recorder stopped");
         fin.drops.write(&fin.drops_path, &fin.files).context("writing the drop report")?;
         Ok(())
-    })
+    })?
 }
 
 #[cfg(test)]

@@ -58,10 +58,10 @@ impl RosNode {
         let spinner = node.spinner().map_err(|e| anyhow::anyhow!("cannot create spinner: {e:?}"))?;
         std::thread::Builder::new()
             .name("ros-spinner".into())
-            .spawn(move || {
-                if let Err(e) = smol::block_on(spinner.spin()) {
-                    tracing::warn!("ROS spinner stopped: {e:?}");
-                }
+            .spawn(move || match block_on(spinner.spin()) {
+                Ok(Ok(())) => {}
+                Ok(Err(e)) => tracing::warn!("ROS spinner stopped: {e:?}"),
+                Err(e) => tracing::warn!("ROS spinner did not start: {e:#}"),
             })
             .context("cannot start the spinner thread")?;
         tracing::debug!(domain, node = name, "ROS node up");
@@ -154,12 +154,20 @@ impl Shutdown {
     /// Resolves once shutdown is requested (polls every 50 ms).
     pub async fn wait(&self) {
         while !self.requested() {
-            smol::Timer::after(Duration::from_millis(50)).await;
+            sleep(Duration::from_millis(50)).await;
         }
     }
 }
 
-/// A future that resolves after `d`.
+/// Runs `fut` to completion on this thread, on a current-thread tokio runtime with its
+/// timer (ros2-client's futures need no particular executor; the nodes' timers are
+/// tokio's). Every node's async part goes through here.
+pub fn block_on<F: std::future::Future>(fut: F) -> Result<F::Output> {
+    let rt = tokio::runtime::Builder::new_current_thread().enable_time().build().context("cannot start the tokio runtime")?;
+    Ok(rt.block_on(fut))
+}
+
+/// A future that resolves after `d` (inside [`block_on`]).
 pub async fn sleep(d: Duration) {
-    smol::Timer::after(d).await;
+    tokio::time::sleep(d).await;
 }

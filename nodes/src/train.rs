@@ -201,13 +201,13 @@ fn run_loop(args: TrainArgs, cfg: TrainConfig, c: &Contract) -> Result<()> {
     let startup = Duration::from_secs_f64(args.startup_timeout_s);
 
     info!(topic = %c.topics.task, "trainer waiting for the task metadata");
-    let task = smol::block_on(async {
+    let task = crate::ros::block_on(async {
         futures::select! {
             t = next_json::<macfn_msgs::payload::TaskInfo>(&task_sub, &c.topics.task, "TaskInfo").fuse() => Ok(Some(t?)),
             _ = crate::ros::sleep(startup).fuse() => bail!("no task metadata on {} within {:.0?}: is the bridge running in this ROS domain?", c.topics.task, startup),
             _ = shutdown.wait().fuse() => Ok(None),
         }
-    })?;
+    })??;
     let Some(task) = task else { return Ok(()) };
     let task = Task::try_from(task).with_context(|| format!("the task metadata on {}", c.topics.task))?;
     let n = task.n_agents;
@@ -287,14 +287,15 @@ struct RosCollect {
 
 impl Collect for RosCollect {
     fn collect(&mut self, episodes: usize, mode: ActMode, label: &str) -> std::result::Result<Collected, External> {
-        smol::block_on(async {
+        crate::ros::block_on(async {
             let (records, command) = self.bridge.run(episodes, mode, &self.shutdown, label, None).await?;
             // Every command is followed by waiting for the recorder to close its bag, so
             // the next command's messages can only land in the next file.
             let files = wait_bag_closed(&self.bag_sub, &self.c, command, &self.shutdown).await?;
             Ok(Collected { returns: records.into_iter().map(|e| e.ret).collect(), files })
         })
-        .map_err(|e: anyhow::Error| e.into())
+        .and_then(|r: Result<Collected>| r)
+        .map_err(|e| e.into())
     }
 }
 
