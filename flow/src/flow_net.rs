@@ -298,7 +298,7 @@ impl FlowNet {
 
     /// [`FlowNet::log_flow`] into a reusable cache (result in `cache.log_f`).
     pub fn log_flow_with(&self, obs: &[f32], act: &[f32], cache: &mut FlowCache) -> Result<()> {
-        let n = if self.act_dim > 0 { act.len() / self.act_dim } else { obs.len() / self.obs_dim.max(1) };
+        let n = act.len().checked_div(self.act_dim).unwrap_or_else(|| obs.len() / self.obs_dim.max(1));
         check_len("observations (n * obs_dim)", n * self.obs_dim, obs.len())?;
         check_len("actions (n * act_dim)", n * self.act_dim, act.len())?;
         check_finite("observations", obs)?;

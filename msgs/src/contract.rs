@@ -249,7 +249,7 @@ mod tests {
         assert_eq!(c.name(Topic::Status(4)), "/agent_4/status");
         assert_eq!(c.qos_of(Topic::Policy(2)), TopicQos { latched: true, depth: 1 });
         assert_eq!(c.qos_of(Topic::Action(2)), TopicQos { latched: false, depth: 100 });
-        assert_eq!(c.qos_of(Topic::Bag).latched, true);
+        assert!(c.qos_of(Topic::Bag).latched);
         assert_eq!(Contract::new("/team_b").unwrap().name(Topic::Task), "/team_b/macfn/task");
         assert!(Contract::new("team_b").is_err());
         assert_eq!(c.agent_topic("/agent_12/action"), Some((12, "action")));

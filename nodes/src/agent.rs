@@ -71,7 +71,7 @@ impl Rejections {
         let n = self.by_kind.entry(kind).or_default();
         *n += 1;
         // The first of each kind, then every 100th.
-        if *n == 1 || *n % 100 == 0 {
+        if *n == 1 || (*n).is_multiple_of(100) {
             warn!(kind, count = *n, "rejected input: {}", detail());
         }
     }

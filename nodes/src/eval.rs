@@ -9,6 +9,7 @@
 //!   between the sampled terminal positions and the reward-proportional target
 //!   (`macfn_trainer::terminal`), with the uniform policy's distance beside it and
 //!   a picture of both (`terminal.png`).
+//!
 //! It starts the bridge and one agent process per weights file itself.
 
 use std::{

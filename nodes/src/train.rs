@@ -341,7 +341,7 @@ impl RosDeploy {
                     .statuses
                     .iter()
                     .enumerate()
-                    .filter(|(_, s)| !s.as_ref().is_some_and(|s| s.received_version >= version))
+                    .filter(|(_, s)| s.as_ref().is_none_or(|s| s.received_version < version))
                     .map(|(i, s)| format!("agent_{i} (has {})", s.as_ref().map_or(0, |s| s.received_version)))
                     .collect();
                 bail!("agents did not confirm policy version {version} within 30 s: {}", late.join(", "));
