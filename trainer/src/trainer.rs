@@ -334,7 +334,9 @@ mod tests {
         let first = t.train(20, |_, _| true).unwrap();
         let later = t.train(300, |_, _| true).unwrap();
         assert!(first.mean_loss.is_finite() && later.last_loss.is_finite());
-        assert!(later.mean_loss < first.mean_loss, "loss did not fall: {} then {}", first.mean_loss, later.mean_loss);
+        // Measured: 0.66 over the first 20 updates, 0.033 over the next 300 (ratio 0.05); a
+        // quarter leaves 5x room, and a learner that does not learn (lr 0) stays near 1.
+        assert!(later.mean_loss < 0.25 * first.mean_loss, "loss did not fall to a quarter: {} then {}", first.mean_loss, later.mean_loss);
         let saved = t.save().unwrap();
         assert_eq!(saved.len(), 2);
         for (i, (path, bytes)) in saved.iter().enumerate() {
