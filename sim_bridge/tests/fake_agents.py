@@ -29,7 +29,7 @@ NS = 1_000_000_000
 # stamp unless given as (stamp_ns, effort); bytes are published raw); [] means no answer.
 Policy = Callable[[int, int, list[float]], list[Any]]
 # The `domain` fixture of conftest.py: domain(test name, base id) -> ROS domain id.
-Domain = Callable[[str, int], int]
+Domain = Callable[[str], int]
 
 
 def stop(proc: subprocess.Popen[bytes], timeout: float = 15.0) -> int:

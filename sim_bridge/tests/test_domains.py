@@ -1,4 +1,4 @@
-"""conftest's `domain(name, base)`: the base id plus $MACFN_DOMAIN_OFFSET, checked."""
+"""conftest's `domain(name)`: the table's base id (tests/domains.toml) plus $MACFN_DOMAIN_OFFSET, checked."""
 
 from __future__ import annotations
 
@@ -7,18 +7,20 @@ import pytest
 from fake_agents import Domain
 
 
-def test_domain_adds_the_offset_and_checks_the_range(domain: Domain, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_domain_reads_the_table_adds_the_offset_and_checks_the_range(domain: Domain, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.delenv("MACFN_DOMAIN_OFFSET", raising=False)
-    assert domain("bridge-lockstep", 61) == 61
-    monkeypatch.setenv("MACFN_DOMAIN_OFFSET", "30")
-    assert domain("bridge-lockstep", 61) == 91 and domain("bridge-namespaces", 60) == 90
-    monkeypatch.setenv("MACFN_DOMAIN_OFFSET", "41")
-    assert domain("bridge-namespaces", 60) == 101
-    with pytest.raises(ValueError, match=r"test 'bridge-lockstep': domain 61 \+ MACFN_DOMAIN_OFFSET 41 = 102 is outside 0\.\.101"):
-        domain("bridge-lockstep", 61)
-    monkeypatch.setenv("MACFN_DOMAIN_OFFSET", "-70")
-    with pytest.raises(ValueError, match="= -9 is outside"):
-        domain("bridge-lockstep", 61)
+    assert domain("pytest_protocol_lockstep") == 25 and domain("pytest_render_bridge") == 34
+    monkeypatch.setenv("MACFN_DOMAIN_OFFSET", "45")
+    assert domain("pytest_protocol_lockstep") == 70
+    monkeypatch.setenv("MACFN_DOMAIN_OFFSET", "77")
+    with pytest.raises(ValueError, match=r"test 'pytest_protocol_lockstep': domain 25 \+ MACFN_DOMAIN_OFFSET 77 = 102 is outside 0\.\.101"):
+        domain("pytest_protocol_lockstep")
+    monkeypatch.setenv("MACFN_DOMAIN_OFFSET", "-30")
+    with pytest.raises(ValueError, match="= -5 is outside"):
+        domain("pytest_protocol_lockstep")
     monkeypatch.setenv("MACFN_DOMAIN_OFFSET", "ten")
     with pytest.raises(ValueError, match="MACFN_DOMAIN_OFFSET='ten' is not an integer"):
-        domain("bridge-lockstep", 61)
+        domain("pytest_protocol_lockstep")
+    monkeypatch.delenv("MACFN_DOMAIN_OFFSET")
+    with pytest.raises(KeyError, match="no single domain 'bridge-lockstep'"):
+        domain("bridge-lockstep")

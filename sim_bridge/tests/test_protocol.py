@@ -25,7 +25,7 @@ def heading(a: float) -> np.ndarray:
 
 
 def test_lockstep_events_and_command_done(tmp_path: Path, cleanup, domain: Domain) -> None:
-    ros_domain = domain("bridge-lockstep", 61)
+    ros_domain = domain("pytest_protocol_lockstep")
     log = tmp_path / "bridge.log"
     actions = {0: 0.5, 1: -0.25}
 
@@ -94,7 +94,7 @@ def test_lockstep_events_and_command_done(tmp_path: Path, cleanup, domain: Domai
 
 
 def test_timeout_aborts_and_bad_actions_are_rejected(tmp_path: Path, cleanup, domain: Domain) -> None:
-    ros_domain = domain("bridge-timeout", 62)
+    ros_domain = domain("pytest_protocol_timeout")
     log = tmp_path / "bridge.log"
     seen_start = []
 
@@ -138,7 +138,7 @@ def test_timeout_aborts_and_bad_actions_are_rejected(tmp_path: Path, cleanup, do
 def test_episodes_flag_runs_and_exits(tmp_path: Path, cleanup, domain: Domain) -> None:
     """`--episodes 25`: 25 sample episodes under command id 0 without any command, then a
     clean exit. (Its throughput is a benchmark: benches/bridge_lockstep.py.)"""
-    ros_domain = domain("bridge-episodes-flag", 63)
+    ros_domain = domain("pytest_protocol_episodes")
     log = tmp_path / "bridge.log"
     agents = FakeAgents(ros_domain, 2, lambda i, ns, o: [[0.0]])
     cleanup.append(agents)
@@ -164,7 +164,7 @@ def test_episodes_flag_runs_and_exits(tmp_path: Path, cleanup, domain: Domain) -
 
 
 def test_sigint_exits_cleanly(tmp_path: Path, cleanup, domain: Domain) -> None:
-    ros_domain = domain("bridge-sigint", 64)
+    ros_domain = domain("pytest_protocol_sigint")
     log = tmp_path / "bridge.log"
     agents, bridge = start_run(cleanup, ros_domain, 1, lambda i, ns, o: [[0.0]], log, "--task", "point-robot")
     assert agents.task[0]["task"] == "point-robot" and agents.task[0]["obs_labels"] == [["x", "y"]]
@@ -175,7 +175,7 @@ def test_sigint_exits_cleanly(tmp_path: Path, cleanup, domain: Domain) -> None:
 def test_sigint_while_waiting_for_actions_aborts_and_exits_promptly(tmp_path: Path, cleanup, domain: Domain) -> None:
     """The main thread blocks in rcl_wait for the actions (no executor); SIGINT must still
     end the wait within a slice, abort the episode ("bridge stopping") and exit 0."""
-    ros_domain = domain("bridge-sigint-waiting", 65)
+    ros_domain = domain("pytest_protocol_sigint_waiting")
     log = tmp_path / "bridge.log"
     agents, bridge = start_run(cleanup, ros_domain, 1, lambda i, ns, o: [], log, "--task", "point-robot", "--action-timeout", "60")  # never answers
     agents.command({"op": "run", "command": 3, "episodes": 1, "mode": "sample"})

@@ -65,7 +65,7 @@ def check_episodes(agents: FakeAgents, task: str, seeds: list[int]) -> list[int]
 
 
 def test_food_collection_lockstep_bad_actions_and_sparse_reward(tmp_path: Path, cleanup, domain: Domain) -> None:
-    ros_domain = domain("bridge-mpe-food", 69)
+    ros_domain = domain("pytest_mpe_food_collection")
     log = tmp_path / "bridge.log"
 
     def policy(i: int, ns: int, obs: list[float]):
@@ -115,20 +115,20 @@ def test_food_collection_lockstep_bad_actions_and_sparse_reward(tmp_path: Path, 
 @pytest.mark.parametrize(
     "places",
     [
-        pytest.param({66: (("bridge-two-domains-a", 66), ""), 67: (("bridge-two-domains-b", 67), "")}, id="two-domains"),
-        pytest.param({66: (("bridge-namespaces", 60), "/team_a"), 67: (("bridge-namespaces", 60), "/team_b")}, id="one-domain-two-namespaces"),
+        pytest.param({66: ("pytest_mpe_two_domains_a", ""), 67: ("pytest_mpe_two_domains_b", "")}, id="two-domains"),
+        pytest.param({66: ("pytest_mpe_namespaces", "/team_a"), 67: ("pytest_mpe_namespaces", "/team_b")}, id="one-domain-two-namespaces"),
     ],
 )
 def test_two_bridges_run_at_once(tmp_path: Path, cleanup, domain: Domain, places) -> None:
     """Food collection and predator-prey, 8 episodes each, commanded together, either in
-    two ROS domains (66, 67) with the same topic names, or in one domain (60) under the
+    two ROS domains (the table's pytest_mpe_two_domains_a/_b) with the same topic names, or in one domain under the
     namespaces /team_a and /team_b: both complete, their episodes overlap in time, and each
     side receives only its own task, seeds and observations."""
     sides = {66: ("food-collection-sparse", 100), 67: ("predator-prey-sparse", 200)}
     agents, bridges = {}, {}
     for d, (task, seed) in sides.items():
-        (name, base), ns = places[d]
-        ros_domain = domain(name, base)
+        name, ns = places[d]
+        ros_domain = domain(name)
         agents[d] = FakeAgents(ros_domain, 3, lambda i, ns, o: [action(i, (ns % NS) // STEP_NS)], namespace=ns)
         cleanup.append(agents[d])
         bridges[d] = start_bridge(ros_domain, tmp_path / f"bridge{d}.log", "--task", task, "--seed", str(seed), "--namespace", ns or "/")

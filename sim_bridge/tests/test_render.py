@@ -76,7 +76,7 @@ def test_render_rejects_a_bad_output_name(tmp_path: Path) -> None:
 
 
 def test_bridge_render_dir_writes_one_gif_per_episode(tmp_path: Path, domain: Domain) -> None:
-    ros_domain = domain("bridge-render", 68)
+    ros_domain = domain("pytest_render_bridge")
     out = tmp_path / "render"
     agents = FakeAgents(ros_domain, 2, lambda i, ns, o: [[0.5 if i == 0 else -0.5]])
     bridge = start_bridge(ros_domain, tmp_path / "bridge.log", "--task", "robot-navigation-sparse", "--episodes", "2",
