@@ -99,6 +99,7 @@ fn start_group(task: &str, n: usize, seed: u64, weights: Option<&[PathBuf]>, k: 
     g.0.push(Running { name: "bridge".into(), main: false, child: spawn_child("bridge", &argv, domain, namespace, &env, false)?, status: None });
     for i in 0..n {
         let mut argv = vec![me.clone(), "agent".into(), "--id".into(), i.to_string(), "--k".into(), k.to_string()];
+        argv.extend(["--seed".into(), agent_seed(seed, i).to_string()]);
         if let Some(w) = weights {
             argv.push("--weights".into());
             argv.push(w[i].display().to_string());
@@ -107,6 +108,13 @@ fn start_group(task: &str, n: usize, seed: u64, weights: Option<&[PathBuf]>, k: 
         g.0.push(Running { name: name.clone(), main: false, child: spawn_child(&name, &argv, domain, namespace, &env, false)?, status: None });
     }
     Ok(g)
+}
+
+/// The candidate/sampling seed of agent `i` under evaluation seed `seed`: a fresh stream per
+/// evaluation seed (else every seed's episodes would repeat each other on a deterministic
+/// task); seed 0 keeps the agents' own default (their id).
+fn agent_seed(seed: u64, i: usize) -> u64 {
+    seed.wrapping_mul(1 << 20).wrapping_add(i as u64)
 }
 
 /// Waits until the bridge listens and published its task, and every agent published its
@@ -277,4 +285,19 @@ pub fn run(args: EvalArgs, c: &Contract) -> Result<()> {
         info!("evaluation done");
         Ok(())
     })?
+}
+
+#[cfg(test)]
+mod tests {
+    use super::agent_seed;
+
+    #[test]
+    fn every_evaluation_seed_gives_every_agent_its_own_stream() {
+        let seeds: Vec<u64> = (0..4).flat_map(|s| (0..5).map(move |i| agent_seed(s, i))).collect();
+        let mut unique = seeds.clone();
+        unique.sort_unstable();
+        unique.dedup();
+        assert_eq!(unique.len(), seeds.len(), "{seeds:?}");
+        assert_eq!((agent_seed(0, 0), agent_seed(0, 3)), (0, 3), "seed 0 keeps the agents' default seeds (their ids)");
+    }
 }
