@@ -62,6 +62,18 @@ pub struct Arena {
     pub proportional_target: bool,
 }
 
+/// A task's rule for the distinctive-trajectory count (the paper's diversity metric): an
+/// episode is *valid* when its return is at least `valid_return`; a valid episode is
+/// *distinctive* when its distance to every distinctive one kept before (the mean per-step
+/// Euclidean distance between global states) exceeds `distance`. Published by the bridge
+/// next to the TaskInfo fields (key `diversity`; carried by [`crate::Task`], see there).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Diversity {
+    pub valid_return: f64,
+    pub distance: f64,
+}
+
 /// Outcome of an episode.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]

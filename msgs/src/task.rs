@@ -5,22 +5,57 @@
 //! `action_low`, `action_high`, `obs_labels`, `action_labels`) has `n_agents` entries;
 //! dimensions are at least 1 and match their labels; each action box has one finite
 //! `low < high` pair per action dimension; the episode has at least one step; an arena's
-//! position entries exist in every observation and its bounds are finite and ordered.
+//! position entries exist in every observation and its bounds are finite and ordered; a
+//! diversity rule has a finite `valid_return` and a finite `distance > 0`.
+//!
+//! The diversity rule (the JSON key `diversity` of the task payload, optional) is held by
+//! the `Task`, not by the `TaskInfo` struct: [`Task::parse`] and `Task`'s serde read and
+//! write it next to the TaskInfo fields, so a Task round-trips the whole payload, while
+//! `TaskInfo` (built field by field in several crates) keeps its fields and ignores the key.
 
 use std::ops::Deref;
 
 use serde::{Deserialize, Serialize};
 
-use crate::{payload::TaskInfo, Error, Result};
+use crate::{
+    payload::{Diversity, TaskInfo},
+    Error, Result,
+};
 
-/// A validated [`TaskInfo`]; read its fields through `Deref`.
+/// A validated [`TaskInfo`] with the task's optional [`Diversity`] rule; read the TaskInfo
+/// fields through `Deref`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(try_from = "TaskInfo", into = "TaskInfo")]
-pub struct Task(TaskInfo);
+#[serde(try_from = "TaskPayload", into = "TaskPayload")]
+pub struct Task(TaskInfo, Option<Diversity>);
+
+/// The task payload as sent, unchecked: the TaskInfo fields and the optional `diversity`
+/// (for a reader that parses first and validates with its own error context).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TaskPayload {
+    #[serde(flatten)]
+    pub info: TaskInfo,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub diversity: Option<Diversity>,
+}
+
+impl TryFrom<TaskPayload> for Task {
+    type Error = Error;
+
+    fn try_from(w: TaskPayload) -> Result<Self> {
+        Task::try_from(w.info)?.with_diversity(w.diversity)
+    }
+}
+
+impl From<Task> for TaskPayload {
+    fn from(t: Task) -> Self {
+        TaskPayload { info: t.0, diversity: t.1 }
+    }
+}
 
 impl TryFrom<TaskInfo> for Task {
     type Error = Error;
 
+    /// A task without a diversity rule.
     fn try_from(t: TaskInfo) -> Result<Self> {
         let bad = |detail: String| Err(Error::Task { task: t.task.clone(), detail });
         let n = t.n_agents;
@@ -76,11 +111,12 @@ impl TryFrom<TaskInfo> for Task {
                 return bad(format!("arena bounds [{lo}, {hi}] need finite low < high"));
             }
         }
-        Ok(Self(t))
+        Ok(Self(t, None))
     }
 }
 
 impl From<Task> for TaskInfo {
+    /// The TaskInfo fields (the diversity rule is dropped).
     fn from(t: Task) -> Self {
         t.0
     }
@@ -94,9 +130,27 @@ impl Deref for Task {
 }
 
 impl Task {
-    /// Parses and checks a TaskInfo JSON payload received on `topic`.
+    /// Parses and checks a TaskInfo JSON payload received on `topic` (with its `diversity`).
     pub fn parse(topic: &str, data: &str) -> Result<Self> {
-        Self::try_from(crate::payload::parse::<TaskInfo>(topic, "TaskInfo", data)?)
+        Self::try_from(crate::payload::parse::<TaskPayload>(topic, "TaskInfo", data)?)
+    }
+
+    /// This task with the diversity rule `d` (checked: finite `valid_return`, finite `distance > 0`).
+    pub fn with_diversity(self, d: Option<Diversity>) -> Result<Self> {
+        if let Some(d) = &d {
+            if !(d.valid_return.is_finite() && d.distance.is_finite() && d.distance > 0.0) {
+                return Err(Error::Task {
+                    task: self.0.task.clone(),
+                    detail: format!("diversity valid_return {} and distance {} need a finite return and a finite distance > 0", d.valid_return, d.distance),
+                });
+            }
+        }
+        Ok(Self(self.0, d))
+    }
+
+    /// The task's distinctive-trajectory rule, if the bridge sent one.
+    pub fn diversity(&self) -> Option<&Diversity> {
+        self.1.as_ref()
     }
 
     /// The wire form.
@@ -118,7 +172,7 @@ impl Task {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::payload::Arena;
+    use crate::payload::{Arena, Diversity};
 
     fn info() -> TaskInfo {
         TaskInfo {
@@ -173,6 +227,26 @@ mod tests {
         let mut t = info();
         t.action_dims[0] = 2;
         assert!(Task::parse("/t", &crate::payload::to_json(&t)).is_err());
+    }
+
+    #[test]
+    fn the_diversity_rule_travels_with_the_task_and_is_checked() {
+        let d = Diversity { valid_return: 2.0, distance: 0.5 };
+        let t = Task::try_from(info()).unwrap().with_diversity(Some(d)).unwrap();
+        assert_eq!(t.diversity(), Some(&d));
+        let json = crate::payload::to_json(&t);
+        assert!(json.contains(r#""diversity":{"valid_return":2.0,"distance":0.5}"#), "{json}");
+        assert_eq!(Task::parse("/t", &json).unwrap(), t);
+        // Without the key: no rule, and the payload is the TaskInfo's.
+        assert_eq!(Task::parse("/t", &crate::payload::to_json(&info())).unwrap().diversity(), None);
+        for (bad, want) in [((f64::NAN, 1.0), "valid_return NaN"), ((1.0, 0.0), "distance 0"), ((1.0, -1.0), "distance -1"), ((1.0, f64::INFINITY), "inf")] {
+            let e = Task::try_from(info()).unwrap().with_diversity(Some(Diversity { valid_return: bad.0, distance: bad.1 })).unwrap_err().to_string();
+            assert!(e.contains(want), "expected {want:?} in {e:?}");
+        }
+        let text = json.replace(r#""distance":0.5"#, r#""distance":-0.5"#);
+        assert!(Task::parse("/t", &text).unwrap_err().to_string().contains("distance -0.5"));
+        let text = json.replace(r#""distance":0.5"#, r#""distance":0.5,"x":1"#);
+        assert!(Task::parse("/t", &text).is_err(), "unknown fields in diversity are refused");
     }
 
     #[test]

@@ -6,7 +6,8 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use macfn_msgs::payload::{self, ActMode, AgentStatus, Arena, BagEvent, ClosedBy, Command, EpisodeEvent, EpisodeStatus, TaskInfo};
+use macfn_msgs::payload::{self, ActMode, AgentStatus, Arena, BagEvent, ClosedBy, Command, Diversity, EpisodeEvent, EpisodeStatus, TaskInfo};
+use macfn_msgs::Task;
 use serde::de::DeserializeOwned;
 use serde::Serialize;
 use serde_json::Value;
@@ -64,7 +65,8 @@ fn round_trip<T: DeserializeOwned + Serialize>(name: &str, text: &str) -> Result
 
 fn round_trip_kind(name: &str, text: &str) -> Result<String, String> {
     match kind(name) {
-        "task" => round_trip::<TaskInfo>(name, text),
+        // The validated Task: it carries the optional `diversity` beside the TaskInfo fields.
+        "task" => round_trip::<Task>(name, text),
         "command" => round_trip::<Command>(name, text),
         "episode" => round_trip::<EpisodeEvent>(name, text),
         "bag" => round_trip::<BagEvent>(name, text),
@@ -134,6 +136,12 @@ fn the_fixtures_mean_what_their_names_say() {
     }
     for task in ["food-collection-sparse", "reacher-2x1-sparse"] {
         assert_eq!(read::<TaskInfo>(&format!("task_{task}.json")).arena, None, "{task}");
+    }
+    // The MPE tasks carry their distinctive-trajectory rule (sim_bridge/README.md); the others do not.
+    let diversity = |task: &str| read::<Task>(&format!("task_{task}.json")).diversity().copied();
+    assert_eq!(diversity("food-collection-sparse"), Some(Diversity { valid_return: 2.0, distance: 2.0 }));
+    for task in ["point-robot", "robot-navigation-sparse", "reacher-2x1-sparse"] {
+        assert_eq!(diversity(task), None, "{task}");
     }
     assert_eq!(read::<Command>("command_run_greedy.json"), Command::Run { command: 4, episodes: 8, mode: ActMode::Greedy });
     assert_eq!(read::<Command>("command_shutdown.json"), Command::Shutdown { command: 5 });

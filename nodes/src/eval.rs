@@ -1,9 +1,11 @@
 //! `macfn eval --weights <dir> --task <task>`: runs trained agents against the
 //! bridge in a private ROS domain and reports
 //! - the greedy test return (mean and std over seeds and episodes),
-//! - the number of distinctive trajectories among flow-sampled episodes
-//!   (`macfn_trainer::diversity`: mean per-step distance of global states above
-//!   a threshold; valid = complete, i.e. not aborted),
+//! - the number of valid distinctive trajectories among flow-sampled episodes
+//!   (`macfn_trainer::diversity`: complete, with a return at least the task's
+//!   `valid_return`, and a mean per-step distance of global states above the task's
+//!   `distance` to every one kept before; both from the TaskInfo's `diversity`,
+//!   `--valid-return` / `--threshold` override),
 //! - on tasks whose TaskInfo has an `arena` with `proportional_target` (the point
 //!   robots), the total variation distance
 //!   between the sampled terminal positions and the reward-proportional target
@@ -27,7 +29,7 @@ use macfn_msgs::{
     StringMsg, Task,
 };
 use macfn_trainer::{
-    diversity::Distinct,
+    diversity::{self, Distinct},
     plot::{heatmaps, Grid},
     rounds::mean,
     terminal::Histogram,
@@ -64,9 +66,14 @@ pub struct EvalArgs {
     /// Uniform-policy episodes for the reward-proportional target (point-robot, robot-navigation-sparse).
     #[arg(long, default_value_t = 2000)]
     pub target_episodes: usize,
-    /// Threshold of the distinctive-trajectory count.
-    #[arg(long, default_value_t = 1.0)]
-    pub threshold: f64,
+    /// Distance threshold of the distinctive-trajectory count. Default: the task's
+    /// (TaskInfo `diversity`), else 1.
+    #[arg(long)]
+    pub threshold: Option<f64>,
+    /// Return a flow-sampled episode needs to be a valid trajectory for that count.
+    /// Default: the task's (TaskInfo `diversity`), else every complete episode is valid.
+    #[arg(long, allow_hyphen_values = true)]
+    pub valid_return: Option<f64>,
     /// Grid cell of the terminal distributions, in position units.
     #[arg(long, default_value_t = 1.0)]
     pub cell: f64,
@@ -224,10 +231,11 @@ pub fn run(args: EvalArgs, c: &Contract) -> Result<()> {
             bridge.shutdown_bridge()?;
         }
         let task = task.context("no seed to evaluate (--seeds is empty)")?;
-        let mut distinct = Distinct::new(args.threshold);
+        let mut distinct = Distinct::new(diversity::rule(&task, args.threshold, args.valid_return));
         for e in &sampled {
-            distinct.offer(&e.states);
+            distinct.offer(&e.states, e.ret);
         }
+        let valid_return = Some(distinct.valid_return()).filter(|v| v.is_finite());
         let sampled_returns: Vec<f64> = sampled.iter().map(|e| e.ret).collect();
         let mut report = serde_json::json!({
             "task": args.task,
@@ -239,12 +247,21 @@ pub fn run(args: EvalArgs, c: &Contract) -> Result<()> {
             "sampled_return_mean": mean(&sampled_returns),
             "sampled_episodes": sampled.len(),
             "distinct_trajectories": distinct.count(),
-            "distinct_threshold": args.threshold,
+            "distinct_threshold": distinct.threshold(),
+            "valid_trajectories": distinct.valid(),
+            "valid_return": valid_return,
         });
         println!("== macfn eval: {} with {n} agents, seeds {:?}", args.task, args.seeds);
         println!("   greedy test return: {:.3} +- {:.3} over {} episodes", mean(&greedy), std_dev(&greedy), greedy.len());
         println!("   flow-sampled return: {:.3} over {} episodes", mean(&sampled_returns), sampled.len());
-        println!("   distinctive trajectories: {} of {} (threshold {})", distinct.count(), sampled.len(), args.threshold);
+        let valid = valid_return.map_or("every complete episode".to_string(), |r| format!("return >= {r}"));
+        println!(
+            "   distinctive trajectories: {} of {} valid ({valid}) of {} sampled (distance threshold {})",
+            distinct.count(),
+            distinct.valid(),
+            sampled.len(),
+            distinct.threshold()
+        );
         if let Some(arena) = task.arena.as_ref().filter(|a| a.proportional_target) {
             // The target: uniform action sequences weighted by R, from the real simulator.
             let _group = start_group(&args.task, n, args.seeds[0], None, args.k, domain, c.namespace())?;

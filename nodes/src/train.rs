@@ -84,9 +84,14 @@ pub struct TrainArgs {
     #[arg(long, env = "MACFN_THREADS")]
     pub threads: Option<usize>,
     /// Distance threshold of the distinctive-trajectory count (mean per-step
-    /// distance between global states, in state units).
-    #[arg(long, default_value_t = 1.0)]
-    pub distinct_threshold: f64,
+    /// distance between global states, in state units). Default: the task's (TaskInfo
+    /// `diversity`), else 1.
+    #[arg(long)]
+    pub distinct_threshold: Option<f64>,
+    /// Return a flow-sampled episode needs to count as a valid trajectory for that count.
+    /// Default: the task's (TaskInfo `diversity`), else every complete episode is valid.
+    #[arg(long, allow_hyphen_values = true)]
+    pub valid_return: Option<f64>,
 }
 
 fn positive_seconds(s: &str) -> std::result::Result<f64, String> {
@@ -203,13 +208,14 @@ fn run_loop(args: TrainArgs, cfg: TrainConfig, c: &Contract) -> Result<()> {
     info!(topic = %c.topics.task, "trainer waiting for the task metadata");
     let task = crate::ros::block_on(async {
         futures::select! {
-            t = next_json::<macfn_msgs::payload::TaskInfo>(&task_sub, &c.topics.task, "TaskInfo").fuse() => Ok(Some(t?)),
+            t = next_json::<macfn_msgs::task::TaskPayload>(&task_sub, &c.topics.task, "TaskInfo").fuse() => Ok(Some(t?)),
             _ = crate::ros::sleep(startup).fuse() => bail!("no task metadata on {} within {:.0?}: is the bridge running in this ROS domain?", c.topics.task, startup),
             _ = shutdown.wait().fuse() => Ok(None),
         }
     })??;
     let Some(task) = task else { return Ok(()) };
-    let task = Task::try_from(task).with_context(|| format!("the task metadata on {}", c.topics.task))?;
+    // With the task's diversity rule (the distinctive-trajectory count's thresholds).
+    let task = Task::try_from(task.info).and_then(|t| t.with_diversity(task.diversity)).with_context(|| format!("the task metadata on {}", c.topics.task))?;
     let n = task.n_agents;
     let mut deploy = RosDeploy { pubs: Vec::new(), subs: Vec::new(), statuses: vec![None; n], c: c.clone(), shutdown: shutdown.clone() };
     for i in 0..n {
@@ -254,6 +260,7 @@ fn run_loop(args: TrainArgs, cfg: TrainConfig, c: &Contract) -> Result<()> {
         eval_episodes: args.eval_episodes,
         eval_every: args.eval_every,
         distinct_threshold: args.distinct_threshold,
+        valid_return: args.valid_return,
         contract: c.clone(),
     };
     let mut collect = RosCollect { bridge, bag_sub, c: c.clone(), shutdown: shutdown.clone() };
@@ -268,7 +275,11 @@ fn run_loop(args: TrainArgs, cfg: TrainConfig, c: &Contract) -> Result<()> {
     println!("   run directory: {}", args.out.display());
     println!("   weights: {weights}");
     println!("   bags: {}", args.out.join("bags").display());
-    println!("   distinctive trajectories among the {} sampled: {} (threshold {})", s.episodes_seen, s.distinct_trajectories, s.distinct_threshold);
+    let valid = s.valid_return.map_or("every complete episode".to_string(), |r| format!("return >= {r}"));
+    println!(
+        "   distinctive trajectories among the {} sampled: {} of {} valid ({valid}; distance threshold {})",
+        s.episodes_seen, s.distinct_trajectories, s.valid_trajectories, s.distinct_threshold
+    );
     println!("   metrics: {}, {}", args.out.join("rounds.csv").display(), args.out.join("updates.csv").display());
     println!("   plots: {}, {}", args.out.join("loss.png").display(), args.out.join("returns.png").display());
     if !args.keep_bridge {

@@ -7,8 +7,8 @@ separators and the keys in the order of the fields here. `from_json()` / the `pa
 functions accept what serde accepts for the Rust type, no more: integers must be JSON
 integers in the Rust type's range, floats may be integers, strings are strings, an enum
 value must be one of its names, a missing field is an error unless the Rust field has a
-default, and unknown fields are ignored (except in `Arena`, which denies them, like the
-Rust type). NaN/Infinity literals and duplicate keys are refused, as serde_json does.
+default, and unknown fields are ignored (except in `Arena` and `Diversity`, which deny
+them, like the Rust types). NaN/Infinity literals and duplicate keys are refused, as serde_json does.
 A value that does not fit raises `PayloadError` naming the payload, the field and the value.
 """
 
@@ -237,6 +237,28 @@ class Arena:
 
 
 @dataclass(frozen=True)
+class Diversity:
+    """The task's distinctive-trajectory rule (TaskInfo.diversity): an episode is valid when
+    its return is at least `valid_return`; a valid one is distinctive when its mean per-step
+    distance between global states to every one kept before exceeds `distance`."""
+
+    valid_return: float
+    distance: float  # > 0
+
+    def to_dict(self) -> Obj:
+        return {"valid_return": self.valid_return, "distance": self.distance}
+
+    @classmethod
+    def from_dict(cls, d: Any, what: str = "Diversity") -> Diversity:
+        r = _Reader(d, what)
+        r.deny_unknown(("valid_return", "distance"))
+        distance = r.number("distance")
+        if not distance > 0:  # as the Rust Task checks
+            raise r.fail("distance", "a number > 0", distance)
+        return cls(r.number("valid_return"), distance)
+
+
+@dataclass(frozen=True)
 class TaskInfo:
     """`/macfn/task`, latched: everything needed to interpret the other topics."""
 
@@ -252,6 +274,7 @@ class TaskInfo:
     obs_labels: list[list[str]]
     action_labels: list[list[str]]
     arena: Arena | None = None  # sent only when present
+    diversity: Diversity | None = None  # sent only when present
 
     def to_dict(self) -> Obj:
         d: Obj = {
@@ -262,6 +285,8 @@ class TaskInfo:
         }  # fmt: skip
         if self.arena is not None:
             d["arena"] = self.arena.to_dict()
+        if self.diversity is not None:
+            d["diversity"] = self.diversity.to_dict()
         return d
 
     def to_json(self) -> str:
@@ -271,6 +296,7 @@ class TaskInfo:
     def from_dict(cls, d: Any) -> TaskInfo:
         r = _Reader(d, "TaskInfo")
         arena = r.d.get("arena")
+        diversity = r.d.get("diversity")
         return cls(
             task=r.string("task"),
             n_agents=r.integer("n_agents"),
@@ -284,6 +310,7 @@ class TaskInfo:
             obs_labels=r.str_rows("obs_labels"),
             action_labels=r.str_rows("action_labels"),
             arena=None if arena is None else Arena.from_dict(arena, "TaskInfo: arena"),
+            diversity=None if diversity is None else Diversity.from_dict(diversity, "TaskInfo: diversity"),
         )
 
     @classmethod

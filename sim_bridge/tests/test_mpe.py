@@ -25,8 +25,18 @@ def rollout(env, seed: int, rng_seed: int = 0):
     return obs, states, rewards, dones
 
 
-def closeness(d2):
-    return 1.0 / (d2**0.3 + 0.5)
+def closeness(d2, k=0.3, unit=1.0):
+    """The oracle: 1 / ((d / unit)^(2k) + 0.5), written out (README, MPE tasks)."""
+    return 1.0 / ((np.sqrt(d2) / unit) ** (2 * k) + 0.5)
+
+
+# task -> (k, distance unit) of its reward, as sim_bridge/README.md states them
+FORMS = {
+    "food-collection-sparse": (1.0, 0.3),
+    "predator-prey-sparse": (1.0, 1.0),
+    "food-collection-sparse-k0.3": (0.3, 1.0),
+    "predator-prey-sparse-k0.3": (0.3, 1.0),
+}
 
 
 @pytest.mark.parametrize("task,n,obs_dim,state_dim", [
@@ -53,15 +63,18 @@ def test_shapes_bounds_and_sparse_reward(task: str, n: int, obs_dim: int, state_
         env.step([np.zeros(5)] * n)
 
 
+@pytest.mark.parametrize("task", ["food-collection-sparse", "food-collection-sparse-k0.3"])
 @pytest.mark.parametrize("n", [3, 5])
-def test_food_reward_is_the_documented_formula(n: int) -> None:
-    env = make_env("food-collection-sparse", n)
+def test_food_reward_is_the_documented_formula(n: int, task: str) -> None:
+    env = make_env(task, n)
+    assert env.spec.task == task
+    k, unit = FORMS[task]
     _, states, rewards, _ = rollout(env, seed=5)
     st = states[-1]  # (x, y, vx, vy) per agent, then foods (x, y), then t
     pos = st[: 4 * n].reshape(n, 4)[:, :2]
     foods = st[4 * n : 6 * n].reshape(n, 2)
     d2 = ((pos[:, None] - foods[None]) ** 2).sum(axis=2)  # (agents, foods)
-    assert rewards[-1] == pytest.approx(float(closeness(d2.min(axis=0)).sum()))
+    assert rewards[-1] == pytest.approx(float(closeness(d2.min(axis=0), k, unit).sum()))
     # more foods covered, more reward: one agent on each food beats all agents on one food
     w = env.world  # type: ignore[attr-defined]
     for i, a in enumerate(w.agents):
@@ -173,14 +186,42 @@ def test_mpe_fast_step_matches_the_parallel_env(task: str) -> None:
             assert np.array_equal(a.state.p_pos, b.state.p_pos) and np.array_equal(a.state.p_vel, b.state.p_vel)
 
 
-def test_prey_reward_is_the_documented_formula() -> None:
+@pytest.mark.parametrize("task", ["predator-prey-sparse", "predator-prey-sparse-k0.3"])
+def test_prey_reward_is_the_documented_formula(task: str) -> None:
+    k, unit = FORMS[task]
     for n in (3, 4):
-        env = make_env("predator-prey-sparse", n)
+        env = make_env(task, n)
         _, states, rewards, _ = rollout(env, seed=8)
         st = states[-1]  # (x, y, vx, vy) per predator, prey (x, y, vx, vy), landmarks, t
         pred = st[: 4 * n].reshape(n, 4)[:, :2]
         prey = st[4 * n : 4 * n + 2]
-        assert rewards[-1] == pytest.approx(float(np.mean(closeness(((pred - prey) ** 2).sum(axis=1)))))
+        assert rewards[-1] == pytest.approx(float(np.mean(closeness(((pred - prey) ** 2).sum(axis=1), k, unit))))
+
+
+def test_the_sharper_rewards_spread_more_than_the_reference_forms() -> None:
+    """The reason for the change (README): under uniform actions the new forms' sd(log R)
+    is several times the k = 0.3 forms' (measured 0.73 vs 0.14 food, 0.43 vs 0.12 prey)."""
+    sd = {}
+    for task in FORMS:
+        env = make_env(task, 3)
+        sd[task] = float(np.std(np.log([rollout(env, seed=s, rng_seed=s)[2][-1] for s in range(40)])))
+    assert sd["food-collection-sparse"] > 3 * sd["food-collection-sparse-k0.3"] and sd["food-collection-sparse"] > 0.5, sd
+    assert sd["predator-prey-sparse"] > 2 * sd["predator-prey-sparse-k0.3"] and sd["predator-prey-sparse"] > 0.3, sd
+
+
+@pytest.mark.parametrize("task", list(FORMS))
+def test_the_diversity_rule_is_published_and_fits_the_uniform_policy(task: str) -> None:
+    """valid_return: about the uniform policy's 90th percentile return; distance: below the
+    distance between two uniform-policy episodes (random layouts), so validity decides."""
+    env = make_env(task, 3)
+    d = env.spec.diversity
+    assert d is not None and env.spec.task_info(0).diversity == d
+    runs = [rollout(env, seed=100 + s, rng_seed=s) for s in range(60)]
+    returns = np.array([r[2][-1] for r in runs])
+    assert 0.02 <= (returns >= d.valid_return).mean() <= 0.25, (returns.mean(), d)
+    states = [np.array(r[1]) for r in runs]
+    pair = [np.linalg.norm(states[i] - states[i + 1], axis=1).mean() for i in range(0, 60, 2)]
+    assert min(pair) > d.distance, (min(pair), d)
 
 
 def test_prey_is_scripted_and_flees() -> None:

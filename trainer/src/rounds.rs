@@ -22,7 +22,7 @@ use tracing::{info, warn};
 
 use crate::{
     dataset,
-    diversity::Distinct,
+    diversity::{self, Distinct},
     metrics::{read_rows, truncate_rows, CsvLog, RoundRow, UpdateRow},
     plot::{line_plot, Series},
     write_atomic, Error, Result, Trainer,
@@ -83,8 +83,12 @@ pub struct LoopConfig {
     pub eval_episodes: usize,
     /// Greedy evaluation after every this many rounds (0: only before and after).
     pub eval_every: usize,
-    /// Distance threshold of the distinctive-trajectory count.
-    pub distinct_threshold: f64,
+    /// Distance threshold of the distinctive-trajectory count; `None`: the task's
+    /// ([`macfn_msgs::Task::diversity`]), else [`crate::diversity::DEFAULT_DISTANCE`].
+    pub distinct_threshold: Option<f64>,
+    /// Return a flow-sampled episode needs to count as valid for that count; `None`: the
+    /// task's, else every complete episode is valid.
+    pub valid_return: Option<f64>,
     /// The contract the bags were recorded under (topic names, sim-time step); only their
     /// flow-sampled episodes are trained on.
     pub contract: Contract,
@@ -108,8 +112,12 @@ pub struct Summary {
     pub episodes_seen: usize,
     pub updates: u64,
     pub transitions_seen: usize,
+    /// Valid distinctive trajectories among the flow-sampled episodes trained on.
     pub distinct_trajectories: usize,
     pub distinct_threshold: f64,
+    /// Flow-sampled episodes with a return at least `valid_return` (null: every one valid).
+    pub valid_trajectories: usize,
+    pub valid_return: Option<f64>,
     pub greedy_return_before: f64,
     pub greedy_return_after: f64,
     pub greedy_returns_before: Vec<f64>,
@@ -126,7 +134,7 @@ pub enum Outcome {
     Interrupted { version: u64 },
 }
 
-/// Episodes and transitions trained on so far, and the distinctive trajectories among them.
+/// Episodes and transitions trained on so far, and the valid distinctive trajectories among them.
 struct Tally {
     episodes: usize,
     transitions: usize,
@@ -145,7 +153,7 @@ impl Tally {
             }
             dataset::check_task(&trainer.task, &data)?;
             for e in &data.episodes {
-                self.distinct.offer(&e.states);
+                self.distinct.offer(&e.states, e.ret);
                 steps += e.steps();
             }
             self.episodes += data.episodes.len();
@@ -194,7 +202,9 @@ pub fn run_rounds(
     let read = ReadOptions { contract: config.contract.clone(), ..ReadOptions::sample_only() };
     let dir = trainer.dir().to_owned();
     let rounds_path = dir.join("rounds.csv");
-    let mut tally = Tally { episodes: 0, transitions: 0, distinct: Distinct::new(config.distinct_threshold) };
+    let rule = diversity::rule(&trainer.task, config.distinct_threshold, config.valid_return);
+    info!(valid_return = rule.valid_return, distance = rule.distance, "distinctive trajectories: valid from this return, distinct beyond this distance");
+    let mut tally = Tally { episodes: 0, transitions: 0, distinct: Distinct::new(rule) };
     let mut curve: Vec<Point> = Vec::new();
     let mut weights: Vec<PathBuf> = Vec::new();
     if resumed {
@@ -268,7 +278,7 @@ pub fn run_rounds(
         } else {
             f64::NAN
         };
-        info!(round, sampled, greedy, distinct = tally.distinct.count(), "round returns");
+        info!(round, sampled, greedy, valid = tally.distinct.valid(), distinct = tally.distinct.count(), "round returns");
         let row = RoundRow {
             round,
             version,
@@ -307,6 +317,8 @@ pub fn run_rounds(
         transitions_seen: tally.transitions,
         distinct_trajectories: tally.distinct.count(),
         distinct_threshold: tally.distinct.threshold(),
+        valid_trajectories: tally.distinct.valid(),
+        valid_return: Some(tally.distinct.valid_return()).filter(|v| v.is_finite()),
         greedy_return_before: before_mean,
         greedy_return_after: mean(&after),
         greedy_returns_before: before,

@@ -10,7 +10,7 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from macfn_bridge.payload import Arena, TaskInfo
+from macfn_bridge.payload import Arena, Diversity, TaskInfo
 
 Vec = NDArray[np.float64]
 
@@ -32,6 +32,9 @@ class TaskSpec:
     state_labels: list[str]
     # Where the agents are on a planar field (point robots), for `macfn eval`; None elsewhere.
     arena: Arena | None = None
+    # The distinctive-trajectory rule (validity and distance thresholds); None: the consumer's
+    # defaults (every complete episode valid). MPE tasks: sim_bridge/README.md, "Diversity".
+    diversity: Diversity | None = None
 
     def __post_init__(self) -> None:
         n = self.n_agents
@@ -50,6 +53,8 @@ class TaskSpec:
             lo, hi = self.arena.bounds
             if not all(0 <= j < d for j in self.arena.position for d in self.obs_dims) or not lo < hi:
                 raise ValueError(f"{self.task}: arena {self.arena} does not fit obs dims {self.obs_dims}")
+        if self.diversity is not None and not (math.isfinite(self.diversity.valid_return) and self.diversity.distance > 0):
+            raise ValueError(f"{self.task}: diversity {self.diversity} needs a finite valid_return and a distance > 0")
 
     def task_info(self, seed: int) -> TaskInfo:
         """What the bridge publishes on the task topic, with its base seed."""
@@ -57,7 +62,7 @@ class TaskSpec:
             task=self.task, n_agents=self.n_agents, obs_dims=self.obs_dims, action_dims=self.action_dims,
             action_low=self.action_low, action_high=self.action_high, state_dim=self.state_dim,
             episode_len=self.episode_len, seed=seed, obs_labels=self.obs_labels, action_labels=self.action_labels,
-            arena=self.arena,
+            arena=self.arena, diversity=self.diversity,
         )  # fmt: skip
 
 

@@ -11,7 +11,7 @@ velocity and position, and a slot (visible, dx, dy) per food j (slot j) and per 
 agent k (ascending k, skipping i): visible = 1 and (dx, dy) = entity - self when
 |entity - self| <= `view_radius` (default 1.0), else (0, 0, 0). At step 25
 
-    R = sum_j 1 / ((min_i |p_i - f_j|^2)^0.3 + 0.5)          (each food at most 2)
+    R = sum_j 1 / ((min_i |p_i - f_j| / 0.3)^2 + 0.5)          (each food at most 2)
 
 `predator-prey-sparse` (simple_tag core, N predators, 1 prey, 2 landmarks of radius 0.2).
 The prey is part of the environment: a scripted policy flees from the nearest predator
@@ -19,21 +19,53 @@ and is pushed back towards the centre near the edge (`prey_action`). Predator i 
 simple_tag's adversary observation: own velocity, own position, the landmarks relative,
 the other predators and the prey relative, the prey's velocity. At step 25
 
-    R = (1/N) sum_i 1 / ((|p_i - q|^2)^0.3 + 0.5)              (q: the prey; at most 2)
+    R = (1/N) sum_i 1 / (|p_i - q|^2 + 0.5)                    (q: the prey; at most 2)
+
+Both are `closeness((d / scale)^2, exponent)` of the point robots (`Sharpness`): food
+collection with exponent 1 and distance unit 0.3, predator-prey with exponent 1 and unit 1.
+The earlier form, exponent 0.3 and unit 1 (the CFlowNets reference's, flat: sd(log R)
+0.14 and 0.12 under uniform actions), stays available as the task variants
+`food-collection-sparse-k0.3` and `predator-prey-sparse-k0.3` (sim_bridge/README.md).
 """
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
 from macfn_bridge.envs.base import StepResult, TaskSpec, Vec
-from macfn_bridge.envs.point import REFERENCE_EXPONENT, closeness, terminal_reward
+from macfn_bridge.envs.point import REFERENCE_EXPONENT, closeness
+from macfn_bridge.payload import Diversity
 
 EPISODE_LEN = 25
 ACTION_LABELS = ["noop", "-x", "+x", "-y", "+y"]  # mpe2: u = (a[2] - a[1], a[4] - a[3])
 VIEW_RADIUS = 1.0
+
+
+class Sharpness(NamedTuple):
+    """A terminal closeness term 1 / ((d / scale)^(2 exponent) + 0.5): 2 at distance 0,
+    with the task's distinctive-trajectory rule for that reward (`Diversity`)."""
+
+    exponent: float
+    scale: float
+    diversity: Diversity
+
+    def closeness(self, d2: np.ndarray) -> np.ndarray:
+        return closeness(d2 / self.scale**2, self.exponent)
+
+
+# sim_bridge/README.md, "Why exponent 1 ...": sd(log R) under uniform actions near the
+# 0.66 of robot-navigation-sparse (food) while rewards stay well above the loss's eps (prey).
+# Diversity (README, "Distinctive trajectories"): valid = return at least the uniform
+# policy's 90th percentile (500 episodes); distance 2.0, below the 1st percentile of the
+# distances between two uniform-policy episodes (2.04 food, 2.15 prey: random layouts).
+MPE_DISTANCE = 2.0
+FOOD_SHARPNESS = Sharpness(1.0, 0.3, Diversity(valid_return=2.0, distance=MPE_DISTANCE))
+PREY_SHARPNESS = Sharpness(1.0, 1.0, Diversity(valid_return=0.7, distance=MPE_DISTANCE))
+# The forms before issue 13: the CFlowNets reference's exponent on the plain distance.
+FOOD_REFERENCE = Sharpness(REFERENCE_EXPONENT, 1.0, Diversity(valid_return=2.9, distance=MPE_DISTANCE))
+PREY_REFERENCE = Sharpness(REFERENCE_EXPONENT, 1.0, Diversity(valid_return=0.68, distance=MPE_DISTANCE))
 
 
 class _Mpe:
@@ -58,6 +90,8 @@ class _Mpe:
         self.t = 0
         self._spaces = [self.raw.action_spaces[a.name] for a in self.world.agents]
 
+    sharpness: Sharpness
+
     def _make_spec(self, obs_labels: list[str], state_labels: list[str]) -> TaskSpec:
         n = self.n
         return TaskSpec(
@@ -72,6 +106,7 @@ class _Mpe:
             obs_labels=[list(obs_labels) for _ in range(n)],
             action_labels=[list(ACTION_LABELS) for _ in range(n)],
             state_labels=state_labels,
+            diversity=self.sharpness.diversity,
         )
 
     def reset(self, seed: int) -> list[Vec]:
@@ -106,8 +141,11 @@ class _Mpe:
 class FoodCollectionSparse(_Mpe):
     task = "food-collection-sparse"
 
-    def __init__(self, n_agents: int = 3, view_radius: float = VIEW_RADIUS):
+    def __init__(self, n_agents: int = 3, view_radius: float = VIEW_RADIUS, sharpness: Sharpness = FOOD_SHARPNESS, task: str | None = None):
         from mpe2 import simple_spread_v3
+
+        self.task = task or type(self).task
+        self.sharpness = sharpness
 
         if n_agents < 1:
             raise ValueError(f"{self.task}: need at least one agent, got {n_agents}")
@@ -152,7 +190,8 @@ class FoodCollectionSparse(_Mpe):
 
     def reward(self) -> float:
         pos, foods = self.positions()
-        return terminal_reward(pos, foods, REFERENCE_EXPONENT)
+        d2 = ((pos[:, None, :] - foods[None, :, :]) ** 2).sum(axis=-1)  # (agents, foods)
+        return float(self.sharpness.closeness(d2.min(axis=0)).sum())
 
 
 def prey_action(prey: np.ndarray, predators: np.ndarray) -> np.ndarray:
@@ -170,8 +209,11 @@ def prey_action(prey: np.ndarray, predators: np.ndarray) -> np.ndarray:
 class PredatorPreySparse(_Mpe):
     task = "predator-prey-sparse"
 
-    def __init__(self, n_agents: int = 3):
+    def __init__(self, n_agents: int = 3, sharpness: Sharpness = PREY_SHARPNESS, task: str | None = None):
         from mpe2 import simple_tag_v3
+
+        self.task = task or type(self).task
+        self.sharpness = sharpness
 
         if n_agents < 1:
             raise ValueError(f"{self.task}: need at least one predator, got {n_agents}")
@@ -212,4 +254,4 @@ class PredatorPreySparse(_Mpe):
 
     def reward(self) -> float:
         pred, prey = self.predators_and_prey()
-        return float(closeness(((pred - prey) ** 2).sum(axis=1), REFERENCE_EXPONENT).mean())
+        return float(self.sharpness.closeness(((pred - prey) ** 2).sum(axis=1)).mean())

@@ -5,7 +5,7 @@ use std::{cell::RefCell, rc::Rc};
 
 use macfn_bags::testing::{SyntheticEpisode, SyntheticRun};
 use macfn_flow::Policy;
-use macfn_msgs::Task;
+use macfn_msgs::{payload::Diversity, Task};
 
 use super::*;
 use crate::TrainConfig;
@@ -93,7 +93,12 @@ impl Fixture {
     }
 
     fn trainer(&self) -> (Trainer, bool) {
-        let task = Task::try_from(macfn_bags::testing::synthetic_task(2)).unwrap();
+        self.trainer_with(None)
+    }
+
+    /// The trainer on the synthetic task with the diversity rule `d`.
+    fn trainer_with(&self, d: Option<Diversity>) -> (Trainer, bool) {
+        let task = Task::try_from(macfn_bags::testing::synthetic_task(2)).unwrap().with_diversity(d).unwrap();
         let cfg = TrainConfig { hidden: vec![8], inverse_hidden: vec![8], inverse_pretrain_updates: 2, batch_episodes: 4, k_hat: 3, ..TrainConfig::default() };
         Trainer::open(task, cfg, &self.dir).unwrap()
     }
@@ -125,7 +130,8 @@ fn config(rounds: usize) -> LoopConfig {
         updates_per_round: Some(5),
         eval_episodes: 2,
         eval_every: 2,
-        distinct_threshold: 1.0,
+        distinct_threshold: None,
+        valid_return: None,
         contract: Contract::default(),
     }
 }
@@ -255,4 +261,32 @@ fn a_failing_world_is_reported_with_the_phase() {
     let e = run_rounds(&mut trainer, false, &config(1), &mut Other(path), &mut FakeDeploy { log: fx.log.clone() }, &mut Quiet).unwrap_err().to_string();
     assert!(e.contains("n_agents is 3 in the bags, 2 in the trainer"), "{e}");
     assert_eq!(trainer.replay_len(), 0);
+}
+
+#[test]
+fn only_valid_flow_sampled_episodes_count_as_distinctive_with_the_task_rule_unless_overridden() {
+    // Every round writes episodes 0..4 again (returns 1.5, 4.5, 7.5, 10.5; states 1000 apart
+    // between episodes, equal across rounds), so 4 are distinct if validity is ignored.
+    let run = |d: Option<Diversity>, distance: Option<f64>, valid_return: Option<f64>| {
+        let fx = Fixture::new("valid");
+        let (mut trainer, _) = fx.trainer_with(d);
+        let (mut c, mut dep) = fx.world(0);
+        let cfg = LoopConfig { distinct_threshold: distance, valid_return, ..config(3) };
+        let Outcome::Finished(s) = run_rounds(&mut trainer, false, &cfg, &mut c, &mut dep, &mut Quiet).unwrap() else { panic!("not finished") };
+        let rows = fx.rows();
+        (s, rows.iter().map(|r| r.distinct_trajectories).collect::<Vec<_>>())
+    };
+    let (s, per_round) = run(None, None, None);
+    assert_eq!((s.distinct_trajectories, s.valid_trajectories, s.distinct_threshold, s.valid_return), (4, 12, 1.0, None));
+    assert_eq!(per_round, [4, 4, 4]);
+    // The task's rule: valid from 5.0 (episodes 2 and 3 of each round).
+    let rule = Some(Diversity { valid_return: 5.0, distance: 1.0 });
+    let (s, per_round) = run(rule, None, None);
+    assert_eq!((s.distinct_trajectories, s.valid_trajectories, s.valid_return), (2, 6, Some(5.0)));
+    assert_eq!(per_round, [2, 2, 2]);
+    // The caller's overrides win: validity from 8.0; a distance beyond 1000 merges every episode.
+    let (s, _) = run(rule, None, Some(8.0));
+    assert_eq!((s.distinct_trajectories, s.valid_trajectories), (1, 3));
+    let (s, _) = run(rule, Some(5000.0), None);
+    assert_eq!((s.distinct_trajectories, s.valid_trajectories, s.distinct_threshold), (1, 6, 5000.0));
 }
