@@ -27,33 +27,56 @@ pub fn joint_policy(log_f: &[Vec<f32>]) -> Vec<f64> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::flow_net::FlowNet;
+    use crate::flow_net::{FlowCache, FlowNet};
+    use crate::policy::{Policy, PolicyMeta};
+    use crate::sample::Mode;
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 
+    /// Lemma 1 on the path the agent nodes use: each agent draws on its own with
+    /// `Policy::choose_among` (its own network, its own observation), and the joint frequency
+    /// of the pairs matches the joint policy of the global flow prod_i F_i over the product of
+    /// the candidate sets. A negative control (the joint policy of F_0^2 F_1) must be told apart.
     #[test]
-    fn lemma1_product_of_individual_policies_is_the_joint_policy() {
+    fn lemma1_independent_policy_draws_follow_the_joint_flow_policy() {
         let mut rng = ChaCha8Rng::seed_from_u64(31);
-        for trial in 0..10 {
-            let n_agents = 2 + trial % 2;
-            let mut log_f = Vec::new();
-            for _ in 0..n_agents {
-                let net = FlowNet::new(2, 1, &[8, 8], &mut rng);
-                let k = rng.gen_range(2..5);
-                let o: Vec<f32> = (0..2).map(|_| rng.gen_range(-1.0..1.0)).collect();
-                let a: Vec<f32> = (0..k).map(|_| rng.gen_range(-1.0..1.0)).collect();
-                log_f.push(net.log_flow(&o.repeat(k), &a).unwrap());
-            }
-            let joint = joint_policy(&log_f);
-            let ind: Vec<Vec<f64>> = log_f.iter().map(|l| individual_policy(l)).collect();
-            let mut prod = vec![1.0f64];
-            for p in &ind {
-                prod = prod.iter().flat_map(|j| p.iter().map(move |x| j * x)).collect();
-            }
-            assert_eq!(prod.len(), joint.len());
-            for (a, b) in prod.iter().zip(&joint) {
-                assert!((a - b).abs() < 1e-12, "trial {trial}: {a} vs {b}");
-            }
+        let mut policies = Vec::new();
+        for agent in 0..2 {
+            let mut net = FlowNet::new(2, 1, &[8, 8], &mut rng);
+            let n = net.mlp.params().len();
+            net.mlp.params_mut()[n - 9..].iter_mut().for_each(|w| *w *= 3.0);
+            let meta = PolicyMeta {
+                format_version: 1,
+                task: "t".into(),
+                agent,
+                obs_dim: 2,
+                act_dim: 1,
+                action_low: vec![-1.0],
+                action_high: vec![1.0],
+                hidden: vec![8, 8],
+                version: 0,
+            };
+            policies.push(Policy::new(meta, net).unwrap());
         }
+        let obs: Vec<Vec<f32>> = (0..2).map(|_| (0..2).map(|_| rng.gen_range(-1.0..1.0)).collect()).collect();
+        let cands: Vec<Vec<f32>> = [3usize, 4].iter().map(|&k| (0..k).map(|_| rng.gen_range(-1.0..1.0)).collect()).collect();
+        let log_f: Vec<Vec<f32>> = (0..2).map(|i| policies[i].net().log_flow(&obs[i].repeat(cands[i].len()), &cands[i]).unwrap()).collect();
+        let joint = joint_policy(&log_f);
+        let draws = 100_000;
+        let mut counts = vec![0usize; joint.len()];
+        let mut caches = [FlowCache::default(), FlowCache::default()];
+        for _ in 0..draws {
+            let a0 = policies[0].choose_among(&obs[0], &cands[0], Mode::Sample, &mut rng, &mut caches[0]).unwrap();
+            let a1 = policies[1].choose_among(&obs[1], &cands[1], Mode::Sample, &mut rng, &mut caches[1]).unwrap();
+            counts[a0 * cands[1].len() + a1] += 1;
+        }
+        // Largest deviation in standard errors.
+        let z = |p: &[f64]| -> f64 {
+            counts.iter().zip(p).map(|(&c, &p)| (c as f64 / draws as f64 - p).abs() / (p * (1.0 - p) / draws as f64).sqrt().max(1e-9)).fold(0.0, f64::max)
+        };
+        assert!(joint.iter().all(|&p| p > 0.005), "every pair should be drawn: {joint:?}");
+        assert!(z(&joint) < 4.5, "joint frequencies differ from the joint flow policy by {} standard errors", z(&joint));
+        let sharper: Vec<Vec<f32>> = vec![log_f[0].iter().map(|l| 2.0 * l).collect(), log_f[1].clone()];
+        assert!(z(&joint_policy(&sharper)) > 4.5, "the control F_0^2 F_1 is not told apart");
     }
 }

@@ -17,6 +17,16 @@
 //! terminal inflow against log(R (K_hat + 1)), i.e. c_i = 0 with the reward rescaled; the
 //! two agree up to the fixed factor mu(A) between F and the reference's F.)
 //! Parents from G_i are constants: no gradient flows into the inverse networks.
+//!
+//! [`Inflow::ObservedEdge`] replaces the inflow by the one edge that was taken,
+//! log In(s_t) = sum_i log F_i(o_{t-1}^i, a_{t-1}^i): the exact parent, with no inverse
+//! network. That is flow matching on the tree of action sequences (detailed balance with a
+//! trivial backward policy, Lahlou et al. 2023): its unique solution is
+//! F(s_t, a) = integral of R over the uniform continuations of (s_t, a), so the sampler
+//! puts density proportional to R on action sequences (uniform action sequences weighted
+//! by R, the target `macfn eval` measures). The paper's inflow through inverse parents
+//! instead makes the state density proportional to R per unit of state volume, and leaves
+//! the first step unconstrained when the start state is fixed (issue 13).
 
 use rand::Rng;
 
@@ -38,6 +48,17 @@ pub enum KHatRule {
     },
 }
 
+/// How the inflow of a state is estimated.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+pub enum Inflow {
+    /// The paper's: the integral over K_hat uniform actions a of F(G(o_t, a), a), parents from
+    /// the inverse networks (plus the observed edge with `include_observed`).
+    #[default]
+    InverseParents,
+    /// The observed edge alone, F(o_{t-1}, a_{t-1}): the exact parent (see the module doc).
+    ObservedEdge,
+}
+
 /// Loss options.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -48,10 +69,16 @@ pub struct LossConfig {
     pub k_hat_rule: KHatRule,
     /// Add the observed edge to the inflow and outflow sums (reference code: yes).
     pub include_observed: bool,
-    /// The eps in log(eps + flow). The paper leaves it unspecified; the CFlowNets
-    /// reference code adds 1.0 (`epi = torch.Tensor([1.0])`), so flows far below 1 are
-    /// matched only loosely, which keeps log-space gradients bounded early in training.
+    /// The eps in log(eps + flow), in units of the reward. The paper leaves it unspecified.
+    /// The CFlowNets reference code adds 1.0 to sums of M = K_hat + 1 raw flows and to M R:
+    /// log(1 + sum_k F) - log(1 + M R) = log(1/M + mean_k F) - log(1/M + R), so in this
+    /// loss's form (integrals matched to R) its eps is 1/M: 0.01 at the reference's
+    /// M = 100 with one agent (with N agents the product of the sums makes it 1 / prod_i M_i).
+    /// The default is that 0.01. Flows far below eps are matched only loosely.
     pub eps: f32,
+    /// How inflows are estimated (default: the paper's inverse parents).
+    #[serde(default)]
+    pub inflow: Inflow,
     /// Threads of the loss (the result does not depend on them); not saved with a checkpoint.
     #[serde(skip, default = "crate::par::default_threads")]
     pub threads: usize,
@@ -59,7 +86,14 @@ pub struct LossConfig {
 
 impl Default for LossConfig {
     fn default() -> Self {
-        Self { k_hat: 99, k_hat_rule: KHatRule::Fixed, include_observed: true, eps: 1.0, threads: crate::par::default_threads() }
+        Self {
+            k_hat: 99,
+            k_hat_rule: KHatRule::Fixed,
+            include_observed: true,
+            eps: 0.01,
+            inflow: Inflow::InverseParents,
+            threads: crate::par::default_threads(),
+        }
     }
 }
 
@@ -237,6 +271,10 @@ struct Setup<'a> {
     cfg: &'a LossConfig,
     k_hat: usize,
     m: usize,
+    /// Uniform inflow samples per state (K_hat, or 0 with [`Inflow::ObservedEdge`]).
+    k_in: usize,
+    /// Inflow rows per state (k_in plus the observed edge where it is used).
+    m_in: usize,
     log_eps: f64,
     inv_states: f64,
     /// log mu(A^i) per agent.
@@ -281,12 +319,17 @@ pub fn flow_matching_loss<P: Parents + ?Sized>(
     }
     let k_hat = cfg.k_hat(n_agents);
     let m = k_hat + usize::from(cfg.include_observed);
+    let edge = cfg.inflow == Inflow::ObservedEdge;
+    let k_in = if edge { 0 } else { k_hat };
+    let m_in = if edge { 1 } else { m };
     let setup = Setup {
         specs,
         flows,
         cfg,
         k_hat,
         m,
+        k_in,
+        m_in,
         log_eps: (cfg.eps as f64).ln(),
         inv_states: 1.0 / total_states as f64,
         log_volumes: specs.iter().map(|s| log_volume(&s.action_low, &s.action_high)).collect(),
@@ -298,7 +341,7 @@ pub fn flow_matching_loss<P: Parents + ?Sized>(
     ws.u_out.resize_with(n_agents, Vec::new);
     ws.parents.resize_with(n_agents, Vec::new);
     for (i, &(_, ad)) in dims.iter().enumerate() {
-        let rows_in: usize = episodes.iter().map(|e| e.len() * k_hat).sum();
+        let rows_in: usize = episodes.iter().map(|e| e.len() * k_in).sum();
         let rows_out: usize = episodes.iter().map(|e| (e.len() - 1) * k_hat).sum();
         ws.u_in[i].resize(rows_in * ad, 0.0);
         ws.u_out[i].resize(rows_out * ad, 0.0);
@@ -309,7 +352,7 @@ pub fn flow_matching_loss<P: Parents + ?Sized>(
         let t_len = ep.len();
         for i in 0..n_agents {
             let (spec, ad) = (&specs[i], dims[i].1);
-            let a = t_len * k_hat * ad;
+            let a = t_len * k_in * ad;
             fill_uniform(&spec.action_low, &spec.action_high, &mut ws.u_in[i][off_in[i]..off_in[i] + a], rng);
             off_in[i] += a;
             let b = (t_len - 1) * k_hat * ad;
@@ -323,9 +366,13 @@ pub fn flow_matching_loss<P: Parents + ?Sized>(
     // 2. Parents of every inflow sample, one batched call per agent.
     for i in 0..n_agents {
         ws.o_next.clear();
+        ws.parents[i].clear();
+        if k_in == 0 {
+            continue;
+        }
         for ep in episodes {
             for o in &ep.obs[i][1..] {
-                for _ in 0..k_hat {
+                for _ in 0..k_in {
                     ws.o_next.extend_from_slice(o);
                 }
             }
@@ -352,7 +399,7 @@ pub fn flow_matching_loss<P: Parents + ?Sized>(
     let (mut ri, mut ro) = (0usize, 0usize);
     for ep in episodes {
         starts.push((ri, ro));
-        ri += ep.len() * k_hat;
+        ri += ep.len() * k_in;
         ro += (ep.len() - 1) * k_hat;
     }
     let workers = threads.clamp(1, n_chunks);
@@ -430,7 +477,8 @@ fn episode_pass(
     chunk: &mut Chunk,
 ) {
     let n_agents = s.specs.len();
-    let (k_hat, m) = (s.k_hat, s.m);
+    let (k_hat, m, k_in, m_in) = (s.k_hat, s.m, s.k_in, s.m_in);
+    let in_edge = m_in > k_in;
     let t_len = ep.len();
     wk.caches.resize_with(n_agents, FlowCache::default);
     wk.lse.resize_with(n_agents, Vec::new);
@@ -440,7 +488,7 @@ fn episode_pass(
         times[slot] += (now - clock).as_secs_f64();
         clock = now;
     };
-    // Rows per agent: T*m inflow rows, then (T-1)*m outflow rows.
+    // Rows per agent: T*m_in inflow rows, then (T-1)*m outflow rows.
     for i in 0..n_agents {
         let (od, ad) = (s.specs[i].obs_dim, s.specs[i].act_dim);
         let obs = &ep.obs[i];
@@ -448,20 +496,20 @@ fn episode_pass(
         let u_in = &u_in[i][start_in * ad..];
         let u_out = &u_out[i][start_out * ad..];
         let par = &parents[i][start_in * od..];
-        let n_rows = t_len * m + (t_len - 1) * m;
+        let n_rows = t_len * m_in + (t_len - 1) * m;
         let w = od + ad;
         let cache = &mut wk.caches[i];
         let x = s.flows[i].input_mut(cache, n_rows);
         let mut r = 0;
         for t in 1..=t_len {
-            for k in 0..k_hat {
-                let src = (t - 1) * k_hat + k;
+            for k in 0..k_in {
+                let src = (t - 1) * k_in + k;
                 let row = &mut x[r * w..(r + 1) * w];
                 row[..od].copy_from_slice(&par[src * od..(src + 1) * od]);
                 row[od..].copy_from_slice(&u_in[src * ad..(src + 1) * ad]);
                 r += 1;
             }
-            if s.cfg.include_observed {
+            if in_edge {
                 let row = &mut x[r * w..(r + 1) * w];
                 row[..od].copy_from_slice(&obs[t - 1]);
                 row[od..].copy_from_slice(&acts[t - 1]);
@@ -491,9 +539,11 @@ fn episode_pass(
         lse.clear();
         let log_vol = s.log_volumes[i];
         for t in 1..=t_len {
-            let lin = log_integral(&log_f[(t - 1) * m..t * m], log_vol);
+            let block = &log_f[(t - 1) * m_in..t * m_in];
+            // The observed edge alone is the inflow itself, not a Monte Carlo integral.
+            let lin = if k_in == 0 { logsumexp(block) } else { log_integral(block, log_vol) };
             let lout = if t < t_len {
-                let o = t_len * m + (t - 1) * m;
+                let o = t_len * m_in + (t - 1) * m;
                 log_integral(&log_f[o..o + m], log_vol)
             } else {
                 f64::NEG_INFINITY
@@ -532,18 +582,19 @@ fn episode_pass(
     let log_m = (m as f64).ln();
     for i in 0..n_agents {
         let unscale = log_m - s.log_volumes[i];
+        let unscale_in = if k_in == 0 { 0.0 } else { unscale };
         let cache = &mut wk.caches[i];
         wk.dlog_f.clear();
         wk.dlog_f.resize(cache.log_f.len(), 0.0);
         for t in 1..=t_len {
             let (g_in, g_out) = wk.g[t - 1];
-            let (lin, lout) = (wk.lse[i][t - 1].0 + unscale, wk.lse[i][t - 1].1 + unscale);
-            let range = (t - 1) * m..t * m;
+            let (lin, lout) = (wk.lse[i][t - 1].0 + unscale_in, wk.lse[i][t - 1].1 + unscale);
+            let range = (t - 1) * m_in..t * m_in;
             for (d, &l) in wk.dlog_f[range.clone()].iter_mut().zip(&cache.log_f[range]) {
                 *d = (g_in * (l as f64 - lin).exp()) as f32;
             }
             if t < t_len {
-                let o = t_len * m + (t - 1) * m;
+                let o = t_len * m_in + (t - 1) * m;
                 for (d, &l) in wk.dlog_f[o..o + m].iter_mut().zip(&cache.log_f[o..o + m]) {
                     *d = (g_out * (l as f64 - lout).exp()) as f32;
                 }

@@ -161,9 +161,11 @@ fn bump(x: f32) -> f32 {
     0.1 + 20.0 * (g(1.2) + g(-1.2))
 }
 
+const BINS: usize = 8;
+
 /// Bin masses over 8 bins of width 0.5 on [-2, 2] of a density (midpoint rule).
 fn bin_masses(density: impl Fn(f32) -> f64) -> Vec<f64> {
-    let mut m: Vec<f64> = (0..8).map(|b| (0..200).map(|j| density(-2.0 + 0.5 * b as f32 + 0.5 * (j as f32 + 0.5) / 200.0)).sum::<f64>()).collect();
+    let mut m: Vec<f64> = (0..BINS).map(|b| (0..200).map(|j| density(-2.0 + 0.5 * b as f32 + 0.5 * (j as f32 + 0.5) / 200.0)).sum::<f64>()).collect();
     let z: f64 = m.iter().sum();
     m.iter_mut().for_each(|x| *x /= z);
     m
@@ -173,14 +175,14 @@ fn tv(p: &[f64], q: &[f64]) -> f64 {
     0.5 * p.iter().zip(q).map(|(a, b)| (a - b).abs()).sum::<f64>()
 }
 
-/// Two agents on a line, x_{t+1} = x_t + a_t, a in [-1, 1], T = 2, obs = [x, t].
-/// Target: with translation dynamics and flow matching, the state-flow density obeys
-/// p_{t+1}(x') = int p_t(x' - a) pi(a | x' - a) da = In(x') / Z, so the terminal density
-/// (w.r.t. Lebesgue measure on the reachable [-2, 2]^2) is R(x) / Z = r(x_1) r(x_2) / Z;
-/// decentralised policies make the agents independent, so each marginal is prop. to r
-/// on [-2, 2]. The uniform random policy instead gives the triangular (2 - |x|) / 4.
-#[test]
-fn learns_reward_proportional_terminal_distribution() {
+/// Density of x_2 = a_1 + a_2 for uniform a_t in [-1, 1]: the triangle (2 - |x|) / 4.
+fn triangle(x: f32) -> f64 {
+    f64::from((2.0 - x.abs()).max(0.0)) / 4.0
+}
+
+/// Terminal marginals (8 bins per agent) of flow sampling after training on the two-agent
+/// line task (x_{t+1} = x_t + a_t, a in [-1, 1], T = 2, obs = [x, t], R = bump(x_1) bump(x_2)).
+fn trained_terminal_marginals(inflow: Inflow) -> [[f64; BINS]; 2] {
     use crate::adam::{Adam, AdamConfig};
     use crate::policy::{Policy, PolicyMeta};
     use crate::sample::Mode;
@@ -188,7 +190,7 @@ fn learns_reward_proportional_terminal_distribution() {
     let specs = [spec(-1.0, 1.0), spec(-1.0, 1.0)];
     let mut flows: Vec<FlowNet> = (0..2).map(|_| FlowNet::new(2, 1, &[64, 64], &mut rng)).collect();
     let mut adams: Vec<Adam> = flows.iter().map(|f| Adam::new(AdamConfig::with_lr(1e-3), f.mlp.params().len())).collect();
-    let cfg = LossConfig { k_hat: 16, ..LossConfig::default() };
+    let cfg = LossConfig { k_hat: 16, inflow, ..LossConfig::default() };
     let policies = |flows: &[FlowNet]| -> Vec<Policy> {
         flows
             .iter()
@@ -228,32 +230,183 @@ fn learns_reward_proportional_terminal_distribution() {
     };
     let mut ws = LossWorkspace::default();
     let mut grads: Vec<Vec<f32>> = flows.iter().map(|f| vec![0.0; f.mlp.params().len()]).collect();
-    let mut last = 0.0;
-    for step in 0..400 {
+    for step in 0..6000 {
         let pols = if step % 20 == 0 || step < 100 { None } else { Some(policies(&flows)) };
         let batch: Vec<EpisodeData> = (0..32).map(|j| rollout(if j % 2 == 0 { None } else { pols.as_deref() }, 32, &mut rng)).collect();
         grads.iter_mut().for_each(|g| g.iter_mut().for_each(|x| *x = 0.0));
-        last = flow_matching_loss(&specs, &flows, &mut Translation, &batch, &cfg, &mut rng, &mut ws, &mut grads).unwrap().loss;
+        flow_matching_loss(&specs, &flows, &mut Translation, &batch, &cfg, &mut rng, &mut ws, &mut grads).unwrap();
         for ((f, a), g) in flows.iter_mut().zip(&mut adams).zip(&mut grads) {
             a.step(f.mlp.params_mut(), g);
         }
     }
     let pols = policies(&flows);
-    let n = 2000;
-    let mut hist = [[0.0f64; 8]; 2];
+    let n = 4000;
+    let mut hist = [[0.0f64; BINS]; 2];
     for _ in 0..n {
-        let ep = rollout(Some(&pols), 64, &mut rng);
+        let ep = rollout(Some(&pols), 512, &mut rng);
         for i in 0..2 {
-            let b = (((ep.obs[i][2][0] + 2.0) / 0.5).floor() as usize).min(7);
+            let b = (((ep.obs[i][2][0] + 2.0) / 0.5).floor() as usize).min(BINS - 1);
             hist[i][b] += 1.0 / n as f64;
         }
     }
-    let target = bin_masses(|x| bump(x) as f64);
-    let random = bin_masses(|x| (2.0 - x.abs()) as f64 / 4.0);
-    let tv_random = tv(&random, &target);
+    hist
+}
+
+/// The learned terminal marginals against the target of the measure the loss uses, with
+/// negative controls: samplers proportional to R^0.5 and R^2 over the same base measure,
+/// and R over the other base measure, must all fall outside the band the learner meets.
+/// Decentralised policies make the agents independent and R = r(x_1) r(x_2) factorises,
+/// so each agent's marginal of R^beta w.r.t. a base density b is proportional to r^beta b.
+fn check_proportional(name: &str, inflow: Inflow, base: fn(f32) -> f64, other_base: fn(f32) -> f64) -> (f64, f64) {
+    let target = bin_masses(|x| f64::from(bump(x)) * base(x));
+    let controls = [
+        ("R^0.5", bin_masses(|x| f64::from(bump(x)).sqrt() * base(x))),
+        ("R^2", bin_masses(|x| f64::from(bump(x)).powi(2) * base(x))),
+        ("R over the other base measure", bin_masses(|x| f64::from(bump(x)) * other_base(x))),
+        ("uniform policy", bin_masses(triangle)),
+    ];
+    // Half the nearest control's distance: a sampler that passes is closer to the target
+    // than to halfway to any of the controls.
+    let band = 0.5 * controls.iter().map(|(_, c)| tv(c, &target)).fold(f64::INFINITY, f64::min);
+    for (what, c) in &controls {
+        assert!(tv(c, &target) > band, "{name}: control {what} is within the band");
+    }
+    let hist = trained_terminal_marginals(inflow);
     let tv_learned = 0.5 * (tv(&hist[0], &target) + tv(&hist[1], &target));
-    eprintln!("loss {last}, TV learned {tv_learned:.3}, TV random {tv_random:.3}, hist {hist:?}, target {target:?}");
-    assert!(tv_learned < 0.6 * tv_random && tv_learned < 0.25, "TV learned {tv_learned}, random {tv_random}");
+    let report: Vec<String> = controls.iter().map(|(w, c)| format!("{w} {:.3}", tv(c, &target))).collect();
+    eprintln!("{name}: TV learned {tv_learned:.3}, band {band:.3}; controls {report:?}; hist {hist:?}, target {target:?}");
+    (tv_learned, band)
+}
+
+/// The paper's inflow (integral over inverse parents, here exact translation parents):
+/// with translation dynamics the state-flow density obeys p_{t+1}(x') = int p_t(x' - a)
+/// pi(a | x' - a) da = In(x') / Z, so the terminal density w.r.t. Lebesgue measure on the
+/// reachable [-2, 2] is proportional to r. The other base measure is the uniform policy's
+/// terminal density (uniform action sequences weighted by R).
+///
+/// It does not get there (issue 13, finding 1): measured TV 0.143, 0.167, 0.168, 0.184 after
+/// 400, 1500, 4000, 6000 steps (the observed-edge inflow: 0.138, 0.122, 0.056, 0.044), as far
+/// from the target as the controls (0.12-0.16). The inflow integrates F over parents that
+/// never occur (x_1 - a at t = 0 for every a but x_1; parents outside the reachable set at
+/// t = 1), where nothing trains F. This test pins that known limitation: when it starts
+/// failing, the paper's inflow has been made to work; turn it into the positive check.
+#[test]
+fn inverse_parent_flow_matching_misses_its_target_with_a_fixed_start() {
+    let (tv_learned, band) = check_proportional("inverse parents", Inflow::InverseParents, |_| 1.0, triangle);
+    assert!(tv_learned > band, "inverse parents: TV learned {tv_learned:.3} is now within {band:.3}: make this the positive test");
+}
+
+/// The observed-edge inflow: action sequences with density proportional to R, i.e. the
+/// terminal marginal proportional to r times the uniform policy's triangle.
+#[test]
+fn observed_edge_flow_matching_samples_r_over_uniform_action_sequences() {
+    // Measured: TV 0.044 against a band of 0.061 (controls 0.12-0.41).
+    let (tv_learned, band) = check_proportional("observed edge", Inflow::ObservedEdge, triangle, |_| 1.0);
+    assert!(tv_learned < band, "observed edge: TV learned {tv_learned:.3} not below {band:.3}");
+}
+
+/// The loss written out with plain loops in f64 (one network call per row, exact
+/// translation parents), drawing the uniform samples in the documented order: per
+/// episode, per agent, the inflow actions (T * K_hat) then the outflow actions
+/// ((T - 1) * K_hat). A wrong parent row, index or scale in the real loss shows here.
+fn naive_loss(specs: &[AgentSpec], flows: &[FlowNet], episodes: &[EpisodeData], cfg: &LossConfig, seed: u64) -> f64 {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let n = specs.len();
+    let k = cfg.k_hat(n);
+    let edge = cfg.inflow == Inflow::ObservedEdge;
+    let k_in = if edge { 0 } else { k };
+    let flow = |i: usize, o: &[f32], a: f32| -> f64 { f64::from(flows[i].log_flow(o, &[a]).unwrap()[0]).exp() };
+    let (mut total, mut states) = (0.0f64, 0usize);
+    for ep in episodes {
+        let t_len = ep.len();
+        // draws[i] = (inflow actions, outflow actions)
+        let mut draws = Vec::new();
+        for s in specs {
+            let (lo, hi) = (s.action_low[0], s.action_high[0]);
+            let u_in: Vec<f32> = (0..t_len * k_in).map(|_| lo + (hi - lo) * rng.gen::<f32>()).collect();
+            let u_out: Vec<f32> = (0..(t_len - 1) * k).map(|_| lo + (hi - lo) * rng.gen::<f32>()).collect();
+            draws.push((u_in, u_out));
+        }
+        for t in 1..=t_len {
+            let (mut inflow, mut outflow) = (1.0f64, 1.0f64);
+            for i in 0..n {
+                let vol = f64::from(specs[i].action_high[0] - specs[i].action_low[0]);
+                let o = &ep.obs[i][t];
+                let observed_in = flow(i, &ep.obs[i][t - 1], ep.actions[i][t - 1][0]);
+                if edge {
+                    inflow *= observed_in;
+                } else {
+                    let mut sum = 0.0;
+                    for kk in 0..k {
+                        let a = draws[i].0[(t - 1) * k + kk];
+                        let parent = [o[0] - a, o[1] - 1.0];
+                        sum += flow(i, &parent, a);
+                    }
+                    let mut m = k as f64;
+                    if cfg.include_observed {
+                        sum += observed_in;
+                        m += 1.0;
+                    }
+                    inflow *= vol * sum / m;
+                }
+                if t < t_len {
+                    let mut sum = 0.0;
+                    for kk in 0..k {
+                        sum += flow(i, o, draws[i].1[(t - 1) * k + kk]);
+                    }
+                    let mut m = k as f64;
+                    if cfg.include_observed {
+                        sum += flow(i, o, ep.actions[i][t][0]);
+                        m += 1.0;
+                    }
+                    outflow *= vol * sum / m;
+                }
+            }
+            let r = f64::from(ep.rewards[t - 1]);
+            let out = if t < t_len { r + outflow } else { r };
+            let eps = f64::from(cfg.eps);
+            total += ((eps + inflow).ln() - (eps + out).ln()).powi(2);
+            states += 1;
+        }
+    }
+    total / states as f64
+}
+
+#[test]
+fn loss_matches_a_naive_f64_implementation() {
+    let mut rng = ChaCha8Rng::seed_from_u64(47);
+    let specs = [spec(-1.0, 1.0), spec(-0.5, 2.5)];
+    let mut flows = vec![FlowNet::new(2, 1, &[8, 6], &mut rng), FlowNet::new(2, 1, &[8, 6], &mut rng)];
+    for f in &mut flows {
+        let n = f.mlp.params().len();
+        f.mlp.params_mut()[n - 7..].iter_mut().for_each(|w| *w *= 3.0);
+    }
+    // Episodes of lengths 1 to 4 with rewards at non-terminal states too.
+    let eps: Vec<EpisodeData> = (0..11)
+        .map(|e| {
+            let t_len = 1 + e % 4;
+            let rewards = (0..t_len).map(|t| if t + 1 == t_len { 0.5 + e as f32 * 0.3 } else { 0.1 * (t % 2) as f32 }).collect();
+            episode(&mut rng, &specs, t_len, rewards)
+        })
+        .collect();
+    let mut checked = 0;
+    for inflow in [Inflow::InverseParents, Inflow::ObservedEdge] {
+        for include_observed in [true, false] {
+            for eps_value in [0.01f32, 0.7] {
+                let cfg = LossConfig { k_hat: 6, include_observed, eps: eps_value, inflow, threads: 2, ..LossConfig::default() };
+                let (s, _) = loss_of(&specs, &flows, &eps, &cfg, 9);
+                let naive = naive_loss(&specs, &flows, &eps, &cfg, 9);
+                assert!(s.loss > 1e-3, "{s:?}");
+                assert!(
+                    (f64::from(s.loss) - naive).abs() < 1e-4 * naive.max(1e-3),
+                    "{inflow:?}, observed {include_observed}, eps {eps_value}: loss {} vs naive {naive}",
+                    s.loss
+                );
+                checked += 1;
+            }
+        }
+    }
+    assert_eq!(checked, 8);
 }
 
 #[test]
