@@ -21,12 +21,19 @@ pub struct TrainConfig {
     pub k_hat: usize,
     /// Add the observed edge to the sums, as the reference code does.
     pub include_observed: bool,
-    /// The eps of log(eps + flow) (reference code: 1.0). 0.01 here: with 1.0, flows
+    /// The eps of log(eps + flow), in units of the reward. The CFlowNets reference adds 1.0
+    /// to sums of M = K_hat + 1 raw flows and to M R, which in this loss's form is eps = 1/M
+    /// (0.01 at its M = 100; `macfn_flow::LossConfig::eps`); with this config's M = 16 and
+    /// two agents the reference's equivalent would be 1/256. 0.01 here, measured against 1.0: with 1.0, flows
     /// below about 1 are matched only loosely, and most of robot-navigation-sparse's
     /// rewards are below 1. Over 12 seeds of `examples/tune_nav.rs` (3000 updates) the
     /// greedy return ended 1.23-3.45 (mean 2.31) with 0.01 against 0.47-2.96 (mean 1.69)
     /// with 1.0; point-robot and food-collection-sparse trained as stably with either.
     pub eps: f32,
+    /// How the loss estimates inflows: `InverseParents` (the paper: inverse-network parents at
+    /// K_hat uniform actions) or `ObservedEdge` (the exact parent, the edge taken; flow
+    /// matching on the tree of action sequences; see `macfn_flow::loss`).
+    pub inflow: macfn_flow::Inflow,
     /// Inverse-network updates on all data before the first flow update.
     pub inverse_pretrain_updates: usize,
     /// Seed of initialisation, minibatches and loss samples.
@@ -46,6 +53,7 @@ impl Default for TrainConfig {
             k_hat: 15,
             include_observed: true,
             eps: 0.01,
+            inflow: macfn_flow::Inflow::InverseParents,
             inverse_pretrain_updates: 200,
             seed: 0,
             replay_episodes: 0,

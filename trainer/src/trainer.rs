@@ -90,6 +90,7 @@ impl Trainer {
             k_hat_rule: KHatRule::Fixed,
             include_observed: config.include_observed,
             eps: config.eps,
+            inflow: config.inflow,
             ..LossConfig::default()
         };
         let learner = Learner::new(lc)?;
@@ -203,6 +204,7 @@ impl Trainer {
         let mut sum = 0.0f64;
         for u in 0..updates {
             let batch = self.minibatch();
+            let parent_rms = self.parent_rms(&batch)?;
             let inv = self.learner.train_inverse(&batch)?;
             let s = self.learner.train_flows(&batch)?;
             self.total_updates += 1;
@@ -224,6 +226,7 @@ impl Trainer {
                 mean_log_outflow: s.mean_log_outflow,
                 inverse_loss: inv,
                 episodes: self.replay.len(),
+                parent_rms,
             })?;
             stats.updates = u + 1;
             if !progress(u, s.loss) {
@@ -233,6 +236,35 @@ impl Trainer {
         stats.mean_loss = if stats.updates > 0 { (sum / stats.updates as f64) as f32 } else { 0.0 };
         stats.updates_per_s = stats.updates as f64 / start.elapsed().as_secs_f64().max(1e-9);
         Ok(stats)
+    }
+
+    /// [`UpdateRow::parent_rms`] on `batch`: one uniform action per transition (NaN when
+    /// the task's dynamics are not known here).
+    fn parent_rms(&mut self, batch: &[EpisodeData]) -> Result<f32> {
+        let (mut sum, mut n) = (0.0f64, 0usize);
+        // Its own generator, so that training draws the same minibatches and samples as without it.
+        let mut rng = ChaCha8Rng::seed_from_u64(self.config.seed ^ 0x9a7e ^ self.total_updates.rotate_left(20));
+        for i in 0..self.task.n_agents {
+            let low: Vec<f32> = self.task.action_low[i].iter().map(|&x| x as f32).collect();
+            let high: Vec<f32> = self.task.action_high[i].iter().map(|&x| x as f32).collect();
+            let (mut o_next, mut acts, mut truth) = (Vec::new(), Vec::new(), Vec::new());
+            for ep in batch {
+                for o in &ep.obs[i][1..] {
+                    let a = macfn_flow::sample::uniform_action(&low, &high, &mut rng)?;
+                    let Some(p) = known_parent(&self.task.task, o, &a, self.task.episode_len) else {
+                        return Ok(f32::NAN);
+                    };
+                    o_next.extend_from_slice(o);
+                    acts.extend_from_slice(&a);
+                    truth.extend(p);
+                }
+            }
+            let Some(g) = self.learner.inverse(i) else { continue };
+            let pred = g.clone().predict(&o_next, &acts)?.to_vec();
+            sum += pred.iter().zip(&truth).map(|(p, t)| f64::from(p - t).powi(2)).sum::<f64>();
+            n += truth.len();
+        }
+        Ok(if n == 0 { f32::NAN } else { (sum / n as f64).sqrt() as f32 })
     }
 
     fn minibatch(&mut self) -> Vec<EpisodeData> {
@@ -275,6 +307,27 @@ impl Trainer {
     pub fn dir(&self) -> &Path {
         &self.dir
     }
+}
+
+/// The true parent of `o_next` under `action`, for the tasks whose dynamics are simple
+/// enough to invert here: the point robots of sim_bridge/macfn_bridge/envs/point.py
+/// (p' = p + (cos, sin)((a + 1) 45 degrees); observation (x, y) for `point-robot`,
+/// (x, y, t / T) for `robot-navigation-sparse`). None for every other task.
+pub fn known_parent(task: &str, o_next: &[f32], action: &[f32], episode_len: usize) -> Option<Vec<f32>> {
+    let dims = match task {
+        "point-robot" => 2,
+        "robot-navigation-sparse" => 3,
+        _ => return None,
+    };
+    if o_next.len() != dims || action.len() != 1 {
+        return None;
+    }
+    let angle = ((action[0] + 1.0) * 45.0).to_radians();
+    let mut p = vec![o_next[0] - angle.cos(), o_next[1] - angle.sin()];
+    if dims == 3 {
+        p.push(o_next[2] - 1.0 / episode_len.max(1) as f32);
+    }
+    Some(p)
 }
 
 #[cfg(test)]
@@ -392,6 +445,52 @@ mod tests {
         let err = Trainer::open(other.try_into().unwrap(), cfg, &b).err().expect("must refuse");
         assert!(err.to_string().contains("obs_dims"), "{err}");
         std::fs::remove_dir_all(&base).ok();
+    }
+
+    #[test]
+    fn parent_error_is_measured_where_the_dynamics_are_known() {
+        // Uniform walks of robot-navigation-sparse (p' = p + (cos, sin)((a + 1) 45 deg), obs (x, y, t/12)).
+        let mut info = info();
+        info.task = "robot-navigation-sparse".into();
+        info.obs_dims = vec![3, 3];
+        info.obs_labels = vec![vec!["x".into(), "y".into(), "t".into()]; 2];
+        info.episode_len = 12;
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let eps: Vec<EpisodeData> = (0..64)
+            .map(|_| {
+                let mut obs = vec![vec![vec![0.0f32, 0.0, 0.0]]; 2];
+                let mut actions = vec![Vec::new(); 2];
+                for t in 0..12 {
+                    for i in 0..2 {
+                        let a: f32 = rng.gen_range(-1.0..=1.0);
+                        let ang = ((a + 1.0) * 45.0f32).to_radians();
+                        let o = &obs[i][t];
+                        let next = vec![o[0] + ang.cos(), o[1] + ang.sin(), (t + 1) as f32 / 12.0];
+                        // The known parent inverts the step exactly.
+                        let back = known_parent("robot-navigation-sparse", &next, &[a], 12).unwrap();
+                        assert!(back.iter().zip(o).all(|(b, o)| (b - o).abs() < 1e-5), "{back:?} vs {o:?}");
+                        actions[i].push(vec![a]);
+                        obs[i].push(next);
+                    }
+                }
+                let mut rewards = vec![0.0; 12];
+                rewards[11] = 1.0;
+                EpisodeData { obs, actions, rewards }
+            })
+            .collect();
+        let dir = std::env::temp_dir().join(format!("macfn-trainer-parent-{}", std::process::id()));
+        let cfg = TrainConfig { inverse_pretrain_updates: 0, ..TrainConfig::default() };
+        let mut t = Trainer::new(info.try_into().unwrap(), cfg, &dir).unwrap();
+        t.add_episodes(eps);
+        t.train(300, |_, _| true).unwrap();
+        let rows: Vec<UpdateRow> = crate::metrics::read_rows(&dir.join("updates.csv")).unwrap();
+        let mean = |r: &[UpdateRow]| r.iter().map(|r| f64::from(r.parent_rms)).sum::<f64>() / r.len() as f64;
+        let (first, last) = (mean(&rows[..10]), mean(&rows[250..]));
+        // Untrained parents are off by about a unit step; training on the taken actions
+        // brings the error at uniform actions down.
+        assert!(first.is_finite() && last < 0.5 * first, "parent RMS {first} at the start, {last} after 250 updates");
+        assert_eq!(known_parent("line", &[0.0, 0.0], &[0.0], 3), None);
+        std::fs::remove_dir_all(&dir).ok();
     }
 
     #[test]
