@@ -17,6 +17,12 @@
 //! destinations stay (5, 10) and (10, 5)), p
 //! (the reward's exponent k). The run prints the uniform policy's return, the untrained
 //! networks' greedy return ("initial") and, per round, the greedy and sampled returns.
+//! `inflow=edge` trains with `Inflow::ObservedEdge` (default `parents`, the paper's).
+//! At the end ("FINAL"): the sampled return of `final` (default 400) flow-sampled episodes,
+//! the terminal-position TV (per agent, 1-unit grid) to the reward-proportional target
+//! (uniform action sequences weighted by R, 20000 episodes) and the uniform policy's TV, and
+//! per step t the TV between the learned and the target marginal of agent 0's action a_t
+//! (10 bins): where the sampled distribution departs from the exact per-step target.
 
 use std::time::Instant;
 
@@ -218,8 +224,37 @@ fn diagnostics(p: &[Policy], rng: &mut ChaCha8Rng) {
     );
 }
 
+/// Terminal positions (per agent, 1-unit cells on [-1, 13]^2) and agent 0's actions per
+/// step (10 bins), as normalised histograms weighted by `w`.
+fn histograms(eps: &[(EpisodeData, f32)], w: impl Fn(f32) -> f64) -> (Vec<f64>, Vec<Vec<f64>>) {
+    let mut pos = vec![0.0f64; 14 * 14];
+    let mut acts = vec![vec![0.0f64; 10]; T];
+    let mut z = 0.0;
+    for (ep, r) in eps {
+        let wt = w(*r);
+        z += wt;
+        for i in 0..n_agents() {
+            let o = &ep.obs[i][T];
+            let cx = ((o[0] + 1.0).floor() as isize).clamp(0, 13) as usize;
+            let cy = ((o[1] + 1.0).floor() as isize).clamp(0, 13) as usize;
+            pos[cy * 14 + cx] += wt / n_agents() as f64;
+        }
+        for (t, a) in ep.actions[0].iter().enumerate() {
+            acts[t][(((a[0] + 1.0) * 5.0).floor() as usize).min(9)] += wt;
+        }
+    }
+    pos.iter_mut().for_each(|x| *x /= z);
+    acts.iter_mut().for_each(|h| h.iter_mut().for_each(|x| *x /= z));
+    (pos, acts)
+}
+
+fn tv(p: &[f64], q: &[f64]) -> f64 {
+    0.5 * p.iter().zip(q).map(|(a, b)| (a - b).abs()).sum::<f64>()
+}
+
 fn main() {
     let mut cfg = TrainConfig::default();
+    let mut final_n = 400usize;
     let mut diag = false;
     let mut beta = 1.0f32;
     let (mut rounds, mut episodes, mut first, mut updates, mut eval, mut k, mut inv_check) = (6usize, 16usize, 0usize, 96usize, 16usize, 1000usize, false);
@@ -246,6 +281,14 @@ fn main() {
             "inv_check" => inv_check = v != "0",
             "diag" => diag = v != "0",
             "beta" => beta = v.parse().unwrap(),
+            "final" => final_n = v.parse().unwrap(),
+            "inflow" => {
+                cfg.inflow = match v {
+                    "edge" => macfn_flow::Inflow::ObservedEdge,
+                    "parents" => macfn_flow::Inflow::InverseParents,
+                    _ => panic!("inflow is edge or parents, got {v}"),
+                }
+            }
             "p" => EXPONENT.set(v.parse().unwrap()).expect("p given twice"),
             "n" => AGENTS.set(v.parse().unwrap()).expect("n given twice"),
             _ => panic!("unknown key {key}"),
@@ -302,8 +345,8 @@ fn main() {
             .collect();
         let col = |c: usize| rows.iter().filter_map(|r| r.get(c)).sum::<f64>() / rows.len().max(1) as f64;
         eprintln!(
-            "round {round}: collected {collect_r:.3} | loss {:.5} -> {:.5} (mean {:.5}; terminal {:.5}, non-terminal {:.5}; in {:.2} out {:.2}) inv {:.5} | greedy {:.3} sampled {:.3} | {:.1} upd/s, train {train_s:.1}s",
-            stats.first_loss, stats.last_loss, stats.mean_loss, col(2), col(3), col(4), col(5), stats.inverse_loss, mean(&greedy), mean(&sampled), stats.updates_per_s
+            "round {round}: collected {collect_r:.3} | loss {:.5} -> {:.5} (mean {:.5}; terminal {:.5}, non-terminal {:.5}; in {:.2} out {:.2}) inv {:.5} parent RMS {:.3} | greedy {:.3} sampled {:.3} | {:.1} upd/s, train {train_s:.1}s",
+            stats.first_loss, stats.last_loss, stats.mean_loss, col(2), col(3), col(4), col(5), stats.inverse_loss, col(8), mean(&greedy), mean(&sampled), stats.updates_per_s
         );
         if diag {
             diagnostics(&p, &mut rng);
@@ -311,6 +354,24 @@ fn main() {
         last = (mean(&greedy), mean(&sampled));
         policies = Some(p);
     }
+    let p = policies.expect("trained policies");
+    let uni: Vec<(EpisodeData, f32)> = (0..20_000).map(|_| episode(None, k, Mode::Sample, &mut rng)).collect();
+    let (target_pos, target_acts) = histograms(&uni, f64::from);
+    let (uni_pos, _) = histograms(&uni, |_| 1.0);
+    let sampled: Vec<(EpisodeData, f32)> = (0..final_n).map(|_| episode(Some(&p), k, Mode::Sample, &mut rng)).collect();
+    let (s_pos, s_acts) = histograms(&sampled, |_| 1.0);
+    let per_step: Vec<String> = (0..T).map(|t| format!("{:.2}", tv(&s_acts[t], &target_acts[t]))).collect();
+    let uni_step = tv(&[0.1; 10], &target_acts[0]);
+    println!(
+        "FINAL sampled {:.3} (target sampler {:.3}, uniform {:.3}) terminal TV {:.3} (uniform {:.3}) | per-step action TV agent 0: {} (uniform vs target at t=0: {uni_step:.3}) | {}",
+        mean(&sampled.iter().map(|e| e.1).collect::<Vec<_>>()),
+        uni.iter().map(|e| f64::from(e.1).powi(2)).sum::<f64>() / uni.iter().map(|e| f64::from(e.1)).sum::<f64>(),
+        mean(&uni.iter().map(|e| e.1).collect::<Vec<_>>()),
+        tv(&s_pos, &target_pos),
+        tv(&uni_pos, &target_pos),
+        per_step.join(" "),
+        std::env::args().skip(1).collect::<Vec<_>>().join(" ")
+    );
     println!(
         "RESULT initial {initial:.3} greedy {:.3} sampled {:.3} train_s {train_s:.1} total_s {:.1} | {}",
         last.0,
