@@ -2,17 +2,25 @@
 //!
 //! - [`writer`]: [`BagWriter`] writes CDR messages the recorder node received into a chunked,
 //!   zstd-compressed MCAP with the `ros2` profile, the channel metadata rosbag2 (Jazzy) writes,
-//!   and the `rosbag2` metadata record at close.
+//!   and the `rosbag2` metadata record at close (the bare BagMetadata node, [`metadata`]).
+//! - [`metadata`]: rosbag2's BagMetadata: the YAML of the MCAP record and of a bag directory's
+//!   `metadata.yaml`, a decoder that follows `rosbag2_storage/yaml.hpp`, and [`bag_files`]
+//!   (a directory's storage files). [`qos`]: the offered QoS profiles rosbag2 stores.
 //! - [`reader`]: [`read_dataset`] turns one or many bags into complete episodes
 //!   (states, observations, actions, rewards matched by sim-time stamp), see [`episodes`].
 //! - [`info`]: [`bag_info`] summarises one bag (topics, counts, episodes, closed or not).
 //! - [`read_messages`]: every message of a bag as stored (topic, times, CDR bytes), for round-trip checks.
+//!
+//! A bag is a file, or a rosbag2 directory (`metadata.yaml` and the files it lists), as the
+//! recorder writes it ([`record`]); [`read_dataset`] and [`bag_info`] take either.
 //!
 //! A file the recorder never closed (no summary) is read linearly up to its last complete
 //! chunk; anything that is not a ros2 MCAP gives an [`Error`] naming the file.
 
 pub mod episodes;
 pub mod info;
+pub mod metadata;
+pub mod qos;
 pub mod reader;
 pub mod record;
 mod scan;
@@ -21,9 +29,11 @@ pub mod writer;
 
 pub use episodes::{Assembled, Assembler, Episode};
 pub use info::{bag_info, bag_info_bytes, bag_info_with, BagInfo, TopicInfo};
+pub use metadata::{bag_files, BagMetadata};
+pub use qos::{Durability, History, Liveliness, QosProfileInfo, Reliability, RmwTime};
 pub use reader::{read_bag_bytes, read_dataset, read_dataset_with, Dataset, ReadOptions};
 pub use scan::{read_messages, read_messages_bytes, MessageLog, RawMessage};
-pub use writer::{BagSummary, BagWriter, Compression, Durability, History, QosProfileInfo, Reliability, WriterOptions};
+pub use writer::{BagSummary, BagWriter, ChannelSummary, Compression, WriterOptions};
 
 use std::path::PathBuf;
 
@@ -56,6 +66,8 @@ pub enum Error {
     UnknownType { topic: String, type_name: String },
     #[error("{path}: unknown channel id {channel}")]
     UnknownChannel { path: PathBuf, channel: u16 },
+    #[error("{path}: not rosbag2 bag metadata: {detail}")]
+    Metadata { path: PathBuf, detail: String },
     #[error("{path}: writing MCAP failed: {source}")]
     Write { path: PathBuf, source: mcap::McapError },
 }

@@ -1,20 +1,22 @@
 //! Writes a run into one MCAP file in the rosbag2 (Jazzy) layout: profile `ros2`, one
 //! `ros2msg` schema per type, `cdr` channels with `offered_qos_profiles` and
 //! `topic_type_hash` metadata, chunked (zstd by default), and at close the `rosbag2`
-//! metadata record holding the YAML of rosbag2's `metadata.yaml`.
+//! metadata record: `serialized_metadata` holding the bare BagMetadata node of this file
+//! ([`BagMetadata::to_yaml`], what rosbag2's MCAP storage plugin writes and reads; the
+//! `rosbag2_bagfile_information:` wrapper belongs to a directory's `metadata.yaml` only).
 //!
 //! Chunks are finished and flushed to the OS as they fill (and on [`BagWriter::flush`]),
 //! so a killed recorder leaves a file readable up to its last complete chunk.
 
 use std::collections::{BTreeMap, HashMap};
-use std::fmt::Write as _;
 use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
-use macfn_msgs::contract::Contract;
 use mcap::records::{MessageHeader, Metadata};
 
+use crate::metadata::BagMetadata;
+pub use crate::qos::{Durability, History, Liveliness, QosProfileInfo, Reliability, RmwTime};
 use crate::{Error, Result};
 
 /// Chunk compression.
@@ -39,88 +41,16 @@ impl Default for WriterOptions {
     }
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum History {
-    KeepLast,
-    KeepAll,
-}
-
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Reliability {
-    Reliable,
-    BestEffort,
-}
-
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Durability {
-    Volatile,
-    TransientLocal,
-}
-
-/// The QoS a topic's publisher offered, as rosbag2 stores it with the channel.
-/// Deadline, lifespan and lease duration are written as infinite, liveliness automatic.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct QosProfileInfo {
-    pub history: History,
-    pub depth: u32,
-    pub reliability: Reliability,
-    pub durability: Durability,
-}
-
-/// rmw's "infinite" duration as rosbag2 prints it.
-const INFINITE_SEC: i64 = 9_223_372_036;
-const INFINITE_NSEC: u32 = 854_775_807;
-
-impl QosProfileInfo {
-    /// Reliable, volatile, keep-last `depth`.
-    pub fn reliable(depth: u32) -> Self {
-        Self { history: History::KeepLast, depth, reliability: Reliability::Reliable, durability: Durability::Volatile }
-    }
-    /// Reliable, transient-local, keep-last 1 (latched topics).
-    pub fn latched() -> Self {
-        Self { durability: Durability::TransientLocal, ..Self::reliable(1) }
-    }
-    /// The contract's QoS of the topic with key `key` (`"task"`, `"observation"`, ...).
-    pub fn for_key(contract: &Contract, key: &str) -> Self {
-        if contract.is_latched(key) {
-            Self::latched()
-        } else {
-            Self::reliable(u32::try_from(contract.qos.depth).unwrap_or(u32::MAX))
-        }
-    }
-
-    /// One entry of rosbag2's YAML list, each line prefixed by `indent`.
-    fn yaml_entry(&self, indent: &str) -> String {
-        let history = match self.history {
-            History::KeepLast => "keep_last",
-            History::KeepAll => "keep_all",
-        };
-        let reliability = match self.reliability {
-            Reliability::Reliable => "reliable",
-            Reliability::BestEffort => "best_effort",
-        };
-        let durability = match self.durability {
-            Durability::Volatile => "volatile",
-            Durability::TransientLocal => "transient_local",
-        };
-        let dur = |name: &str| format!("{indent}  {name}:\n{indent}    sec: {INFINITE_SEC}\n{indent}    nsec: {INFINITE_NSEC}\n");
-        let mut s = format!(
-            "{indent}- history: {history}\n{indent}  depth: {}\n{indent}  reliability: {reliability}\n{indent}  durability: {durability}\n",
-            self.depth
-        );
-        s += &dur("deadline");
-        s += &dur("lifespan");
-        let _ = writeln!(s, "{indent}  liveliness: automatic");
-        s += &dur("liveliness_lease_duration");
-        let _ = writeln!(s, "{indent}  avoid_ros_namespace_conventions: false");
-        s
-    }
-
-    /// The `offered_qos_profiles` channel metadata: a YAML list of one profile.
-    pub fn to_yaml(&self) -> String {
-        let s = self.yaml_entry("");
-        s.trim_end().to_owned()
-    }
+/// One channel of a finished bag.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ChannelSummary {
+    pub topic: String,
+    pub type_name: String,
+    pub count: u64,
+    /// The offered QoS profiles written with the channel.
+    pub qos: Vec<QosProfileInfo>,
+    /// `RIHS01_...`, empty if unknown.
+    pub type_hash: String,
 }
 
 /// What a finished bag holds.
@@ -128,18 +58,11 @@ impl QosProfileInfo {
 pub struct BagSummary {
     pub path: PathBuf,
     pub message_count: u64,
-    /// (topic, type name, message count), in channel order.
-    pub topics: Vec<(String, String, u64)>,
+    /// In channel order.
+    pub channels: Vec<ChannelSummary>,
     /// First and last log time (ns), if any message was written.
     pub start_ns: Option<u64>,
     pub end_ns: Option<u64>,
-}
-
-struct ChannelRec {
-    topic: String,
-    type_name: String,
-    qos: QosProfileInfo,
-    count: u64,
 }
 
 /// Writes one rosbag2-layout MCAP file. Call [`finish`](Self::finish) to close it; a dropped
@@ -150,7 +73,7 @@ pub struct BagWriter {
     options: WriterOptions,
     pending_bytes: u64,
     schemas: HashMap<String, u16>,
-    channels: BTreeMap<u16, ChannelRec>,
+    channels: BTreeMap<u16, ChannelSummary>,
     bounds: Option<(u64, u64)>,
     message_count: u64,
 }
@@ -193,9 +116,15 @@ impl BagWriter {
         |source| Error::Write { path: self.path.clone(), source }
     }
 
-    /// Adds a channel for `topic` of ROS type `type_name` (e.g. `sensor_msgs/msg/JointState`);
-    /// returns its id for [`write`](Self::write). The same arguments give the same id.
+    /// Adds a channel for `topic` of ROS type `type_name` (e.g. `sensor_msgs/msg/JointState`)
+    /// offered with `qos`; returns its id for [`write`](Self::write). The same arguments give the same id.
     pub fn add_channel(&mut self, topic: &str, type_name: &str, qos: &QosProfileInfo) -> Result<u16> {
+        self.add_channel_offered(topic, type_name, std::slice::from_ref(qos))
+    }
+
+    /// [`add_channel`](Self::add_channel) with the profiles of every publisher (rosbag2 stores
+    /// the list). The channel carries the type's hash ([`macfn_msgs::schema::type_hash_of`]).
+    pub fn add_channel_offered(&mut self, topic: &str, type_name: &str, qos: &[QosProfileInfo]) -> Result<u16> {
         let definition =
             macfn_msgs::schema::definition_of(type_name).ok_or_else(|| Error::UnknownType { topic: topic.to_owned(), type_name: type_name.to_owned() })?;
         let schema_id = match self.schemas.get(type_name) {
@@ -207,10 +136,17 @@ impl BagWriter {
                 id
             }
         };
-        let metadata = BTreeMap::from([("offered_qos_profiles".to_owned(), qos.to_yaml()), ("topic_type_hash".to_owned(), String::new())]);
+        let type_hash = macfn_msgs::schema::type_hash_of(type_name).unwrap_or_default().to_owned();
+        let metadata = BTreeMap::from([("offered_qos_profiles".to_owned(), crate::qos::list_yaml(qos)), ("topic_type_hash".to_owned(), type_hash.clone())]);
         let r = self.mcap()?.add_channel(schema_id, topic, "cdr", &metadata);
         let id = r.map_err(self.werr())?;
-        self.channels.entry(id).or_insert_with(|| ChannelRec { topic: topic.to_owned(), type_name: type_name.to_owned(), qos: *qos, count: 0 });
+        self.channels.entry(id).or_insert_with(|| ChannelSummary {
+            topic: topic.to_owned(),
+            type_name: type_name.to_owned(),
+            qos: qos.to_vec(),
+            count: 0,
+            type_hash,
+        });
         Ok(id)
     }
 
@@ -257,41 +193,15 @@ impl BagWriter {
         BagSummary {
             path: self.path.clone(),
             message_count: self.message_count,
-            topics: self.channels.values().map(|c| (c.topic.clone(), c.type_name.clone(), c.count)).collect(),
+            channels: self.channels.values().cloned().collect(),
             start_ns: self.bounds.map(|b| b.0),
             end_ns: self.bounds.map(|b| b.1),
         }
     }
 
-    /// The YAML of rosbag2's `metadata.yaml` for this file.
+    /// The bare BagMetadata YAML of this file alone, as its `rosbag2` record holds it.
     pub fn rosbag2_metadata_yaml(&self) -> String {
-        let (start, end) = self.bounds.unwrap_or((0, 0));
-        let duration = end - start;
-        let file_name = self.path.file_name().map(|f| f.to_string_lossy().into_owned()).unwrap_or_default();
-        let mut y = String::new();
-        y += "rosbag2_bagfile_information:\n  version: 9\n  storage_identifier: mcap\n";
-        let _ = write!(y, "  duration:\n    nanoseconds: {duration}\n  starting_time:\n    nanoseconds_since_epoch: {start}\n");
-        let _ = writeln!(y, "  message_count: {}", self.message_count);
-        y += "  topics_with_message_count:\n";
-        for c in self.channels.values() {
-            let _ = write!(
-                y,
-                "    - topic_metadata:\n        name: {}\n        type: {}\n        serialization_format: cdr\n        offered_qos_profiles:\n{}        type_description_hash: \"\"\n      message_count: {}\n",
-                c.topic,
-                c.type_name,
-                c.qos.yaml_entry("          "),
-                c.count
-            );
-        }
-        y += "  compression_format: \"\"\n  compression_mode: \"\"\n";
-        let _ = write!(y, "  relative_file_paths:\n    - {file_name}\n");
-        let _ = write!(
-            y,
-            "  files:\n    - path: {file_name}\n      starting_time:\n        nanoseconds_since_epoch: {start}\n      duration:\n        nanoseconds: {duration}\n      message_count: {}\n",
-            self.message_count
-        );
-        y += "  custom_data: ~\n  ros_distro: jazzy\n";
-        y
+        BagMetadata::of_file(&self.summary()).to_yaml()
     }
 
     fn close(&mut self) -> Result<()> {
@@ -317,18 +227,5 @@ impl BagWriter {
 impl Drop for BagWriter {
     fn drop(&mut self) {
         let _ = self.close();
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn qos_yaml_is_rosbag2_list() {
-        let y = QosProfileInfo::latched().to_yaml();
-        assert!(y.starts_with("- history: keep_last\n  depth: 1\n  reliability: reliable\n  durability: transient_local\n"));
-        assert!(y.contains("  deadline:\n    sec: 9223372036\n    nsec: 854775807\n"));
-        assert!(y.ends_with("avoid_ros_namespace_conventions: false"));
     }
 }

@@ -91,13 +91,28 @@ fn file_has_ros2_profile_statistics_and_rosbag2_metadata() {
         assert!(yaml.contains(key), "missing {key} in\n{yaml}");
     }
     assert!(yaml.contains(&format!("message_count: {}", stats.message_count)));
+    // The bare node that rosbag2's MCAP storage plugin decodes (yaml.hpp), not metadata.yaml's wrapper.
+    assert!(yaml.starts_with("version: 9\n"), "{yaml}");
+    let m = macfn_bags::BagMetadata::from_yaml(yaml).unwrap();
+    assert_eq!(m.message_count, stats.message_count);
+    assert_eq!((m.starting_time_ns, m.duration_ns), (stats.message_start_time, stats.message_end_time - stats.message_start_time));
+    assert_eq!(m.relative_file_paths, ["a.mcap"]);
+    assert_eq!(m.files.len(), 1);
+    assert_eq!(m.files[0].message_count, stats.message_count);
+    assert_eq!(m.topics_with_message_count.len(), summary.channels.len());
+    for t in &m.topics_with_message_count {
+        let ch = summary.channels.values().find(|c| c.topic == t.topic_metadata.name).unwrap();
+        assert_eq!(Some(t.message_count), stats.channel_message_counts.get(&ch.id).copied(), "{}", ch.topic);
+        assert_eq!(Some(t.topic_metadata.type_description_hash.as_str()), macfn_msgs::schema::type_hash_of(&t.topic_metadata.type_name));
+    }
     for ch in summary.channels.values() {
         assert_eq!(ch.message_encoding, "cdr");
         let schema = ch.schema.as_ref().unwrap();
         assert_eq!(schema.encoding, "ros2msg");
         assert_eq!(schema.data.as_ref(), macfn_msgs::schema::definition_of(&schema.name).unwrap().as_bytes());
         assert!(ch.metadata["offered_qos_profiles"].starts_with("- history: keep_last\n"));
-        assert_eq!(ch.metadata["topic_type_hash"], "");
+        assert_eq!(Some(ch.metadata["topic_type_hash"].as_str()), macfn_msgs::schema::type_hash_of(&schema.name));
+        assert!(ch.metadata["topic_type_hash"].starts_with("RIHS01_"));
     }
     let task = summary.channels.values().find(|c| c.topic == "/macfn/task").unwrap();
     assert!(task.metadata["offered_qos_profiles"].contains("durability: transient_local"));

@@ -157,7 +157,7 @@ fn contract_topics(c: &Contract, n: usize) -> Vec<TopicSpec> {
             _ => CatchUp::No,
         };
         let latched = c.qos_of(key).latched;
-        let topic = Topic { name: c.name(key), type_name, latched, write: true, catch_up };
+        let topic = Topic { name: c.name(key), type_name, latched, write: true, catch_up, offered_qos: None };
         TopicSpec { topic, role, wait_for_publisher: !latched && matches!(role, Role::Episode | Role::Step) }
     };
     let (st, js) = (StringMsg::type_name(), JointState::type_name());
@@ -194,7 +194,7 @@ fn select_topics(c: &Contract, n: usize, wanted: &[String]) -> Result<Vec<TopicS
             if !known_type(type_name) {
                 bail!("--topics {w}: the recorder cannot record type {type_name}");
             }
-            let topic = Topic { name: name.to_owned(), type_name: type_name.to_owned(), latched: false, write: true, catch_up: CatchUp::No };
+            let topic = Topic { name: name.to_owned(), type_name: type_name.to_owned(), latched: false, write: true, catch_up: CatchUp::No, offered_qos: None };
             extra.push(TopicSpec { topic, role: Role::Plain, wait_for_publisher: false });
         } else {
             let Some(k) = all.iter().position(|s| s.topic.name == w) else {

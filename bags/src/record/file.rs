@@ -8,7 +8,7 @@ use std::time::Instant;
 
 use tracing::info;
 
-use crate::writer::{BagWriter, QosProfileInfo};
+use crate::writer::{BagSummary, BagWriter, QosProfileInfo};
 
 use super::{Message, Now, RecordOptions, Result, Topic};
 
@@ -38,8 +38,12 @@ impl OpenBag {
                 channels.push(None);
                 continue;
             }
-            let qos = if t.latched { QosProfileInfo::latched() } else { QosProfileInfo::reliable(opts.depth) };
-            channels.push(Some(writer.add_channel(&t.name, &t.type_name, &qos)?));
+            let qos = match &t.offered_qos {
+                Some(offered) => offered.clone(),
+                None if t.latched => vec![QosProfileInfo::latched()],
+                None => vec![QosProfileInfo::reliable(opts.depth)],
+            };
+            channels.push(Some(writer.add_channel_offered(&t.name, &t.type_name, &qos)?));
         }
         info!(file = %path.display(), "recording");
         let mut bag = Self { writer, path, sequences: vec![0; channels.len()], channels, messages: 0, prologue: 0, disk_bytes: 0, opened: now.mono };
@@ -89,11 +93,11 @@ impl OpenBag {
         self.messages - self.prologue
     }
 
-    /// Writes the summary and closes the file; returns its path and message count.
-    pub fn close(self) -> Result<(PathBuf, u64)> {
+    /// Writes the summary and closes the file; returns what it holds.
+    pub fn close(self) -> Result<BagSummary> {
         let Self { writer, path, messages, .. } = self;
-        writer.finish()?;
+        let summary = writer.finish()?;
         info!(file = %path.display(), messages, "bag closed");
-        Ok((path, messages))
+        Ok(summary)
     }
 }

@@ -1,11 +1,13 @@
 //! What a recording is set up with: [`RecordOptions`] (where the files go, how they are
 //! written, when they split) and the [`Topic`]s it records, plain data checked by
 //! [`RecordOptions::validate`]. File names: `<prefix>_<NNN>.mcap`, numbered on after the files
-//! an earlier recording left in the directory ([`first_free_index`]).
+//! an earlier recording left in the directory ([`first_free_index`]). The directory is a
+//! rosbag2 bag: its `metadata.yaml` lists the closed files ([`crate::metadata`]).
 
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
+use crate::qos::QosProfileInfo;
 use crate::writer::WriterOptions;
 
 use super::{Error, Result};
@@ -13,7 +15,7 @@ use super::{Error, Result};
 /// How a recording writes and splits its files.
 #[derive(Clone, Debug, PartialEq)]
 pub struct RecordOptions {
-    /// Directory of the files (must exist).
+    /// Directory of the files (must exist): the rosbag2 bag directory, with `metadata.yaml`.
     pub out: PathBuf,
     /// File name prefix: `<prefix>_<NNN>.mcap`; no path separator (the numbering looks in `out` only).
     pub prefix: String,
@@ -53,6 +55,10 @@ pub struct Topic {
     /// Written to the files (`false`: only read, e.g. the episode topic for rotation).
     pub write: bool,
     pub catch_up: CatchUp,
+    /// The QoS profiles its publishers offered, written with its channel (rosbag2 stores
+    /// them so that a replay offers the same); `None`: the contract's QoS (latched, or
+    /// reliable with [`RecordOptions::depth`]).
+    pub offered_qos: Option<Vec<QosProfileInfo>>,
 }
 
 impl RecordOptions {

@@ -25,6 +25,11 @@
 //!   split is announced with `closed_by: split` and no command.
 //! - The open chunks are finished after every episode end and after `flush_idle` without
 //!   messages, so a hard kill loses at most the episode in progress.
+//! - The output directory is one rosbag2 bag: its `metadata.yaml` lists every closed file
+//!   (with its counts and times), written at open and rewritten atomically as each file
+//!   closes, so a killed recorder leaves a directory that rosbag2 and rosbags open (the file
+//!   open at the kill is not listed). A recorder started again on the directory keeps the
+//!   files an earlier one listed and adds its own.
 
 use std::collections::{BTreeMap, VecDeque};
 use std::path::{Path, PathBuf};
@@ -32,6 +37,8 @@ use std::time::{Duration, Instant};
 
 use macfn_msgs::payload::{BagEvent, ClosedBy, EpisodeEvent};
 use tracing::{info, warn};
+
+use crate::metadata::{read_metadata_yaml, write_metadata_yaml, BagMetadata, METADATA_FILE};
 
 use super::drops::{DropCounter, DropReport};
 use super::file::OpenBag;
@@ -100,6 +107,8 @@ pub struct Router {
     /// Stamped messages (with their stamps) held back while a split waits for an episode end.
     held: Vec<(Message, i64)>,
     held_since: Instant,
+    /// The directory's rosbag2 metadata: every closed file.
+    bag: BagMetadata,
 }
 
 impl Router {
@@ -112,6 +121,17 @@ impl Router {
         if index > 0 {
             info!(dir = %opts.out.display(), index, "bag files of an earlier recording found; numbering on after them");
         }
+        let bag = match opts.out.join(METADATA_FILE).exists() {
+            true => match read_metadata_yaml(&opts.out) {
+                Ok(m) => m,
+                Err(e) => {
+                    warn!(error = %e, "the bag directory's metadata.yaml is unreadable; rewriting it with this recording's files only");
+                    BagMetadata::default()
+                }
+            },
+            false => BagMetadata::default(),
+        };
+        write_metadata_yaml(&opts.out, &bag)?;
         let current = OpenBag::create(&opts, index, &topics, &BTreeMap::new(), now)?;
         let lag = topics
             .iter()
@@ -138,6 +158,7 @@ impl Router {
             last_message: now.mono,
             held: Vec::new(),
             held_since: now.mono,
+            bag,
             opts,
             topics,
         })
@@ -146,6 +167,11 @@ impl Router {
     /// The open file.
     pub fn current_path(&self) -> &Path {
         &self.current.path
+    }
+
+    /// The directory's rosbag2 metadata as last written (the closed files).
+    pub fn metadata(&self) -> &BagMetadata {
+        &self.bag
     }
 
     /// Index of the first file this router opened (0, or after an earlier recording's).
@@ -248,8 +274,11 @@ impl Router {
     pub fn finish(mut self, now: Now) -> Result<Finished> {
         self.release(None, now)?;
         let events = self.close_ready(now, true)?;
-        let (last, messages) = self.current.close()?;
+        let summary = self.current.close()?;
+        let (last, messages) = (summary.path.clone(), summary.message_count);
         self.closed.push(last.clone());
+        self.bag.add_file(&summary);
+        write_metadata_yaml(&self.opts.out, &self.bag)?;
         Ok(Finished { events, last, messages, drops: self.drops.report(), drops_path: self.opts.drops_report_path(self.first_index), files: self.closed })
     }
 
@@ -368,8 +397,12 @@ impl Router {
             if let Some(e) = c.end.filter(|e| !self.reached(*e, step)) {
                 warn!(file = %c.bag.path.display(), end_stamp_ns = e, "closing the bag although some topics did not reach the last episode's end stamp");
             }
-            let (path, messages) = c.bag.close()?;
+            let summary = c.bag.close()?;
+            let (path, messages) = (summary.path.clone(), summary.message_count);
             self.closed.push(path.clone());
+            // Listed before it is announced: a reader told of the file finds it in the bag.
+            self.bag.add_file(&summary);
+            write_metadata_yaml(&self.opts.out, &self.bag)?;
             let path = path.display().to_string();
             let event = match c.command {
                 Some(command) => BagEvent::Closed {

@@ -22,7 +22,14 @@ const STATUS: usize = 5;
 const NOTE: usize = 6;
 
 fn topics() -> Vec<Topic> {
-    let t = |name: &str, latched: bool, catch_up: CatchUp| Topic { name: name.into(), type_name: "std_msgs/msg/String".into(), latched, write: true, catch_up };
+    let t = |name: &str, latched: bool, catch_up: CatchUp| Topic {
+        name: name.into(),
+        type_name: "std_msgs/msg/String".into(),
+        latched,
+        write: true,
+        catch_up,
+        offered_qos: None,
+    };
     vec![
         t("/task", true, CatchUp::No),
         t("/episode", false, CatchUp::No),
@@ -458,5 +465,54 @@ fn terminal_action_after_a_cut_goes_to_the_cut_file_when_the_next_is_past_its_li
     // The held messages follow the end event that released them.
     assert_eq!(labels(&fin.files[1])?[1..], ["start 0", "end 0", "obs 0", "act 0", "reward 100", "obs 100", "act 100"]);
     assert_eq!(labels(&fin.files[2])?[1..], ["start 1", "obs 200"]);
+    Ok(())
+}
+
+/// The directory is a rosbag2 bag: `metadata.yaml` exists from the start, lists each file as
+/// it closes (before its event), with its counts and times, and a recorder started again on the
+/// directory keeps the earlier files and adds its own.
+#[test]
+fn metadata_yaml_lists_closed_files_and_survives_a_restart() -> Result<()> {
+    use crate::metadata::read_metadata_yaml;
+    let mut r = Rig::new(|o| o.max_duration = Some(Duration::from_secs(1)))?;
+    let dir = r.dir.path().to_path_buf();
+    assert_eq!(read_metadata_yaml(&dir)?.relative_file_paths, Vec::<String>::new());
+    r.plain(0, TASK, "task")?;
+    assert_eq!(r.episode(1000, 0, 0)?, [split(&r.path(0), 8)]);
+    let m = read_metadata_yaml(&dir)?;
+    assert_eq!(m.relative_file_paths, ["run_000.mcap"]);
+    assert_eq!((m.message_count, m.files[0].message_count), (8, 8));
+    assert_eq!(m.files[0].starting_time_ns, 1, "log time of the first message (wall_ns at 0 ms)");
+    assert_eq!(m.files[0].duration_ns, 1000 * 1_000_000);
+    let obs = m.topics_with_message_count.iter().find(|t| t.topic_metadata.name == "/obs").map(|t| t.message_count);
+    assert_eq!(obs, Some(2));
+    let (fin, tmp) = r.finish(1100)?;
+    let m = read_metadata_yaml(&dir)?;
+    assert_eq!(m.relative_file_paths, ["run_000.mcap", "run_001.mcap"]);
+    assert_eq!(m.message_count, 8 + fin.messages);
+    // Started again: numbering goes on, and the earlier files stay listed.
+    let opts = RecordOptions {
+        out: dir.clone(),
+        prefix: "run".into(),
+        writer: WriterOptions::default(),
+        max_bytes: None,
+        max_duration: None,
+        flush_idle: None,
+        depth: 10,
+        step_ns: STEP,
+    };
+    let t0 = Instant::now();
+    let mut again = Router::open(opts, topics(), Now { mono: t0, wall_ns: 5_000_000_000 })?;
+    again.message(
+        Message { topic: NOTE, cdr: cdr::encode(&StringMsg::new("n")), stamp: None, publish_ns: None, seq: 1, publisher: "q".into(), event: None },
+        Now { mono: t0, wall_ns: 5_000_000_000 },
+    )?;
+    let fin2 = again.finish(Now { mono: t0, wall_ns: 5_000_000_001 })?;
+    assert_eq!(fin2.last, dir.join("run_002.mcap"));
+    let m = read_metadata_yaml(&dir)?;
+    assert_eq!(m.relative_file_paths, ["run_000.mcap", "run_001.mcap", "run_002.mcap"]);
+    assert_eq!(m.starting_time_ns, 1);
+    assert_eq!(m.duration_ns, 5_000_000_000 - 1);
+    drop(tmp);
     Ok(())
 }
