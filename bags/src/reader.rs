@@ -71,15 +71,20 @@ pub fn read_dataset(paths: &[PathBuf]) -> Result<Dataset> {
 }
 
 /// Reads the bags one after the other, each streamed from disk (one chunk in memory at a
-/// time besides the decoded topics), into complete episodes.
+/// time besides the decoded topics), into complete episodes. A path that is a rosbag2 bag
+/// directory stands for the files it lists ([`crate::bag_files`]); [`Dataset::files`] names files.
 /// Fails if any file is not a readable ros2 bag of the contract, has no TaskInfo, or has a
 /// TaskInfo that differs from the first file's.
 pub fn read_dataset_with(paths: &[PathBuf], options: &ReadOptions) -> Result<Dataset> {
     let mut acc = Acc::default();
+    let mut files = Vec::new();
     for path in paths {
+        files.extend(crate::bag_files(path)?);
+    }
+    for path in &files {
         acc.add(scan_file(path, &options.contract)?, options)?;
     }
-    acc.finish(paths.to_vec())
+    acc.finish(files)
 }
 
 /// [`read_dataset_with`] for one bag already in memory; `path` only names it in messages.

@@ -119,9 +119,15 @@ impl SyntheticRun {
 
     /// Writes and closes the bag; returns the episodes a reader must find complete.
     pub fn write(&self, path: &Path) -> Result<Vec<Episode>> {
+        Ok(self.write_summarised(path)?.0)
+    }
+
+    /// [`write`](Self::write), also returning what the writer reports of the file (for a
+    /// directory's `metadata.yaml`, [`crate::BagMetadata::add_file`]).
+    pub fn write_summarised(&self, path: &Path) -> Result<(Vec<Episode>, crate::BagSummary)> {
         let (out, expected) = self.write_open(path, false)?;
-        out.w.finish()?;
-        Ok(expected)
+        let summary = out.w.finish()?;
+        Ok((expected, summary))
     }
 
     /// Writes the bag like a recorder killed at the end: each episode is flushed after its

@@ -1,10 +1,14 @@
-//! Runs `check_with_python_mcap.py` on a synthetic bag with a python that has the `mcap` and
-//! `mcap-ros2-support` packages: `MACFN_PYTHON`, else the workspace's `.venv/bin/python`.
-//! Without either the test fails, unless the skip is asked for with `MACFN_SKIP_PYTHON=1`.
+//! Runs `check_with_python_mcap.py` on a synthetic rosbag2 bag directory (two files and the
+//! `metadata.yaml` the recorder writes) with a python that has `mcap`, `mcap-ros2-support`,
+//! `rosbags` and rclpy: `MACFN_PYTHON`, else the workspace's `.venv/bin/python`. Both readers
+//! decode every message, rosbags opens the directory, and the type hashes are rclpy's.
+//! Without a python the test fails, unless the skip is asked for with `MACFN_SKIP_PYTHON=1`.
 
 use std::path::PathBuf;
 
-use macfn_bags::testing::{write_synthetic_run, Fate, SyntheticEpisode as E};
+use macfn_bags::metadata::{read_metadata_yaml, write_metadata_yaml};
+use macfn_bags::testing::{Fate, SyntheticEpisode as E, SyntheticRun};
+use macfn_bags::BagMetadata;
 
 /// The variable that lets a machine without the venv skip this check.
 const SKIP_VAR: &str = "MACFN_SKIP_PYTHON";
@@ -28,20 +32,45 @@ fn python_mcap_reads_our_bag() {
     };
     assert!(python.exists(), "MACFN_PYTHON={} does not exist", python.display());
     let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("cross.mcap");
-    write_synthetic_run(&path, 2, &[E::complete(3), E::with(2, Fate::Aborted), E::complete(1)]).unwrap();
-    let info = macfn_bags::bag_info(&path).unwrap();
+    let bag = dir.path().join("bags");
+    std::fs::create_dir(&bag).unwrap();
+    let mut meta = BagMetadata::default();
+    let first = SyntheticRun::new(2, vec![E::complete(3), E::with(2, Fate::Aborted), E::complete(1)]);
+    let mut second = SyntheticRun::new(2, vec![E::complete(2)]);
+    second.command = 2;
+    second.first_episode = 3;
+    for (k, run) in [first, second].iter().enumerate() {
+        let (_, summary) = run.write_summarised(&bag.join(format!("run_{k:03}.mcap"))).unwrap();
+        meta.add_file(&summary);
+    }
+    write_metadata_yaml(&bag, &meta).unwrap();
+    assert_eq!(read_metadata_yaml(&bag).unwrap(), meta);
+    let files = macfn_bags::bag_files(&bag).unwrap();
+    assert_eq!(files, [bag.join("run_000.mcap"), bag.join("run_001.mcap")]);
+    let infos: Vec<_> = files.iter().map(|f| macfn_bags::bag_info(f).unwrap()).collect();
     let script = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/check_with_python_mcap.py");
-    let out = std::process::Command::new(&python).arg(script).arg(&path).output().expect("run python");
+    let out = std::process::Command::new(&python).arg(script).arg(&bag).args(macfn_msgs::schema::KNOWN_TYPES).output().expect("run python");
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(out.status.success(), "python check failed:\n{stdout}\n{}", String::from_utf8_lossy(&out.stderr));
-    let counts: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
-    eprintln!("python counts: {counts}");
-    let topics = counts.as_object().map(|o| o.len()).unwrap_or(0);
-    assert_eq!(topics, info.topics.iter().filter(|t| t.message_count > 0).count(), "topics with messages: {counts} vs {info}");
-    for t in &info.topics {
-        if t.message_count > 0 {
-            assert_eq!(counts[&t.topic].as_u64(), Some(t.message_count), "topic {}", t.topic);
-        }
+    let v: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+    eprintln!("python: {v}");
+    let mut ours = std::collections::BTreeMap::<String, u64>::new();
+    for t in infos.iter().flat_map(|i| &i.topics) {
+        *ours.entry(t.topic.clone()).or_default() += t.message_count;
     }
+    ours.retain(|_, n| *n > 0);
+    for reader in ["mcap", "rosbags"] {
+        let theirs: std::collections::BTreeMap<String, u64> = serde_json::from_value(v[reader].clone()).unwrap();
+        assert_eq!(theirs, ours, "{reader} per-topic counts");
+    }
+    // The hashes rclpy reports, for every type in the bag and every type we know, are ours.
+    let hashes = v["hashes"].as_object().unwrap();
+    assert_eq!(hashes.len(), macfn_msgs::schema::KNOWN_TYPES.len(), "{hashes:?}");
+    for (t, h) in hashes {
+        assert_eq!(h.as_str(), macfn_msgs::schema::type_hash_of(t), "{t}");
+    }
+    // Reading the directory is reading its files.
+    let ds = macfn_bags::read_dataset(std::slice::from_ref(&bag)).unwrap();
+    assert_eq!(ds.files, files);
+    assert_eq!((ds.episodes.len(), ds.skipped_aborted), (3, 1));
 }

@@ -61,7 +61,7 @@ enum Cmd {
 enum BagCmd {
     /// Topics, types, counts, duration, episodes, task metadata, and whether the file was closed properly.
     Info {
-        /// MCAP files.
+        /// MCAP files, or rosbag2 bag directories (the recorder's --out: metadata.yaml and the files it lists).
         #[arg(required = true)]
         files: Vec<std::path::PathBuf>,
     },
@@ -111,7 +111,22 @@ fn main() -> std::process::ExitCode {
 
 fn bag_info(files: &[std::path::PathBuf], c: &Contract) -> anyhow::Result<i32> {
     let mut code = 0;
+    // A rosbag2 bag directory stands for the files its metadata.yaml lists.
+    let mut expanded = Vec::new();
     for f in files {
+        match macfn_bags::bag_files(f) {
+            Ok(list) if f.is_dir() => {
+                println!("Bag directory: {} ({} files in metadata.yaml)\n", f.display(), list.len());
+                expanded.extend(list);
+            }
+            Ok(list) => expanded.extend(list),
+            Err(e) => {
+                eprintln!("error: {e}");
+                code = 1;
+            }
+        }
+    }
+    for f in &expanded {
         match macfn_bags::bag_info_with(f, c) {
             Ok(info) => println!("{info}"),
             Err(e) => {
