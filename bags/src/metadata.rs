@@ -395,7 +395,9 @@ pub fn read_metadata_yaml(dir: &Path) -> Result<BagMetadata> {
     BagMetadata::decode(node).map_err(bad)
 }
 
-/// Writes `<dir>/metadata.yaml` atomically: a temporary file in `dir`, synced, renamed over it.
+/// Writes `<dir>/metadata.yaml` atomically: a temporary file in `dir` renamed over it, so a
+/// reader, or a recorder killed at any point, sees the old file or the new one. Not synced to
+/// the disk (an fsync per closed file stalls the recorder's receive loop on a busy disk).
 pub fn write_metadata_yaml(dir: &Path, metadata: &BagMetadata) -> Result<PathBuf> {
     let path = dir.join(METADATA_FILE);
     let tmp = dir.join(format!(".{METADATA_FILE}.tmp"));
@@ -405,7 +407,6 @@ pub fn write_metadata_yaml(dir: &Path, metadata: &BagMetadata) -> Result<PathBuf
     };
     let mut f = std::fs::File::create(&tmp).map_err(io(&tmp))?;
     f.write_all(metadata.to_metadata_yaml().as_bytes()).map_err(io(&tmp))?;
-    f.sync_all().map_err(io(&tmp))?;
     drop(f);
     std::fs::rename(&tmp, &path).map_err(io(&path))?;
     Ok(path)
