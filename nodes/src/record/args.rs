@@ -9,7 +9,8 @@ use macfn_msgs::contract::Contract;
 /// Options of `macfn record`.
 #[derive(Debug, Clone, clap::Args)]
 pub struct RecordArgs {
-    /// Directory for the MCAP files (created if missing).
+    /// Directory for the MCAP files (created if missing): one rosbag2 bag directory, its
+    /// `metadata.yaml` listing the closed files (`ros2 bag info DIR`, rosbags `Reader(DIR)`).
     #[arg(long, default_value = "bags")]
     pub out: PathBuf,
     /// File name prefix; files are `<prefix>_<NNN>.mcap`, the drop report `<prefix>_drops.json`
