@@ -29,7 +29,10 @@ use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context as _, Result};
 use futures::{stream::LocalBoxStream, FutureExt, StreamExt};
-use macfn_bags::record::{CatchUp, Message, Now, Router, Topic};
+use macfn_bags::{
+    record::{CatchUp, Message, Now, Router, Topic},
+    QosProfileInfo,
+};
 use macfn_msgs::{
     cdr,
     contract::{self, Contract, TopicQos},
@@ -66,6 +69,8 @@ struct TopicSpec {
     role: Role,
     /// The recorder waits (up to 60 s) for a publisher before it reports ready.
     wait_for_publisher: bool,
+    /// Given with --topics NAME:TYPE (not a contract topic).
+    extra: bool,
 }
 
 fn item_of<M: RosMessage>(topic: usize, m: &M, info: &ros2_client::MessageInfo, stamp: Option<Time>, event: Option<EpisodeEvent>) -> Message {
@@ -158,7 +163,7 @@ fn contract_topics(c: &Contract, n: usize) -> Vec<TopicSpec> {
         };
         let latched = c.qos_of(key).latched;
         let topic = Topic { name: c.name(key), type_name, latched, write: true, catch_up, offered_qos: None };
-        TopicSpec { topic, role, wait_for_publisher: !latched && matches!(role, Role::Episode | Role::Step) }
+        TopicSpec { topic, role, wait_for_publisher: !latched && matches!(role, Role::Episode | Role::Step), extra: false }
     };
     let (st, js) = (StringMsg::type_name(), JointState::type_name());
     let mut v = vec![
@@ -195,7 +200,7 @@ fn select_topics(c: &Contract, n: usize, wanted: &[String]) -> Result<Vec<TopicS
                 bail!("--topics {w}: the recorder cannot record type {type_name}");
             }
             let topic = Topic { name: name.to_owned(), type_name: type_name.to_owned(), latched: false, write: true, catch_up: CatchUp::No, offered_qos: None };
-            extra.push(TopicSpec { topic, role: Role::Plain, wait_for_publisher: false });
+            extra.push(TopicSpec { topic, role: Role::Plain, wait_for_publisher: false, extra: true });
         } else {
             let Some(k) = all.iter().position(|s| s.topic.name == w) else {
                 bail!("--topics {w}: not a topic of the contract for {n} agents (give NAME:TYPE for an extra topic)");
@@ -271,7 +276,19 @@ pub fn run(args: RecordArgs, c: &Contract) -> Result<()> {
             crate::ros::sleep(Duration::from_millis(20)).await;
         }
 
-        let topics = specs.iter().map(|s| s.topic.clone()).collect();
+        // Extra topics (--topics NAME:TYPE) are stored with the QoS their publishers offered,
+        // as `ros2 bag record` does; the contract's own topics with the contract's.
+        let mut topics: Vec<Topic> = specs.iter().map(|s| s.topic.clone()).collect();
+        for (t, s) in topics.iter_mut().zip(&specs) {
+            if s.extra {
+                let offered: Vec<QosProfileInfo> = ros.discovered_publications(&t.name).iter().map(offered_qos).collect();
+                if offered.is_empty() {
+                    warn!(topic = %t.name, "no publisher discovered yet: its QoS is stored as the recorder's subscription (reliable, volatile)");
+                } else {
+                    t.offered_qos = Some(offered);
+                }
+            }
+        }
         let mut router = Router::open(options.clone(), topics, Now::system()).with_context(|| format!("cannot start recording in {}", args.out.display()))?;
         let ready = BagEvent::Ready { file: router.current_path().display().to_string() };
         publish(&bag_pub, &c.topics.bag, StringMsg::new(payload::to_json(&ready)))?;
@@ -305,6 +322,31 @@ mod tests {
     use super::*;
 
     #[test]
+    fn an_extra_topic_keeps_the_qos_its_publisher_offered() {
+        use ros2_client::dds::rustdds::{discovery::PublicationBuiltinTopicData, policy, Duration as DdsDuration, GUID};
+        let mut p = PublicationBuiltinTopicData::new(GUID::GUID_UNKNOWN, None, "rt/extra".into(), "std_msgs::msg::dds_::String_".into(), None);
+        // Nothing announced: DDS's defaults for a writer, history unknown.
+        let q = offered_qos(&p);
+        assert_eq!(
+            (q.history, q.depth, q.reliability, q.durability),
+            (macfn_bags::History::Unknown, 0, macfn_bags::Reliability::Reliable, macfn_bags::Durability::Volatile)
+        );
+        assert_eq!(q.deadline, macfn_bags::RmwTime::INFINITE);
+        // A sensor-style publisher: best effort, transient local, a 0.5 s deadline, manual liveliness.
+        p.reliability = Some(policy::Reliability::BestEffort);
+        p.durability = Some(policy::Durability::TransientLocal);
+        p.deadline = Some(policy::Deadline(DdsDuration::from_millis(500)));
+        p.liveliness = Some(policy::Liveliness::ManualByTopic { lease_duration: DdsDuration::from_secs(2) });
+        let q = offered_qos(&p);
+        assert_eq!(
+            (q.reliability, q.durability, q.liveliness),
+            (macfn_bags::Reliability::BestEffort, macfn_bags::Durability::TransientLocal, macfn_bags::Liveliness::ManualByTopic)
+        );
+        assert_eq!((q.deadline.sec, q.deadline.nsec), (0, 500_000_000));
+        assert_eq!((q.liveliness_lease_duration.sec, q.liveliness_lease_duration.nsec), (2, 0));
+    }
+
+    #[test]
     fn topic_selection_keeps_task_and_episode_for_rotation() {
         let c = &Contract::default();
         let all = select_topics(c, 2, &[]).unwrap();
@@ -315,5 +357,39 @@ mod tests {
         assert_eq!(names, [("/macfn/task", false), ("/macfn/episode", false), ("/agent_1/action", true), ("/extra", true)]);
         assert!(select_topics(c, 2, &["/agent_2/action".into()]).unwrap_err().to_string().contains("not a topic of the contract for 2 agents"));
         assert!(select_topics(c, 2, &["/x:foo_msgs/msg/Bar".into()]).unwrap_err().to_string().contains("cannot record type"));
+    }
+}
+
+/// A discovered writer's announced QoS as rosbag2 stores it: history and depth are never
+/// announced over DDS (rmw reports them as unknown, 0); a policy it did not announce has
+/// the DDS default.
+fn offered_qos(p: &ros2_client::dds::rustdds::discovery::PublicationBuiltinTopicData) -> QosProfileInfo {
+    use macfn_bags::qos::{Durability as D, History, Liveliness as L, Reliability as R, RmwTime};
+    use ros2_client::dds::rustdds::policy;
+    let ns = |d: ros2_client::dds::rustdds::Duration| u64::try_from(d.to_nanoseconds()).ok();
+    let (liveliness, lease) = match p.liveliness {
+        Some(policy::Liveliness::Automatic { lease_duration }) => (L::Automatic, RmwTime::from_nanos(ns(lease_duration))),
+        Some(policy::Liveliness::ManualByTopic { lease_duration }) => (L::ManualByTopic, RmwTime::from_nanos(ns(lease_duration))),
+        Some(policy::Liveliness::ManualByParticipant { lease_duration }) => (L::Unknown, RmwTime::from_nanos(ns(lease_duration))),
+        None => (L::Automatic, RmwTime::INFINITE),
+    };
+    QosProfileInfo {
+        history: History::Unknown,
+        depth: 0,
+        // DDS's default for a writer is reliable.
+        reliability: match p.reliability {
+            Some(policy::Reliability::BestEffort) => R::BestEffort,
+            _ => R::Reliable,
+        },
+        durability: match p.durability {
+            Some(policy::Durability::TransientLocal) => D::TransientLocal,
+            Some(policy::Durability::Volatile) | None => D::Volatile,
+            Some(_) => D::Unknown,
+        },
+        deadline: p.deadline.map_or(RmwTime::INFINITE, |d| RmwTime::from_nanos(ns(d.0))),
+        lifespan: p.lifespan.map_or(RmwTime::INFINITE, |l| RmwTime::from_nanos(ns(l.duration))),
+        liveliness,
+        liveliness_lease_duration: lease,
+        avoid_ros_namespace_conventions: false,
     }
 }

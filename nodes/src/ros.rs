@@ -113,6 +113,13 @@ impl RosNode {
         self.node.create_subscription(&t, Some(qos)).map_err(|e| anyhow::anyhow!("cannot subscribe to {topic}: {e:?}"))
     }
 
+    /// What discovery knows of the publications on `topic` (a resolved ROS name): one entry
+    /// per writer, with the QoS it announced.
+    pub fn discovered_publications(&self, topic: &str) -> Vec<ros2_client::dds::rustdds::discovery::PublicationBuiltinTopicData> {
+        let dds_name = format!("rt{topic}");
+        self._context.domain_participant().discovered_writers().into_iter().map(|w| w.publication_topic_data).filter(|p| p.topic_name == dds_name).collect()
+    }
+
     /// Subscriptions matched with `publisher` (on `topic`). ros2-client logs an error
     /// when asked about an endpoint before its first match event; until discovery has
     /// seen a reader on the topic the answer is 0 anyway, so it is not asked then.

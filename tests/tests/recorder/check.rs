@@ -132,12 +132,16 @@ pub fn is_latched(topic: &str) -> bool {
 pub fn bag_files(bags: &Path) -> Result<Vec<PathBuf>> {
     let mut listed: Vec<String> = std::fs::read_dir(bags)?.map(|e| Ok(e?.file_name().to_string_lossy().into_owned())).collect::<Result<_>>()?;
     listed.sort();
+    // The directory is a rosbag2 bag: metadata.yaml lists the closed files.
+    assert_eq!(listed.first().map(String::as_str), Some("metadata.yaml"), "no metadata.yaml: {listed:?}");
+    listed.remove(0);
     let reports = listed.iter().filter(|n| n.ends_with(".json")).count();
     assert!(reports >= 1 && listed.iter().any(|n| n == "run_drops.json"), "no drop report: {listed:?}");
     let names_on_disk = &listed[..listed.len() - reports];
     let files: Vec<PathBuf> = (0..names_on_disk.len()).map(|f| file(bags, f)).collect();
     let names: Vec<String> = files.iter().map(|f| f.file_name().unwrap_or_default().to_string_lossy().into_owned()).collect();
     assert_eq!(names[..], names_on_disk[..], "bag files are numbered without gaps, the reports after them: {listed:?}");
+    assert_eq!(macfn_bags::bag_files(bags)?, files, "metadata.yaml lists every file, in order");
     Ok(files)
 }
 

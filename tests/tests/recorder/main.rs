@@ -106,7 +106,8 @@ fn round_trip_every_message_over_dds_and_python_agrees() -> Result<()> {
     let files: Vec<PathBuf> = (0..3).map(|f| file(&p.bags(), f)).collect();
     let mut listed: Vec<String> = std::fs::read_dir(p.bags())?.map(|e| Ok(e?.file_name().to_string_lossy().into_owned())).collect::<Result<_>>()?;
     listed.sort();
-    assert_eq!(listed, ["run_000.mcap", "run_001.mcap", "run_002.mcap", "run_drops.json"]);
+    assert_eq!(listed, ["metadata.yaml", "run_000.mcap", "run_001.mcap", "run_002.mcap", "run_drops.json"]);
+    assert_eq!(macfn_bags::bag_files(&p.bags())?, files, "metadata.yaml lists the three files");
     let drops: Value = serde_json::from_slice(&std::fs::read(p.bags().join("run_drops.json"))?)?;
     assert_eq!(drops["missing"], 0, "{drops}");
     // Each published message received once (the re-written latched ones are not received again).

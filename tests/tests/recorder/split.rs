@@ -18,10 +18,10 @@ use crate::{
 /// alone with whole episodes only, and the files hold every episode (and message) once.
 #[test]
 fn size_limit_splits_at_episode_ends_and_loses_nothing() -> Result<()> {
-    let limit: u64 = 16 * 1024;
+    let limit: u64 = 24 * 1024;
     let mut p = Recording::new("recorder-split-size", "recorder_split_size")?;
     let t0 = wall_ns();
-    p.record(&["--max-bag-size", "16KiB", "--compression", "none", "--chunk-size", "4096"])?;
+    p.record(&["--max-bag-size", "24KiB", "--compression", "none", "--chunk-size", "4096"])?;
     let mut play = Play { late_terminal: true, early_next: true, ..Play::default() };
     play.prologue();
     play.string("/macfn/command", &json!({"op": "run", "command": 1, "episodes": 9, "mode": "sample"}));
