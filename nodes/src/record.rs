@@ -317,6 +317,40 @@ pub fn run(args: RecordArgs, c: &Contract) -> Result<()> {
     })?
 }
 
+/// A discovered writer's announced QoS as rosbag2 stores it: history and depth are never
+/// announced over DDS (rmw reports them as unknown, 0); a policy it did not announce has
+/// the DDS default.
+fn offered_qos(p: &ros2_client::dds::rustdds::discovery::PublicationBuiltinTopicData) -> QosProfileInfo {
+    use macfn_bags::qos::{Durability as D, History, Liveliness as L, Reliability as R, RmwTime};
+    use ros2_client::dds::rustdds::policy;
+    let ns = |d: ros2_client::dds::rustdds::Duration| u64::try_from(d.to_nanoseconds()).ok();
+    let (liveliness, lease) = match p.liveliness {
+        Some(policy::Liveliness::Automatic { lease_duration }) => (L::Automatic, RmwTime::from_nanos(ns(lease_duration))),
+        Some(policy::Liveliness::ManualByTopic { lease_duration }) => (L::ManualByTopic, RmwTime::from_nanos(ns(lease_duration))),
+        Some(policy::Liveliness::ManualByParticipant { lease_duration }) => (L::Unknown, RmwTime::from_nanos(ns(lease_duration))),
+        None => (L::Automatic, RmwTime::INFINITE),
+    };
+    QosProfileInfo {
+        history: History::Unknown,
+        depth: 0,
+        // DDS's default for a writer is reliable.
+        reliability: match p.reliability {
+            Some(policy::Reliability::BestEffort) => R::BestEffort,
+            _ => R::Reliable,
+        },
+        durability: match p.durability {
+            Some(policy::Durability::TransientLocal) => D::TransientLocal,
+            Some(policy::Durability::Volatile) | None => D::Volatile,
+            Some(_) => D::Unknown,
+        },
+        deadline: p.deadline.map_or(RmwTime::INFINITE, |d| RmwTime::from_nanos(ns(d.0))),
+        lifespan: p.lifespan.map_or(RmwTime::INFINITE, |l| RmwTime::from_nanos(ns(l.duration))),
+        liveliness,
+        liveliness_lease_duration: lease,
+        avoid_ros_namespace_conventions: false,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -357,39 +391,5 @@ mod tests {
         assert_eq!(names, [("/macfn/task", false), ("/macfn/episode", false), ("/agent_1/action", true), ("/extra", true)]);
         assert!(select_topics(c, 2, &["/agent_2/action".into()]).unwrap_err().to_string().contains("not a topic of the contract for 2 agents"));
         assert!(select_topics(c, 2, &["/x:foo_msgs/msg/Bar".into()]).unwrap_err().to_string().contains("cannot record type"));
-    }
-}
-
-/// A discovered writer's announced QoS as rosbag2 stores it: history and depth are never
-/// announced over DDS (rmw reports them as unknown, 0); a policy it did not announce has
-/// the DDS default.
-fn offered_qos(p: &ros2_client::dds::rustdds::discovery::PublicationBuiltinTopicData) -> QosProfileInfo {
-    use macfn_bags::qos::{Durability as D, History, Liveliness as L, Reliability as R, RmwTime};
-    use ros2_client::dds::rustdds::policy;
-    let ns = |d: ros2_client::dds::rustdds::Duration| u64::try_from(d.to_nanoseconds()).ok();
-    let (liveliness, lease) = match p.liveliness {
-        Some(policy::Liveliness::Automatic { lease_duration }) => (L::Automatic, RmwTime::from_nanos(ns(lease_duration))),
-        Some(policy::Liveliness::ManualByTopic { lease_duration }) => (L::ManualByTopic, RmwTime::from_nanos(ns(lease_duration))),
-        Some(policy::Liveliness::ManualByParticipant { lease_duration }) => (L::Unknown, RmwTime::from_nanos(ns(lease_duration))),
-        None => (L::Automatic, RmwTime::INFINITE),
-    };
-    QosProfileInfo {
-        history: History::Unknown,
-        depth: 0,
-        // DDS's default for a writer is reliable.
-        reliability: match p.reliability {
-            Some(policy::Reliability::BestEffort) => R::BestEffort,
-            _ => R::Reliable,
-        },
-        durability: match p.durability {
-            Some(policy::Durability::TransientLocal) => D::TransientLocal,
-            Some(policy::Durability::Volatile) | None => D::Volatile,
-            Some(_) => D::Unknown,
-        },
-        deadline: p.deadline.map_or(RmwTime::INFINITE, |d| RmwTime::from_nanos(ns(d.0))),
-        lifespan: p.lifespan.map_or(RmwTime::INFINITE, |l| RmwTime::from_nanos(ns(l.duration))),
-        liveliness,
-        liveliness_lease_duration: lease,
-        avoid_ros_namespace_conventions: false,
     }
 }
