@@ -22,7 +22,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use tracing::{info, warn};
 
-use crate::ros::{publish, RosNode, Shutdown};
+use crate::ros::{next_valid, publish, RosNode, Shutdown};
 
 /// Options of `macfn agent`.
 #[derive(Debug, Clone, clap::Args)]
@@ -202,10 +202,7 @@ pub fn run(args: AgentArgs, c: &Contract) -> Result<()> {
     crate::ros::block_on(async {
         info!(agent = id, topic = %c.topics.task, "waiting for the task metadata");
         let task = futures::select! {
-            r = task_sub.async_take().fuse() => {
-                let (m, _) = r.map_err(|e| anyhow::anyhow!("reading {}: {e:?}", c.topics.task))?;
-                Task::parse(&c.topics.task, &m.data)?
-            }
+            r = next_valid(&task_sub, &c.topics.task, |m: &StringMsg| Task::parse(&c.topics.task, &m.data)).fuse() => r?.0,
             _ = shutdown.wait().fuse() => return Ok(()),
         };
         if id >= task.n_agents {

@@ -36,7 +36,7 @@ use macfn_bags::{
 use macfn_msgs::{
     cdr,
     contract::{self, Contract, TopicQos},
-    payload::{self, BagEvent, EpisodeEvent, TaskInfo},
+    payload::{self, BagEvent, EpisodeEvent},
     ros::RosMessage,
     Clock, JointState, StringMsg, Time, UInt8MultiArray,
 };
@@ -44,7 +44,7 @@ use ros2_client::{Publisher, Subscription};
 use serde::de::DeserializeOwned;
 use tracing::{info, warn};
 
-use crate::ros::{publish, RosNode, Shutdown};
+use crate::ros::{next_valid, publish, RosNode, Shutdown};
 
 mod args;
 pub use args::RecordArgs;
@@ -242,10 +242,10 @@ pub fn run(args: RecordArgs, c: &Contract) -> Result<()> {
     crate::ros::block_on(async {
         info!(topic = %c.topics.task, "recorder waiting for the task metadata");
         let first_task = futures::select! {
-            r = task_sub.async_take().fuse() => r.map_err(|e| anyhow::anyhow!("reading {}: {e:?}", c.topics.task))?,
+            r = next_valid(&task_sub, &c.topics.task, |m: &StringMsg| macfn_msgs::Task::parse(&c.topics.task, &m.data)).fuse() => r?,
             _ = shutdown.wait().fuse() => return Ok(()),
         };
-        let task: TaskInfo = payload::parse(&c.topics.task, "TaskInfo", &first_task.0.data)?;
+        let (task, first_task) = (first_task.0, (first_task.1, first_task.2));
         let n = task.n_agents;
         let specs = select_topics(c, n, &args.topics)?;
 

@@ -139,6 +139,27 @@ impl RosNode {
     }
 }
 
+/// The next message on `sub` that `parse` accepts, with its message info; a message it
+/// refuses (bad JSON, an inconsistent task, ...) is logged and skipped, never fatal: input
+/// from the network does not stop a node.
+pub async fn next_valid<M, T, E>(
+    sub: &Subscription<M>,
+    topic: &str,
+    parse: impl Fn(&M) -> std::result::Result<T, E>,
+) -> Result<(T, M, ros2_client::MessageInfo)>
+where
+    M: DeserializeOwned + 'static,
+    E: std::fmt::Display,
+{
+    loop {
+        let (m, info) = sub.async_take().await.map_err(|e| anyhow::anyhow!("reading {topic}: {e:?}"))?;
+        match parse(&m) {
+            Ok(v) => return Ok((v, m, info)),
+            Err(e) => tracing::warn!("{topic}: message ignored: {e}"),
+        }
+    }
+}
+
 /// Publishes, turning ros2-client's error into one that names the topic.
 pub fn publish<M: Serialize + std::fmt::Debug>(publisher: &Publisher<M>, topic: &str, msg: M) -> Result<()> {
     publisher.publish(msg).map_err(|e| anyhow::anyhow!("publishing on {topic} failed: {e:?}"))

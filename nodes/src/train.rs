@@ -33,7 +33,7 @@ use tracing::{info, warn};
 
 use crate::{
     bridge_client::{bar, BridgeClient},
-    ros::{publish, RosNode, Shutdown},
+    ros::{next_valid, publish, RosNode, Shutdown},
 };
 
 /// Options of `macfn train`.
@@ -208,14 +208,13 @@ fn run_loop(args: TrainArgs, cfg: TrainConfig, c: &Contract) -> Result<()> {
     info!(topic = %c.topics.task, "trainer waiting for the task metadata");
     let task = crate::ros::block_on(async {
         futures::select! {
-            t = next_json::<macfn_msgs::task::TaskPayload>(&task_sub, &c.topics.task, "TaskInfo").fuse() => Ok(Some(t?)),
+            t = next_valid(&task_sub, &c.topics.task, |m: &StringMsg| Task::parse(&c.topics.task, &m.data)).fuse() => Ok(Some(t?.0)),
             _ = crate::ros::sleep(startup).fuse() => bail!("no task metadata on {} within {:.0?}: is the bridge running in this ROS domain?", c.topics.task, startup),
             _ = shutdown.wait().fuse() => Ok(None),
         }
     })??;
     let Some(task) = task else { return Ok(()) };
     // With the task's diversity rule (the distinctive-trajectory count's thresholds).
-    let task = Task::try_from(task.info).and_then(|t| t.with_diversity(task.diversity)).with_context(|| format!("the task metadata on {}", c.topics.task))?;
     let n = task.n_agents;
     let mut deploy = RosDeploy { pubs: Vec::new(), subs: Vec::new(), statuses: vec![None; n], c: c.clone(), shutdown: shutdown.clone() };
     for i in 0..n {

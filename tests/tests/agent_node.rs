@@ -125,6 +125,28 @@ fn answers_every_observation_once_with_its_stamp_inside_the_box() -> Result<()> 
     Ok(())
 }
 
+/// A task announcement that does not hold together (agent 1's observation size missing) is
+/// logged and ignored, not fatal: the agent keeps waiting and serves the next, valid one.
+#[test]
+fn an_inconsistent_task_announcement_is_ignored_not_fatal() -> Result<()> {
+    let d = domain("agent_bad_task")?;
+    let mut run = Run::new("agent-bad-task")?;
+    agent(&mut run, "agent1", d, 1, &["--k", "50"])?;
+    let mut bad = task();
+    bad["obs_dims"] = json!([3]);
+    let ops =
+        vec![op::task(&bad), op::signal_wait("bad task sent"), set_task(), op::discover(1), op::start(1, 1, "sample"), obs(1, 1, 0, json!([0.1, -0.5]), true)];
+    let r = run.play(&Scenario::bridge_side(&[d], &[0, 1]).with_ops(ops), |run, label| {
+        assert_eq!(label, "bad task sent");
+        // The bad announcement is latched: the agent gets it once it matches the writer.
+        run.wait_log("agent1", "message ignored", std::time::Duration::from_secs(30))
+    })?;
+    run.assert_alive();
+    assert!(run.log("agent1").contains("obs_dims has 1 entries for n_agents = 2"), "{}", run.log("agent1"));
+    assert_eq!(r.actions(d, 1).iter().map(|a| a.stamp).collect::<Vec<_>>(), [(1, 0)], "the valid task's observation is answered");
+    Ok(())
+}
+
 /// Case 2: Agent 0 does not hear /agent_1/observation (even observations that would fit it):
 /// it has no reader there, and answers only its own observations.
 #[test]
