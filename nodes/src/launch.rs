@@ -29,7 +29,8 @@ pub struct LaunchArgs {
     /// Start only the processes of these roles (e.g. `--only agents` on an agent host).
     #[arg(long)]
     pub only: Vec<String>,
-    /// ROS domain for every child (overrides the file and ROS_DOMAIN_ID).
+    /// ROS domain for every child. Precedence: this flag, then the caller's ROS_DOMAIN_ID,
+    /// then the file's `[run] domain_id`, then 0.
     #[arg(long)]
     pub domain_id: Option<u16>,
     /// Run directory (overrides the file's `run.run_dir`).
@@ -58,7 +59,8 @@ pub struct LaunchFile {
 pub struct RunSection {
     /// Name of the run, used in `{name}` and the default run directory.
     pub name: String,
-    /// ROS domain of every child; default: ROS_DOMAIN_ID, else 0.
+    /// ROS domain of every child when neither `--domain-id` nor the caller's ROS_DOMAIN_ID
+    /// names one (so a user's own domain wins over the file's); default 0.
     pub domain_id: Option<u16>,
     /// Namespace of every child's topics and nodes (e.g. "/team_a"), for several runs in
     /// one domain; `--namespace` and MACFN_NAMESPACE override it. Default: none.
@@ -235,6 +237,11 @@ pub fn load(path: &Path) -> Result<LaunchFile> {
     Ok(file)
 }
 
+/// The run's ROS domain: `--domain-id`, else the caller's ROS_DOMAIN_ID, else the file's, else 0.
+fn pick_domain(flag: Option<u16>, env: Option<u16>, file: Option<u16>) -> u16 {
+    flag.or(env).or(file).unwrap_or(0)
+}
+
 /// Runs a launch file; returns the exit code for the launcher.
 /// `namespace`: the caller's (`--namespace` or MACFN_NAMESPACE, checked), which wins over
 /// the file's `[run] namespace`.
@@ -246,10 +253,10 @@ pub fn run(args: LaunchArgs, namespace: Option<&str>) -> Result<i32> {
             bail!("--only {r}: no process has that role in {} (roles: {})", args.file.display(), roles.join(", "));
         }
     }
-    let domain = match args.domain_id.or(file.run.domain_id) {
-        Some(d) => d,
-        None => crate::ros::domain_id_from_env()?,
-    };
+    let domain = pick_domain(args.domain_id, crate::ros::domain_id_in_env()?, file.run.domain_id);
+    if !(file.run.stop_grace_s.is_finite() && file.run.stop_grace_s >= 0.0) {
+        bail!("{}: run.stop_grace_s = {} must be a finite number of seconds >= 0", args.file.display(), file.run.stop_grace_s);
+    }
     let namespace = match (namespace, &file.run.namespace) {
         (Some(ns), _) => ns.to_owned(),
         (None, Some(ns)) => contract::parse_namespace(ns).with_context(|| format!("{}: run.namespace", args.file.display()))?,
@@ -345,4 +352,17 @@ pub fn run(args: LaunchArgs, namespace: Option<&str>) -> Result<i32> {
 /// `YYYYmmdd-HHMMSS` in UTC, for run directory names.
 fn chrono_like_now() -> String {
     chrono::Utc::now().format("%Y%m%d-%H%M%S").to_string()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::pick_domain;
+
+    #[test]
+    fn the_flag_wins_then_the_callers_domain_then_the_files() {
+        assert_eq!(pick_domain(Some(7), Some(9), Some(42)), 7);
+        assert_eq!(pick_domain(None, Some(9), Some(42)), 9, "a user's ROS_DOMAIN_ID beats the launch file's default");
+        assert_eq!(pick_domain(None, None, Some(42)), 42);
+        assert_eq!(pick_domain(None, None, None), 0);
+    }
 }

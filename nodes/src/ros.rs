@@ -19,15 +19,20 @@ use serde::{de::DeserializeOwned, Serialize};
 /// The domain id from `ROS_DOMAIN_ID` (0 when unset), as every ROS 2 process reads it.
 /// ros2-client does not read the variable itself.
 pub fn domain_id_from_env() -> Result<u16> {
+    Ok(domain_id_in_env()?.unwrap_or(0))
+}
+
+/// `ROS_DOMAIN_ID` if set (and not empty), checked.
+pub fn domain_id_in_env() -> Result<Option<u16>> {
     match std::env::var("ROS_DOMAIN_ID") {
         Ok(s) if !s.trim().is_empty() => {
             let id: u16 = s.trim().parse().with_context(|| format!("ROS_DOMAIN_ID={s:?} is not a number"))?;
             if id > 232 {
                 bail!("ROS_DOMAIN_ID={id} is out of range (0-232; 0-101 is the safe range)");
             }
-            Ok(id)
+            Ok(Some(id))
         }
-        _ => Ok(0),
+        _ => Ok(None),
     }
 }
 

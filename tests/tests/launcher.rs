@@ -10,7 +10,8 @@ fn launch(file_text: &str, extra: &[&str]) -> anyhow::Result<(i32, String, Strin
     let dir = temp_dir(&format!("launcher-{}", extra.join("-").replace(['-', ' '], "")))?;
     let file = dir.join("run.toml");
     std::fs::write(&file, file_text.replace("{dir}", &dir.display().to_string()))?;
-    let out = Command::new(macfn_bin()?).arg("launch").arg(&file).args(extra).output()?;
+    // The caller's ROS_DOMAIN_ID would beat the file's domain_id (launch's precedence): none here.
+    let out = Command::new(macfn_bin()?).arg("launch").arg(&file).args(extra).env_remove("ROS_DOMAIN_ID").output()?;
     Ok((out.status.code().unwrap_or(-1), String::from_utf8_lossy(&out.stdout).into(), String::from_utf8_lossy(&out.stderr).into(), dir))
 }
 
@@ -67,5 +68,31 @@ fn only_starts_the_processes_of_one_role() -> anyhow::Result<()> {
     let (code, _, err, _) = launch(&file, &["--namespace", "team a"])?;
     assert_eq!(code, 2, "{err}");
     assert!(err.contains("namespace \"team a\" does not start with '/'"), "{err}");
+    Ok(())
+}
+
+#[test]
+fn the_callers_domain_beats_the_files_and_a_bad_grace_is_refused() -> anyhow::Result<()> {
+    let dir = temp_dir("launcher-precedence")?;
+    let file = dir.join("run.toml");
+    let text = FILE.replace("{code}", "0").replace("exec sleep 30", "exit 0").replace("{dir}", &dir.display().to_string());
+    std::fs::write(&file, &text)?;
+    let run = |env: &[(&str, &str)], extra: &[&str]| -> anyhow::Result<(i32, String, String)> {
+        let mut cmd = Command::new(macfn_bin()?);
+        cmd.arg("launch").arg(&file).args(extra).args(["--only", "agents"]).env_remove("ROS_DOMAIN_ID").envs(env.iter().copied());
+        let out = cmd.output()?;
+        Ok((out.status.code().unwrap_or(-1), String::from_utf8_lossy(&out.stdout).into(), String::from_utf8_lossy(&out.stderr).into()))
+    };
+    let (code, out, err) = run(&[("ROS_DOMAIN_ID", "57")], &[])?;
+    assert_eq!(code, 0, "{err}");
+    assert!(out.contains("[sleeper_0] domain=57"), "the caller's ROS_DOMAIN_ID must beat the file's 33: {out}");
+    assert!(err.contains("ROS_DOMAIN_ID=57"), "the launcher prints the domain in use: {err}");
+    let (code, out, err) = run(&[("ROS_DOMAIN_ID", "57")], &["--domain-id", "58"])?;
+    assert_eq!(code, 0, "{err}");
+    assert!(out.contains("[sleeper_0] domain=58"), "{out}");
+    std::fs::write(&file, text.replace("stop_grace_s = 2.0", "stop_grace_s = inf"))?;
+    let (code, _, err) = run(&[], &[])?;
+    assert_eq!(code, 1, "{err}");
+    assert!(err.contains("run.stop_grace_s = inf must be a finite number of seconds"), "{err}");
     Ok(())
 }
