@@ -28,7 +28,7 @@ pub fn joint_policy(log_f: &[Vec<f32>]) -> Vec<f64> {
 mod tests {
     use super::*;
     use crate::flow_net::{FlowCache, FlowNet};
-    use crate::policy::{Policy, PolicyMeta};
+    use crate::policy::Policy;
     use crate::sample::Mode;
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
@@ -45,18 +45,8 @@ mod tests {
             let mut net = FlowNet::new(2, 1, &[8, 8], &mut rng);
             let n = net.mlp.params().len();
             net.mlp.params_mut()[n - 9..].iter_mut().for_each(|w| *w *= 3.0);
-            let meta = PolicyMeta {
-                format_version: 1,
-                task: "t".into(),
-                agent,
-                obs_dim: 2,
-                act_dim: 1,
-                action_low: vec![-1.0],
-                action_high: vec![1.0],
-                hidden: vec![8, 8],
-                version: 0,
-            };
-            policies.push(Policy::new(meta, net).unwrap());
+            let spec = crate::AgentSpec { obs_dim: 2, act_dim: 1, action_low: vec![-1.0], action_high: vec![1.0] };
+            policies.push(Policy::for_agent("t", agent, &spec, net, 0).unwrap());
         }
         let obs: Vec<Vec<f32>> = (0..2).map(|_| (0..2).map(|_| rng.gen_range(-1.0..1.0)).collect()).collect();
         let cands: Vec<Vec<f32>> = [3usize, 4].iter().map(|&k| (0..k).map(|_| rng.gen_range(-1.0..1.0)).collect()).collect();

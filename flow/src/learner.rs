@@ -14,7 +14,7 @@ use crate::error::{check_len, Error, Result};
 use crate::flow_net::{FlowNet, DEFAULT_HIDDEN};
 use crate::inverse::{InverseNet, DEFAULT_INVERSE_HIDDEN, DEFAULT_INVERSE_LR};
 use crate::loss::{flow_matching_loss, AgentSpec, LossConfig, LossStats, LossWorkspace, PhaseTimes};
-use crate::policy::{Policy, PolicyMeta};
+use crate::policy::Policy;
 use crate::sample::check_box;
 use crate::weights::{self, f32_bytes, json, meta_field, mlp_tensors, read_f32, read_mlp};
 
@@ -187,18 +187,7 @@ impl Learner {
             (Some(s), Some(n)) => (s, n),
             _ => return Err(Error::Config(format!("agent {agent} out of range (have {})", self.flows.len()))),
         };
-        let meta = PolicyMeta {
-            format_version: weights::FORMAT_VERSION,
-            task: self.config.task.clone(),
-            agent,
-            obs_dim: spec.obs_dim,
-            act_dim: spec.act_dim,
-            action_low: spec.action_low.clone(),
-            action_high: spec.action_high.clone(),
-            hidden: self.config.hidden.clone(),
-            version: self.version,
-        };
-        Policy::new(meta, net.clone())
+        Policy::for_agent(&self.config.task, agent, spec, net.clone(), self.version)
     }
 
     /// Checkpoint: safetensors with `flow{i}.*`, `inverse{i}.*` parameters and their

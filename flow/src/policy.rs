@@ -66,6 +66,23 @@ impl Policy {
         Ok(Self { meta, net, engine: crate::par::Engine::default(), bf16: std::sync::OnceLock::new() })
     }
 
+    /// The policy of `agent` of `task` running `net` on the action box of `spec`, at flow
+    /// version `version` (its metadata taken from the network and the spec).
+    pub fn for_agent(task: &str, agent: usize, spec: &crate::AgentSpec, net: FlowNet, version: u64) -> Result<Self> {
+        let meta = PolicyMeta {
+            format_version: crate::weights::FORMAT_VERSION,
+            task: task.to_owned(),
+            agent,
+            obs_dim: spec.obs_dim,
+            act_dim: spec.act_dim,
+            action_low: spec.action_low.clone(),
+            action_high: spec.action_high.clone(),
+            hidden: net.hidden().to_vec(),
+            version,
+        };
+        Self::new(meta, net)
+    }
+
     /// Sets how decisions are computed (threads, bf16 on AMX); bf16 falls back to f32 on a
     /// CPU without AMX-BF16 ([`crate::par::bf16_available`]).
     pub fn set_engine(&mut self, engine: crate::par::Engine) {
@@ -239,18 +256,8 @@ mod tests {
             }
         }
         // Through the policy, with the switch on.
-        let meta = PolicyMeta {
-            format_version: 1,
-            task: "t".into(),
-            agent: 0,
-            obs_dim: 18,
-            act_dim: 2,
-            action_low: vec![-1.0; 2],
-            action_high: vec![1.0; 2],
-            hidden: vec![256, 256],
-            version: 0,
-        };
-        let mut p = Policy::new(meta, net).unwrap();
+        let spec = crate::AgentSpec { obs_dim: 18, act_dim: 2, action_low: vec![-1.0; 2], action_high: vec![1.0; 2] };
+        let mut p = Policy::for_agent("t", 0, &spec, net, 0).unwrap();
         p.set_engine(crate::par::Engine { threads: 1, bf16: true });
         let a = p.act(&[0.1; 18], 1000, Mode::Sample, &mut rng).unwrap();
         assert!(a.iter().all(|x| (-1.0..=1.0).contains(x)));
@@ -292,18 +299,8 @@ mod timing {
     fn decision_time_k1000_h256() {
         let mut rng = ChaCha8Rng::seed_from_u64(1);
         let net = FlowNet::new(10, 2, &[256, 256], &mut rng);
-        let meta = PolicyMeta {
-            format_version: 1,
-            task: "t".into(),
-            agent: 0,
-            obs_dim: 10,
-            act_dim: 2,
-            action_low: vec![-1.0; 2],
-            action_high: vec![1.0; 2],
-            hidden: vec![256, 256],
-            version: 0,
-        };
-        let p = Policy::new(meta, net).unwrap();
+        let spec = crate::AgentSpec { obs_dim: 10, act_dim: 2, action_low: vec![-1.0; 2], action_high: vec![1.0; 2] };
+        let p = Policy::for_agent("t", 0, &spec, net, 0).unwrap();
         let mut s = ActScratch::default();
         let obs = [0.1f32; 10];
         p.act_with(&obs, 1000, Mode::Sample, &mut rng, &mut s).unwrap();

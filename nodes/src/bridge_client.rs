@@ -129,7 +129,7 @@ impl BridgeClient {
             None => futures::stream::pending().boxed_local().fuse(),
         };
         let mut asm = Assembler::default();
-        // (start seen, return) of the command's complete episodes, in end order.
+        // The returns of the command's complete episodes, in end order.
         let mut ends: Vec<f64> = Vec::new();
         let mut last_progress = Instant::now();
         loop {
@@ -183,7 +183,10 @@ impl BridgeClient {
                 _ = sleep(Duration::from_millis(20)).fuse() => got = asm.episodes(&source, task, step_ns),
             }
         }
-        let got = asm.episodes(&source, task, step_ns);
+        if got.complete.len() < ends.len() {
+            // The deadline passed: take what arrived since the last look.
+            got = asm.episodes(&source, task, step_ns);
+        }
         if !got.incomplete.is_empty() {
             warn!(
                 command,

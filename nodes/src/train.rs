@@ -186,17 +186,6 @@ fn run_offline(args: TrainArgs, cfg: TrainConfig, c: &Contract) -> Result<()> {
     Ok(())
 }
 
-/// Receives JSON payloads from a String subscription.
-async fn next_json<T: for<'de> serde::Deserialize<'de>>(sub: &Subscription<StringMsg>, topic: &str, what: &'static str) -> Result<T> {
-    loop {
-        let (m, _) = sub.async_take().await.map_err(|e| anyhow::anyhow!("reading {topic}: {e:?}"))?;
-        match payload::parse::<T>(topic, what, &m.data) {
-            Ok(v) => return Ok(v),
-            Err(e) => warn!("{e}"),
-        }
-    }
-}
-
 fn run_loop(args: TrainArgs, cfg: TrainConfig, c: &Contract) -> Result<()> {
     let shutdown = Shutdown::install()?;
     let mut ros = RosNode::new(c, "macfn_trainer", None)?;
@@ -398,7 +387,7 @@ impl Progress for Bar {
 async fn wait_bag_closed(sub: &Subscription<StringMsg>, c: &Contract, command: u64, shutdown: &Shutdown) -> Result<Vec<PathBuf>> {
     loop {
         let ev: BagEvent = futures::select! {
-            e = next_json(sub, &c.topics.bag, "BagEvent").fuse() => e?,
+            e = next_valid(sub, &c.topics.bag, |m: &StringMsg| payload::parse::<BagEvent>(&c.topics.bag, "BagEvent", &m.data)).fuse() => e?.0,
             _ = crate::ros::sleep(Duration::from_secs(30)).fuse() => bail!("the recorder did not close the bag of command {command} within 30 s"),
             _ = shutdown.wait().fuse() => bail!("interrupted"),
         };

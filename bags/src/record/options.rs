@@ -62,6 +62,12 @@ pub struct Topic {
 }
 
 impl RecordOptions {
+    /// Files `run_NNN.mcap` in `out`, the default writer, no size/duration/idle limits,
+    /// channel depth `depth`, steps of `step_ns`.
+    pub fn new(out: impl Into<PathBuf>, depth: u32, step_ns: i64) -> Self {
+        Self { out: out.into(), prefix: "run".into(), writer: WriterOptions::default(), max_bytes: None, max_duration: None, flush_idle: None, depth, step_ns }
+    }
+
     /// Checks what the types cannot: a prefix without directories, limits that are not 0 (`None` is no limit), a positive step.
     pub fn validate(&self) -> Result<()> {
         let bad = |field: &'static str, detail: String| Err(Error::Options { field, detail });
@@ -122,16 +128,7 @@ mod tests {
     use super::*;
 
     fn options(dir: &Path) -> RecordOptions {
-        RecordOptions {
-            out: dir.to_path_buf(),
-            prefix: "run".into(),
-            writer: WriterOptions::default(),
-            max_bytes: None,
-            max_duration: None,
-            flush_idle: None,
-            depth: 10,
-            step_ns: 50_000_000,
-        }
+        RecordOptions::new(dir, 10, 50_000_000)
     }
 
     #[test]

@@ -56,16 +56,8 @@ struct Rig {
 impl Rig {
     fn new(set: impl FnOnce(&mut RecordOptions)) -> Result<Self> {
         let dir = tempfile::tempdir().map_err(io(Path::new("tempdir")))?;
-        let mut opts = RecordOptions {
-            out: dir.path().to_path_buf(),
-            prefix: "run".into(),
-            writer: WriterOptions { compression: Compression::None, chunk_size: 1 << 20 },
-            max_bytes: None,
-            max_duration: None,
-            flush_idle: None,
-            depth: 10,
-            step_ns: STEP,
-        };
+        let mut opts =
+            RecordOptions { writer: WriterOptions { compression: Compression::None, chunk_size: 1 << 20 }, ..RecordOptions::new(dir.path(), 10, STEP) };
         set(&mut opts);
         let t0 = Instant::now();
         let router = Router::open(opts, topics(), Now { mono: t0, wall_ns: 1 })?;
@@ -395,16 +387,7 @@ fn idle_and_episode_ends_flush_the_chunk() -> Result<()> {
 fn drops_are_counted_by_sequence_number() -> Result<()> {
     let dir = tempfile::tempdir().map_err(io(Path::new("tempdir")))?;
     std::fs::write(dir.path().join("run_004.mcap"), b"").map_err(io(dir.path()))?;
-    let opts = RecordOptions {
-        out: dir.path().to_path_buf(),
-        prefix: "run".into(),
-        writer: WriterOptions::default(),
-        max_bytes: None,
-        max_duration: None,
-        flush_idle: None,
-        depth: 10,
-        step_ns: STEP,
-    };
+    let opts = RecordOptions::new(dir.path(), 10, STEP);
     let t0 = Instant::now();
     let now = Now { mono: t0, wall_ns: 1 };
     let mut router = Router::open(opts, topics(), now)?;
@@ -491,16 +474,7 @@ fn metadata_yaml_lists_closed_files_and_survives_a_restart() -> Result<()> {
     assert_eq!(m.relative_file_paths, ["run_000.mcap", "run_001.mcap"]);
     assert_eq!(m.message_count, 8 + fin.messages);
     // Started again: numbering goes on, and the earlier files stay listed.
-    let opts = RecordOptions {
-        out: dir.clone(),
-        prefix: "run".into(),
-        writer: WriterOptions::default(),
-        max_bytes: None,
-        max_duration: None,
-        flush_idle: None,
-        depth: 10,
-        step_ns: STEP,
-    };
+    let opts = RecordOptions::new(dir.clone(), 10, STEP);
     let t0 = Instant::now();
     let mut again = Router::open(opts, topics(), Now { mono: t0, wall_ns: 5_000_000_000 })?;
     again.message(

@@ -184,7 +184,7 @@ fn triangle(x: f32) -> f64 {
 /// line task (x_{t+1} = x_t + a_t, a in [-1, 1], T = 2, obs = [x, t], R = bump(x_1) bump(x_2)).
 fn trained_terminal_marginals(inflow: Inflow) -> [[f64; BINS]; 2] {
     use crate::adam::{Adam, AdamConfig};
-    use crate::policy::{Policy, PolicyMeta};
+    use crate::policy::Policy;
     use crate::sample::Mode;
     let mut rng = ChaCha8Rng::seed_from_u64(61);
     let specs = [spec(-1.0, 1.0), spec(-1.0, 1.0)];
@@ -196,18 +196,8 @@ fn trained_terminal_marginals(inflow: Inflow) -> [[f64; BINS]; 2] {
             .iter()
             .enumerate()
             .map(|(i, f)| {
-                let meta = PolicyMeta {
-                    format_version: 1,
-                    task: "line".into(),
-                    agent: i,
-                    obs_dim: 2,
-                    act_dim: 1,
-                    action_low: vec![-1.0],
-                    action_high: vec![1.0],
-                    hidden: vec![64, 64],
-                    version: 0,
-                };
-                Policy::new(meta, f.clone()).unwrap()
+                let spec = AgentSpec { obs_dim: 2, act_dim: 1, action_low: vec![-1.0], action_high: vec![1.0] };
+                Policy::for_agent("line", i, &spec, f.clone(), 0).unwrap()
             })
             .collect()
     };
