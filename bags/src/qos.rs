@@ -10,41 +10,56 @@ use std::fmt::Write as _;
 
 use yaml_rust2::Yaml;
 
-/// History policy (`rmw_qos_history_policy_t`).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum History {
-    SystemDefault,
-    KeepLast,
-    KeepAll,
-    /// What rmw reports for a publisher discovered over DDS (history is not announced).
-    Unknown,
+/// One rmw QoS policy enum: each value with its integer (metadata versions <= 8) and its
+/// name (version 9); anything else decodes to `Unknown`, which rmw also reports for what DDS
+/// does not announce (a discovered publisher's history).
+macro_rules! rmw_policy {
+    ($(#[$doc:meta])* $name:ident { $($variant:ident = $int:literal, $text:literal;)* }) => {
+        $(#[$doc])*
+        #[derive(Clone, Copy, Debug, PartialEq, Eq)]
+        pub enum $name {
+            $($variant,)*
+            Unknown,
+        }
+
+        impl $name {
+            /// rosbag2's name of the value (`keep_last`, `reliable`, ...).
+            pub fn name(self) -> &'static str {
+                match self {
+                    $(Self::$variant => $text,)*
+                    Self::Unknown => "unknown",
+                }
+            }
+
+            fn decode(v: &PolicyValue) -> Self {
+                match v {
+                    $(PolicyValue::Int($int) => Self::$variant,)*
+                    PolicyValue::Name(n) => match n.as_str() {
+                        $($text => Self::$variant,)*
+                        _ => Self::Unknown,
+                    },
+                    PolicyValue::Int(_) => Self::Unknown,
+                }
+            }
+        }
+    };
 }
 
-/// Reliability policy (`rmw_qos_reliability_policy_t`).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Reliability {
-    SystemDefault,
-    Reliable,
-    BestEffort,
-    Unknown,
+rmw_policy! {
+    /// History policy (`rmw_qos_history_policy_t`).
+    History { SystemDefault = 0, "system_default"; KeepLast = 1, "keep_last"; KeepAll = 2, "keep_all"; }
 }
-
-/// Durability policy (`rmw_qos_durability_policy_t`).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Durability {
-    SystemDefault,
-    TransientLocal,
-    Volatile,
-    Unknown,
+rmw_policy! {
+    /// Reliability policy (`rmw_qos_reliability_policy_t`).
+    Reliability { SystemDefault = 0, "system_default"; Reliable = 1, "reliable"; BestEffort = 2, "best_effort"; }
 }
-
-/// Liveliness policy (`rmw_qos_liveliness_policy_t`).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Liveliness {
-    SystemDefault,
-    Automatic,
-    ManualByTopic,
-    Unknown,
+rmw_policy! {
+    /// Durability policy (`rmw_qos_durability_policy_t`).
+    Durability { SystemDefault = 0, "system_default"; TransientLocal = 1, "transient_local"; Volatile = 2, "volatile"; }
+}
+rmw_policy! {
+    /// Liveliness policy (`rmw_qos_liveliness_policy_t`; 2, the deprecated manual-by-node, is `Unknown`).
+    Liveliness { SystemDefault = 0, "system_default"; Automatic = 1, "automatic"; ManualByTopic = 3, "manual_by_topic"; }
 }
 
 /// A duration as rmw gives it (`rmw_time_t`).
@@ -113,30 +128,7 @@ impl QosProfileInfo {
 
     /// One entry of rosbag2's YAML list, each line prefixed by `indent`.
     pub(crate) fn yaml_entry(&self, indent: &str) -> String {
-        let history = match self.history {
-            History::SystemDefault => "system_default",
-            History::KeepLast => "keep_last",
-            History::KeepAll => "keep_all",
-            History::Unknown => "unknown",
-        };
-        let reliability = match self.reliability {
-            Reliability::SystemDefault => "system_default",
-            Reliability::Reliable => "reliable",
-            Reliability::BestEffort => "best_effort",
-            Reliability::Unknown => "unknown",
-        };
-        let durability = match self.durability {
-            Durability::SystemDefault => "system_default",
-            Durability::TransientLocal => "transient_local",
-            Durability::Volatile => "volatile",
-            Durability::Unknown => "unknown",
-        };
-        let liveliness = match self.liveliness {
-            Liveliness::SystemDefault => "system_default",
-            Liveliness::Automatic => "automatic",
-            Liveliness::ManualByTopic => "manual_by_topic",
-            Liveliness::Unknown => "unknown",
-        };
+        let (history, reliability, durability, liveliness) = (self.history.name(), self.reliability.name(), self.durability.name(), self.liveliness.name());
         let dur = |name: &str, t: RmwTime| format!("{indent}  {name}:\n{indent}    sec: {}\n{indent}    nsec: {}\n", t.sec, t.nsec);
         let mut s = format!(
             "{indent}- history: {history}\n{indent}  depth: {}\n{indent}  reliability: {reliability}\n{indent}  durability: {durability}\n",
@@ -167,54 +159,10 @@ impl QosProfileInfo {
                 other => Err(format!("{key}: {other:?} is not a policy")),
             }
         };
-        let history = match policy("history")? {
-            PolicyValue::Int(0) => History::SystemDefault,
-            PolicyValue::Int(1) => History::KeepLast,
-            PolicyValue::Int(2) => History::KeepAll,
-            PolicyValue::Int(_) => History::Unknown,
-            PolicyValue::Name(n) => match n.as_str() {
-                "system_default" => History::SystemDefault,
-                "keep_last" => History::KeepLast,
-                "keep_all" => History::KeepAll,
-                _ => History::Unknown,
-            },
-        };
-        let reliability = match policy("reliability")? {
-            PolicyValue::Int(0) => Reliability::SystemDefault,
-            PolicyValue::Int(1) => Reliability::Reliable,
-            PolicyValue::Int(2) => Reliability::BestEffort,
-            PolicyValue::Int(_) => Reliability::Unknown,
-            PolicyValue::Name(n) => match n.as_str() {
-                "system_default" => Reliability::SystemDefault,
-                "reliable" => Reliability::Reliable,
-                "best_effort" => Reliability::BestEffort,
-                _ => Reliability::Unknown,
-            },
-        };
-        let durability = match policy("durability")? {
-            PolicyValue::Int(0) => Durability::SystemDefault,
-            PolicyValue::Int(1) => Durability::TransientLocal,
-            PolicyValue::Int(2) => Durability::Volatile,
-            PolicyValue::Int(_) => Durability::Unknown,
-            PolicyValue::Name(n) => match n.as_str() {
-                "system_default" => Durability::SystemDefault,
-                "transient_local" => Durability::TransientLocal,
-                "volatile" => Durability::Volatile,
-                _ => Durability::Unknown,
-            },
-        };
-        let liveliness = match policy("liveliness")? {
-            PolicyValue::Int(0) => Liveliness::SystemDefault,
-            PolicyValue::Int(1) => Liveliness::Automatic,
-            PolicyValue::Int(3) => Liveliness::ManualByTopic,
-            PolicyValue::Int(_) => Liveliness::Unknown,
-            PolicyValue::Name(n) => match n.as_str() {
-                "system_default" => Liveliness::SystemDefault,
-                "automatic" => Liveliness::Automatic,
-                "manual_by_topic" => Liveliness::ManualByTopic,
-                _ => Liveliness::Unknown,
-            },
-        };
+        let history = History::decode(&policy("history")?);
+        let reliability = Reliability::decode(&policy("reliability")?);
+        let durability = Durability::decode(&policy("durability")?);
+        let liveliness = Liveliness::decode(&policy("liveliness")?);
         let time = |key: &str| -> Result<RmwTime, String> {
             let t = &node[key];
             let part = |k: &str| t[k].as_i64().and_then(|v| u64::try_from(v).ok()).ok_or_else(|| format!("{key}.{k}: not a non-negative integer"));
