@@ -72,6 +72,7 @@ pub fn synthetic_task(n_agents: usize) -> TaskInfo {
         episode_len: 25,
         seed: 7,
         arena: None,
+        diversity: None,
     }
 }
 

@@ -30,6 +30,9 @@ pub struct TaskInfo {
     /// what `macfn eval` needs for terminal-position distributions.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub arena: Option<Arena>,
+    /// The task's distinctive-trajectory rule (absent: the consumer's defaults).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub diversity: Option<Diversity>,
 }
 
 impl TaskInfo {

@@ -22,40 +22,14 @@ use crate::{
     Error, Result,
 };
 
-/// A validated [`TaskInfo`] with the task's optional [`Diversity`] rule; read the TaskInfo
-/// fields through `Deref`.
+/// A validated [`TaskInfo`]; read its fields through `Deref`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(try_from = "TaskPayload", into = "TaskPayload")]
-pub struct Task(TaskInfo, Option<Diversity>);
-
-/// The task payload as sent, unchecked: the TaskInfo fields and the optional `diversity`
-/// (for a reader that parses first and validates with its own error context).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct TaskPayload {
-    #[serde(flatten)]
-    pub info: TaskInfo,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub diversity: Option<Diversity>,
-}
-
-impl TryFrom<TaskPayload> for Task {
-    type Error = Error;
-
-    fn try_from(w: TaskPayload) -> Result<Self> {
-        Task::try_from(w.info)?.with_diversity(w.diversity)
-    }
-}
-
-impl From<Task> for TaskPayload {
-    fn from(t: Task) -> Self {
-        TaskPayload { info: t.0, diversity: t.1 }
-    }
-}
+#[serde(try_from = "TaskInfo", into = "TaskInfo")]
+pub struct Task(TaskInfo);
 
 impl TryFrom<TaskInfo> for Task {
     type Error = Error;
 
-    /// A task without a diversity rule.
     fn try_from(t: TaskInfo) -> Result<Self> {
         let bad = |detail: String| Err(Error::Task { task: t.task.clone(), detail });
         let n = t.n_agents;
@@ -111,12 +85,16 @@ impl TryFrom<TaskInfo> for Task {
                 return bad(format!("arena bounds [{lo}, {hi}] need finite low < high"));
             }
         }
-        Ok(Self(t, None))
+        if let Some(d) = &t.diversity {
+            if !(d.valid_return.is_finite() && d.distance.is_finite() && d.distance > 0.0) {
+                return bad(format!("diversity valid_return {} and distance {} need a finite return and a finite distance > 0", d.valid_return, d.distance));
+            }
+        }
+        Ok(Self(t))
     }
 }
 
 impl From<Task> for TaskInfo {
-    /// The TaskInfo fields (the diversity rule is dropped).
     fn from(t: Task) -> Self {
         t.0
     }
@@ -132,25 +110,17 @@ impl Deref for Task {
 impl Task {
     /// Parses and checks a TaskInfo JSON payload received on `topic` (with its `diversity`).
     pub fn parse(topic: &str, data: &str) -> Result<Self> {
-        Self::try_from(crate::payload::parse::<TaskPayload>(topic, "TaskInfo", data)?)
+        Self::try_from(crate::payload::parse::<TaskInfo>(topic, "TaskInfo", data)?)
     }
 
     /// This task with the diversity rule `d` (checked: finite `valid_return`, finite `distance > 0`).
     pub fn with_diversity(self, d: Option<Diversity>) -> Result<Self> {
-        if let Some(d) = &d {
-            if !(d.valid_return.is_finite() && d.distance.is_finite() && d.distance > 0.0) {
-                return Err(Error::Task {
-                    task: self.0.task.clone(),
-                    detail: format!("diversity valid_return {} and distance {} need a finite return and a finite distance > 0", d.valid_return, d.distance),
-                });
-            }
-        }
-        Ok(Self(self.0, d))
+        Self::try_from(TaskInfo { diversity: d, ..self.0 })
     }
 
     /// The task's distinctive-trajectory rule, if the bridge sent one.
     pub fn diversity(&self) -> Option<&Diversity> {
-        self.1.as_ref()
+        self.0.diversity.as_ref()
     }
 
     /// The wire form.
@@ -188,6 +158,7 @@ mod tests {
             obs_labels: vec![vec!["x".into(), "y".into(), "t".into()], vec!["x".into(), "t".into()]],
             action_labels: vec![vec!["a".into()], vec!["a".into(), "b".into()]],
             arena: Some(Arena { position: [0, 1], bounds: [-1.0, 13.0], proportional_target: true }),
+            diversity: None,
         }
     }
 

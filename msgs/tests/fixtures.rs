@@ -65,7 +65,7 @@ fn round_trip<T: DeserializeOwned + Serialize>(name: &str, text: &str) -> Result
 
 fn round_trip_kind(name: &str, text: &str) -> Result<String, String> {
     match kind(name) {
-        // The validated Task: it carries the optional `diversity` beside the TaskInfo fields.
+        // The validated Task (TaskInfo with its optional arena and diversity).
         "task" => round_trip::<Task>(name, text),
         "command" => round_trip::<Command>(name, text),
         "episode" => round_trip::<EpisodeEvent>(name, text),

@@ -108,6 +108,7 @@ fn task_info() -> TaskInfo {
         obs_labels: vec![vec!["x".into(), "y".into(), "t".into()]; n_agents()],
         action_labels: vec![vec!["a".into()]; n_agents()],
         arena: None,
+        diversity: None,
     }
 }
 

@@ -354,6 +354,7 @@ mod tests {
             obs_labels: vec![vec!["x".into(), "t".into()]; 2],
             action_labels: vec![vec!["a".into()]; 2],
             arena: None,
+            diversity: None,
         }
     }
 
