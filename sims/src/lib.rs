@@ -1,0 +1,77 @@
+//! ROS-free Rust re-implementations of some of the bridge's tasks (`sim_bridge/macfn_bridge/envs`),
+//! for what must run many thousands of episodes without DDS: the tuning examples, the
+//! learning checks of the flow core and of the baselines, exact targets by Monte Carlo.
+//!
+//! Each simulator is the bridge's task step for step (same dynamics, observations, state and
+//! reward; the tests pin each against numbers the Python env produces). The stack itself never
+//! uses them: episodes in the real loop come from the bridge over ROS.
+
+pub mod nav;
+
+use macfn_flow::batch::EpisodeData;
+use macfn_msgs::payload::TaskInfo;
+use rand_chacha::ChaCha8Rng;
+
+pub use nav::Nav;
+
+/// A cooperative multi-agent task with a fixed episode length and a team reward.
+pub trait Sim {
+    /// The task as the bridge announces it (dimensions, boxes, labels, arena).
+    fn info(&self) -> TaskInfo;
+    /// Start an episode; `rng` draws the layout where the task has a random one.
+    fn reset(&mut self, rng: &mut ChaCha8Rng);
+    /// Agent `agent`'s local observation o_i of the current state.
+    fn observe(&self, agent: usize) -> Vec<f32>;
+    /// The global state s (training only).
+    fn state(&self) -> Vec<f32>;
+    /// Apply one joint action (one vector per agent, inside the task's box); the team reward
+    /// received on reaching the next state.
+    fn step(&mut self, actions: &[Vec<f32>]) -> f32;
+    /// Planar positions of the agents (for terminal-position measures), when the task has them.
+    fn positions(&self) -> Vec<(f32, f32)>;
+}
+
+/// One episode: the flow crate's training record, the global states s_0..=s_T and the return.
+#[derive(Debug, Clone)]
+pub struct Rollout {
+    pub data: EpisodeData,
+    pub states: Vec<Vec<f32>>,
+    pub ret: f32,
+    /// Agents' positions at the end of the episode.
+    pub terminal: Vec<(f32, f32)>,
+}
+
+/// Run one episode of `sim`; `act(agent, obs, rng)` returns each agent's action from its
+/// own observation only (decentralised execution).
+pub fn rollout(sim: &mut dyn Sim, rng: &mut ChaCha8Rng, mut act: impl FnMut(usize, &[f32], &mut ChaCha8Rng) -> Vec<f32>) -> Rollout {
+    let info = sim.info();
+    let n = info.n_agents;
+    sim.reset(rng);
+    let mut data = EpisodeData { obs: vec![Vec::new(); n], actions: vec![Vec::new(); n], rewards: Vec::new() };
+    let mut states = Vec::with_capacity(info.episode_len + 1);
+    for _ in 0..info.episode_len {
+        states.push(sim.state());
+        let mut joint = Vec::with_capacity(n);
+        for i in 0..n {
+            let o = sim.observe(i);
+            let a = act(i, &o, rng);
+            data.obs[i].push(o);
+            joint.push(a.clone());
+            data.actions[i].push(a);
+        }
+        let r = sim.step(&joint);
+        data.rewards.push(r);
+    }
+    states.push(sim.state());
+    for i in 0..n {
+        data.obs[i].push(sim.observe(i));
+    }
+    let ret = data.rewards.iter().sum();
+    Rollout { data, states, ret, terminal: sim.positions() }
+}
+
+/// Uniform random action in the box of agent `agent`.
+pub fn uniform(info: &TaskInfo, agent: usize, rng: &mut ChaCha8Rng) -> Vec<f32> {
+    use rand::Rng;
+    info.action_low[agent].iter().zip(&info.action_high[agent]).map(|(&l, &h)| rng.gen_range(l as f32..h as f32)).collect()
+}

@@ -1,0 +1,147 @@
+//! `robot-navigation-sparse` (sim_bridge/macfn_bridge/envs/point.py): N agents start at (0, 0)
+//! and make 12 unit steps, heading (a + 1) * 45 degrees for a in [-1, 1]; observation of agent i
+//! (x_i, y_i, t / 12); state (x_0, y_0, ..., t / 12); reward at step 12 only,
+//! R = sum_j 1 / ((min_i |p_i - g_j|^2)^k + 0.5) over N destinations g_j, k = 1.
+
+use macfn_msgs::payload::{Arena, TaskInfo};
+use rand_chacha::ChaCha8Rng;
+
+use crate::Sim;
+
+/// Steps per episode.
+pub const T: usize = 12;
+/// The bridge's exponent on the squared distance for this task.
+pub const EXPONENT: f32 = 1.0;
+
+/// The bridge's destinations: (5, 10) and (10, 5) for N = 2, otherwise evenly spaced on the
+/// arc of radius sqrt(125) between those two angles (N = 1: its middle).
+pub fn destinations(n: usize) -> Vec<(f32, f32)> {
+    if n == 2 {
+        return vec![(5.0, 10.0), (10.0, 5.0)];
+    }
+    let r = 125f64.sqrt();
+    let (hi, lo) = (10f64.atan2(5.0), 5f64.atan2(10.0));
+    let angles: Vec<f64> = if n == 1 { vec![0.5 * (hi + lo)] } else { (0..n).map(|k| hi + (lo - hi) * k as f64 / (n - 1) as f64).collect() };
+    angles.into_iter().map(|a| ((r * a.cos()) as f32, (r * a.sin()) as f32)).collect()
+}
+
+/// The unit step of heading action `a`.
+pub fn heading(a: f32) -> (f32, f32) {
+    let ang = ((a + 1.0) * 45.0).to_radians();
+    (ang.cos(), ang.sin())
+}
+
+/// robot-navigation-sparse with `n` agents (the exponent can be changed for experiments).
+#[derive(Debug, Clone)]
+pub struct Nav {
+    pub n: usize,
+    pub goals: Vec<(f32, f32)>,
+    pub exponent: f32,
+    pos: Vec<(f32, f32)>,
+    t: usize,
+}
+
+impl Nav {
+    pub fn new(n: usize) -> Self {
+        Nav { n, goals: destinations(n), exponent: EXPONENT, pos: vec![(0.0, 0.0); n], t: 0 }
+    }
+
+    /// The terminal reward of positions `pos`.
+    pub fn reward(&self, pos: &[(f32, f32)]) -> f32 {
+        self.goals
+            .iter()
+            .map(|&(gx, gy)| {
+                let d2 = pos.iter().map(|&(x, y)| (x - gx).powi(2) + (y - gy).powi(2)).fold(f32::INFINITY, f32::min);
+                1.0 / (d2.powf(self.exponent) + 0.5)
+            })
+            .sum()
+    }
+
+    /// Observation of a robot at `p` after `t` steps.
+    pub fn obs_at(p: (f32, f32), t: usize) -> Vec<f32> {
+        vec![p.0, p.1, t as f32 / T as f32]
+    }
+}
+
+impl Sim for Nav {
+    fn info(&self) -> TaskInfo {
+        let n = self.n;
+        TaskInfo {
+            task: "robot-navigation-sparse".into(),
+            n_agents: n,
+            obs_dims: vec![3; n],
+            action_dims: vec![1; n],
+            action_low: vec![vec![-1.0]; n],
+            action_high: vec![vec![1.0]; n],
+            state_dim: 2 * n + 1,
+            episode_len: T,
+            seed: 0,
+            obs_labels: vec![vec!["x".into(), "y".into(), "t".into()]; n],
+            action_labels: vec![vec!["heading".into()]; n],
+            arena: Some(Arena { position: [0, 1], bounds: [-1.0, T as f64 + 1.0], proportional_target: true }),
+            diversity: None,
+        }
+    }
+
+    fn reset(&mut self, _rng: &mut ChaCha8Rng) {
+        self.pos = vec![(0.0, 0.0); self.n];
+        self.t = 0;
+    }
+
+    fn observe(&self, agent: usize) -> Vec<f32> {
+        Nav::obs_at(self.pos[agent], self.t)
+    }
+
+    fn state(&self) -> Vec<f32> {
+        let mut s: Vec<f32> = self.pos.iter().flat_map(|&(x, y)| [x, y]).collect();
+        s.push(self.t as f32 / T as f32);
+        s
+    }
+
+    fn step(&mut self, actions: &[Vec<f32>]) -> f32 {
+        assert!(self.t < T, "step after the end of the episode");
+        for (p, a) in self.pos.iter_mut().zip(actions) {
+            let (dx, dy) = heading(a[0]);
+            p.0 += dx;
+            p.1 += dy;
+        }
+        self.t += 1;
+        if self.t == T {
+            self.reward(&self.pos)
+        } else {
+            0.0
+        }
+    }
+
+    fn positions(&self) -> Vec<(f32, f32)> {
+        self.pos.clone()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rollout;
+    use rand::SeedableRng;
+
+    /// Numbers from the Python env (sim_bridge/macfn_bridge/envs/point.py): all headings 0
+    /// (45 degrees) for N = 2 end at (12 / sqrt 2, 12 / sqrt 2) with
+    /// `terminal_reward(np.full((2, 2), 12 / sqrt(2)), destinations(2), 1.0)` = 0.1338548;
+    /// `destinations(3)`.
+    #[test]
+    fn matches_the_bridge_env() {
+        let mut nav = Nav::new(2);
+        let mut rng = ChaCha8Rng::seed_from_u64(0);
+        let r = rollout(&mut nav, &mut rng, |_, _, _| vec![0.0]);
+        let s = 12.0 / 2f32.sqrt();
+        assert!((r.terminal[0].0 - s).abs() < 1e-4 && (r.terminal[1].1 - s).abs() < 1e-4);
+        // python: terminal_reward(np.full((2, 2), 12/sqrt(2)), destinations(2), 1.0)
+        assert!((r.ret - 0.133_854_84).abs() < 1e-4, "{}", r.ret);
+        assert_eq!(r.data.obs[0].len(), T + 1);
+        assert!(r.states[T].iter().zip([s, s, s, s, 1.0]).all(|(a, b)| (a - b).abs() < 1e-4), "{:?}", r.states[T]);
+        // python: destinations(3)
+        let d = destinations(3);
+        assert!((d[0].0 - 5.0).abs() < 1e-4 && (d[0].1 - 10.0).abs() < 1e-4);
+        assert!((d[1].0 - 7.905_694).abs() < 1e-4 && (d[1].1 - 7.905_694).abs() < 1e-4, "{d:?}");
+    }
+}
