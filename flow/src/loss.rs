@@ -27,6 +27,17 @@
 //! by R, the target `macfn eval` measures). The paper's inflow through inverse parents
 //! instead makes the state density proportional to R per unit of state volume, and leaves
 //! the first step unconstrained when the start state is fixed (issue 13).
+//!
+//! [`Inflow::ObservedEdge`] constrains F(s, a) only at the actions that were taken; the greedy
+//! argmax over K candidates then lands where nothing was trained. [`Inflow::ParentEdges`] adds,
+//! per state, the K_hat virtual edges of uniform actions into it: the parent p_k = G(o_t, a_k)
+//! with a_k leads to s_t as the observed edge does, and the same solution (edge flow = the
+//! child's outflow, for every edge) gives
+//!   loss_t = (1 / M_in) sum over the M_in = K_hat + 1 edges e into s_t of
+//!            ( logaddexp(log eps, sum_i log F_i(e)) - logaddexp(log eps, log Out(s_t)) )^2,
+//! with the agents' k-th parents and actions forming the k-th joint edge. A parent that is
+//! never visited (every p_k at t = 1 with a fixed start) still gets the right value there:
+//! F(p, a) = Out(child(p, a)) holds for any p; only errors of G bias it.
 
 use rand::Rng;
 
@@ -57,6 +68,11 @@ pub enum Inflow {
     InverseParents,
     /// The observed edge alone, F(o_{t-1}, a_{t-1}): the exact parent (see the module doc).
     ObservedEdge,
+    /// Every edge into s_t matched to Out(s_t) on its own: the observed edge and the K_hat
+    /// edges (G(o_t, a_k), a_k) of uniform actions through the inverse networks, one equation
+    /// per edge (see the module doc). The observed edge's target, with the shape of F(s, .)
+    /// also trained at uniform actions, which greedy acting reads.
+    ParentEdges,
 }
 
 /// Loss options.
@@ -209,6 +225,8 @@ struct Worker {
     dlog_f: Vec<f32>,
     lse: Vec<Vec<(f64, f64)>>,
     g: Vec<(f64, f64)>,
+    /// [`Inflow::ParentEdges`]: dL/d(sum_i log F_i) per inflow edge row, `T * m_in`.
+    g_edge: Vec<f64>,
     /// fill, forward, loss, backward (seconds).
     times: [f64; 4],
 }
@@ -319,9 +337,11 @@ pub fn flow_matching_loss<P: Parents + ?Sized>(
     }
     let k_hat = cfg.k_hat(n_agents);
     let m = k_hat + usize::from(cfg.include_observed);
-    let edge = cfg.inflow == Inflow::ObservedEdge;
-    let k_in = if edge { 0 } else { k_hat };
-    let m_in = if edge { 1 } else { m };
+    let (k_in, m_in) = match cfg.inflow {
+        Inflow::InverseParents => (k_hat, m),
+        Inflow::ObservedEdge => (0, 1),
+        Inflow::ParentEdges => (k_hat, k_hat + 1),
+    };
     let setup = Setup {
         specs,
         flows,
@@ -554,6 +574,9 @@ fn episode_pass(
     }
     // Per-state loss and the gradient w.r.t. the summed logs.
     wk.g.clear();
+    let per_edge = s.cfg.inflow == Inflow::ParentEdges;
+    wk.g_edge.clear();
+    wk.g_edge.resize(if per_edge { t_len * m_in } else { 0 }, 0.0);
     for t in 1..=t_len {
         // The flow decomposition: log of the product over agents of their integrals.
         let log_in: f64 = (0..n_agents).map(|i| wk.lse[i][t - 1].0).sum();
@@ -564,16 +587,33 @@ fn episode_pass(
         } else {
             (log_r, f64::NEG_INFINITY)
         };
-        let a = logaddexp(s.log_eps, log_in);
         let b = logaddexp(s.log_eps, log_out);
-        let d = a - b;
-        chunk.sums[0] += d * d;
+        // (loss of the state, mean log(eps + In), the d that drives the outflow's gradient)
+        let (l, a, d, g_in) = if per_edge {
+            let (mut l, mut a_mean, mut d_mean) = (0.0, 0.0, 0.0);
+            let w = 1.0 / m_in as f64;
+            for k in 0..m_in {
+                let row = (t - 1) * m_in + k;
+                let joint: f64 = (0..n_agents).map(|i| f64::from(wk.caches[i].log_f[row])).sum();
+                let a = logaddexp(s.log_eps, joint);
+                let d = a - b;
+                l += w * d * d;
+                a_mean += w * a;
+                d_mean += w * d;
+                wk.g_edge[row] = 2.0 * w * d * (joint - a).exp() * s.inv_states;
+            }
+            (l, a_mean, d_mean, 0.0)
+        } else {
+            let a = logaddexp(s.log_eps, log_in);
+            let d = a - b;
+            (d * d, a, d, 2.0 * d * (log_in - a).exp() * s.inv_states)
+        };
+        chunk.sums[0] += l;
         if t == t_len {
-            chunk.sums[1] += d * d;
+            chunk.sums[1] += l;
         }
         chunk.sums[2] += a;
         chunk.sums[3] += b;
-        let g_in = 2.0 * d * (log_in - a).exp() * s.inv_states;
         let g_out = if t < t_len { -2.0 * d * (log_out - b).exp() * (s_out - log_out).exp() * s.inv_states } else { 0.0 };
         wk.g.push((g_in, g_out));
     }
@@ -590,8 +630,14 @@ fn episode_pass(
             let (g_in, g_out) = wk.g[t - 1];
             let (lin, lout) = (wk.lse[i][t - 1].0 + unscale_in, wk.lse[i][t - 1].1 + unscale);
             let range = (t - 1) * m_in..t * m_in;
-            for (d, &l) in wk.dlog_f[range.clone()].iter_mut().zip(&cache.log_f[range]) {
-                *d = (g_in * (l as f64 - lin).exp()) as f32;
+            if per_edge {
+                for (d, &g) in wk.dlog_f[range.clone()].iter_mut().zip(&wk.g_edge[range]) {
+                    *d = g as f32;
+                }
+            } else {
+                for (d, &l) in wk.dlog_f[range.clone()].iter_mut().zip(&cache.log_f[range]) {
+                    *d = (g_in * (l as f64 - lin).exp()) as f32;
+                }
             }
             if t < t_len {
                 let o = t_len * m_in + (t - 1) * m;

@@ -148,3 +148,24 @@ def test_observation_contains_nothing_of_the_others() -> None:
         assert np.array_equal(res.observations[0], base)
     assert terminal_reward(np.zeros((1, 2)), np.array([[3.0, 4.0]]), 0.3) == pytest.approx(1 / (25**0.3 + 0.5))
     assert terminal_reward(np.zeros((1, 2)), np.array([[3.0, 4.0]]), 1.0) == pytest.approx(1 / 25.5)
+
+
+def test_robot_modes_translation_and_product_reward() -> None:
+    from macfn_bridge.envs.point import MODES_CENTRES, MODES_EPISODE_LEN, mode_closeness
+
+    env = make_env("robot-modes-sparse", 2)
+    s = env.spec
+    assert s.episode_len == MODES_EPISODE_LEN == 4 and s.action_dims == [2, 2] and s.obs_dims == [3, 3] and s.state_dim == 5
+    assert s.arena is not None and s.arena.proportional_target
+    # Both robots straight onto two different modes: R = (0.1 + 3)^2 up to the other bumps.
+    plans = [np.array([0.375, 0.375]), np.array([-0.375, 0.375])]
+    all_obs, rewards, dones = rollout(env, lambda t, o: plans)
+    assert dones == [False] * 3 + [True] and rewards[:3] == [0.0] * 3
+    assert np.allclose(all_obs[-1][0], [1.5, 1.5, 1.0]) and np.allclose(all_obs[-1][1], [-1.5, 1.5, 1.0])
+    assert rewards[-1] == pytest.approx(3.1**2, rel=1e-6)
+    # The reward is the product of the robots' factors, each 0.1 far from every mode.
+    assert float(mode_closeness(np.array([0.0, 0.0]))) == pytest.approx(0.1 + 3 * 4 * math.exp(-4.5 / 0.18), rel=1e-9)
+    assert len(MODES_CENTRES) == 4
+    rng = np.random.default_rng(0)
+    rand = [rollout(env, lambda t, o: [rng.uniform(-1, 1, 2) for _ in range(2)])[1][-1] for _ in range(200)]
+    assert float(np.mean(rand)) < 0.5 < rewards[-1]

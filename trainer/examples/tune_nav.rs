@@ -165,6 +165,12 @@ fn inverse_check(cfg: &TrainConfig, data: &[EpisodeData], rng: &mut ChaCha8Rng) 
 /// Greedy end points, and how well the learned terminal inflow (true parents, 64
 /// uniform actions) matches log R on uniform episodes (correlation and RMS).
 fn diagnostics(p: &[Policy], rng: &mut ChaCha8Rng) {
+    for (i, pi) in p.iter().enumerate() {
+        let grid: Vec<f32> = (0..9).map(|k| -1.0 + 0.25 * k as f32).collect();
+        let obs: Vec<f32> = grid.iter().flat_map(|_| obs((0.0, 0.0), 0)).collect();
+        let lf = pi.net().log_flow(&obs, &grid).unwrap();
+        eprintln!("  agent {i} log F(s_0, a) at a = -1, -0.75, .., 1: {:?}", lf.iter().map(|l| format!("{l:.2}")).collect::<Vec<_>>());
+    }
     let mut pos = vec![(0.0f32, 0.0f32); n_agents()];
     for t in 0..T {
         for i in 0..n_agents() {
@@ -287,7 +293,8 @@ fn main() {
                 cfg.inflow = match v {
                     "edge" => macfn_flow::Inflow::ObservedEdge,
                     "parents" => macfn_flow::Inflow::InverseParents,
-                    _ => panic!("inflow is edge or parents, got {v}"),
+                    "pedges" => macfn_flow::Inflow::ParentEdges,
+                    _ => panic!("inflow is edge, pedges or parents, got {v}"),
                 }
             }
             "p" => EXPONENT.set(v.parse().unwrap()).expect("p given twice"),

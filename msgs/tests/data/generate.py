@@ -19,7 +19,7 @@ from macfn_bridge.envs import make_env  # noqa: E402
 from macfn_bridge.payload import CommandDone, End, Stamp, Start, Timing  # noqa: E402
 
 # (task, number of agents, bridge seed): one per task family, the point robots (with arena) both
-TASKS = [("point-robot", 1, 0), ("robot-navigation-sparse", 2, 5), ("food-collection-sparse", 3, 3), ("reacher-2x1-sparse", 2, 0)]
+TASKS = [("point-robot", 1, 0), ("robot-navigation-sparse", 2, 5), ("robot-modes-sparse", 2, 0), ("food-collection-sparse", 3, 3), ("reacher-2x1-sparse", 2, 0)]
 
 
 def bridge_fixtures() -> dict[str, str]:

@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from macfn_bridge.envs.base import MultiAgentEnv, StepResult, TaskSpec, Vec, check_action
-from macfn_bridge.envs.point import PointRobot, RobotNavigationSparse
+from macfn_bridge.envs.point import PointRobot, RobotModesSparse, RobotNavigationSparse
 
 
 def _food(n: int) -> MultiAgentEnv:
@@ -45,6 +45,7 @@ def _mujoco(task: str) -> Callable[[int], MultiAgentEnv]:
 TASKS: dict[str, tuple[Callable[[int], MultiAgentEnv], int]] = {
     "point-robot": (lambda n: PointRobot(n_agents=n), 1),
     "robot-navigation-sparse": (lambda n: RobotNavigationSparse(n_agents=n), 2),
+    "robot-modes-sparse": (lambda n: RobotModesSparse(n_agents=n), 2),
     "food-collection-sparse": (_food, 3),
     "predator-prey-sparse": (_prey, 3),
     # the MPE rewards before issue 13 (exponent 0.3 on the plain distance), for comparison

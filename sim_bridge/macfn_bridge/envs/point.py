@@ -154,3 +154,79 @@ class RobotNavigationSparse(_PointRobots):
 
     def state(self) -> Vec:
         return np.concatenate([self.pos.reshape(-1), [self.t / EPISODE_LEN]])
+
+
+# robot-modes-sparse: a sharp, multi-modal target with translation dynamics (issue 13).
+MODES_EPISODE_LEN = 4
+MODES_CENTRES = ((1.5, 1.5), (1.5, -1.5), (-1.5, 1.5), (-1.5, -1.5))
+MODES_WIDTH = 0.3  # sigma of each bump
+MODES_FLOOR = 0.1
+MODES_HEIGHT = 3.0
+
+
+def mode_closeness(p: np.ndarray) -> np.ndarray:
+    """r(p) = 0.1 + 3 sum_m exp(-|p - m|^2 / (2 * 0.3^2)) over the four mode centres; p (..., 2)."""
+    m = np.array(MODES_CENTRES)
+    d2 = ((p[..., None, :] - m) ** 2).sum(axis=-1)
+    return np.asarray(MODES_FLOOR + MODES_HEIGHT * np.exp(-d2 / (2.0 * MODES_WIDTH**2)).sum(axis=-1))
+
+
+class RobotModesSparse:
+    """`robot-modes-sparse`: N robots from (0, 0), 4 steps of pure translation p <- p + a with
+    a in [-1, 1]^2; observation of agent i (x_i, y_i, t/4); state (x_0, y_0, ..., t/4). At
+    step 4 only, R = prod_i r(p_i) with r a floor of 0.1 plus four sharp bumps of height 3
+    and width 0.3 at (+-1.5, +-1.5): every robot must end on one of four modes (4^N joint
+    modes), R from 0.01 to about 9.6. Translation makes the inverse dynamics exact and the
+    reward-proportional target computable (sim_bridge/README.md, "robot-modes-sparse")."""
+
+    def __init__(self, n_agents: int = 2):
+        if n_agents < 1:
+            raise ValueError(f"robot-modes-sparse: need at least one agent, got {n_agents}")
+        self.n = n_agents
+        self.pos = np.zeros((n_agents, 2))
+        self.t = 0
+        obs_labels = ["x", "y", "t"]
+        state_labels = [f"{c}_{i}" for i in range(n_agents) for c in ("x", "y")] + ["t"]
+        self._spec = TaskSpec(
+            task="robot-modes-sparse",
+            n_agents=n_agents,
+            obs_dims=[3] * n_agents,
+            action_dims=[2] * n_agents,
+            action_low=[[-1.0, -1.0]] * n_agents,
+            action_high=[[1.0, 1.0]] * n_agents,
+            state_dim=len(state_labels),
+            episode_len=MODES_EPISODE_LEN,
+            obs_labels=[list(obs_labels) for _ in range(n_agents)],
+            action_labels=[["dx", "dy"] for _ in range(n_agents)],
+            state_labels=state_labels,
+            arena=Arena((0, 1), (-float(MODES_EPISODE_LEN), float(MODES_EPISODE_LEN)), proportional_target=True),
+        )
+
+    @property
+    def spec(self) -> TaskSpec:
+        return self._spec
+
+    def reset(self, seed: int) -> list[Vec]:
+        # Deterministic task: the seed is kept (and published) but changes nothing.
+        self.pos = np.zeros((self.n, 2))
+        self.t = 0
+        return self.observations()
+
+    def step(self, actions: list[Vec]) -> StepResult:
+        if self.t >= MODES_EPISODE_LEN:
+            raise RuntimeError("robot-modes-sparse: step after the end of the episode")
+        if len(actions) != self.n:
+            raise ValueError(f"robot-modes-sparse: {len(actions)} actions for {self.n} agents")
+        for i, a in enumerate(actions):
+            self.pos[i] += np.asarray(a, dtype=np.float64)[:2]
+        self.t += 1
+        done = self.t == MODES_EPISODE_LEN
+        reward = float(np.prod(mode_closeness(self.pos))) if done else 0.0
+        return StepResult(self.observations(), reward, done)
+
+    def observations(self) -> list[Vec]:
+        tau = self.t / MODES_EPISODE_LEN
+        return [np.array([p[0], p[1], tau]) for p in self.pos]
+
+    def state(self) -> Vec:
+        return np.concatenate([self.pos.reshape(-1), [self.t / MODES_EPISODE_LEN]])
