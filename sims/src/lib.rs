@@ -8,6 +8,7 @@
 
 pub mod modes;
 pub mod nav;
+pub mod offline;
 
 use macfn_flow::batch::EpisodeData;
 use macfn_msgs::payload::TaskInfo;

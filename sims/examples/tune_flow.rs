@@ -1,0 +1,102 @@
+//! Algorithm 1 on a Rust re-implementation of a bridge task, without ROS, and how close the
+//! trained flows sample to proportional to reward.
+//!
+//! cargo run --release -p macfn-sims --example tune_flow -- [key=value ...]
+//! keys: task (nav = robot-navigation-sparse, modes = robot-modes-sparse; default nav), n (agents,
+//! default 2), seed, rounds, episodes (per round), updates (per round), eval (episodes per round's
+//! evaluation), k (candidates), final (flow-sampled episodes of the final measure), target
+//! (uniform episodes of the reward-proportional target), cell (grid of the terminal TV), and the
+//! trainer's: inflow (parents | edge | pedges), hidden (e.g. 64x64), inv_hidden, lr, inv_lr,
+//! batch, k_hat, eps, pretrain, replay.
+//! Prints per round the collected, greedy and sampled returns, then a FINAL line: sampled return
+//! against the target sampler's and the uniform policy's, terminal TV against the uniform policy's.
+
+use macfn_flow::{Inflow, Mode};
+use macfn_sims::{
+    offline::{self, Budget},
+    Modes, Nav, Sim,
+};
+use macfn_trainer::TrainConfig;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+fn widths(s: &str) -> Vec<usize> {
+    s.split('x').map(|w| w.parse().expect("layer widths like 64x64")).collect()
+}
+
+fn main() {
+    let mut cfg = TrainConfig::default();
+    let mut budget = Budget { rounds: 8, episodes: 32, updates: 1000, eval: 16, k: 1000 };
+    let (mut task, mut n, mut final_n, mut target_n, mut cell) = ("nav".to_string(), 2usize, 4000usize, 20_000usize, None::<f64>);
+    for arg in std::env::args().skip(1) {
+        let (key, v) = arg.split_once('=').unwrap_or_else(|| panic!("argument {arg:?} is not key=value"));
+        let num = || v.parse::<usize>().unwrap_or_else(|_| panic!("{key}={v}: not a count"));
+        match key {
+            "task" => task = v.to_string(),
+            "n" => n = num(),
+            "seed" => cfg.seed = num() as u64,
+            "rounds" => budget.rounds = num(),
+            "episodes" => budget.episodes = num(),
+            "updates" => budget.updates = num(),
+            "eval" => budget.eval = num(),
+            "k" => budget.k = num(),
+            "final" => final_n = num(),
+            "target" => target_n = num(),
+            "cell" => cell = Some(v.parse().expect("cell size")),
+            "inflow" => {
+                cfg.inflow = match v {
+                    "parents" => Inflow::InverseParents,
+                    "edge" => Inflow::ObservedEdge,
+                    "pedges" => Inflow::ParentEdges,
+                    _ => panic!("inflow is parents, edge or pedges, got {v}"),
+                }
+            }
+            "hidden" => cfg.hidden = widths(v),
+            "inv_hidden" => cfg.inverse_hidden = widths(v),
+            "lr" => cfg.lr = v.parse().expect("lr"),
+            "inv_lr" => cfg.inverse_lr = v.parse().expect("inv_lr"),
+            "batch" => cfg.batch_episodes = num(),
+            "k_hat" => cfg.k_hat = num(),
+            "eps" => cfg.eps = v.parse().expect("eps"),
+            "pretrain" => cfg.inverse_pretrain_updates = num(),
+            "replay" => cfg.replay_episodes = num(),
+            _ => panic!("unknown key {key}"),
+        }
+    }
+    let mut sim: Box<dyn Sim> = match task.as_str() {
+        "nav" => Box::new(Nav::new(n)),
+        "modes" => Box::new(Modes::new(n)),
+        _ => panic!("task is nav or modes, got {task}"),
+    };
+    let info = sim.info();
+    let arena = info.arena.clone().expect("a task with an arena");
+    let cell = cell.unwrap_or(if task == "modes" { 0.5 } else { 1.0 });
+    eprintln!("{} (N = {n}); {cfg:?}; {budget:?}", info.task);
+    let dir = std::env::temp_dir().join(format!("tune_flow_{}_{}", std::process::id(), cfg.seed));
+    let t0 = std::time::Instant::now();
+    let seed = cfg.seed;
+    let out = offline::train(sim.as_mut(), cfg, &budget, &dir, |r| {
+        eprintln!("round {}: collected {:.3} greedy {:.3} sampled {:.3} (mean loss {:.5})", r.round, r.collected, r.greedy, r.sampled, r.mean_loss)
+    })
+    .expect("training");
+    let train_s = t0.elapsed().as_secs_f64();
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0xf17a1);
+    let uniform: Vec<_> = (0..target_n).map(|_| offline::episode(sim.as_mut(), None, budget.k, Mode::Sample, &mut rng)).collect();
+    let sampled: Vec<_> = (0..final_n).map(|_| offline::episode(sim.as_mut(), Some(&out.policies), budget.k, Mode::Sample, &mut rng)).collect();
+    let greedy = offline::mean(&offline::returns(sim.as_mut(), Some(&out.policies), budget.k, Mode::Greedy, 64, &mut rng));
+    let p = offline::proportionality(&arena, cell, &sampled, &uniform);
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    println!(
+        "FINAL sampled {:.3} = {:.2} x target sampler {:.3} (uniform {:.3}) | terminal TV {:.3} = {:.2} x uniform's {:.3} | greedy {greedy:.3} (untrained {:.3}) | {train_s:.0} s | {}",
+        p.sampled,
+        p.sampled / p.target,
+        p.target,
+        p.uniform,
+        p.tv,
+        p.tv / p.uniform_tv,
+        p.uniform_tv,
+        out.untrained_greedy,
+        args.join(" ")
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
