@@ -352,16 +352,39 @@ class Shutdown:
 Command: TypeAlias = Run | Shutdown
 
 
+CommandFault: TypeAlias = Literal["not_json", "unknown_op", "bad_field"]
+
+
+class CommandError(PayloadError):
+    """A text that is not a Command, and why in one word (`fault`, a diagnostics counter):
+    "not_json" (not a JSON object), "unknown_op" (`op` missing or neither run nor shutdown),
+    "bad_field" (a field missing or out of range, e.g. a negative `episodes`)."""
+
+    def __init__(self, message: str, fault: CommandFault):
+        super().__init__(message)
+        self.fault: CommandFault = fault
+
+
 def parse_command(text: str | bytes) -> Command:
-    """A `/macfn/command` payload; `PayloadError` says what is wrong with any other text."""
-    d = loads(text, "Command")
-    op = _tag(d, "op", "Command")
-    if op == "run":
-        r = _Reader(d, "Command run")
-        return Run(r.integer("command"), r.integer("episodes"), r.enum("mode", MODES))
-    if op == "shutdown":
+    """A `/macfn/command` payload; `CommandError` says what is wrong with any other text."""
+    try:
+        d = loads(text, "Command")
+    except PayloadError as e:
+        raise CommandError(str(e), "not_json") from None
+    op = d.get("op")
+    if op not in ("run", "shutdown"):
+        try:
+            op = _tag(d, "op", "Command")  # missing, or not a string
+        except PayloadError as e:
+            raise CommandError(str(e), "unknown_op") from None
+        raise CommandError(f"Command: unknown op {op!r}, expected 'run' or 'shutdown'", "unknown_op")
+    try:
+        if op == "run":
+            r = _Reader(d, "Command run")
+            return Run(r.integer("command"), r.integer("episodes"), r.enum("mode", MODES))
         return Shutdown(_Reader(d, "Command shutdown").integer("command"))
-    raise PayloadError(f"Command: unknown op {op!r}, expected 'run' or 'shutdown'")
+    except PayloadError as e:
+        raise CommandError(str(e), "bad_field") from None
 
 
 # -- /macfn/episode: EpisodeEvent, tagged by "event" --

@@ -15,8 +15,8 @@ import pytest
 
 from macfn_bridge.envs import make_env
 from macfn_bridge.payload import (
-    AgentStatus, Arena, CommandDone, End, PayloadError, Run, Shutdown, Stamp, Start, TaskInfo, Timing, parse_bag_event,
-    parse_command, parse_episode_event,
+    AgentStatus, Arena, CommandDone, CommandError, End, PayloadError, Run, Shutdown, Stamp, Start, TaskInfo, Timing,
+    parse_bag_event, parse_command, parse_episode_event,
 )  # fmt: skip
 
 DATA = Path(__file__).resolve().parents[2] / "msgs" / "tests" / "data"
@@ -113,17 +113,21 @@ def test_arena_only_on_the_point_robot_tasks() -> None:
 def test_commands_parse_and_errors_name_the_field() -> None:
     assert parse_command('{"op": "run", "command": 7, "episodes": 2, "mode": "greedy", "extra": 1}') == Run(7, 2, "greedy")
     assert parse_command(b'{"op":"shutdown","command":9}') == Shutdown(9)
-    for text, why in [
-        ('{"op": "run", "command": 7, "episodes": 2}', "Command run: missing field 'mode'"),
-        ('{"op": "run", "command": 7, "episodes": -2, "mode": "sample"}', "Command run: field 'episodes' must be an integer in [0, "),
-        ('{"op": "run", "command": true, "episodes": 2, "mode": "sample"}', "Command run: field 'command' must be an integer"),
-        ('{"op": "run", "command": 7, "episodes": 2, "mode": "best"}', "field 'mode' must be 'sample' or 'greedy', got 'best'"),
-        ('{"op": "jump", "command": 7}', "Command: unknown op 'jump', expected 'run' or 'shutdown'"),
-        ('{"op": "shutdown", "command": 7, "command": 8}', "Command: duplicate field 'command'"),
-        ('{"op": "shutdown"', "Command: not JSON"),
-        ("[1, 2]", "Command: expected a JSON object, got list"),
-        ("\xff", "Command: not JSON"),
+    for text, why, fault in [
+        ('{"op": "run", "command": 7, "episodes": 2}', "Command run: missing field 'mode'", "bad_field"),
+        ('{"op": "run", "command": 7, "episodes": -2, "mode": "sample"}', "Command run: field 'episodes' must be an integer in [0, ", "bad_field"),
+        ('{"op": "run", "command": true, "episodes": 2, "mode": "sample"}', "Command run: field 'command' must be an integer", "bad_field"),
+        ('{"op": "run", "command": 7, "episodes": 2, "mode": "best"}', "field 'mode' must be 'sample' or 'greedy', got 'best'", "bad_field"),
+        ('{"op": "shutdown", "command": -1}', "Command shutdown: field 'command' must be an integer in [0, ", "bad_field"),
+        ('{"op": "jump", "command": 7}', "Command: unknown op 'jump', expected 'run' or 'shutdown'", "unknown_op"),
+        ('{"command": 7}', "Command: missing field 'op'", "unknown_op"),
+        ('{"op": 3, "command": 7}', "Command: field 'op' must be a string, got 3", "unknown_op"),
+        ('{"op": "shutdown", "command": 7, "command": 8}', "Command: duplicate field 'command'", "not_json"),
+        ('{"op": "shutdown"', "Command: not JSON", "not_json"),
+        ("[1, 2]", "Command: expected a JSON object, got list", "not_json"),
+        ("\xff", "Command: not JSON", "not_json"),
     ]:
-        with pytest.raises(PayloadError) as e:
+        with pytest.raises(CommandError) as e:
             parse_command(text)
-        assert why in str(e.value), (text, str(e.value))
+        assert why in str(e.value) and e.value.fault == fault, (text, str(e.value), e.value.fault)
+        assert isinstance(e.value, PayloadError)
