@@ -1,5 +1,10 @@
 """`python -m macfn_bridge`: the simulation bridge of macfn.
-`python -m macfn_bridge render ...`: one episode offline (no ROS) to a GIF or PNG."""
+`python -m macfn_bridge render ...`: one episode offline (no ROS) to a GIF or PNG.
+
+The bridge takes the standard `--ros-args ... [--]` block (launch_ros appends one): rcl parses
+it (`rclpy.init(args=...)`: remaps such as `-r __ns:=/sim` or `-r __node:=sim`, `-p`,
+`--params-file`, `--log-level`) and refuses what it does not know; the rest goes to argparse.
+"""
 
 from __future__ import annotations
 
@@ -10,6 +15,10 @@ from types import FrameType
 
 from macfn_bridge.contract import ENV_VAR, NAMESPACE_ENV, load_contract
 from macfn_bridge.envs import TASKS, make_env
+
+MARKERS_HZ = 10.0
+# Parameters rclpy declares on every node; any other `-p` is accepted by rcl but unused here.
+ROS_OWN_PARAMETERS = {"use_sim_time", "start_type_description_service"}
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -32,6 +41,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--render-dir", default=None, metavar="DIR",
                    help="write every episode as DIR/episode_<e>.gif (slower; see render.py)")
     p.add_argument("--render-size", type=int, default=256, metavar="PX", help="frame width in pixels (default 256)")
+    p.add_argument("--markers", action="store_true",
+                   help="publish the scene as visualization_msgs/MarkerArray and a PoseStamped per agent (frame world; "
+                        "point robots and MPE tasks), at most --markers-hz times a second (off by default: training)")  # fmt: skip
+    p.add_argument("--markers-hz", type=float, default=MARKERS_HZ, metavar="HZ",
+                   help=f"the markers' top rate in wall-clock Hz (default {MARKERS_HZ:g})")
+    p.epilog = "ROS arguments: append --ros-args ... (remaps, -p, --params-file, --log-level), as launch_ros does."
     a = p.parse_args(argv)
     if a.action_timeout <= 0:
         p.error("--action-timeout must be positive")
@@ -39,6 +54,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         p.error("--episodes must be >= 0")
     if a.render_size < 16:
         p.error("--render-size must be >= 16")
+    if not a.markers_hz > 0:
+        p.error("--markers-hz must be positive")
     return a
 
 
@@ -83,7 +100,18 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if argv[:1] == ["render"]:
         return render_main(argv[1:])
-    args = parse_args(argv)
+    from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+    from rclpy.utilities import remove_ros_args
+
+    ros_argv = ["macfn_bridge", *argv]
+    try:
+        args = parse_args(remove_ros_args(ros_argv)[1:])
+    except _rclpy.UnknownROSArgsError as e:
+        print(f"error: --ros-args: unknown ROS argument(s) {e}", file=sys.stderr)
+        return 2
+    except _rclpy.RCLError as e:  # a rule that does not parse, e.g. `-r bad`
+        print(f"error: --ros-args: {e}", file=sys.stderr)
+        return 2
     try:
         contract = load_contract(args.topics, args.namespace)
     except ValueError as e:
@@ -108,11 +136,25 @@ def main(argv: list[str] | None = None) -> int:
 
     from macfn_bridge.bridge import Bridge
 
-    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+    try:  # remove_ros_args parsed the same arguments: this only fails if rcl itself cannot start
+        rclpy.init(args=ros_argv, signal_handler_options=SignalHandlerOptions.NO)
+    except (_rclpy.UnknownROSArgsError, _rclpy.RCLError) as e:
+        print(f"error: rcl init: {e}", file=sys.stderr)
+        return 2
     # No executor spins this node (the bridge takes its subscriptions itself), so it
-    # offers no parameter services that nobody would answer.
+    # offers no parameter services that nobody would answer. Its topics are relative to
+    # its namespace: `-r __ns:=/x` moves them with the node.
     node = rclpy.create_node("macfn_bridge", namespace=contract.namespace or "/", start_parameter_services=False)
-    bridge = Bridge(node, env, contract, args.seed, args.action_timeout)
+    unused = sorted(set(node._parameter_overrides) - ROS_OWN_PARAMETERS)
+    if unused:
+        node.get_logger().warning(f"ignoring parameter(s) {', '.join(unused)}: the bridge's settings are its flags (--help)")
+    try:
+        bridge = Bridge(node, env, contract, args.seed, args.action_timeout, args.markers_hz if args.markers else None)
+    except ValueError as e:
+        print(f"error: --markers: {e}", file=sys.stderr)
+        node.destroy_node()
+        try_shutdown()
+        return 2
     if frames is not None:
         bridge.record_to(args.render_dir, frames)
 

@@ -6,7 +6,12 @@ reward [r, done] with the same stamp. After the last step the terminal state and
 observations go out, then the end event. sim_bridge/README.md has the full protocol.
 
 One thread: the episode loop takes the actions and commands itself from an rcl wait set
-(`Inbox`), so no executor runs and no callback crosses a thread.
+(`Inbox`), so no executor runs and no callback crosses a thread. The same loop publishes
+/diagnostics about once a second (diagnostics.py) and, with markers on, the scene
+(markers.py) at most `markers_hz` times a second of wall time.
+
+Topic names are relative to the node's namespace (the contract's names without their
+leading "/", the node created in the run's namespace), so a `__ns:=` remap moves them all.
 """
 
 from __future__ import annotations
@@ -20,6 +25,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
@@ -28,14 +34,17 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from macfn_bridge.contract import Contract
+from macfn_bridge.diagnostics import Reporter, Totals
 from macfn_bridge.envs import MultiAgentEnv, Vec, check_action
 from macfn_bridge.inbox import Inbox
-from macfn_bridge.payload import Command, CommandDone, End, EpisodeEvent, Mode, PayloadError, Shutdown, Stamp, Start, parse_command
+from macfn_bridge.payload import Command, CommandDone, CommandError, End, EpisodeEvent, Mode, Shutdown, Stamp, Start, parse_command
 from macfn_bridge.payload import Timing as TimingPayload
 from macfn_bridge.wire import Malformed, RawClock, RawJointState, read_joint_state
 
 if TYPE_CHECKING:
+    from macfn_bridge.markers import Painter, RateLimit
     from macfn_bridge.render import Frames
+    from macfn_bridge.scene import Scene
 
 NS = 1_000_000_000
 MEMORY = 4096  # stamps remembered per agent to tell duplicates from stale actions
@@ -87,7 +96,8 @@ class _Step:
 
 
 class Bridge:
-    def __init__(self, node: Node, env: MultiAgentEnv, contract: Contract, seed: int, action_timeout: float):
+    def __init__(self, node: Node, env: MultiAgentEnv, contract: Contract, seed: int, action_timeout: float,
+                 markers_hz: float | None = None):  # fmt: skip
         self.node, self.env, self.contract = node, env, contract
         self.spec = env.spec
         self.seed, self.action_timeout = seed, action_timeout
@@ -104,21 +114,23 @@ class Bridge:
         self._answered: list[OrderedDict[int, None]] = [OrderedDict() for _ in range(n)]
         self._terminal: OrderedDict[int, None] = OrderedDict()
 
-        pub = node.create_publisher
-        self.pub_task = pub(String, contract.topic("task"), self._qos("task"))
-        self.pub_episode = pub(String, contract.topic("episode"), self._qos("episode"))
-        self.pub_clock = pub(Clock, contract.topic("clock"), self._qos("clock"))
-        self.pub_state = pub(JointState, contract.topic("state"), self._qos("state"))
-        self.pub_reward = pub(JointState, contract.topic("reward"), self._qos("reward"))
-        self.pub_obs = [pub(JointState, contract.topic("observation", i), self._qos("observation")) for i in range(n)]
+        pub, name = node.create_publisher, contract.relative
+        self.pub_task = pub(String, name("task"), self._qos("task"))
+        self.pub_episode = pub(String, name("episode"), self._qos("episode"))
+        self.pub_clock = pub(Clock, name("clock"), self._qos("clock"))
+        self.pub_state = pub(JointState, name("state"), self._qos("state"))
+        self.pub_reward = pub(JointState, name("reward"), self._qos("reward"))
+        self.pub_obs = [pub(JointState, name("observation", i), self._qos("observation")) for i in range(n)]
+        self.pub_diagnostics = pub(DiagnosticArray, name("diagnostics"), self._qos("diagnostics"))
         subs = [
             node.create_subscription(  # raw: the CDR bytes, read by wire.read_joint_state
-                JointState, contract.topic("action", i), partial(self._on_action, i), self._qos("action"),
+                JointState, name("action", i), partial(self._on_action, i), self._qos("action"),
                 raw=True,
             )
             for i in range(n)
         ]
-        subs.append(node.create_subscription(String, contract.topic("command"), self._on_command, self._qos("command")))
+        self._action_topics = [s.topic_name for s in subs]  # resolved: the node's namespace and remaps applied
+        subs.append(node.create_subscription(String, name("command"), self._on_command, self._qos("command")))
         # Every subscription is taken by the main thread through this wait set (no executor).
         self.inbox = Inbox(node, subs)
         # Messages serialised once (wire.py): per step only the stamps and the values are
@@ -130,6 +142,30 @@ class Bridge:
         self.timing = Timing()
         self.render_dir: Path | None = None
         self.frames: Frames | None = None
+        self.totals = Totals()
+        self.reporter = Reporter(node.get_name(), self.spec.task, n)
+        self.scene: Scene | None = None
+        if markers_hz is not None:
+            self._draw_markers(markers_hz)
+
+    def _draw_markers(self, hz: float) -> None:
+        """Publishes the scene at most `hz` times a second (ValueError for a task with no
+        layout, e.g. MuJoCo)."""
+        from geometry_msgs.msg import PoseStamped
+        from visualization_msgs.msg import MarkerArray
+
+        from macfn_bridge.markers import Painter, RateLimit
+        from macfn_bridge.scene import Scene, layout_of
+
+        layout = layout_of(self.env)
+        if layout is None:
+            raise ValueError(f"no markers for task {self.spec.task} (point robots and MPE tasks only)")
+        self.scene = Scene.of(layout)
+        self.painter: Painter = Painter(self.scene)
+        self.marker_rate: RateLimit = RateLimit(hz)
+        pub, name = self.node.create_publisher, self.contract.relative
+        self.pub_markers = pub(MarkerArray, name("markers"), self._qos("markers"))
+        self.pub_poses = [pub(PoseStamped, name("pose", i), self._qos("pose")) for i in range(self.spec.n_agents)]
 
     def record_to(self, directory: Path | str, frames: Frames) -> None:
         """Renders every episode from now on to `directory`/episode_<e>.gif (render.py)."""
@@ -143,14 +179,17 @@ class Bridge:
     def _on_command(self, msg: String) -> None:
         try:
             cmd = parse_command(msg.data)
-        except PayloadError as e:
+        except CommandError as e:
+            self.totals.refused[e.fault] += 1
             self.log.error(f"ignoring malformed command {msg.data!r}: {e}")
             return
         cid = cmd.command
         if cid in self._seen_commands:
+            self.totals.refused["duplicate_id"] += 1
             self.log.warning(f"ignoring duplicate command id {cid}")
             return
         self._seen_commands.add(cid)
+        self.totals.accepted += 1
         self.commands.append(cmd)
 
     def _on_action(self, i: int, raw: bytes) -> None:
@@ -199,6 +238,22 @@ class Bridge:
         for pub, raw, o in zip(self.pub_obs, self._raw_obs, obs):
             pub.publish(raw.pack(ns, o))
         self.last_ns = ns
+        if self.scene is not None:
+            self.scene.add(state)
+            if self.marker_rate.due(time.monotonic()):
+                markers, poses = self.painter.paint(ns)
+                self.pub_markers.publish(markers)
+                for p, m in zip(self.pub_poses, poses):
+                    p.publish(m)
+        self.tick()
+
+    def tick(self) -> None:
+        """Publishes the diagnostics when a report is due (called between waits and steps)."""
+        now = time.monotonic()
+        if self.reporter.due(now):
+            self.totals.undecodable = self.inbox.dropped
+            c = self.counters
+            self.pub_diagnostics.publish(self.reporter.report(now, self.last_ns, self.totals, c.rejected, c.stale, c.duplicate))
 
     def _publish_reward(self, ns: int, reward: float, done: bool) -> None:
         self.pub_reward.publish(self._raw_reward.pack(ns, np.array((reward, 1.0 if done else 0.0))))
@@ -212,12 +267,13 @@ class Bridge:
         n = self.spec.n_agents
         while not self.stop.is_set():
             subs = [self.pub_obs[i].get_subscription_count() for i in range(n)]
-            pubs = [self.node.count_publishers(self.contract.topic("action", i)) for i in range(n)]
+            pubs = [self.node.count_publishers(t) for t in self._action_topics]
             if min(subs) > 0 and min(pubs) > 0:
                 return True
             if time.monotonic() > deadline:
                 return False
             self.inbox.poll(0.01)  # keeps taking commands (and early actions, counted stale)
+            self.tick()
         return False
 
     def run_episode(self, command: int, mode: Mode) -> tuple[bool, float]:
@@ -230,6 +286,8 @@ class Bridge:
         t0 = clock()
         obs = self.env.reset(seed)
         state = self.env.state()
+        if self.scene is not None:
+            self.scene.reset()
         imgs = self._render_start()
         t1 = clock()
         self._event(Start(e, command, seed, mode, Stamp.of_ns(base)))
@@ -262,6 +320,8 @@ class Bridge:
                 self.log.error(f"episode {e} aborted: {why}")
                 self._save_render(e, imgs)
                 self._event(End(e, command, "aborted", why, t, ret, Stamp.of_ns(ns)))
+                self.totals.episodes += 1
+                self.totals.aborted += 1
                 return False, ret
             res = self.env.step([a for a in actions if a is not None])
             state = self.env.state()
@@ -274,9 +334,11 @@ class Bridge:
             obs = res.observations
             t += 1
             tm.steps += 1
+            self.totals.steps += 1
             t0, t1 = t3, t4  # the next publish_s counts from here, including the reward
         self._save_render(e, imgs)
         self._event(End(e, command, "complete", "", t, ret, Stamp.of_ns(ns)))
+        self.totals.episodes += 1
         return True, ret
 
     def _render_start(self) -> list[Any] | None:
@@ -307,6 +369,7 @@ class Bridge:
             if left <= 0:
                 return
             self.inbox.poll(left)
+            self.tick()
 
     def run_command(self, command: int, episodes: int, mode: Mode) -> None:
         self.wait_for_agents(self.action_timeout)
@@ -323,6 +386,7 @@ class Bridge:
             else:
                 aborted += 1
         c = self.counters.since(before)
+        self.totals.commands_done += 1
         # rejected/stale/duplicate (per agent, this command) and timing are extra fields:
         # the Rust EpisodeEvent parser ignores unknown fields.
         self._event(CommandDone(command, episodes, aborted, returns, c.rejected, c.stale, c.duplicate, self.timing.payload()))
@@ -337,9 +401,11 @@ class Bridge:
         if episodes is not None:
             self.run_command(0, episodes, "sample")
             return
+        self.tick()
         while not self.stop.is_set():
             if not self.commands:
                 self.inbox.poll(0.1)
+                self.tick()
                 continue
             cmd = self.commands.popleft()
             if isinstance(cmd, Shutdown):

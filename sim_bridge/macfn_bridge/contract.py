@@ -20,6 +20,14 @@ if TYPE_CHECKING:
 
 ENV_VAR = "MACFN_TOPICS"
 NAMESPACE_ENV = "MACFN_NAMESPACE"
+# Topics of the bridge's diagnostics and visualisation (issue 15), used when the contract file
+# does not name them. TODO(issue 15): move them into msgs/topics.toml (the Rust `Topics` denies
+# unknown keys, so the Rust side must learn them in the same change); the file's entry wins.
+EXTRA_TOPICS = {
+    "diagnostics": "/diagnostics",  # diagnostic_msgs/msg/DiagnosticArray, the aggregator's input
+    "markers": "/macfn/markers",  # visualization_msgs/msg/MarkerArray, frame world (--markers)
+    "pose": "/agent_{i}/pose",  # geometry_msgs/msg/PoseStamped, frame world (--markers)
+}
 _SEGMENT = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
 
 
@@ -65,6 +73,12 @@ class Contract:
             return name.replace("{i}", str(agent))
         return name
 
+    def relative(self, key: str, agent: int | None = None) -> str:
+        """Name of topic `key` relative to the run's namespace ("macfn/task" for "/macfn/task"):
+        what a node created in `namespace` subscribes to, so that a `__ns:=` remap moves it."""
+        name = self.topic(key, agent)[len(self.namespace) :]
+        return name.lstrip("/")
+
     def is_latched(self, key: str) -> bool:
         return key in self.latched
 
@@ -92,7 +106,7 @@ def load_contract(path: Path | str | None = None, namespace: str | None = None) 
             raw = tomllib.load(f)
     except FileNotFoundError:
         raise FileNotFoundError(f"topic contract not found at {p} (set {ENV_VAR})") from None
-    topics = {str(k): ns + str(v) for k, v in raw["topics"].items()}
+    topics = {str(k): ns + str(v) for k, v in (EXTRA_TOPICS | raw["topics"]).items()}
     qos = raw.get("qos", {})
     depth = int(qos.get("depth", 10))
     latched = frozenset(str(x) for x in qos.get("latched", []))

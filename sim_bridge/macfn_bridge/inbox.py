@@ -31,6 +31,7 @@ class Inbox:
         self._by_ptr = {s.handle.pointer: s for s in self.subs}
         self._ws = _rclpy.WaitSet(len(self.subs), 0, 0, 0, 0, 0, node.context.handle)
         self.taken = 0  # messages taken over the Inbox's life
+        self.dropped = 0  # messages that could not be decoded (logged), over the Inbox's life
 
     def poll(self, timeout: float) -> int:
         """Waits up to `timeout` seconds, but never more than SLICE_S, for a message on any
@@ -58,6 +59,7 @@ class Inbox:
                     got = s.handle.take_message(s.msg_type, s.raw)
                 except Exception as e:  # rclpy raises plain RuntimeErrors for bytes it cannot decode
                     self.node.get_logger().error(f"dropping an undecodable message on {s.topic_name}: {e}")
+                    self.dropped += 1
                     break
                 if got is None:
                     break

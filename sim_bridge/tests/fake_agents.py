@@ -10,7 +10,7 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -50,10 +50,12 @@ def start_bridge(domain: int, log: Path, *args: str) -> subprocess.Popen[bytes]:
     )
 
 
-def start_run(cleanup: list, domain: int, n: int, policy: Policy, log: Path, *bridge_args: str) -> tuple[FakeAgents, subprocess.Popen[bytes]]:
-    """N fake agents and a bridge started with `bridge_args` in `domain`, both handed to
-    `cleanup`; returns once the agents have the bridge's task."""
-    agents = FakeAgents(domain, n, policy)
+def start_run(cleanup: list, domain: int, n: int, policy: Policy, log: Path, *bridge_args: str,
+              listen: Sequence[tuple[Any, str, int | None]] = (), namespace: str | None = None) -> tuple[FakeAgents, subprocess.Popen[bytes]]:
+    """N fake agents (recording `listen` too, under `namespace`) and a bridge started with
+    `bridge_args` in `domain`, both handed to `cleanup`; returns once the agents have the
+    bridge's task."""
+    agents = FakeAgents(domain, n, policy, namespace, listen)
     cleanup.append(agents)
     bridge = start_bridge(domain, log, *bridge_args)
     cleanup.append(bridge)
@@ -62,7 +64,11 @@ def start_run(cleanup: list, domain: int, n: int, policy: Policy, log: Path, *br
 
 
 class FakeAgents:
-    def __init__(self, domain: int, n: int, policy: Policy, namespace: str | None = None):
+    """`listen`: (message type, contract key, agent or None) of further topics to record, every
+    message in `heard[topic name]`."""
+
+    def __init__(self, domain: int, n: int, policy: Policy, namespace: str | None = None,
+                 listen: Sequence[tuple[Any, str, int | None]] = ()):  # fmt: skip
         self.c = load_contract(namespace=namespace)
         self.n, self.policy = n, policy
         self.ctx = Context()
@@ -75,6 +81,8 @@ class FakeAgents:
         self.sent: list[list[tuple[int, float]]] = [[] for _ in range(n)]  # (stamp, time) of each action sent
         self.rewards: list[tuple[int, list[float]]] = []
         self.states: list[int] = []
+        self.state_values: dict[int, list[float]] = {}  # stamp -> s_t
+        self.heard: dict[str, list[Any]] = {}
         self.clock: list[int] = []
 
         qos = self.c.qos
@@ -91,8 +99,12 @@ class FakeAgents:
         self.subs.append(nd.create_subscription(String, self.c.topic("episode"), self._on_event, qos("episode")))
         self.subs.append(nd.create_subscription(String, self.c.topic("task"), lambda m: self.task.append(json.loads(m.data)), qos("task")))
         self.subs.append(nd.create_subscription(JointState, self.c.topic("reward"), self._on_reward, qos("reward")))
-        self.subs.append(nd.create_subscription(JointState, self.c.topic("state"), lambda m: self.states.append(self._ns(m)), qos("state")))
+        self.subs.append(nd.create_subscription(JointState, self.c.topic("state"), self._on_state, qos("state")))
         self.subs.append(nd.create_subscription(Clock, self.c.topic("clock"), lambda m: self.clock.append(m.clock.sec * NS + m.clock.nanosec), qos("clock")))
+        for msg_type, key, agent in listen:
+            topic = self.c.topic(key, agent)
+            self.heard[topic] = []
+            self.subs.append(nd.create_subscription(msg_type, topic, lambda m, t=topic: self._on_heard(t, m), qos(key)))
         # One thread takes every subscription (no executor), as the bridge does.
         self.inbox = Inbox(nd, self.subs)
         self.closing = threading.Event()
@@ -126,6 +138,16 @@ class FakeAgents:
             with self.lock:
                 self.sent[i].append((stamp, time.monotonic()))
             self.pub_act[i].publish(a)
+
+    def _on_state(self, m: JointState) -> None:
+        ns = self._ns(m)
+        with self.lock:
+            self.states.append(ns)
+            self.state_values[ns] = list(m.position)
+
+    def _on_heard(self, topic: str, m: Any) -> None:
+        with self.lock:
+            self.heard[topic].append(m)
 
     def _on_event(self, m: String) -> None:
         with self.lock:
