@@ -16,15 +16,6 @@ MAX_DOMAIN = 101  # the largest ROS_DOMAIN_ID that is safe on Linux (ports of pa
 
 
 TABLE = Path(__file__).resolve().parents[2] / "tests" / "domains.toml"
-# TODO(issue 15): these belong in tests/domains.toml ([domains], "sim_bridge/tests (pytest)");
-# until they are there they are looked up here, after the table (an entry there wins).
-PENDING = {
-    "pytest_bridge_diagnostics": 60,
-    "pytest_bridge_markers_nav": 61,
-    "pytest_bridge_markers_food": 62,
-    "pytest_bridge_markers_prey": 63,
-    "pytest_bridge_ros_args": 64,
-}
 
 
 def domain_id(name: str) -> int:
@@ -32,7 +23,7 @@ def domain_id(name: str) -> int:
     table of every test's and bench's domain, shared with the Rust harness) plus
     $MACFN_DOMAIN_OFFSET (default 0), which moves a whole suite to other domains."""
     with TABLE.open("rb") as f:
-        table = PENDING | tomllib.load(f)["domains"]
+        table = tomllib.load(f)["domains"]
     if name not in table or not isinstance(table[name], int):
         raise KeyError(f"no single domain {name!r} in {TABLE}; add it there")
     base: int = table[name]
