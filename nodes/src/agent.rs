@@ -121,12 +121,15 @@ impl Agent {
     }
 
     /// Takes a policy file's bytes; returns true if it was accepted.
-    fn offer_policy(&mut self, bytes: &[u8], source: &str) -> bool {
+    /// Takes a policy from `source` if it fits this agent and is newer than the last one received
+    /// (a policy given at start, `initial`, may be of any version: the untrained networks are
+    /// version 0); false, counted and logged, otherwise.
+    fn offer_policy(&mut self, bytes: &[u8], source: &str, initial: bool) -> bool {
         match Policy::from_bytes(bytes).map_err(|e| e.to_string()).and_then(|p| self.check_policy(&p).map(|()| p)) {
             Ok(mut p) => {
                 p.set_engine(self.engine);
                 let v = p.meta().version;
-                if v <= self.received_version {
+                if v <= self.received_version && !initial {
                     self.rejected.reject("old-policy", || format!("policy version {v} from {source} is not newer than {}", self.received_version));
                     return false;
                 }
@@ -225,8 +228,8 @@ pub fn run(args: AgentArgs, c: &Contract) -> Result<()> {
         };
         if let Some(path) = &args.weights {
             let bytes = std::fs::read(path).with_context(|| format!("cannot read weights file {}", path.display()))?;
-            if !agent.offer_policy(&bytes, &path.display().to_string()) {
-                anyhow::bail!("weights file {} does not fit agent {id} of task {}", path.display(), agent.task.task);
+            if !agent.offer_policy(&bytes, &path.display().to_string(), true) {
+                anyhow::bail!("weights file {} does not fit agent {id} of task {} (the log line above says why)", path.display(), agent.task.task);
             }
             agent.running = agent.pending.take();
         }
@@ -263,7 +266,7 @@ pub fn run(args: AgentArgs, c: &Contract) -> Result<()> {
                     Err(e) => warn!("reading {}: {e:?}", c.topics.episode),
                 },
                 r = pol_stream.select_next_some() => match r {
-                    Ok((m, _)) => status_changed = agent.offer_policy(&m.data, &pol_topic),
+                    Ok((m, _)) => status_changed = agent.offer_policy(&m.data, &pol_topic, false),
                     Err(e) => agent.rejected.reject("policy-cdr", || format!("{pol_topic}: {e:?}")),
                 },
                 r = obs_stream.select_next_some() => match r {

@@ -279,6 +279,16 @@ pub fn run(args: EvalArgs, c: &Contract) -> Result<()> {
                 args.cell
             );
             println!("     total variation, flow sampling: {tv:.3}; the uniform random policy: {tv_random:.3}");
+            // A reward-proportional sampler's mean return, E_u[R^2] / E_u[R] over the same episodes.
+            let (r1, r2) = uniform.iter().fold((0.0, 0.0), |(a, b), e| (a + e.ret.max(0.0), b + e.ret.max(0.0).powi(2)));
+            let (target_return, uniform_return) = (r2 / r1, r1 / uniform.len().max(1) as f64);
+            println!(
+                "   flow-sampled return {:.3} = {:.2} x a reward-proportional sampler's {target_return:.3} (uniform policy {uniform_return:.3})",
+                mean(&sampled_returns),
+                mean(&sampled_returns) / target_return
+            );
+            report["target_sampler_return"] = serde_json::json!(target_return);
+            report["uniform_policy_return"] = serde_json::json!(uniform_return);
             report["terminal_tv"] = serde_json::json!(tv);
             report["terminal_tv_uniform_policy"] = serde_json::json!(tv_random);
             report["target_episodes"] = serde_json::json!(uniform.len());

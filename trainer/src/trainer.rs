@@ -64,6 +64,8 @@ const MAX_LOSS: f32 = 1e6;
 const CHECKPOINT: &str = "checkpoint.safetensors";
 const STATE: &str = "trainer_state.json";
 const CONFIG: &str = "train_config.json";
+/// Directory of the untrained networks, `untrained/agent_<i>.safetensors`, written by a fresh run.
+pub const UNTRAINED: &str = "untrained";
 
 impl Trainer {
     /// A fresh trainer writing into `dir` (created), or the run in `dir` resumed
@@ -102,6 +104,13 @@ impl Trainer {
             std::fs::remove_file(&path).map_err(|source| Error::Io { path: path.display().to_string(), source })?;
         }
         let updates_log = CsvLog::open(&path)?;
+        // The networks before any update, so that their test return can be measured like the
+        // trained ones' (`macfn eval --weights <run>/untrained`).
+        let untrained = dir.join(UNTRAINED);
+        std::fs::create_dir_all(&untrained).map_err(|source| Error::Io { path: untrained.display().to_string(), source })?;
+        for i in 0..task.n_agents {
+            write_atomic(&untrained.join(format!("agent_{i}.safetensors")), &learner.policy(i)?.to_bytes())?;
+        }
         Ok(Self {
             rng: ChaCha8Rng::seed_from_u64(config.seed ^ 0x5eed),
             task,
@@ -136,6 +145,13 @@ impl Trainer {
         let path = dir.join("updates.csv");
         truncate_rows(&path, |r: &UpdateRow| r.update <= state.total_updates)?;
         let updates_log = CsvLog::open(&path)?;
+        // The networks before any update, so that their test return can be measured like the
+        // trained ones' (`macfn eval --weights <run>/untrained`).
+        let untrained = dir.join(UNTRAINED);
+        std::fs::create_dir_all(&untrained).map_err(|source| Error::Io { path: untrained.display().to_string(), source })?;
+        for i in 0..task.n_agents {
+            write_atomic(&untrained.join(format!("agent_{i}.safetensors")), &learner.policy(i)?.to_bytes())?;
+        }
         Ok(Self {
             task,
             config,
