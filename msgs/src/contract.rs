@@ -21,6 +21,8 @@ pub struct Topics {
     pub action: String,
     pub policy: String,
     pub status: String,
+    /// `diagnostic_msgs/msg/DiagnosticArray` from every node, about once a second.
+    pub diagnostics: String,
 }
 
 #[derive(Debug, Clone, Deserialize)]
@@ -64,6 +66,7 @@ pub enum Topic {
     Action(usize),
     Policy(usize),
     Status(usize),
+    Diagnostics,
 }
 
 impl Topic {
@@ -81,6 +84,7 @@ impl Topic {
             Topic::Action(_) => "action",
             Topic::Policy(_) => "policy",
             Topic::Status(_) => "status",
+            Topic::Diagnostics => "diagnostics",
         }
     }
 }
@@ -156,6 +160,7 @@ impl Contract {
             &mut t.action,
             &mut t.policy,
             &mut t.status,
+            &mut t.diagnostics,
         ] {
             *name = format!("{ns}{name}");
         }
@@ -208,6 +213,7 @@ impl Contract {
             Topic::Action(i) => self.action(i),
             Topic::Policy(i) => self.policy(i),
             Topic::Status(i) => self.status(i),
+            Topic::Diagnostics => t.diagnostics.clone(),
         }
     }
     /// The QoS the contract gives a topic.
@@ -256,6 +262,7 @@ mod tests {
         assert_eq!(c.agent_topic("/agent_x/action"), None);
         assert!(c.is_latched("policy"));
         assert!(!c.is_latched("observation"));
+        assert_eq!((c.name(Topic::Diagnostics), c.qos_of(Topic::Diagnostics).latched), ("/diagnostics".to_owned(), false));
     }
 
     #[test]

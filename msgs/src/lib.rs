@@ -6,7 +6,7 @@
 //! ROS 2 Python packages (copied into `msgs/definitions/`); CDR depends on that
 //! order, and `tests` check it byte for byte against rclpy's serialisation.
 //!
-//! - [`ros`]: the mirrors (`JointState`, `String`, `UInt8MultiArray`, `Clock`, ...).
+//! - [`ros`]: the mirrors (`JointState`, `String`, `UInt8MultiArray`, `Clock`, `DiagnosticArray`, ...).
 //! - [`cdr`]: CDR encoding with the 4-byte encapsulation header, as DDS and rosbag2 store it.
 //! - [`schema`]: the MCAP schema text in rosbag2's concatenated `ros2msg` form.
 //! - [`contract`]: topic names and QoS from `msgs/topics.toml` (shared with the Python bridge).
@@ -20,7 +20,9 @@ pub mod ros;
 pub mod schema;
 pub mod task;
 
-pub use ros::{Clock, Header, JointState, MultiArrayDimension, MultiArrayLayout, StringMsg, Time, UInt8MultiArray};
+pub use ros::{
+    Clock, DiagnosticArray, DiagnosticStatus, Header, JointState, KeyValue, MultiArrayDimension, MultiArrayLayout, StringMsg, Time, UInt8MultiArray,
+};
 pub use task::Task;
 
 /// Errors of this crate; messages carry the offending values.

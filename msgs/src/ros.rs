@@ -76,6 +76,38 @@ pub struct Clock {
     pub clock: Time,
 }
 
+/// `diagnostic_msgs/msg/KeyValue`.
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct KeyValue {
+    pub key: String,
+    pub value: String,
+}
+
+/// `diagnostic_msgs/msg/DiagnosticStatus`: one component's level, name, message and values.
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct DiagnosticStatus {
+    /// [`DiagnosticStatus::OK`], `WARN`, `ERROR` or `STALE` (a `byte` in the `.msg`).
+    pub level: u8,
+    pub name: String,
+    pub message: String,
+    pub hardware_id: String,
+    pub values: Vec<KeyValue>,
+}
+
+impl DiagnosticStatus {
+    pub const OK: u8 = 0;
+    pub const WARN: u8 = 1;
+    pub const ERROR: u8 = 2;
+    pub const STALE: u8 = 3;
+}
+
+/// `diagnostic_msgs/msg/DiagnosticArray`, what the diagnostic aggregator reads on `/diagnostics`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct DiagnosticArray {
+    pub header: Header,
+    pub status: Vec<DiagnosticStatus>,
+}
+
 /// A message type this crate knows: its ROS name and definition.
 pub trait RosMessage: Serialize + for<'de> Deserialize<'de> {
     /// Package, e.g. `sensor_msgs`.
@@ -104,6 +136,9 @@ ros_message!(MultiArrayDimension, "std_msgs", "MultiArrayDimension");
 ros_message!(MultiArrayLayout, "std_msgs", "MultiArrayLayout");
 ros_message!(UInt8MultiArray, "std_msgs", "UInt8MultiArray");
 ros_message!(Clock, "rosgraph_msgs", "Clock");
+ros_message!(KeyValue, "diagnostic_msgs", "KeyValue");
+ros_message!(DiagnosticStatus, "diagnostic_msgs", "DiagnosticStatus");
+ros_message!(DiagnosticArray, "diagnostic_msgs", "DiagnosticArray");
 
 impl JointState {
     /// A message with a stamp, frame and one vector in `position` (observations, state).

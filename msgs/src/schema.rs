@@ -17,6 +17,9 @@ const DIM: &str = include_str!("../definitions/MultiArrayDimension.msg");
 const LAYOUT: &str = include_str!("../definitions/MultiArrayLayout.msg");
 const UINT8_ARRAY: &str = include_str!("../definitions/UInt8MultiArray.msg");
 const CLOCK: &str = include_str!("../definitions/Clock.msg");
+const KEY_VALUE: &str = include_str!("../definitions/KeyValue.msg");
+const DIAG_STATUS: &str = include_str!("../definitions/DiagnosticStatus.msg");
+const DIAG_ARRAY: &str = include_str!("../definitions/DiagnosticArray.msg");
 
 /// The root text and the dependencies (`pkg/Type`, text) of a known type name
 /// such as `sensor_msgs/msg/JointState`; `None` for a type we do not know.
@@ -28,6 +31,17 @@ fn parts(type_name: &str) -> Option<(&'static str, Vec<(&'static str, &'static s
         "std_msgs/msg/String" => (STRING, vec![]),
         "std_msgs/msg/UInt8MultiArray" => (UINT8_ARRAY, vec![("std_msgs/MultiArrayLayout", LAYOUT), ("std_msgs/MultiArrayDimension", DIM)]),
         "rosgraph_msgs/msg/Clock" => (CLOCK, vec![("builtin_interfaces/Time", TIME)]),
+        "diagnostic_msgs/msg/KeyValue" => (KEY_VALUE, vec![]),
+        "diagnostic_msgs/msg/DiagnosticStatus" => (DIAG_STATUS, vec![("diagnostic_msgs/KeyValue", KEY_VALUE)]),
+        "diagnostic_msgs/msg/DiagnosticArray" => (
+            DIAG_ARRAY,
+            vec![
+                ("std_msgs/Header", HEADER),
+                ("builtin_interfaces/Time", TIME),
+                ("diagnostic_msgs/DiagnosticStatus", DIAG_STATUS),
+                ("diagnostic_msgs/KeyValue", KEY_VALUE),
+            ],
+        ),
         _ => return None,
     })
 }
@@ -45,12 +59,15 @@ pub fn type_hash_of(type_name: &str) -> Option<&'static str> {
         "std_msgs/msg/MultiArrayLayout" => "RIHS01_4c66e6f78e740ac103a94cf63259f968e48c617e7699e829b63c21a5cb50dac6",
         "std_msgs/msg/UInt8MultiArray" => "RIHS01_5687e861b8d307a5e48b7515467ae7a5fc2daf805bd0ce6d8e9e604bade9f385",
         "rosgraph_msgs/msg/Clock" => "RIHS01_692f7a66e93a3c83e71765d033b60349ba68023a8c689a79e48078bcb5c58564",
+        "diagnostic_msgs/msg/KeyValue" => "RIHS01_d68081eaa540288c5440753baecef0c4e16e81a5f78ad68902ded5100413bb42",
+        "diagnostic_msgs/msg/DiagnosticStatus" => "RIHS01_b0e3e692ea2d54a8af2f4ef1930e81556a2db55216b771f8a7d2724ed47bf0e4",
+        "diagnostic_msgs/msg/DiagnosticArray" => "RIHS01_5a8a36efb05fb25070fa0fb3810290c0e6cd4862b54a8fb975a1ee8dc55a333e",
         _ => return None,
     })
 }
 
 /// Every type name [`type_hash_of`] and [`definition_of`] know.
-pub const KNOWN_TYPES: [&str; 8] = [
+pub const KNOWN_TYPES: [&str; 11] = [
     "builtin_interfaces/msg/Time",
     "std_msgs/msg/Header",
     "sensor_msgs/msg/JointState",
@@ -59,6 +76,9 @@ pub const KNOWN_TYPES: [&str; 8] = [
     "std_msgs/msg/MultiArrayLayout",
     "std_msgs/msg/UInt8MultiArray",
     "rosgraph_msgs/msg/Clock",
+    "diagnostic_msgs/msg/KeyValue",
+    "diagnostic_msgs/msg/DiagnosticStatus",
+    "diagnostic_msgs/msg/DiagnosticArray",
 ];
 
 /// The full `ros2msg` schema text of a type name, or `None` if unknown.

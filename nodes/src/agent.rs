@@ -8,7 +8,11 @@
 //! only at the first observation of an episode (sim time nanosec == 0), never
 //! mid-episode. Without weights it acts uniformly at random over the box.
 
-use std::{collections::HashMap, path::PathBuf, time::Duration};
+use std::{
+    collections::{BTreeMap, HashMap},
+    path::PathBuf,
+    time::Duration,
+};
 
 use anyhow::{Context as _, Result};
 use futures::{FutureExt, StreamExt};
@@ -16,47 +20,166 @@ use macfn_flow::{par::Engine, policy::ActScratch, Mode, Policy};
 use macfn_msgs::{
     contract::{Contract, Topic},
     payload::{self, ActMode, AgentStatus, EpisodeEvent},
-    JointState, StringMsg, Task, Time, UInt8MultiArray,
+    DiagnosticArray, DiagnosticStatus, JointState, StringMsg, Task, Time, UInt8MultiArray,
 };
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use tracing::{info, warn};
 
-use crate::ros::{next_valid, publish, RosNode, Shutdown};
+use crate::{
+    diagnostics::{self, kv, Latencies},
+    ros::{next_valid, publish, Reliability, RosNode, RosSetup, Shutdown},
+    rosargs::ParamValue,
+};
 
-/// Options of `macfn agent`.
+/// The default ROS node name of agent `id` (`-r __node:=` renames it).
+pub fn node_name(id: usize) -> String {
+    format!("macfn_agent_{id}")
+}
+
+/// Options of `macfn agent`. The settings marked "(ROS parameter)" can also come from
+/// `--ros-args -p name:=value` or a params file; a flag given here wins over the parameter,
+/// the parameter over the default.
 #[derive(Debug, Clone, clap::Args)]
 pub struct AgentArgs {
     /// Index of this agent (topics `/agent_<id>/...`), from 0.
     #[arg(long)]
     pub id: usize,
-    /// Number of uniform candidate actions evaluated per decision.
-    #[arg(long, default_value_t = 1000)]
-    pub k: usize,
+    /// Number of uniform candidate actions evaluated per decision [default: 1000] (ROS parameter `k`).
+    #[arg(long)]
+    pub k: Option<usize>,
     /// Always take the candidate with the largest flow (evaluation), whatever
-    /// mode the episode announces.
+    /// mode the episode announces (ROS parameter `greedy`).
     #[arg(long)]
     pub greedy: bool,
-    /// Seed of the candidate and sampling RNG (default: the agent id).
+    /// Seed of the candidate and sampling RNG (default: the agent id) (ROS parameter `seed`).
     #[arg(long)]
     pub seed: Option<u64>,
-    /// Weights file to start with (a policy published later replaces it).
+    /// Weights file to start with (a policy published later replaces it) (ROS parameter `weights`).
     #[arg(long)]
     pub weights: Option<PathBuf>,
     /// Keep-last depth of the reliable topics (default from msgs/topics.toml).
     #[arg(long)]
     pub qos_depth: Option<usize>,
-    /// Threads of one decision's forward pass. Default 1: several agents usually
-    /// share a host, and one thread per agent avoids them fighting over cores.
-    #[arg(long, default_value_t = 1)]
-    pub threads: usize,
+    /// Threads of one decision's forward pass [default: 1]: several agents usually
+    /// share a host, and one thread per agent avoids them fighting over cores (ROS parameter `threads`).
+    #[arg(long)]
+    pub threads: Option<usize>,
     /// Run the decision's 256-wide hidden layers in bf16 on AMX tiles (inputs rounded
     /// to bf16, f32 accumulation): about 2x faster at K = 1000 (BENCHMARKS.md), with a
     /// sampling distribution tested against f32's in macfn-flow. Falls back to f32, with
-    /// a warning, on a CPU without AMX-BF16.
+    /// a warning, on a CPU without AMX-BF16 (ROS parameter `bf16`).
     #[arg(long, env = "MACFN_BF16")]
     pub bf16: bool,
 }
+
+/// The agent's settings after flags, ROS parameters and defaults (in that order).
+#[derive(Debug, Clone, PartialEq)]
+pub struct AgentSettings {
+    pub k: usize,
+    pub greedy: bool,
+    pub seed: u64,
+    pub weights: Option<PathBuf>,
+    /// bf16 asked for (it still needs AMX-BF16).
+    pub bf16: bool,
+    pub threads: usize,
+    /// Reliability of the observation subscription.
+    pub obs_reliability: Reliability,
+}
+
+/// The ROS parameters the agent declares (besides the `qos_overrides` one of its observation topic).
+pub const AGENT_PARAMETERS: [&str; 7] = ["k", "greedy", "seed", "weights", "bf16", "threads", "obs_reliability"];
+
+fn reliability_of(name: &str, v: &ParamValue) -> Result<Reliability> {
+    match v {
+        ParamValue::String(s) if s == "reliable" => Ok(Reliability::Reliable),
+        ParamValue::String(s) if s == "best_effort" => Ok(Reliability::BestEffort),
+        other => anyhow::bail!("parameter {name}: {other} is not reliable or best_effort"),
+    }
+}
+
+impl AgentSettings {
+    /// Flags win over parameters (`params`, from -p and params files), parameters over the
+    /// defaults. The observation's reliability: `qos_overrides.<obs topic>.subscription.reliability`,
+    /// else `obs_reliability`, else reliable. Returns the settings and the parameters it did not know.
+    pub fn resolve(args: &AgentArgs, params: &BTreeMap<String, ParamValue>, obs_topic: &str) -> Result<(Self, Vec<String>)> {
+        let int = |name: &str, min: i64| -> Result<Option<i64>> {
+            match params.get(name) {
+                None => Ok(None),
+                Some(ParamValue::Integer(i)) if *i >= min => Ok(Some(*i)),
+                Some(other) => anyhow::bail!("parameter {name}: {other} is not an integer >= {min}"),
+            }
+        };
+        let boolean = |name: &str| -> Result<Option<bool>> {
+            match params.get(name) {
+                None => Ok(None),
+                Some(ParamValue::Bool(b)) => Ok(Some(*b)),
+                Some(other) => anyhow::bail!("parameter {name}: {other} is not a bool"),
+            }
+        };
+        let weights = match params.get("weights") {
+            None => None,
+            Some(ParamValue::String(s)) if s.is_empty() => None,
+            Some(ParamValue::String(s)) => Some(PathBuf::from(s)),
+            Some(other) => anyhow::bail!("parameter weights: {other} is not a file name"),
+        };
+        let qos_prefix = format!("qos_overrides.{obs_topic}.subscription.");
+        let reliability_key = format!("{qos_prefix}reliability");
+        let obs_reliability = match (params.get(&reliability_key), params.get("obs_reliability")) {
+            (Some(v), _) => reliability_of(&reliability_key, v)?,
+            (None, Some(v)) => reliability_of("obs_reliability", v)?,
+            (None, None) => Reliability::Reliable,
+        };
+        let mut unknown = Vec::new();
+        for name in params.keys() {
+            if name.starts_with(&qos_prefix) && *name != reliability_key {
+                anyhow::bail!("parameter {name}: only the reliability of {obs_topic}'s subscription can be overridden");
+            }
+            if !AGENT_PARAMETERS.contains(&name.as_str()) && *name != reliability_key && name != "use_sim_time" {
+                unknown.push(name.clone());
+            }
+        }
+        let s = AgentSettings {
+            k: args.k.or(int("k", 1)?.map(|v| v as usize)).unwrap_or(1000),
+            greedy: args.greedy || boolean("greedy")?.unwrap_or(false),
+            seed: args.seed.or(int("seed", 0)?.map(|v| v as u64)).unwrap_or(args.id as u64),
+            weights: args.weights.clone().or(weights),
+            bf16: args.bf16 || boolean("bf16")?.unwrap_or(false),
+            threads: args.threads.or(int("threads", 1)?.map(|v| v as usize)).unwrap_or(1),
+            obs_reliability,
+        };
+        if s.k == 0 || s.threads == 0 {
+            anyhow::bail!("--k and --threads must be at least 1");
+        }
+        Ok((s, unknown))
+    }
+
+    /// The parameters the node declares, with the values in effect (`use_sim_time` passed on).
+    pub fn declared(&self, obs_topic: &str, params: &BTreeMap<String, ParamValue>) -> Vec<(String, ParamValue)> {
+        let rel = match self.obs_reliability {
+            Reliability::Reliable => "reliable",
+            Reliability::BestEffort => "best_effort",
+        };
+        let mut v = vec![
+            ("k".to_owned(), ParamValue::Integer(self.k as i64)),
+            ("greedy".to_owned(), ParamValue::Bool(self.greedy)),
+            ("seed".to_owned(), ParamValue::Integer(self.seed as i64)),
+            ("weights".to_owned(), ParamValue::String(self.weights.as_ref().map(|p| p.display().to_string()).unwrap_or_default())),
+            ("bf16".to_owned(), ParamValue::Bool(self.bf16)),
+            ("threads".to_owned(), ParamValue::Integer(self.threads as i64)),
+            ("obs_reliability".to_owned(), ParamValue::String(rel.to_owned())),
+            (format!("qos_overrides.{obs_topic}.subscription.reliability"), ParamValue::String(rel.to_owned())),
+        ];
+        if let Some(b @ ParamValue::Bool(_)) = params.get("use_sim_time") {
+            v.push(("use_sim_time".to_owned(), b.clone()));
+        }
+        v
+    }
+}
+
+/// At most this many announced episode starts are kept waiting for their first observation;
+/// beyond it the oldest is dropped (a start never followed by its observation).
+const MAX_PENDING_STARTS: usize = 64;
 
 /// Counts of rejected inputs, logged rate-limited.
 #[derive(Default)]
@@ -181,28 +304,39 @@ impl Agent {
 }
 
 /// Runs the agent node until SIGINT/SIGTERM.
-pub fn run(args: AgentArgs, c: &Contract) -> Result<()> {
+pub fn run(args: AgentArgs, c: &Contract, setup: &RosSetup) -> Result<()> {
     let shutdown = Shutdown::install()?;
-    let bf16 = args.bf16 && macfn_flow::par::bf16_available();
-    if args.bf16 && !bf16 {
+    let id = args.id;
+    let params = setup.parameters()?;
+    let contract_obs = c.observation(id);
+    let (settings, unknown) = AgentSettings::resolve(&args, &params, &setup.args.remap_topic(&setup.identity, &contract_obs))?;
+    if !unknown.is_empty() {
+        warn!(agent = id, ?unknown, "ROS parameters this node does not declare are ignored (it knows {AGENT_PARAMETERS:?})");
+    }
+    let bf16 = settings.bf16 && macfn_flow::par::bf16_available();
+    if settings.bf16 && !bf16 {
         warn!("bf16 decisions asked for, but this CPU has no AMX-BF16: decisions run in f32");
     }
-    let engine = Engine { threads: args.threads.max(1), bf16 };
-    info!(threads = args.threads, precision = if bf16 { "bf16 (AMX)" } else { "f32" }, "decision engine");
-    let id = args.id;
-    let mut ros = RosNode::new(c, &format!("macfn_agent_{id}"), args.qos_depth)?;
-    let (obs_topic, act_topic, pol_topic, st_topic) = (c.observation(id), c.action(id), c.policy(id), c.status(id));
-    let obs_sub = ros.subscription::<JointState>(Topic::Observation(id))?;
+    let engine = Engine { threads: settings.threads, bf16 };
+    info!(threads = settings.threads, precision = if bf16 { "bf16 (AMX)" } else { "f32" }, "decision engine");
+    let obs_name = setup.args.remap_topic(&setup.identity, &contract_obs);
+    let mut ros = RosNode::create(setup, c, args.qos_depth, settings.declared(&obs_name, &params))?;
+    let (obs_topic, act_topic, pol_topic, st_topic, diag_topic) =
+        (ros.name(Topic::Observation(id)), ros.name(Topic::Action(id)), ros.name(Topic::Policy(id)), ros.name(Topic::Status(id)), ros.name(Topic::Diagnostics));
+    let (task_topic, ep_topic) = (ros.name(Topic::Task), ros.name(Topic::Episode));
+    let obs_sub = ros.subscription_reliability::<JointState>(Topic::Observation(id), settings.obs_reliability)?;
     let pol_sub = ros.subscription::<UInt8MultiArray>(Topic::Policy(id))?;
     let task_sub = ros.subscription::<StringMsg>(Topic::Task)?;
     let ep_sub = ros.subscription::<StringMsg>(Topic::Episode)?;
     let act_pub = ros.publisher::<JointState>(Topic::Action(id))?;
     let st_pub = ros.publisher::<StringMsg>(Topic::Status(id))?;
+    let diag_pub = ros.publisher::<DiagnosticArray>(Topic::Diagnostics)?;
+    let fqn = setup.identity.fully_qualified();
 
     crate::ros::block_on(async {
-        info!(agent = id, topic = %c.topics.task, "waiting for the task metadata");
+        info!(agent = id, topic = %task_topic, "waiting for the task metadata");
         let task = futures::select! {
-            r = next_valid(&task_sub, &c.topics.task, |m: &StringMsg| Task::parse(&c.topics.task, &m.data)).fuse() => r?.0,
+            r = next_valid(&task_sub, &task_topic, |m: &StringMsg| Task::parse(&task_topic, &m.data)).fuse() => r?.0,
             _ = shutdown.wait().fuse() => return Ok(()),
         };
         if id >= task.n_agents {
@@ -210,20 +344,20 @@ pub fn run(args: AgentArgs, c: &Contract) -> Result<()> {
         }
         let mut agent = Agent {
             id,
-            k: args.k,
-            force_greedy: args.greedy,
+            k: settings.k,
+            force_greedy: settings.greedy,
             running: None,
             pending: None,
             received_version: 0,
             mode: ActMode::Sample,
             starts: HashMap::new(),
-            rng: ChaCha8Rng::seed_from_u64(args.seed.unwrap_or(id as u64)),
+            rng: ChaCha8Rng::seed_from_u64(settings.seed),
             rejected: Rejections::default(),
             engine,
             scratch: ActScratch::default(),
             task,
         };
-        if let Some(path) = &args.weights {
+        if let Some(path) = &settings.weights {
             let bytes = std::fs::read(path).with_context(|| format!("cannot read weights file {}", path.display()))?;
             if !agent.offer_policy(&bytes, &path.display().to_string()) {
                 anyhow::bail!("weights file {} does not fit agent {id} of task {}", path.display(), agent.task.task);
@@ -233,7 +367,7 @@ pub fn run(args: AgentArgs, c: &Contract) -> Result<()> {
         if agent.running.is_none() {
             info!(agent = id, "no weights yet: acting uniformly at random over the action box");
         }
-        info!(agent = id, task = %agent.task.task, obs_dim = agent.obs_dim(), k = agent.k, "agent ready on {obs_topic}");
+        info!(agent = id, task = %agent.task.task, obs_dim = agent.obs_dim(), k = agent.k, reliability = ?settings.obs_reliability, "agent ready on {obs_topic}");
         publish(&st_pub, &st_topic, StringMsg::new(payload::to_json(&agent.status())))?;
 
         // An episode's first observation waits (briefly) for its start event.
@@ -244,15 +378,29 @@ pub fn run(args: AgentArgs, c: &Contract) -> Result<()> {
         let mut tick = tokio::time::interval(Duration::from_millis(20));
         tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
         let mut published_rejected = 0u64;
+        let mut latencies = Latencies::default();
+        let mut diag_tick = tokio::time::interval(diagnostics::PERIOD);
+        diag_tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+        let mut diag_rejected = 0u64;
         loop {
             let mut status_changed = false;
             let mut to_serve: Option<JointState> = None;
             futures::select_biased! {
                 _ = shutdown.wait().fuse() => break,
+                _ = diag_tick.tick().fuse() => {
+                    let msg = agent_diagnostics(&agent, &latencies, &fqn, &setup.identity.name, agent.rejected.total - diag_rejected);
+                    diag_rejected = agent.rejected.total;
+                    publish(&diag_pub, &diag_topic, msg)?;
+                },
                 r = ep_stream.select_next_some() => match r {
-                    Ok((m, _)) => match payload::parse::<EpisodeEvent>(&c.topics.episode, "EpisodeEvent", &m.data) {
+                    Ok((m, _)) => match payload::parse::<EpisodeEvent>(&ep_topic, "EpisodeEvent", &m.data) {
                         Ok(EpisodeEvent::Start { stamp, mode, .. }) => {
                             agent.starts.insert(stamp, mode);
+                            while agent.starts.len() > MAX_PENDING_STARTS {
+                                let Some(&oldest) = agent.starts.keys().min() else { break };
+                                agent.starts.remove(&oldest);
+                                agent.rejected.reject("start-never-followed", || format!("episode start at {oldest:?} never saw its first observation; forgotten"));
+                            }
                             if deferred.as_ref().is_some_and(|(o, _)| o.header.stamp == stamp) {
                                 to_serve = deferred.take().map(|(o, _)| o);
                             }
@@ -260,7 +408,7 @@ pub fn run(args: AgentArgs, c: &Contract) -> Result<()> {
                         Ok(_) => {}
                         Err(e) => agent.rejected.reject("episode-event", || e.to_string()),
                     },
-                    Err(e) => warn!("reading {}: {e:?}", c.topics.episode),
+                    Err(e) => agent.rejected.reject("episode-cdr", || format!("{ep_topic}: {e:?}")),
                 },
                 r = pol_stream.select_next_some() => match r {
                     Ok((m, _)) => status_changed = agent.offer_policy(&m.data, &pol_topic),
@@ -280,6 +428,7 @@ pub fn run(args: AgentArgs, c: &Contract) -> Result<()> {
                 },
             }
             if let Some(obs) = to_serve {
+                let started = std::time::Instant::now();
                 let stamp = obs.header.stamp;
                 match agent.validate(&obs) {
                     Err((kind, why)) => agent.rejected.reject(kind, || why),
@@ -297,6 +446,7 @@ pub fn run(args: AgentArgs, c: &Contract) -> Result<()> {
                                 let names = agent.task.action_labels.get(id).cloned().unwrap_or_default();
                                 let msg = JointState::with_effort(stamp, &Contract::agent_frame(id), names, a);
                                 publish(&act_pub, &act_topic, msg)?;
+                                latencies.record(started.elapsed());
                             }
                             Err(e) => agent.rejected.reject("act", || e),
                         }
@@ -313,4 +463,35 @@ pub fn run(args: AgentArgs, c: &Contract) -> Result<()> {
         info!(agent = id, rejected = agent.rejected.total, "agent stopping");
         Ok(())
     })?
+}
+
+/// The agent's `/diagnostics` status: policy versions, decisions, latency percentiles over
+/// the last 1000 decisions, rejected inputs by reason. WARN while inputs are being rejected
+/// (`new_rejections` since the last report).
+fn agent_diagnostics(agent: &Agent, lat: &Latencies, fqn: &str, node: &str, new_rejections: u64) -> DiagnosticArray {
+    let st = agent.status();
+    let (level, message) = if new_rejections > 0 {
+        (DiagnosticStatus::WARN, format!("{new_rejections} inputs rejected in the last period"))
+    } else if st.running_version == 0 {
+        (DiagnosticStatus::OK, "acting uniformly at random (no policy yet)".to_owned())
+    } else {
+        (DiagnosticStatus::OK, format!("running policy version {}", st.running_version))
+    };
+    let mut values = vec![
+        kv("agent", agent.id),
+        kv("task", &agent.task.task),
+        kv("policy_version", st.running_version),
+        kv("received_version", st.received_version),
+        kv("k", agent.k),
+        kv("decisions", lat.total()),
+        kv("latency_p50_ms", diagnostics::ms(lat.quantile_ms(0.5))),
+        kv("latency_p90_ms", diagnostics::ms(lat.quantile_ms(0.9))),
+        kv("latency_p99_ms", diagnostics::ms(lat.quantile_ms(0.99))),
+        kv("rejected", st.rejected),
+        kv("pending_starts", agent.starts.len()),
+    ];
+    let mut kinds: Vec<_> = agent.rejected.by_kind.iter().collect();
+    kinds.sort();
+    values.extend(kinds.into_iter().map(|(k, n)| kv(format!("rejected.{k}"), n)));
+    diagnostics::array(vec![diagnostics::status(level, format!("{node}: agent {}", agent.id), message, fqn, values)])
 }

@@ -7,10 +7,12 @@
 
 mod agent;
 mod bridge_client;
+mod diagnostics;
 mod eval;
 mod launch;
 mod record;
 mod ros;
+mod rosargs;
 mod train;
 
 use clap::{Parser, Subcommand};
@@ -26,7 +28,10 @@ use tracing_subscriber::EnvFilter;
         Every ROS process honours ROS_DOMAIN_ID, and MACFN_NAMESPACE (or --namespace): every topic of the\n\
         run moves under that namespace, so several runs can share a domain. Logs go to stderr; set RUST_LOG\n\
         (e.g. RUST_LOG=debug) for more.\n\
-        Topics and QoS: msgs/README.md. A whole run: `macfn launch launch/demo.toml`."
+        Topics and QoS: msgs/README.md. A whole run: `macfn launch launch/demo.toml`.\n\n\
+        The nodes (agent, record, train) also take the standard ROS 2 block at the end of the command line:\n\
+        --ros-args [-r from:=to | -r __ns:=/ns | -r __node:=name | -p name:=value | --params-file FILE | --log-level LEVEL]... [--]\n\
+        (README.md, \"ROS 2 interop\")."
 )]
 struct Cli {
     /// Namespace of the run (e.g. /team_a): every topic and node of the run moves under it.
@@ -68,35 +73,77 @@ enum BagCmd {
 }
 
 fn main() -> std::process::ExitCode {
+    let fail = |e: &dyn std::fmt::Display| {
+        eprintln!("error: {e}");
+        std::process::ExitCode::from(2)
+    };
+    // The ROS block goes to rosargs; clap never sees it.
+    let (argv, ros_args) = match rosargs::split(std::env::args_os()) {
+        Ok(v) => v,
+        Err(e) => return fail(&format!("{e:#}")),
+    };
+    let cli = Cli::parse_from(argv);
+    let default_node = match &cli.command {
+        Cmd::Agent(a) => Some(agent::node_name(a.id)),
+        Cmd::Record(_) => Some(record::NODE_NAME.to_owned()),
+        Cmd::Train(_) => Some(train::NODE_NAME.to_owned()),
+        Cmd::Eval(_) | Cmd::Launch(_) | Cmd::Bag { .. } => None,
+    };
+    if default_node.is_none() && !ros_args.is_empty() {
+        return fail(&"--ros-args: only the nodes (macfn agent, record, train) take a ROS argument block");
+    }
+    // The run's namespace, read once here: --namespace, else MACFN_NAMESPACE (clap's env), checked.
+    let namespace = match cli.namespace.as_deref().map(contract::parse_namespace).transpose() {
+        Ok(ns) => ns.filter(|ns| !ns.is_empty()),
+        Err(e) => return fail(&format!("{}{e}", if std::env::var_os(contract::NAMESPACE_ENV).is_some() { "MACFN_NAMESPACE: " } else { "" })),
+    };
+    // The node's identity: `__node:=`/`__ns:=` win over the default name and the run's namespace.
+    let identity = match ros_args.identity(default_node.as_deref().unwrap_or("macfn"), namespace.as_deref().unwrap_or("")) {
+        Ok(id) => id,
+        Err(e) => return fail(&format!("--ros-args: {e:#}")),
+    };
     // RustDDS logs every discovery event, and errors at shutdown that are not ours; RUST_LOG=rustdds=info shows them.
-    let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info,rustdds=off,ros2_client=warn"));
+    // --ros-args --log-level wins over RUST_LOG.
+    let directives = match ros_args.log_directives(&identity.name) {
+        Some(d) => d,
+        None => std::env::var("RUST_LOG").unwrap_or_else(|_| rosargs::DEFAULT_LOG.to_owned()),
+    };
+    let filter = match EnvFilter::try_new(&directives) {
+        Ok(f) => f,
+        Err(_) if ros_args.log_levels.is_empty() => EnvFilter::new(rosargs::DEFAULT_LOG),
+        Err(e) => return fail(&format!("--ros-args --log-level: {directives:?} is not a valid filter: {e}")),
+    };
     tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_writer(std::io::stderr)
         .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .with_target(false)
         .init();
-    let cli = Cli::parse();
-    // The run's namespace, read once here: --namespace, else MACFN_NAMESPACE (clap's env), checked.
-    let namespace = match cli.namespace.as_deref().map(contract::parse_namespace).transpose() {
-        Ok(ns) => ns.filter(|ns| !ns.is_empty()),
-        Err(e) => {
-            eprintln!("error: {}{e}", if std::env::var_os(contract::NAMESPACE_ENV).is_some() { "MACFN_NAMESPACE: " } else { "" });
-            return std::process::ExitCode::from(2);
-        }
-    };
-    let c = match Contract::new(namespace.as_deref().unwrap_or("")) {
+    let c = match Contract::new(&identity.namespace) {
         Ok(c) => c,
-        Err(e) => {
-            eprintln!("error: {e}");
-            return std::process::ExitCode::from(2);
-        }
+        Err(e) => return fail(&e),
+    };
+    // The ROS environment, read once here.
+    let env = |k: &str| std::env::var(k).ok();
+    let discovery = match ros::Discovery::from_env_values(
+        env("ROS_AUTOMATIC_DISCOVERY_RANGE").as_deref(),
+        env("ROS_STATIC_PEERS").as_deref(),
+        env("ROS_LOCALHOST_ONLY").as_deref(),
+    ) {
+        Ok(d) => d,
+        Err(e) => return fail(&e),
+    };
+    let setup = || -> anyhow::Result<ros::RosSetup> {
+        Ok(ros::RosSetup { domain: ros::domain_id_from_env()?, discovery, identity: identity.clone(), args: ros_args.clone() })
     };
     let result = match cli.command {
-        Cmd::Agent(a) => agent::run(a, &c).map(|()| 0),
-        Cmd::Record(a) => record::run(a, &c).map(|()| 0),
-        Cmd::Train(a) => train::run(a, &c).map(|()| 0),
+        Cmd::Agent(a) => setup().and_then(|s| agent::run(a, &c, &s)).map(|()| 0),
+        Cmd::Record(a) => setup().and_then(|s| record::run(a, &c, &s)).map(|()| 0),
+        Cmd::Train(a) => setup().and_then(|s| train::run(a, &c, &s)).map(|()| 0),
         Cmd::Launch(a) => launch::run(a, namespace.as_deref()),
+        Cmd::Eval(_) if discovery != ros::Discovery::Subnet => {
+            Err(anyhow::anyhow!("macfn eval does not apply ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST (only the nodes do); unset it"))
+        }
         Cmd::Eval(a) => eval::run(a, &c).map(|()| 0),
         Cmd::Bag { command: BagCmd::Info { files } } => bag_info(&files, &c),
     };

@@ -44,7 +44,10 @@ use ros2_client::{Publisher, Subscription};
 use serde::de::DeserializeOwned;
 use tracing::{info, warn};
 
-use crate::ros::{next_valid, publish, RosNode, Shutdown};
+use crate::ros::{next_valid, publish, RosNode, RosSetup, Shutdown};
+
+/// The recorder's default ROS node name (`-r __node:=` renames it).
+pub const NODE_NAME: &str = "macfn_recorder";
 
 mod args;
 pub use args::RecordArgs;
@@ -230,12 +233,12 @@ fn announce(bag_pub: &Publisher<StringMsg>, topic: &str, events: Vec<BagEvent>) 
 }
 
 /// Runs the recorder until SIGINT/SIGTERM; always closes the open file.
-pub fn run(args: RecordArgs, c: &Contract) -> Result<()> {
+pub fn run(args: RecordArgs, c: &Contract, setup: &RosSetup) -> Result<()> {
     let shutdown = Shutdown::install()?;
     let options = args.options(c);
     options.validate().context("macfn record")?;
     std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
-    let mut ros = RosNode::new(c, "macfn_recorder", None)?;
+    let mut ros = RosNode::create(setup, c, None, vec![])?;
     let bag_pub = ros.publisher::<StringMsg>(contract::Topic::Bag)?;
     let task_sub = ros.subscription::<StringMsg>(contract::Topic::Task)?;
 

@@ -33,7 +33,7 @@ use tracing::{info, warn};
 
 use crate::{
     bridge_client::{bar, BridgeClient},
-    ros::{next_valid, publish, RosNode, Shutdown},
+    ros::{next_valid, publish, RosNode, RosSetup, Shutdown},
 };
 
 /// Options of `macfn train`.
@@ -115,11 +115,14 @@ fn load_config(args: &TrainArgs) -> Result<TrainConfig> {
     Ok(cfg)
 }
 
-pub fn run(args: TrainArgs, c: &Contract) -> Result<()> {
+/// The trainer's default ROS node name (`-r __node:=` renames it).
+pub const NODE_NAME: &str = "macfn_trainer";
+
+pub fn run(args: TrainArgs, c: &Contract, setup: &RosSetup) -> Result<()> {
     let cfg = load_config(&args)?;
     std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
     if args.bags.is_empty() {
-        run_loop(args, cfg, c)
+        run_loop(args, cfg, c, setup)
     } else {
         run_offline(args, cfg, c)
     }
@@ -186,9 +189,9 @@ fn run_offline(args: TrainArgs, cfg: TrainConfig, c: &Contract) -> Result<()> {
     Ok(())
 }
 
-fn run_loop(args: TrainArgs, cfg: TrainConfig, c: &Contract) -> Result<()> {
+fn run_loop(args: TrainArgs, cfg: TrainConfig, c: &Contract, setup: &RosSetup) -> Result<()> {
     let shutdown = Shutdown::install()?;
-    let mut ros = RosNode::new(c, "macfn_trainer", None)?;
+    let mut ros = RosNode::create(setup, c, None, vec![])?;
     let task_sub = ros.subscription::<StringMsg>(Topic::Task)?;
     let bag_sub = ros.subscription::<StringMsg>(Topic::Bag)?;
     let bridge = BridgeClient::new(&mut ros)?;
