@@ -30,7 +30,7 @@ use std::time::{Duration, Instant};
 use anyhow::{bail, Context as _, Result};
 use futures::{stream::LocalBoxStream, FutureExt, StreamExt};
 use macfn_bags::{
-    record::{CatchUp, Message, Now, Router, Topic},
+    record::{CatchUp, DropCounter, Message, Now, Router, Topic},
     QosProfileInfo,
 };
 use macfn_msgs::{
@@ -38,13 +38,26 @@ use macfn_msgs::{
     contract::{self, Contract, TopicQos},
     payload::{self, BagEvent, EpisodeEvent},
     ros::RosMessage,
-    Clock, JointState, StringMsg, Time, UInt8MultiArray,
+    Clock, DiagnosticArray, DiagnosticStatus, JointState, StringMsg, Time, UInt8MultiArray,
 };
 use ros2_client::{Publisher, Subscription};
 use serde::de::DeserializeOwned;
 use tracing::{info, warn};
 
-use crate::ros::{next_valid, publish, RosNode, RosSetup, Shutdown};
+use crate::{
+    diagnostics::{self, kv},
+    ros::{next_valid, publish, RosNode, RosSetup, Shutdown},
+};
+
+/// A task announcement with more agents than this is refused (logged, the recorder keeps
+/// waiting for a valid one): each agent costs four DDS readers.
+pub const MAX_AGENTS: usize = 256;
+
+/// What a subscription delivers: a message, or one that could not be decoded.
+enum Item {
+    Msg(Message),
+    Undecodable { topic: usize, error: String },
+}
 
 /// The recorder's default ROS node name (`-r __node:=` renames it).
 pub const NODE_NAME: &str = "macfn_recorder";
@@ -88,22 +101,17 @@ fn item_of<M: RosMessage>(topic: usize, m: &M, info: &ros2_client::MessageInfo, 
     }
 }
 
-fn stream_of<'a, M>(sub: &'a Subscription<M>, topic: usize, extract: fn(&M) -> (Option<Time>, Option<EpisodeEvent>)) -> LocalBoxStream<'a, Message>
+fn stream_of<'a, M>(sub: &'a Subscription<M>, topic: usize, extract: fn(&M) -> (Option<Time>, Option<EpisodeEvent>)) -> LocalBoxStream<'a, Item>
 where
     M: RosMessage + DeserializeOwned + 'static,
 {
     sub.async_stream()
-        .filter_map(move |r| async move {
-            match r {
-                Ok((m, info)) => {
-                    let (stamp, event) = extract(&m);
-                    Some(item_of(topic, &m, &info, stamp, event))
-                }
-                Err(e) => {
-                    warn!("recorder could not decode a message on topic #{topic}: {e:?}");
-                    None
-                }
+        .map(move |r| match r {
+            Ok((m, info)) => {
+                let (stamp, event) = extract(&m);
+                Item::Msg(item_of(topic, &m, &info, stamp, event))
             }
+            Err(e) => Item::Undecodable { topic, error: format!("{e:?}") },
         })
         .boxed_local()
 }
@@ -138,7 +146,7 @@ impl AnySub {
         }
     }
 
-    fn stream(&self, topic: usize, role: Role) -> LocalBoxStream<'_, Message> {
+    fn stream(&self, topic: usize, role: Role) -> LocalBoxStream<'_, Item> {
         match (self, role) {
             (Self::Str(s), Role::Episode) => stream_of(s, topic, |m| (None, serde_json::from_str(&m.data).ok())),
             (Self::Str(s), _) => stream_of(s, topic, |_| (None, None)),
@@ -241,11 +249,28 @@ pub fn run(args: RecordArgs, c: &Contract, setup: &RosSetup) -> Result<()> {
     let mut ros = RosNode::create(setup, c, None, vec![])?;
     let bag_pub = ros.publisher::<StringMsg>(contract::Topic::Bag)?;
     let task_sub = ros.subscription::<StringMsg>(contract::Topic::Task)?;
+    let diag_pub = ros.publisher::<DiagnosticArray>(contract::Topic::Diagnostics)?;
+    let diag_topic = ros.name(contract::Topic::Diagnostics);
+    let (fqn, node) = (setup.identity.fully_qualified(), setup.identity.name.clone());
 
     crate::ros::block_on(async {
         info!(topic = %c.topics.task, "recorder waiting for the task metadata");
+        let rejected_tasks = std::cell::Cell::new(0u64);
+        let parse_task = |m: &StringMsg| {
+            let t = macfn_msgs::Task::parse(&c.topics.task, &m.data).map_err(|e| e.to_string()).and_then(|t| {
+                if t.n_agents > MAX_AGENTS {
+                    Err(format!("task {} announces {} agents; the recorder records at most {MAX_AGENTS}", t.task, t.n_agents))
+                } else {
+                    Ok(t)
+                }
+            });
+            if t.is_err() {
+                rejected_tasks.set(rejected_tasks.get() + 1);
+            }
+            t
+        };
         let first_task = futures::select! {
-            r = next_valid(&task_sub, &c.topics.task, |m: &StringMsg| macfn_msgs::Task::parse(&c.topics.task, &m.data)).fuse() => r?,
+            r = next_valid(&task_sub, &c.topics.task, parse_task).fuse() => r?,
             _ = shutdown.wait().fuse() => return Ok(()),
         };
         let (task, first_task) = (first_task.0, (first_task.1, first_task.2));
@@ -257,8 +282,8 @@ pub fn run(args: RecordArgs, c: &Contract, setup: &RosSetup) -> Result<()> {
         for s in &specs[1..] {
             subs.push(AnySub::new(&mut ros, s)?);
         }
-        let first = item_of(0, &first_task.0, &first_task.1, None, None);
-        let mut streams: Vec<LocalBoxStream<'_, Message>> =
+        let first = Item::Msg(item_of(0, &first_task.0, &first_task.1, None, None));
+        let mut streams: Vec<LocalBoxStream<'_, Item>> =
             vec![futures::stream::once(async move { first }).boxed_local(), stream_of(&task_sub, 0, |_| (None, None))];
         for (k, sub) in subs.iter().enumerate() {
             streams.push(sub.stream(k + 1, specs[k + 1].role));
@@ -292,11 +317,14 @@ pub fn run(args: RecordArgs, c: &Contract, setup: &RosSetup) -> Result<()> {
                 }
             }
         }
+        let recorded = topics.clone();
         let mut router = Router::open(options.clone(), topics, Now::system()).with_context(|| format!("cannot start recording in {}", args.out.display()))?;
         let ready = BagEvent::Ready { file: router.current_path().display().to_string() };
         publish(&bag_pub, &c.topics.bag, StringMsg::new(payload::to_json(&ready)))?;
         info!(agents = n, topics = specs.iter().filter(|s| s.topic.write).count(), max_bag_size = ?options.max_bytes, max_bag_duration = ?options.max_duration, "recorder ready");
 
+        let mut stats = RecorderStats { rejected_tasks: rejected_tasks.get(), ..Default::default() };
+        let mut last_diag = Instant::now();
         loop {
             let item = futures::select! {
                 it = merged.next().fuse() => match it {
@@ -307,10 +335,25 @@ pub fn run(args: RecordArgs, c: &Contract, setup: &RosSetup) -> Result<()> {
                 _ = crate::ros::sleep(Duration::from_millis(50)).fuse() => None,
             };
             let events = match item {
-                Some(m) => router.message(m, Now::system()),
+                Some(Item::Msg(m)) => {
+                    stats.count(&m, &recorded);
+                    router.message(m, Now::system())
+                }
+                Some(Item::Undecodable { topic, error }) => {
+                    stats.undecodable += 1;
+                    if stats.undecodable == 1 || stats.undecodable.is_multiple_of(100) {
+                        let name = recorded.get(topic).map_or("?", |t| t.name.as_str());
+                        warn!(topic = %name, count = stats.undecodable, "recorder: undecodable message ignored: {error}");
+                    }
+                    router.tick(Now::system())
+                }
                 None => router.tick(Now::system()),
             };
             announce(&bag_pub, &c.topics.bag, events.context("recording")?)?;
+            if last_diag.elapsed() >= diagnostics::PERIOD {
+                last_diag = Instant::now();
+                publish(&diag_pub, &diag_topic, stats.diagnostics(&router, &node, &fqn))?;
+            }
         }
         let fin = router.finish(Now::system()).context("closing the bag files")?;
         announce(&bag_pub, &c.topics.bag, fin.events)?;
@@ -318,6 +361,53 @@ pub fn run(args: RecordArgs, c: &Contract, setup: &RosSetup) -> Result<()> {
         fin.drops.write(&fin.drops_path, &fin.files).context("writing the drop report")?;
         Ok(())
     })?
+}
+
+/// What the recorder reports on `/diagnostics`.
+#[derive(Default)]
+struct RecorderStats {
+    messages: u64,
+    bytes: u64,
+    undecodable: u64,
+    rejected_tasks: u64,
+    drops: DropCounter,
+}
+
+impl RecorderStats {
+    fn count(&mut self, m: &Message, topics: &[Topic]) {
+        self.messages += 1;
+        self.bytes += m.cdr.len() as u64;
+        if let Some(t) = topics.get(m.topic) {
+            self.drops.add(m, t);
+        }
+    }
+
+    /// Files closed and the open one, messages and CDR bytes received, messages missed
+    /// (by sequence numbers), undecodable messages, refused task announcements.
+    fn diagnostics(&self, router: &Router, node: &str, fqn: &str) -> DiagnosticArray {
+        let meta = router.metadata();
+        let open = router.current_path();
+        let on_disk: u64 = meta.files.iter().filter_map(|f| std::fs::metadata(open.with_file_name(&f.path)).ok()).map(|m| m.len()).sum::<u64>()
+            + std::fs::metadata(open).map_or(0, |m| m.len());
+        let drops = self.drops.report();
+        let (level, message) = if drops.missing > 0 || self.undecodable > 0 {
+            (DiagnosticStatus::WARN, format!("{} messages missed, {} undecodable", drops.missing, self.undecodable))
+        } else {
+            (DiagnosticStatus::OK, format!("recording {}", open.display()))
+        };
+        let values = vec![
+            kv("files_closed", meta.files.len()),
+            kv("file_open", open.display()),
+            kv("messages", self.messages),
+            kv("bytes_received", self.bytes),
+            kv("bytes_on_disk", on_disk),
+            kv("drops_missing", drops.missing),
+            kv("drops_out_of_order", drops.out_of_order),
+            kv("undecodable", self.undecodable),
+            kv("rejected_tasks", self.rejected_tasks),
+        ];
+        diagnostics::array(vec![diagnostics::status(level, format!("{node}: recorder"), message, fqn, values)])
+    }
 }
 
 /// A discovered writer's announced QoS as rosbag2 stores it: history and depth are never

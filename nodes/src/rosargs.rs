@@ -245,8 +245,9 @@ fn parse_param_rule(rule: &str) -> Result<ParamRule> {
 }
 
 fn check_param_name(name: &str) -> Result<()> {
-    if name.split('.').any(|s| s.is_empty() || !s.chars().all(|c| c.is_ascii_alphanumeric() || c == '_')) {
-        bail!("{name:?} is not a parameter name (segments of letters, digits and '_', joined by '.')");
+    // '/' appears in the standard qos_overrides./topic/name.subscription.* names.
+    if name.split('.').any(|s| s.is_empty() || !s.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '/')) {
+        bail!("{name:?} is not a parameter name (segments of letters, digits, '_' and '/', joined by '.')");
     }
     Ok(())
 }
@@ -516,13 +517,13 @@ mod tests {
             ("a --ros-args -e /e", "-e"),
             ("a --ros-args --log-config-file f", "--log-config-file"),
             ("a --ros-args -r", "needs a rule"),
-            ("a --ros-args -r nothing", "from:=to"),
+            ("a --ros-args -r nothing", "not a rule"),
             ("a --ros-args -r __bogus:=1", "__bogus"),
             ("a --ros-args -r __ns:=/9x", "9x"),
             ("a --ros-args -r __node:=a-b", "a-b"),
             ("a --ros-args -r a:=b-c", "b-c"),
             ("a --ros-args -p k:=", "empty value"),
-            ("a --ros-args -p k:=[1, x]", "mixes"),
+            ("a --ros-args -p k:=[1,x]", "mixes"),
             ("a --ros-args -p bad-name:=1", "bad-name"),
             ("a --ros-args --log-level loud", "loud"),
         ] {
