@@ -295,3 +295,53 @@ fn unknown_ros_arguments_and_unsupported_discovery_are_refused() -> Result<()> {
     assert!(out.contains("--bogus-flag"), "{out}");
     Ok(())
 }
+
+/// The `diagnostic_msgs` mirrors against rclpy's: we decode what `serialize_message` writes and
+/// rclpy decodes what we write (the pattern of msgs_vs_rclpy.rs).
+#[test]
+fn diagnostic_array_serialises_like_rclpy() -> Result<()> {
+    use macfn_msgs::{cdr, DiagnosticArray, DiagnosticStatus, Header, KeyValue, Time};
+    let ours = DiagnosticArray {
+        header: Header { stamp: Time::new(12, 34), frame_id: "f".into() },
+        status: vec![
+            DiagnosticStatus {
+                level: DiagnosticStatus::WARN,
+                name: "x: agent 0".into(),
+                message: "m".into(),
+                hardware_id: "/robot_3/x".into(),
+                values: vec![KeyValue { key: "k".into(), value: "9".into() }, KeyValue { key: "latency_p50_ms".into(), value: "0.5".into() }],
+            },
+            DiagnosticStatus { level: DiagnosticStatus::STALE, name: "empty".into(), ..Default::default() },
+        ],
+    };
+    let script = r#"
+import sys, json
+from rclpy.serialization import serialize_message, deserialize_message
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+a = DiagnosticArray()
+a.header.stamp.sec = 12; a.header.stamp.nanosec = 34; a.header.frame_id = "f"
+s = DiagnosticStatus(level=DiagnosticStatus.WARN, name="x: agent 0", message="m", hardware_id="/robot_3/x",
+                     values=[KeyValue(key="k", value="9"), KeyValue(key="latency_p50_ms", value="0.5")])
+a.status = [s, DiagnosticStatus(level=DiagnosticStatus.STALE, name="empty")]
+print(serialize_message(a).hex())
+b = deserialize_message(bytes.fromhex(sys.stdin.read().strip()), DiagnosticArray)
+print(json.dumps([b == a, [int.from_bytes(x.level, "little") for x in b.status]]))
+"#;
+    let hex: String = cdr::encode(&ours).iter().map(|b| format!("{b:02x}")).collect();
+    let mut child = std::process::Command::new(python()?)
+        .arg("-c")
+        .arg(script)
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()?;
+    std::io::Write::write_all(&mut child.stdin.take().expect("piped"), hex.as_bytes())?;
+    let out = child.wait_with_output()?;
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let text = String::from_utf8(out.stdout)?;
+    let lines: Vec<&str> = text.lines().collect();
+    let theirs: Vec<u8> = (0..lines[0].len()).step_by(2).map(|i| u8::from_str_radix(&lines[0][i..i + 2], 16)).collect::<Result<_, _>>()?;
+    assert_eq!(cdr::decode::<DiagnosticArray>(&theirs)?, ours, "rclpy -> Rust");
+    assert_eq!(lines[1], "[true, [1, 3]]", "Rust -> rclpy");
+    Ok(())
+}
