@@ -24,7 +24,6 @@ NAMESPACE_ENV = "MACFN_NAMESPACE"
 # does not name them. TODO(issue 15): move them into msgs/topics.toml (the Rust `Topics` denies
 # unknown keys, so the Rust side must learn them in the same change); the file's entry wins.
 EXTRA_TOPICS = {
-    "diagnostics": "/diagnostics",  # diagnostic_msgs/msg/DiagnosticArray, the aggregator's input
     "markers": "/macfn/markers",  # visualization_msgs/msg/MarkerArray, frame world (--markers)
     "pose": "/agent_{i}/pose",  # geometry_msgs/msg/PoseStamped, frame world (--markers)
 }

@@ -1,0 +1,79 @@
+"""Learning in the real loop over ROS (issue 13): for each trainer seed, one `macfn launch` of a
+launch file with its budget and training settings, then `macfn eval` of the trained weights
+(greedy and flow-sampled returns, valid distinctive trajectories, and on arena tasks the
+terminal TV to the reward-proportional target and that sampler's return). One line per seed
+and the means go to stdout and to runs/learning/<tag>/results.txt.
+
+    python3 benches/learning_loop.py TAG LAUNCH_FILE --seeds 0 1 2 [--set key=value ...]
+    e.g. python3 benches/learning_loop.py nav-edge launch/demo.toml --seeds 0 1 2 \\
+           --set train_config=launch/train/proportional.toml --set episodes_per_round=64
+
+Run it after `source scripts/env.sh` (MACFN_BIN, MACFN_PYTHON). The loops run one at a time in
+the bench_learning_loop domain of tests/domains.toml.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+import time
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, os.path.join(ROOT, "tests", "py"))
+import player  # noqa: E402  (the domain table)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("tag")
+    ap.add_argument("launch_file")
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    ap.add_argument("--set", action="append", default=[], help="KEY=VALUE for the launch file's placeholders")
+    ap.add_argument("--sampled", type=int, default=1000, help="flow-sampled episodes of the evaluation")
+    a = ap.parse_args()
+    macfn = os.environ.get("MACFN_BIN", os.path.join(ROOT, "target", "release", "macfn"))
+    sets = dict(s.split("=", 1) for s in a.set)
+    task = sets.get("task")
+    if task is None:
+        m = re.search(r'^task = "([^"]+)"', open(a.launch_file).read(), re.M)
+        task = m.group(1) if m else sys.exit(f"{a.launch_file}: no task var; pass --set task=...")
+    out = os.path.join(ROOT, "runs", "learning", a.tag)
+    os.makedirs(out, exist_ok=True)
+    domain = str(player.domain("bench_learning_loop"))
+    rows = []
+    for s in a.seeds:
+        run = os.path.join(out, f"seed{s}")
+        shutil.rmtree(run, ignore_errors=True)
+        t0 = time.time()
+        cmd = [macfn, "launch", a.launch_file, "--domain-id", domain, "--run-dir", run, "--set", f"seed={s}"] + [x for kv in a.set for x in ("--set", kv)]
+        with open(os.path.join(out, f"seed{s}.log"), "w") as log:
+            rc = subprocess.run(cmd, stdout=log, stderr=subprocess.STDOUT, cwd=ROOT).returncode
+        loop_s = time.time() - t0
+        if rc != 0:
+            sys.exit(f"seed {s}: macfn launch failed ({rc}); see {out}/seed{s}.log")
+        ev = [macfn, "eval", "--weights", os.path.join(run, "weights"), "--task", task, "--episodes", "16", "--sampled", str(a.sampled)]
+        ev += ["--target-episodes", "4000", "--domain-id", domain, "--out", os.path.join(run, "eval")]
+        with open(os.path.join(out, f"seed{s}.eval.log"), "w") as log:
+            if subprocess.run(ev, stdout=log, stderr=subprocess.STDOUT, cwd=ROOT).returncode != 0:
+                sys.exit(f"seed {s}: macfn eval failed; see {out}/seed{s}.eval.log")
+        e = json.load(open(os.path.join(run, "eval", "eval.json")))
+        m = json.load(open(os.path.join(run, "summary.json")))
+        row = {"seed": s, "loop_s": loop_s, "before": m["greedy_return_before"], "after": m["greedy_return_after"]} | e
+        rows.append(row)
+        line = f"seed {s}: loop {loop_s:.0f} s | greedy before {row['before']:.3f}, after {row['after']:.3f}, eval {e['greedy_return_mean']:.3f}"
+        line += f" | sampled {e['sampled_return_mean']:.3f}, valid {e['valid_trajectories']}, distinct {e['distinct_trajectories']} of {e['sampled_episodes']}"
+        if "terminal_tv" in e:
+            line += f" | target sampler {e['target_sampler_return']:.3f} (uniform {e['uniform_policy_return']:.3f}), terminal TV {e['terminal_tv']:.3f} (uniform {e['terminal_tv_uniform_policy']:.3f})"
+        print(line, flush=True)
+        with open(os.path.join(out, "results.txt"), "a") as f:
+            f.write(line + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
