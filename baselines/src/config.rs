@@ -1,0 +1,276 @@
+//! Hyperparameters of the five baselines: one TOML file per method in `baselines/configs/`,
+//! every value cited there against the FACMAC reference code (oxwhirl/facmac,
+//! `src/config/algs/<method>_pp.yaml`); [`BaselineConfig::reference`] embeds those files.
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Error, Result};
+
+/// Which baseline.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Method {
+    /// Independent DDPG: actor mu_i(o_i), critic Q_i(o_i, a_i), team reward.
+    Iddpg,
+    /// MADDPG: actors mu_i(o_i), one centralised critic Q(s, a_1..a_N).
+    Maddpg,
+    /// Utilities Q_i(o_i, a_i) summed (VDN), actions by CEM.
+    Covdn,
+    /// Utilities mixed by QMIX, actions by CEM.
+    Comix,
+    /// Utilities mixed by QMIX, actors trained through the mixer.
+    Facmac,
+}
+
+impl Method {
+    /// All five, in the order of the paper's tables.
+    pub const ALL: [Method; 5] = [Method::Iddpg, Method::Maddpg, Method::Covdn, Method::Comix, Method::Facmac];
+
+    /// The lower-case name (file names, metadata).
+    pub fn name(self) -> &'static str {
+        match self {
+            Method::Iddpg => "iddpg",
+            Method::Maddpg => "maddpg",
+            Method::Covdn => "covdn",
+            Method::Comix => "comix",
+            Method::Facmac => "facmac",
+        }
+    }
+
+    /// Whether the deployed policy is a deterministic actor (else a CEM utility).
+    pub fn has_actor(self) -> bool {
+        matches!(self, Method::Iddpg | Method::Maddpg | Method::Facmac)
+    }
+
+    /// Whether the method mixes with QMIX.
+    pub fn uses_qmix(self) -> bool {
+        matches!(self, Method::Comix | Method::Facmac)
+    }
+}
+
+impl std::str::FromStr for Method {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        Method::ALL.into_iter().find(|m| m.name() == s).ok_or_else(|| Error::Config(format!("unknown method {s:?} (iddpg, maddpg, covdn, comix, facmac)")))
+    }
+}
+
+/// The cross-entropy method over Q_i(o, .) (reference `CQMixMAC.cem_sampling`): `samples`
+/// pre-tanh actions from N(mu, std) starting at N(0, 1), Q at tanh of them, the `elites`
+/// best refit mu and std (unbiased), `iterations` rounds; the best sample of the last round wins.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CemConfig {
+    /// Samples per round (reference N = 64).
+    pub samples: usize,
+    /// Elites that refit the distribution (reference Ne = 6).
+    pub elites: usize,
+    /// Rounds (reference maxits = 2).
+    pub iterations: usize,
+}
+
+/// The QMIX mixer's sizes (reference `modules/mixers/qmix.py`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct QmixConfig {
+    /// Mixing embedding E (`mixing_embed_dim`).
+    pub embed_dim: usize,
+    /// 1: hyper_w_1 and hyper_w_final are linear; 2: Linear-ReLU-Linear (`hypernet_layers`).
+    pub hypernet_layers: usize,
+    /// Hidden width of two-layer hypernetworks (`hypernet_embed`).
+    pub hypernet_embed: usize,
+}
+
+/// Gaussian exploration on the action while collecting (reference `exploration_mode:
+/// "gaussian"`): a <- clip(a + act_noise * (high - low) / 2 * N(0, 1)), the scale annealed
+/// linearly from `act_noise` to `act_noise_final` over `anneal_steps` environment steps;
+/// uniform random actions for the first `start_steps` environment steps.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ExplorationConfig {
+    /// Standard deviation at the start, in units of the box's half-width.
+    pub act_noise: f32,
+    /// Standard deviation after `anneal_steps`.
+    pub act_noise_final: f32,
+    /// Environment steps of the linear anneal (0: constant `act_noise`).
+    pub anneal_steps: u64,
+    /// Environment steps of uniform random actions before the policy acts.
+    pub start_steps: u64,
+}
+
+impl ExplorationConfig {
+    /// Noise scale after `env_steps` environment steps.
+    pub fn noise_at(&self, env_steps: u64) -> f32 {
+        if self.anneal_steps == 0 || env_steps >= self.anneal_steps {
+            return if self.anneal_steps == 0 { self.act_noise } else { self.act_noise_final };
+        }
+        let f = env_steps as f32 / self.anneal_steps as f32;
+        self.act_noise + f * (self.act_noise_final - self.act_noise)
+    }
+}
+
+/// Everything that defines a baseline learner besides the task.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BaselineConfig {
+    /// Which baseline.
+    pub method: Method,
+    /// Adam learning rate of the actors (IDDPG, MADDPG, FACMAC) or of utilities + mixer (COVDN, COMIX).
+    pub lr: f32,
+    /// Adam learning rate of the critics + mixer (actor-critic methods; unused by COVDN, COMIX).
+    pub critic_lr: f32,
+    /// Adam epsilon.
+    pub adam_eps: f32,
+    /// Discount gamma of the TD target r + gamma (1 - done) Q'.
+    pub gamma: f32,
+    /// Soft target update theta' <- (1 - tau) theta' + tau theta after every update.
+    pub tau: f32,
+    /// Global L2 norm each optimiser's gradient is clipped to (actors together; critics + mixer together).
+    pub grad_norm_clip: f32,
+    /// Batch: this many episodes' worth of transitions (batch_episodes * T), drawn uniformly.
+    pub batch_episodes: usize,
+    /// Replay capacity in episodes (buffer_episodes * T transitions, oldest dropped first).
+    pub buffer_episodes: usize,
+    /// Updates per collected episode (the loop's update ratio).
+    pub updates_per_episode: usize,
+    /// Hidden widths of every actor, critic and utility MLP.
+    pub hidden: Vec<usize>,
+    /// Weight of the actor's action regulariser mean(tanh(z)^2).
+    pub actor_reg: f32,
+    /// Exploration while collecting.
+    pub exploration: ExplorationConfig,
+    /// CEM settings (COVDN, COMIX).
+    pub cem: Option<CemConfig>,
+    /// QMIX mixer sizes (COMIX, FACMAC).
+    pub qmix: Option<QmixConfig>,
+}
+
+const IDDPG: &str = include_str!("../configs/iddpg.toml");
+const MADDPG: &str = include_str!("../configs/maddpg.toml");
+const COVDN: &str = include_str!("../configs/covdn.toml");
+const COMIX: &str = include_str!("../configs/comix.toml");
+const FACMAC: &str = include_str!("../configs/facmac.toml");
+
+impl BaselineConfig {
+    /// The reference settings of `method` (`baselines/configs/<method>.toml`).
+    pub fn reference(method: Method) -> Self {
+        let (text, path) = match method {
+            Method::Iddpg => (IDDPG, "configs/iddpg.toml"),
+            Method::Maddpg => (MADDPG, "configs/maddpg.toml"),
+            Method::Covdn => (COVDN, "configs/covdn.toml"),
+            Method::Comix => (COMIX, "configs/comix.toml"),
+            Method::Facmac => (FACMAC, "configs/facmac.toml"),
+        };
+        // The embedded files are parsed and validated by the tests.
+        Self::from_toml(text, path).unwrap_or_else(|e| panic!("embedded {path}: {e}"))
+    }
+
+    /// The text of the embedded reference file of `method` (to copy into run directories).
+    pub fn reference_text(method: Method) -> &'static str {
+        match method {
+            Method::Iddpg => IDDPG,
+            Method::Maddpg => MADDPG,
+            Method::Covdn => COVDN,
+            Method::Comix => COMIX,
+            Method::Facmac => FACMAC,
+        }
+    }
+
+    /// Parse and validate TOML; `path` names the source in errors.
+    pub fn from_toml(text: &str, path: &str) -> Result<Self> {
+        let c: BaselineConfig = toml::from_str(text).map_err(|e| Error::ConfigFile { path: path.into(), reason: e.to_string() })?;
+        c.validate()?;
+        Ok(c)
+    }
+
+    /// The resolved configuration as TOML (written next to a run's results).
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).unwrap_or_default()
+    }
+
+    /// Error naming the first value that cannot work.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |m: String| Err(Error::Config(format!("{}: {m}", self.method.name())));
+        for (name, v) in [("lr", self.lr), ("critic_lr", self.critic_lr), ("adam_eps", self.adam_eps), ("grad_norm_clip", self.grad_norm_clip)] {
+            if !(v.is_finite() && v > 0.0) {
+                return bad(format!("{name} = {v} must be finite and > 0"));
+            }
+        }
+        if !(0.0..=1.0).contains(&self.gamma) {
+            return bad(format!("gamma = {} must be in [0, 1]", self.gamma));
+        }
+        if !(self.tau > 0.0 && self.tau <= 1.0) {
+            return bad(format!("tau = {} must be in (0, 1]", self.tau));
+        }
+        if self.batch_episodes == 0 || self.buffer_episodes == 0 {
+            return bad(format!("batch_episodes {} and buffer_episodes {} must be >= 1", self.batch_episodes, self.buffer_episodes));
+        }
+        if self.hidden.is_empty() || self.hidden.contains(&0) {
+            return bad(format!("hidden {:?} needs at least one layer and no zero width", self.hidden));
+        }
+        let e = &self.exploration;
+        let finite = e.act_noise.is_finite() && e.act_noise_final.is_finite() && self.actor_reg.is_finite();
+        if !(finite && e.act_noise >= 0.0 && e.act_noise_final >= 0.0) {
+            return bad(format!(
+                "act_noise {} / act_noise_final {} must be finite and >= 0, actor_reg {} finite",
+                e.act_noise, e.act_noise_final, self.actor_reg
+            ));
+        }
+        let needs_cem = !self.method.has_actor();
+        match (&self.cem, needs_cem) {
+            (None, true) => return bad("needs a [cem] table".into()),
+            (Some(_), false) => return bad("has an actor; a [cem] table would be ignored".into()),
+            (Some(c), true) if c.samples < 2 || c.elites < 2 || c.elites > c.samples || c.iterations == 0 => {
+                return bad(format!("cem {c:?}: need 2 <= elites <= samples and iterations >= 1"))
+            }
+            _ => {}
+        }
+        match (&self.qmix, self.method.uses_qmix()) {
+            (None, true) => return bad("needs a [qmix] table".into()),
+            (Some(_), false) => return bad("does not use QMIX; a [qmix] table would be ignored".into()),
+            (Some(q), true) if q.embed_dim == 0 || !(1..=2).contains(&q.hypernet_layers) || q.hypernet_embed == 0 => {
+                return bad(format!("qmix {q:?}: need embed_dim >= 1, hypernet_layers 1 or 2, hypernet_embed >= 1"))
+            }
+            _ => {}
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_reference_file_parses_and_round_trips() {
+        for m in Method::ALL {
+            let c = BaselineConfig::reference(m);
+            assert_eq!(c.method, m);
+            assert_eq!(c.lr, 3e-4, "{m:?}: the paper's learning rate");
+            let back = BaselineConfig::from_toml(&c.to_toml(), "round trip").unwrap();
+            assert_eq!(back, c);
+            assert_eq!(m.name().parse::<Method>().unwrap(), m);
+        }
+    }
+
+    #[test]
+    fn bad_configs_are_refused_with_the_value() {
+        let text = BaselineConfig::reference_text(Method::Comix);
+        let e = BaselineConfig::from_toml(&text.replace("gamma = 0.85", "gamma = 1.5"), "x.toml").unwrap_err().to_string();
+        assert!(e.contains("gamma = 1.5"), "{e}");
+        let e = BaselineConfig::from_toml(&format!("{text}\nsurprise = 1\n"), "x.toml").unwrap_err().to_string();
+        assert!(e.contains("x.toml") && e.contains("surprise"), "{e}");
+        let cut = text.split("[qmix]").next().unwrap();
+        let e = BaselineConfig::from_toml(cut, "x.toml").unwrap_err().to_string();
+        assert!(e.contains("[qmix]"), "{e}");
+        assert!("qmix".parse::<Method>().is_err());
+    }
+
+    #[test]
+    fn noise_anneals_linearly() {
+        let e = ExplorationConfig { act_noise: 0.3, act_noise_final: 0.1, anneal_steps: 100, start_steps: 0 };
+        assert!((e.noise_at(0) - 0.3).abs() < 1e-6 && (e.noise_at(50) - 0.2).abs() < 1e-6 && (e.noise_at(500) - 0.1).abs() < 1e-6);
+        let c = ExplorationConfig { anneal_steps: 0, ..e };
+        assert_eq!(c.noise_at(10_000), 0.3);
+    }
+}

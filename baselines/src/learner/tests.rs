@@ -1,0 +1,188 @@
+//! Gradient checks of every method's losses against central finite differences (through the
+//! critics, the mixer's hypernetworks, dQ/da and the actors' tanh), and determinism.
+
+use super::*;
+use crate::config::QmixConfig;
+use crate::testing::{central_diff, close};
+use rand::Rng;
+
+/// Two agents with different widths (obs 3 and 2, actions 1 and 2), state 4, T = 3.
+fn task() -> TaskSpec {
+    TaskSpec {
+        task: "tiny".into(),
+        agents: vec![
+            AgentSpec { obs_dim: 3, act_dim: 1, action_low: vec![-1.0], action_high: vec![1.0] },
+            AgentSpec { obs_dim: 2, act_dim: 2, action_low: vec![0.0, -2.0], action_high: vec![1.0, 2.0] },
+        ],
+        state_dim: 4,
+    }
+}
+
+fn tiny_config(method: Method) -> BaselineConfig {
+    let mut c = BaselineConfig::reference(method);
+    c.hidden = vec![5, 4];
+    c.batch_episodes = 2;
+    if let Some(q) = &mut c.qmix {
+        *q = QmixConfig { embed_dim: 3, hypernet_layers: q.hypernet_layers, hypernet_embed: 4 };
+    }
+    c
+}
+
+fn random_episode(rng: &mut ChaCha8Rng, t: &TaskSpec) -> (EpisodeData, Vec<Vec<f32>>) {
+    let len = 3;
+    let obs = t.agents.iter().map(|a| (0..=len).map(|_| (0..a.obs_dim).map(|_| rng.gen_range(-1.0..1.0)).collect()).collect()).collect();
+    let actions =
+        t.agents.iter().map(|a| (0..len).map(|_| a.action_low.iter().zip(&a.action_high).map(|(&l, &h)| rng.gen_range(l..h)).collect()).collect()).collect();
+    let rewards = (0..len).map(|k| if k + 1 == len { rng.gen_range(0.0..2.0) } else { 0.0 }).collect();
+    let states = (0..=len).map(|_| (0..t.state_dim).map(|_| rng.gen_range(-1.0..1.0)).collect()).collect();
+    (EpisodeData { obs, actions, rewards }, states)
+}
+
+fn learner(method: Method, seed: u64) -> BaselineLearner {
+    let t = task();
+    let mut l = BaselineLearner::new(t.clone(), tiny_config(method), seed).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(seed + 100);
+    for _ in 0..4 {
+        let (ep, st) = random_episode(&mut rng, &t);
+        l.add_episode(&ep, &st).unwrap();
+    }
+    l
+}
+
+/// The critic group's networks (critics, then the mixer's), mutable.
+fn critic_mlps(l: &mut BaselineLearner) -> Vec<&mut Mlp> {
+    let mut v: Vec<&mut Mlp> = l.critics.iter_mut().map(|c| &mut c.mlp).collect();
+    if let Some(m) = &mut l.mixer {
+        v.extend(m.mlps_mut());
+    }
+    v
+}
+
+fn set_param(mlp: &mut Mlp, k: usize, v: f64) {
+    mlp.params_mut()[k] = v as f32;
+}
+
+#[test]
+fn critic_and_mixer_gradients_match_finite_differences() {
+    for method in Method::ALL {
+        let mut l = learner(method, 1);
+        let mut batch = Batch::default();
+        l.replay.sample(6, &mut l.rng, &mut batch).unwrap();
+        let y = l.td_targets(&batch);
+        l.critic_grads(&batch, &y);
+        let grads = l.critic_opt.grads.clone();
+        let n_nets = grads.len();
+        assert_eq!(n_nets, critic_mlps(&mut l).len());
+        for net in 0..n_nets {
+            let base: Vec<f64> = critic_mlps(&mut l)[net].params().iter().map(|&v| f64::from(v)).collect();
+            let loss = |p: &[f64]| -> f64 {
+                let mut c = l.clone();
+                for (k, v) in p.iter().enumerate() {
+                    set_param(critic_mlps(&mut c)[net], k, *v);
+                }
+                f64::from(c.critic_grads(&batch, &y).critic_loss)
+            };
+            for k in 0..base.len() {
+                close(grads[net][k], central_diff(&loss, &base, k, 1e-3), &format!("{method:?} critic net {net} param {k}"));
+            }
+        }
+    }
+}
+
+#[test]
+fn actor_gradients_match_finite_differences() {
+    for method in [Method::Iddpg, Method::Maddpg, Method::Facmac] {
+        let mut l = learner(method, 2);
+        // Make the regulariser visible next to the Q term.
+        l.config.actor_reg = 0.3;
+        let mut batch = Batch::default();
+        l.replay.sample(6, &mut l.rng, &mut batch).unwrap();
+        l.actor_grads(&batch);
+        let grads = l.actor_opt.as_ref().unwrap().grads.clone();
+        for i in 0..l.actors.len() {
+            let base: Vec<f64> = l.actors[i].mlp.params().iter().map(|&v| f64::from(v)).collect();
+            let loss = |p: &[f64]| -> f64 {
+                let mut c = l.clone();
+                for (k, v) in p.iter().enumerate() {
+                    set_param(&mut c.actors[i].mlp, k, *v);
+                }
+                f64::from(c.actor_grads(&batch))
+            };
+            for k in 0..base.len() {
+                close(grads[i][k], central_diff(&loss, &base, k, 1e-3), &format!("{method:?} actor {i} param {k}"));
+            }
+        }
+    }
+}
+
+#[test]
+fn td_targets_follow_the_bellman_backup() {
+    // With gamma = 0 the target is the reward; at done it is the reward for any gamma.
+    for method in Method::ALL {
+        let mut l = learner(method, 3);
+        let mut batch = Batch::default();
+        l.replay.sample(12, &mut l.rng, &mut batch).unwrap();
+        let y = l.td_targets(&batch);
+        let width = y.len() / batch.b;
+        assert_eq!(width, if method == Method::Iddpg { 2 } else { 1 });
+        for (k, v) in y.iter().enumerate() {
+            if batch.done[k / width] == 1.0 {
+                assert_eq!(*v, batch.reward[k / width], "{method:?}");
+            }
+        }
+        l.config.gamma = 0.0;
+        let y0 = l.td_targets(&batch);
+        assert!(y0.iter().enumerate().all(|(k, v)| *v == batch.reward[k / width]));
+    }
+}
+
+#[test]
+fn training_is_deterministic_per_seed() {
+    for method in Method::ALL {
+        let mut a = learner(method, 4);
+        let mut b = learner(method, 4);
+        let mut c = learner(method, 5);
+        for l in [&mut a, &mut b, &mut c] {
+            let s = l.train(3).unwrap();
+            assert!(s.critic_loss.is_finite() && s.updates == 3);
+        }
+        let bits = |l: &BaselineLearner| -> Vec<u32> {
+            let mut v: Vec<u32> = l.critics.iter().chain(&l.critics_target).flat_map(|c| c.mlp.params().iter().map(|x| x.to_bits())).collect();
+            v.extend(l.actors.iter().flat_map(|a| a.mlp.params().iter().map(|x| x.to_bits())));
+            v.extend(mixer_mlps(&l.mixer).into_iter().flat_map(|m| m.params().iter().map(|x| x.to_bits())));
+            v
+        };
+        assert_eq!(bits(&a), bits(&b), "{method:?}");
+        assert_ne!(bits(&a), bits(&c), "{method:?}");
+        assert_eq!(a.version(), 3);
+        // The policy kind follows the method.
+        let p = a.policy(1).unwrap();
+        assert_eq!(p.kind(), if method.has_actor() { crate::policy::KIND_ACTOR } else { crate::policy::KIND_UTILITY });
+        assert_eq!(p.method(), Some(method));
+        assert!(a.policy(2).is_err());
+    }
+}
+
+#[test]
+fn soft_updates_move_targets_by_tau() {
+    let mut l = learner(Method::Facmac, 6);
+    l.config.tau = 0.25;
+    let before: Vec<f32> = l.critics_target[0].mlp.params().to_vec();
+    l.train(1).unwrap();
+    let online = l.critics[0].mlp.params();
+    for ((t, b), o) in l.critics_target[0].mlp.params().iter().zip(&before).zip(online) {
+        assert!((t - (0.75 * b + 0.25 * o)).abs() < 1e-6);
+    }
+}
+
+#[test]
+fn empty_replay_and_bad_tasks_are_errors() {
+    let mut l = BaselineLearner::new(task(), tiny_config(Method::Covdn), 0).unwrap();
+    assert!(matches!(l.train(1), Err(Error::EmptyReplay)));
+    let mut t = task();
+    t.agents[0].action_low = vec![2.0];
+    assert!(BaselineLearner::new(t, tiny_config(Method::Covdn), 0).is_err());
+    let mut t = task();
+    t.state_dim = 0;
+    assert!(BaselineLearner::new(t, tiny_config(Method::Iddpg), 0).is_err());
+}
