@@ -85,7 +85,12 @@ fn main() {
             action_high: info.action_high[i].iter().map(|&x| x as f32).collect(),
         })
         .collect();
-    let task = TaskSpec { task: info.task.clone(), agents, state_dim: info.state_dim };
+    // Positions divided by the episode length (the arena's size), t / 12 as it is, in the
+    // state and in every observation.
+    let mut state_scale = vec![macfn_sims::nav::T as f32; info.state_dim];
+    state_scale[info.state_dim - 1] = 1.0;
+    let obs_scale = (0..n).map(|_| vec![macfn_sims::nav::T as f32, macfn_sims::nav::T as f32, 1.0]).collect();
+    let task = TaskSpec { task: info.task.clone(), agents, state_dim: info.state_dim, state_scale, obs_scale };
     let mut learner = BaselineLearner::new(task, cfg.clone(), seed).unwrap_or_else(|e| panic!("{e}"));
     let mut rng = ChaCha8Rng::seed_from_u64(seed.wrapping_add(1000));
     let random: Vec<f32> = (0..1000).map(|_| rollout(&mut sim, &mut rng, |i, _, rng| uniform(&info, i, rng)).ret).collect();

@@ -42,6 +42,20 @@ pub struct TaskSpec {
     pub agents: Vec<AgentSpec>,
     /// Width of the global state s.
     pub state_dim: usize,
+    /// Per-dimension divisor of the global state before the centralised networks (MADDPG's
+    /// critic, the QMIX mixer), e.g. the arena size, so that they see O(1) inputs as the
+    /// reference's MPE states are; empty = 1 everywhere. The policies see raw observations.
+    pub state_scale: Vec<f32>,
+    /// Per agent, the per-dimension divisor of its observation before its networks (empty =
+    /// none); carried in the policy files, so the agent node applies the same scaling.
+    pub obs_scale: Vec<Vec<f32>>,
+}
+
+impl TaskSpec {
+    /// A task whose state is used unscaled.
+    pub fn new(task: &str, agents: Vec<AgentSpec>, state_dim: usize) -> Self {
+        Self { task: task.into(), agents, state_dim, state_scale: Vec::new(), obs_scale: Vec::new() }
+    }
 }
 
 /// Averages over the updates of one [`BaselineLearner::train`] call.
@@ -117,6 +131,8 @@ pub struct BaselineLearner {
     actor_opt: Option<Optim>,
     critic_opt: Optim,
     batch: Batch,
+    /// CEM buffers kept between updates (tens of MB per update otherwise).
+    cem_scratch: CemScratch,
 }
 
 fn mixer_mlps(m: &Option<Mixer>) -> Vec<&Mlp> {
@@ -139,7 +155,20 @@ impl BaselineLearner {
         if task.state_dim == 0 {
             return Err(Error::Config("state_dim must be >= 1".into()));
         }
+        if !task.state_scale.is_empty() && (task.state_scale.len() != task.state_dim || task.state_scale.iter().any(|x| !(x.is_finite() && *x > 0.0))) {
+            return Err(Error::Config(format!("state_scale {:?}: need state_dim = {} finite divisors > 0, or none", task.state_scale, task.state_dim)));
+        }
         let n = task.agents.len();
+        if !task.obs_scale.is_empty() {
+            let ok = task.obs_scale.len() == n
+                && task.obs_scale.iter().zip(&task.agents).all(|(s, a)| s.len() == a.obs_dim && s.iter().all(|x| x.is_finite() && *x > 0.0));
+            if !ok {
+                return Err(Error::Config(format!(
+                    "obs_scale {:?}: need one finite divisor > 0 per observation dimension of every agent, or none",
+                    task.obs_scale
+                )));
+            }
+        }
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let h = &config.hidden;
         let method = config.method;
@@ -184,6 +213,7 @@ impl BaselineLearner {
             actor_opt,
             critic_opt,
             batch: Batch::default(),
+            cem_scratch: CemScratch::default(),
             config,
             task,
         })
@@ -219,7 +249,27 @@ impl BaselineLearner {
                 self.replay = Replay::new(self.config.buffer_episodes * ep.len().max(1), dims, self.task.state_dim);
             }
         }
-        self.replay.push_episode(ep, states)?;
+        let scale = |v: &[f32], d: &[f32]| -> Vec<f32> { v.iter().zip(d).map(|(x, d)| x / d).collect() };
+        let scaled_states: Vec<Vec<f32>>;
+        let states = if self.task.state_scale.is_empty() || states.iter().any(|s| s.len() != self.task.state_dim) {
+            states
+        } else {
+            scaled_states = states.iter().map(|s| scale(s, &self.task.state_scale)).collect();
+            &scaled_states
+        };
+        if self.task.obs_scale.is_empty() || ep.obs.len() != self.task.obs_scale.len() {
+            self.replay.push_episode(ep, states)?;
+        } else {
+            let mut scaled = ep.clone();
+            for (per_t, d) in scaled.obs.iter_mut().zip(&self.task.obs_scale) {
+                for o in per_t.iter_mut() {
+                    if o.len() == d.len() {
+                        *o = scale(o, d);
+                    }
+                }
+            }
+            self.replay.push_episode(&scaled, states)?;
+        }
         self.episode_len = ep.len();
         Ok(())
     }
@@ -248,6 +298,7 @@ impl BaselineLearner {
             self.version,
             self.config.method,
             self.explore(),
+            self.task.obs_scale.get(agent).cloned().unwrap_or_default(),
         );
         if self.config.method.has_actor() {
             Ok(AgentPolicy::Actor(ActorPolicy { meta, actor: self.actors[agent].clone() }))
@@ -325,7 +376,7 @@ impl BaselineLearner {
                 } else {
                     let a = &self.task.agents[i];
                     let cem = self.config.cem.as_ref().expect("validated: CEM methods have [cem]");
-                    cem_actions(&self.critics_target[i], &batch.next_obs[i], &a.action_low, &a.action_high, cem, &mut self.rng, &mut CemScratch::default())
+                    cem_actions(&self.critics_target[i], &batch.next_obs[i], &a.action_low, &a.action_high, cem, &mut self.rng, &mut self.cem_scratch)
                 }
             })
             .collect();

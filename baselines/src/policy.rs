@@ -57,6 +57,8 @@ pub struct BaselineMeta {
     pub method: Method,
     /// Exploration in `Mode::Sample`.
     pub explore: Explore,
+    /// Divisor of each observation dimension before the network (empty = none).
+    pub obs_scale: Vec<f32>,
 }
 
 /// A deterministic actor mu_i(o_i).
@@ -102,17 +104,19 @@ pub(crate) fn explore(a: &mut [f32], low: &[f32], high: &[f32], how: Explore, rn
 }
 
 impl BaselineMeta {
-    fn check_obs(&self, obs: &[f32]) -> Result<()> {
+    /// The network's input: `obs` checked, then divided by `obs_scale`.
+    fn input(&self, obs: &[f32]) -> Result<Vec<f32>> {
         check_len("observation (obs_dim)", self.obs_dim, obs.len())?;
-        check_finite("observation", obs)
+        check_finite("observation", obs)?;
+        Ok(if self.obs_scale.is_empty() { obs.to_vec() } else { obs.iter().zip(&self.obs_scale).map(|(x, d)| x / d).collect() })
     }
 }
 
 impl ActorPolicy {
     /// The action for `obs`; with `explore` the metadata's exploration is applied.
     pub fn act(&self, obs: &[f32], explore_now: bool, rng: &mut impl Rng) -> Result<Vec<f32>> {
-        self.meta.check_obs(obs)?;
-        let mut a = self.actor.forward(obs, &mut ActorCache::default()).to_vec();
+        let x = self.meta.input(obs)?;
+        let mut a = self.actor.forward(&x, &mut ActorCache::default()).to_vec();
         if explore_now {
             explore(&mut a, &self.meta.action_low, &self.meta.action_high, self.meta.explore, rng);
         }
@@ -123,9 +127,9 @@ impl ActorPolicy {
 impl UtilityPolicy {
     /// The CEM action for `obs`; with `explore` the metadata's exploration is applied.
     pub fn act(&self, obs: &[f32], explore_now: bool, rng: &mut impl Rng) -> Result<Vec<f32>> {
-        self.meta.check_obs(obs)?;
+        let x = self.meta.input(obs)?;
         let m = &self.meta;
-        let mut a = cem_actions(&self.q, obs, &m.action_low, &m.action_high, &self.cem, rng, &mut CemScratch::default());
+        let mut a = cem_actions(&self.q, &x, &m.action_low, &m.action_high, &self.cem, rng, &mut CemScratch::default());
         if explore_now {
             explore(&mut a, &m.action_low, &m.action_high, m.explore, rng);
         }

@@ -82,6 +82,7 @@ fn base_meta(m: &BaselineMeta, kind: &str) -> HashMap<String, String> {
     meta.insert("version".into(), json(&m.version));
     meta.insert("method".into(), json(&m.method));
     meta.insert("explore".into(), json(&m.explore));
+    meta.insert("obs_scale".into(), json(&m.obs_scale));
     meta
 }
 
@@ -101,7 +102,11 @@ fn read_meta(meta: &HashMap<String, String>) -> Result<BaselineMeta> {
         version: field(meta, "version")?,
         method: field(meta, "method")?,
         explore: field(meta, "explore")?,
+        obs_scale: field(meta, "obs_scale")?,
     };
+    if !m.obs_scale.is_empty() && (m.obs_scale.len() != m.obs_dim || m.obs_scale.iter().any(|x| !(x.is_finite() && *x > 0.0))) {
+        return Err(Error::File(format!("obs_scale {:?}: need obs_dim = {} finite divisors > 0, or none", m.obs_scale, m.obs_dim)));
+    }
     if m.action_low.len() != m.act_dim || m.action_high.len() != m.act_dim {
         return Err(Error::File(format!("action box {:?}..{:?} needs act_dim = {} bounds each", m.action_low, m.action_high, m.act_dim)));
     }
@@ -202,6 +207,7 @@ pub(crate) fn meta_for(
     version: u64,
     method: Method,
     explore: crate::policy::Explore,
+    obs_scale: Vec<f32>,
 ) -> BaselineMeta {
     BaselineMeta {
         task: task.into(),
@@ -214,6 +220,7 @@ pub(crate) fn meta_for(
         version,
         method,
         explore,
+        obs_scale,
     }
 }
 
@@ -227,14 +234,14 @@ mod tests {
     fn actor_policy() -> ActorPolicy {
         let mut rng = ChaCha8Rng::seed_from_u64(1);
         let actor = Actor::new(3, &[-1.0, 0.0], &[1.0, 2.0], &[6, 5], &mut rng);
-        let meta = meta_for("nav", 1, 3, &[-1.0, 0.0], &[1.0, 2.0], &[6, 5], 9, Method::Maddpg, Explore::Gaussian { std: 0.1 });
+        let meta = meta_for("nav", 1, 3, &[-1.0, 0.0], &[1.0, 2.0], &[6, 5], 9, Method::Maddpg, Explore::Gaussian { std: 0.1 }, vec![2.0, 1.0, 0.5]);
         ActorPolicy { meta, actor }
     }
 
     fn utility_policy() -> UtilityPolicy {
         let mut rng = ChaCha8Rng::seed_from_u64(2);
         let q = QNet::new(3, 2, &[6, 5], &mut rng);
-        let meta = meta_for("nav", 0, 3, &[-1.0, 0.0], &[1.0, 2.0], &[6, 5], 4, Method::Comix, Explore::Uniform);
+        let meta = meta_for("nav", 0, 3, &[-1.0, 0.0], &[1.0, 2.0], &[6, 5], 4, Method::Comix, Explore::Uniform, Vec::new());
         UtilityPolicy { meta, q, cem: CemConfig { samples: 64, elites: 6, iterations: 2 } }
     }
 
@@ -339,11 +346,16 @@ mod tests {
         let e = AgentPolicy::from_bytes(&with_meta(&good, "format_version", Some("2"))).unwrap_err().to_string();
         assert!(e.contains("format_version"), "{e}");
         let e = AgentPolicy::from_bytes(&with_meta(&good, "obs_dim", Some("4"))).unwrap_err().to_string();
+        assert!(e.contains("obs_scale") && e.contains("obs_dim = 4"), "{e}");
+        let wider = with_meta(&with_meta(&good, "obs_dim", Some("4")), "obs_scale", Some("[]"));
+        let e = AgentPolicy::from_bytes(&wider).unwrap_err().to_string();
         assert!(e.contains("actor.l0.weight") && e.contains("[6, 4]"), "{e}");
         let e = AgentPolicy::from_bytes(&with_meta(&good, "method", Some("\"covdn\""))).unwrap_err().to_string();
         assert!(e.contains("does not fit"), "{e}");
         let e = AgentPolicy::from_bytes(&with_meta(&good, "action_low", Some("[-1.0]"))).unwrap_err().to_string();
         assert!(e.contains("act_dim = 2"), "{e}");
+        let e = AgentPolicy::from_bytes(&with_meta(&good, "obs_scale", Some("[1.0, 0.0, 1.0]"))).unwrap_err().to_string();
+        assert!(e.contains("obs_scale"), "{e}");
         let e = AgentPolicy::from_bytes(&with_meta(&good, "task", None)).unwrap_err().to_string();
         assert!(e.contains("\"task\" is missing"), "{e}");
         // Missing "kind" means a flow file: an actor's tensors are not a flow net's.

@@ -15,6 +15,8 @@ fn task() -> TaskSpec {
             AgentSpec { obs_dim: 2, act_dim: 2, action_low: vec![0.0, -2.0], action_high: vec![1.0, 2.0] },
         ],
         state_dim: 4,
+        state_scale: vec![1.0, 2.0, 1.0, 0.5],
+        obs_scale: vec![vec![1.0, 4.0, 1.0], vec![0.5, 1.0]],
     }
 }
 
@@ -182,6 +184,9 @@ fn empty_replay_and_bad_tasks_are_errors() {
     let mut t = task();
     t.agents[0].action_low = vec![2.0];
     assert!(BaselineLearner::new(t, tiny_config(Method::Covdn), 0).is_err());
+    let mut t = task();
+    t.state_scale = vec![1.0, 0.0, 1.0, 1.0];
+    assert!(BaselineLearner::new(t, tiny_config(Method::Maddpg), 0).unwrap_err().to_string().contains("state_scale"));
     let mut t = task();
     t.state_dim = 0;
     assert!(BaselineLearner::new(t, tiny_config(Method::Iddpg), 0).is_err());
