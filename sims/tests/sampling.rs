@@ -2,9 +2,9 @@
 //! robot-navigation-sparse (N = 2) the flows trained by Algorithm 1 with the observed-edge
 //! inflow must sample closer to the reward-proportional target than the uniform policy does,
 //! in return and in terminal positions. A weak form of the criterion (0.8 x the
-//! target sampler's return, half the uniform policy's TV), which the full budget meets in the
-//! real loop (BENCHMARKS.md); this one fails when learning is broken (checked by zeroing the
-//! reward in the collected episodes: sampled return and TV stay the uniform policy's).
+//! target sampler's return, half the uniform policy's TV), measured at full budgets in the
+//! real loop in BENCHMARKS.md; this one fails when learning is broken (checked by skipping the
+//! Adam step of the flow networks: the sampled return stays the uniform policy's, 0.473).
 
 use macfn_flow::{Inflow, Mode};
 use macfn_sims::{
