@@ -65,6 +65,11 @@ pub struct TrainArgs {
     /// Loop mode: flow-sampled episodes collected per round.
     #[arg(long, default_value_t = 32)]
     pub episodes_per_round: usize,
+    /// Loop mode: episodes of the first round of a fresh run (uniform actions, before any
+    /// training; default: --episodes-per-round). A broad first dataset helps on tasks with
+    /// random layouts (food collection: 4096, BENCHMARKS.md).
+    #[arg(long)]
+    pub first_round_episodes: Option<usize>,
     /// Loop mode: updates per round (default: one per two environment steps collected, as in the paper).
     #[arg(long)]
     pub updates_per_round: Option<usize>,
@@ -247,6 +252,7 @@ fn run_loop(args: TrainArgs, cfg: TrainConfig, c: &Contract, setup: &RosSetup) -
     let config = LoopConfig {
         rounds: args.rounds,
         episodes_per_round: args.episodes_per_round,
+        first_round_episodes: args.first_round_episodes,
         updates_per_round: args.updates_per_round,
         eval_episodes: args.eval_episodes,
         eval_every: args.eval_every,

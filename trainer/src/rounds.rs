@@ -77,6 +77,10 @@ pub struct LoopConfig {
     pub rounds: usize,
     /// Flow-sampled episodes collected per round.
     pub episodes_per_round: usize,
+    /// Episodes of round 1 of a fresh run (the agents' uniform actions, before any training);
+    /// `None`: `episodes_per_round`. A broad first dataset is what lets the flows generalise
+    /// over random layouts (food collection, issue 13).
+    pub first_round_episodes: Option<usize>,
     /// Updates per round; `None`: one per two environment steps collected, as in the paper.
     pub updates_per_round: Option<usize>,
     /// Greedy test episodes per evaluation.
@@ -233,8 +237,11 @@ pub fn run_rounds(
     let mut after = before.clone();
     for round in first_round..=last_round {
         let t_collect = Instant::now();
-        let collected =
-            collect.collect(config.episodes_per_round, ActMode::Sample, &format!("collect {round}/{last_round}")).map_err(external("collecting episodes"))?;
+        let episodes = match config.first_round_episodes {
+            Some(n) if round == 1 => n,
+            _ => config.episodes_per_round,
+        };
+        let collected = collect.collect(episodes, ActMode::Sample, &format!("collect {round}/{last_round}")).map_err(external("collecting episodes"))?;
         let sampled = mean(&collected.returns);
         let collect_s = t_collect.elapsed().as_secs_f64();
         let t_read = Instant::now();

@@ -127,6 +127,7 @@ fn config(rounds: usize) -> LoopConfig {
     LoopConfig {
         rounds,
         episodes_per_round: 4,
+        first_round_episodes: None,
         updates_per_round: Some(5),
         eval_episodes: 2,
         eval_every: 2,
@@ -183,6 +184,17 @@ fn a_fresh_run_collects_trains_deploys_and_evaluates_on_schedule() {
     let summary: serde_json::Value = serde_json::from_slice(&std::fs::read(fx.dir.join("summary.json")).unwrap()).unwrap();
     assert_eq!(summary["updates"], 15);
     assert_eq!(summary["greedy_return_after"], 1.5);
+}
+
+#[test]
+fn the_first_round_of_a_fresh_run_can_collect_more_episodes() {
+    let fx = Fixture::new("first");
+    let (mut trainer, _) = fx.trainer();
+    let (mut c, mut d) = fx.world(0);
+    run_rounds(&mut trainer, false, &LoopConfig { first_round_episodes: Some(7), ..config(2) }, &mut c, &mut d, &mut Quiet).unwrap();
+    let collected: Vec<Event> = fx.events().into_iter().filter(|e| matches!(e, Event::Collect { mode: ActMode::Sample, .. })).collect();
+    assert_eq!(collected, [collect(7, ActMode::Sample, "collect 1/2"), collect(4, ActMode::Sample, "collect 2/2")]);
+    assert_eq!(fx.rows().iter().map(|r| r.episodes_seen).collect::<Vec<_>>(), [7, 11]);
 }
 
 #[test]
