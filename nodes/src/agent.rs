@@ -16,7 +16,8 @@ use std::{
 
 use anyhow::{Context as _, Result};
 use futures::{FutureExt, StreamExt};
-use macfn_flow::{par::Engine, policy::ActScratch, Mode, Policy};
+use macfn_baselines::AgentPolicy;
+use macfn_flow::{par::Engine, policy::ActScratch, Mode};
 use macfn_msgs::{
     contract::{Contract, Topic},
     payload::{self, ActMode, AgentStatus, EpisodeEvent},
@@ -205,8 +206,10 @@ struct Agent {
     k: usize,
     force_greedy: bool,
     task: Task,
-    running: Option<Policy>,
-    pending: Option<Policy>,
+    /// The policy in use and the one that takes over at the next episode: a flow network, or a
+    /// baseline's actor or utility (`macfn_baselines::AgentPolicy`, by the file's `kind`).
+    running: Option<AgentPolicy>,
+    pending: Option<AgentPolicy>,
     received_version: u64,
     mode: ActMode,
     /// Start events by first-observation stamp, for boundaries not yet reached.
@@ -224,7 +227,7 @@ impl Agent {
         AgentStatus {
             agent: self.id,
             received_version: self.received_version,
-            running_version: self.running.as_ref().map_or(0, |p| p.meta().version),
+            running_version: self.running.as_ref().map_or(0, AgentPolicy::version),
             rejected: self.rejected.total,
         }
     }
@@ -233,12 +236,13 @@ impl Agent {
         self.task.obs_dims[self.id]
     }
 
-    fn check_policy(&self, p: &Policy) -> Result<(), String> {
+    fn check_policy(&self, p: &AgentPolicy) -> Result<(), String> {
         p.check_matches(&self.task.task, self.id, self.obs_dim(), self.task.action_dims[self.id]).map_err(|e| e.to_string())?;
         let (lo, hi) = self.task.action_box(self.id);
         let same = |a: &[f32], b: &[f64]| a.len() == b.len() && a.iter().zip(b).all(|(x, y)| (f64::from(*x) - y).abs() < 1e-6);
-        if !same(&p.meta().action_low, lo) || !same(&p.meta().action_high, hi) {
-            return Err(format!("policy action box {:?}..{:?} differs from the task's {lo:?}..{hi:?}", p.meta().action_low, p.meta().action_high));
+        let (plo, phi) = p.action_box();
+        if !same(plo, lo) || !same(phi, hi) {
+            return Err(format!("policy action box {plo:?}..{phi:?} differs from the task's {lo:?}..{hi:?}"));
         }
         Ok(())
     }
@@ -248,10 +252,12 @@ impl Agent {
     /// (a policy given at start, `initial`, may be of any version: the untrained networks are
     /// version 0); false, counted and logged, otherwise.
     fn offer_policy(&mut self, bytes: &[u8], source: &str, initial: bool) -> bool {
-        match Policy::from_bytes(bytes).map_err(|e| e.to_string()).and_then(|p| self.check_policy(&p).map(|()| p)) {
+        match AgentPolicy::from_bytes(bytes).map_err(|e| e.to_string()).and_then(|p| self.check_policy(&p).map(|()| p)) {
             Ok(mut p) => {
-                p.set_engine(self.engine);
-                let v = p.meta().version;
+                if let AgentPolicy::Flow(f) = &mut p {
+                    f.set_engine(self.engine);
+                }
+                let v = p.version();
                 if v <= self.received_version && !initial {
                     self.rejected.reject("old-policy", || format!("policy version {v} from {source} is not newer than {}", self.received_version));
                     return false;
@@ -286,7 +292,7 @@ impl Agent {
         self.starts.retain(|t, _| *t > stamp);
         self.mode = mode;
         if let Some(p) = self.pending.take() {
-            info!(agent = self.id, version = p.meta().version, "policy swapped in at episode start");
+            info!(agent = self.id, version = p.version(), kind = p.kind(), "policy swapped in at episode start");
             self.running = Some(p);
         }
         true
@@ -295,7 +301,9 @@ impl Agent {
     fn act(&mut self, obs: &[f32]) -> Result<Vec<f64>, String> {
         let mode = if self.force_greedy || self.mode == ActMode::Greedy { Mode::Greedy } else { Mode::Sample };
         let a = match &self.running {
-            Some(p) => p.act_with(obs, self.k, mode, &mut self.rng, &mut self.scratch).map_err(|e| e.to_string())?,
+            Some(AgentPolicy::Flow(p)) => p.act_with(obs, self.k, mode, &mut self.rng, &mut self.scratch).map_err(|e| e.to_string())?,
+            // A baseline: Sample explores (Gaussian noise clipped to the box), Greedy is noise-free.
+            Some(p) => p.act(obs, self.k, mode, &mut self.rng).map_err(|e| e.to_string())?,
             None => {
                 let lo: Vec<f32> = self.task.action_low[self.id].iter().map(|&v| v as f32).collect();
                 let hi: Vec<f32> = self.task.action_high[self.id].iter().map(|&v| v as f32).collect();
@@ -437,12 +445,12 @@ pub fn run(args: AgentArgs, c: &Contract, setup: &RosSetup) -> Result<()> {
                     Err((kind, why)) => agent.rejected.reject(kind, || why),
                     Ok(o) => {
                         if stamp.nanosec == 0 {
-                            let before = agent.running.as_ref().map(|p| p.meta().version);
+                            let before = agent.running.as_ref().map(AgentPolicy::version);
                             if !agent.begin_episode(stamp) {
                                 deferred = Some((obs, std::time::Instant::now()));
                                 continue;
                             }
-                            status_changed |= agent.running.as_ref().map(|p| p.meta().version) != before;
+                            status_changed |= agent.running.as_ref().map(AgentPolicy::version) != before;
                         }
                         match agent.act(&o) {
                             Ok(a) => {

@@ -22,7 +22,7 @@ use std::{
 
 use anyhow::{bail, Context as _, Result};
 use macfn_bags::Episode;
-use macfn_flow::Policy;
+use macfn_baselines::AgentPolicy;
 use macfn_msgs::{
     contract::{Contract, Topic},
     payload::{self, ActMode, AgentStatus, Arena},
@@ -198,10 +198,10 @@ pub fn run(args: EvalArgs, c: &Contract) -> Result<()> {
         bail!("no agent_0.safetensors in {}: give a run's weights/ directory", args.weights.display());
     }
     for (i, f) in files.iter().enumerate() {
-        let p = Policy::from_bytes(&std::fs::read(f).with_context(|| format!("cannot read {}", f.display()))?)
+        let p = AgentPolicy::from_bytes(&std::fs::read(f).with_context(|| format!("cannot read {}", f.display()))?)
             .with_context(|| format!("{} is not a macfn policy file", f.display()))?;
-        if p.meta().task != args.task || p.meta().agent != i {
-            bail!("{} is agent {} of task {}, not agent {i} of task {}", f.display(), p.meta().agent, p.meta().task, args.task);
+        if p.task() != args.task || p.agent() != i {
+            bail!("{} is agent {} of task {}, not agent {i} of task {}", f.display(), p.agent(), p.task(), args.task);
         }
     }
     let n = files.len();

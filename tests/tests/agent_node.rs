@@ -415,3 +415,46 @@ fn agents_in_different_namespaces_of_one_domain_are_isolated() -> Result<()> {
     assert!(!st.is_empty() && st.iter().all(|s| s["agent"] == 0), "statuses on /team_a: {st:?}");
     Ok(())
 }
+
+/// A baseline's policy file (issue 14): the node runs a MADDPG actor from `--weights` (the
+/// file's `kind` says which decision rule), noise-free in a greedy episode, exactly the actor's
+/// action for each observation; with noise in a sampled one. (Refusals of wrong or foreign
+/// baseline files are `macfn_baselines`' tests; the node refuses through the same check.)
+#[test]
+fn runs_a_baseline_actor_noise_free_when_greedy_and_exploring_when_sampling() -> Result<()> {
+    use macfn_baselines::{BaselineConfig, BaselineLearner, Method, TaskSpec};
+    use macfn_flow::{AgentSpec, Mode};
+    let d = domain("agent_baseline")?;
+    let mut run = Run::new("agent-baseline")?;
+    let specs: Vec<AgentSpec> = (0..2)
+        .map(|i| {
+            let (low, high) = box_of(i);
+            let obs_dim = [3, 2][i];
+            AgentSpec { obs_dim, act_dim: low.len(), action_low: low, action_high: high }
+        })
+        .collect();
+    let learner = BaselineLearner::new(TaskSpec::new(TASK, specs, 5), BaselineConfig::reference(Method::Maddpg), 4)?;
+    let actor = learner.policy(0)?;
+    assert_eq!(actor.kind(), macfn_baselines::KIND_ACTOR);
+    let file = run.write("actor.safetensors", &actor.to_bytes())?;
+    agent(&mut run, "agent0", d, 0, &["--weights", &file.display().to_string()])?;
+    let positions = [[0.2, -0.1, 0.0], [0.9, 0.4, 1.0], [-0.7, 0.3, 2.0]];
+    let mut ops = vec![set_task(), op::discover(0), op::start(1, 1, "greedy")];
+    ops.extend(positions.iter().enumerate().map(|(t, p)| obs(0, 1, t as u32 * 10 * MS, json!(p), true)));
+    ops.push(op::start(2, 2, "sample"));
+    ops.extend(positions.iter().enumerate().map(|(t, p)| obs(0, 2, t as u32 * 10 * MS, json!(p), true)));
+    let r = drive(&mut run, &[d], &[0], ops)?;
+    run.assert_alive();
+    let acts = r.actions(d, 0);
+    assert_eq!(acts.len(), 6, "{acts:?}");
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+    for (t, p) in positions.iter().enumerate() {
+        let o: Vec<f32> = p.iter().map(|&v| v as f32).collect();
+        let want = actor.act(&o, 1, Mode::Greedy, &mut rng)?[0];
+        let greedy = acts.iter().find(|a| a.stamp == (1, t as u32 * 10 * MS)).expect("greedy action").effort[0];
+        let sampled = acts.iter().find(|a| a.stamp == (2, t as u32 * 10 * MS)).expect("sampled action").effort[0];
+        assert!((greedy - f64::from(want)).abs() < 1e-5, "t={t}: greedy action {greedy} is not the actor's {want}");
+        assert!((sampled - f64::from(want)).abs() > 1e-7 && (-1.0..=1.0).contains(&sampled), "t={t}: sampled action {sampled} has no noise or leaves the box");
+    }
+    Ok(())
+}
