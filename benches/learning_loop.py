@@ -35,6 +35,7 @@ def main() -> int:
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     ap.add_argument("--set", action="append", default=[], help="KEY=VALUE for the launch file's placeholders")
     ap.add_argument("--sampled", type=int, default=1000, help="flow-sampled episodes of the evaluation")
+    ap.add_argument("--untrained", action="store_true", help="also evaluate the run's untrained networks (untrained/) the same way")
     a = ap.parse_args()
     macfn = os.environ.get("MACFN_BIN", os.path.join(ROOT, "target", "release", "macfn"))
     sets = dict(s.split("=", 1) for s in a.set)
@@ -56,12 +57,15 @@ def main() -> int:
         loop_s = time.time() - t0
         if rc != 0:
             sys.exit(f"seed {s}: macfn launch failed ({rc}); see {out}/seed{s}.log")
-        ev = [macfn, "eval", "--weights", os.path.join(run, "weights"), "--task", task, "--episodes", "16", "--sampled", str(a.sampled)]
-        ev += ["--target-episodes", "4000", "--domain-id", domain, "--out", os.path.join(run, "eval")]
-        with open(os.path.join(out, f"seed{s}.eval.log"), "w") as log:
-            if subprocess.run(ev, stdout=log, stderr=subprocess.STDOUT, cwd=ROOT).returncode != 0:
-                sys.exit(f"seed {s}: macfn eval failed; see {out}/seed{s}.eval.log")
-        e = json.load(open(os.path.join(run, "eval", "eval.json")))
+        def evaluate(weights: str, name: str) -> dict:
+            ev = [macfn, "eval", "--weights", os.path.join(run, weights), "--task", task, "--episodes", "16", "--sampled", str(a.sampled)]
+            ev += ["--target-episodes", "4000", "--domain-id", domain, "--out", os.path.join(run, name)]
+            with open(os.path.join(out, f"seed{s}.{name}.log"), "w") as log:
+                if subprocess.run(ev, stdout=log, stderr=subprocess.STDOUT, cwd=ROOT).returncode != 0:
+                    sys.exit(f"seed {s}: macfn eval failed; see {out}/seed{s}.{name}.log")
+            return dict(json.load(open(os.path.join(run, name, "eval.json"))))
+
+        e = evaluate("weights", "eval")
         m = json.load(open(os.path.join(run, "summary.json")))
         row = {"seed": s, "loop_s": loop_s, "before": m["greedy_return_before"], "after": m["greedy_return_after"]} | e
         rows.append(row)
@@ -69,6 +73,9 @@ def main() -> int:
         line += f" | sampled {e['sampled_return_mean']:.3f}, valid {e['valid_trajectories']}, distinct {e['distinct_trajectories']} of {e['sampled_episodes']}"
         if "terminal_tv" in e:
             line += f" | target sampler {e['target_sampler_return']:.3f} (uniform {e['uniform_policy_return']:.3f}), terminal TV {e['terminal_tv']:.3f} (uniform {e['terminal_tv_uniform_policy']:.3f})"
+        if a.untrained:
+            u = evaluate("untrained", "eval_untrained")
+            line += f" | untrained networks: greedy {u['greedy_return_mean']:.3f}, sampled {u['sampled_return_mean']:.3f}, valid {u['valid_trajectories']}, distinct {u['distinct_trajectories']}"
         print(line, flush=True)
         with open(os.path.join(out, "results.txt"), "a") as f:
             f.write(line + "\n")
