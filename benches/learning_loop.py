@@ -8,7 +8,7 @@ and the means go to stdout and to runs/learning/<tag>/results.txt.
     e.g. python3 benches/learning_loop.py nav-edge launch/demo.toml --seeds 0 1 2 \\
            --set train_config=launch/train/proportional.toml --set episodes_per_round=64
 
-Run it after `source scripts/env.sh` (MACFN_BIN, MACFN_PYTHON). The loops run one at a time in
+MACFN_BIN, MACFN_PYTHON and MACFN_TOPICS default to the checkout's (scripts/env.sh). The loops run one at a time in
 the bench_learning_loop domain of tests/domains.toml.
 """
 
@@ -38,6 +38,9 @@ def main() -> int:
     ap.add_argument("--untrained", action="store_true", help="also evaluate the run's untrained networks (untrained/) the same way")
     a = ap.parse_args()
     macfn = os.environ.get("MACFN_BIN", os.path.join(ROOT, "target", "release", "macfn"))
+    # What scripts/env.sh sets, for a caller that did not source it.
+    os.environ.setdefault("MACFN_PYTHON", os.path.join(ROOT, ".venv", "bin", "python"))
+    os.environ.setdefault("MACFN_TOPICS", os.path.join(ROOT, "msgs", "topics.toml"))
     sets = dict(s.split("=", 1) for s in a.set)
     task = sets.get("task")
     if task is None:
