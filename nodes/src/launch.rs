@@ -356,7 +356,49 @@ fn chrono_like_now() -> String {
 
 #[cfg(test)]
 mod tests {
-    use super::pick_domain;
+    use super::{load, pick_domain, substitute, Count};
+    use std::collections::BTreeMap;
+
+    /// Loads `text` as a launch file; the error's whole chain as one string.
+    fn load_text(text: &str) -> Result<super::LaunchFile, String> {
+        let dir = std::env::temp_dir().join(format!("macfn-launch-test-{}-{}", std::process::id(), text.len()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("bad.toml");
+        std::fs::write(&path, text).unwrap();
+        let r = load(&path).map_err(|e| format!("{e:#}"));
+        std::fs::remove_dir_all(&dir).ok();
+        r
+    }
+
+    const GOOD: &str = "[run]\nname = \"x\"\n[[process]]\nname = \"a\"\nrole = \"r\"\ncommand = [\"true\"]\n";
+
+    #[test]
+    fn bad_launch_files_are_refused_with_what_is_wrong() {
+        assert!(load_text(GOOD).is_ok());
+        let cases = [
+            ("[run\nname = 1", "not valid"),
+            (&GOOD.replace("[run]\n", "[run]\ncolour = \"red\"\n"), "unknown field `colour`"),
+            (&GOOD.replace("role = \"r\"\n", "role = \"r\"\nrestart = true\n"), "unknown field `restart`"),
+            (&GOOD.replace("[\"true\"]", "[]"), "empty command"),
+            ("[run]\nname = \"x\"\n", "missing field `process`"),
+            ("process = []\n[run]\nname = \"x\"\n", "no [[process]]"),
+            (&GOOD.replace("role = \"r\"\n", "role = \"r\"\ncount = -1\n"), "not valid"),
+        ];
+        for (text, want) in cases {
+            let err = load_text(text).expect_err(text);
+            assert!(err.contains(want), "{text:?}: error {err:?} does not say {want:?}");
+        }
+    }
+
+    #[test]
+    fn unknown_placeholders_and_bad_counts_are_refused() {
+        let vars: BTreeMap<String, String> = [("agents".to_string(), "3".to_string()), ("name".to_string(), "n".to_string())].into();
+        assert_eq!(substitute("{name}-{agents}", &vars).unwrap(), "n-3");
+        assert!(format!("{:#}", substitute("{nmae}", &vars).unwrap_err()).contains("unknown placeholder {nmae}"));
+        assert_eq!(Count::Text("{agents}".into()).resolve(&vars, "p").unwrap(), 3);
+        let err = format!("{:#}", Count::Text("{name}".into()).resolve(&vars, "p").unwrap_err());
+        assert!(err.contains("not a number"), "{err}");
+    }
 
     #[test]
     fn the_flag_wins_then_the_callers_domain_then_the_files() {
