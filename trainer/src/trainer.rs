@@ -145,13 +145,6 @@ impl Trainer {
         let path = dir.join("updates.csv");
         truncate_rows(&path, |r: &UpdateRow| r.update <= state.total_updates)?;
         let updates_log = CsvLog::open(&path)?;
-        // The networks before any update, so that their test return can be measured like the
-        // trained ones' (`macfn eval --weights <run>/untrained`).
-        let untrained = dir.join(UNTRAINED);
-        std::fs::create_dir_all(&untrained).map_err(|source| Error::Io { path: untrained.display().to_string(), source })?;
-        for i in 0..task.n_agents {
-            write_atomic(&untrained.join(format!("agent_{i}.safetensors")), &learner.policy(i)?.to_bytes())?;
-        }
         Ok(Self {
             task,
             config,
@@ -447,6 +440,9 @@ mod tests {
         t.train(15, |_, _| true).unwrap();
         t.save().unwrap();
 
+        // untrained/ holds the version-0 networks, not the resumed checkpoint's.
+        let untrained = Policy::from_bytes(&std::fs::read(b.join("untrained/agent_0.safetensors")).unwrap()).unwrap();
+        assert_eq!(untrained.meta().version, 0);
         let curve = |d: &Path| std::fs::read_to_string(d.join("updates.csv")).unwrap();
         assert_eq!(curve(&a).lines().count(), 31);
         assert_eq!(curve(&a), curve(&b), "the resumed run's curve differs from the straight run's");
@@ -459,8 +455,23 @@ mod tests {
         let mut other = info();
         other.obs_dims = vec![3, 3];
         other.obs_labels = vec![vec!["x".into(), "v".into(), "t".into()]; 2];
-        let err = Trainer::open(other.try_into().unwrap(), cfg, &b).err().expect("must refuse");
+        let err = Trainer::open(other.try_into().unwrap(), cfg.clone(), &b).err().expect("must refuse");
         assert!(err.to_string().contains("obs_dims"), "{err}");
+        // Damaged resume files are refused, naming the file, and left as they are.
+        let state_path = b.join(STATE);
+        let good = std::fs::read_to_string(&state_path).unwrap();
+        let mut state: serde_json::Value = serde_json::from_str(&good).unwrap();
+        state["learner_version"] = serde_json::json!(99);
+        for (bad, want) in [(good[..good.len() / 2].to_string(), STATE), (state.to_string(), "checkpoint is at version 30, the trainer state at 99")] {
+            std::fs::write(&state_path, &bad).unwrap();
+            let err = Trainer::open(task(), cfg.clone(), &b).err().expect("must refuse").to_string();
+            assert!(err.contains(want), "{err}");
+            assert_eq!(std::fs::read_to_string(&state_path).unwrap(), bad, "the damaged file is kept for inspection");
+        }
+        std::fs::write(&state_path, &good).unwrap();
+        std::fs::write(b.join(CHECKPOINT), b"not a checkpoint").unwrap();
+        let err = Trainer::open(task(), cfg, &b).err().expect("must refuse").to_string();
+        assert!(err.contains(CHECKPOINT), "{err}");
         std::fs::remove_dir_all(&base).ok();
     }
 
