@@ -6,12 +6,14 @@
 //! reward; the tests pin each against numbers the Python env produces). The stack itself never
 //! uses them: episodes in the real loop come from the bridge over ROS.
 
+pub mod mpe;
 pub mod nav;
 
 use macfn_flow::batch::EpisodeData;
 use macfn_msgs::payload::TaskInfo;
 use rand_chacha::ChaCha8Rng;
 
+pub use mpe::FoodCollection;
 pub use nav::Nav;
 
 /// A cooperative multi-agent task with a fixed episode length and a team reward.

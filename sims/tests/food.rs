@@ -1,0 +1,145 @@
+//! `macfn_sims::mpe::FoodCollection` against the Python env: episodes of
+//! sim_bridge/macfn_bridge/envs/mpe.py (mpe2 simple_spread physics) with fixed layouts and
+//! fixed actions, dumped by `make_food_fixture.py` into data/food_fixture.txt, replayed here;
+//! every observation, state and reward must match to 1e-4.
+
+use macfn_sims::{mpe, FoodCollection, Sim};
+
+#[derive(Default)]
+struct Case {
+    name: String,
+    n: usize,
+    agents: Vec<f64>,
+    foods: Vec<f64>,
+    obs: Vec<Vec<Vec<f64>>>,
+    states: Vec<Vec<f64>>,
+    actions: Vec<Vec<Vec<f64>>>,
+    rewards: Vec<f64>,
+}
+
+fn nums(it: std::str::SplitWhitespace) -> Vec<f64> {
+    it.map(|x| x.parse().unwrap_or_else(|_| panic!("not a number: {x}"))).collect()
+}
+
+fn load() -> Vec<Case> {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/food_fixture.txt");
+    let text = std::fs::read_to_string(path).expect("the fixture (made by sims/tests/make_food_fixture.py)");
+    let mut cases: Vec<Case> = Vec::new();
+    for line in text.lines().filter(|l| !l.starts_with('#') && !l.is_empty()) {
+        let mut w = line.split_whitespace();
+        let key = w.next().expect("a key");
+        if key == "case" {
+            let name = w.next().expect("name").to_string();
+            let n: usize = w.next().expect("n").parse().expect("n");
+            cases.push(Case {
+                name,
+                n,
+                obs: vec![vec![Vec::new(); n]; mpe::T + 1],
+                states: vec![Vec::new(); mpe::T + 1],
+                actions: vec![vec![Vec::new(); n]; mpe::T],
+                rewards: vec![f64::NAN; mpe::T],
+                ..Case::default()
+            });
+            continue;
+        }
+        let c = cases.last_mut().expect("a case line first");
+        let idx = |w: &mut std::str::SplitWhitespace| -> usize { w.next().expect("index").parse().expect("index") };
+        match key {
+            "agents" => c.agents = nums(w),
+            "foods" => c.foods = nums(w),
+            "obs" => {
+                let (t, i) = (idx(&mut w), idx(&mut w));
+                c.obs[t][i] = nums(w);
+            }
+            "state" => {
+                let t = idx(&mut w);
+                c.states[t] = nums(w);
+            }
+            "action" => {
+                let (t, i) = (idx(&mut w), idx(&mut w));
+                c.actions[t][i] = nums(w);
+            }
+            "reward" => {
+                let t = idx(&mut w);
+                c.rewards[t] = nums(w)[0];
+            }
+            _ => panic!("unknown record {key}"),
+        }
+    }
+    cases
+}
+
+fn pairs(v: &[f64]) -> Vec<[f64; 2]> {
+    v.chunks(2).map(|p| [p[0], p[1]]).collect()
+}
+
+fn close(what: &str, got: &[f64], want: &[f64]) {
+    assert_eq!(got.len(), want.len(), "{what}: length");
+    for (k, (g, w)) in got.iter().zip(want).enumerate() {
+        assert!((g - w).abs() < 1e-4, "{what}[{k}]: rust {g} python {w}\n rust   {got:?}\n python {want:?}");
+    }
+}
+
+#[test]
+fn replays_the_python_env() {
+    let cases = load();
+    assert_eq!(cases.len(), 5, "the fixture's cases");
+    let mut contact = false;
+    for c in &cases {
+        let mut sim = FoodCollection::new(c.n);
+        sim.set_layout(&pairs(&c.agents), &pairs(&c.foods));
+        for t in 0..=mpe::T {
+            for i in 0..c.n {
+                close(&format!("{} obs t={t} agent {i}", c.name), &sim.observe_f64(i), &c.obs[t][i]);
+                // the f32 observation of the trait is the same numbers
+                let o32: Vec<f64> = sim.observe(i).into_iter().map(f64::from).collect();
+                close(&format!("{} f32 obs t={t} agent {i}", c.name), &o32, &c.obs[t][i]);
+            }
+            close(&format!("{} state t={t}", c.name), &sim.state_f64(), &c.states[t]);
+            if t < mpe::T {
+                // f32 actions through the trait, as the trainer sends them
+                let a: Vec<Vec<f32>> = c.actions[t].iter().map(|a| a.iter().map(|&x| x as f32).collect()).collect();
+                let r = f64::from(sim.step(&a));
+                assert!((r - c.rewards[t]).abs() < 1e-4, "{} reward t={t}: rust {r} python {}", c.name, c.rewards[t]);
+                let p = sim.agents();
+                contact |= (0..c.n).any(|a| (a + 1..c.n).any(|b| ((p[a][0] - p[b][0]).powi(2) + (p[a][1] - p[b][1]).powi(2)).sqrt() < 2.0 * mpe::AGENT_SIZE));
+            }
+        }
+        assert!(c.rewards[mpe::T - 1] > 0.0 && c.rewards[..mpe::T - 1].iter().all(|&r| r == 0.0), "{}: sparse reward", c.name);
+    }
+    assert!(contact, "the fixture exercises the contact forces");
+}
+
+/// The fixture has seen and hidden slots, so the view radius is tested both ways.
+#[test]
+fn fixture_covers_seen_and_hidden_entities() {
+    let cases = load();
+    let (mut seen, mut hidden) = (0, 0);
+    for c in &cases {
+        for o in c.obs.iter().flatten() {
+            for s in (4..o.len() - 1).step_by(3) {
+                if o[s] == 1.0 {
+                    seen += 1
+                } else {
+                    hidden += 1
+                }
+            }
+        }
+    }
+    assert!(seen > 100 && hidden > 100, "seen {seen} hidden {hidden}");
+}
+
+/// Random layouts: inside [-1, 1]^2, agents at rest, t = 0; the info matches the bridge's dims.
+#[test]
+fn reset_draws_layouts_in_the_box() {
+    use rand::SeedableRng;
+    let mut sim = FoodCollection::new(3);
+    let info = sim.info();
+    assert_eq!((info.obs_dims[0], info.state_dim, info.action_dims[0], info.episode_len), (20, 19, 5, 25));
+    assert_eq!(info.obs_labels[0].len(), 20);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+    let r = macfn_sims::rollout(&mut sim, &mut rng, |i, _, rng| macfn_sims::uniform(&info, i, rng));
+    assert_eq!(r.states.len(), mpe::T + 1);
+    assert!(r.states[0].iter().take(12).enumerate().all(|(k, &x)| if k % 4 < 2 { x.abs() <= 1.0 } else { x == 0.0 }));
+    assert!(r.ret > 0.0 && r.ret <= 6.0);
+}
