@@ -1,0 +1,493 @@
+//! Tuning and diagnosis on food-collection-sparse (N agents, N foods, 25 steps, actions in
+//! [0, 1]^5, R = sum_j 1 / ((min_i |p_i - f_j| / 0.3)^2 + 0.5) at the last step), on the
+//! Rust re-implementation `macfn_sims::FoodCollection` (mpe2 simple_spread physics, pinned
+//! against the bridge's env by sims/tests/food.rs), run the way the ROS loop does
+//! Algorithm 1: rounds of E episodes sampled with the current policies (Mode::Sample, K
+//! uniform candidates; uniform actions before the first training), added to a `Trainer`,
+//! then `train(updates)`.
+//!
+//! cargo run --release -p macfn-trainer --example tune_food -- [key=value ...]
+//!
+//! Loop: rounds (5), episodes (per round, 32), first (episodes of the uniform round, default
+//! = episodes), updates (per round, 1000), eval (greedy and sampled episodes per
+//! evaluation, 64, on the same fresh layouts every time: common random numbers), uniform_n
+//! (episodes of the uniform policy, 1000), k (candidates when acting, 1000), seed, threads (1).
+//! Trainer: hidden (e.g. 64x64), inv_hidden, lr, inv_lr, batch, k_hat, eps, pretrain,
+//! observed (0/1), replay, inflow=edge|parents.
+//! Task: n (agents, 3), view (view radius, 1.0; `inf`: full observation), unit (0.3), p
+//! (exponent on the squared distance, 1).
+//! Prototypes from the example's side: beta (train on R^beta, the greedy return is still
+//! measured on R), mix (fraction of each collected round's episodes played with uniform
+//! actions instead of the flow policies: an exploration mix), elite (0..1: keep only the
+//! best fraction of each round's collected episodes for training: data selection).
+//! Diagnosis: baselines=1 (information at t = 0, scripted policies, a full-information
+//! oracle; then exits unless rounds > 0), diag=1 (after every round: the loss's residual by
+//! t and the fit of the terminal inflow to log R on held-out episodes).
+//!
+//! Prints the uniform policy's return, the untrained networks' greedy return, per round the
+//! collected (flow-sampled) return, greedy and sampled returns, the valid-distinct share,
+//! and a RESULT line.
+
+use std::time::Instant;
+
+use macfn_flow::{batch::EpisodeData, Inflow, Learner, Mode, Policy};
+use macfn_msgs::payload::Diversity;
+use macfn_sims::{rollout, uniform, FoodCollection, Rollout, Sim};
+use macfn_trainer::{diversity::Distinct, TrainConfig, Trainer};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+const T: usize = macfn_sims::mpe::T;
+
+fn mean(v: &[f32]) -> f32 {
+    v.iter().sum::<f32>() / v.len().max(1) as f32
+}
+
+fn sd(v: &[f32]) -> f32 {
+    let m = mean(v);
+    (v.iter().map(|x| (x - m).powi(2)).sum::<f32>() / v.len().max(1) as f32).sqrt()
+}
+
+fn num<T: std::str::FromStr>(key: &str, v: &str) -> T {
+    v.parse().unwrap_or_else(|_| panic!("bad value {v:?} for {key}"))
+}
+
+fn widths(s: &str) -> Vec<usize> {
+    s.split('x').map(|w| w.parse().expect("width")).collect()
+}
+
+/// One episode with the flow policies (None: uniform actions).
+fn play(sim: &mut FoodCollection, policies: Option<&[Policy]>, k: usize, mode: Mode, rng: &mut ChaCha8Rng) -> Rollout {
+    let info = sim.info();
+    rollout(sim, rng, |i, o, rng| match policies {
+        Some(p) => p[i].act(o, k, mode, rng).expect("act"),
+        None => uniform(&info, i, rng),
+    })
+}
+
+/// mpe2's 5-dim force for a desired (ux, uy) in [-1, 1]^2.
+fn force(ux: f64, uy: f64) -> Vec<f32> {
+    let (ux, uy) = (ux.clamp(-1.0, 1.0), uy.clamp(-1.0, 1.0));
+    vec![0.0, (-ux).max(0.0) as f32, ux.max(0.0) as f32, (-uy).max(0.0) as f32, uy.max(0.0) as f32]
+}
+
+/// PD steering towards a target at relative position (dx, dy), with velocity (vx, vy).
+fn pd(dx: f64, dy: f64, vx: f64, vy: f64, gains: (f64, f64)) -> Vec<f32> {
+    force(gains.0 * dx - gains.1 * vx, gains.0 * dy - gains.1 * vy)
+}
+
+/// Decentralised scripted policies on the observation alone.
+#[derive(Clone, Copy, Debug)]
+enum Script {
+    /// All-zero actions (the agents stay where they start).
+    Zero,
+    /// To the centre of the arena.
+    Centre,
+    /// To the nearest seen food; stay when none is seen.
+    Nearest,
+    /// To the nearest seen food; to the centre when none is seen.
+    NearestOrCentre,
+    /// To the nearest seen food that no seen other agent is closer to (a decentralised
+    /// assignment); else the nearest seen food; else the centre.
+    Claim,
+}
+
+fn scripted(script: Script, o: &[f32], n: usize, gains: (f64, f64)) -> Vec<f32> {
+    let o: Vec<f64> = o.iter().map(|&x| f64::from(x)).collect();
+    let (vx, vy, x, y) = (o[0], o[1], o[2], o[3]);
+    let seen = |s: usize| -> Option<(f64, f64)> { (o[s] == 1.0).then(|| (o[s + 1], o[s + 2])) };
+    let foods: Vec<(f64, f64)> = (0..n).filter_map(|j| seen(4 + 3 * j)).collect();
+    let others: Vec<(f64, f64)> = (0..n - 1).filter_map(|k| seen(4 + 3 * n + 3 * k)).collect();
+    let d = |a: (f64, f64), b: (f64, f64)| ((a.0 - b.0).powi(2) + (a.1 - b.1).powi(2)).sqrt();
+    let nearest = |fs: &[(f64, f64)]| fs.iter().copied().min_by(|a, b| d(*a, (0.0, 0.0)).total_cmp(&d(*b, (0.0, 0.0))));
+    let centre = pd(-x, -y, vx, vy, gains);
+    match script {
+        Script::Zero => vec![0.0; 5],
+        Script::Centre => centre,
+        Script::Nearest => nearest(&foods).map_or(vec![0.0; 5], |f| pd(f.0, f.1, vx, vy, gains)),
+        Script::NearestOrCentre => nearest(&foods).map_or(centre, |f| pd(f.0, f.1, vx, vy, gains)),
+        Script::Claim => {
+            let mine: Vec<(f64, f64)> = foods.iter().copied().filter(|&f| others.iter().all(|&a| d(a, f) > d((0.0, 0.0), f))).collect();
+            nearest(&mine).or(nearest(&foods)).map_or(centre, |f| pd(f.0, f.1, vx, vy, gains))
+        }
+    }
+}
+
+/// Full-information oracle: the agent-food assignment with the least total distance at
+/// t = 0 (every permutation), then PD steering of each agent to its food.
+fn oracle(sim: &mut FoodCollection, gains: (f64, f64), rng: &mut ChaCha8Rng) -> f32 {
+    sim.reset(rng);
+    let n = sim.n;
+    let mut best: (f64, Vec<usize>) = (f64::INFINITY, Vec::new());
+    let mut perm: Vec<usize> = (0..n).collect();
+    permutations(&mut perm, 0, &mut |p| {
+        let cost: f64 = p
+            .iter()
+            .enumerate()
+            .map(|(i, &j)| ((sim.agents()[i][0] - sim.foods()[j][0]).powi(2) + (sim.agents()[i][1] - sim.foods()[j][1]).powi(2)).sqrt())
+            .sum();
+        if cost < best.0 {
+            best = (cost, p.to_vec());
+        }
+    });
+    let mut ret = 0.0;
+    for _ in 0..T {
+        let acts: Vec<Vec<f32>> = (0..n)
+            .map(|i| {
+                let (p, v, f) = (sim.agents()[i], sim.velocities()[i], sim.foods()[best.1[i]]);
+                pd(f[0] - p[0], f[1] - p[1], v[0], v[1], gains)
+            })
+            .collect();
+        ret += sim.step(&acts);
+    }
+    ret
+}
+
+fn permutations(p: &mut Vec<usize>, k: usize, f: &mut impl FnMut(&[usize])) {
+    if k == p.len() {
+        f(p);
+        return;
+    }
+    for i in k..p.len() {
+        p.swap(k, i);
+        permutations(p, k + 1, f);
+        p.swap(k, i);
+    }
+}
+
+/// Information at t = 0, scripted policies and the oracle, over `n_eps` layouts each.
+fn baselines(sim: &FoodCollection, n_eps: usize, seed: u64) {
+    let n = sim.n;
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0xba5e);
+    let (mut any, mut seen, mut covered, mut agents_seen) = (0usize, 0usize, 0usize, 0usize);
+    let mut s = sim.clone();
+    for _ in 0..n_eps {
+        s.reset(&mut rng);
+        let mut food_seen = vec![false; n];
+        for i in 0..n {
+            let o = s.observe(i);
+            let f: Vec<usize> = (0..n).filter(|&j| o[4 + 3 * j] == 1.0).collect();
+            any += usize::from(!f.is_empty());
+            seen += f.len();
+            agents_seen += (0..n - 1).filter(|&k| o[4 + 3 * n + 3 * k] == 1.0).count();
+            f.iter().for_each(|&j| food_seen[j] = true);
+        }
+        covered += food_seen.iter().filter(|&&b| b).count();
+    }
+    let per = (n_eps * n) as f64;
+    println!(
+        "INFO view {:.2}: at t = 0 an agent sees >= 1 food in {:.1}% of cases, {:.2} foods and {:.2} other agents on average; {:.1}% of foods are seen by some agent",
+        sim.view_radius,
+        100.0 * any as f64 / per,
+        seen as f64 / per,
+        agents_seen as f64 / per,
+        100.0 * covered as f64 / per
+    );
+    let uni: Vec<f32> = (0..n_eps)
+        .map(|_| {
+            let mut s = sim.clone();
+            play(&mut s, None, 1, Mode::Sample, &mut rng).ret
+        })
+        .collect();
+    let prop = uni.iter().map(|&r| f64::from(r).powi(2)).sum::<f64>() / uni.iter().map(|&r| f64::from(r)).sum::<f64>();
+    let mut sorted = uni.clone();
+    sorted.sort_by(f32::total_cmp);
+    println!(
+        "BASE uniform {:.3} (sd {:.3}, p10 {:.3} p50 {:.3} p90 {:.3}); reward-proportional sampler over uniform sequences {prop:.3}; valid (>= 2.0) {:.1}%",
+        mean(&uni),
+        sd(&uni),
+        sorted[n_eps / 10],
+        sorted[n_eps / 2],
+        sorted[9 * n_eps / 10],
+        100.0 * uni.iter().filter(|&&r| r >= 2.0).count() as f64 / n_eps as f64
+    );
+    // PD gains: the best of a small grid for the oracle.
+    let mut best = (0.0f32, (1.0, 0.0));
+    for kp in [1.0, 2.0, 4.0, 8.0] {
+        for kd in [0.0, 0.5, 1.0, 2.0] {
+            let mut r2 = ChaCha8Rng::seed_from_u64(seed ^ 0x6a1);
+            let mut s = sim.clone();
+            let r = mean(&(0..200).map(|_| oracle(&mut s, (kp, kd), &mut r2)).collect::<Vec<_>>());
+            if r > best.0 {
+                best = (r, (kp, kd));
+            }
+        }
+    }
+    let gains = best.1;
+    let mut s = sim.clone();
+    let orc: Vec<f32> = (0..n_eps).map(|_| oracle(&mut s, gains, &mut rng)).collect();
+    println!("BASE oracle (full information, best assignment, PD gains kp {} kd {}) {:.3} (sd {:.3})", gains.0, gains.1, mean(&orc), sd(&orc));
+    for script in [Script::Zero, Script::Centre, Script::Nearest, Script::NearestOrCentre, Script::Claim] {
+        let mut s = sim.clone();
+        let r: Vec<f32> = (0..n_eps).map(|_| rollout(&mut s, &mut rng, |_, o, _| scripted(script, o, n, gains)).ret).collect();
+        let mut full = sim.clone();
+        full.view_radius = f64::INFINITY;
+        let rf: Vec<f32> = (0..n_eps).map(|_| rollout(&mut full, &mut rng, |_, o, _| scripted(script, o, n, gains)).ret).collect();
+        println!("BASE scripted {script:?}: {:.3} (sd {:.3}) with the view radius; {:.3} with full observation", mean(&r), sd(&r), mean(&rf));
+    }
+}
+
+/// The loss's residual log(eps + In) - log(eps + Out) at every state t = 1..=T of `eps`,
+/// computed the way `macfn_flow::loss` does (fresh uniform samples), from the learner's own
+/// flow and inverse networks; and log In(s_T) against log R.
+fn residuals(learner: &mut Learner, cfg: &TrainConfig, eps: &[Rollout], rng: &mut ChaCha8Rng) -> (Vec<f64>, f64, f64, f64) {
+    let n = eps[0].data.obs.len();
+    let kh = cfg.k_hat;
+    let log_eps = f64::from(cfg.eps).ln();
+    let lse = |v: &[f32]| {
+        let m = v.iter().cloned().fold(f32::NEG_INFINITY, f32::max) as f64;
+        m + (v.iter().map(|&x| (f64::from(x) - m).exp()).sum::<f64>() / v.len() as f64).ln()
+    };
+    let lae = |a: f64, b: f64| {
+        let m = a.max(b);
+        if m == f64::NEG_INFINITY {
+            m
+        } else {
+            m + ((a - m).exp() + (b - m).exp()).ln()
+        }
+    };
+    let mut sq = vec![0.0f64; T + 1];
+    let (mut xs, mut ys) = (Vec::new(), Vec::new());
+    for ep in eps {
+        let d = &ep.data;
+        let mut lin = vec![0.0f64; T + 1];
+        let mut lout = vec![0.0f64; T + 1];
+        for i in 0..n {
+            let flow = learner.flow(i).expect("flow").clone();
+            let (od, ad) = (flow.obs_dim, flow.act_dim);
+            for t in 1..=T {
+                // inflow
+                let (mut po, mut pa) = (Vec::new(), Vec::new());
+                if cfg.inflow == Inflow::InverseParents {
+                    let mut on = Vec::new();
+                    for _ in 0..kh {
+                        on.extend_from_slice(&d.obs[i][t]);
+                        pa.extend((0..ad).map(|_| rng.gen::<f32>()));
+                    }
+                    let mut g = learner.inverse(i).expect("inverse").clone();
+                    po = g.predict(&on, &pa).expect("parents").to_vec();
+                }
+                if cfg.include_observed || cfg.inflow == Inflow::ObservedEdge {
+                    po.extend_from_slice(&d.obs[i][t - 1]);
+                    pa.extend_from_slice(&d.actions[i][t - 1]);
+                }
+                debug_assert_eq!(po.len() / od, pa.len() / ad);
+                lin[t] += lse(&flow.log_flow(&po, &pa).expect("flow"));
+                if t < T {
+                    let (mut oo, mut oa) = (Vec::new(), Vec::new());
+                    for _ in 0..kh {
+                        oo.extend_from_slice(&d.obs[i][t]);
+                        oa.extend((0..ad).map(|_| rng.gen::<f32>()));
+                    }
+                    if cfg.include_observed {
+                        oo.extend_from_slice(&d.obs[i][t]);
+                        oa.extend_from_slice(&d.actions[i][t]);
+                    }
+                    lout[t] += lse(&flow.log_flow(&oo, &oa).expect("flow"));
+                }
+            }
+        }
+        for t in 1..=T {
+            let out = if t < T { lout[t] } else { f64::from(d.rewards[T - 1]).ln() };
+            sq[t] += (lae(log_eps, lin[t]) - lae(log_eps, out)).powi(2);
+        }
+        xs.push(lin[T]);
+        ys.push(f64::from(d.rewards[T - 1]).ln());
+    }
+    let m = eps.len() as f64;
+    let rms: Vec<f64> = sq.iter().map(|s| (s / m).sqrt()).collect();
+    let (mx, my) = (xs.iter().sum::<f64>() / m, ys.iter().sum::<f64>() / m);
+    let cov: f64 = xs.iter().zip(&ys).map(|(x, y)| (x - mx) * (y - my)).sum::<f64>() / m;
+    let (vx, vy) = (xs.iter().map(|x| (x - mx).powi(2)).sum::<f64>() / m, ys.iter().map(|y| (y - my).powi(2)).sum::<f64>() / m);
+    (rms, cov / (vx * vy).sqrt().max(1e-12), vy.sqrt(), vx.sqrt())
+}
+
+fn main() {
+    let mut cfg = TrainConfig::default();
+    let (mut rounds, mut episodes, mut first, mut updates, mut eval, mut k, mut uniform_n) =
+        (5usize, 32usize, 0usize, 1000usize, 64usize, 1000usize, 1000usize);
+    let (mut n, mut view, mut unit, mut p, mut beta, mut mix, mut elite) = (3usize, 1.0f64, 0.3f64, 1.0f64, 1.0f32, 0.0f64, 1.0f64);
+    let (mut base, mut diag, mut threads) = (false, false, 1usize);
+    for arg in std::env::args().skip(1) {
+        let (key, v) = arg.split_once('=').unwrap_or_else(|| panic!("argument {arg:?} is not key=value"));
+        match key {
+            "rounds" => rounds = num(key, v),
+            "episodes" => episodes = num(key, v),
+            "first" => first = num(key, v),
+            "updates" => updates = num(key, v),
+            "eval" => eval = num(key, v),
+            "uniform_n" => uniform_n = num(key, v),
+            "k" => k = num(key, v),
+            "hidden" => cfg.hidden = widths(v),
+            "inv_hidden" => cfg.inverse_hidden = widths(v),
+            "lr" => cfg.lr = num(key, v),
+            "inv_lr" => cfg.inverse_lr = num(key, v),
+            "batch" => cfg.batch_episodes = num(key, v),
+            "k_hat" => cfg.k_hat = num(key, v),
+            "eps" => cfg.eps = num(key, v),
+            "pretrain" => cfg.inverse_pretrain_updates = num(key, v),
+            "observed" => cfg.include_observed = v != "0",
+            "seed" => cfg.seed = num(key, v),
+            "replay" => cfg.replay_episodes = num(key, v),
+            "inflow" => {
+                cfg.inflow = match v {
+                    "edge" => Inflow::ObservedEdge,
+                    "parents" => Inflow::InverseParents,
+                    _ => panic!("inflow is edge or parents, got {v}"),
+                }
+            }
+            "n" => n = num(key, v),
+            "view" => view = if v == "inf" { f64::INFINITY } else { num(key, v) },
+            "unit" => unit = num(key, v),
+            "p" => p = num(key, v),
+            "beta" => beta = num(key, v),
+            "mix" => mix = num(key, v),
+            "elite" => elite = num(key, v),
+            "baselines" => base = v != "0",
+            "diag" => diag = v != "0",
+            "threads" => threads = num(key, v),
+            _ => panic!("unknown key {key}"),
+        }
+    }
+    if first == 0 {
+        first = episodes;
+    }
+    let args = std::env::args().skip(1).collect::<Vec<_>>().join(" ");
+    let mut sim = FoodCollection::new(n);
+    (sim.view_radius, sim.unit, sim.exponent) = (view, unit, p);
+    let info = sim.info();
+    if base {
+        baselines(&sim, uniform_n, cfg.seed);
+        if rounds == 0 {
+            return;
+        }
+    }
+    eprintln!("config {cfg:?}; rounds {rounds}, episodes {episodes} (first {first}), updates {updates}, eval {eval}, K {k}; n {n} view {view} unit {unit} p {p} beta {beta} mix {mix} elite {elite}");
+    let dir = std::env::temp_dir().join(format!("tune_food_{}_{}", std::process::id(), cfg.seed));
+    let mut trainer = Trainer::new(info.clone().try_into().expect("a valid task"), cfg.clone(), &dir).expect("trainer");
+    trainer.set_threads(threads);
+    let eval_seed = cfg.seed.wrapping_mul(0x9e37_79b9).wrapping_add(77);
+    // Every evaluation plays the same `eval` layouts (and the uniform policy starts with them).
+    let evaluate = |sim: &mut FoodCollection, p: Option<&[Policy]>, mode: Mode, count: usize| -> Vec<Rollout> {
+        let mut r = ChaCha8Rng::seed_from_u64(eval_seed);
+        (0..count).map(|_| play(sim, p, k, mode, &mut r)).collect()
+    };
+    let rets = |v: &[Rollout]| v.iter().map(|r| r.ret).collect::<Vec<f32>>();
+    let uni = rets(&evaluate(&mut sim, None, Mode::Sample, uniform_n.max(eval)));
+    let uni_valid = uni.iter().filter(|&&r| f64::from(r) >= 2.0).count() as f64 / uni.len() as f64;
+    eprintln!("uniform random return ({} episodes): {:.3} (first {eval}: {:.3}); valid {:.1}%", uni.len(), mean(&uni), mean(&uni[..eval]), 100.0 * uni_valid);
+    let p0 = trainer.policies().expect("policies");
+    let initial = mean(&rets(&evaluate(&mut sim, Some(&p0), Mode::Greedy, eval)));
+    let initial_s = mean(&rets(&evaluate(&mut sim, Some(&p0), Mode::Sample, eval)));
+    eprintln!("initial (untrained) greedy return: {initial:.3}, sampled {initial_s:.3}");
+    let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed.wrapping_add(1000));
+    let rule = info.diversity.unwrap_or(Diversity { valid_return: 2.0, distance: 2.0 });
+    let mut distinct = Distinct::new(rule);
+    let (mut sampled_eps, mut train_s, total_s) = (0usize, 0.0f64, Instant::now());
+    let mut policies: Option<Vec<Policy>> = None;
+    let mut greedy_curve = Vec::new();
+    let mut last = (0.0, 0.0);
+    for round in 0..rounds {
+        let count = if round == 0 { first } else { episodes };
+        let collected: Vec<Rollout> = (0..count)
+            .map(|e| {
+                let uniform_mix = policies.is_some() && (e as f64) < mix * count as f64;
+                play(&mut sim, if uniform_mix { None } else { policies.as_deref() }, k, Mode::Sample, &mut rng)
+            })
+            .collect();
+        if policies.is_some() {
+            for r in &collected {
+                let states: Vec<Vec<f64>> = r.states.iter().map(|s| s.iter().map(|&x| f64::from(x)).collect()).collect();
+                distinct.offer(&states, f64::from(r.ret));
+                sampled_eps += 1;
+            }
+        }
+        let collect_r = mean(&rets(&collected));
+        let mut chosen: Vec<&Rollout> = collected.iter().collect();
+        if elite < 1.0 {
+            chosen.sort_by(|a, b| b.ret.total_cmp(&a.ret));
+            chosen.truncate(((elite * count as f64).ceil() as usize).max(1));
+        }
+        let data: Vec<EpisodeData> = chosen
+            .into_iter()
+            .map(|r| {
+                let mut d = r.data.clone();
+                d.rewards.iter_mut().filter(|r| **r > 0.0).for_each(|r| *r = r.powf(beta));
+                d
+            })
+            .collect();
+        trainer.add_episodes(data);
+        let t0 = Instant::now();
+        let stats = trainer.train(updates, |_, _| true).expect("train");
+        train_s += t0.elapsed().as_secs_f64();
+        let pol = trainer.policies().expect("policies");
+        let greedy = mean(&rets(&evaluate(&mut sim, Some(&pol), Mode::Greedy, eval)));
+        let held_out = evaluate(&mut sim, Some(&pol), Mode::Sample, eval);
+        let sampled = mean(&rets(&held_out));
+        let csv = std::fs::read_to_string(dir.join("updates.csv")).unwrap_or_default();
+        let rows: Vec<Vec<f64>> = csv
+            .lines()
+            .filter(|l| !l.starts_with("update"))
+            .rev()
+            .take(updates.max(1))
+            .map(|l| l.split(',').filter_map(|x| x.parse().ok()).collect())
+            .collect();
+        let col = |c: usize| rows.iter().filter_map(|r| r.get(c)).sum::<f64>() / rows.len().max(1) as f64;
+        eprintln!(
+            "round {round}: collected {collect_r:.3} | loss {:.4} -> {:.4} (mean {:.4}; terminal {:.4}, non-terminal {:.4}; in {:.2} out {:.2}) inv {:.5} | greedy {greedy:.3} sampled {sampled:.3} | valid-distinct {}/{sampled_eps} | {:.1} upd/s",
+            stats.first_loss,
+            stats.last_loss,
+            stats.mean_loss,
+            col(2),
+            col(3),
+            col(4),
+            col(5),
+            stats.inverse_loss,
+            distinct.count(),
+            stats.updates_per_s
+        );
+        if diag {
+            trainer.save().expect("save");
+            let bytes = std::fs::read(dir.join("checkpoint.safetensors")).expect("checkpoint");
+            let mut learner = Learner::from_bytes(&bytes).expect("learner");
+            let mut drng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0xd1a9);
+            let uni_eps: Vec<Rollout> = (0..eval).map(|_| play(&mut sim, None, k, Mode::Sample, &mut drng)).collect();
+            for (name, set) in [("flow-sampled", &held_out), ("uniform", &uni_eps)] {
+                let (rms, corr, sdr, sdin) = residuals(&mut learner, &cfg, set, &mut drng);
+                let buckets = [(1, 1), (2, 5), (6, 12), (13, 20), (21, 24), (25, 25)];
+                let by_t: Vec<String> = buckets
+                    .iter()
+                    .map(|&(a, b)| format!("t{a}-{b} {:.3}", (rms[a..=b].iter().map(|x| x * x).sum::<f64>() / (b - a + 1) as f64).sqrt()))
+                    .collect();
+                eprintln!(
+                    "  diag {name}: residual RMS by t: {} | terminal log-inflow vs log R: corr {corr:.3}, sd(log In) {sdin:.3}, sd(log R) {sdr:.3}",
+                    by_t.join(", ")
+                );
+            }
+        }
+        greedy_curve.push(format!("{greedy:.2}"));
+        last = (greedy, sampled);
+        policies = Some(pol);
+    }
+    // The uniform policy's valid-distinct count over the same number of episodes.
+    let mut ud = Distinct::new(info.diversity.unwrap_or(Diversity { valid_return: 2.0, distance: 2.0 }));
+    let mut urng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0x0d15);
+    for _ in 0..sampled_eps {
+        let r = play(&mut sim, None, k, Mode::Sample, &mut urng);
+        let states: Vec<Vec<f64>> = r.states.iter().map(|s| s.iter().map(|&x| f64::from(x)).collect()).collect();
+        ud.offer(&states, f64::from(r.ret));
+    }
+    println!(
+        "RESULT seed {} uniform {:.3} initial {initial:.3} greedy {:.3} sampled {:.3} gain_vs_max {:.3} | curve {} | valid-distinct {}/{sampled_eps} (uniform {}) | train_s {train_s:.0} total_s {:.0} | {args}",
+        cfg.seed,
+        mean(&uni),
+        last.0,
+        last.1,
+        last.0 - mean(&uni).max(initial),
+        greedy_curve.join(" "),
+        distinct.count(),
+        ud.count(),
+        total_s.elapsed().as_secs_f64(),
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
