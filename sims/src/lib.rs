@@ -13,7 +13,7 @@ use macfn_flow::batch::EpisodeData;
 use macfn_msgs::payload::TaskInfo;
 use rand_chacha::ChaCha8Rng;
 
-pub use mpe::FoodCollection;
+pub use mpe::{FoodCollection, PredatorPrey};
 pub use nav::Nav;
 
 /// A cooperative multi-agent task with a fixed episode length and a team reward.

@@ -5,84 +5,12 @@
 
 use macfn_sims::{mpe, FoodCollection, Sim};
 
-#[derive(Default)]
-struct Case {
-    name: String,
-    n: usize,
-    agents: Vec<f64>,
-    foods: Vec<f64>,
-    obs: Vec<Vec<Vec<f64>>>,
-    states: Vec<Vec<f64>>,
-    actions: Vec<Vec<Vec<f64>>>,
-    rewards: Vec<f64>,
-}
-
-fn nums(it: std::str::SplitWhitespace) -> Vec<f64> {
-    it.map(|x| x.parse().unwrap_or_else(|_| panic!("not a number: {x}"))).collect()
-}
-
-fn load() -> Vec<Case> {
-    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/food_fixture.txt");
-    let text = std::fs::read_to_string(path).expect("the fixture (made by sims/tests/make_food_fixture.py)");
-    let mut cases: Vec<Case> = Vec::new();
-    for line in text.lines().filter(|l| !l.starts_with('#') && !l.is_empty()) {
-        let mut w = line.split_whitespace();
-        let key = w.next().expect("a key");
-        if key == "case" {
-            let name = w.next().expect("name").to_string();
-            let n: usize = w.next().expect("n").parse().expect("n");
-            cases.push(Case {
-                name,
-                n,
-                obs: vec![vec![Vec::new(); n]; mpe::T + 1],
-                states: vec![Vec::new(); mpe::T + 1],
-                actions: vec![vec![Vec::new(); n]; mpe::T],
-                rewards: vec![f64::NAN; mpe::T],
-                ..Case::default()
-            });
-            continue;
-        }
-        let c = cases.last_mut().expect("a case line first");
-        let idx = |w: &mut std::str::SplitWhitespace| -> usize { w.next().expect("index").parse().expect("index") };
-        match key {
-            "agents" => c.agents = nums(w),
-            "foods" => c.foods = nums(w),
-            "obs" => {
-                let (t, i) = (idx(&mut w), idx(&mut w));
-                c.obs[t][i] = nums(w);
-            }
-            "state" => {
-                let t = idx(&mut w);
-                c.states[t] = nums(w);
-            }
-            "action" => {
-                let (t, i) = (idx(&mut w), idx(&mut w));
-                c.actions[t][i] = nums(w);
-            }
-            "reward" => {
-                let t = idx(&mut w);
-                c.rewards[t] = nums(w)[0];
-            }
-            _ => panic!("unknown record {key}"),
-        }
-    }
-    cases
-}
-
-fn pairs(v: &[f64]) -> Vec<[f64; 2]> {
-    v.chunks(2).map(|p| [p[0], p[1]]).collect()
-}
-
-fn close(what: &str, got: &[f64], want: &[f64]) {
-    assert_eq!(got.len(), want.len(), "{what}: length");
-    for (k, (g, w)) in got.iter().zip(want).enumerate() {
-        assert!((g - w).abs() < 1e-4, "{what}[{k}]: rust {g} python {w}\n rust   {got:?}\n python {want:?}");
-    }
-}
+mod common;
+use common::{close, load, pairs};
 
 #[test]
 fn replays_the_python_env() {
-    let cases = load();
+    let cases = load("food_fixture.txt");
     assert_eq!(cases.len(), 5, "the fixture's cases");
     let mut contact = false;
     for c in &cases {
@@ -113,7 +41,7 @@ fn replays_the_python_env() {
 /// The fixture has seen and hidden slots, so the view radius is tested both ways.
 #[test]
 fn fixture_covers_seen_and_hidden_entities() {
-    let cases = load();
+    let cases = load("food_fixture.txt");
     let (mut seen, mut hidden) = (0, 0);
     for c in &cases {
         for o in c.obs.iter().flatten() {

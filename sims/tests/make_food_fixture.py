@@ -1,4 +1,4 @@
-"""Dump food-collection-sparse episodes of the Python env (sim_bridge/macfn_bridge/envs/mpe.py,
+"""Dump food-collection-sparse (and predator-prey-sparse) episodes of the Python env (sim_bridge/macfn_bridge/envs/mpe.py,
 mpe2 simple_spread physics) for the Rust re-implementation `macfn_sims::mpe::FoodCollection`
 to replay (sims/tests/food.rs).
 
@@ -18,7 +18,7 @@ import pathlib
 
 import numpy as np
 
-from macfn_bridge.envs.mpe import EPISODE_LEN, FoodCollectionSparse
+from macfn_bridge.envs.mpe import EPISODE_LEN, FoodCollectionSparse, PredatorPreySparse
 
 
 def run(n: int, agents: np.ndarray, foods: np.ndarray, actions: np.ndarray, name: str) -> dict:
@@ -32,6 +32,26 @@ def run(n: int, agents: np.ndarray, foods: np.ndarray, actions: np.ndarray, name
     obs = [np.asarray(o).tolist() for o in env.observations()]
     out = {"name": name, "n": n, "agents": agents.tolist(), "foods": foods.tolist(), "actions": actions.tolist(),
            "obs": [obs], "states": [env.state().tolist()], "rewards": []}
+    for t in range(EPISODE_LEN):
+        res = env.step([actions[t, i] for i in range(n)])
+        out["obs"].append([np.asarray(o).tolist() for o in res.observations])
+        out["states"].append(env.state().tolist())
+        out["rewards"].append(float(res.reward))
+    return out
+
+
+def run_prey(n: int, bodies: np.ndarray, landmarks: np.ndarray, actions: np.ndarray, name: str) -> dict:
+    """predator-prey-sparse: `bodies` are the N predators then the prey ("agents" in the
+    text), `landmarks` the two obstacles ("foods" in the text)."""
+    env = PredatorPreySparse(n_agents=n)
+    env.reset(0)
+    for a, p in zip(env.world.agents, bodies):
+        a.state.p_pos = np.array(p, dtype=np.float64)
+        a.state.p_vel = np.zeros(2)
+    for lm, p in zip(env.world.landmarks, landmarks):
+        lm.state.p_pos = np.array(p, dtype=np.float64)
+    out = {"name": name, "n": n, "agents": bodies.tolist(), "foods": landmarks.tolist(), "actions": actions.tolist(),
+           "obs": [[np.asarray(o).tolist() for o in env.observations()]], "states": [env.state().tolist()], "rewards": []}
     for t in range(EPISODE_LEN):
         res = env.step([actions[t, i] for i in range(n)])
         out["obs"].append([np.asarray(o).tolist() for o in res.observations])
@@ -91,6 +111,25 @@ def main() -> None:
     path = pathlib.Path(__file__).parent / "data" / "food_fixture.txt"
     path.write_text(to_text(cases))
     print(f"wrote {path} ({len(cases)} cases); returns {[round(c['rewards'][-1], 4) for c in cases]}")
+    # predator-prey-sparse: predators chasing (full force towards the prey's start), random
+    # actions with a predator next to a landmark, and the prey pushed at the wall; N = 4
+    prey_cases = []
+    bodies = np.array([[-0.5, -0.5], [0.6, -0.4], [0.0, 0.7], [0.1, 0.1]])
+    landmarks = np.array([[0.3, 0.0], [-0.4, 0.3]])
+    acts = np.zeros((EPISODE_LEN, 3, 5))
+    acts[:, 0, [2, 4]] = 1.0
+    acts[:, 1, [1, 4]] = 1.0
+    acts[:, 2, 3] = 1.0
+    prey_cases.append(run_prey(3, bodies, landmarks, acts, "chase"))
+    bodies = np.array([[0.35, 0.1], [-0.9, 0.9], [0.9, 0.9], [0.95, -0.85]])
+    landmarks = np.array([[0.3, -0.2], [-0.7, -0.7]])
+    prey_cases.append(run_prey(3, bodies, landmarks, rng.uniform(0, 1, (EPISODE_LEN, 3, 5)), "random-wall"))
+    bodies = np.array([[-0.2, -0.2], [0.2, 0.2], [-0.8, 0.5], [0.5, -0.8], [0.0, 0.0]])
+    landmarks = np.array([[0.6, 0.6], [-0.6, -0.6]])
+    prey_cases.append(run_prey(4, bodies, landmarks, rng.uniform(0, 1, (EPISODE_LEN, 4, 5)), "n4-surround"))
+    path = pathlib.Path(__file__).parent / "data" / "prey_fixture.txt"
+    path.write_text(to_text(prey_cases).replace("made by", "predator-prey-sparse (agents: predators then the prey; foods: the landmarks); made by", 1))
+    print(f"wrote {path} ({len(prey_cases)} cases); returns {[round(c['rewards'][-1], 4) for c in prey_cases]}")
 
 
 if __name__ == "__main__":
