@@ -90,6 +90,21 @@ impl FoodCollection {
         self.t = 0;
     }
 
+    /// Restore the state `s` (the layout of [`FoodCollection::state_f64`]), for continuations
+    /// from a recorded state.
+    pub fn set_state(&mut self, s: &[f64]) {
+        let n = self.n;
+        assert_eq!(s.len(), 6 * n + 1, "state of food collection with n = {n}");
+        for i in 0..n {
+            self.pos[i] = [s[4 * i], s[4 * i + 1]];
+            self.vel[i] = [s[4 * i + 2], s[4 * i + 3]];
+        }
+        for j in 0..n {
+            self.foods[j] = [s[4 * n + 2 * j], s[4 * n + 2 * j + 1]];
+        }
+        self.t = (s[6 * n] * T as f64).round() as usize;
+    }
+
     /// Agent positions.
     pub fn agents(&self) -> &[[f64; 2]] {
         &self.pos

@@ -71,3 +71,25 @@ fn reset_draws_layouts_in_the_box() {
     assert!(r.states[0].iter().take(12).enumerate().all(|(k, &x)| if k % 4 < 2 { x.abs() <= 1.0 } else { x == 0.0 }));
     assert!(r.ret > 0.0 && r.ret <= 6.0);
 }
+
+/// A state restored with `set_state` continues exactly like the original.
+#[test]
+fn set_state_restores_the_episode() {
+    use rand::SeedableRng;
+    let mut sim = FoodCollection::new(3);
+    let info = sim.info();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+    sim.reset(&mut rng);
+    let act = |rng: &mut rand_chacha::ChaCha8Rng| (0..3).map(|i| macfn_sims::uniform(&info, i, rng)).collect::<Vec<_>>();
+    for _ in 0..7 {
+        sim.step(&act(&mut rng));
+    }
+    let mut copy = FoodCollection::new(3);
+    copy.set_state(&sim.state_f64());
+    assert_eq!(copy.t(), 7);
+    for _ in 7..mpe::T {
+        let a = act(&mut rng);
+        assert_eq!(sim.step(&a), copy.step(&a));
+        assert_eq!(sim.state_f64(), copy.state_f64());
+    }
+}

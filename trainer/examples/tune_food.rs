@@ -302,12 +302,170 @@ fn residuals(learner: &mut Learner, cfg: &TrainConfig, eps: &[Rollout], rng: &mu
     (rms, cov / (vx * vy).sqrt().max(1e-12), vy.sqrt(), vx.sqrt())
 }
 
+/// Whether the policies' greedy actions point where a food-seeking controller would push:
+/// over the states of `eps` where the agent sees a food, the cosine between the greedy force
+/// u = (a[2] - a[1], a[4] - a[3]) and the PD force towards the nearest seen food, and |u|,
+/// for t < 8, 8 <= t < 16, t >= 16; also for the flow-weighted mean force over the K
+/// candidates (the sampling policy's mean). Returns "cos greedy / cos mean / |u| greedy" per bucket.
+fn alignment(p: &[Policy], eps: &[Rollout], k: usize, rng: &mut ChaCha8Rng) -> String {
+    let n = p.len();
+    let mut acc = [[0.0f64; 4]; 3];
+    for ep in eps {
+        for t in (0..T).step_by(3) {
+            for (i, pol) in p.iter().enumerate() {
+                let o = &ep.data.obs[i][t];
+                let Some(f) =
+                    (0..n).filter(|&j| o[4 + 3 * j] == 1.0).map(|j| (o[5 + 3 * j], o[6 + 3 * j])).min_by(|a, b| (a.0.hypot(a.1)).total_cmp(&b.0.hypot(b.1)))
+                else {
+                    continue;
+                };
+                let want = (4.0 * f.0 - 2.0 * o[0], 4.0 * f.1 - 2.0 * o[1]);
+                let wn = want.0.hypot(want.1).max(1e-6);
+                let cands: Vec<f32> = (0..k * 5).map(|_| rng.gen::<f32>()).collect();
+                let lf = pol.net().log_flow(&o.repeat(k), &cands).expect("flow");
+                let best = (0..k).max_by(|&a, &b| lf[a].total_cmp(&lf[b])).expect("k > 0");
+                let m = lf.iter().cloned().fold(f32::NEG_INFINITY, f32::max);
+                let w: Vec<f32> = lf.iter().map(|&l| (l - m).exp()).collect();
+                let z: f32 = w.iter().sum();
+                let u = |c: &[f32]| (c[2] - c[1], c[4] - c[3]);
+                let g = u(&cands[best * 5..best * 5 + 5]);
+                let mean = (0..k).fold((0.0, 0.0), |acc, j| {
+                    let x = u(&cands[j * 5..j * 5 + 5]);
+                    (acc.0 + w[j] * x.0 / z, acc.1 + w[j] * x.1 / z)
+                });
+                let cos = |x: (f32, f32)| f64::from((x.0 * want.0 + x.1 * want.1) / (x.0.hypot(x.1).max(1e-6) * wn));
+                let b = (t / 8).min(2);
+                acc[b][0] += cos(g);
+                acc[b][1] += cos(mean);
+                acc[b][2] += f64::from(g.0.hypot(g.1));
+                acc[b][3] += 1.0;
+            }
+        }
+    }
+    acc.iter()
+        .zip(["t<8", "t8-15", "t>=16"])
+        .map(|(a, name)| format!("{name} {:.2}/{:.2}/{:.2}", a[0] / a[3].max(1.0), a[1] / a[3].max(1.0), a[2] / a[3].max(1.0)))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+/// What greedy on a perfectly fitted flow would score: with `Inflow::ObservedEdge` the
+/// flow-matching solution is F(s_t, a) = E[R | s_t, a, uniform actions after] (times a
+/// constant), so its greedy agent i plays argmax over `cands` uniform candidates a of the Monte
+/// Carlo estimate (`m` uniform continuations, common random numbers across candidates) of
+/// E[R^beta | s_t, a_i = a, the other agents and all later actions uniform], from the full
+/// state. Mean return over `eps` episodes.
+fn q_uniform_greedy(sim: &FoodCollection, eps: usize, cands: usize, m: usize, beta: f64, seed: u64) -> f32 {
+    let info = sim.info();
+    let n = sim.n;
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut total = 0.0f32;
+    for _ in 0..eps {
+        let mut s = sim.clone();
+        s.reset(&mut rng);
+        let mut ret = 0.0;
+        for t in 0..T {
+            let joint: Vec<Vec<f32>> = (0..n)
+                .map(|i| {
+                    let seeds: Vec<u64> = (0..m).map(|_| rng.gen()).collect();
+                    let mut best = (f64::NEG_INFINITY, vec![0.0; 5]);
+                    for _ in 0..cands {
+                        let a = uniform(&info, i, &mut rng);
+                        let mut q = 0.0;
+                        for &sd in &seeds {
+                            let mut r2 = ChaCha8Rng::seed_from_u64(sd);
+                            let mut c = s.clone();
+                            let mut acts: Vec<Vec<f32>> = (0..n).map(|j| if j == i { a.clone() } else { uniform(&info, j, &mut r2) }).collect();
+                            let mut r = c.step(&acts);
+                            for _ in t + 1..T {
+                                acts = (0..n).map(|j| uniform(&info, j, &mut r2)).collect();
+                                r = c.step(&acts);
+                            }
+                            q += f64::from(r).powf(beta);
+                        }
+                        if q > best.0 {
+                            best = (q, a);
+                        }
+                    }
+                    best.1
+                })
+                .collect();
+            ret += s.step(&joint);
+        }
+        total += ret;
+    }
+    total / eps as f32
+}
+
+/// How well the learned flows rank actions: at states of `eps` (t in `TS`, every agent), 16
+/// uniform candidates a, the true log E[R^beta | s_t, a_i = a, everything else uniform] by Monte
+/// Carlo (48 continuations, common random numbers) against log F_i(o_t, a). Per t: the mean
+/// within-state correlation, sd of the true and learned log-values across candidates, and the
+/// share of the available gain the flow's argmax takes, (Q[argmax F] - mean Q) / (max Q - mean Q).
+fn action_fit(p: &[Policy], sim: &FoodCollection, eps: &[Rollout], beta: f64, rng: &mut ChaCha8Rng) -> String {
+    const TS: [usize; 4] = [0, 6, 12, 18];
+    let (n, nc, m) = (sim.n, 16usize, 48usize);
+    let info = sim.info();
+    let mut out = Vec::new();
+    for &t in &TS {
+        let (mut corr, mut sdq, mut sdf, mut share, mut cnt) = (0.0f64, 0.0f64, 0.0f64, 0.0f64, 0.0f64);
+        for ep in eps.iter().take(24) {
+            let state: Vec<f64> = ep.states[t].iter().map(|&x| f64::from(x)).collect();
+            for (i, pol) in p.iter().enumerate() {
+                let cands: Vec<Vec<f32>> = (0..nc).map(|_| uniform(&info, i, rng)).collect();
+                let seeds: Vec<u64> = (0..m).map(|_| rng.gen()).collect();
+                let q: Vec<f64> = cands
+                    .iter()
+                    .map(|a| {
+                        let sum: f64 = seeds
+                            .iter()
+                            .map(|&sd| {
+                                let mut r2 = ChaCha8Rng::seed_from_u64(sd);
+                                let mut c = sim.clone();
+                                c.set_state(&state);
+                                let mut r = 0.0;
+                                for u in t..T {
+                                    let acts: Vec<Vec<f32>> = (0..n).map(|j| if j == i && u == t { a.clone() } else { uniform(&info, j, &mut r2) }).collect();
+                                    r = c.step(&acts);
+                                }
+                                f64::from(r).powf(beta)
+                            })
+                            .sum();
+                        (sum / m as f64).ln()
+                    })
+                    .collect();
+                let o = &ep.data.obs[i][t];
+                let flat: Vec<f32> = cands.concat();
+                let lf: Vec<f64> = pol.net().log_flow(&o.repeat(nc), &flat).expect("flow").into_iter().map(f64::from).collect();
+                let mq = q.iter().sum::<f64>() / nc as f64;
+                let mf = lf.iter().sum::<f64>() / nc as f64;
+                let vq = q.iter().map(|x| (x - mq).powi(2)).sum::<f64>() / nc as f64;
+                let vf = lf.iter().map(|x| (x - mf).powi(2)).sum::<f64>() / nc as f64;
+                let cov = q.iter().zip(&lf).map(|(a, b)| (a - mq) * (b - mf)).sum::<f64>() / nc as f64;
+                corr += cov / (vq * vf).sqrt().max(1e-12);
+                sdq += vq.sqrt();
+                sdf += vf.sqrt();
+                let qe: Vec<f64> = q.iter().map(|x| x.exp()).collect();
+                let best_f = (0..nc).max_by(|&a, &b| lf[a].total_cmp(&lf[b])).expect("candidates");
+                let qmean = qe.iter().sum::<f64>() / nc as f64;
+                let qmax = qe.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+                share += (qe[best_f] - qmean) / (qmax - qmean).max(1e-12);
+                cnt += 1.0;
+            }
+        }
+        out.push(format!("t{t}: corr {:.2} sd(log Q) {:.3} sd(log F) {:.3} gain share {:.2}", corr / cnt, sdq / cnt, sdf / cnt, share / cnt));
+    }
+    out.join("; ")
+}
+
 fn main() {
     let mut cfg = TrainConfig::default();
     let (mut rounds, mut episodes, mut first, mut updates, mut eval, mut k, mut uniform_n) =
         (5usize, 32usize, 0usize, 1000usize, 64usize, 1000usize, 1000usize);
     let (mut n, mut view, mut unit, mut p, mut beta, mut mix, mut elite) = (3usize, 1.0f64, 0.3f64, 1.0f64, 1.0f32, 0.0f64, 1.0f64);
     let (mut base, mut diag, mut threads) = (false, false, 1usize);
+    // qgreedy=EPISODES,CANDIDATES,ROLLOUTS,BETA: `q_uniform_greedy`, then exit unless rounds > 0
+    let mut qgreedy: Vec<f64> = Vec::new();
     for arg in std::env::args().skip(1) {
         let (key, v) = arg.split_once('=').unwrap_or_else(|| panic!("argument {arg:?} is not key=value"));
         match key {
@@ -346,6 +504,7 @@ fn main() {
             "baselines" => base = v != "0",
             "diag" => diag = v != "0",
             "threads" => threads = num(key, v),
+            "qgreedy" => qgreedy = v.split(',').map(|x| num(key, x)).collect(),
             _ => panic!("unknown key {key}"),
         }
     }
@@ -356,6 +515,15 @@ fn main() {
     let mut sim = FoodCollection::new(n);
     (sim.view_radius, sim.unit, sim.exponent) = (view, unit, p);
     let info = sim.info();
+    if qgreedy.len() == 4 {
+        let (e, c, m, b) = (qgreedy[0] as usize, qgreedy[1] as usize, qgreedy[2] as usize, qgreedy[3]);
+        let t0 = Instant::now();
+        let r = q_uniform_greedy(&sim, e, c, m, b, cfg.seed ^ 0x9);
+        println!("QGREEDY {r:.3} over {e} episodes ({c} candidates, {m} uniform continuations, beta {b}; {:.0} s)", t0.elapsed().as_secs_f64());
+        if rounds == 0 && !base {
+            return;
+        }
+    }
     if base {
         baselines(&sim, uniform_n, cfg.seed);
         if rounds == 0 {
@@ -464,6 +632,8 @@ fn main() {
                     by_t.join(", ")
                 );
             }
+            eprintln!("  diag action ranking vs Monte Carlo E[R | s, a, uniform after]: {}", action_fit(&pol, &sim, &uni_eps, f64::from(beta), &mut drng));
+            eprintln!("  diag alignment with a food-seeking push (cos greedy / cos flow-mean / |u| greedy): {}", alignment(&pol, &uni_eps, k, &mut drng));
         }
         greedy_curve.push(format!("{greedy:.2}"));
         last = (greedy, sampled);
