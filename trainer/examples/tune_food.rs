@@ -19,7 +19,8 @@
 //! Prototypes from the example's side: beta (train on R^beta, the greedy return is still
 //! measured on R), mix (fraction of each collected round's episodes played with uniform
 //! actions instead of the flow policies: an exploration mix), elite (0..1: keep only the
-//! best fraction of each round's collected episodes for training: data selection).
+//! best fraction of each round's collected episodes for training: data selection), alpha
+//! (flow-sampled actions proportional to F^alpha instead of F, in collection and evaluation).
 //! Diagnosis: baselines=1 (information at t = 0, scripted policies, a full-information
 //! oracle; then exits unless rounds > 0), diag=1 (after every round: the loss's residual by
 //! t and the fit of the terminal inflow to log R on held-out episodes).
@@ -59,11 +60,24 @@ fn widths(s: &str) -> Vec<usize> {
 /// One episode with the flow policies (None: uniform actions).
 fn play(sim: &mut FoodCollection, policies: Option<&[Policy]>, k: usize, mode: Mode, rng: &mut ChaCha8Rng) -> Rollout {
     let info = sim.info();
+    let alpha = *ALPHA.get().unwrap_or(&1.0);
     rollout(sim, rng, |i, o, rng| match policies {
+        Some(p) if matches!(mode, Mode::Sample) && alpha != 1.0 => {
+            // Sampling proportional to F^alpha over the K candidates (a prototype: sharper
+            // than the policy's own proportional draw where the learned flows are too flat).
+            let cands: Vec<f32> = (0..k * 5).map(|_| rng.gen::<f32>()).collect();
+            let lf = p[i].net().log_flow(&o.repeat(k), &cands).expect("flow");
+            let w: Vec<f32> = lf.iter().map(|&l| alpha * l).collect();
+            let j = macfn_flow::sample::choose(&w, Mode::Sample, rng);
+            cands[j * 5..j * 5 + 5].to_vec()
+        }
         Some(p) => p[i].act(o, k, mode, rng).expect("act"),
         None => uniform(&info, i, rng),
     })
 }
+
+/// Key `alpha`: flow-sampled actions proportional to F^alpha (default 1, the policy's own draw).
+static ALPHA: std::sync::OnceLock<f32> = std::sync::OnceLock::new();
 
 /// mpe2's 5-dim force for a desired (ux, uy) in [-1, 1]^2.
 fn force(ux: f64, uy: f64) -> Vec<f32> {
@@ -201,6 +215,16 @@ fn baselines(sim: &FoodCollection, n_eps: usize, seed: u64) {
         sorted[9 * n_eps / 10],
         100.0 * uni.iter().filter(|&&r| r >= 2.0).count() as f64 / n_eps as f64
     );
+    for beta in [1.0, 2.0, 4.0, 8.0] {
+        let w: Vec<f64> = uni.iter().map(|&r| f64::from(r).powf(beta)).collect();
+        let z: f64 = w.iter().sum();
+        let ret = uni.iter().zip(&w).map(|(&r, w)| f64::from(r) * w).sum::<f64>() / z;
+        let valid = uni.iter().zip(&w).filter(|(&r, _)| r >= 2.0).map(|(_, w)| w).sum::<f64>() / z;
+        println!(
+            "BASE sampler proportional to R^{beta} over uniform action sequences (the observed-edge target trained on R^{beta}): return {ret:.3}, valid {:.1}%",
+            100.0 * valid
+        );
+    }
     // PD gains: the best of a small grid for the oracle.
     let mut best = (0.0f32, (1.0, 0.0));
     for kp in [1.0, 2.0, 4.0, 8.0] {
@@ -458,6 +482,37 @@ fn action_fit(p: &[Policy], sim: &FoodCollection, eps: &[Rollout], beta: f64, rn
     out.join("; ")
 }
 
+/// The inverse networks' error on held-out transitions (o_{t+1}, a_t) -> o_t, RMS per
+/// part of the observation: own velocity, own position, food slots, other-agent slots, t.
+fn inverse_error(learner: &mut Learner, eps: &[Rollout]) -> String {
+    let n = eps[0].data.obs.len();
+    let groups = [("vel", 0..2), ("pos", 2..4), ("foods", 4..4 + 3 * n), ("others", 4 + 3 * n..6 * n + 1), ("t", 6 * n + 1..6 * n + 2)];
+    let mut sq = vec![0.0f64; groups.len()];
+    let mut cnt = vec![0usize; groups.len()];
+    for i in 0..n {
+        let (mut on, mut a, mut truth) = (Vec::new(), Vec::new(), Vec::new());
+        for ep in eps {
+            for t in 0..T {
+                on.extend_from_slice(&ep.data.obs[i][t + 1]);
+                a.extend_from_slice(&ep.data.actions[i][t]);
+                truth.extend_from_slice(&ep.data.obs[i][t]);
+            }
+        }
+        let mut g = learner.inverse(i).expect("inverse").clone();
+        let pred = g.predict(&on, &a).expect("predict").to_vec();
+        let od = 6 * n + 2;
+        for (pr, tr) in pred.chunks(od).zip(truth.chunks(od)) {
+            for (gi, (_, r)) in groups.iter().enumerate() {
+                for c in r.clone() {
+                    sq[gi] += f64::from(pr[c] - tr[c]).powi(2);
+                    cnt[gi] += 1;
+                }
+            }
+        }
+    }
+    groups.iter().enumerate().map(|(gi, (name, _))| format!("{name} {:.4}", (sq[gi] / cnt[gi].max(1) as f64).sqrt())).collect::<Vec<_>>().join(", ")
+}
+
 fn main() {
     let mut cfg = TrainConfig::default();
     let (mut rounds, mut episodes, mut first, mut updates, mut eval, mut k, mut uniform_n) =
@@ -504,6 +559,7 @@ fn main() {
             "baselines" => base = v != "0",
             "diag" => diag = v != "0",
             "threads" => threads = num(key, v),
+            "alpha" => ALPHA.set(num(key, v)).expect("alpha given twice"),
             "qgreedy" => qgreedy = v.split(',').map(|x| num(key, x)).collect(),
             _ => panic!("unknown key {key}"),
         }
@@ -630,6 +686,12 @@ fn main() {
                 eprintln!(
                     "  diag {name}: residual RMS by t: {} | terminal log-inflow vs log R: corr {corr:.3}, sd(log In) {sdin:.3}, sd(log R) {sdr:.3}",
                     by_t.join(", ")
+                );
+            }
+            if cfg.inflow == Inflow::InverseParents {
+                eprintln!(
+                    "  diag inverse-network parent error (RMS, held-out uniform transitions at the observed action): {}",
+                    inverse_error(&mut learner, &uni_eps)
                 );
             }
             eprintln!("  diag action ranking vs Monte Carlo E[R | s, a, uniform after]: {}", action_fit(&pol, &sim, &uni_eps, f64::from(beta), &mut drng));
