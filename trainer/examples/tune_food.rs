@@ -23,7 +23,8 @@
 //! (flow-sampled actions proportional to F^alpha instead of F, in collection and evaluation).
 //! Diagnosis: baselines=1 (information at t = 0, scripted policies, a full-information
 //! oracle; then exits unless rounds > 0), diag=1 (after every round: the loss's residual by
-//! t and the fit of the terminal inflow to log R on held-out episodes).
+//! t and the fit of the terminal inflow to log R on held-out episodes), final (valid-distinct
+//! among that many fresh flow-sampled episodes after training, and as many uniform ones).
 //!
 //! Prints the uniform policy's return, the untrained networks' greedy return, per round the
 //! collected (flow-sampled) return, greedy and sampled returns, the valid-distinct share,
@@ -518,7 +519,7 @@ fn main() {
     let (mut rounds, mut episodes, mut first, mut updates, mut eval, mut k, mut uniform_n) =
         (5usize, 32usize, 0usize, 1000usize, 64usize, 1000usize, 1000usize);
     let (mut n, mut view, mut unit, mut p, mut beta, mut mix, mut elite) = (3usize, 1.0f64, 0.3f64, 1.0f64, 1.0f32, 0.0f64, 1.0f64);
-    let (mut base, mut diag, mut threads) = (false, false, 1usize);
+    let (mut base, mut diag, mut threads, mut final_n) = (false, false, 1usize, 0usize);
     // qgreedy=EPISODES,CANDIDATES,ROLLOUTS,BETA: `q_uniform_greedy`, then exit unless rounds > 0
     let mut qgreedy: Vec<f64> = Vec::new();
     for arg in std::env::args().skip(1) {
@@ -559,6 +560,7 @@ fn main() {
             "baselines" => base = v != "0",
             "diag" => diag = v != "0",
             "threads" => threads = num(key, v),
+            "final" => final_n = num(key, v),
             "alpha" => ALPHA.set(num(key, v)).expect("alpha given twice"),
             "qgreedy" => qgreedy = v.split(',').map(|x| num(key, x)).collect(),
             _ => panic!("unknown key {key}"),
@@ -709,8 +711,35 @@ fn main() {
         let states: Vec<Vec<f64>> = r.states.iter().map(|s| s.iter().map(|&x| f64::from(x)).collect()).collect();
         ud.offer(&states, f64::from(r.ret));
     }
+    // Key `final`: valid-distinct among that many fresh flow-sampled episodes of the final
+    // policies against as many uniform ones.
+    let mut final_s = String::new();
+    if final_n > 0 {
+        let pol = policies.as_deref().expect("trained policies");
+        let mut frng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0xf1a1);
+        let rule = info.diversity.unwrap_or(Diversity { valid_return: 2.0, distance: 2.0 });
+        let (mut fd, mut fu) = (Distinct::new(rule), Distinct::new(rule));
+        let (mut fr, mut ur) = (Vec::new(), Vec::new());
+        for _ in 0..final_n {
+            for (d, p, rets) in [(&mut fd, Some(pol), &mut fr), (&mut fu, None, &mut ur)] {
+                let r = play(&mut sim, p, k, Mode::Sample, &mut frng);
+                let states: Vec<Vec<f64>> = r.states.iter().map(|s| s.iter().map(|&x| f64::from(x)).collect()).collect();
+                d.offer(&states, f64::from(r.ret));
+                rets.push(r.ret);
+            }
+        }
+        final_s = format!(
+            " | final {final_n}: flow-sampled {:.3} valid-distinct {} (valid {}), uniform {:.3} valid-distinct {} (valid {})",
+            mean(&fr),
+            fd.count(),
+            fd.valid(),
+            mean(&ur),
+            fu.count(),
+            fu.valid()
+        );
+    }
     println!(
-        "RESULT seed {} uniform {:.3} initial {initial:.3} greedy {:.3} sampled {:.3} gain_vs_max {:.3} | curve {} | valid-distinct {}/{sampled_eps} (uniform {}) | train_s {train_s:.0} total_s {:.0} | {args}",
+        "RESULT seed {} uniform {:.3} initial {initial:.3} greedy {:.3} sampled {:.3} gain_vs_max {:.3} | curve {} | valid-distinct {}/{sampled_eps} (uniform {}) | train_s {train_s:.0} total_s {:.0}{final_s} | {args}",
         cfg.seed,
         mean(&uni),
         last.0,
