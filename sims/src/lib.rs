@@ -7,6 +7,7 @@
 //! uses them: episodes in the real loop come from the bridge over ROS.
 
 pub mod modes;
+pub mod mpe;
 pub mod nav;
 pub mod offline;
 
@@ -15,6 +16,7 @@ use macfn_msgs::payload::TaskInfo;
 use rand_chacha::ChaCha8Rng;
 
 pub use modes::Modes;
+pub use mpe::{FoodCollection, PredatorPrey};
 pub use nav::Nav;
 
 /// A cooperative multi-agent task with a fixed episode length and a team reward.
