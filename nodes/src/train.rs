@@ -402,7 +402,14 @@ async fn wait_bag_closed(sub: &Subscription<StringMsg>, c: &Contract, command: u
         };
         if let BagEvent::Closed { path, command: Some(cmd), split_files, .. } = ev {
             if cmd == command {
-                return Ok(split_files.into_iter().chain([path]).map(PathBuf::from).collect());
+                let files: Vec<PathBuf> = split_files.into_iter().chain([path]).map(PathBuf::from).collect();
+                // A closed event naming files this trainer cannot read (another host's recorder,
+                // a forged event) is not the command's bag: logged, ignored, waited past.
+                if let Some(missing) = files.iter().find(|f| !f.is_file()) {
+                    warn!(command, file = %missing.display(), "a closed event names a bag file that does not exist here; ignored");
+                    continue;
+                }
+                return Ok(files);
             }
         }
     }
