@@ -33,7 +33,7 @@ def run(task: str, rounds: int, episodes: int, domain: int) -> dict[str, float]:
     steps = 12 if task == "robot-navigation-sparse" else 25
     updates = episodes * steps // 2
     cmd = [os.path.join(ROOT, "target/release/macfn"), "launch", launch, "--domain-id", str(domain), "--run-dir", run_dir,
-           "--set", f"rounds={rounds}", "--set", f"episodes_per_round={episodes}", "--set", f"updates_per_round={updates}",
+           "--set", f"rounds={rounds}", "--set", f"episodes_per_round={episodes}", "--set", f"first_round_episodes={episodes}", "--set", f"updates_per_round={updates}",
            "--set", "eval_episodes=4"]
     t0 = time.time()
     out = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True)
