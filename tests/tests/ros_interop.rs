@@ -251,6 +251,12 @@ fn the_trainer_ignores_garbage_and_foreign_statuses() -> Result<()> {
             {"op": "match", "key": "status", "agent": 1, "timeout": 30},
             {"op": "pub", "key": "status", "agent": 0, "data": "{garbage"},
             {"op": "pub", "key": "status", "agent": 0, "data": status(1)},
+            // Agent 1's valid status, again after a while: on a loaded host the trainer's reader
+            // may match the probe's writer late, and one sample could land before it does.
+            {"op": "pub", "key": "status", "agent": 1, "data": status(1)},
+            {"op": "sleep", "s": 1.0},
+            {"op": "pub", "key": "status", "agent": 1, "data": status(1)},
+            {"op": "sleep", "s": 2.0},
             {"op": "pub", "key": "status", "agent": 1, "data": status(1)},
             {"op": "sleep", "s": 1.0},
         ]}),
