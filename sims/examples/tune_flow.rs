@@ -7,7 +7,8 @@
 //! evaluation), k (candidates), final (flow-sampled episodes of the final measure), target
 //! (uniform episodes of the reward-proportional target), cell (grid of the terminal TV), and the
 //! trainer's: inflow (parents | edge | pedges), hidden (e.g. 64x64), inv_hidden, lr, inv_lr,
-//! batch, k_hat, eps, pretrain, replay.
+//! batch, k_hat, eps, pretrain, replay; png (a path: the terminal positions of the target, the
+//! flow-sampled and the uniform-policy episodes as a picture).
 //! Prints per round the collected, greedy and sampled returns, then a FINAL line: sampled return
 //! against the target sampler's and the uniform policy's, terminal TV against the uniform policy's.
 
@@ -28,6 +29,7 @@ fn main() {
     let mut cfg = TrainConfig::default();
     let mut budget = Budget { rounds: 8, episodes: 32, updates: 1000, eval: 16, k: 1000 };
     let (mut task, mut n, mut final_n, mut target_n, mut cell) = ("nav".to_string(), 2usize, 4000usize, 20_000usize, None::<f64>);
+    let mut png: Option<std::path::PathBuf> = None;
     for arg in std::env::args().skip(1) {
         let (key, v) = arg.split_once('=').unwrap_or_else(|| panic!("argument {arg:?} is not key=value"));
         let num = || v.parse::<usize>().unwrap_or_else(|_| panic!("{key}={v}: not a count"));
@@ -43,6 +45,7 @@ fn main() {
             "final" => final_n = num(),
             "target" => target_n = num(),
             "cell" => cell = Some(v.parse().expect("cell size")),
+            "png" => png = Some(v.into()),
             "inflow" => {
                 cfg.inflow = match v {
                     "parents" => Inflow::InverseParents,
@@ -86,6 +89,9 @@ fn main() {
     let greedy = offline::mean(&offline::returns(sim.as_mut(), Some(&out.policies), budget.k, Mode::Greedy, 64, &mut rng));
     let p = offline::proportionality(&arena, cell, &sampled, &uniform);
     let args: Vec<String> = std::env::args().skip(1).collect();
+    if let Some(path) = &png {
+        p.picture(path, &format!("{}: terminal positions of all agents ({cell}-unit cells), {}", info.task, args.join(" "))).expect("picture");
+    }
     println!(
         "FINAL sampled {:.3} = {:.2} x target sampler {:.3} (uniform {:.3}) | terminal TV {:.3} = {:.2} x uniform's {:.3} | greedy {greedy:.3} (untrained {:.3}) | {train_s:.0} s | {}",
         p.sampled,

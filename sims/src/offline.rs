@@ -104,7 +104,7 @@ pub fn train(sim: &mut dyn Sim, cfg: TrainConfig, budget: &Budget, dir: &Path, m
 /// How close sampling is to proportional to reward, on a task with an arena whose reward is a
 /// sparse function of the terminal positions (`proportional_target`): the target is uniform
 /// action sequences weighted by R (the measure of `macfn eval` and of the observed-edge inflows).
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone)]
 pub struct Proportionality {
     /// Mean return of the sampled episodes.
     pub sampled: f64,
@@ -116,6 +116,26 @@ pub struct Proportionality {
     pub tv: f64,
     /// TV between the uniform policy's terminal positions and the target's.
     pub uniform_tv: f64,
+    /// The normalised grids: target, sampled, uniform policy.
+    pub grids: [Histogram; 3],
+}
+
+impl Proportionality {
+    /// A picture of the three grids side by side (`macfn eval`'s `terminal.png` layout).
+    pub fn picture(&self, path: &Path, title: &str) -> macfn_trainer::Result<()> {
+        use macfn_trainer::plot::{heatmaps, Grid};
+        let [t, s, u] = &self.grids;
+        heatmaps(
+            path,
+            title,
+            ((t.lo, t.hi), (t.lo, t.hi)),
+            &[
+                Grid { title: "target: uniform sequences weighted by R", mass: &t.mass },
+                Grid { title: &format!("flow sampling (TV {:.3})", self.tv), mass: &s.mass },
+                Grid { title: &format!("uniform policy (TV {:.3})", self.uniform_tv), mass: &u.mass },
+            ],
+        )
+    }
 }
 
 /// Grid of an arena with cells of `cell` units.
@@ -147,5 +167,6 @@ pub fn proportionality(arena: &Arena, cell: f64, sampled: &[Rollout], uniform: &
         uniform: sum(&|r| r) / uniform.len().max(1) as f64,
         tv: got.tv(&target),
         uniform_tv: uni.tv(&target),
+        grids: [target.normalized(), got.normalized(), uni.normalized()],
     }
 }

@@ -28,7 +28,7 @@ fn observed_edge_flows_sample_towards_the_reward_proportional_target_at_a_tiny_b
     let sampled: Vec<_> = (0..1500).map(|_| offline::episode(&mut sim, Some(&out.policies), budget.k, Mode::Sample, &mut rng)).collect();
     let arena = sim_arena(&sim);
     let p = offline::proportionality(&arena, 1.0, &sampled, &uniform);
-    eprintln!("{p:?}");
+    eprintln!("sampled {:.3}, target {:.3}, uniform {:.3}, TV {:.3} (uniform {:.3})", p.sampled, p.target, p.uniform, p.tv, p.uniform_tv);
     // Where the sampled return lies between the uniform policy's (0) and the target sampler's (1).
     let progress = (p.sampled - p.uniform) / (p.target - p.uniform);
     assert!(progress > 0.25, "sampled return {:.3}: {progress:.2} of the way from uniform {:.3} to the target {:.3}", p.sampled, p.uniform, p.target);
