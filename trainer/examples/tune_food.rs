@@ -23,8 +23,12 @@
 //! (flow-sampled actions proportional to F^alpha instead of F, in collection and evaluation).
 //! Diagnosis: baselines=1 (information at t = 0, scripted policies, a full-information
 //! oracle; then exits unless rounds > 0), diag=1 (after every round: the loss's residual by
-//! t and the fit of the terminal inflow to log R on held-out episodes), final (valid-distinct
-//! among that many fresh flow-sampled episodes after training, and as many uniform ones).
+//! t, the fit of the terminal inflow to log R on held-out episodes, the inverse networks'
+//! parent error, the action ranking against Monte Carlo E[R | s, a, uniform after] and the
+//! greedy force's alignment with a food-seeking push), final (valid-distinct among that many
+//! fresh flow-sampled episodes after training, and as many uniform ones),
+//! qgreedy=EPISODES,CANDIDATES,CONTINUATIONS,BETA (greedy on the exact observed-edge target by
+//! Monte Carlo; then exits unless rounds > 0). The results: sims/FOOD.md.
 //!
 //! Prints the uniform policy's return, the untrained networks' greedy return, per round the
 //! collected (flow-sampled) return, greedy and sampled returns, the valid-distinct share,
