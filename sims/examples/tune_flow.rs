@@ -90,7 +90,8 @@ fn main() {
     let p = offline::proportionality(&arena, cell, &sampled, &uniform);
     let args: Vec<String> = std::env::args().skip(1).collect();
     if let Some(path) = &png {
-        p.picture(path, &format!("{}: terminal positions of all agents ({cell}-unit cells), {}", info.task, args.join(" "))).expect("picture");
+        let run: Vec<&str> = args.iter().map(String::as_str).filter(|a| !a.starts_with("png=")).collect();
+        p.picture(path, &format!("{} ({cell}-unit cells): {}", info.task, run.join(" "))).expect("picture");
     }
     println!(
         "FINAL sampled {:.3} = {:.2} x target sampler {:.3} (uniform {:.3}) | terminal TV {:.3} = {:.2} x uniform's {:.3} | greedy {greedy:.3} (untrained {:.3}) | {train_s:.0} s | {}",
