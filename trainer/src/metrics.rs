@@ -164,6 +164,14 @@ mod tests {
         std::fs::write(&path, "a,b\n1,2\n").unwrap();
         let e = read_rows::<Row>(&path).unwrap_err().to_string();
         assert!(e.contains("rows.csv"), "{e}");
+        // A row of the wrong width (a torn write, a hand edit) is refused, not padded, and a
+        // resume's cut leaves the file as it was.
+        let torn = "update,loss,note\n1,0.5,0.5\n2,0.25\n";
+        std::fs::write(&path, torn).unwrap();
+        let e = read_rows::<Row>(&path).unwrap_err().to_string();
+        assert!(e.contains("rows.csv") && e.contains("field"), "{e}");
+        assert!(truncate_rows(&path, |_: &Row| true).is_err());
+        assert_eq!(std::fs::read_to_string(&path).unwrap(), torn);
         std::fs::remove_dir_all(&dir).ok();
     }
 }
