@@ -8,7 +8,7 @@
 //! keys: method (iddpg, maddpg, covdn, comix, facmac), seed, steps (environment-step budget,
 //! default 60000), episodes (per round, default 50), updates (per round, default episodes *
 //! updates_per_episode of the config), eval (greedy episodes per evaluation, default 4),
-//! n (agents), config (a TOML file instead of the reference one), and overrides of the
+//! n (agents), probe (1: print the critic's diagnostics after each round), config (a TOML file instead of the reference one), and overrides of the
 //! config: lr, critic_lr, eps (adam_eps), gamma, tau, batch (episodes), noise (act_noise), noise_final,
 //! anneal (steps), start (start_steps), hidden (e.g. 64x64).
 //! Output: the uniform random policy's return, one line per round, then a RESULT line.
@@ -34,6 +34,7 @@ fn main() {
     let mut seed = 0u64;
     let (mut steps, mut episodes, mut updates, mut eval, mut n) = (60_000u64, 50usize, 0usize, 4usize, 2usize);
     let mut config_path: Option<String> = None;
+    let mut probe = false;
     let mut overrides: Vec<(String, String)> = Vec::new();
     for arg in std::env::args().skip(1) {
         let (key, v) = arg.split_once('=').unwrap_or_else(|| panic!("argument {arg:?} is not key=value"));
@@ -47,6 +48,7 @@ fn main() {
             "eval" => eval = num(v) as usize,
             "n" => n = num(v) as usize,
             "config" => config_path = Some(v.to_string()),
+            "probe" => probe = num(v) != 0,
             _ => overrides.push((key.to_string(), v.to_string())),
         }
     }
@@ -112,7 +114,27 @@ fn main() {
         let stats = learner.train(updates).expect("train");
         train_s += t.elapsed().as_secs_f64();
         let policies = learner.policies().expect("policies");
-        let greedy: Vec<f32> = (0..eval).map(|_| run_episode(&mut sim, &policies, Mode::Greedy, &mut rng).ret).collect();
+        let greedy_eps: Vec<macfn_sims::Rollout> = (0..eval).map(|_| run_episode(&mut sim, &policies, Mode::Greedy, &mut rng)).collect();
+        let greedy: Vec<f32> = greedy_eps.iter().map(|r| r.ret).collect();
+        if probe {
+            // The critic on the first greedy episode: Q at its actions against the discounted
+            // return it got (G_t = gamma^(T-1-t) R), Q with every action at the box's low / high
+            // corner, dQ/da, and the actors' tanh saturation.
+            let r = &greedy_eps[0];
+            let p = learner.probe(&r.data, &r.states).expect("probe");
+            let t_len = p.q_taken.len();
+            let mc: Vec<f32> = (0..t_len).map(|t| cfg.gamma.powi((t_len - 1 - t) as i32) * r.ret).collect();
+            let at = |t: usize| format!("t{t}: q {:.3} mc {:.3} lo {:.3} hi {:.3} dq/da {:+.3}", p.q_taken[t], mc[t], p.q_low[t], p.q_high[t], p.dq_da[t]);
+            let over = p.q_taken.iter().zip(&mc).map(|(q, m)| q - m).sum::<f32>() / t_len as f32;
+            eprintln!(
+                "probe round {round}: saturated {:.3} mean|z| {:.2} | Q - G mean {over:+.3} | {} | {} | {}",
+                p.saturated,
+                p.mean_abs_z,
+                at(0),
+                at(t_len / 2),
+                at(t_len - 1)
+            );
+        }
         let g = mean(&greedy);
         curve.push(g);
         eprintln!(

@@ -524,5 +524,8 @@ impl BaselineLearner {
     }
 }
 
+mod probe;
+pub use probe::Probe;
+
 #[cfg(test)]
 mod tests;
