@@ -6,9 +6,10 @@ use super::BaselineLearner;
 use crate::config::Method;
 use crate::error::{Error, Result};
 use crate::mixer::QmixCache;
-use crate::nets::{ActorCache, QCache};
+use crate::nets::QCache;
 use crate::replay::joint;
 use macfn_flow::batch::EpisodeData;
+use macfn_flow::mlp::MlpCache;
 
 /// Per step t of the probed episode (index t = 0..T).
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -19,7 +20,7 @@ pub struct Probe {
     pub q_low: Vec<f32>,
     /// The same with every agent's action at the box's high corner.
     pub q_high: Vec<f32>,
-    /// dQ/da at the episode's actions, mean over the agents' action elements.
+    /// d(q_taken)/da at the episode's actions, mean over the agents' action elements.
     pub dq_da: Vec<f32>,
     /// Fraction of the actors' outputs on the episode's observations with |tanh z| > 0.99.
     pub saturated: f32,
@@ -57,11 +58,9 @@ impl BaselineLearner {
             .collect();
         let (mut sat, mut absz, mut count) = (0usize, 0.0f32, 0usize);
         for (i, actor) in self.actors.iter().enumerate() {
-            let mut c = ActorCache::default();
-            actor.forward(&obs[i], &mut c);
-            for u in &c.unit {
-                sat += usize::from(u.abs() > 0.99);
-                absz += u.clamp(-1.0 + 1e-7, 1.0 - 1e-7).atanh().abs();
+            for z in actor.mlp.forward(&obs[i], &mut MlpCache::default()) {
+                sat += usize::from(z.tanh().abs() > 0.99);
+                absz += z.abs();
                 count += 1;
             }
         }
@@ -107,7 +106,7 @@ impl BaselineLearner {
                     }
                     _ => {
                         let q = (0..b).map(|r| qs.iter().map(|q| q[r]).sum::<f32>() / n as f32).collect();
-                        let per = if grad { (0..n).map(|i| self.critics[i].action_grad(&caches[i], &vec![1.0; b])).collect() } else { Vec::new() };
+                        let per = if grad { (0..n).map(|i| self.critics[i].action_grad(&caches[i], &vec![1.0 / n as f32; b])).collect() } else { Vec::new() };
                         (q, per)
                     }
                 }

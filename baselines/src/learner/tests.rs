@@ -191,3 +191,47 @@ fn empty_replay_and_bad_tasks_are_errors() {
     t.state_dim = 0;
     assert!(BaselineLearner::new(t, tiny_config(Method::Iddpg), 0).is_err());
 }
+
+#[test]
+fn probe_corners_gradient_and_saturation() {
+    let t = task();
+    let elems: usize = t.agents.iter().map(|a| a.act_dim).sum();
+    for method in Method::ALL {
+        let mut l = learner(method, 3);
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let (ep, st) = random_episode(&mut rng, &t);
+        let p = l.probe(&ep, &st).unwrap();
+        assert_eq!(p.q_taken.len(), ep.len());
+        // The corners are the taken Q of an episode whose actions are at the corner.
+        let mut low = ep.clone();
+        for (acts, a) in low.actions.iter_mut().zip(&t.agents) {
+            acts.iter_mut().for_each(|x| *x = a.action_low.clone());
+        }
+        let pl = l.probe(&low, &st).unwrap();
+        assert_eq!(pl.q_taken, p.q_low, "{method:?}");
+        // dQ/da (mean over the action elements) against moving every action element at t.
+        for step in 0..ep.len() {
+            let q_at = |h: f64| -> f64 {
+                let mut e = ep.clone();
+                e.actions.iter_mut().for_each(|acts| acts[step].iter_mut().for_each(|x| *x += h as f32));
+                f64::from(l.probe(&e, &st).unwrap().q_taken[step])
+            };
+            let fd = (q_at(1e-3) - q_at(-1e-3)) / 2e-3 / elems as f64;
+            close(p.dq_da[step], fd, &format!("{method:?} dQ/da at t={step}"));
+        }
+        assert!((0.0..=1.0).contains(&p.saturated));
+        if method.has_actor() {
+            // A huge output bias saturates every actor output.
+            for a in &mut l.actors {
+                let np = a.mlp.params().len();
+                let ad = a.act_dim();
+                a.mlp.params_mut()[np - ad..].iter_mut().for_each(|b| *b = 50.0);
+            }
+            let ps = l.probe(&ep, &st).unwrap();
+            assert_eq!(ps.saturated, 1.0, "{method:?}");
+            assert!(ps.mean_abs_z > 40.0, "{method:?}: {}", ps.mean_abs_z);
+        } else {
+            assert_eq!(p.saturated, 0.0);
+        }
+    }
+}
