@@ -9,7 +9,7 @@
 //! default 60000), episodes (per round, default 50), updates (per round, default episodes *
 //! updates_per_episode of the config), eval (greedy episodes per evaluation, default 4),
 //! n (agents), probe (1: print the critic's diagnostics after each round), config (a TOML file instead of the reference one), and overrides of the
-//! config: lr, critic_lr, eps (adam_eps), gamma, tau, batch (episodes), noise (act_noise), noise_final,
+//! config: lr, critic_lr, eps (adam_eps), gamma, tau, reg_pre (actor_reg_pre_tanh), batch (episodes), noise (act_noise), noise_final,
 //! anneal (steps), start (start_steps), hidden (e.g. 64x64).
 //! Output: the uniform random policy's return, one line per round, then a RESULT line.
 
@@ -63,6 +63,7 @@ fn main() {
             "critic_lr" => cfg.critic_lr = f(),
             "gamma" => cfg.gamma = f(),
             "tau" => cfg.tau = f(),
+            "reg_pre" => cfg.actor_reg_pre_tanh = f(),
             "eps" => cfg.adam_eps = f(),
             "batch" => cfg.batch_episodes = f() as usize,
             "noise" => cfg.exploration.act_noise = f(),

@@ -137,6 +137,10 @@ pub struct BaselineConfig {
     pub hidden: Vec<usize>,
     /// Weight of the actor's action regulariser mean(tanh(z)^2).
     pub actor_reg: f32,
+    /// Weight of a regulariser mean(z^2) on the actors' pre-tanh outputs (0 = off, the
+    /// reference's choice; README, Credibility: keeps the actors out of tanh saturation).
+    #[serde(default)]
+    pub actor_reg_pre_tanh: f32,
     /// Exploration while collecting.
     pub exploration: ExplorationConfig,
     /// CEM settings (COVDN, COMIX).
@@ -209,11 +213,15 @@ impl BaselineConfig {
             return bad(format!("hidden {:?} needs at least one layer and no zero width", self.hidden));
         }
         let e = &self.exploration;
-        let finite = e.act_noise.is_finite() && e.act_noise_final.is_finite() && self.actor_reg.is_finite();
+        let finite = e.act_noise.is_finite()
+            && e.act_noise_final.is_finite()
+            && self.actor_reg.is_finite()
+            && self.actor_reg_pre_tanh.is_finite()
+            && self.actor_reg_pre_tanh >= 0.0;
         if !(finite && e.act_noise >= 0.0 && e.act_noise_final >= 0.0) {
             return bad(format!(
-                "act_noise {} / act_noise_final {} must be finite and >= 0, actor_reg {} finite",
-                e.act_noise, e.act_noise_final, self.actor_reg
+                "act_noise {} / act_noise_final {} must be finite and >= 0, actor_reg {} finite, actor_reg_pre_tanh {} finite and >= 0",
+                e.act_noise, e.act_noise_final, self.actor_reg, self.actor_reg_pre_tanh
             ));
         }
         let needs_cem = !self.method.has_actor();

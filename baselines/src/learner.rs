@@ -7,7 +7,8 @@
 //!   - MADDPG: Q'_next = Q'(s', mu'_1(o'_1), ..); L = mean_b (Q(s, a) - y)^2.
 //!   - FACMAC: Q'_next = Mix'(Q'_i(o'_i, mu'_i(o'_i)); s'); L = mean_b (Mix(Q_i(o_i, a_i); s) - y)^2.
 //!   - COVDN / COMIX: Q'_next = Mix'(Q'_i(o'_i, CEM_{Q'_i}(o'_i)); s') with VDN or QMIX.
-//! - actor step (with the critic just updated), reg = actor_reg * mean(tanh(z)^2):
+//! - actor step (with the critic just updated), reg = actor_reg * mean(tanh(z)^2)
+//!   + actor_reg_pre_tanh * mean(z^2):
 //!   - IDDPG: L = -mean_{b,i} Q_i(o_i, mu_i(o_i)) + reg.
 //!   - MADDPG: L = -mean_{b,i} Q(s, a_1, .., mu_i(o_i), .., a_N) + reg (the others' replayed actions).
 //!   - FACMAC: L = -mean_b Mix(Q_i(o_i, mu_i(o_i)); s) + reg: every agent's current action at
@@ -514,11 +515,17 @@ impl BaselineLearner {
         }
         // The regulariser over every action element of every agent.
         let elements = (b * self.task.agents.iter().map(|a| a.act_dim).sum::<usize>()) as f32;
-        let reg = self.config.actor_reg;
+        let (reg, reg_pre) = (self.config.actor_reg, self.config.actor_reg_pre_tanh);
         for i in 0..n {
             loss += reg * caches[i].unit.iter().map(|u| u * u).sum::<f32>() / elements;
             let du: Vec<f32> = caches[i].unit.iter().map(|u| 2.0 * reg * u / elements).collect();
-            self.actors[i].backward(&mut caches[i], &d_act[i], &du, &mut opt.grads[i]);
+            let dz: Vec<f32> = if reg_pre > 0.0 {
+                loss += reg_pre * caches[i].pre.iter().map(|z| z * z).sum::<f32>() / elements;
+                caches[i].pre.iter().map(|z| 2.0 * reg_pre * z / elements).collect()
+            } else {
+                Vec::new()
+            };
+            self.actors[i].backward(&mut caches[i], &d_act[i], &du, &dz, &mut opt.grads[i]);
         }
         loss
     }

@@ -100,6 +100,8 @@ pub struct Actor {
 #[derive(Debug, Clone, Default)]
 pub struct ActorCache {
     mlp: MlpCache,
+    /// z (pre-tanh), `n x act_dim`.
+    pub pre: Vec<f32>,
     /// tanh(z), `n x act_dim`, in [-1, 1].
     pub unit: Vec<f32>,
     /// The actions in the box, `n x act_dim`.
@@ -129,6 +131,8 @@ impl Actor {
     pub fn forward<'c>(&self, obs: &[f32], cache: &'c mut ActorCache) -> &'c [f32] {
         let ad = self.act_dim();
         let z = self.mlp.forward(obs, &mut cache.mlp);
+        cache.pre.clear();
+        cache.pre.extend_from_slice(z);
         cache.unit.clear();
         cache.unit.extend(z.iter().map(|z| z.tanh()));
         cache.actions.clear();
@@ -140,15 +144,16 @@ impl Actor {
         &cache.actions
     }
 
-    /// Accumulate into `grads` the parameter gradient of a loss with `d_action = dL/da` and
-    /// `d_unit = dL/d tanh(z)` (the action regulariser), both `n x act_dim`, for the last forward.
-    pub fn backward(&self, cache: &mut ActorCache, d_action: &[f32], d_unit: &[f32], grads: &mut [f32]) {
+    /// Accumulate into `grads` the parameter gradient of a loss with `d_action = dL/da`,
+    /// `d_unit = dL/d tanh(z)` (the action regulariser) and `d_pre = dL/dz` (the pre-tanh
+    /// regulariser; empty = none), all `n x act_dim`, for the last forward.
+    pub fn backward(&self, cache: &mut ActorCache, d_action: &[f32], d_unit: &[f32], d_pre: &[f32], grads: &mut [f32]) {
         let ad = self.act_dim();
         let dz: Vec<f32> = (0..cache.unit.len())
             .map(|e| {
                 let k = e % ad;
                 let u = cache.unit[e];
-                (d_action[e] * 0.5 * (self.high[k] - self.low[k]) + d_unit[e]) * (1.0 - u * u)
+                (d_action[e] * 0.5 * (self.high[k] - self.low[k]) + d_unit[e]) * (1.0 - u * u) + d_pre.get(e).copied().unwrap_or(0.0)
             })
             .collect();
         self.mlp.backward(&mut cache.mlp, &dz, grads);
@@ -258,20 +263,21 @@ mod tests {
         let obs: Vec<f32> = (0..n * 3).map(|_| rng.gen_range(-2.0..2.0)).collect();
         let ca: Vec<f32> = (0..n * 2).map(|_| rng.gen_range(-1.0..1.0)).collect();
         let cu: Vec<f32> = (0..n * 2).map(|_| rng.gen_range(-1.0..1.0)).collect();
+        let cz: Vec<f32> = (0..n * 2).map(|_| rng.gen_range(-1.0..1.0)).collect();
         let mut cache = ActorCache::default();
         let a = actor.forward(&obs, &mut cache).to_vec();
         for row in a.chunks(2) {
             assert!((-1.0..=1.0).contains(&row[0]) && (0.5..=2.0).contains(&row[1]), "{row:?}");
         }
         let mut g = vec![0.0; actor.mlp.params().len()];
-        actor.backward(&mut cache, &ca, &cu, &mut g);
-        // L = sum ca * a + sum cu * tanh(z).
+        actor.backward(&mut cache, &ca, &cu, &cz, &mut g);
+        // L = sum ca * a + sum cu * tanh(z) + sum cz * z.
         let loss = |p: &[f64]| -> f64 {
             let mut q = actor.clone();
             q.mlp.params_mut().iter_mut().zip(p).for_each(|(d, s)| *d = *s as f32);
             let mut c = ActorCache::default();
             q.forward(&obs, &mut c);
-            c.actions.iter().zip(&ca).chain(c.unit.iter().zip(&cu)).map(|(y, w)| f64::from(y * w)).sum()
+            c.actions.iter().zip(&ca).chain(c.unit.iter().zip(&cu)).chain(c.pre.iter().zip(&cz)).map(|(y, w)| f64::from(y * w)).sum()
         };
         let p64: Vec<f64> = actor.mlp.params().iter().map(|&v| f64::from(v)).collect();
         for k in 0..p64.len() {

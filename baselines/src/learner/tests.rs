@@ -97,6 +97,7 @@ fn actor_gradients_match_finite_differences() {
         let mut l = learner(method, 2);
         // Make the regulariser visible next to the Q term.
         l.config.actor_reg = 0.3;
+        l.config.actor_reg_pre_tanh = 0.2;
         let mut batch = Batch::default();
         l.replay.sample(6, &mut l.rng, &mut batch).unwrap();
         l.actor_grads(&batch);
