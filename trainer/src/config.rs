@@ -31,8 +31,11 @@ pub struct TrainConfig {
     /// with 1.0; point-robot and food-collection-sparse trained as stably with either.
     pub eps: f32,
     /// How the loss estimates inflows: `InverseParents` (the paper: inverse-network parents at
-    /// K_hat uniform actions) or `ObservedEdge` (the exact parent, the edge taken; flow
-    /// matching on the tree of action sequences; see `macfn_flow::loss`).
+    /// K_hat uniform actions), `ObservedEdge` (the exact parent, the edge taken; flow
+    /// matching on the tree of action sequences) or `ParentEdges` (every inverse-parent edge
+    /// matched on its own); see `macfn_flow::loss` and BENCHMARKS.md (issue 13) for what each
+    /// gives: `ObservedEdge` samples in proportion to R and learns food collection, the paper's
+    /// keeps the stronger greedy policy on robot-navigation-sparse.
     pub inflow: macfn_flow::Inflow,
     /// Inverse-network updates on all data before the first flow update.
     pub inverse_pretrain_updates: usize,
