@@ -52,16 +52,8 @@ pub enum Error {
     /// A flow policy file, or a flow-policy check, failed.
     #[error(transparent)]
     Flow(#[from] macfn_flow::Error),
-    /// A policy loaded for a different task, agent or dimensions.
-    #[error("policy is for {field} {policy}, this node is {field} {node}")]
-    PolicyMismatch {
-        /// Which field disagrees ("task", "agent", "obs_dim", "act_dim").
-        field: &'static str,
-        /// Value in the policy.
-        policy: String,
-        /// Value of the node.
-        node: String,
-    },
+    // A policy of another task, agent or dimensions is the flow crate's
+    // `PolicyMismatch` (through `Flow`): one wording for every kind of policy file.
 }
 
 /// Result with the crate's [`Error`].

@@ -203,7 +203,7 @@ impl AgentPolicy {
         if let AgentPolicy::Flow(p) = self {
             return Ok(p.check_matches(task, agent, obs_dim, act_dim)?);
         }
-        let mismatch = |field, policy: String, node: String| Err(Error::PolicyMismatch { field, policy, node });
+        let mismatch = |field, policy: String, node: String| Err(Error::Flow(macfn_flow::Error::PolicyMismatch { field, policy, node }));
         let (od, ad) = self.dims();
         if self.task() != task {
             return mismatch("task", format!("{:?}", self.task()), format!("{task:?}"));
