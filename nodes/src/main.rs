@@ -9,6 +9,7 @@ mod agent;
 mod bridge_client;
 mod diagnostics;
 mod eval;
+mod experiment;
 mod launch;
 mod record;
 mod ros;
@@ -55,6 +56,11 @@ enum Cmd {
     Eval(eval::EvalArgs),
     /// Start (part of) a run from a launch file and stop it cleanly.
     Launch(launch::LaunchArgs),
+    /// The paper's comparison: run a grid of launches (resumable), export it for GNU parallel or Slurm, report it.
+    Experiment {
+        #[command(subcommand)]
+        command: experiment::ExperimentCmd,
+    },
     /// Inspect bags.
     Bag {
         #[command(subcommand)]
@@ -87,7 +93,7 @@ fn main() -> std::process::ExitCode {
         Cmd::Agent(a) => Some(agent::node_name(a.id)),
         Cmd::Record(_) => Some(record::NODE_NAME.to_owned()),
         Cmd::Train(_) => Some(train::NODE_NAME.to_owned()),
-        Cmd::Eval(_) | Cmd::Launch(_) | Cmd::Bag { .. } => None,
+        Cmd::Eval(_) | Cmd::Launch(_) | Cmd::Experiment { .. } | Cmd::Bag { .. } => None,
     };
     if default_node.is_none() && !ros_args.is_empty() {
         return fail(&"--ros-args: only the nodes (macfn agent, record, train) take a ROS argument block");
@@ -141,6 +147,7 @@ fn main() -> std::process::ExitCode {
         Cmd::Record(a) => setup().and_then(|s| record::run(a, &c, &s)).map(|()| 0),
         Cmd::Train(a) => setup().and_then(|s| train::run(a, &c, &s)).map(|()| 0),
         Cmd::Launch(a) => launch::run(a, namespace.as_deref()),
+        Cmd::Experiment { command } => experiment::run(command),
         Cmd::Eval(_) if discovery != ros::Discovery::Subnet => {
             Err(anyhow::anyhow!("macfn eval does not apply ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST (only the nodes do); unset it"))
         }

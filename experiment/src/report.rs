@@ -1,0 +1,477 @@
+//! `macfn experiment report`: the run directories of one or more grids -> `README.md`
+//! with tables in the form of the paper's Tables 1 and 2 (mean +- std over seeds of the
+//! final greedy test return and of the valid distinctive trajectories, best in bold), the
+//! paper's numbers beside them, curves against environment steps with std bands (PNG),
+//! time per run and updates/s per method, and one raw CSV of every run's rounds.
+//!
+//! Only finished runs enter a mean; a cell with fewer finished seeds than the grid has says
+//! so ("2 of 3 seeds"), and is never bold; missing, partial and unreadable runs are listed.
+
+use std::{
+    collections::BTreeMap,
+    fmt::Write as _,
+    path::{Path, PathBuf},
+};
+
+use serde::Deserialize;
+
+use crate::{
+    bands::{band_plot, Band, Panel},
+    grid::{Grid, RunSpec, METHODS},
+    io_err,
+    paper::PaperNumbers,
+    runner::{attempts, classify, RunState, SummaryView},
+    stats::mean_std,
+    Error, Result,
+};
+
+/// The fields of a `rounds.csv` row (`macfn_trainer::metrics::RoundRow`) the report reads.
+/// `env_steps` (every environment step the run collected) is newer than the rest: where a
+/// file lacks it, `transitions_seen` (the steps of the collected training episodes) is used.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+pub struct RoundView {
+    pub round: usize,
+    pub transitions_seen: usize,
+    #[serde(default)]
+    pub env_steps: Option<usize>,
+    pub greedy_return_mean: f64,
+    pub distinct_trajectories: usize,
+    pub updates: usize,
+    pub updates_per_s: f64,
+}
+
+impl RoundView {
+    pub fn steps(&self) -> usize {
+        self.env_steps.unwrap_or(self.transitions_seen)
+    }
+}
+
+/// What the report found of one run.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Status {
+    Finished,
+    Partial { rounds_done: usize },
+    Missing,
+    /// The directory cannot be used (another spec, unreadable files): the reason.
+    Broken(String),
+}
+
+/// One run as read.
+#[derive(Clone, Debug)]
+pub struct RunData {
+    pub spec: RunSpec,
+    pub status: Status,
+    pub summary: Option<SummaryView>,
+    pub rows: Vec<RoundView>,
+    /// Wall seconds of all its attempts (`experiment_attempts.json`).
+    pub wall_s: f64,
+}
+
+/// Reads every run of `runs` under `runs_dir`.
+pub fn read_runs(runs: &[RunSpec], runs_dir: &Path) -> Vec<RunData> {
+    runs.iter().map(|spec| read_run(spec, runs_dir)).collect()
+}
+
+fn read_run(spec: &RunSpec, runs_dir: &Path) -> RunData {
+    let dir = spec.dir(runs_dir);
+    let mut data = RunData { spec: spec.clone(), status: Status::Missing, summary: None, rows: Vec::new(), wall_s: 0.0 };
+    if !dir.exists() {
+        return data;
+    }
+    let read = || -> Result<(Status, Option<SummaryView>, Vec<RoundView>, f64)> {
+        let state = classify(spec, &dir)?;
+        let rows: Vec<RoundView> = macfn_trainer::metrics::read_rows(&dir.join("rounds.csv"))?;
+        let wall = attempts(&dir)?.iter().map(|a| a.wall_s).sum();
+        Ok(match state {
+            RunState::Fresh => (Status::Missing, None, rows, wall),
+            RunState::Finished(s) => (Status::Finished, Some(s), rows, wall),
+            RunState::Partial { rounds_done } => (Status::Partial { rounds_done }, None, rows, wall),
+        })
+    };
+    match read() {
+        Ok((status, summary, rows, wall)) => {
+            if status == Status::Finished && rows.len() != spec.rounds {
+                data.status = Status::Broken(format!("finished, but rounds.csv has {} rows for {} rounds", rows.len(), spec.rounds));
+            } else {
+                data.status = status;
+            }
+            data.summary = summary;
+            data.rows = rows;
+            data.wall_s = wall;
+        }
+        Err(e) => data.status = Status::Broken(e.to_string()),
+    }
+    data
+}
+
+/// The cells of one (task, N) column and one method: its runs, in seed order.
+fn cell<'a>(data: &'a [RunData], col: &(String, usize), method: &str) -> Vec<&'a RunData> {
+    data.iter().filter(|d| d.spec.task == col.0 && d.spec.agents == col.1 && d.spec.method == method).collect()
+}
+
+/// A table cell: mean +- std over the finished seeds, and whether every seed finished.
+struct Cell {
+    mean_std: Option<(f64, f64)>,
+    finished: usize,
+    seeds: usize,
+}
+
+fn summarise(runs: &[&RunData], value: impl Fn(&SummaryView) -> f64) -> Cell {
+    let vals: Vec<f64> = runs.iter().filter(|d| d.status == Status::Finished).filter_map(|d| d.summary.as_ref()).map(&value).collect();
+    Cell { mean_std: mean_std(&vals), finished: vals.len(), seeds: runs.len() }
+}
+
+fn col_title(col: &(String, usize)) -> String {
+    format!("{} N={}", col.0, col.1)
+}
+
+fn col_file(col: &(String, usize)) -> String {
+    format!("{}-n{}", col.0, col.1)
+}
+
+/// Markdown table rows: method x columns, `digits` decimals, the best complete mean of
+/// each column in bold.
+fn value_table(out: &mut String, grid: &Grid, data: &[RunData], cols: &[(String, usize)], digits: usize, header: &str, value: fn(&SummaryView) -> f64) {
+    let cells: Vec<Vec<Cell>> = grid.methods.iter().map(|m| cols.iter().map(|c| summarise(&cell(data, c, m), value)).collect()).collect();
+    let best: Vec<Option<f64>> = (0..cols.len())
+        .map(|j| {
+            cells.iter().filter(|row| row[j].finished == row[j].seeds && row[j].seeds > 0).filter_map(|row| row[j].mean_std.map(|m| m.0)).reduce(f64::max)
+        })
+        .collect();
+    let _ = writeln!(out, "| {header} | {} |", cols.iter().map(col_title).collect::<Vec<_>>().join(" | "));
+    let _ = writeln!(out, "|---|{}", "---|".repeat(cols.len()));
+    for (m, row) in grid.methods.iter().zip(&cells) {
+        let shown: Vec<String> = row
+            .iter()
+            .zip(&best)
+            .map(|(c, b)| match c.mean_std {
+                None => format!("missing (0 of {} seeds)", c.seeds),
+                Some((mean, std)) => {
+                    let text = format!("{mean:.digits$} ± {std:.digits$}");
+                    if c.finished < c.seeds {
+                        format!("{text} ({} of {} seeds)", c.finished, c.seeds)
+                    } else if b.is_some_and(|b| format!("{b:.digits$}") == format!("{mean:.digits$}")) {
+                        format!("**{text}**")
+                    } else {
+                        text
+                    }
+                }
+            })
+            .collect();
+        let _ = writeln!(out, "| {} | {} |", method_label(m), shown.join(" | "));
+    }
+}
+
+/// The paper's spelling of a method.
+pub fn method_label(m: &str) -> String {
+    match m {
+        "macfn" => "MACFN".into(),
+        "iddpg" => "IDDPG".into(),
+        "maddpg" => "MADDPG".into(),
+        "covdn" => "COVDN".into(),
+        "comix" => "COMIX".into(),
+        "facmac" => "FACMAC".into(),
+        other => other.into(),
+    }
+}
+
+fn paper_table(out: &mut String, paper: &PaperNumbers, grid: &Grid, cols: &[(String, usize)]) {
+    let Some(task) = cols.first().map(|c| c.0.clone()) else { return };
+    for t in paper.for_task(&task, "greedy_return") {
+        let ns: Vec<usize> = t.agents.iter().copied().filter(|n| cols.iter().any(|c| c.1 == *n)).collect();
+        if ns.is_empty() {
+            continue;
+        }
+        let _ = writeln!(out, "\nThe paper's {} ({}, {} seeds; {}):\n", t.label, task, t.seeds, paper.source);
+        let _ = writeln!(out, "| method | {} |", ns.iter().map(|n| format!("{task} N={n}")).collect::<Vec<_>>().join(" | "));
+        let _ = writeln!(out, "|---|{}", "---|".repeat(ns.len()));
+        let best: Vec<f64> = ns
+            .iter()
+            .map(|n| {
+                let j = t.agents.iter().position(|a| a == n).expect("filtered");
+                t.values.values().map(|v| v[j][0]).fold(f64::MIN, f64::max)
+            })
+            .collect();
+        for m in METHODS.iter().filter(|m| grid.methods.iter().any(|g| g == *m)) {
+            let Some(v) = t.values.get(*m) else { continue };
+            let cells: Vec<String> = ns
+                .iter()
+                .zip(&best)
+                .map(|(n, b)| {
+                    let j = t.agents.iter().position(|a| a == n).expect("filtered");
+                    let text = format!("{:.2} ± {:.2}", v[j][0], v[j][1]);
+                    if v[j][0] == *b {
+                        format!("**{text}**")
+                    } else {
+                        text
+                    }
+                })
+                .collect();
+            let _ = writeln!(out, "| {} | {} |", method_label(m), cells.join(" | "));
+        }
+        let _ = writeln!(out, "\n{}", paper.comparability);
+    }
+}
+
+/// The column groups of a grid: one per task with several agent counts (the paper's
+/// Tables 1 and 2), then one of every task at a single count.
+fn groups(grid: &Grid) -> Vec<(String, Vec<(String, usize)>)> {
+    let mut out = Vec::new();
+    let mut singles = Vec::new();
+    for t in &grid.tasks {
+        let cols: Vec<(String, usize)> = t.agents.iter().map(|&n| (t.kind.name.to_owned(), n)).collect();
+        if cols.len() > 1 {
+            out.push((t.kind.name.to_owned(), cols));
+        } else {
+            singles.extend(cols);
+        }
+    }
+    if !singles.is_empty() {
+        out.insert(0, ("every task at one agent count".to_owned(), singles));
+    }
+    out
+}
+
+/// Mean +- std over the finished runs of a cell, per round: (mean env steps, mean, std);
+/// a round enters only when every finished seed has a finite value there.
+fn curve(runs: &[&RunData], value: fn(&RoundView) -> f64) -> Vec<(f64, f64, f64)> {
+    let done: Vec<&&RunData> = runs.iter().filter(|d| d.status == Status::Finished).collect();
+    let rounds = done.iter().map(|d| d.rows.len()).min().unwrap_or(0);
+    let mut pts = Vec::new();
+    for r in 0..rounds {
+        let ys: Vec<f64> = done.iter().map(|d| value(&d.rows[r])).collect();
+        if ys.iter().any(|y| !y.is_finite()) {
+            continue;
+        }
+        let xs: Vec<f64> = done.iter().map(|d| d.rows[r].steps() as f64).collect();
+        let (Some((x, _)), Some((m, s))) = (mean_std(&xs), mean_std(&ys)) else { continue };
+        pts.push((x, m, s));
+    }
+    pts
+}
+
+fn plot_column(path: &Path, grid: &Grid, data: &[RunData], col: &(String, usize)) -> Result<()> {
+    let panel = |title: &str, y: &str, value: fn(&RoundView) -> f64| Panel {
+        title: title.to_owned(),
+        x_label: "environment steps".into(),
+        y_label: y.to_owned(),
+        bands: grid
+            .methods
+            .iter()
+            .map(|m| {
+                let runs = cell(data, col, m);
+                let finished = runs.iter().filter(|d| d.status == Status::Finished).count();
+                let name = if finished == runs.len() { method_label(m) } else { format!("{} ({finished} of {} seeds)", method_label(m), runs.len()) };
+                Band { name, color: METHODS.iter().position(|x| x == m).unwrap_or(7), points: curve(&runs, value) }
+            })
+            .collect(),
+    };
+    let panels = [
+        panel("greedy test return (mean ± std over seeds)", "return", |r| r.greedy_return_mean),
+        panel("valid distinctive trajectories", "count", |r| r.distinct_trajectories as f64),
+    ];
+    band_plot(path, &format!("{} ({})", col_title(col), grid.name), &panels)
+}
+
+/// Every run's `rounds.csv` rows in one CSV, each row led by the run's id, task, agents,
+/// method, seed and status; the columns are the union of the files' headers (a run whose
+/// file lacks one leaves it empty).
+fn raw_csv(path: &Path, data: &[RunData], runs_dir: &Path) -> Result<usize> {
+    let mut header: Vec<String> = Vec::new();
+    let mut tables: Vec<(&RunData, Vec<BTreeMap<String, String>>)> = Vec::new();
+    for d in data {
+        let file = d.spec.dir(runs_dir).join("rounds.csv");
+        if !file.exists() || matches!(d.status, Status::Missing | Status::Broken(_)) {
+            continue;
+        }
+        let parse = |e: csv::Error| Error::Parse { path: file.display().to_string(), detail: e.to_string() };
+        let mut reader = csv::Reader::from_path(&file).map_err(parse)?;
+        let h: Vec<String> = reader.headers().map_err(parse)?.iter().map(str::to_owned).collect();
+        for name in &h {
+            if !header.contains(name) {
+                header.push(name.clone());
+            }
+        }
+        let mut rows = Vec::new();
+        for rec in reader.records() {
+            let rec = rec.map_err(parse)?;
+            rows.push(h.iter().cloned().zip(rec.iter().map(str::to_owned)).collect());
+        }
+        tables.push((d, rows));
+    }
+    let io = |e: csv::Error| Error::Parse { path: path.display().to_string(), detail: e.to_string() };
+    let mut w = csv::Writer::from_path(path).map_err(io)?;
+    let lead = ["run", "task", "agents", "method", "seed", "status"];
+    w.write_record(lead.iter().map(|s| s.to_string()).chain(header.iter().cloned())).map_err(io)?;
+    let mut n = 0;
+    for (d, rows) in &tables {
+        let status = status_word(&d.status);
+        for row in rows {
+            let lead = [d.spec.id.clone(), d.spec.task.clone(), d.spec.agents.to_string(), d.spec.method.clone(), d.spec.seed.to_string(), status.clone()];
+            w.write_record(lead.into_iter().chain(header.iter().map(|h| row.get(h).cloned().unwrap_or_default()))).map_err(io)?;
+            n += 1;
+        }
+    }
+    w.flush().map_err(io_err(path))?;
+    Ok(n)
+}
+
+fn status_word(s: &Status) -> String {
+    match s {
+        Status::Finished => "finished".into(),
+        Status::Partial { rounds_done } => format!("partial ({rounds_done} rounds)"),
+        Status::Missing => "missing".into(),
+        Status::Broken(why) => format!("unusable: {why}"),
+    }
+}
+
+/// Options of [`write_report`].
+pub struct ReportOptions {
+    pub runs_dir: PathBuf,
+    pub out: PathBuf,
+    /// The paper's numbers (None: no paper tables).
+    pub paper: Option<PaperNumbers>,
+    /// The command line that made the report (written at its top).
+    pub command: String,
+}
+
+/// What [`write_report`] wrote.
+#[derive(Debug, Default)]
+pub struct Written {
+    pub readme: PathBuf,
+    pub pictures: Vec<PathBuf>,
+    pub csvs: Vec<PathBuf>,
+    /// Runs per status word (finished, partial, missing, unusable) over all grids.
+    pub counts: BTreeMap<String, usize>,
+}
+
+/// Writes `<out>/README.md`, `<out>/<grid>/<task>-n<N>.png` and `<out>/<grid>/rounds.csv` for `grids`.
+pub fn write_report(grids: &[Grid], opts: &ReportOptions) -> Result<Written> {
+    let mut written = Written { readme: opts.out.join("README.md"), ..Default::default() };
+    let mut md = String::new();
+    let _ = writeln!(md, "# Experiments (issue 14): MACFN against IDDPG, MADDPG, COVDN, COMIX and FACMAC\n");
+    let _ = writeln!(md, "Made by `{}` from the run directories under `{}`; regenerate it rather than edit it.\n", opts.command, opts.runs_dir.display());
+    let _ = writeln!(
+        md,
+        "How to read it: every cell is the mean ± std (population std, numpy's `np.std`) over the seeds of a method's \
+         **finished** runs: the final greedy (noise-free) test return (`summary.json` `greedy_return_after`), and the valid \
+         distinctive trajectories among the episodes the run collected (`distinct_trajectories`: return at least the task's \
+         validity threshold, farther apart than its distance threshold; the same thresholds for every method). **Bold**: the \
+         best mean of a column among cells where every seed finished. A cell with fewer finished seeds says so and is never \
+         bold; partial and missing runs never enter a mean. Curves: mean ± std band over the finished seeds per round, against \
+         the environment steps collected (`rounds.csv` `env_steps`, else `transitions_seen`).\n"
+    );
+    for grid in grids {
+        let runs = grid.expand();
+        let data = read_runs(&runs, &opts.runs_dir);
+        let sub = opts.out.join(&grid.name);
+        std::fs::create_dir_all(&sub).map_err(io_err(&sub))?;
+        let _ = writeln!(md, "## Grid `{}` ({})\n", grid.name, grid.path.display());
+        if !grid.description.is_empty() {
+            let _ = writeln!(md, "{}\n", grid.description);
+        }
+        let _ = writeln!(md, "Methods: {}. Seeds: {:?}.\n", grid.methods.iter().map(|m| method_label(m)).collect::<Vec<_>>().join(", "), grid.seeds);
+        let _ = writeln!(md, "| task | launch file | agents | budget (launch `--set`s, the same for every method) |\n|---|---|---|---|");
+        for t in &grid.tasks {
+            let sets: Vec<String> = t.sets.iter().map(|(k, v)| format!("{k}={v}")).collect();
+            let _ = writeln!(md, "| {} | `{}` | {:?} | {} |", t.kind.name, t.launch.display(), t.agents, sets.join(", "));
+        }
+        let mut counts: BTreeMap<String, usize> = BTreeMap::new();
+        for d in &data {
+            let word = match d.status {
+                Status::Finished => "finished",
+                Status::Partial { .. } => "partial",
+                Status::Missing => "missing",
+                Status::Broken(_) => "unusable",
+            };
+            *counts.entry(word.into()).or_default() += 1;
+            *written.counts.entry(word.into()).or_default() += 1;
+        }
+        let _ = writeln!(
+            md,
+            "\nRuns: {} of {}; {}.\n",
+            counts.get("finished").copied().unwrap_or(0),
+            data.len(),
+            counts.iter().map(|(k, v)| format!("{v} {k}")).collect::<Vec<_>>().join(", ")
+        );
+        for (title, cols) in groups(grid) {
+            let _ = writeln!(md, "### {title}: final greedy test return\n");
+            value_table(&mut md, grid, &data, &cols, 2, "method", |s| s.greedy_return_after);
+            if let Some(paper) = &opts.paper {
+                paper_table(&mut md, paper, grid, &cols);
+            }
+            let _ = writeln!(md, "\n### {title}: valid distinctive trajectories\n");
+            value_table(&mut md, grid, &data, &cols, 1, "method", |s| s.distinct_trajectories as f64);
+            let _ = writeln!(md);
+            let mut rules: Vec<String> = Vec::new();
+            for col in &cols {
+                let mut seen: Vec<(f64, Option<f64>)> = Vec::new();
+                for d in data.iter().filter(|d| d.spec.task == col.0 && d.spec.agents == col.1) {
+                    if let Some(s) = &d.summary {
+                        if !seen.contains(&(s.distinct_threshold, s.valid_return)) {
+                            seen.push((s.distinct_threshold, s.valid_return));
+                        }
+                    }
+                }
+                let shown: Vec<String> =
+                    seen.iter().map(|(d, v)| format!("valid from return {}, distinct beyond {d}", v.map_or("(any)".into(), |v| v.to_string()))).collect();
+                if !shown.is_empty() {
+                    let warn = if seen.len() > 1 { " (**runs disagree**: not comparable)" } else { "" };
+                    rules.push(format!("{}: {}{warn}", col_title(col), shown.join("; ")));
+                }
+            }
+            if !rules.is_empty() {
+                let _ = writeln!(md, "Thresholds: {}.\n", rules.join("; "));
+            }
+        }
+        let _ = writeln!(md, "### Curves\n");
+        for col in grid.columns() {
+            let png = sub.join(format!("{}.png", col_file(&col)));
+            plot_column(&png, grid, &data, &col)?;
+            let _ = writeln!(md, "![{}]({}/{}.png)\n", col_title(&col), grid.name, col_file(&col));
+            written.pictures.push(png);
+        }
+        let _ = writeln!(md, "### Time per run and training speed\n");
+        let _ = writeln!(md, "Wall seconds per finished run (all its attempts, from `experiment_attempts.json`) and updates/s of training (mean over its rounds), mean over the finished seeds:\n");
+        let cols = grid.columns();
+        let _ = writeln!(md, "| method | {} |", cols.iter().map(col_title).collect::<Vec<_>>().join(" | "));
+        let _ = writeln!(md, "|---|{}", "---|".repeat(cols.len()));
+        let mut grid_wall = 0.0;
+        for m in &grid.methods {
+            let cells: Vec<String> = cols
+                .iter()
+                .map(|c| {
+                    let done: Vec<&RunData> = cell(&data, c, m).into_iter().filter(|d| d.status == Status::Finished).collect();
+                    let wall: Vec<f64> = done.iter().map(|d| d.wall_s).filter(|w| *w > 0.0).collect();
+                    let ups: Vec<f64> = done.iter().filter_map(|d| mean_std(&d.rows.iter().map(|r| r.updates_per_s).collect::<Vec<_>>()).map(|x| x.0)).collect();
+                    grid_wall += wall.iter().sum::<f64>();
+                    match (mean_std(&wall), mean_std(&ups)) {
+                        (None, None) => "-".into(),
+                        (w, u) => format!("{} s, {} upd/s", w.map_or("?".into(), |w| format!("{:.0}", w.0)), u.map_or("?".into(), |u| format!("{:.0}", u.0))),
+                    }
+                })
+                .collect();
+            let _ = writeln!(md, "| {} | {} |", method_label(m), cells.join(" | "));
+        }
+        let _ = writeln!(md, "\nWall time of the finished runs together: {:.1} h.\n", grid_wall / 3600.0);
+        let not_done: Vec<&RunData> = data.iter().filter(|d| d.status != Status::Finished).collect();
+        if !not_done.is_empty() {
+            let _ = writeln!(md, "### Runs not finished\n");
+            let _ = writeln!(md, "| run | status |\n|---|---|");
+            for d in not_done {
+                let _ = writeln!(md, "| `{}` | {} |", d.spec.id, status_word(&d.status));
+            }
+            let _ = writeln!(md);
+        }
+        let csv_path = sub.join("rounds.csv");
+        let rows = raw_csv(&csv_path, &data, &opts.runs_dir)?;
+        let _ = writeln!(md, "Raw data: [`{}/rounds.csv`]({}/rounds.csv), every round of every run ({rows} rows).\n", grid.name, grid.name);
+        written.csvs.push(csv_path);
+    }
+    let readme = &written.readme;
+    std::fs::write(readme, md).map_err(io_err(readme))?;
+    Ok(written)
+}
+
+#[cfg(test)]
+mod tests;

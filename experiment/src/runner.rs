@@ -1,0 +1,438 @@
+//! Running a grid: one `macfn launch` per run, one after another, each in its own run
+//! directory, ROS domain and namespace, its output in `<run>/experiment.log`.
+//!
+//! Resuming: before launching, the run directory is read against the run's spec
+//! ([`classify`]): a run whose `summary.json` matches is skipped; a started one is launched
+//! again in the same directory with the rounds it still lacks (the trainer resumes from
+//! its `checkpoint.safetensors`, and its `--rounds` counts the rounds of that call); a
+//! directory made by another spec is refused, never overwritten. Ctrl-C (or SIGTERM) is
+//! passed to the running launch as SIGINT, which stops its processes cleanly; the
+//! checkpoint stays, and the next `macfn experiment run` resumes that run.
+
+use std::{
+    collections::BTreeMap,
+    io::Write as _,
+    path::{Path, PathBuf},
+    process::{Command, Stdio},
+    sync::atomic::{AtomicBool, Ordering},
+    time::{Duration, Instant, SystemTime},
+};
+
+use indicatif::{MultiProgress, ProgressBar, ProgressDrawTarget, ProgressStyle};
+use nix::{sys::signal, unistd::Pid};
+use serde::{Deserialize, Serialize};
+
+use crate::{
+    grid::{takes_method, RunSpec},
+    io_err, Error, Result,
+};
+
+/// `<run>/experiment.json`: the spec a run directory was made for.
+pub const SPEC_FILE: &str = "experiment.json";
+/// `<run>/experiment.log`: the launch's output, every attempt appended.
+pub const LOG_FILE: &str = "experiment.log";
+/// `<run>/experiment_attempts.json`: wall time and exit of every attempt.
+pub const ATTEMPTS_FILE: &str = "experiment_attempts.json";
+/// The trainer's checkpoint (a run with rounds done and without it cannot resume).
+pub const CHECKPOINT: &str = "checkpoint.safetensors";
+
+/// What a run directory is made for; equal specs mean the same run.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SpecFile {
+    pub id: String,
+    pub task: String,
+    pub agents: usize,
+    pub method: String,
+    pub seed: u64,
+    pub launch: String,
+    pub rounds: usize,
+    pub namespace: String,
+    /// Every launch `--set` of the run (with `rounds` the whole run's).
+    pub sets: BTreeMap<String, String>,
+}
+
+impl From<&RunSpec> for SpecFile {
+    fn from(s: &RunSpec) -> Self {
+        Self {
+            id: s.id.clone(),
+            task: s.task.clone(),
+            agents: s.agents,
+            method: s.method.clone(),
+            seed: s.seed,
+            launch: s.launch.display().to_string(),
+            rounds: s.rounds,
+            namespace: s.namespace.clone(),
+            sets: s.sets.clone(),
+        }
+    }
+}
+
+impl SpecFile {
+    /// The fields where `self` (on disk) and `want` differ, as "key: disk vs want".
+    fn differences(&self, want: &SpecFile) -> Vec<String> {
+        let mut d = Vec::new();
+        let mut field = |k: &str, a: String, b: String| {
+            if a != b {
+                d.push(format!("{k} {a} there, {b} now"));
+            }
+        };
+        field("id", self.id.clone(), want.id.clone());
+        field("launch", self.launch.clone(), want.launch.clone());
+        field("namespace", self.namespace.clone(), want.namespace.clone());
+        let keys: std::collections::BTreeSet<&String> = self.sets.keys().chain(want.sets.keys()).collect();
+        for k in keys {
+            let show = |v: Option<&String>| v.map_or("(unset)".to_string(), |v| format!("{v:?}"));
+            field(k, show(self.sets.get(k)), show(want.sets.get(k)));
+        }
+        d
+    }
+}
+
+/// The fields of the trainer's `summary.json` (`macfn_trainer::rounds::Summary`) the grid reads.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+pub struct SummaryView {
+    pub task: String,
+    pub agents: usize,
+    /// Rounds of the last trainer call, from `first_round`.
+    pub rounds: usize,
+    pub first_round: usize,
+    pub episodes_seen: usize,
+    pub transitions_seen: usize,
+    pub updates: u64,
+    pub distinct_trajectories: usize,
+    pub distinct_threshold: f64,
+    pub valid_trajectories: usize,
+    pub valid_return: Option<f64>,
+    pub greedy_return_before: f64,
+    pub greedy_return_after: f64,
+}
+
+impl SummaryView {
+    /// Reads `<dir>/summary.json` (`None` when there is none).
+    pub fn read(dir: &Path) -> Result<Option<Self>> {
+        let path = dir.join("summary.json");
+        if !path.exists() {
+            return Ok(None);
+        }
+        let text = std::fs::read_to_string(&path).map_err(io_err(&path))?;
+        serde_json::from_str(&text).map(Some).map_err(|e| Error::Parse { path: path.display().to_string(), detail: format!("not a trainer summary: {e}") })
+    }
+
+    /// The last round the run reached.
+    pub fn last_round(&self) -> usize {
+        (self.first_round + self.rounds).saturating_sub(1)
+    }
+}
+
+/// What a run directory holds against its spec.
+#[derive(Clone, Debug, PartialEq)]
+pub enum RunState {
+    /// No directory (or an empty one): the run starts from scratch.
+    Fresh,
+    /// `summary.json` matches the spec: skipped.
+    Finished(SummaryView),
+    /// Started, not finished: `rounds_done` rounds in `rounds.csv`; launched again for the rest.
+    Partial { rounds_done: usize },
+}
+
+impl RunState {
+    /// One word (and the rounds) for listings.
+    pub fn label(&self, spec: &RunSpec) -> String {
+        match self {
+            RunState::Fresh => "to run".into(),
+            RunState::Finished(_) => "finished".into(),
+            RunState::Partial { rounds_done } => format!("partial ({rounds_done}/{} rounds)", spec.rounds),
+        }
+    }
+}
+
+/// Complete rows of `<dir>/rounds.csv` (lines after the header ending in a newline).
+pub fn rounds_done(dir: &Path) -> Result<usize> {
+    let path = dir.join("rounds.csv");
+    match std::fs::read(&path) {
+        Ok(bytes) => Ok(bytes.iter().filter(|&&b| b == b'\n').count().saturating_sub(1)),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(0),
+        Err(e) => Err(io_err(&path)(e)),
+    }
+}
+
+fn run_err(spec: &RunSpec, dir: &Path, detail: impl Into<String>) -> Error {
+    Error::Run { run: spec.id.clone(), dir: dir.display().to_string(), detail: detail.into() }
+}
+
+/// Reads the run directory `dir` against `spec`: fresh, finished or partial; a directory
+/// made for another spec, or one that cannot resume, is an error saying what to do.
+pub fn classify(spec: &RunSpec, dir: &Path) -> Result<RunState> {
+    let spec_path = dir.join(SPEC_FILE);
+    if !spec_path.exists() {
+        let empty = match std::fs::read_dir(dir) {
+            Ok(mut entries) => entries.next().is_none(),
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => true,
+            Err(e) => return Err(io_err(dir)(e)),
+        };
+        if empty {
+            return Ok(RunState::Fresh);
+        }
+        return Err(run_err(spec, dir, format!("the directory exists but has no {SPEC_FILE}: it was not made by `macfn experiment run`; move it away or use another --runs-dir")));
+    }
+    let text = std::fs::read_to_string(&spec_path).map_err(io_err(&spec_path))?;
+    let disk: SpecFile = serde_json::from_str(&text).map_err(|e| Error::Parse { path: spec_path.display().to_string(), detail: e.to_string() })?;
+    let want = SpecFile::from(spec);
+    let diff = disk.differences(&want);
+    if !diff.is_empty() {
+        return Err(run_err(
+            spec,
+            dir,
+            format!("made for another spec ({}); delete the directory to rerun it, or use another --runs-dir", diff.join("; ")),
+        ));
+    }
+    if let Some(s) = SummaryView::read(dir)? {
+        if s.task != spec.task || s.agents != spec.agents || s.last_round() != spec.rounds {
+            return Err(run_err(
+                spec,
+                dir,
+                format!(
+                    "summary.json is of {} with {} agents up to round {}, the spec says {} with {} agents and {} rounds; delete the directory to rerun it",
+                    s.task,
+                    s.agents,
+                    s.last_round(),
+                    spec.task,
+                    spec.agents,
+                    spec.rounds
+                ),
+            ));
+        }
+        return Ok(RunState::Finished(s));
+    }
+    let done = rounds_done(dir)?;
+    if done > spec.rounds {
+        return Err(run_err(spec, dir, format!("rounds.csv has {done} rounds, more than the spec's {}", spec.rounds)));
+    }
+    if done > 0 && !dir.join(CHECKPOINT).exists() {
+        return Err(run_err(spec, dir, format!("rounds.csv has {done} rounds but there is no {CHECKPOINT} to resume from; delete the directory to rerun it")));
+    }
+    Ok(RunState::Partial { rounds_done: done })
+}
+
+/// The `macfn` arguments that launch (or resume) `spec` in `dir`: the launch file, run
+/// directory, domain (`domain`, the run's unless pinned), namespace and every `--set`,
+/// with `rounds` the rounds still to run. `method` is passed only to a launch file that
+/// takes it ([`crate::grid::Grid::check_launch_files`] refuses other methods there).
+pub fn launch_args(spec: &RunSpec, dir: &Path, rounds_done: usize, domain: u16, with_method: bool) -> Vec<String> {
+    let mut args = vec![
+        "launch".to_string(),
+        spec.launch.display().to_string(),
+        "--run-dir".into(),
+        dir.display().to_string(),
+        "--domain-id".into(),
+        domain.to_string(),
+        "--namespace".into(),
+        spec.namespace.clone(),
+    ];
+    for (k, v) in &spec.sets {
+        if k == "method" && !with_method {
+            continue;
+        }
+        let v = if k == "rounds" { spec.rounds.saturating_sub(rounds_done).to_string() } else { v.clone() };
+        args.push("--set".into());
+        args.push(format!("{k}={v}"));
+    }
+    args
+}
+
+/// One attempt of a run (`experiment_attempts.json`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Attempt {
+    /// Start, seconds since the Unix epoch.
+    pub started: u64,
+    pub wall_s: f64,
+    pub rounds_before: usize,
+    pub rounds_after: usize,
+    /// The launch's exit code (None: killed by a signal).
+    pub exit: Option<i32>,
+    pub domain: u16,
+}
+
+/// Every attempt recorded in `dir`.
+pub fn attempts(dir: &Path) -> Result<Vec<Attempt>> {
+    let path = dir.join(ATTEMPTS_FILE);
+    if !path.exists() {
+        return Ok(Vec::new());
+    }
+    let text = std::fs::read_to_string(&path).map_err(io_err(&path))?;
+    serde_json::from_str(&text).map_err(|e| Error::Parse { path: path.display().to_string(), detail: e.to_string() })
+}
+
+fn record_attempt(dir: &Path, a: Attempt) -> Result<()> {
+    let mut all = attempts(dir)?;
+    all.push(a);
+    let text = serde_json::to_string_pretty(&all).expect("attempts serialise");
+    macfn_trainer::write_atomic(&dir.join(ATTEMPTS_FILE), text.as_bytes())?;
+    Ok(())
+}
+
+/// How one launch ended.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Outcome {
+    Finished(SummaryView),
+    /// Stopped by Ctrl-C/SIGTERM; resumable.
+    Interrupted,
+    /// The launch failed (exit code, or finished without a matching summary); see the log.
+    Failed(String),
+}
+
+/// How to start `macfn launch`.
+#[derive(Clone, Debug)]
+pub struct Launcher {
+    /// The `macfn` binary.
+    pub macfn: PathBuf,
+    /// The repository root: the launches' working directory (launch files and their
+    /// relative paths are read from it).
+    pub root: PathBuf,
+    /// Extra environment of every launch (e.g. MACFN_PYTHON).
+    pub env: Vec<(String, String)>,
+}
+
+impl Launcher {
+    /// Launches (or resumes) `spec` in `dir`, its output appended to `dir/experiment.log`;
+    /// `tick(rounds_done)` is called about every half second while it runs; `stop` set
+    /// (Ctrl-C) passes SIGINT to the launch and waits for it to stop.
+    pub fn run(&self, spec: &RunSpec, dir: &Path, domain: u16, stop: &AtomicBool, mut tick: impl FnMut(usize)) -> Result<Outcome> {
+        let state = classify(spec, dir)?;
+        let before = match &state {
+            RunState::Finished(s) => return Ok(Outcome::Finished(s.clone())),
+            RunState::Fresh => 0,
+            RunState::Partial { rounds_done } => *rounds_done,
+        };
+        std::fs::create_dir_all(dir).map_err(io_err(dir))?;
+        let spec_text = serde_json::to_string_pretty(&SpecFile::from(spec)).expect("spec serialises");
+        macfn_trainer::write_atomic(&dir.join(SPEC_FILE), spec_text.as_bytes())?;
+        let args = launch_args(spec, dir, before, domain, takes_method(&self.root, spec)?);
+        let log_path = dir.join(LOG_FILE);
+        let mut log = std::fs::OpenOptions::new().create(true).append(true).open(&log_path).map_err(io_err(&log_path))?;
+        let started = SystemTime::now().duration_since(SystemTime::UNIX_EPOCH).map_or(0, |d| d.as_secs());
+        writeln!(log, "== macfn experiment: {} (rounds done {before} of {}), at unix time {started}", spec.id, spec.rounds).map_err(io_err(&log_path))?;
+        writeln!(log, "== {} {}", self.macfn.display(), args.join(" ")).map_err(io_err(&log_path))?;
+        let err_log = log.try_clone().map_err(io_err(&log_path))?;
+        let mut cmd = Command::new(&self.macfn);
+        cmd.args(&args).current_dir(&self.root).envs(self.env.iter().cloned()).stdin(Stdio::null()).stdout(log).stderr(err_log);
+        // Its own process group: a terminal's Ctrl-C reaches only us, and we stop the launch once.
+        std::os::unix::process::CommandExt::process_group(&mut cmd, 0);
+        let t0 = Instant::now();
+        let mut child = cmd.spawn().map_err(|e| run_err(spec, dir, format!("cannot start {}: {e}", self.macfn.display())))?;
+        let mut forwarded = false;
+        let status = loop {
+            if let Some(s) = child.try_wait().map_err(io_err(dir))? {
+                break s;
+            }
+            if stop.load(Ordering::SeqCst) && !forwarded {
+                let _ = signal::kill(Pid::from_raw(child.id() as i32), signal::Signal::SIGINT);
+                forwarded = true;
+            }
+            tick(rounds_done(dir).unwrap_or(before));
+            std::thread::sleep(Duration::from_millis(500));
+        };
+        let after = rounds_done(dir)?;
+        record_attempt(dir, Attempt { started, wall_s: t0.elapsed().as_secs_f64(), rounds_before: before, rounds_after: after, exit: status.code(), domain })?;
+        if forwarded || status.code() == Some(130) {
+            return Ok(Outcome::Interrupted);
+        }
+        if !status.success() {
+            return Ok(Outcome::Failed(format!("macfn launch exited with {status}; see {}", log_path.display())));
+        }
+        match classify(spec, dir)? {
+            RunState::Finished(s) => Ok(Outcome::Finished(s)),
+            other => Ok(Outcome::Failed(format!("macfn launch ended without a summary matching the run ({}); see {}", other.label(spec), log_path.display()))),
+        }
+    }
+}
+
+/// Options of [`run_grid`].
+#[derive(Clone, Debug)]
+pub struct GridRun {
+    pub runs_dir: PathBuf,
+    /// Pin every run to this domain (`--domain-id`, or the caller's ROS_DOMAIN_ID) instead of the grid's block.
+    pub domain: Option<u16>,
+    /// Show the progress bars (off: plain lines only).
+    pub progress: bool,
+}
+
+/// What [`run_grid`] did.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct GridOutcome {
+    pub skipped: Vec<String>,
+    pub finished: Vec<String>,
+    pub failed: Vec<(String, String)>,
+    /// The run that was stopped by Ctrl-C (the grid stops there).
+    pub interrupted: Option<String>,
+}
+
+/// Runs `runs` one after another (finished ones skipped), with a progress bar over them
+/// and one over the current run's rounds; a failed run is reported and the next one
+/// starts; Ctrl-C stops the current run (resumable) and the grid.
+pub fn run_grid(launcher: &Launcher, runs: &[RunSpec], opts: &GridRun, stop: &AtomicBool) -> Result<GridOutcome> {
+    // Refuse a conflicting directory before anything starts, not hours into the grid.
+    let states: Vec<RunState> = runs.iter().map(|s| classify(s, &s.dir(&opts.runs_dir))).collect::<Result<_>>()?;
+    let multi = MultiProgress::with_draw_target(if opts.progress { ProgressDrawTarget::stderr() } else { ProgressDrawTarget::hidden() });
+    let grid_bar = multi.add(ProgressBar::new(runs.len() as u64));
+    grid_bar.set_style(ProgressStyle::with_template("grid {pos}/{len} runs [{elapsed_precise}] {wide_bar} {msg}").expect("template"));
+    let mut out = GridOutcome::default();
+    let say = |line: String| {
+        if opts.progress {
+            multi.println(&line).ok();
+        } else {
+            eprintln!("{line}");
+        }
+    };
+    for (spec, state) in runs.iter().zip(&states) {
+        if let RunState::Finished(_) = state {
+            out.skipped.push(spec.id.clone());
+            grid_bar.inc(1);
+            continue;
+        }
+        if stop.load(Ordering::SeqCst) {
+            break;
+        }
+        let dir = spec.dir(&opts.runs_dir);
+        let domain = opts.domain.unwrap_or(spec.domain);
+        grid_bar.set_message(spec.id.clone());
+        let run_bar = multi.add(ProgressBar::new(spec.rounds as u64));
+        run_bar.set_style(ProgressStyle::with_template("  {msg} round {pos}/{len} [{elapsed_precise}] {bar:30}").expect("template"));
+        run_bar.set_message(format!("{} (domain {domain})", spec.id));
+        say(format!("[experiment] {}: {} -> {} (log {})", spec.id, state.label(spec), dir.display(), dir.join(LOG_FILE).display()));
+        let t0 = Instant::now();
+        let result = launcher.run(spec, &dir, domain, stop, |done| run_bar.set_position(done as u64));
+        run_bar.finish_and_clear();
+        multi.remove(&run_bar);
+        match result? {
+            Outcome::Finished(s) => {
+                say(format!(
+                    "[experiment] {} finished in {:.0} s: greedy return {:.3} (before {:.3}), {} valid distinctive trajectories",
+                    spec.id,
+                    t0.elapsed().as_secs_f64(),
+                    s.greedy_return_after,
+                    s.greedy_return_before,
+                    s.distinct_trajectories
+                ));
+                out.finished.push(spec.id.clone());
+                grid_bar.inc(1);
+            }
+            Outcome::Interrupted => {
+                say(format!("[experiment] {} interrupted; `macfn experiment run` again resumes it from its checkpoint", spec.id));
+                out.interrupted = Some(spec.id.clone());
+                break;
+            }
+            Outcome::Failed(why) => {
+                say(format!("[experiment] {} FAILED: {why}", spec.id));
+                out.failed.push((spec.id.clone(), why));
+                grid_bar.inc(1);
+            }
+        }
+    }
+    grid_bar.finish_and_clear();
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests;
