@@ -13,7 +13,7 @@ use crate::batch::EpisodeData;
 use crate::error::{check_len, Error, Result};
 use crate::flow_net::{FlowNet, DEFAULT_HIDDEN};
 use crate::inverse::{InverseNet, DEFAULT_INVERSE_HIDDEN, DEFAULT_INVERSE_LR};
-use crate::loss::{flow_matching_loss, AgentSpec, LossConfig, LossStats, LossWorkspace, PhaseTimes};
+use crate::loss::{flow_matching_loss, trajectory_balance_loss, AgentSpec, LossConfig, LossStats, LossWorkspace, Objective, PhaseTimes};
 use crate::policy::Policy;
 use crate::sample::check_box;
 use crate::weights::{self, f32_bytes, json, meta_field, mlp_tensors, read_f32, read_mlp};
@@ -156,16 +156,13 @@ impl Learner {
     /// One Adam step of every F_i on the flow-matching loss of `episodes`.
     pub fn train_flows(&mut self, episodes: &[EpisodeData]) -> Result<LossStats> {
         self.grads.iter_mut().for_each(|g| g.iter_mut().for_each(|x| *x = 0.0));
-        let stats = flow_matching_loss(
-            &self.config.agents,
-            &self.flows,
-            self.inverses.as_mut_slice(),
-            episodes,
-            &self.config.loss,
-            &mut self.rng,
-            &mut self.ws,
-            &mut self.grads,
-        )?;
+        let (agents, loss) = (&self.config.agents, &self.config.loss);
+        let stats = match loss.objective {
+            Objective::FlowMatching => {
+                flow_matching_loss(agents, &self.flows, self.inverses.as_mut_slice(), episodes, loss, &mut self.rng, &mut self.ws, &mut self.grads)?
+            }
+            Objective::TrajectoryBalance => trajectory_balance_loss(agents, &self.flows, episodes, loss, &mut self.rng, &mut self.ws, &mut self.grads)?,
+        };
         let t = std::time::Instant::now();
         for ((f, a), g) in self.flows.iter_mut().zip(&mut self.flow_adam).zip(&mut self.grads) {
             a.step(f.mlp.params_mut(), g);

@@ -39,6 +39,6 @@ pub mod weights;
 pub use error::{Error, Result};
 pub use flow_net::FlowNet;
 pub use learner::{Learner, LearnerConfig};
-pub use loss::{AgentSpec, Inflow, KHatRule, LossConfig, LossStats, PhaseTimes};
+pub use loss::{AgentSpec, Inflow, KHatRule, LossConfig, LossStats, Objective, PhaseTimes};
 pub use policy::{Policy, PolicyMeta};
 pub use sample::Mode;

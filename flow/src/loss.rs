@@ -75,6 +75,17 @@ pub enum Inflow {
     ParentEdges,
 }
 
+/// What the flows are trained to satisfy.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+pub enum Objective {
+    /// The paper's flow matching, per state, with inflows as [`Inflow`] says.
+    #[default]
+    FlowMatching,
+    /// Trajectory balance over whole episodes, with the flow networks normalised over their
+    /// boxes as the policies and log Z fitted to each batch ([`balance`]); `inflow` is unused.
+    TrajectoryBalance,
+}
+
 /// Loss options.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -95,6 +106,9 @@ pub struct LossConfig {
     /// How inflows are estimated (default: the paper's inverse parents).
     #[serde(default)]
     pub inflow: Inflow,
+    /// The objective (default: the paper's flow matching).
+    #[serde(default)]
+    pub objective: Objective,
     /// Threads of the loss (the result does not depend on them); not saved with a checkpoint.
     #[serde(skip, default = "crate::par::default_threads")]
     pub threads: usize,
@@ -108,6 +122,7 @@ impl Default for LossConfig {
             include_observed: true,
             eps: 0.01,
             inflow: Inflow::InverseParents,
+            objective: Objective::FlowMatching,
             threads: crate::par::default_threads(),
         }
     }
@@ -248,6 +263,8 @@ pub struct LossWorkspace {
     parents: Vec<Vec<f32>>,
     workers: Vec<Worker>,
     chunks: Vec<Chunk>,
+    /// [`trajectory_balance_loss`]: per episode, activations kept between its two passes.
+    slots: Vec<balance::Slot>,
     /// Phase times of the last call.
     pub times: PhaseTimes,
 }
@@ -299,6 +316,26 @@ struct Setup<'a> {
     log_volumes: Vec<f64>,
 }
 
+/// Error unless the config, specs, networks, gradient buffers and episodes fit each other.
+fn check_inputs(specs: &[AgentSpec], flows: &[FlowNet], episodes: &[EpisodeData], cfg: &LossConfig, grads: &[Vec<f32>]) -> Result<()> {
+    let n_agents = specs.len();
+    cfg.validate(n_agents)?;
+    if flows.len() != n_agents || grads.len() != n_agents {
+        return Err(Error::Config(format!("{n_agents} agents but {} flow nets and {} gradient buffers", flows.len(), grads.len())));
+    }
+    let dims: Vec<(usize, usize)> = specs.iter().map(|s| (s.obs_dim, s.act_dim)).collect();
+    for (i, (s, f)) in specs.iter().zip(flows).enumerate() {
+        check_box(&s.action_low, &s.action_high)?;
+        if s.action_low.len() != s.act_dim || f.obs_dim != s.obs_dim || f.act_dim != s.act_dim || grads[i].len() != f.mlp.params().len() {
+            return Err(Error::Config(format!("agent {i}: spec, flow network and gradient buffer disagree")));
+        }
+    }
+    for (e, ep) in episodes.iter().enumerate() {
+        ep.validate(&dims, e)?;
+    }
+    Ok(())
+}
+
 /// Compute the loss over `episodes` and add its gradient (w.r.t. each agent's flow
 /// parameters) into `grads[i]`. Episodes are validated first. Uses
 /// `cfg.threads` threads; the result does not depend on that number.
@@ -316,20 +353,11 @@ pub fn flow_matching_loss<P: Parents + ?Sized>(
     let t0 = std::time::Instant::now();
     let threads = cfg.threads.max(1);
     let n_agents = specs.len();
-    cfg.validate(n_agents)?;
-    if flows.len() != n_agents || grads.len() != n_agents {
-        return Err(Error::Config(format!("{n_agents} agents but {} flow nets and {} gradient buffers", flows.len(), grads.len())));
+    check_inputs(specs, flows, episodes, cfg, grads)?;
+    if cfg.objective != Objective::FlowMatching {
+        return Err(Error::Config(format!("flow_matching_loss called with objective {:?}", cfg.objective)));
     }
     let dims: Vec<(usize, usize)> = specs.iter().map(|s| (s.obs_dim, s.act_dim)).collect();
-    for (i, (s, f)) in specs.iter().zip(flows).enumerate() {
-        check_box(&s.action_low, &s.action_high)?;
-        if s.action_low.len() != s.act_dim || f.obs_dim != s.obs_dim || f.act_dim != s.act_dim || grads[i].len() != f.mlp.params().len() {
-            return Err(Error::Config(format!("agent {i}: spec, flow network and gradient buffer disagree")));
-        }
-    }
-    for (e, ep) in episodes.iter().enumerate() {
-        ep.validate(&dims, e)?;
-    }
     let total_states: usize = episodes.iter().map(|e| e.len()).sum();
     ws.times = PhaseTimes::default();
     if total_states == 0 {
@@ -651,6 +679,9 @@ fn episode_pass(
         lap(3, &mut wk.times);
     }
 }
+
+mod balance;
+pub use balance::trajectory_balance_loss;
 
 #[cfg(test)]
 mod tests;

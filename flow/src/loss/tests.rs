@@ -188,7 +188,7 @@ fn triangle(x: f32) -> f64 {
 
 /// Terminal marginals (8 bins per agent) of flow sampling after training on the two-agent
 /// line task (x_{t+1} = x_t + a_t, a in [-1, 1], T = 2, obs = [x, t], R = bump(x_1) bump(x_2)).
-fn trained_terminal_marginals(inflow: Inflow) -> [[f64; BINS]; 2] {
+fn trained_terminal_marginals(cfg: LossConfig) -> [[f64; BINS]; 2] {
     use crate::adam::{Adam, AdamConfig};
     use crate::policy::Policy;
     use crate::sample::Mode;
@@ -196,7 +196,6 @@ fn trained_terminal_marginals(inflow: Inflow) -> [[f64; BINS]; 2] {
     let specs = [spec(-1.0, 1.0), spec(-1.0, 1.0)];
     let mut flows: Vec<FlowNet> = (0..2).map(|_| FlowNet::new(2, 1, &[64, 64], &mut rng)).collect();
     let mut adams: Vec<Adam> = flows.iter().map(|f| Adam::new(AdamConfig::with_lr(1e-3), f.mlp.params().len())).collect();
-    let cfg = LossConfig { k_hat: 16, inflow, ..LossConfig::default() };
     let policies = |flows: &[FlowNet]| -> Vec<Policy> {
         flows
             .iter()
@@ -230,7 +229,11 @@ fn trained_terminal_marginals(inflow: Inflow) -> [[f64; BINS]; 2] {
         let pols = if step % 20 == 0 || step < 100 { None } else { Some(policies(&flows)) };
         let batch: Vec<EpisodeData> = (0..32).map(|j| rollout(if j % 2 == 0 { None } else { pols.as_deref() }, 32, &mut rng)).collect();
         grads.iter_mut().for_each(|g| g.iter_mut().for_each(|x| *x = 0.0));
-        flow_matching_loss(&specs, &flows, &mut Translation, &batch, &cfg, &mut rng, &mut ws, &mut grads).unwrap();
+        match cfg.objective {
+            Objective::FlowMatching => flow_matching_loss(&specs, &flows, &mut Translation, &batch, &cfg, &mut rng, &mut ws, &mut grads),
+            Objective::TrajectoryBalance => trajectory_balance_loss(&specs, &flows, &batch, &cfg, &mut rng, &mut ws, &mut grads),
+        }
+        .unwrap();
         for ((f, a), g) in flows.iter_mut().zip(&mut adams).zip(&mut grads) {
             a.step(f.mlp.params_mut(), g);
         }
@@ -248,12 +251,17 @@ fn trained_terminal_marginals(inflow: Inflow) -> [[f64; BINS]; 2] {
     hist
 }
 
+/// The flow-matching config of the line-task proportionality tests.
+fn line_cfg(inflow: Inflow) -> LossConfig {
+    LossConfig { k_hat: 16, inflow, ..LossConfig::default() }
+}
+
 /// The learned terminal marginals against the target of the measure the loss uses, with
 /// negative controls: samplers proportional to R^0.5 and R^2 over the same base measure,
 /// and R over the other base measure, must all fall outside the band the learner meets.
 /// Decentralised policies make the agents independent and R = r(x_1) r(x_2) factorises,
 /// so each agent's marginal of R^beta w.r.t. a base density b is proportional to r^beta b.
-fn check_proportional(name: &str, inflow: Inflow, base: fn(f32) -> f64, other_base: fn(f32) -> f64) -> (f64, f64) {
+fn check_proportional(name: &str, cfg: LossConfig, base: fn(f32) -> f64, other_base: fn(f32) -> f64) -> (f64, f64) {
     let target = bin_masses(|x| f64::from(bump(x)) * base(x));
     let controls = [
         ("R^0.5", bin_masses(|x| f64::from(bump(x)).sqrt() * base(x))),
@@ -267,7 +275,7 @@ fn check_proportional(name: &str, inflow: Inflow, base: fn(f32) -> f64, other_ba
     for (what, c) in &controls {
         assert!(tv(c, &target) > band, "{name}: control {what} is within the band");
     }
-    let hist = trained_terminal_marginals(inflow);
+    let hist = trained_terminal_marginals(cfg);
     let tv_learned = 0.5 * (tv(&hist[0], &target) + tv(&hist[1], &target));
     let report: Vec<String> = controls.iter().map(|(w, c)| format!("{w} {:.3}", tv(c, &target))).collect();
     eprintln!("{name}: TV learned {tv_learned:.3}, band {band:.3}; controls {report:?}; hist {hist:?}, target {target:?}");
@@ -288,7 +296,7 @@ fn check_proportional(name: &str, inflow: Inflow, base: fn(f32) -> f64, other_ba
 /// failing, the paper's inflow has been made to work; turn it into the positive check.
 #[test]
 fn inverse_parent_flow_matching_misses_its_target_with_a_fixed_start() {
-    let (tv_learned, band) = check_proportional("inverse parents", Inflow::InverseParents, |_| 1.0, triangle);
+    let (tv_learned, band) = check_proportional("inverse parents", line_cfg(Inflow::InverseParents), |_| 1.0, triangle);
     assert!(tv_learned > band, "inverse parents: TV learned {tv_learned:.3} is now within {band:.3}: make this the positive test");
 }
 
@@ -297,7 +305,7 @@ fn inverse_parent_flow_matching_misses_its_target_with_a_fixed_start() {
 #[test]
 fn observed_edge_flow_matching_samples_r_over_uniform_action_sequences() {
     // Measured: TV 0.044 against a band of 0.061 (controls 0.12-0.41).
-    let (tv_learned, band) = check_proportional("observed edge", Inflow::ObservedEdge, triangle, |_| 1.0);
+    let (tv_learned, band) = check_proportional("observed edge", line_cfg(Inflow::ObservedEdge), triangle, |_| 1.0);
     assert!(tv_learned < band, "observed edge: TV learned {tv_learned:.3} not below {band:.3}");
 }
 
@@ -305,7 +313,7 @@ fn observed_edge_flow_matching_samples_r_over_uniform_action_sequences() {
 /// action sequences), with the virtual edges of uniform actions through exact parents.
 #[test]
 fn parent_edge_flow_matching_samples_r_over_uniform_action_sequences() {
-    let (tv_learned, band) = check_proportional("parent edges", Inflow::ParentEdges, triangle, |_| 1.0);
+    let (tv_learned, band) = check_proportional("parent edges", line_cfg(Inflow::ParentEdges), triangle, |_| 1.0);
     assert!(tv_learned < band, "parent edges: TV learned {tv_learned:.3} not below {band:.3}");
 }
 
@@ -600,4 +608,140 @@ fn lemma4_estimator_on_flow_networks_matches_quadrature() {
             .exp()
     };
     check_unbiased_and_sqrt_k("flow networks", truth, estimate);
+}
+
+/// Trajectory balance written out with plain loops in f64, drawing the uniform samples in
+/// the documented order (per episode, per agent, T * K_hat): log Z fitted to the batch, the
+/// loss the variance of log P_F - log(eps + R).
+fn naive_balance(specs: &[AgentSpec], flows: &[FlowNet], episodes: &[EpisodeData], cfg: &LossConfig, seed: u64) -> f64 {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let k = cfg.k_hat(specs.len());
+    let flow = |i: usize, o: &[f32], a: f32| -> f64 { f64::from(flows[i].log_flow(o, &[a]).unwrap()[0]).exp() };
+    let mut a = Vec::new();
+    for ep in episodes {
+        let mut log_pf = 0.0;
+        for (i, s) in specs.iter().enumerate() {
+            let (lo, hi) = (s.action_low[0], s.action_high[0]);
+            let u: Vec<f32> = (0..ep.len() * k).map(|_| lo + (hi - lo) * rng.gen::<f32>()).collect();
+            for t in 0..ep.len() {
+                let o = &ep.obs[i][t];
+                let taken = flow(i, o, ep.actions[i][t][0]);
+                let mut sum: f64 = (0..k).map(|kk| flow(i, o, u[t * k + kk])).sum();
+                let mut m = k as f64;
+                if cfg.include_observed {
+                    sum += taken;
+                    m += 1.0;
+                }
+                let integral = f64::from(hi - lo) * sum / m;
+                log_pf += (taken / integral).ln();
+            }
+        }
+        a.push(log_pf - (f64::from(cfg.eps) + f64::from(*ep.rewards.last().unwrap())).ln());
+    }
+    let mean = a.iter().sum::<f64>() / a.len() as f64;
+    a.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / a.len() as f64
+}
+
+fn balance_of(specs: &[AgentSpec], flows: &[FlowNet], eps: &[EpisodeData], cfg: &LossConfig, seed: u64) -> (LossStats, Vec<Vec<f32>>) {
+    let mut grads: Vec<Vec<f32>> = flows.iter().map(|f| vec![0.0; f.mlp.params().len()]).collect();
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let s = trajectory_balance_loss(specs, flows, eps, cfg, &mut rng, &mut LossWorkspace::default(), &mut grads).unwrap();
+    (s, grads)
+}
+
+fn terminal_rewards(t_len: usize, r: f32) -> Vec<f32> {
+    (0..t_len).map(|t| if t + 1 == t_len { r } else { 0.0 }).collect()
+}
+
+#[test]
+fn trajectory_balance_matches_a_naive_f64_implementation_and_finite_differences() {
+    let mut rng = ChaCha8Rng::seed_from_u64(53);
+    let specs = [spec(-1.0, 1.0), spec(-0.5, 2.5)];
+    let mut flows = vec![FlowNet::new(2, 1, &[8, 6], &mut rng), FlowNet::new(2, 1, &[8, 6], &mut rng)];
+    for f in &mut flows {
+        let n = f.mlp.params().len();
+        f.mlp.params_mut()[n - 7..].iter_mut().for_each(|w| *w *= 3.0);
+    }
+    // More episodes than one chunk, lengths 1 to 4, one reward of 0 (eps carries it).
+    let eps: Vec<EpisodeData> = (0..CHUNK_EPISODES + 3)
+        .map(|e| {
+            let t_len = 1 + e % 4;
+            episode(&mut rng, &specs, t_len, terminal_rewards(t_len, if e == 4 { 0.0 } else { 0.2 + 0.4 * e as f32 }))
+        })
+        .collect();
+    // Few rows for the finite differences, so that no ReLU kink lies within h of a row.
+    let few: Vec<EpisodeData> = [3, 1, 2].iter().map(|&t| episode(&mut rng, &specs, t, terminal_rewards(t, 0.3 * t as f32))).collect();
+    for include_observed in [true, false] {
+        for eps_value in [0.01f32, 0.7] {
+            let base = LossConfig { k_hat: 6, include_observed, eps: eps_value, objective: Objective::TrajectoryBalance, ..LossConfig::default() };
+            let (s, g) = balance_of(&specs, &flows, &eps, &LossConfig { threads: 1, ..base.clone() }, 9);
+            let naive = naive_balance(&specs, &flows, &eps, &base, 9);
+            assert!(s.loss > 1e-2 && s.states == eps.len(), "{s:?}");
+            assert!((f64::from(s.loss) - naive).abs() < 1e-4 * naive, "observed {include_observed}, eps {eps_value}: loss {} vs naive {naive}", s.loss);
+            // The same result on 3 threads.
+            assert_eq!(balance_of(&specs, &flows, &eps, &LossConfig { threads: 3, ..base.clone() }, 9), (s, g));
+            // The gradient against central differences of the naive loss.
+            let cfg = LossConfig { k_hat: 3, ..base };
+            let (s, g) = balance_of(&specs, &flows, &few, &cfg, 4);
+            assert!(s.loss > 1e-3, "{s:?}");
+            let h = 1e-3f32;
+            let l0 = naive_balance(&specs, &flows, &few, &cfg, 4);
+            let mut fl = flows.clone();
+            let (mut checked, mut kinked) = (0, 0);
+            for i in 0..2 {
+                for k in 0..g[i].len() {
+                    let p0 = fl[i].mlp.params()[k];
+                    fl[i].mlp.params_mut()[k] = p0 + h;
+                    let lp = naive_balance(&specs, &fl, &few, &cfg, 4);
+                    fl[i].mlp.params_mut()[k] = p0 - h;
+                    let lm = naive_balance(&specs, &fl, &few, &cfg, 4);
+                    fl[i].mlp.params_mut()[k] = p0;
+                    let (fwd, bwd) = ((lp - l0) / f64::from(h), (l0 - lm) / f64::from(h));
+                    // A ReLU kink within h of some row makes the one-sided slopes disagree:
+                    // no finite difference is meaningful there.
+                    if (fwd - bwd).abs() > 2e-3 + 1e-2 * fwd.abs().max(bwd.abs()) {
+                        kinked += 1;
+                        continue;
+                    }
+                    let fd = 0.5 * (fwd + bwd);
+                    let an = f64::from(g[i][k]);
+                    assert!(
+                        (fd - an).abs() < 2e-3 + 2e-2 * fd.abs().max(an.abs()),
+                        "observed {include_observed}, eps {eps_value}, agent {i} param {k}: finite difference {fd} ({fwd} / {bwd}) vs analytic {an}"
+                    );
+                    checked += 1;
+                }
+            }
+            let total: usize = g.iter().map(Vec::len).sum();
+            assert!(checked >= total * 9 / 10, "only {checked} of {total} parameters checked ({kinked} at kinks)");
+        }
+    }
+}
+
+#[test]
+fn trajectory_balance_refuses_what_it_cannot_fit() {
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let specs = [spec(-1.0, 1.0)];
+    let flows = vec![FlowNet::new(2, 1, &[4], &mut rng)];
+    let cfg = LossConfig { k_hat: 3, objective: Objective::TrajectoryBalance, ..LossConfig::default() };
+    let mut grads = vec![vec![0.0; flows[0].mlp.params().len()]];
+    let mut run = |eps: &[EpisodeData], cfg: &LossConfig| trajectory_balance_loss(&specs, &flows, eps, cfg, &mut rng, &mut LossWorkspace::default(), &mut grads);
+    let one = episode(&mut ChaCha8Rng::seed_from_u64(1), &specs, 3, vec![0.0, 0.0, 1.0]);
+    let along = episode(&mut ChaCha8Rng::seed_from_u64(2), &specs, 3, vec![0.0, 0.5, 1.0]);
+    let err = run(std::slice::from_ref(&one), &cfg).unwrap_err().to_string();
+    assert!(err.contains("at least 2"), "{err}");
+    let err = run(&[one.clone(), along], &cfg).unwrap_err().to_string();
+    assert!(err.contains("episode 1") && err.contains("last step only"), "{err}");
+    let fm = LossConfig { objective: Objective::FlowMatching, ..cfg };
+    let err = run(&[one.clone(), one], &fm).unwrap_err().to_string();
+    assert!(err.contains("objective"), "{err}");
+}
+
+/// Trajectory balance on the line task: the observed edge's target (R over uniform action
+/// sequences), with the same networks, data and steps.
+#[test]
+fn trajectory_balance_samples_r_over_uniform_action_sequences() {
+    let cfg = LossConfig { k_hat: 16, objective: Objective::TrajectoryBalance, ..LossConfig::default() };
+    let (tv_learned, band) = check_proportional("trajectory balance", cfg, triangle, |_| 1.0);
+    assert!(tv_learned < band, "trajectory balance: TV learned {tv_learned:.3} not below {band:.3}");
 }
