@@ -6,13 +6,13 @@
 //! default 2), seed, rounds, episodes (per round), updates (per round), eval (episodes per round's
 //! evaluation), k (candidates), final (flow-sampled episodes of the final measure), target
 //! (uniform episodes of the reward-proportional target), cell (grid of the terminal TV), and the
-//! trainer's: inflow (parents | edge | pedges), hidden (e.g. 64x64), inv_hidden, lr, inv_lr,
+//! trainer's: objective (fm | tb), inflow (parents | edge | pedges), hidden (e.g. 64x64), inv_hidden, lr, inv_lr,
 //! batch, k_hat, eps, pretrain, replay; png (a path: the terminal positions of the target, the
 //! flow-sampled and the uniform-policy episodes as a picture).
 //! Prints per round the collected, greedy and sampled returns, then a FINAL line: sampled return
 //! against the target sampler's and the uniform policy's, terminal TV against the uniform policy's.
 
-use macfn_flow::{Inflow, Mode};
+use macfn_flow::{Inflow, Mode, Objective};
 use macfn_sims::{
     offline::{self, Budget},
     Modes, Nav, Sim,
@@ -46,6 +46,13 @@ fn main() {
             "target" => target_n = num(),
             "cell" => cell = Some(v.parse().expect("cell size")),
             "png" => png = Some(v.into()),
+            "objective" => {
+                cfg.objective = match v {
+                    "fm" => Objective::FlowMatching,
+                    "tb" => Objective::TrajectoryBalance,
+                    _ => panic!("objective is fm or tb, got {v}"),
+                }
+            }
             "inflow" => {
                 cfg.inflow = match v {
                     "parents" => Inflow::InverseParents,

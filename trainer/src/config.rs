@@ -37,6 +37,11 @@ pub struct TrainConfig {
     /// gives: `ObservedEdge` samples in proportion to R and learns food collection, the paper's
     /// keeps the stronger greedy policy on robot-navigation-sparse.
     pub inflow: macfn_flow::Inflow,
+    /// What the flows are trained on: `FlowMatching` (the paper's, with `inflow`) or
+    /// `TrajectoryBalance` (whole episodes, the flows normalised over the box as policies, log Z
+    /// fitted to each minibatch; `macfn_flow::loss::trajectory_balance_loss`; the reward must
+    /// come at the last step, and `inflow` is unused). BENCHMARKS.md (issue 13) compares them.
+    pub objective: macfn_flow::Objective,
     /// Inverse-network updates on all data before the first flow update.
     pub inverse_pretrain_updates: usize,
     /// Seed of initialisation, minibatches and loss samples.
@@ -57,6 +62,7 @@ impl Default for TrainConfig {
             include_observed: true,
             eps: 0.01,
             inflow: macfn_flow::Inflow::InverseParents,
+            objective: macfn_flow::Objective::FlowMatching,
             inverse_pretrain_updates: 200,
             seed: 0,
             replay_episodes: 0,

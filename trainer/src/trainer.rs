@@ -93,6 +93,7 @@ impl Trainer {
             include_observed: config.include_observed,
             eps: config.eps,
             inflow: config.inflow,
+            objective: config.objective,
             ..LossConfig::default()
         };
         let learner = Learner::new(lc)?;
