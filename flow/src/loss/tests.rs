@@ -725,7 +725,8 @@ fn trajectory_balance_refuses_what_it_cannot_fit() {
     let flows = vec![FlowNet::new(2, 1, &[4], &mut rng)];
     let cfg = LossConfig { k_hat: 3, objective: Objective::TrajectoryBalance, ..LossConfig::default() };
     let mut grads = vec![vec![0.0; flows[0].mlp.params().len()]];
-    let mut run = |eps: &[EpisodeData], cfg: &LossConfig| trajectory_balance_loss(&specs, &flows, eps, cfg, &mut rng, &mut LossWorkspace::default(), &mut grads);
+    let mut run =
+        |eps: &[EpisodeData], cfg: &LossConfig| trajectory_balance_loss(&specs, &flows, eps, cfg, &mut rng, &mut LossWorkspace::default(), &mut grads);
     let one = episode(&mut ChaCha8Rng::seed_from_u64(1), &specs, 3, vec![0.0, 0.0, 1.0]);
     let along = episode(&mut ChaCha8Rng::seed_from_u64(2), &specs, 3, vec![0.0, 0.5, 1.0]);
     let err = run(std::slice::from_ref(&one), &cfg).unwrap_err().to_string();
