@@ -13,7 +13,7 @@
 //! evaluation, 64, on the same fresh layouts every time: common random numbers), uniform_n
 //! (episodes of the uniform policy, 1000), k (candidates when acting, 1000), seed, threads (1).
 //! Trainer: hidden (e.g. 64x64), inv_hidden, lr, inv_lr, batch, k_hat, eps, pretrain,
-//! observed (0/1), replay, inflow=edge|parents.
+//! observed (0/1), replay, inflow=edge|parents, objective=fm|tb.
 //! Task: n (agents, 3), view (view radius, 1.0; `inf`: full observation), unit (0.3), p
 //! (exponent on the squared distance, 1).
 //! Prototypes from the example's side: beta (train on R^beta, the greedy return is still
@@ -36,7 +36,7 @@
 
 use std::time::Instant;
 
-use macfn_flow::{batch::EpisodeData, Inflow, Learner, Mode, Policy};
+use macfn_flow::{batch::EpisodeData, Inflow, Learner, Mode, Objective, Policy};
 use macfn_msgs::payload::Diversity;
 use macfn_sims::{rollout, uniform, FoodCollection, Rollout, Sim};
 use macfn_trainer::{diversity::Distinct, TrainConfig, Trainer};
@@ -547,6 +547,13 @@ fn main() {
             "observed" => cfg.include_observed = v != "0",
             "seed" => cfg.seed = num(key, v),
             "replay" => cfg.replay_episodes = num(key, v),
+            "objective" => {
+                cfg.objective = match v {
+                    "fm" => Objective::FlowMatching,
+                    "tb" => Objective::TrajectoryBalance,
+                    _ => panic!("objective is fm or tb, got {v}"),
+                }
+            }
             "inflow" => {
                 cfg.inflow = match v {
                     "edge" => Inflow::ObservedEdge,
