@@ -109,15 +109,6 @@ pub struct LossConfig {
     /// The objective (default: the paper's flow matching).
     #[serde(default)]
     pub objective: Objective,
-    /// Trajectory balance only: the width, as a fraction of each action dimension's range, of
-    /// a box around the taken action from which half of the K_hat normaliser samples are
-    /// drawn (the other half uniform over the action box), each weighted by the mixture's
-    /// density (balance-heuristic importance sampling, unbiased for the integral). 0: K_hat
-    /// uniform samples (plus the taken action with `include_observed`). A sharp flow then is
-    /// seen where it matters; uniform samples alone cap a step's density near the taken
-    /// action at about M times the uniform density (`balance.rs`).
-    #[serde(default)]
-    pub local_proposal: f32,
     /// Threads of the loss (the result does not depend on them); not saved with a checkpoint.
     #[serde(skip, default = "crate::par::default_threads")]
     pub threads: usize,
@@ -132,7 +123,6 @@ impl Default for LossConfig {
             eps: 0.01,
             inflow: Inflow::InverseParents,
             objective: Objective::FlowMatching,
-            local_proposal: 0.0,
             threads: crate::par::default_threads(),
         }
     }
@@ -155,12 +145,6 @@ impl LossConfig {
         }
         if !(self.eps.is_finite() && self.eps > 0.0) {
             return Err(Error::Config(format!("loss eps must be finite and > 0, got {}", self.eps)));
-        }
-        if !(0.0..=1.0).contains(&self.local_proposal) {
-            return Err(Error::Config(format!("local_proposal is a fraction of the action range in [0, 1], got {}", self.local_proposal)));
-        }
-        if self.local_proposal > 0.0 && self.objective != Objective::TrajectoryBalance {
-            return Err(Error::Config("local_proposal is used by the trajectory-balance objective only; set it to 0 with flow matching".into()));
         }
         Ok(())
     }
@@ -276,9 +260,6 @@ pub struct LossWorkspace {
     /// Per agent: inflow uniform actions (all episodes), outflow uniform actions, parents.
     u_in: Vec<Vec<f32>>,
     u_out: Vec<Vec<f32>>,
-    /// Per agent: -log of the proposal density of each `u_out` row ([`trajectory_balance_loss`]
-    /// with a local proposal).
-    u_log_w: Vec<Vec<f64>>,
     parents: Vec<Vec<f32>>,
     workers: Vec<Worker>,
     chunks: Vec<Chunk>,

@@ -6,7 +6,7 @@
 //! default 2), seed, rounds, episodes (per round), updates (per round), eval (episodes per round's
 //! evaluation), k (candidates), final (flow-sampled episodes of the final measure), target
 //! (uniform episodes of the reward-proportional target), cell (grid of the terminal TV), and the
-//! trainer's: objective (fm | tb), local (tb's local proposal width), inflow (parents | edge | pedges), hidden (e.g. 64x64), inv_hidden, lr, inv_lr,
+//! trainer's: objective (fm | tb), inflow (parents | edge | pedges), hidden (e.g. 64x64), inv_hidden, lr, inv_lr,
 //! batch, k_hat, eps, pretrain, replay; png (a path: the terminal positions of the target, the
 //! flow-sampled and the uniform-policy episodes as a picture).
 //! Prints per round the collected, greedy and sampled returns, then a FINAL line: sampled return
@@ -46,7 +46,6 @@ fn main() {
             "target" => target_n = num(),
             "cell" => cell = Some(v.parse().expect("cell size")),
             "png" => png = Some(v.into()),
-            "local" => cfg.local_proposal = v.parse().expect("local: a fraction of the action range"),
             "objective" => {
                 cfg.objective = match v {
                     "fm" => Objective::FlowMatching,

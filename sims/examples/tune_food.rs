@@ -13,7 +13,7 @@
 //! evaluation, 64, on the same fresh layouts every time: common random numbers), uniform_n
 //! (episodes of the uniform policy, 1000), k (candidates when acting, 1000), seed, threads (1).
 //! Trainer: hidden (e.g. 64x64), inv_hidden, lr, inv_lr, batch, k_hat, eps, pretrain,
-//! observed (0/1), replay, inflow=edge|parents, objective=fm|tb, local (tb's local proposal width).
+//! observed (0/1), replay, inflow=edge|parents, objective=fm|tb.
 //! Task: n (agents, 3), view (view radius, 1.0; `inf`: full observation), unit (0.3), p
 //! (exponent on the squared distance, 1).
 //! Prototypes from the example's side: beta (train on R^beta, the greedy return is still
@@ -547,7 +547,6 @@ fn main() {
             "observed" => cfg.include_observed = v != "0",
             "seed" => cfg.seed = num(key, v),
             "replay" => cfg.replay_episodes = num(key, v),
-            "local" => cfg.local_proposal = v.parse().expect("local: a fraction of the action range"),
             "objective" => {
                 cfg.objective = match v {
                     "fm" => Objective::FlowMatching,

@@ -42,10 +42,6 @@ pub struct TrainConfig {
     /// fitted to each minibatch; `macfn_flow::loss::trajectory_balance_loss`; the reward must
     /// come at the last step, and `inflow` is unused). BENCHMARKS.md (issue 13) compares them.
     pub objective: macfn_flow::Objective,
-    /// Trajectory balance only: half of the K_hat normaliser samples from a box of this
-    /// fraction of the action range around the taken action, importance-weighted
-    /// (`macfn_flow::LossConfig::local_proposal`); 0 samples uniformly. BENCHMARKS.md (issue 13).
-    pub local_proposal: f32,
     /// Inverse-network updates on all data before the first flow update.
     pub inverse_pretrain_updates: usize,
     /// Seed of initialisation, minibatches and loss samples.
@@ -67,7 +63,6 @@ impl Default for TrainConfig {
             eps: 0.01,
             inflow: macfn_flow::Inflow::InverseParents,
             objective: macfn_flow::Objective::FlowMatching,
-            local_proposal: 0.0,
             inverse_pretrain_updates: 200,
             seed: 0,
             replay_episodes: 0,

@@ -94,7 +94,6 @@ impl Trainer {
             eps: config.eps,
             inflow: config.inflow,
             objective: config.objective,
-            local_proposal: config.local_proposal,
             ..LossConfig::default()
         };
         let learner = Learner::new(lc)?;

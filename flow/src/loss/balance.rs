@@ -9,15 +9,7 @@
 //! Each agent's policy is its flow network normalised over its box, pi_i(a | o) = F_i(o, a) /
 //! int F_i(o, .), the density that flow sampling (K uniform candidates, one drawn in
 //! proportion to F) approaches as K grows; the integral is the Monte Carlo estimate of
-//! [`log_integral`] over K_hat uniform actions (plus the taken one with `include_observed`),
-//! or with `local_proposal` an importance-sampled one: half of the K_hat actions uniform over
-//! the box, half uniform in a box of that fraction of the range around the taken action, each
-//! weighted by 1 / q, q the mixture's density at it (the balance heuristic of Veach and Guibas;
-//! unbiased for the integral). With uniform samples and the taken action in the sum, a step's
-//! density at the taken action cannot exceed M = K_hat + 1 times the uniform density: a flow
-//! sharper than 1/M of the box is flattened. Without the taken action, a narrow spike on it is
-//! missed by the uniform samples and not penalised. The local half sees the flow around the
-//! taken action, where both happen.
+//! [`log_integral`] over K_hat uniform actions (plus the taken one with `include_observed`).
 //! The backward policy is the trivial one of the tree of action sequences, so a zero loss
 //! means P_F(tau) = (eps + R(tau)) / Z for every action sequence: uniform action sequences
 //! weighted by R, the target `macfn eval` measures and the solution of
@@ -47,8 +39,6 @@ pub(super) struct Slot {
     /// a(tau) = log P_F(tau) - log(eps + R).
     a: f64,
     log_r: f64,
-    /// The episode's first row in the sample arrays.
-    start: usize,
     dlog_f: Vec<f32>,
 }
 
@@ -91,14 +81,12 @@ pub fn trajectory_balance_loss(
     }
     let k_hat = cfg.k_hat(n_agents);
     let m = k_hat + 1;
-    let local = cfg.local_proposal > 0.0;
-    let m_int = if cfg.include_observed && !local { m } else { k_hat };
+    let m_int = if cfg.include_observed { m } else { k_hat };
     let log_eps = f64::from(cfg.eps).ln();
     let log_volumes: Vec<f64> = specs.iter().map(|s| log_volume(&s.action_low, &s.action_high)).collect();
 
-    // Samples in the RNG order of one sequential pass: per episode, per agent, T * K_hat.
+    // Uniform samples in the RNG order of one sequential pass: per episode, per agent, T * K_hat.
     ws.u_out.resize_with(n_agents, Vec::new);
-    ws.u_log_w.resize_with(n_agents, Vec::new);
     let mut starts = Vec::with_capacity(episodes.len());
     let mut rows = 0;
     for ep in episodes {
@@ -107,17 +95,11 @@ pub fn trajectory_balance_loss(
     }
     for (i, s) in specs.iter().enumerate() {
         ws.u_out[i].resize(rows * s.act_dim, 0.0);
-        ws.u_log_w[i].resize(if local { rows } else { 0 }, 0.0);
     }
     for (ep, &start) in episodes.iter().zip(&starts) {
         for (i, s) in specs.iter().enumerate() {
             let ad = s.act_dim;
-            let (u, end) = (&mut ws.u_out[i][start * ad..(start + ep.len() * k_hat) * ad], start + ep.len() * k_hat);
-            if local {
-                fill_mixture(s, &ep.actions[i], k_hat, cfg.local_proposal, u, &mut ws.u_log_w[i][start..end], rng);
-            } else {
-                fill_uniform(&s.action_low, &s.action_high, u, rng);
-            }
+            fill_uniform(&s.action_low, &s.action_high, &mut ws.u_out[i][start * ad..(start + ep.len() * k_hat) * ad], rng);
         }
     }
     let t1 = std::time::Instant::now();
@@ -125,11 +107,10 @@ pub fn trajectory_balance_loss(
 
     // Forward: a(tau) of every episode, activations kept per episode.
     ws.slots.resize_with(episodes.len(), Slot::default);
-    let (u, log_w) = (&ws.u_out, &ws.u_log_w);
+    let u = &ws.u_out;
     let forward = |(e, slot): (usize, &mut Slot)| {
         let ep = &episodes[e];
         let t_len = ep.len();
-        slot.start = starts[e];
         slot.caches.resize_with(n_agents, FlowCache::default);
         let mut log_pf = 0.0;
         for i in 0..n_agents {
@@ -152,12 +133,7 @@ pub fn trajectory_balance_loss(
             let log_f = flows[i].forward_cached(cache);
             for t in 0..t_len {
                 let block = &log_f[t * m..(t + 1) * m];
-                let log_int = if local {
-                    weighted_lse(&block[..k_hat], &log_w[i][starts[e] + t * k_hat..][..k_hat]) - (k_hat as f64).ln()
-                } else {
-                    log_integral(&block[..m_int], log_volumes[i])
-                };
-                log_pf += f64::from(block[k_hat]) - log_int;
+                log_pf += f64::from(block[k_hat]) - log_integral(&block[..m_int], log_volumes[i]);
             }
         }
         slot.log_r = super::logaddexp(log_eps, f64::from(ep.rewards.last().copied().unwrap_or(0.0)).ln());
@@ -196,19 +172,11 @@ pub fn trajectory_balance_loss(
                 slot.dlog_f.resize(cache.log_f.len(), 0.0);
                 for t in 0..t_len {
                     let block = &cache.log_f[t * m..(t + 1) * m];
+                    let lse = super::logsumexp(&block[..m_int]);
                     let dl = &mut slot.dlog_f[t * m..(t + 1) * m];
                     // d log_integral / d log F_k = softmax weight over the integral's rows.
-                    if local {
-                        let w = &log_w[i][slot.start + t * k_hat..][..k_hat];
-                        let lse = weighted_lse(&block[..k_hat], w);
-                        for k in 0..k_hat {
-                            dl[k] = (-g * (f64::from(block[k]) + w[k] - lse).exp()) as f32;
-                        }
-                    } else {
-                        let lse = super::logsumexp(&block[..m_int]);
-                        for k in 0..m_int {
-                            dl[k] = (-g * (f64::from(block[k]) - lse).exp()) as f32;
-                        }
+                    for k in 0..m_int {
+                        dl[k] = (-g * (f64::from(block[k]) - lse).exp()) as f32;
                     }
                     dl[k_hat] += g as f32;
                 }
@@ -239,48 +207,6 @@ pub fn trajectory_balance_loss(
         mean_log_outflow: sums[3] as f32,
         states: nonempty,
     })
-}
-
-/// log sum_k exp(log_f[k] + log_w[k]).
-fn weighted_lse(log_f: &[f32], log_w: &[f64]) -> f64 {
-    let m = log_f.iter().zip(log_w).fold(f64::NEG_INFINITY, |m, (&l, &w)| m.max(f64::from(l) + w));
-    if m == f64::NEG_INFINITY {
-        return m;
-    }
-    m + log_f.iter().zip(log_w).map(|(&l, &w)| (f64::from(l) + w - m).exp()).sum::<f64>().ln()
-}
-
-/// The normaliser's samples of one agent in one episode with a local proposal: per step
-/// (`taken[t]`) and sample k, row `t * k_hat + k` of `out` is uniform over the action box for
-/// k < k_hat - k_hat / 2 and uniform in the box of `width` x the range around the taken
-/// action (clamped to the action box) otherwise; `log_w` gets -log of the mixture's density
-/// at each row. Each row's dimensions are drawn in order, as [`fill_uniform`] draws them.
-fn fill_mixture(s: &AgentSpec, taken: &[Vec<f32>], k_hat: usize, width: f32, out: &mut [f32], log_w: &mut [f64], rng: &mut impl Rng) {
-    let (lo, hi, ad) = (&s.action_low, &s.action_high, s.act_dim);
-    let k_uni = k_hat - k_hat / 2;
-    let (share_uni, share_loc) = (k_uni as f64 / k_hat as f64, (k_hat / 2) as f64 / k_hat as f64);
-    let log_vol = log_volume(lo, hi);
-    let (mut b_lo, mut b_hi) = (vec![0.0f32; ad], vec![0.0f32; ad]);
-    for (t, a) in taken.iter().enumerate() {
-        let mut log_vol_b = 0.0;
-        for d in 0..ad {
-            let half = 0.5 * width * (hi[d] - lo[d]);
-            let c = a[d].clamp(lo[d], hi[d]);
-            (b_lo[d], b_hi[d]) = ((c - half).max(lo[d]), (c + half).min(hi[d]));
-            log_vol_b += f64::from(b_hi[d] - b_lo[d]).ln();
-        }
-        for k in 0..k_hat {
-            let row = t * k_hat + k;
-            let x = &mut out[row * ad..(row + 1) * ad];
-            let (l, h) = if k < k_uni { (lo, hi) } else { (&b_lo, &b_hi) };
-            for d in 0..ad {
-                x[d] = l[d] + (h[d] - l[d]) * rng.gen::<f32>();
-            }
-            let inside = x.iter().zip(b_lo.iter().zip(&b_hi)).all(|(v, (l, h))| l <= v && v <= h);
-            let log_q_uni = share_uni.ln() - log_vol;
-            log_w[row] = -if inside { super::logaddexp(log_q_uni, share_loc.ln() - log_vol_b) } else { log_q_uni };
-        }
-    }
 }
 
 /// `jobs` on `threads` threads (in order on one).

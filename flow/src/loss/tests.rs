@@ -622,27 +622,6 @@ fn naive_balance(specs: &[AgentSpec], flows: &[FlowNet], episodes: &[EpisodeData
         let mut log_pf = 0.0;
         for (i, s) in specs.iter().enumerate() {
             let (lo, hi) = (s.action_low[0], s.action_high[0]);
-            if cfg.local_proposal > 0.0 {
-                // Half uniform, half in the box around the taken action, each weighted by 1 / q.
-                let k_uni = k - k / 2;
-                for t in 0..ep.len() {
-                    let o = &ep.obs[i][t];
-                    let a_t = ep.actions[i][t][0];
-                    let half = 0.5 * cfg.local_proposal * (hi - lo);
-                    let (bl, bh) = ((a_t - half).max(lo), (a_t + half).min(hi));
-                    let mut sum = 0.0;
-                    for kk in 0..k {
-                        let x = if kk < k_uni { lo + (hi - lo) * rng.gen::<f32>() } else { bl + (bh - bl) * rng.gen::<f32>() };
-                        let mut q = k_uni as f64 / k as f64 / f64::from(hi - lo);
-                        if bl <= x && x <= bh {
-                            q += (k / 2) as f64 / k as f64 / f64::from(bh - bl);
-                        }
-                        sum += flow(i, o, x) / q;
-                    }
-                    log_pf += (flow(i, o, a_t) / (sum / k as f64)).ln();
-                }
-                continue;
-            }
             let u: Vec<f32> = (0..ep.len() * k).map(|_| lo + (hi - lo) * rng.gen::<f32>()).collect();
             for t in 0..ep.len() {
                 let o = &ep.obs[i][t];
@@ -692,19 +671,13 @@ fn trajectory_balance_matches_a_naive_f64_implementation_and_finite_differences(
         .collect();
     // Few rows for the finite differences, so that no ReLU kink lies within h of a row.
     let few: Vec<EpisodeData> = [3, 1, 2].iter().map(|&t| episode(&mut rng, &specs, t, terminal_rewards(t, 0.3 * t as f32))).collect();
-    // The taken action in the sum or not; the local proposal (which leaves it out) at 0.3.
-    for (include_observed, local_proposal) in [(true, 0.0), (false, 0.0), (true, 0.3)] {
+    for include_observed in [true, false] {
         for eps_value in [0.01f32, 0.7] {
-            let base =
-                LossConfig { k_hat: 6, include_observed, eps: eps_value, objective: Objective::TrajectoryBalance, local_proposal, ..LossConfig::default() };
+            let base = LossConfig { k_hat: 6, include_observed, eps: eps_value, objective: Objective::TrajectoryBalance, ..LossConfig::default() };
             let (s, g) = balance_of(&specs, &flows, &eps, &LossConfig { threads: 1, ..base.clone() }, 9);
             let naive = naive_balance(&specs, &flows, &eps, &base, 9);
             assert!(s.loss > 1e-2 && s.states == eps.len(), "{s:?}");
-            assert!(
-                (f64::from(s.loss) - naive).abs() < 1e-4 * naive,
-                "observed {include_observed}, local {local_proposal}, eps {eps_value}: loss {} vs naive {naive}",
-                s.loss
-            );
+            assert!((f64::from(s.loss) - naive).abs() < 1e-4 * naive, "observed {include_observed}, eps {eps_value}: loss {} vs naive {naive}", s.loss);
             // The same result on 3 threads.
             assert_eq!(balance_of(&specs, &flows, &eps, &LossConfig { threads: 3, ..base.clone() }, 9), (s, g));
             // The gradient against central differences of the naive loss.
@@ -734,7 +707,7 @@ fn trajectory_balance_matches_a_naive_f64_implementation_and_finite_differences(
                     let an = f64::from(g[i][k]);
                     assert!(
                         (fd - an).abs() < 2e-3 + 2e-2 * fd.abs().max(an.abs()),
-                        "observed {include_observed}, local {local_proposal}, eps {eps_value}, agent {i} param {k}: finite difference {fd} ({fwd} / {bwd}) vs analytic {an}"
+                        "observed {include_observed}, eps {eps_value}, agent {i} param {k}: finite difference {fd} ({fwd} / {bwd}) vs analytic {an}"
                     );
                     checked += 1;
                 }
