@@ -35,6 +35,8 @@ def main() -> int:
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     ap.add_argument("--set", action="append", default=[], help="KEY=VALUE for the launch file's placeholders")
     ap.add_argument("--sampled", type=int, default=1000, help="flow-sampled episodes of the evaluation")
+    ap.add_argument("--target-episodes", type=int, default=4000, help="uniform-policy episodes of the evaluation's reward-proportional target")
+    ap.add_argument("--cell", type=float, default=1.0, help="grid cell of the evaluation's terminal TV, in position units")
     ap.add_argument("--untrained", action="store_true", help="also evaluate the run's untrained networks (untrained/) the same way")
     a = ap.parse_args()
     macfn = os.environ.get("MACFN_BIN", os.path.join(ROOT, "target", "release", "macfn"))
@@ -62,7 +64,7 @@ def main() -> int:
             sys.exit(f"seed {s}: macfn launch failed ({rc}); see {out}/seed{s}.log")
         def evaluate(weights: str, name: str) -> dict:
             ev = [macfn, "eval", "--weights", os.path.join(run, weights), "--task", task, "--episodes", "16", "--sampled", str(a.sampled)]
-            ev += ["--target-episodes", "4000", "--domain-id", domain, "--out", os.path.join(run, name)]
+            ev += ["--target-episodes", str(a.target_episodes), "--cell", str(a.cell), "--domain-id", domain, "--out", os.path.join(run, name)]
             with open(os.path.join(out, f"seed{s}.{name}.log"), "w") as log:
                 if subprocess.run(ev, stdout=log, stderr=subprocess.STDOUT, cwd=ROOT).returncode != 0:
                     sys.exit(f"seed {s}: macfn eval failed; see {out}/seed{s}.{name}.log")
