@@ -49,6 +49,9 @@ pub enum Error {
     /// A baseline policy file that is malformed (metadata or tensors).
     #[error("policy file: {0}")]
     File(String),
+    /// A learner checkpoint that is truncated, damaged or not one.
+    #[error("baseline checkpoint: {0}")]
+    Checkpoint(String),
     /// A flow policy file, or a flow-policy check, failed.
     #[error(transparent)]
     Flow(#[from] macfn_flow::Error),

@@ -35,7 +35,8 @@ use crate::replay::{joint, Batch, Dims, Replay};
 use crate::weights::meta_for;
 
 /// The task as the learner needs it.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct TaskSpec {
     /// Task name (copied into policies).
     pub task: String,
@@ -134,6 +135,8 @@ pub struct BaselineLearner {
     batch: Batch,
     /// CEM buffers kept between updates (tens of MB per update otherwise).
     cem_scratch: CemScratch,
+    /// The replay's environment steps in the checkpoint this learner was restored from.
+    checkpoint_env_steps: Option<u64>,
 }
 
 fn mixer_mlps(m: &Option<Mixer>) -> Vec<&Mlp> {
@@ -215,6 +218,7 @@ impl BaselineLearner {
             critic_opt,
             batch: Batch::default(),
             cem_scratch: CemScratch::default(),
+            checkpoint_env_steps: None,
             config,
             task,
         })
@@ -531,7 +535,9 @@ impl BaselineLearner {
     }
 }
 
+mod checkpoint;
 mod probe;
+pub use checkpoint::{checkpoint_method, CHECKPOINT_FORMAT, CHECKPOINT_VERSION};
 pub use probe::Probe;
 
 #[cfg(test)]

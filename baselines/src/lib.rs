@@ -27,5 +27,5 @@ pub mod weights;
 
 pub use config::{BaselineConfig, Method};
 pub use error::{Error, Result};
-pub use learner::{BaselineLearner, Probe, TaskSpec, TrainStats};
+pub use learner::{checkpoint_method, BaselineLearner, Probe, TaskSpec, TrainStats};
 pub use policy::{ActorPolicy, AgentPolicy, BaselineMeta, Explore, UtilityPolicy, KIND_ACTOR, KIND_FLOW, KIND_UTILITY};

@@ -33,14 +33,14 @@ fn field<T: serde::de::DeserializeOwned>(meta: &HashMap<String, String>, name: &
     serde_json::from_str(raw).map_err(|e| Error::File(format!("metadata field {name:?} = {raw:?}: {e}")))
 }
 
-fn mlp_tensors(mlp: &Mlp, prefix: &str) -> Vec<(String, Vec<usize>, Vec<u8>)> {
+pub(crate) fn mlp_tensors(mlp: &Mlp, prefix: &str) -> Vec<(String, Vec<usize>, Vec<u8>)> {
     mlp.tensor_layout()
         .into_iter()
         .map(|(name, shape, range)| (format!("{prefix}{name}"), shape, mlp.params()[range].iter().flat_map(|x| x.to_le_bytes()).collect()))
         .collect()
 }
 
-fn write(tensors: &[(String, Vec<usize>, Vec<u8>)], meta: HashMap<String, String>) -> Vec<u8> {
+pub(crate) fn write(tensors: &[(String, Vec<usize>, Vec<u8>)], meta: HashMap<String, String>) -> Vec<u8> {
     let views: Vec<(String, TensorView<'_>)> =
         tensors.iter().filter_map(|(n, s, d)| TensorView::new(Dtype::F32, s.clone(), d).ok().map(|v| (n.clone(), v))).collect();
     debug_assert_eq!(views.len(), tensors.len(), "byte lengths match shapes by construction");
@@ -48,7 +48,7 @@ fn write(tensors: &[(String, Vec<usize>, Vec<u8>)], meta: HashMap<String, String
 }
 
 /// Read an MLP of widths `sizes` under `prefix`, every tensor F32 of its exact shape and finite.
-fn read_mlp(st: &SafeTensors<'_>, prefix: &str, sizes: &[usize]) -> Result<Mlp> {
+pub(crate) fn read_mlp(st: &SafeTensors<'_>, prefix: &str, sizes: &[usize]) -> Result<Mlp> {
     let mut mlp = Mlp::new(sizes, &mut ChaCha8Rng::seed_from_u64(0));
     let layout = mlp.tensor_layout();
     for (name, shape, range) in layout {

@@ -7,7 +7,7 @@ use crate::testing::{central_diff, close};
 use rand::Rng;
 
 /// Two agents with different widths (obs 3 and 2, actions 1 and 2), state 4, T = 3.
-fn task() -> TaskSpec {
+pub(super) fn task() -> TaskSpec {
     TaskSpec {
         task: "tiny".into(),
         agents: vec![
@@ -20,7 +20,7 @@ fn task() -> TaskSpec {
     }
 }
 
-fn tiny_config(method: Method) -> BaselineConfig {
+pub(super) fn tiny_config(method: Method) -> BaselineConfig {
     let mut c = BaselineConfig::reference(method);
     c.hidden = vec![5, 4];
     c.batch_episodes = 2;
@@ -30,7 +30,7 @@ fn tiny_config(method: Method) -> BaselineConfig {
     c
 }
 
-fn random_episode(rng: &mut ChaCha8Rng, t: &TaskSpec) -> (EpisodeData, Vec<Vec<f32>>) {
+pub(super) fn random_episode(rng: &mut ChaCha8Rng, t: &TaskSpec) -> (EpisodeData, Vec<Vec<f32>>) {
     let len = 3;
     let obs = t.agents.iter().map(|a| (0..=len).map(|_| (0..a.obs_dim).map(|_| rng.gen_range(-1.0..1.0)).collect()).collect()).collect();
     let actions =
@@ -40,7 +40,7 @@ fn random_episode(rng: &mut ChaCha8Rng, t: &TaskSpec) -> (EpisodeData, Vec<Vec<f
     (EpisodeData { obs, actions, rewards }, states)
 }
 
-fn learner(method: Method, seed: u64) -> BaselineLearner {
+pub(super) fn learner(method: Method, seed: u64) -> BaselineLearner {
     let t = task();
     let mut l = BaselineLearner::new(t.clone(), tiny_config(method), seed).unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(seed + 100);
