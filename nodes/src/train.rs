@@ -8,6 +8,11 @@
 //!   network on its own latched `/agent_<i>/policy` topic and waits until every agent
 //!   reports it has it (`/agent_<i>/status`).
 //! - Offline mode (`--bags`): trains from recorded bags and writes the weights.
+//!
+//! `--method` picks what the loop trains: `macfn` (the flows, `--config` their settings) or a
+//! baseline (`iddpg`, `maddpg`, `covdn`, `comix`, `facmac`; `--baseline-config` its settings,
+//! default the cited reference file `baselines/configs/<method>.toml`), both behind the
+//! trainer's `RoundLearner`, so the ROS side below is the same for every method.
 
 use std::{
     path::PathBuf,
@@ -18,6 +23,7 @@ use anyhow::{bail, Context as _, Result};
 use futures::FutureExt;
 use indicatif::ProgressBar;
 use macfn_bags::{read_dataset_with, ReadOptions};
+use macfn_baselines::{BaselineConfig, Method};
 use macfn_msgs::{
     contract::{Contract, Topic},
     payload::{self, ActMode, AgentStatus, BagEvent},
@@ -26,7 +32,7 @@ use macfn_msgs::{
 use macfn_trainer::{
     dataset,
     rounds::{self, Collect, Collected, Deploy, External, LoopConfig, Outcome, Progress},
-    TrainConfig, Trainer,
+    BaselineTrainer, RoundLearner, TrainConfig, Trainer,
 };
 use ros2_client::{Publisher, Subscription};
 use tracing::{info, warn};
@@ -42,9 +48,18 @@ pub struct TrainArgs {
     /// Run directory: weights/, checkpoint, metrics CSVs, summary.json.
     #[arg(long)]
     pub out: PathBuf,
-    /// Training hyperparameters (TOML, fields of `TrainConfig`); defaults otherwise.
+    /// Training hyperparameters of the flows (TOML, fields of `TrainConfig`); defaults otherwise.
+    /// Not used by a baseline (see --baseline-config).
     #[arg(long)]
     pub config: Option<PathBuf>,
+    /// What the loop trains: macfn (the flows), or a baseline: iddpg, maddpg, covdn, comix, facmac.
+    #[arg(long, default_value = "macfn", value_parser = parse_method)]
+    pub method: LoopMethod,
+    /// A baseline's settings (TOML, fields of `macfn_baselines::BaselineConfig`, its `method` the
+    /// one of --method); default: the reference file baselines/configs/<method>.toml, built in.
+    /// Copied into the run directory as baseline_config.toml.
+    #[arg(long)]
+    pub baseline_config: Option<PathBuf>,
     /// Seed (overrides the config's).
     #[arg(long)]
     pub seed: Option<u64>,
@@ -99,6 +114,35 @@ pub struct TrainArgs {
     pub valid_return: Option<f64>,
 }
 
+/// What `macfn train` trains.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LoopMethod {
+    /// MACFN: the flow networks.
+    Macfn,
+    /// One of the baselines.
+    Baseline(Method),
+}
+
+fn parse_method(s: &str) -> std::result::Result<LoopMethod, String> {
+    match s {
+        "macfn" => Ok(LoopMethod::Macfn),
+        _ => s.parse::<Method>().map(LoopMethod::Baseline).map_err(|_| format!("{s:?} is not a method (macfn, iddpg, maddpg, covdn, comix, facmac)")),
+    }
+}
+
+/// A baseline's config (the file given, else the built-in reference) and its text.
+fn baseline_config(args: &TrainArgs, method: Method) -> Result<(BaselineConfig, String)> {
+    let (text, source) = match &args.baseline_config {
+        Some(p) => (std::fs::read_to_string(p).with_context(|| format!("cannot read baseline config {}", p.display()))?, p.display().to_string()),
+        None => (BaselineConfig::reference_text(method).to_owned(), format!("baselines/configs/{}.toml (built in)", method.name())),
+    };
+    let cfg = BaselineConfig::from_toml(&text, &source)?;
+    if cfg.method != method {
+        bail!("baseline config {source} is for {}, not --method {}", cfg.method.name(), method.name());
+    }
+    Ok((cfg, text))
+}
+
 fn positive_seconds(s: &str) -> std::result::Result<f64, String> {
     match s.parse::<f64>() {
         Ok(v) if v.is_finite() && v > 0.0 => Ok(v),
@@ -128,6 +172,8 @@ pub fn run(args: TrainArgs, c: &Contract, setup: &RosSetup) -> Result<()> {
     std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
     if args.bags.is_empty() {
         run_loop(args, cfg, c, setup)
+    } else if let LoopMethod::Baseline(m) = args.method {
+        bail!("offline training (--bags) trains the flows only; a baseline ({}) trains in the loop (without --bags)", m.name())
     } else {
         run_offline(args, cfg, c)
     }
@@ -218,11 +264,24 @@ fn run_loop(args: TrainArgs, cfg: TrainConfig, c: &Contract, setup: &RosSetup) -
         deploy.pubs.push(ros.publisher::<UInt8MultiArray>(Topic::Policy(i))?);
         deploy.subs.push(ros.subscription::<StringMsg>(Topic::Status(i))?);
     }
-    let (mut trainer, resumed) = Trainer::open(task.clone(), cfg, &args.out)?;
-    if let Some(t) = args.threads {
-        trainer.set_threads(t);
-    }
-    info!(task = %task.task, agents = n, dir = %args.out.display(), resumed, "trainer up");
+    let (mut trainer, resumed): (Box<dyn RoundLearner>, bool) = match args.method {
+        LoopMethod::Macfn => {
+            let (mut t, resumed) = Trainer::open(task.clone(), cfg, &args.out)?;
+            if let Some(threads) = args.threads {
+                t.set_threads(threads);
+            }
+            (Box::new(t), resumed)
+        }
+        LoopMethod::Baseline(m) => {
+            let (bcfg, text) = baseline_config(&args, m)?;
+            if args.config.is_some() {
+                info!(method = m.name(), "--config holds the flows' settings; a baseline uses its own (--baseline-config)");
+            }
+            let (t, resumed) = BaselineTrainer::open(task.clone(), bcfg, &text, cfg.seed, &args.out)?;
+            (Box::new(t), resumed)
+        }
+    };
+    info!(method = trainer.method(), task = %task.task, agents = n, dir = %args.out.display(), resumed, "trainer up");
 
     // Wait for the agents (their latched status), the recorder and the bridge.
     let deadline = Instant::now() + startup;
@@ -262,11 +321,14 @@ fn run_loop(args: TrainArgs, cfg: TrainConfig, c: &Contract, setup: &RosSetup) -
     };
     let mut collect = RosCollect { bridge, bag_sub, c: c.clone(), shutdown: shutdown.clone() };
     let mut progress = Bar { pb: None, shutdown: shutdown.clone() };
-    let outcome = rounds::run_rounds(&mut trainer, resumed, &config, &mut collect, &mut deploy, &mut progress)?;
+    let outcome = rounds::run_rounds(trainer.as_mut(), resumed, &config, &mut collect, &mut deploy, &mut progress)?;
     let Outcome::Finished(s) = outcome else { return Ok(()) };
     let weights = s.weights.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", ");
     println!();
-    println!("== macfn: {} with {n} agents, {} rounds, {} training episodes, {} updates", s.task, s.rounds, s.episodes_seen, s.updates);
+    println!(
+        "== macfn: {} on {} with {n} agents, {} rounds, {} training episodes ({} environment steps), {} updates",
+        s.method, s.task, s.rounds, s.episodes_seen, s.env_steps, s.updates
+    );
     println!("   greedy test return before training: {:.3} (mean of {})", s.greedy_return_before, s.greedy_returns_before.len());
     println!("   greedy test return after training:  {:.3} (mean of {})", s.greedy_return_after, s.greedy_returns_after.len());
     println!("   run directory: {}", args.out.display());

@@ -55,10 +55,15 @@ pub fn temp_dir(name: &str) -> Result<PathBuf> {
 /// Runs `macfn launch <file>` in `domain` until it exits, stopping it (and so its children)
 /// after `limit`; returns the exit code and output. The log stays beside the file.
 pub fn launch(file: &Path, domain: u16, limit: Duration) -> Result<(i32, String)> {
+    launch_with(file, domain, limit, &[])
+}
+
+/// [`launch`] with more launcher arguments (`--set method=maddpg`, ...).
+pub fn launch_with(file: &Path, domain: u16, limit: Duration, extra: &[&str]) -> Result<(i32, String)> {
     let name = file.file_stem().map_or("launch".into(), |s| s.to_string_lossy().into_owned());
     let dir = file.parent().context("a launch file in a directory")?;
     let mut run = Run::in_dir(dir);
-    run.launch(&name, file, domain, limit)
+    run.launch_with(&name, file, domain, limit, extra)
 }
 
 /// The lines a child prints on `stdout`, delivered on a channel by a reader thread

@@ -241,10 +241,16 @@ impl Run {
     /// `limit`: then SIGINT, which stops its children, and an error); returns its exit code
     /// and output.
     pub fn launch(&mut self, name: &str, file: &Path, domain: u16, limit: Duration) -> Result<(i32, String)> {
+        self.launch_with(name, file, domain, limit, &[])
+    }
+
+    /// [`Run::launch`] with more launcher arguments (`--set key=value`, ...).
+    pub fn launch_with(&mut self, name: &str, file: &Path, domain: u16, limit: Duration, extra: &[&str]) -> Result<(i32, String)> {
         let bin = crate::macfn_bin()?;
         let python = crate::python()?;
         let domain = domain.to_string();
-        let args = [OsStr::new("launch"), file.as_os_str(), OsStr::new("--domain-id"), OsStr::new(&domain)];
+        let mut args = vec![OsStr::new("launch"), file.as_os_str(), OsStr::new("--domain-id"), OsStr::new(&domain)];
+        args.extend(extra.iter().map(OsStr::new));
         self.spawn(name, &bin, &args, &[("MACFN_PYTHON", python.display().to_string())])?;
         match self.wait_exit(name, limit) {
             Ok(st) => Ok((st.code().unwrap_or(-1), self.log(name))),

@@ -1,19 +1,25 @@
 //! Centralised MACFN training (the trainer's half of CTDE), with no ROS inside:
 //! bags -> [`dataset`] -> [`Trainer`] updates (flow matching over all agents with
 //! the product decomposition, in `macfn-flow`) -> per-agent weights files and
-//! metrics. The ROS side (receiving bags, publishing weights) is `macfn train`
+//! metrics. The baselines (`macfn-baselines`) train in the same round loop through
+//! [`BaselineTrainer`]; [`RoundLearner`] is what the loop needs of either. The ROS side
+//! (receiving bags, publishing weights) is `macfn train`
 //! in `nodes/`.
 
+pub mod baseline;
 pub mod config;
 pub mod dataset;
 pub mod diversity;
+pub mod learn;
 pub mod metrics;
 pub mod plot;
 pub mod rounds;
 pub mod terminal;
 pub mod trainer;
 
+pub use baseline::BaselineTrainer;
 pub use config::TrainConfig;
+pub use learn::RoundLearner;
 pub use trainer::{RoundStats, Trainer};
 
 /// Errors of the trainer; messages carry the values.
@@ -27,6 +33,8 @@ pub enum Error {
     Diverged { update: u64, what: String },
     #[error(transparent)]
     Flow(#[from] macfn_flow::Error),
+    #[error(transparent)]
+    Baseline(#[from] macfn_baselines::Error),
     #[error(transparent)]
     Bags(#[from] macfn_bags::Error),
     #[error("plotting {path}: {detail}")]

@@ -46,9 +46,13 @@ pub struct RoundRow {
     pub greedy_return_mean: f64,
     pub distinct_trajectories: usize,
     pub updates: usize,
+    /// The method's loss over the round's updates (flows: flow matching; a baseline: the TD
+    /// loss of its critic or utilities + mixer), first, last and mean.
     pub loss_first: f32,
     pub loss_last: f32,
     pub loss_mean: f32,
+    /// Flows: the inverse networks' MSE at the round's last update; a baseline: its actor loss
+    /// there (0 for COVDN and COMIX).
     pub inverse_loss: f32,
     pub updates_per_s: f64,
     /// Wall seconds of the round's phases: collecting (until the bags are closed), reading
@@ -58,6 +62,12 @@ pub struct RoundRow {
     pub train_s: f64,
     pub deploy_s: f64,
     pub env_steps_per_s: f64,
+    /// Environment steps collected so far with the exploring policies (the x axis of the
+    /// paper's curves, the same for every method); test episodes are not counted. (Absent from
+    /// files written before it existed: read as 0, and a resume rewrites the file with it.) The
+    /// last column, so that readers by position keep theirs.
+    #[serde(default)]
+    pub env_steps: u64,
 }
 
 /// An append-only CSV file of rows of type `T`.

@@ -1,7 +1,10 @@
 //! The round loop of Algorithm 1 (its centralised half), with no ROS inside: each round
 //! collects episodes with flow sampling, reads the bags that hold them, trains the flows,
 //! saves the weights and deploys them to the agents; greedy test episodes run before the
-//! first round, every `eval_every` rounds and after the last one.
+//! first round, every `eval_every` rounds and after the last one. The learner is behind
+//! [`RoundLearner`]: the flows ([`crate::Trainer`]) or a baseline ([`crate::BaselineTrainer`]),
+//! which collects with its exploration noise (`ActMode::Sample`) and is tested noise-free
+//! (`ActMode::Greedy`).
 //!
 //! The world is behind two small traits: [`Collect`] runs episodes and says which bag files
 //! hold them (over ROS: the bridge, the agents and the recorder), [`Deploy`] hands every agent
@@ -23,9 +26,10 @@ use tracing::{info, warn};
 use crate::{
     dataset,
     diversity::{self, Distinct},
+    learn::RoundLearner,
     metrics::{read_rows, truncate_rows, CsvLog, RoundRow, UpdateRow},
     plot::{line_plot, Series},
-    write_atomic, Error, Result, Trainer,
+    write_atomic, Error, Result,
 };
 
 /// An error of the world outside the loop (the ROS side), carried through it.
@@ -108,6 +112,8 @@ impl LoopConfig {
 /// `summary.json`: what the run did.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Summary {
+    /// "macfn" or the baseline's name.
+    pub method: String,
     pub task: String,
     pub agents: usize,
     pub rounds: usize,
@@ -116,6 +122,8 @@ pub struct Summary {
     pub episodes_seen: usize,
     pub updates: u64,
     pub transitions_seen: usize,
+    /// Environment steps of the exploring episodes collected ([`RoundRow::env_steps`]).
+    pub env_steps: u64,
     /// Valid distinctive trajectories among the flow-sampled episodes trained on.
     pub distinct_trajectories: usize,
     pub distinct_threshold: f64,
@@ -146,28 +154,35 @@ struct Tally {
 }
 
 impl Tally {
-    /// Reads `files`, adds their flow-sampled episodes to the trainer (and the files to its
+    /// Environment steps of the exploring episodes collected so far (the test episodes are not
+    /// counted, as PyMARL's `t_env` does not count them): every collected episode the loop
+    /// trains on, so the same number as `transitions` (aborted episodes are not among the bags'
+    /// episodes, and their steps are not known here).
+    fn env_steps(&self) -> u64 {
+        self.transitions as u64
+    }
+
+    /// Reads `files`, adds their flow-sampled episodes to the learner (and the files to its
     /// list of bags unless they are already on it: `known`); returns the transitions added.
-    fn add_bags(&mut self, trainer: &mut Trainer, files: &[PathBuf], read: &ReadOptions, known: bool) -> Result<usize> {
+    fn add_bags(&mut self, trainer: &mut dyn RoundLearner, files: &[PathBuf], read: &ReadOptions, known: bool) -> Result<usize> {
         let mut steps = 0;
         for path in files {
+            let mut file_steps = 0;
             let data = read_dataset_with(std::slice::from_ref(path), read)?;
             for w in &data.warnings {
                 warn!("{w}");
             }
-            dataset::check_task(&trainer.task, &data)?;
+            dataset::check_task(trainer.task(), &data)?;
             for e in &data.episodes {
                 self.distinct.offer(&e.states, e.ret);
-                steps += e.steps();
+                file_steps += e.steps();
             }
             self.episodes += data.episodes.len();
-            self.transitions += steps;
+            // (Per file: a command's split files were counted cumulatively before.)
+            self.transitions += file_steps;
+            steps += file_steps;
             info!(file = %path.display(), episodes = data.episodes.len(), aborted = data.skipped_aborted, incomplete = data.skipped_incomplete, "bag read");
-            if known {
-                trainer.add_episodes(dataset::episodes(&data));
-            } else {
-                trainer.add_bag(path, dataset::episodes(&data));
-            }
+            trainer.add_bag(path, &data, known)?;
         }
         Ok(steps)
     }
@@ -192,11 +207,11 @@ fn external(what: &'static str) -> impl FnOnce(External) -> Error {
 }
 
 /// Runs `config.rounds` rounds of Algorithm 1 on `trainer` (opened on its run directory;
-/// `resumed` as [`Trainer::open`] said). A resumed run first re-reads the bags it had
+/// `resumed` as its `open` said). A resumed run first re-reads the bags it had
 /// trained on, cuts `rounds.csv` to its checkpoint and deploys the checkpoint's policies,
 /// so that it collects with them rather than with whatever the agents hold.
 pub fn run_rounds(
-    trainer: &mut Trainer,
+    trainer: &mut dyn RoundLearner,
     resumed: bool,
     config: &LoopConfig,
     collect: &mut impl Collect,
@@ -206,7 +221,7 @@ pub fn run_rounds(
     let read = ReadOptions { contract: config.contract.clone(), ..ReadOptions::sample_only() };
     let dir = trainer.dir().to_owned();
     let rounds_path = dir.join("rounds.csv");
-    let rule = diversity::rule(&trainer.task, config.distinct_threshold, config.valid_return);
+    let rule = diversity::rule(trainer.task(), config.distinct_threshold, config.valid_return);
     info!(valid_return = rule.valid_return, distance = rule.distance, "distinctive trajectories: valid from this return, distinct beyond this distance");
     let mut tally = Tally { episodes: 0, transitions: 0, distinct: Distinct::new(rule) };
     let mut curve: Vec<Point> = Vec::new();
@@ -215,6 +230,7 @@ pub fn run_rounds(
         // The replay data are the bags the run had used, read again.
         let files: Vec<PathBuf> = trainer.bags().iter().map(PathBuf::from).collect();
         tally.add_bags(trainer, &files, &read, true)?;
+        trainer.check_resumed()?;
         info!(version = trainer.version(), episodes = tally.episodes, "resumed the run in {}", dir.display());
         let version = trainer.version();
         curve = truncate_rows(&rounds_path, |r: &RoundRow| r.version <= version)?.iter().map(Point::from).collect();
@@ -225,7 +241,8 @@ pub fn run_rounds(
     }
     let first_round = curve.last().map_or(1, |p| p.round as usize + 1);
     let last_round = first_round + config.rounds - 1;
-    let updates_per_round = config.updates_per_round(trainer.task.episode_len);
+    let updates_per_round = trainer.default_updates(config);
+    info!(method = trainer.method(), updates_per_round, "training");
     let mut rounds_log = CsvLog::<RoundRow>::open(&rounds_path)?;
 
     let before = collect.collect(config.eval_episodes, ActMode::Greedy, "eval before").map_err(external("greedy evaluation before training"))?.returns;
@@ -250,7 +267,7 @@ pub fn run_rounds(
 
         let t_train = Instant::now();
         progress.start(&format!("train {round}/{last_round}"), updates_per_round as u64);
-        let stats = trainer.train(updates_per_round, |_, loss| {
+        let stats = trainer.train(updates_per_round, &mut |_, loss| {
             progress.update(loss);
             !progress.interrupted()
         })?;
@@ -291,6 +308,7 @@ pub fn run_rounds(
             version,
             episodes_seen: tally.episodes,
             transitions_seen: tally.transitions,
+            env_steps: tally.env_steps(),
             sample_return_mean: sampled,
             greedy_return_mean: greedy,
             distinct_trajectories: tally.distinct.count(),
@@ -309,19 +327,21 @@ pub fn run_rounds(
         rounds_log.row(&row)?;
         curve.push(Point::from(&row));
         weights = saved.into_iter().map(|(p, _)| p).collect();
-        plot_losses(&dir)?;
+        trainer.plot_losses()?;
         plot_rounds(&dir, &curve)?;
     }
     plot_rounds(&dir, &curve)?;
     let summary = Summary {
-        task: trainer.task.task.clone(),
-        agents: trainer.task.n_agents,
+        method: trainer.method().to_string(),
+        task: trainer.task().task.clone(),
+        agents: trainer.task().n_agents,
         rounds: config.rounds,
         first_round,
         resumed,
         episodes_seen: tally.episodes,
         updates: trainer.version(),
         transitions_seen: tally.transitions,
+        env_steps: tally.env_steps(),
         distinct_trajectories: tally.distinct.count(),
         distinct_threshold: tally.distinct.threshold(),
         valid_trajectories: tally.distinct.valid(),

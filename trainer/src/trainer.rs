@@ -129,9 +129,13 @@ impl Trainer {
     fn resume(task: Task, dir: &Path) -> Result<Self> {
         let fail = |what: &str, detail: String| Error::Resume { path: dir.join(what).display().to_string(), detail };
         let read = |name: &str| std::fs::read(dir.join(name)).map_err(|e| fail(name, e.to_string()));
+        let checkpoint = read(CHECKPOINT)?;
+        if let Some(m) = macfn_baselines::checkpoint_method(&checkpoint) {
+            return Err(fail(CHECKPOINT, format!("a {m} run (a baseline's checkpoint); cannot resume it as MACFN")));
+        }
         let state: TrainerState = serde_json::from_slice(&read(STATE)?).map_err(|e| fail(STATE, e.to_string()))?;
         let config: TrainConfig = serde_json::from_slice(&read(CONFIG)?).map_err(|e| fail(CONFIG, e.to_string()))?;
-        let learner = Learner::from_bytes(&read(CHECKPOINT)?).map_err(|e| fail(CHECKPOINT, e.to_string()))?;
+        let learner = Learner::from_bytes(&checkpoint).map_err(|e| fail(CHECKPOINT, e.to_string()))?;
         if let Some((field, saved, now)) = state.task.difference(&task) {
             return Err(fail(STATE, format!("the run was trained on another task: {field} is {saved} there and {now} in the data now")));
         }

@@ -78,7 +78,8 @@ impl BaselineLearner {
         nets(&mut tensors, "critic_target", self.critics_target.iter().map(|c| &c.mlp).collect());
         nets(&mut tensors, "mixer", super::mixer_mlps(&self.mixer));
         nets(&mut tensors, "mixer_target", super::mixer_mlps(&self.mixer_target));
-        let mut steps: HashMap<&str, Vec<u64>> = HashMap::new();
+        // (A BTreeMap: the JSON text is then the same for the same steps.)
+        let mut steps: std::collections::BTreeMap<&str, Vec<u64>> = std::collections::BTreeMap::new();
         for (name, opt) in [("actor_opt", self.actor_opt.as_ref()), ("critic_opt", Some(&self.critic_opt))] {
             let Some(opt) = opt else { continue };
             for (k, a) in opt.adams.iter().enumerate() {
@@ -185,12 +186,24 @@ mod tests {
     use super::*;
     use crate::config::Method;
 
+    /// The file's metadata (a hash map, written in no fixed order: compared as a map).
+    fn metadata(b: &[u8]) -> HashMap<String, String> {
+        SafeTensors::read_metadata(b).unwrap().1.metadata().clone().unwrap_or_default()
+    }
+
     fn bits(l: &BaselineLearner) -> Vec<u32> {
-        let b = l.to_bytes();
-        let st = SafeTensors::deserialize(&b).unwrap();
-        let mut names: Vec<String> = st.names().into_iter().cloned().collect();
+        tensor_bits(&l.to_bytes())
+    }
+
+    /// Every tensor's bits, by name.
+    fn tensor_bits(b: &[u8]) -> Vec<u32> {
+        let st = SafeTensors::deserialize(b).unwrap();
+        let mut names: Vec<String> = st.names().into_iter().map(str::to_owned).collect();
         names.sort();
-        names.iter().flat_map(|n| st.tensor(n).unwrap().data().chunks_exact(4).map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect::<Vec<_>>()).collect()
+        names
+            .iter()
+            .flat_map(|n| st.tensor(n).unwrap().data().chunks_exact(4).map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect::<Vec<_>>())
+            .collect()
     }
 
     #[test]
@@ -211,11 +224,14 @@ mod tests {
                 b.add_episode(e, s).unwrap();
             }
             assert_eq!(b.env_steps(), 12);
-            assert_eq!(b.to_bytes(), saved, "{method:?}: the restored learner does not write the same checkpoint");
+            let again = b.to_bytes();
+            assert_eq!(metadata(&again), metadata(&saved), "{method:?}: the restored learner's checkpoint metadata differs");
+            assert_eq!(tensor_bits(&again), tensor_bits(&saved), "{method:?}: the restored learner does not write the same tensors");
             let (sa, sb) = (a.train(4).unwrap(), b.train(4).unwrap());
             assert_eq!(sa.critic_loss.to_bits(), sb.critic_loss.to_bits(), "{method:?}");
             assert_eq!(bits(&a), bits(&b), "{method:?}: the next updates differ after a restore");
-            assert_eq!(a.policy(1).unwrap().to_bytes(), b.policy(1).unwrap().to_bytes());
+            let (pa, pb) = (a.policy(1).unwrap().to_bytes(), b.policy(1).unwrap().to_bytes());
+            assert_eq!((metadata(&pa), tensor_bits(&pa)), (metadata(&pb), tensor_bits(&pb)), "{method:?}: the policies differ");
             // A learner restored without the RNG position would not follow: the test can fail.
             let mut c = BaselineLearner::from_bytes(&saved).unwrap();
             c.rng = ChaCha8Rng::seed_from_u64(0);

@@ -8,7 +8,7 @@ use macfn_flow::Policy;
 use macfn_msgs::{payload::Diversity, Task};
 
 use super::*;
-use crate::TrainConfig;
+use crate::{TrainConfig, Trainer};
 
 #[derive(Clone, Debug, PartialEq)]
 enum Event {
@@ -301,4 +301,127 @@ fn only_valid_flow_sampled_episodes_count_as_distinctive_with_the_task_rule_unle
     assert_eq!((s.distinct_trajectories, s.valid_trajectories), (1, 3));
     let (s, _) = run(rule, Some(5000.0), None);
     assert_eq!((s.distinct_trajectories, s.valid_trajectories, s.distinct_threshold), (1, 6, 5000.0));
+}
+
+/// Checks that agent i gets its own baseline policy file (`method`'s kind) of the announced version.
+struct BaselineDeploy {
+    log: Log,
+    method: macfn_baselines::Method,
+}
+
+impl Deploy for BaselineDeploy {
+    fn deploy(&mut self, version: u64, weights: &[(PathBuf, Vec<u8>)]) -> std::result::Result<(), External> {
+        assert_eq!(weights.len(), 2);
+        for (i, (path, bytes)) in weights.iter().enumerate() {
+            assert_eq!(&std::fs::read(path)?, bytes, "{} is not what was deployed", path.display());
+            let p = macfn_baselines::AgentPolicy::from_bytes(bytes)?;
+            let kind = if self.method.has_actor() { macfn_baselines::KIND_ACTOR } else { macfn_baselines::KIND_UTILITY };
+            assert_eq!((p.agent(), p.version(), p.method(), p.kind()), (i, version, Some(self.method), kind));
+        }
+        self.log.borrow_mut().push(Event::Deploy { version });
+        Ok(())
+    }
+}
+
+impl Fixture {
+    /// A baseline trainer of `method` (small networks) on the synthetic task.
+    fn baseline(&self, method: macfn_baselines::Method) -> crate::Result<(crate::BaselineTrainer, bool)> {
+        let task = Task::try_from(macfn_bags::testing::synthetic_task(2)).unwrap();
+        let mut cfg = macfn_baselines::BaselineConfig::reference(method);
+        cfg.hidden = vec![8];
+        cfg.batch_episodes = 2;
+        if let Some(c) = cfg.cem.as_mut() {
+            (c.samples, c.elites) = (8, 2);
+        }
+        crate::BaselineTrainer::open(task, cfg, &format!("# the {} config\n", method.name()), 3, &self.dir)
+    }
+
+    fn baseline_world(&self, commands: u64, method: macfn_baselines::Method) -> (FakeCollect, BaselineDeploy) {
+        let (c, _) = self.world(commands);
+        (c, BaselineDeploy { log: self.log.clone(), method })
+    }
+}
+
+#[test]
+fn a_baseline_trains_in_the_same_loop_deploys_its_policies_and_resumes_exactly() {
+    use macfn_baselines::Method;
+    for method in [Method::Maddpg, Method::Comix] {
+        let fx = Fixture::new(&format!("baseline-{}", method.name()));
+        let (mut t, resumed) = fx.baseline(method).unwrap();
+        assert!(!resumed);
+        assert_eq!(std::fs::read_to_string(fx.dir.join("baseline_config.toml")).unwrap(), format!("# the {} config\n", method.name()));
+        let (mut c, mut d) = fx.baseline_world(0, method);
+        let Outcome::Finished(s) = run_rounds(&mut t, false, &config(2), &mut c, &mut d, &mut Quiet).unwrap() else { panic!("not finished") };
+        use ActMode::{Greedy, Sample};
+        assert_eq!(
+            fx.events(),
+            [
+                collect(2, Greedy, "eval before"),
+                collect(4, Sample, "collect 1/2"),
+                Event::Deploy { version: 5 },
+                collect(4, Sample, "collect 2/2"),
+                Event::Deploy { version: 10 },
+                collect(2, Greedy, "eval 2/2"),
+            ]
+        );
+        assert_eq!((s.method.as_str(), s.updates, s.env_steps, s.episodes_seen), (method.name(), 10, 24, 8));
+        let rows = fx.rows();
+        assert_eq!(rows.iter().map(|r| (r.round, r.version, r.env_steps, r.transitions_seen)).collect::<Vec<_>>(), [(1, 5, 12, 12), (2, 10, 24, 24)]);
+        assert!(rows.iter().all(|r| r.loss_mean.is_finite() && r.loss_mean > 0.0), "{rows:?}");
+        // The inputs (synthetic values up to a few thousand) are scaled into [-1, 1].
+        let spec = t.learner().expect("built from the first bag").task().clone();
+        assert!(spec.state_scale.iter().all(|&d| d >= 1.0) && spec.state_scale.iter().any(|&d| d > 100.0), "{:?}", spec.state_scale);
+        drop(t);
+
+        // Resumed for a third round: the same weights as a straight run of three rounds.
+        let (mut t, resumed) = fx.baseline(method).unwrap();
+        assert!(resumed && t.version() == 10);
+        let (mut c, mut d) = fx.baseline_world(c.commands, method);
+        let Outcome::Finished(s) = run_rounds(&mut t, true, &config(1), &mut c, &mut d, &mut Quiet).unwrap() else { panic!("not finished") };
+        assert_eq!(fx.events()[0], Event::Deploy { version: 10 }, "the resumed policies go out first");
+        assert_eq!((s.first_round, s.updates, s.env_steps), (3, 15, 36));
+        assert_eq!(fx.rows().iter().map(|r| (r.round, r.env_steps)).collect::<Vec<_>>(), [(1, 12), (2, 24), (3, 36)]);
+        let updates: Vec<u64> = read_rows::<crate::baseline::BaselineUpdateRow>(&fx.dir.join("updates.csv")).unwrap().iter().map(|r| r.update).collect();
+        assert_eq!(updates, (1..=15).collect::<Vec<_>>(), "updates.csv is one continuous curve");
+        let straight = Fixture::new(&format!("baseline-straight-{}", method.name()));
+        let (mut t2, _) = straight.baseline(method).unwrap();
+        let (mut c2, mut d2) = straight.baseline_world(0, method);
+        run_rounds(&mut t2, false, &config(3), &mut c2, &mut d2, &mut Quiet).unwrap();
+        for i in 0..2 {
+            // (The files' metadata is a hash map, written in no fixed order: compare the networks.)
+            let w = |f: &Fixture| {
+                let p = macfn_baselines::AgentPolicy::from_bytes(&std::fs::read(f.dir.join(format!("weights/agent_{i}.safetensors"))).unwrap()).unwrap();
+                match p {
+                    macfn_baselines::AgentPolicy::Actor(a) => a.actor.mlp.params().to_vec(),
+                    macfn_baselines::AgentPolicy::Utility(u) => u.q.mlp.params().to_vec(),
+                    macfn_baselines::AgentPolicy::Flow(_) => panic!("a flow file"),
+                }
+            };
+            assert!(w(&fx) == w(&straight), "{method:?} agent {i}: the resumed run's networks differ from the straight run's");
+        }
+
+        // A run of one method does not resume as another, nor as the flows (and the reverse).
+        let e = Fixture::baseline(&fx, if method == Method::Maddpg { Method::Iddpg } else { Method::Covdn }).err().expect("refused").to_string();
+        assert!(e.contains(&format!("a {} run", method.name())), "{e}");
+        let e = fx.trainer_result().err().expect("refused").to_string();
+        assert!(e.contains("cannot resume it as MACFN"), "{e}");
+        let e = Fixture::baseline(&straight_flow(), method).err().expect("refused").to_string();
+        assert!(e.contains("not a baseline checkpoint"), "{e}");
+    }
+}
+
+impl Fixture {
+    fn trainer_result(&self) -> crate::Result<(Trainer, bool)> {
+        let task = Task::try_from(macfn_bags::testing::synthetic_task(2)).unwrap();
+        Trainer::open(task, TrainConfig { hidden: vec![8], inverse_hidden: vec![8], ..TrainConfig::default() }, &self.dir)
+    }
+}
+
+/// A run directory with a flow checkpoint.
+fn straight_flow() -> Fixture {
+    let fx = Fixture::new("flow-ckpt");
+    let (mut trainer, _) = fx.trainer();
+    let (mut c, mut d) = fx.world(0);
+    run_rounds(&mut trainer, false, &config(1), &mut c, &mut d, &mut Quiet).unwrap();
+    fx
 }

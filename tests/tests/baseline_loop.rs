@@ -1,0 +1,117 @@
+//! A baseline in the real loop (bridge, two agent processes, recorder, trainer over DDS):
+//! `macfn launch <file> --set method=maddpg` makes the trainer train MADDPG from the recorded
+//! bags, deploy its actors to the agents, collect with their exploration noise and evaluate
+//! them noise-free.
+//!
+//! Budget: robot-navigation-sparse, 2 agents, 2 rounds of 8 episodes and 20 updates, 4 test
+//! episodes per evaluation; about 20 s.
+
+use std::time::Duration;
+
+use macfn_bags::{read_dataset, read_messages, Episode};
+use macfn_baselines::{AgentPolicy, BaselineConfig, Explore, Method};
+use macfn_msgs::{contract::Contract, payload::ActMode, UInt8MultiArray};
+use macfn_tests::{bag_files, domain, launch_with, temp_dir};
+use rand::SeedableRng;
+
+/// The loop's launch file with a `{method}` placeholder whose default is macfn.
+fn launch_file(run_dir: &std::path::Path) -> String {
+    let trainer = ["--method", "{method}", "--seed", "0", "--rounds", "2", "--episodes-per-round", "8", "--updates-per-round", "20", "--eval-episodes", "4"];
+    let text = macfn_tests::loop_launch("baseline-loop-test", run_dir, macfn_tests::LoopTask::nav(1000), &[], &trainer);
+    text.replacen("[[process]]", "[run.vars]\nmethod = \"macfn\"\n[[process]]", 1)
+}
+
+/// The actor of a policy file's bytes (a MADDPG file holds one).
+fn actor(bytes: &[u8]) -> anyhow::Result<macfn_baselines::ActorPolicy> {
+    match AgentPolicy::from_bytes(bytes)? {
+        AgentPolicy::Actor(a) => Ok(a),
+        other => anyhow::bail!("a {} policy, not a deterministic actor", other.kind()),
+    }
+}
+
+/// Per recorded step of `agent` in `episodes`: |recorded action - the actor's noise-free action|.
+fn deviations(policy: &macfn_baselines::ActorPolicy, episodes: &[&Episode], agent: usize) -> anyhow::Result<Vec<f64>> {
+    // (The actor's noise-free action does not draw from it.)
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+    let mut out = Vec::new();
+    for e in episodes {
+        for t in 0..e.steps() {
+            let o: Vec<f32> = e.obs[agent][t].iter().map(|&v| v as f32).collect();
+            let a = policy.act(&o, false, &mut rng)?;
+            out.push(e.actions[agent][t].iter().zip(&a).map(|(r, a)| (r - f64::from(*a)).abs()).fold(0.0, f64::max));
+        }
+    }
+    Ok(out)
+}
+
+#[test]
+fn maddpg_trains_in_the_loop_and_the_agents_run_its_actors() -> anyhow::Result<()> {
+    let dir = temp_dir("baseline-loop")?;
+    let run_dir = dir.join("run");
+    let file = dir.join("loop.toml");
+    std::fs::write(&file, launch_file(&run_dir))?;
+    let (code, output) = launch_with(&file, domain("baseline_loop")?, Duration::from_secs(300), &["--set", "method=maddpg"])?;
+    assert_eq!(code, 0, "macfn launch failed:\n{output}");
+
+    // The method's config file is in the run directory, as the flows' train config is.
+    assert_eq!(std::fs::read_to_string(run_dir.join("baseline_config.toml"))?, BaselineConfig::reference_text(Method::Maddpg));
+    assert!(!run_dir.join("train_config.json").exists(), "a baseline run wrote the flows' config");
+    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(run_dir.join("summary.json"))?)?;
+    assert_eq!((summary["method"].as_str(), summary["updates"].as_u64(), summary["env_steps"].as_u64()), (Some("maddpg"), Some(40), Some(192)), "{summary}");
+
+    // Two rounds, environment steps growing by one round's 8 x 12.
+    let text = std::fs::read_to_string(run_dir.join("rounds.csv"))?;
+    let header: Vec<&str> = text.lines().next().unwrap_or_default().split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).ok_or_else(|| anyhow::anyhow!("rounds.csv has no {name} column: {header:?}"));
+    let (steps_col, version_col) = (col("env_steps")?, col("version")?);
+    let rows: Vec<Vec<&str>> = text.lines().skip(1).map(|l| l.split(',').collect()).collect();
+    assert_eq!(rows.len(), 2, "{text}");
+    let steps: Vec<u64> = rows.iter().map(|r| r[steps_col].parse()).collect::<Result<_, _>>()?;
+    let versions: Vec<u64> = rows.iter().map(|r| r[version_col].parse()).collect::<Result<_, _>>()?;
+    assert_eq!((steps, versions), (vec![96, 192], vec![20, 40]), "{text}");
+    let updates = std::fs::read_to_string(run_dir.join("updates.csv"))?;
+    assert!(updates.starts_with("update,critic_loss,actor_loss,"), "{updates}");
+    assert_eq!(updates.lines().count(), 1 + 40);
+
+    // The deployed files are MADDPG actors of the last version.
+    let finals: Vec<_> = (0..2).map(|i| std::fs::read(run_dir.join(format!("weights/agent_{i}.safetensors")))).collect::<Result<_, _>>()?;
+    for (i, bytes) in finals.iter().enumerate() {
+        let a = actor(bytes)?;
+        assert_eq!((a.meta.agent, a.meta.version, a.meta.method), (i, 40, Method::Maddpg));
+        assert_eq!(a.meta.explore, Explore::Gaussian { std: 0.1 }, "the reference's act_noise");
+    }
+
+    // What the agents did: round 1 collected with no policy yet (uniform), round 2 with the
+    // version-20 actors plus noise, and the last evaluation with the version-40 actors, noise-free.
+    let bags = bag_files(&run_dir.join("bags"))?;
+    let data = read_dataset(&bags)?;
+    assert_eq!((data.skipped_incomplete, data.skipped_aborted), (0, 0), "{:?}", data.warnings);
+    let of = |mode: ActMode| data.episodes.iter().filter(move |e| e.mode == mode);
+    let last_sample = of(ActMode::Sample).map(|e| e.command).max().expect("collected episodes");
+    let last_greedy = of(ActMode::Greedy).map(|e| e.command).max().expect("test episodes");
+    let round2: Vec<&Episode> = of(ActMode::Sample).filter(|e| e.command == last_sample).collect();
+    let tested: Vec<&Episode> = of(ActMode::Greedy).filter(|e| e.command == last_greedy).collect();
+    assert_eq!((round2.len(), tested.len()), (8, 4));
+    let c = Contract::default();
+    for agent in 0..2 {
+        let after = actor(&finals[agent])?;
+        let d = deviations(&after, &tested, agent)?;
+        let worst = d.iter().copied().fold(0.0, f64::max);
+        assert!(worst < 1e-5, "agent {agent}: the last test episodes are not the final actor's noise-free actions (off by up to {worst})");
+
+        // The policy the round-2 bag holds (latched at its start) is the version-20 actor; the
+        // recorded actions are it plus noise of std 0.1 (clipped to the box): mean |noise| is
+        // 0.1 * sqrt(2 / pi) = 0.08 unclipped.
+        let raw = read_messages(&round2[0].file)?;
+        let policy = raw.messages.iter().filter(|m| m.topic == c.policy(agent)).last().expect("the bag holds the agent's policy");
+        let msg: UInt8MultiArray = macfn_msgs::cdr::decode(&policy.data)?;
+        let before = actor(&msg.data)?;
+        assert_eq!(before.meta.version, 20);
+        let d = deviations(&before, &round2, agent)?;
+        let mean = d.iter().sum::<f64>() / d.len() as f64;
+        assert!((0.03..0.15).contains(&mean), "agent {agent}: mean |action - actor| {mean:.4} while collecting is not exploration noise of std 0.1");
+        assert!(d.iter().filter(|&&x| x > 1e-6).count() > d.len() / 2, "agent {agent}: collected without noise");
+    }
+    std::fs::remove_dir_all(&dir).ok();
+    Ok(())
+}
