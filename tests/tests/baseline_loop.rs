@@ -103,7 +103,7 @@ fn maddpg_trains_in_the_loop_and_the_agents_run_its_actors() -> anyhow::Result<(
         // recorded actions are it plus noise of std 0.1 (clipped to the box): mean |noise| is
         // 0.1 * sqrt(2 / pi) = 0.08 unclipped.
         let raw = read_messages(&round2[0].file)?;
-        let policy = raw.messages.iter().filter(|m| m.topic == c.policy(agent)).last().expect("the bag holds the agent's policy");
+        let policy = raw.messages.iter().rfind(|m| m.topic == c.policy(agent)).expect("the bag holds the agent's policy");
         let msg: UInt8MultiArray = macfn_msgs::cdr::decode(&policy.data)?;
         let before = actor(&msg.data)?;
         assert_eq!(before.meta.version, 20);

@@ -140,8 +140,8 @@ pub struct Summary {
 /// How [`run_rounds`] ended.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Outcome {
-    /// Every round ran; `summary.json` is written.
-    Finished(Summary),
+    /// Every round ran; `summary.json` is written. (Boxed: far larger than the other variant.)
+    Finished(Box<Summary>),
     /// Stopped by [`Progress::interrupted`] while training; the checkpoint at `version` is saved.
     Interrupted { version: u64 },
 }
@@ -354,7 +354,7 @@ pub fn run_rounds(
     };
     let text = serde_json::to_string_pretty(&summary).expect("the summary serialises");
     write_atomic(&dir.join("summary.json"), text.as_bytes())?;
-    Ok(Outcome::Finished(summary))
+    Ok(Outcome::Finished(Box::new(summary)))
 }
 
 /// `loss.png` from the run's `updates.csv`.
