@@ -1,10 +1,11 @@
 //! A baseline in the real loop (bridge, two agent processes, recorder, trainer over DDS):
 //! `macfn launch <file> --set method=maddpg` makes the trainer train MADDPG from the recorded
 //! bags, deploy its actors to the agents, collect with their exploration noise and evaluate
-//! them noise-free.
+//! them noise-free. Started again on its run directory it resumes from the baseline's
+//! checkpoint (and refuses to resume it as another method).
 //!
 //! Budget: robot-navigation-sparse, 2 agents, 2 rounds of 8 episodes and 20 updates, 4 test
-//! episodes per evaluation; about 20 s.
+//! episodes per evaluation, then 1 more round after the restart; about 15 s.
 
 use std::time::Duration;
 
@@ -14,11 +15,20 @@ use macfn_msgs::{contract::Contract, payload::ActMode, UInt8MultiArray};
 use macfn_tests::{bag_files, domain, launch_with, temp_dir};
 use rand::SeedableRng;
 
-/// The loop's launch file with a `{method}` placeholder whose default is macfn.
+/// The loop's launch file with `{method}` (default macfn) and `{rounds}` (default 2) placeholders.
 fn launch_file(run_dir: &std::path::Path) -> String {
-    let trainer = ["--method", "{method}", "--seed", "0", "--rounds", "2", "--episodes-per-round", "8", "--updates-per-round", "20", "--eval-episodes", "4"];
+    let trainer =
+        ["--method", "{method}", "--seed", "0", "--rounds", "{rounds}", "--episodes-per-round", "8", "--updates-per-round", "20", "--eval-episodes", "4"];
     let text = macfn_tests::loop_launch("baseline-loop-test", run_dir, macfn_tests::LoopTask::nav(1000), &[], &trainer);
-    text.replacen("[[process]]", "[run.vars]\nmethod = \"macfn\"\n[[process]]", 1)
+    text.replacen("[[process]]", "[run.vars]\nmethod = \"macfn\"\nrounds = \"2\"\n[[process]]", 1)
+}
+
+/// Column `name` of a CSV file's data rows.
+fn column(path: &std::path::Path, name: &str) -> anyhow::Result<Vec<f64>> {
+    let text = std::fs::read_to_string(path)?;
+    let header: Vec<&str> = text.lines().next().unwrap_or_default().split(',').collect();
+    let col = header.iter().position(|h| *h == name).ok_or_else(|| anyhow::anyhow!("{} has no {name} column: {header:?}", path.display()))?;
+    text.lines().skip(1).map(|l| l.split(',').nth(col).unwrap_or_default().parse::<f64>().map_err(|e| anyhow::anyhow!("{name} in {l:?}: {e}"))).collect()
 }
 
 /// The actor of a policy file's bytes (a MADDPG file holds one).
@@ -60,15 +70,8 @@ fn maddpg_trains_in_the_loop_and_the_agents_run_its_actors() -> anyhow::Result<(
     assert_eq!((summary["method"].as_str(), summary["updates"].as_u64(), summary["env_steps"].as_u64()), (Some("maddpg"), Some(40), Some(192)), "{summary}");
 
     // Two rounds, environment steps growing by one round's 8 x 12.
-    let text = std::fs::read_to_string(run_dir.join("rounds.csv"))?;
-    let header: Vec<&str> = text.lines().next().unwrap_or_default().split(',').collect();
-    let col = |name: &str| header.iter().position(|h| *h == name).ok_or_else(|| anyhow::anyhow!("rounds.csv has no {name} column: {header:?}"));
-    let (steps_col, version_col) = (col("env_steps")?, col("version")?);
-    let rows: Vec<Vec<&str>> = text.lines().skip(1).map(|l| l.split(',').collect()).collect();
-    assert_eq!(rows.len(), 2, "{text}");
-    let steps: Vec<u64> = rows.iter().map(|r| r[steps_col].parse()).collect::<Result<_, _>>()?;
-    let versions: Vec<u64> = rows.iter().map(|r| r[version_col].parse()).collect::<Result<_, _>>()?;
-    assert_eq!((steps, versions), (vec![96, 192], vec![20, 40]), "{text}");
+    let rounds = run_dir.join("rounds.csv");
+    assert_eq!((column(&rounds, "env_steps")?, column(&rounds, "version")?), (vec![96.0, 192.0], vec![20.0, 40.0]));
     let updates = std::fs::read_to_string(run_dir.join("updates.csv"))?;
     assert!(updates.starts_with("update,critic_loss,actor_loss,"), "{updates}");
     assert_eq!(updates.lines().count(), 1 + 40);
@@ -112,6 +115,31 @@ fn maddpg_trains_in_the_loop_and_the_agents_run_its_actors() -> anyhow::Result<(
         assert!((0.03..0.15).contains(&mean), "agent {agent}: mean |action - actor| {mean:.4} while collecting is not exploration noise of std 0.1");
         assert!(d.iter().filter(|&&x| x > 1e-6).count() > d.len() / 2, "agent {agent}: collected without noise");
     }
+
+    // Started again on the same directory: it resumes, deploys the checkpoint's actors first
+    // (the first test episodes are theirs), and continues the curves.
+    let (code, output) = launch_with(&file, domain("baseline_loop")?, Duration::from_secs(300), &["--set", "method=maddpg", "--set", "rounds=1"])?;
+    assert_eq!(code, 0, "the resumed macfn launch failed:\n{output}");
+    assert!(output.contains("every agent runs the resumed policy"), "{output}");
+    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(run_dir.join("summary.json"))?)?;
+    let got = (summary["resumed"].as_bool(), summary["first_round"].as_u64(), summary["updates"].as_u64(), summary["env_steps"].as_u64());
+    assert_eq!(got, (Some(true), Some(3), Some(60), Some(288)), "{summary}");
+    assert_eq!((column(&rounds, "env_steps")?, column(&rounds, "round")?), (vec![96.0, 192.0, 288.0], vec![1.0, 2.0, 3.0]));
+    assert_eq!(column(&run_dir.join("updates.csv"), "update")?, (1..=60).map(f64::from).collect::<Vec<_>>(), "updates.csv is not one curve");
+    let new_bags: Vec<_> = bag_files(&run_dir.join("bags"))?.into_iter().filter(|b| !bags.contains(b)).collect();
+    let resumed = read_dataset(&new_bags)?;
+    let first_cmd = resumed.episodes.iter().map(|e| e.command).min().expect("episodes after the restart");
+    let first_test: Vec<&Episode> = resumed.episodes.iter().filter(|e| e.command == first_cmd).collect();
+    assert!(first_test.len() == 4 && first_test.iter().all(|e| e.mode == ActMode::Greedy), "the first command after the restart is not the 4-episode greedy evaluation");
+    for agent in 0..2 {
+        let worst = deviations(&actor(&finals[agent])?, &first_test, agent)?.into_iter().fold(0.0, f64::max);
+        assert!(worst < 1e-5, "agent {agent}: the resumed run's first test episodes are not the checkpoint's actor (off by {worst})");
+    }
+
+    // The directory of a MADDPG run does not resume as COMIX.
+    let (code, output) = launch_with(&file, domain("baseline_loop")?, Duration::from_secs(300), &["--set", "method=comix", "--set", "rounds=1"])?;
+    assert_ne!(code, 0, "a MADDPG run resumed as COMIX:\n{output}");
+    assert!(output.contains("a maddpg run; cannot resume it as comix"), "{output}");
     std::fs::remove_dir_all(&dir).ok();
     Ok(())
 }
