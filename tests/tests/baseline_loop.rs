@@ -130,7 +130,10 @@ fn maddpg_trains_in_the_loop_and_the_agents_run_its_actors() -> anyhow::Result<(
     let resumed = read_dataset(&new_bags)?;
     let first_cmd = resumed.episodes.iter().map(|e| e.command).min().expect("episodes after the restart");
     let first_test: Vec<&Episode> = resumed.episodes.iter().filter(|e| e.command == first_cmd).collect();
-    assert!(first_test.len() == 4 && first_test.iter().all(|e| e.mode == ActMode::Greedy), "the first command after the restart is not the 4-episode greedy evaluation");
+    assert!(
+        first_test.len() == 4 && first_test.iter().all(|e| e.mode == ActMode::Greedy),
+        "the first command after the restart is not the 4-episode greedy evaluation"
+    );
     for agent in 0..2 {
         let worst = deviations(&actor(&finals[agent])?, &first_test, agent)?.into_iter().fold(0.0, f64::max);
         assert!(worst < 1e-5, "agent {agent}: the resumed run's first test episodes are not the checkpoint's actor (off by {worst})");
