@@ -425,3 +425,28 @@ fn straight_flow() -> Fixture {
     run_rounds(&mut trainer, false, &config(1), &mut c, &mut d, &mut Quiet).unwrap();
     fx
 }
+
+/// The flows' objective (`TrainConfig.objective`) reaches their learner through the loop's
+/// `RoundLearner`: the synthetic bags reward every step, which flow matching trains on (the tests
+/// above) and trajectory balance refuses.
+#[test]
+fn the_flows_objective_reaches_their_learner_through_the_round_loop() {
+    let fx = Fixture::new("objective-tb");
+    let task = Task::try_from(macfn_bags::testing::synthetic_task(2)).unwrap();
+    let cfg = TrainConfig {
+        hidden: vec![8],
+        inverse_hidden: vec![8],
+        inverse_pretrain_updates: 2,
+        batch_episodes: 4,
+        k_hat: 3,
+        objective: macfn_flow::Objective::TrajectoryBalance,
+        ..TrainConfig::default()
+    };
+    let (mut t, _) = Trainer::open(task, cfg, &fx.dir).unwrap();
+    let (mut c, mut d) = fx.world(0);
+    let e = match run_rounds(&mut t, false, &config(1), &mut c, &mut d, &mut Quiet) {
+        Ok(_) => panic!("a trajectory-balance trainer trained on rewards along the way: the objective did not reach the learner"),
+        Err(e) => e.to_string(),
+    };
+    assert!(e.contains("trajectory balance needs the reward at the last step only"), "{e}");
+}
