@@ -5,7 +5,7 @@
 //! keys: task (nav = robot-navigation-sparse, modes = robot-modes-sparse; default nav), n (agents,
 //! default 2), seed, rounds, episodes (per round), updates (per round), eval (episodes per round's
 //! evaluation), k (candidates), final (flow-sampled episodes of the final measure), target
-//! (uniform episodes of the reward-proportional target), cell (grid of the terminal TV), and the
+//! (uniform episodes of the reward-proportional target, 200,000: on robot-modes-sparse 20,000 understated its return by 6 %), cell (grid of the terminal TV), and the
 //! trainer's: objective (fm | tb), inflow (parents | edge | pedges), hidden (e.g. 64x64), inv_hidden, lr, inv_lr,
 //! batch, k_hat, eps, pretrain, replay; png (a path: the terminal positions of the target, the
 //! flow-sampled and the uniform-policy episodes as a picture).
@@ -28,7 +28,7 @@ fn widths(s: &str) -> Vec<usize> {
 fn main() {
     let mut cfg = TrainConfig::default();
     let mut budget = Budget { rounds: 8, episodes: 32, updates: 1000, eval: 16, k: 1000 };
-    let (mut task, mut n, mut final_n, mut target_n, mut cell) = ("nav".to_string(), 2usize, 4000usize, 20_000usize, None::<f64>);
+    let (mut task, mut n, mut final_n, mut target_n, mut cell) = ("nav".to_string(), 2usize, 4000usize, 200_000usize, None::<f64>);
     let mut png: Option<std::path::PathBuf> = None;
     for arg in std::env::args().skip(1) {
         let (key, v) = arg.split_once('=').unwrap_or_else(|| panic!("argument {arg:?} is not key=value"));
