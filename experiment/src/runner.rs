@@ -35,6 +35,8 @@ pub const LOG_FILE: &str = "experiment.log";
 pub const ATTEMPTS_FILE: &str = "experiment_attempts.json";
 /// The trainer's checkpoint (a run with rounds done and without it cannot resume).
 pub const CHECKPOINT: &str = "checkpoint.safetensors";
+/// The trainer's state beside its checkpoint (a baseline's names its method).
+pub const TRAINER_STATE: &str = "trainer_state.json";
 
 /// What a run directory is made for; equal specs mean the same run.
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -92,6 +94,10 @@ impl SpecFile {
 /// The fields of the trainer's `summary.json` (`macfn_trainer::rounds::Summary`) the grid reads.
 #[derive(Clone, Debug, PartialEq, Deserialize)]
 pub struct SummaryView {
+    /// "macfn" or the baseline's name (absent from summaries written before the baselines
+    /// trained in the loop: those are MACFN's).
+    #[serde(default = "macfn_method")]
+    pub method: String,
     pub task: String,
     pub agents: usize,
     /// Rounds of the last trainer call, from `first_round`.
@@ -106,6 +112,27 @@ pub struct SummaryView {
     pub valid_return: Option<f64>,
     pub greedy_return_before: f64,
     pub greedy_return_after: f64,
+}
+
+fn macfn_method() -> String {
+    "macfn".into()
+}
+
+/// The method whose trainer made `dir` (its `trainer_state.json`: a baseline's names its
+/// method, the flows' has no `method`); `None` before the trainer has saved a checkpoint.
+pub fn trained_method(dir: &Path) -> Result<Option<String>> {
+    let path = dir.join(TRAINER_STATE);
+    let text = match std::fs::read_to_string(&path) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+        Err(e) => return Err(io_err(&path)(e)),
+    };
+    let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| Error::Parse { path: path.display().to_string(), detail: format!("not a trainer state: {e}") })?;
+    Ok(Some(match v.get("method") {
+        None => macfn_method(),
+        Some(serde_json::Value::String(m)) => m.clone(),
+        Some(other) => return Err(Error::Parse { path: path.display().to_string(), detail: format!("method {other} is not a method name") }),
+    }))
 }
 
 impl SummaryView {
@@ -187,7 +214,19 @@ pub fn classify(spec: &RunSpec, dir: &Path) -> Result<RunState> {
             format!("made for another spec ({}); delete the directory to rerun it, or use another --runs-dir", diff.join("; ")),
         ));
     }
+    if let Some(m) = trained_method(dir)? {
+        if m != spec.method {
+            return Err(run_err(
+                spec,
+                dir,
+                format!("its trainer trained {m}, the run is {}: `macfn train` will not resume it as another method; delete the directory to rerun it", spec.method),
+            ));
+        }
+    }
     if let Some(s) = SummaryView::read(dir)? {
+        if s.method != spec.method {
+            return Err(run_err(spec, dir, format!("summary.json is of method {}, the run is {}; delete the directory to rerun it", s.method, spec.method)));
+        }
         if s.task != spec.task || s.agents != spec.agents || s.last_round() != spec.rounds {
             return Err(run_err(
                 spec,

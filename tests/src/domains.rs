@@ -162,13 +162,39 @@ mod tests {
             }
         }
         for name in t.entries.keys() {
-            // pytest reads its entries in sim_bridge/tests/conftest.py; launch files carry their own id.
-            if name.starts_with("pytest_") || name.starts_with("launch_") {
+            // pytest reads its entries in sim_bridge/tests/conftest.py; launch files carry their own id;
+            // the grid files carry theirs (checked below).
+            if name.starts_with("pytest_") || name.starts_with("launch_") || name == "experiment_runs" {
                 continue;
             }
             let u = users.get(name).cloned().unwrap_or_default();
             assert_eq!(u.len(), 1, "domain {name:?} must be used by exactly one test or bench file, found {u:?}");
         }
+    }
+
+    /// Every grid file's `[domains]` block (experiments/*.toml) lies inside `experiment_runs`.
+    #[test]
+    fn every_grid_file_takes_its_domains_from_the_experiment_block() {
+        let t = Table::load().unwrap();
+        let block = t.entries["experiment_runs"];
+        let mut files = Vec::new();
+        sources(&crate::root().join("experiments"), "toml", &mut files);
+        let mut grids = 0;
+        for f in files {
+            let v: toml::Value = toml::from_str(&std::fs::read_to_string(&f).unwrap()).unwrap();
+            let Some(d) = v.get("domains") else { continue };
+            let (base, count) = (d["base"].as_integer().unwrap(), d["count"].as_integer().unwrap());
+            assert!(
+                base >= block.base && base + count <= block.base + block.count,
+                "{}: domains {base}..{} lie outside experiment_runs {}..{} of tests/domains.toml",
+                f.display(),
+                base + count,
+                block.base,
+                block.base + block.count
+            );
+            grids += 1;
+        }
+        assert!(grids >= 3, "small, agents and paper");
     }
 
     #[test]

@@ -109,7 +109,8 @@ impl Run {
             cmd.stdin(Stdio::null()).stdout(Stdio::from(out));
         }
         let child = cmd.spawn().with_context(|| format!("cannot start {name} ({})", program.display()))?;
-        let gentle = args.first().is_some_and(|a| a.as_ref() == "launch");
+        // A launcher (or `macfn experiment`, which runs launchers) stops its children on SIGINT.
+        let gentle = args.first().is_some_and(|a| a.as_ref() == "launch" || a.as_ref() == "experiment");
         self.procs.push(Proc { name: name.to_owned(), child, log, gentle });
         Ok(&mut self.procs.last_mut().expect("just pushed").child)
     }

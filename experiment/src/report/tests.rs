@@ -1,0 +1,176 @@
+use std::path::Path;
+
+use super::*;
+use crate::runner::{SpecFile, SPEC_FILE};
+
+const GRID: &str = r#"
+name = "t"
+methods = ["macfn", "iddpg", "maddpg"]
+seeds = [0, 1, 2]
+domains = { base = 60, count = 2 }
+budget = { rounds = 3 }
+[[task]]
+task = "robot-navigation-sparse"
+launch = "launch/demo.toml"
+agents = [2]
+"#;
+
+struct Tmp(PathBuf);
+
+impl Tmp {
+    fn new(tag: &str) -> Self {
+        let p = std::env::temp_dir().join(format!("macfn-exp-report-{tag}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&p);
+        std::fs::create_dir_all(&p).unwrap();
+        Self(p)
+    }
+}
+
+impl Drop for Tmp {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+/// A finished run of `spec` under `runs_dir`: 3 rounds of 48 steps, the greedy return rising
+/// to `greedy` and the distinctive trajectories to `distinct`.
+fn finished(runs_dir: &Path, spec: &RunSpec, greedy: f64, distinct: usize) {
+    let dir = spec.dir(runs_dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(dir.join(SPEC_FILE), serde_json::to_string(&SpecFile::from(spec)).unwrap()).unwrap();
+    let mut t = "round,version,episodes_seen,transitions_seen,sample_return_mean,greedy_return_mean,distinct_trajectories,updates,\
+                 loss_first,loss_last,loss_mean,inverse_loss,updates_per_s,collect_s,read_s,train_s,deploy_s,env_steps_per_s,env_steps\n"
+        .to_owned();
+    for r in 1..=3usize {
+        let g = if r == 2 { f64::NAN } else { greedy * r as f64 / 3.0 };
+        t.push_str(&format!("{r},{r},{},{},0.1,{g},{},100,1,1,1,0,250,1,1,1,1,1000,{}\n", 4 * r, 48 * r, distinct * r / 3, 48 * r));
+    }
+    std::fs::write(dir.join("rounds.csv"), t).unwrap();
+    let summary = format!(
+        r#"{{"method":"{}","task":"robot-navigation-sparse","agents":2,"rounds":3,"first_round":1,"resumed":false,"episodes_seen":12,
+            "updates":300,"transitions_seen":144,"env_steps":144,"distinct_trajectories":{distinct},"distinct_threshold":0.5,
+            "valid_trajectories":4,"valid_return":1.0,"greedy_return_before":0.1,"greedy_return_after":{greedy},
+            "greedy_returns_before":[],"greedy_returns_after":[],"weights":[]}}"#,
+        spec.method
+    );
+    std::fs::write(dir.join("summary.json"), summary).unwrap();
+    std::fs::write(dir.join("experiment_attempts.json"), r#"[{"started":0,"wall_s":60.0,"rounds_before":0,"rounds_after":3,"exit":0,"domain":60}]"#).unwrap();
+}
+
+fn line_of<'a>(md: &'a str, start: &str) -> &'a str {
+    md.lines().find(|l| l.starts_with(start)).unwrap_or_else(|| panic!("no line starting {start:?} in\n{md}"))
+}
+
+/// Decodes `path` and returns (width, height, distinct colours among its pixels, up to 3).
+fn picture(path: &Path) -> (u32, u32, usize) {
+    let decoder = png::Decoder::new(std::fs::File::open(path).unwrap());
+    let mut reader = decoder.read_info().unwrap();
+    let mut buf = vec![0; reader.output_buffer_size()];
+    let info = reader.next_frame(&mut buf).unwrap();
+    let px = info.color_type.samples();
+    let mut colours: Vec<&[u8]> = Vec::new();
+    for p in buf[..info.buffer_size()].chunks(px) {
+        if !colours.contains(&p) {
+            colours.push(p);
+            if colours.len() == 3 {
+                break;
+            }
+        }
+    }
+    (info.width, info.height, colours.len())
+}
+
+#[test]
+fn tables_are_mean_and_std_over_seeds_with_the_best_complete_cell_bold_and_missing_runs_listed() {
+    let tmp = Tmp::new("tables");
+    let grid = Grid::parse(Path::new("experiments/t.toml"), GRID).unwrap();
+    let runs = grid.expand();
+    let runs_dir = tmp.0.join("runs");
+    // MACFN: greedy 1, 2, 3 -> 2.00 +- sqrt(2/3) = 0.82; distinct 3, 4, 5 -> 4.0 +- 0.8.
+    // IDDPG: greedy 2.5 x 3 -> 2.50 +- 0.00 (the best greedy); distinct 1 x 3.
+    // MADDPG: seeds 0 and 1 only (greedy 9: higher, but incomplete, so never bold); seed 2 missing.
+    for (spec, (g, d)) in runs.iter().zip([(1.0, 3), (2.0, 4), (3.0, 5), (2.5, 1), (2.5, 1), (2.5, 1), (9.0, 9), (9.0, 9)]) {
+        finished(&runs_dir, spec, g, d);
+    }
+    let out = tmp.0.join("results");
+    let opts = ReportOptions { runs_dir: runs_dir.clone(), out: out.clone(), paper: None, command: "macfn experiment report t".into() };
+    let w = write_report(std::slice::from_ref(&grid), &opts).unwrap();
+    assert_eq!(w.counts.get("finished"), Some(&8));
+    assert_eq!(w.counts.get("missing"), Some(&1));
+    let md = std::fs::read_to_string(&w.readme).unwrap();
+    let greedy = md.split("final greedy test return").nth(1).unwrap();
+    assert_eq!(line_of(greedy, "| MACFN |"), "| MACFN | 2.00 ± 0.82 |");
+    assert_eq!(line_of(greedy, "| IDDPG |"), "| IDDPG | **2.50 ± 0.00** |");
+    assert_eq!(line_of(greedy, "| MADDPG |"), "| MADDPG | 9.00 ± 0.00 (2 of 3 seeds) |");
+    let distinct = md.split(": valid distinctive trajectories").nth(1).unwrap();
+    assert_eq!(line_of(distinct, "| MACFN |"), "| MACFN | **4.0 ± 0.8** |");
+    assert_eq!(line_of(distinct, "| IDDPG |"), "| IDDPG | 1.0 ± 0.0 |");
+    assert!(md.contains("Runs: 8 of 9; 8 finished, 1 missing."), "{md}");
+    assert!(md.contains("| `t/robot-navigation-sparse-n2/maddpg/seed2` | missing |"), "the missing run is listed: {md}");
+    assert!(md.contains("valid from return 1, distinct beyond 0.5"), "{md}");
+    // One picture per column, decodable and not blank.
+    assert_eq!(w.pictures, vec![out.join("t/robot-navigation-sparse-n2.png")]);
+    let (width, height, colours) = picture(&w.pictures[0]);
+    assert!(width > 100 && height > 100 && colours >= 3, "{width}x{height}, {colours} colours");
+    assert!(md.contains("![robot-navigation-sparse N=2](t/robot-navigation-sparse-n2.png)"));
+    // The raw CSV: every round of every finished run, led by the run's identity.
+    let csv = std::fs::read_to_string(out.join("t/rounds.csv")).unwrap();
+    let lines: Vec<&str> = csv.lines().collect();
+    assert_eq!(lines.len(), 1 + 8 * 3, "{csv}");
+    assert!(lines[0].starts_with("run,task,agents,method,seed,status,round,version,"), "{}", lines[0]);
+    assert!(lines[1].starts_with("t/robot-navigation-sparse-n2/macfn/seed0,robot-navigation-sparse,2,macfn,0,finished,1,"), "{}", lines[1]);
+    // Time per run: 60 s each.
+    assert_eq!(line_of(md.split("Time per run").nth(1).unwrap(), "| MACFN |"), "| MACFN | 60 s, 250 upd/s |");
+}
+
+#[test]
+fn partial_and_unusable_runs_are_reported_not_averaged() {
+    let tmp = Tmp::new("partial");
+    let grid = Grid::parse(Path::new("experiments/t.toml"), GRID).unwrap();
+    let runs = grid.expand();
+    let runs_dir = tmp.0.join("runs");
+    for spec in &runs[..3] {
+        finished(&runs_dir, spec, 1.0, 2);
+    }
+    // IDDPG seed 0: started, summary gone (interrupted in round 3 after a checkpoint).
+    finished(&runs_dir, &runs[3], 5.0, 5);
+    let dir = runs[3].dir(&runs_dir);
+    std::fs::remove_file(dir.join("summary.json")).unwrap();
+    std::fs::write(dir.join("checkpoint.safetensors"), b"x").unwrap();
+    // IDDPG seed 1: a summary that is not JSON.
+    finished(&runs_dir, &runs[4], 5.0, 5);
+    std::fs::write(runs[4].dir(&runs_dir).join("summary.json"), "{").unwrap();
+    let out = tmp.0.join("results");
+    let opts = ReportOptions { runs_dir, out, paper: None, command: "r".into() };
+    let w = write_report(std::slice::from_ref(&grid), &opts).unwrap();
+    let md = std::fs::read_to_string(&w.readme).unwrap();
+    assert_eq!(line_of(&md, "| IDDPG |"), "| IDDPG | missing (0 of 3 seeds) |");
+    assert_eq!(line_of(&md, "| MACFN |"), "| MACFN | **1.00 ± 0.00** |");
+    assert!(md.contains("| `t/robot-navigation-sparse-n2/iddpg/seed0` | partial (3 rounds) |"), "{md}");
+    let broken = line_of(&md, "| `t/robot-navigation-sparse-n2/iddpg/seed1` |");
+    assert!(broken.contains("unusable") && broken.contains("summary.json"), "{broken}");
+    assert!(md.contains("| `t/robot-navigation-sparse-n2/iddpg/seed2` | missing |"), "{md}");
+    assert_eq!((w.counts["finished"], w.counts["partial"], w.counts["unusable"], w.counts["missing"]), (3, 1, 1, 4));
+    // The picture is still drawn (no curve for a method without a finished run).
+    assert!(std::fs::metadata(&w.pictures[0]).unwrap().len() > 1000);
+}
+
+#[test]
+fn the_paper_numbers_stand_next_to_the_table_of_the_same_task_and_agent_counts() {
+    let tmp = Tmp::new("paper");
+    let text = GRID.replace("robot-navigation-sparse", "food-collection-sparse").replace("launch/demo.toml", "launch/food-collection-sparse.toml").replace("[2]", "[3, 5]");
+    let grid = Grid::parse(Path::new("experiments/t.toml"), &text).unwrap();
+    let paper = PaperNumbers::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../experiments/paper_numbers.toml")).unwrap();
+    let comparability = paper.comparability.clone();
+    let opts = ReportOptions { runs_dir: tmp.0.join("runs"), out: tmp.0.join("results"), paper: Some(paper), command: "r".into() };
+    let w = write_report(std::slice::from_ref(&grid), &opts).unwrap();
+    let md = std::fs::read_to_string(&w.readme).unwrap();
+    assert!(md.contains("The paper's Table 1 (food-collection-sparse, 5 seeds;"), "{md}");
+    assert!(md.contains("| method | food-collection-sparse N=3 | food-collection-sparse N=5 |"), "{md}");
+    // MACFN's N = 5 of Table 1 is 2.35 +- 0.13, the best there.
+    let paper_part = md.split("The paper's Table 1").nth(1).unwrap();
+    assert!(line_of(paper_part, "| MACFN |").ends_with("| **2.35 ± 0.13** |"), "{}", line_of(paper_part, "| MACFN |"));
+    assert!(md.contains(&comparability));
+    assert_eq!(w.counts["missing"], 2 * 3 * 3);
+    assert_eq!(w.pictures.len(), 2);
+}

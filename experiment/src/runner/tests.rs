@@ -1,0 +1,252 @@
+use std::path::Path;
+
+use super::*;
+use crate::grid::Grid;
+
+const GRID: &str = r#"
+name = "t"
+methods = ["macfn", "maddpg"]
+seeds = [0]
+domains = { base = 60, count = 2 }
+budget = { rounds = 3, episodes_per_round = 4 }
+[[task]]
+task = "robot-navigation-sparse"
+launch = "launch/demo.toml"
+agents = [2]
+"#;
+
+fn runs() -> Vec<RunSpec> {
+    Grid::parse(Path::new("t.toml"), GRID).unwrap().expand()
+}
+
+/// A fresh temporary directory (removed when dropped).
+struct Tmp(PathBuf);
+
+impl Tmp {
+    fn new(tag: &str) -> Self {
+        let p = std::env::temp_dir().join(format!("macfn-exp-runner-{tag}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&p);
+        std::fs::create_dir_all(&p).unwrap();
+        Self(p)
+    }
+}
+
+impl Drop for Tmp {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+const HEADER: &str = "round,version,episodes_seen,transitions_seen,sample_return_mean,greedy_return_mean,distinct_trajectories,updates,loss_first,loss_last,loss_mean,inverse_loss,updates_per_s,collect_s,read_s,train_s,deploy_s,env_steps_per_s,env_steps\n";
+
+fn write_rounds(dir: &Path, n: usize) {
+    let mut t = HEADER.to_owned();
+    for r in 1..=n {
+        t.push_str(&format!("{r},{r},{},{},0.1,0.5,{r},100,1,1,1,0,100,1,1,1,1,1000,{}\n", 4 * r, 48 * r, 48 * r));
+    }
+    std::fs::write(dir.join("rounds.csv"), t).unwrap();
+}
+
+fn summary(method: &str, last_round: usize) -> String {
+    format!(
+        r#"{{"method":"{method}","task":"robot-navigation-sparse","agents":2,"rounds":{last_round},"first_round":1,"resumed":false,
+            "episodes_seen":12,"updates":300,"transitions_seen":144,"env_steps":144,"distinct_trajectories":3,"distinct_threshold":0.5,
+            "valid_trajectories":4,"valid_return":1.0,"greedy_return_before":0.2,"greedy_return_after":1.5,
+            "greedy_returns_before":[0.2],"greedy_returns_after":[1.5],"weights":[]}}"#
+    )
+}
+
+/// A run directory as `macfn experiment run` leaves it after `rounds` rounds of `spec`.
+fn started(spec: &RunSpec, dir: &Path, rounds: usize) {
+    std::fs::create_dir_all(dir).unwrap();
+    std::fs::write(dir.join(SPEC_FILE), serde_json::to_string(&SpecFile::from(spec)).unwrap()).unwrap();
+    if rounds > 0 {
+        write_rounds(dir, rounds);
+        std::fs::write(dir.join(CHECKPOINT), b"x").unwrap();
+        let state = if spec.method == "macfn" { r#"{"total_updates":1}"#.to_owned() } else { format!(r#"{{"method":"{}"}}"#, spec.method) };
+        std::fs::write(dir.join(TRAINER_STATE), state).unwrap();
+    }
+}
+
+#[test]
+fn fresh_finished_and_partial_runs_are_told_apart() {
+    let tmp = Tmp::new("states");
+    let runs = runs();
+    let (mac, mad) = (&runs[0], &runs[1]);
+    let dir = mac.dir(&tmp.0);
+    assert_eq!(classify(mac, &dir).unwrap(), RunState::Fresh, "no directory");
+    std::fs::create_dir_all(&dir).unwrap();
+    assert_eq!(classify(mac, &dir).unwrap(), RunState::Fresh, "an empty directory");
+    started(mac, &dir, 0);
+    assert_eq!(classify(mac, &dir).unwrap(), RunState::Partial { rounds_done: 0 }, "started, no round yet");
+    started(mac, &dir, 2);
+    assert_eq!(classify(mac, &dir).unwrap(), RunState::Partial { rounds_done: 2 });
+    assert_eq!(classify(mac, &dir).unwrap().label(mac), "partial (2/3 rounds)");
+    write_rounds(&dir, 3);
+    std::fs::write(dir.join("summary.json"), summary("macfn", 3)).unwrap();
+    match classify(mac, &dir).unwrap() {
+        RunState::Finished(s) => assert_eq!((s.method.as_str(), s.greedy_return_after, s.last_round()), ("macfn", 1.5, 3)),
+        other => panic!("{other:?}"),
+    }
+    // The baseline's run of the same cell is a directory of its own.
+    let dir = mad.dir(&tmp.0);
+    started(mad, &dir, 1);
+    assert_eq!(classify(mad, &dir).unwrap(), RunState::Partial { rounds_done: 1 });
+}
+
+#[test]
+fn a_directory_of_another_method_or_spec_is_refused_not_reused() {
+    let tmp = Tmp::new("foreign");
+    let runs = runs();
+    let (mac, mad) = (&runs[0], &runs[1]);
+    // The MADDPG run's directory holds a trainer that trained MACFN (made by hand, say).
+    let dir = mad.dir(&tmp.0);
+    started(mad, &dir, 2);
+    std::fs::write(dir.join(TRAINER_STATE), r#"{"total_updates":5}"#).unwrap();
+    let e = classify(mad, &dir).unwrap_err().to_string();
+    assert!(e.contains("its trainer trained macfn, the run is maddpg") && e.contains("delete the directory"), "{e}");
+    std::fs::write(dir.join(TRAINER_STATE), r#"{"method":"comix"}"#).unwrap();
+    let e = classify(mad, &dir).unwrap_err().to_string();
+    assert!(e.contains("its trainer trained comix, the run is maddpg"), "{e}");
+    // A finished summary of another method.
+    let dir = mac.dir(&tmp.0);
+    started(mac, &dir, 3);
+    std::fs::write(dir.join("summary.json"), summary("facmac", 3)).unwrap();
+    let e = classify(mac, &dir).unwrap_err().to_string();
+    assert!(e.contains("summary.json is of method facmac, the run is macfn"), "{e}");
+    // The spec on disk is of another budget: the directory is not run with this one.
+    std::fs::remove_file(dir.join("summary.json")).unwrap();
+    let mut other = mac.clone();
+    other.sets.insert("episodes_per_round".into(), "8".into());
+    std::fs::write(dir.join(SPEC_FILE), serde_json::to_string(&SpecFile::from(&other)).unwrap()).unwrap();
+    let e = classify(mac, &dir).unwrap_err().to_string();
+    assert!(e.contains("made for another spec (episodes_per_round \"8\" there, \"4\" now)"), "{e}");
+    // A directory that `macfn experiment run` did not make.
+    let stray = tmp.0.join("stray");
+    std::fs::create_dir_all(&stray).unwrap();
+    std::fs::write(stray.join("notes.txt"), "x").unwrap();
+    let e = classify(mac, &stray).unwrap_err().to_string();
+    assert!(e.contains("has no experiment.json"), "{e}");
+}
+
+#[test]
+fn rounds_without_a_checkpoint_or_beyond_the_spec_cannot_resume() {
+    let tmp = Tmp::new("broken");
+    let spec = &runs()[0];
+    let dir = spec.dir(&tmp.0);
+    started(spec, &dir, 2);
+    std::fs::remove_file(dir.join(CHECKPOINT)).unwrap();
+    let e = classify(spec, &dir).unwrap_err().to_string();
+    assert!(e.contains("rounds.csv has 2 rounds but there is no checkpoint.safetensors"), "{e}");
+    started(spec, &dir, 5);
+    let e = classify(spec, &dir).unwrap_err().to_string();
+    assert!(e.contains("rounds.csv has 5 rounds, more than the spec's 3"), "{e}");
+    // A summary that stops short of the spec's rounds is not a finished run of it.
+    started(spec, &dir, 2);
+    std::fs::write(dir.join("summary.json"), summary("macfn", 2)).unwrap();
+    let e = classify(spec, &dir).unwrap_err().to_string();
+    assert!(e.contains("up to round 2") && e.contains("3 rounds"), "{e}");
+}
+
+#[test]
+fn a_row_cut_short_by_a_crash_is_not_a_round() {
+    let tmp = Tmp::new("cut");
+    write_rounds(&tmp.0, 2);
+    assert_eq!(rounds_done(&tmp.0).unwrap(), 2);
+    let mut t = std::fs::read_to_string(tmp.0.join("rounds.csv")).unwrap();
+    t.push_str("3,3,12,144");
+    std::fs::write(tmp.0.join("rounds.csv"), t).unwrap();
+    assert_eq!(rounds_done(&tmp.0).unwrap(), 2);
+    assert_eq!(rounds_done(&tmp.0.join("none")).unwrap(), 0);
+}
+
+#[test]
+fn launch_arguments_carry_dir_domain_namespace_and_the_rounds_still_to_run() {
+    let spec = &runs()[1];
+    let dir = Path::new("runs/t/robot-navigation-sparse-n2/maddpg/seed0");
+    let args = launch_args(spec, dir, 0, 61, true);
+    let text = args.join(" ");
+    assert!(
+        text.starts_with(
+            "launch launch/demo.toml --run-dir runs/t/robot-navigation-sparse-n2/maddpg/seed0 --domain-id 61 \
+             --namespace /exp_t/robot_navigation_sparse_n2/maddpg/seed0 "
+        ),
+        "{text}"
+    );
+    for s in ["--set agents=2", "--set episodes_per_round=4", "--set method=maddpg", "--set rounds=3", "--set seed=0", "--set task=robot-navigation-sparse"] {
+        assert!(text.contains(s), "{s}: {text}");
+    }
+    // Resumed after 2 of 3 rounds: the trainer's --rounds counts the rounds of that call.
+    let text = launch_args(spec, dir, 2, 61, true).join(" ");
+    assert!(text.contains("--set rounds=1") && !text.contains("rounds=3"), "{text}");
+    assert!(!launch_args(spec, dir, 0, 61, false).join(" ").contains("method="));
+}
+
+#[test]
+fn attempts_accumulate() {
+    let tmp = Tmp::new("attempts");
+    assert!(attempts(&tmp.0).unwrap().is_empty());
+    let a = Attempt { started: 1, wall_s: 2.5, rounds_before: 0, rounds_after: 1, exit: Some(130), domain: 60 };
+    record_attempt(&tmp.0, a.clone()).unwrap();
+    record_attempt(&tmp.0, Attempt { wall_s: 4.0, rounds_before: 1, rounds_after: 3, exit: Some(0), ..a.clone() }).unwrap();
+    let all = attempts(&tmp.0).unwrap();
+    assert_eq!(all.len(), 2);
+    assert_eq!(all[0], a);
+    assert_eq!(all.iter().map(|a| a.wall_s).sum::<f64>(), 6.5);
+}
+
+/// The grid loop over a stand-in `macfn` (a shell script that writes what the trainer would):
+/// every run launched once, in its own domain, then skipped; a failing launch is reported and
+/// the next run still starts.
+#[test]
+fn run_grid_launches_each_run_once_and_skips_finished_ones() {
+    let tmp = Tmp::new("grid");
+    let fake = tmp.0.join("macfn");
+    // Args: launch FILE --run-dir DIR --domain-id D --namespace NS --set k=v ...
+    let script = format!(
+        r#"#!/bin/sh
+dir="$3"; domain="$5"; method=""
+for a in "$@"; do case "$a" in method=*) method="${{a#method=}}";; esac; done
+echo "$domain $method" >> "{log}"
+if [ "$method" = "comix" ]; then exit 3; fi
+printf '%s' '{header}' > "$dir/rounds.csv"
+for r in 1 2 3; do echo "$r,$r,4,48,0.1,0.5,1,100,1,1,1,0,100,1,1,1,1,1000,48" >> "$dir/rounds.csv"; done
+echo '{summary}' | sed "s/METHOD/$method/" > "$dir/summary.json"
+"#,
+        log = tmp.0.join("calls.txt").display(),
+        header = HEADER.trim_end().to_owned() + "\n",
+        summary = summary("METHOD", 3).replace('\n', " "),
+    );
+    std::fs::write(&fake, script).unwrap();
+    std::fs::set_permissions(&fake, std::os::unix::fs::PermissionsExt::from_mode(0o755)).unwrap();
+    let root = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/.."));
+    let launcher = Launcher { macfn: fake, root: root.to_owned(), env: Vec::new() };
+    let runs_dir = tmp.0.join("runs");
+    let mut runs = runs();
+    let mut comix = runs[1].clone();
+    comix.method = "comix".into();
+    comix.id = comix.id.replace("maddpg", "comix");
+    comix.sets.insert("method".into(), "comix".into());
+    comix.domain = 62;
+    runs.push(comix);
+    let opts = GridRun { runs_dir: runs_dir.clone(), domain: None, progress: false };
+    let stop = AtomicBool::new(false);
+    let out = run_grid(&launcher, &runs, &opts, &stop).unwrap();
+    assert_eq!(out.finished, vec![runs[0].id.clone(), runs[1].id.clone()]);
+    assert_eq!(out.failed.len(), 1);
+    assert!(out.failed[0].1.contains("exited with exit status: 3"), "{:?}", out.failed);
+    assert_eq!(std::fs::read_to_string(tmp.0.join("calls.txt")).unwrap(), "60 macfn\n61 maddpg\n62 comix\n");
+    for r in &runs[..2] {
+        let a = attempts(&r.dir(&runs_dir)).unwrap();
+        assert_eq!((a.len(), a[0].rounds_after, a[0].exit, a[0].domain), (1, 3, Some(0), r.domain));
+    }
+    // Again: the finished runs are skipped, the failed one is tried again.
+    let out = run_grid(&launcher, &runs, &opts, &stop).unwrap();
+    assert_eq!(out.skipped, vec![runs[0].id.clone(), runs[1].id.clone()]);
+    assert!(out.finished.is_empty());
+    assert_eq!(std::fs::read_to_string(tmp.0.join("calls.txt")).unwrap().lines().count(), 4);
+    // Pinned to one domain (`--domain-id`), every launch gets it.
+    let opts = GridRun { domain: Some(7), ..opts };
+    run_grid(&launcher, &runs, &opts, &stop).unwrap();
+    assert!(std::fs::read_to_string(tmp.0.join("calls.txt")).unwrap().ends_with("7 comix\n"));
+}

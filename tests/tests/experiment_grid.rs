@@ -1,0 +1,92 @@
+//! `macfn experiment` over real DDS: a tiny grid (robot-navigation-sparse, 2 agents, MACFN and
+//! MADDPG, 1 seed) run with `macfn experiment run`, each run a `macfn launch` of
+//! launch/demo.toml in its own run directory; run again it skips both (finished); then
+//! `macfn experiment report` turns the run directories into a README with both methods' rows.
+//!
+//! Budget: 2 rounds of 4 episodes and 10 updates, 2 test episodes per evaluation, per run;
+//! about 30 s for both runs.
+
+use std::time::Duration;
+
+use macfn_tests::{domain, macfn_bin, python, Run};
+
+const GRID: &str = r#"
+name = "tiny"
+description = "The experiment_grid test's grid."
+methods = ["macfn", "maddpg"]
+seeds = [0]
+domains = { base = 60, count = 2 }
+budget = { rounds = 2, episodes_per_round = 4, updates_per_round = 10, eval_episodes = 2 }
+[[task]]
+task = "robot-navigation-sparse"
+launch = "launch/demo.toml"
+agents = [2]
+"#;
+
+const IDS: [&str; 2] = ["tiny/robot-navigation-sparse-n2/macfn/seed0", "tiny/robot-navigation-sparse-n2/maddpg/seed0"];
+
+/// Runs `macfn <args>` as `name` (from the repository root) until it exits; its exit code and output.
+fn macfn(run: &mut Run, name: &str, args: &[&str], limit: Duration) -> anyhow::Result<(i32, String)> {
+    let env = [("MACFN_PYTHON", python()?.display().to_string())];
+    run.spawn(name, &macfn_bin()?, args, &env)?;
+    let status = run.wait_exit(name, limit)?;
+    Ok((status.code().unwrap_or(-1), run.log(name)))
+}
+
+fn attempts(dir: &std::path::Path) -> anyhow::Result<Vec<serde_json::Value>> {
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("experiment_attempts.json"))?)?;
+    Ok(v.as_array().cloned().unwrap_or_default())
+}
+
+#[test]
+fn a_tiny_grid_runs_every_run_skips_them_when_finished_and_reports_both_methods() -> anyhow::Result<()> {
+    let mut run = Run::new("experiment-grid")?;
+    let grid = run.write("tiny.toml", GRID.as_bytes())?;
+    let runs_dir = run.dir().join("runs");
+    let out = run.dir().join("results");
+    let d = domain("experiment_grid")?.to_string();
+    let (grid_s, runs_s, out_s) = (grid.display().to_string(), runs_dir.display().to_string(), out.display().to_string());
+    let run_args = ["experiment", "run", grid_s.as_str(), "--runs-dir", runs_s.as_str(), "--domain-id", d.as_str(), "--no-progress"];
+
+    let (code, log) = macfn(&mut run, "run1", &run_args, Duration::from_secs(240))?;
+    assert_eq!(code, 0, "macfn experiment run failed:\n{log}");
+    assert!(log.contains("2 finished now, 0 already finished, 0 failed"), "{log}");
+    for (id, method) in IDS.iter().zip(["macfn", "maddpg"]) {
+        let dir = runs_dir.join(id);
+        let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json"))?)?;
+        let got = (summary["method"].as_str(), summary["task"].as_str(), summary["agents"].as_u64(), summary["rounds"].as_u64());
+        assert_eq!(got, (Some(method), Some("robot-navigation-sparse"), Some(2), Some(2)), "{id}: {summary}");
+        // Two rounds of 4 episodes x 12 steps.
+        assert_eq!(summary["env_steps"].as_u64(), Some(96), "{id}: {summary}");
+        let rounds = std::fs::read_to_string(dir.join("rounds.csv"))?;
+        assert_eq!(rounds.lines().count(), 3, "{id}: header and two rounds:\n{rounds}");
+        let a = attempts(&dir)?;
+        assert_eq!(a.len(), 1, "{id}: {a:?}");
+        assert_eq!((a[0]["exit"].as_i64(), a[0]["domain"].as_u64(), a[0]["rounds_after"].as_u64()), (Some(0), d.parse().ok(), Some(2)), "{id}");
+        let launch_log = std::fs::read_to_string(dir.join("experiment.log"))?;
+        assert!(launch_log.contains(&format!("--set method={method}")), "{id}: the launch did not get its method:\n{launch_log}");
+    }
+
+    // Again: both are finished, nothing is launched.
+    let (code, log) = macfn(&mut run, "run2", &run_args, Duration::from_secs(60))?;
+    assert_eq!(code, 0, "the second macfn experiment run failed:\n{log}");
+    assert!(log.contains("0 finished now, 2 already finished, 0 failed"), "{log}");
+    for id in IDS {
+        assert_eq!(attempts(&runs_dir.join(id))?.len(), 1, "{id} was launched again");
+    }
+
+    let report_args = ["experiment", "report", grid_s.as_str(), "--runs-dir", runs_s.as_str(), "--out", out_s.as_str(), "--paper", "none"];
+    let (code, log) = macfn(&mut run, "report", &report_args, Duration::from_secs(60))?;
+    assert_eq!(code, 0, "macfn experiment report failed:\n{log}");
+    let md = std::fs::read_to_string(out.join("README.md"))?;
+    assert!(md.contains("Runs: 2 of 2; 2 finished."), "{md}");
+    for m in ["MACFN", "MADDPG"] {
+        let rows = md.lines().filter(|l| l.starts_with(&format!("| {m} | "))).count();
+        // The greedy table, the distinctive trajectories' and the time per run.
+        assert_eq!(rows, 3, "{m}: {md}");
+    }
+    assert!(std::fs::metadata(out.join("tiny/robot-navigation-sparse-n2.png"))?.len() > 1000);
+    let csv = std::fs::read_to_string(out.join("tiny/rounds.csv"))?;
+    assert_eq!(csv.lines().count(), 1 + 2 * 2, "{csv}");
+    Ok(())
+}
