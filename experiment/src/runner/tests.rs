@@ -205,7 +205,7 @@ fn run_grid_launches_each_run_once_and_skips_finished_ones() {
     // Args: launch FILE --run-dir DIR --domain-id D --namespace NS --set k=v ...
     let script = format!(
         r#"#!/bin/sh
-dir="$3"; domain="$5"; method=""
+dir="$4"; domain="$6"; method=""
 for a in "$@"; do case "$a" in method=*) method="${{a#method=}}";; esac; done
 echo "$domain $method" >> "{log}"
 if [ "$method" = "comix" ]; then exit 3; fi
