@@ -83,7 +83,9 @@ pub fn band_plot(path: &Path, title: &str, panels: &[Panel]) -> Result<()> {
                 chart.draw_series(std::iter::once(Polygon::new(outline, c.mix(0.18).filled()))).map_err(|e| err(e.to_string()))?;
             } else {
                 let p = pts[0];
-                chart.draw_series(std::iter::once(PathElement::new(vec![(p.0, p.1 - p.2), (p.0, p.1 + p.2)], c.stroke_width(2)))).map_err(|e| err(e.to_string()))?;
+                chart
+                    .draw_series(std::iter::once(PathElement::new(vec![(p.0, p.1 - p.2), (p.0, p.1 + p.2)], c.stroke_width(2))))
+                    .map_err(|e| err(e.to_string()))?;
             }
             let line: Vec<(f64, f64)> = pts.iter().map(|p| (p.0, p.1)).collect();
             chart

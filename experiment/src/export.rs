@@ -89,7 +89,12 @@ mod tests {
     use crate::grid::Grid;
 
     fn jobs() -> Jobs {
-        Jobs { root: "/home/u/macfn repo".into(), macfn: "/home/u/macfn repo/target/release/macfn".into(), grid: "experiments/t.toml".into(), runs_dir: "runs".into() }
+        Jobs {
+            root: "/home/u/macfn repo".into(),
+            macfn: "/home/u/macfn repo/target/release/macfn".into(),
+            grid: "experiments/t.toml".into(),
+            runs_dir: "runs".into(),
+        }
     }
 
     const GRID: &str = r#"
@@ -144,7 +149,9 @@ agents = [3, 4]
         assert_eq!(listed, runs.iter().map(|r| r.id.as_str()).collect::<Vec<_>>());
         assert!(s.contains("export ROS_DOMAIN_ID=\"${domains[$task]}\"\n"));
         assert!(
-            s.contains("exec '/home/u/macfn repo/target/release/macfn' experiment run experiments/t.toml --runs-dir runs --no-progress --only \"${runs[$task]}\"\n"),
+            s.contains(
+                "exec '/home/u/macfn repo/target/release/macfn' experiment run experiments/t.toml --runs-dir runs --no-progress --only \"${runs[$task]}\"\n"
+            ),
             "{s}"
         );
     }

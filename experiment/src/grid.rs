@@ -235,7 +235,10 @@ impl Grid {
         }
         let last = u32::from(d.base) + u32::from(d.count) - 1;
         if last > u32::from(MAX_DOMAIN) {
-            return Err(grid_err(path, format!("domains: base {} + count {} reaches domain {last}, outside the ROS domains 0..={MAX_DOMAIN}", d.base, d.count)));
+            return Err(grid_err(
+                path,
+                format!("domains: base {} + count {} reaches domain {last}, outside the ROS domains 0..={MAX_DOMAIN}", d.base, d.count),
+            ));
         }
         let mut budget = BTreeMap::new();
         sets(path, "budget", &raw.budget, &mut budget)?;

@@ -50,7 +50,9 @@ impl RoundView {
 #[derive(Clone, Debug, PartialEq)]
 pub enum Status {
     Finished,
-    Partial { rounds_done: usize },
+    Partial {
+        rounds_done: usize,
+    },
     Missing,
     /// The directory cannot be used (another spec, unreadable files): the reason.
     Broken(String),
@@ -134,9 +136,7 @@ fn col_file(col: &(String, usize)) -> String {
 fn value_table(out: &mut String, grid: &Grid, data: &[RunData], cols: &[(String, usize)], digits: usize, header: &str, value: fn(&SummaryView) -> f64) {
     let cells: Vec<Vec<Cell>> = grid.methods.iter().map(|m| cols.iter().map(|c| summarise(&cell(data, c, m), value)).collect()).collect();
     let best: Vec<Option<f64>> = (0..cols.len())
-        .map(|j| {
-            cells.iter().filter(|row| row[j].finished == row[j].seeds && row[j].seeds > 0).filter_map(|row| row[j].mean_std.map(|m| m.0)).reduce(f64::max)
-        })
+        .map(|j| cells.iter().filter(|row| row[j].finished == row[j].seeds && row[j].seeds > 0).filter_map(|row| row[j].mean_std.map(|m| m.0)).reduce(f64::max))
         .collect();
     let _ = writeln!(out, "| {header} | {} |", cols.iter().map(col_title).collect::<Vec<_>>().join(" | "));
     let _ = writeln!(out, "|---|{}", "---|".repeat(cols.len()));
@@ -443,7 +443,8 @@ pub fn write_report(grids: &[Grid], opts: &ReportOptions) -> Result<Written> {
                 .map(|c| {
                     let done: Vec<&RunData> = cell(&data, c, m).into_iter().filter(|d| d.status == Status::Finished).collect();
                     let wall: Vec<f64> = done.iter().map(|d| d.wall_s).filter(|w| *w > 0.0).collect();
-                    let ups: Vec<f64> = done.iter().filter_map(|d| mean_std(&d.rows.iter().map(|r| r.updates_per_s).collect::<Vec<_>>()).map(|x| x.0)).collect();
+                    let ups: Vec<f64> =
+                        done.iter().filter_map(|d| mean_std(&d.rows.iter().map(|r| r.updates_per_s).collect::<Vec<_>>()).map(|x| x.0)).collect();
                     grid_wall += wall.iter().sum::<f64>();
                     match (mean_std(&wall), mean_std(&ups)) {
                         (None, None) => "-".into(),

@@ -127,7 +127,8 @@ pub fn trained_method(dir: &Path) -> Result<Option<String>> {
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
         Err(e) => return Err(io_err(&path)(e)),
     };
-    let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| Error::Parse { path: path.display().to_string(), detail: format!("not a trainer state: {e}") })?;
+    let v: serde_json::Value =
+        serde_json::from_str(&text).map_err(|e| Error::Parse { path: path.display().to_string(), detail: format!("not a trainer state: {e}") })?;
     Ok(Some(match v.get("method") {
         None => macfn_method(),
         Some(serde_json::Value::String(m)) => m.clone(),
@@ -201,25 +202,28 @@ pub fn classify(spec: &RunSpec, dir: &Path) -> Result<RunState> {
         if empty {
             return Ok(RunState::Fresh);
         }
-        return Err(run_err(spec, dir, format!("the directory exists but has no {SPEC_FILE}: it was not made by `macfn experiment run`; move it away or use another --runs-dir")));
+        return Err(run_err(
+            spec,
+            dir,
+            format!("the directory exists but has no {SPEC_FILE}: it was not made by `macfn experiment run`; move it away or use another --runs-dir"),
+        ));
     }
     let text = std::fs::read_to_string(&spec_path).map_err(io_err(&spec_path))?;
     let disk: SpecFile = serde_json::from_str(&text).map_err(|e| Error::Parse { path: spec_path.display().to_string(), detail: e.to_string() })?;
     let want = SpecFile::from(spec);
     let diff = disk.differences(&want);
     if !diff.is_empty() {
-        return Err(run_err(
-            spec,
-            dir,
-            format!("made for another spec ({}); delete the directory to rerun it, or use another --runs-dir", diff.join("; ")),
-        ));
+        return Err(run_err(spec, dir, format!("made for another spec ({}); delete the directory to rerun it, or use another --runs-dir", diff.join("; "))));
     }
     if let Some(m) = trained_method(dir)? {
         if m != spec.method {
             return Err(run_err(
                 spec,
                 dir,
-                format!("its trainer trained {m}, the run is {}: `macfn train` will not resume it as another method; delete the directory to rerun it", spec.method),
+                format!(
+                    "its trainer trained {m}, the run is {}: `macfn train` will not resume it as another method; delete the directory to rerun it",
+                    spec.method
+                ),
             ));
         }
     }

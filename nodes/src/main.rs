@@ -147,9 +147,9 @@ fn main() -> std::process::ExitCode {
         Cmd::Record(a) => setup().and_then(|s| record::run(a, &c, &s)).map(|()| 0),
         Cmd::Train(a) => setup().and_then(|s| train::run(a, &c, &s)).map(|()| 0),
         Cmd::Launch(a) => launch::run(a, namespace.as_deref()),
-        Cmd::Experiment { .. } if namespace.is_some() => {
-            Err(anyhow::anyhow!("macfn experiment gives every run its own namespace (/exp_<grid>/<task>_n<N>/<method>/seed<s>); drop --namespace / MACFN_NAMESPACE"))
-        }
+        Cmd::Experiment { .. } if namespace.is_some() => Err(anyhow::anyhow!(
+            "macfn experiment gives every run its own namespace (/exp_<grid>/<task>_n<N>/<method>/seed<s>); drop --namespace / MACFN_NAMESPACE"
+        )),
         Cmd::Experiment { command } => experiment::run(command),
         Cmd::Eval(_) if discovery != ros::Discovery::Subnet => {
             Err(anyhow::anyhow!("macfn eval does not apply ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST (only the nodes do); unset it"))

@@ -37,13 +37,16 @@ fn a_good_grid_expands_tasks_then_agents_then_methods_then_seeds() {
     // 1 x 2 methods x 2 seeds + 2 N x 2 x 2 = 4 + 8.
     assert_eq!(runs.len(), 12);
     let ids: Vec<&str> = runs.iter().map(|r| r.id.as_str()).collect();
-    assert_eq!(&ids[..5], [
-        "t/robot-navigation-sparse-n2/macfn/seed0",
-        "t/robot-navigation-sparse-n2/macfn/seed1",
-        "t/robot-navigation-sparse-n2/iddpg/seed0",
-        "t/robot-navigation-sparse-n2/iddpg/seed1",
-        "t/food-collection-sparse-n3/macfn/seed0",
-    ]);
+    assert_eq!(
+        &ids[..5],
+        [
+            "t/robot-navigation-sparse-n2/macfn/seed0",
+            "t/robot-navigation-sparse-n2/macfn/seed1",
+            "t/robot-navigation-sparse-n2/iddpg/seed0",
+            "t/robot-navigation-sparse-n2/iddpg/seed1",
+            "t/food-collection-sparse-n3/macfn/seed0",
+        ]
+    );
     assert_eq!(ids[11], "t/food-collection-sparse-n4/iddpg/seed1");
     for (k, r) in runs.iter().enumerate() {
         assert_eq!(r.index, k);
@@ -58,7 +61,10 @@ fn a_good_grid_expands_tasks_then_agents_then_methods_then_seeds() {
     assert_eq!(r.sets["first_round_episodes"], "64");
     assert_eq!(r.sets["rounds"], "3");
     assert_eq!(r.rounds, 3);
-    assert_eq!((r.sets["task"].as_str(), r.sets["agents"].as_str(), r.sets["seed"].as_str(), r.sets["method"].as_str()), ("food-collection-sparse", "3", "0", "iddpg"));
+    assert_eq!(
+        (r.sets["task"].as_str(), r.sets["agents"].as_str(), r.sets["seed"].as_str(), r.sets["method"].as_str()),
+        ("food-collection-sparse", "3", "0", "iddpg")
+    );
     assert_eq!(runs[0].rounds, 2);
     assert!(!runs[0].sets.contains_key("first_round_episodes"));
     assert_eq!(r.dir(Path::new("runs")), Path::new("runs/t/food-collection-sparse-n3/iddpg/seed0"));

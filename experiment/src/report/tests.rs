@@ -158,7 +158,10 @@ fn partial_and_unusable_runs_are_reported_not_averaged() {
 #[test]
 fn the_paper_numbers_stand_next_to_the_table_of_the_same_task_and_agent_counts() {
     let tmp = Tmp::new("paper");
-    let text = GRID.replace("robot-navigation-sparse", "food-collection-sparse").replace("launch/demo.toml", "launch/food-collection-sparse.toml").replace("[2]", "[3, 5]");
+    let text = GRID
+        .replace("robot-navigation-sparse", "food-collection-sparse")
+        .replace("launch/demo.toml", "launch/food-collection-sparse.toml")
+        .replace("[2]", "[3, 5]");
     let grid = Grid::parse(Path::new("experiments/t.toml"), &text).unwrap();
     let paper = PaperNumbers::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../experiments/paper_numbers.toml")).unwrap();
     let comparability = paper.comparability.clone();
