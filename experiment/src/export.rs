@@ -60,7 +60,8 @@ pub fn slurm(jobs: &Jobs, runs: &[RunSpec], name: &str) -> String {
     let mut s = String::new();
     s.push_str("#!/bin/bash\n");
     s.push_str(&format!("# The grid {} as a Slurm array: one task per run ({n} runs).\n", jobs.grid.display()));
-    s.push_str("# Made by `macfn experiment export --format slurm`; submit with `sbatch <this file>`.\n");
+    s.push_str("# Made by `macfn experiment export --format slurm`; submit from the repository root with `sbatch <this file>`\n");
+    s.push_str("# (its log paths are relative to where you submit).\n");
     s.push_str("# Each task runs `macfn experiment run --only <its run>`: a finished run is skipped, an\n");
     s.push_str("# interrupted one (scancel sends SIGTERM, passed on as SIGINT) resumes from its checkpoint.\n");
     s.push_str("# A run is a bridge, one agent process per agent, a recorder and the trainer: give it a few cores.\n");

@@ -27,8 +27,9 @@ pub enum Error {
     /// A run directory that cannot be resumed or read as the grid says.
     #[error("run {run} ({dir}): {detail}")]
     Run { run: String, dir: String, detail: String },
-    #[error("{path}: {source}")]
-    Io { path: String, source: std::io::Error },
+    /// (The I/O error is in the message, not a `source`: shown once, not twice, by anyhow's chain.)
+    #[error("{path}: {err}")]
+    Io { path: String, err: std::io::Error },
     #[error("{path}: {detail}")]
     Parse { path: String, detail: String },
     #[error("plotting {path}: {detail}")]
@@ -41,5 +42,5 @@ pub type Result<T> = std::result::Result<T, Error>;
 
 /// An I/O error naming `path`.
 pub(crate) fn io_err(path: &std::path::Path) -> impl FnOnce(std::io::Error) -> Error + '_ {
-    move |source| Error::Io { path: path.display().to_string(), source }
+    move |err| Error::Io { path: path.display().to_string(), err }
 }
