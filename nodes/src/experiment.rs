@@ -27,7 +27,8 @@ pub enum ExperimentCmd {
     /// its own run directory <runs-dir>/<grid>/<task>-n<N>/<method>/seed<s>, ROS domain and
     /// namespace, its output in <run>/experiment.log. Resumable: finished runs are skipped, an
     /// interrupted run continues from its checkpoint; Ctrl-C stops the current run cleanly.
-    /// Run it from the repository root.
+    /// Run it from the repository root. Exit code: 0 every selected run finished, 1 one failed
+    /// (the others still ran; see its experiment.log), 130 interrupted (run it again to resume).
     Run(RunArgs),
     /// Write the grid as jobs for an existing scheduler: a GNU parallel command list (one line per
     /// run, each with its ROS_DOMAIN_ID) or a Slurm array script (the task id picks run and domain).
