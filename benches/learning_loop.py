@@ -37,6 +37,7 @@ def main() -> int:
     ap.add_argument("--sampled", type=int, default=1000, help="flow-sampled episodes of the evaluation")
     ap.add_argument("--target-episodes", type=int, default=4000, help="uniform-policy episodes of the evaluation's reward-proportional target")
     ap.add_argument("--cell", type=float, default=1.0, help="grid cell of the evaluation's terminal TV, in position units")
+    ap.add_argument("--uniform", type=int, default=0, help="also count the valid distinctive trajectories of that many uniform-policy episodes (macfn eval --uniform)")
     ap.add_argument("--untrained", action="store_true", help="also evaluate the run's untrained networks (untrained/) the same way")
     a = ap.parse_args()
     macfn = os.environ.get("MACFN_BIN", os.path.join(ROOT, "target", "release", "macfn"))
@@ -64,7 +65,7 @@ def main() -> int:
             sys.exit(f"seed {s}: macfn launch failed ({rc}); see {out}/seed{s}.log")
         def evaluate(weights: str, name: str) -> dict:
             ev = [macfn, "eval", "--weights", os.path.join(run, weights), "--task", task, "--episodes", "16", "--sampled", str(a.sampled)]
-            ev += ["--target-episodes", str(a.target_episodes), "--cell", str(a.cell), "--domain-id", domain, "--out", os.path.join(run, name)]
+            ev += ["--target-episodes", str(a.target_episodes), "--cell", str(a.cell), "--uniform", str(a.uniform if weights == "weights" else 0), "--domain-id", domain, "--out", os.path.join(run, name)]
             with open(os.path.join(out, f"seed{s}.{name}.log"), "w") as log:
                 if subprocess.run(ev, stdout=log, stderr=subprocess.STDOUT, cwd=ROOT).returncode != 0:
                     sys.exit(f"seed {s}: macfn eval failed; see {out}/seed{s}.{name}.log")
@@ -76,6 +77,8 @@ def main() -> int:
         rows.append(row)
         line = f"seed {s}: loop {loop_s:.0f} s | greedy before {row['before']:.3f}, after {row['after']:.3f}, eval {e['greedy_return_mean']:.3f}"
         line += f" | sampled {e['sampled_return_mean']:.3f}, valid {e['valid_trajectories']}, distinct {e['distinct_trajectories']} of {e['sampled_episodes']}"
+        if "uniform_episodes" in e:
+            line += f" | uniform policy: return {e['uniform_return_mean']:.3f}, valid {e['uniform_valid_trajectories']}, distinct {e['uniform_distinct_trajectories']} of {e['uniform_episodes']}"
         if "terminal_tv" in e:
             line += f" | target sampler {e['target_sampler_return']:.3f} (uniform {e['uniform_policy_return']:.3f}), terminal TV {e['terminal_tv']:.3f} (uniform {e['terminal_tv_uniform_policy']:.3f})"
         if a.untrained:

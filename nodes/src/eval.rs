@@ -63,7 +63,8 @@ pub struct EvalArgs {
     /// Candidates per decision.
     #[arg(long, default_value_t = 1000)]
     pub k: usize,
-    /// Uniform-policy episodes for the reward-proportional target (point-robot, robot-navigation-sparse).
+    /// Uniform-policy episodes for the reward-proportional target (point-robot,
+    /// robot-navigation-sparse); when `--uniform` asks for more, the target uses all of them.
     #[arg(long, default_value_t = 2000)]
     pub target_episodes: usize,
     /// Distance threshold of the distinctive-trajectory count. Default: the task's
@@ -74,6 +75,11 @@ pub struct EvalArgs {
     /// Default: the task's (TaskInfo `diversity`), else every complete episode is valid.
     #[arg(long, allow_hyphen_values = true)]
     pub valid_return: Option<f64>,
+    /// Uniform-policy episodes (the agents without weights) whose valid distinctive
+    /// trajectories are counted by the same rule as the flow-sampled ones: the random
+    /// policy's side of that comparison. 0: none.
+    #[arg(long, default_value_t = 0)]
+    pub uniform: usize,
     /// Grid cell of the terminal distributions, in position units.
     #[arg(long, default_value_t = 1.0)]
     pub cell: f64,
@@ -262,13 +268,38 @@ pub fn run(args: EvalArgs, c: &Contract) -> Result<()> {
             sampled.len(),
             distinct.threshold()
         );
-        if let Some(arena) = task.arena.as_ref().filter(|a| a.proportional_target) {
-            // The target: uniform action sequences weighted by R, from the real simulator.
+        // Uniform-policy episodes (the agents without weights), run once for both the
+        // random policy's distinctive trajectories and the reward-proportional target.
+        let arena = task.arena.as_ref().filter(|a| a.proportional_target);
+        let wanted = args.uniform.max(if arena.is_some() { args.target_episodes } else { 0 });
+        let mut uniform = Vec::new();
+        if wanted > 0 {
             let _group = start_group(&args.task, n, args.seeds[0], None, args.k, domain, c.namespace())?;
             wait_ready(&ros, &bridge, &task_sub, &status, c, &shutdown).await?;
-            let (uniform, _) = bridge.run(args.target_episodes, ActMode::Sample, &shutdown, "target", Some((&collect, &task))).await?;
-            let uniform = whole(uniform);
+            uniform = whole(bridge.run(wanted, ActMode::Sample, &shutdown, "uniform policy", Some((&collect, &task))).await?.0);
             bridge.shutdown_bridge()?;
+        }
+        if args.uniform > 0 {
+            let counted = &uniform[..args.uniform.min(uniform.len())];
+            let mut d = Distinct::new(diversity::rule(&task, args.threshold, args.valid_return));
+            for e in counted {
+                d.offer(&e.states, e.ret);
+            }
+            let returns: Vec<f64> = counted.iter().map(|e| e.ret).collect();
+            println!(
+                "   the uniform random policy: return {:.3}, {} distinctive of {} valid of {} episodes",
+                mean(&returns),
+                d.count(),
+                d.valid(),
+                counted.len()
+            );
+            report["uniform_episodes"] = serde_json::json!(counted.len());
+            report["uniform_return_mean"] = serde_json::json!(mean(&returns));
+            report["uniform_valid_trajectories"] = serde_json::json!(d.valid());
+            report["uniform_distinct_trajectories"] = serde_json::json!(d.count());
+        }
+        if let Some(arena) = arena {
+            // The target: uniform action sequences weighted by R, from the real simulator.
             let target = histogram(&uniform, arena, |e| e.ret.max(0.0), args.cell);
             let random = histogram(&uniform, arena, |_| 1.0, args.cell);
             let ours = histogram(&sampled, arena, |_| 1.0, args.cell);

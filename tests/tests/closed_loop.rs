@@ -124,7 +124,7 @@ fn closed_loop_records_trains_and_deploys() -> anyhow::Result<()> {
     // `macfn eval` on the trained weights: the report's numbers are there and sane.
     let eval_dir = dir.join("eval");
     let out = std::process::Command::new(&bin)
-        .args(["eval", "--task", "robot-navigation-sparse", "--episodes", "4", "--sampled", "20", "--target-episodes", "60", "--k", "200"])
+        .args(["eval", "--task", "robot-navigation-sparse", "--episodes", "4", "--sampled", "20", "--target-episodes", "60", "--k", "200", "--uniform", "12"])
         .args(["--domain-id", &domain("closed_loop_eval")?.to_string(), "--weights"])
         .arg(run_dir.join("weights"))
         .arg("--out")
@@ -144,6 +144,10 @@ fn closed_loop_records_trains_and_deploys() -> anyhow::Result<()> {
     // greedy or seed-less sampler would give 1 distinctive trajectory).
     let distinct = report["distinct_trajectories"].as_u64().expect("count");
     assert!((2..=20).contains(&distinct), "{report}");
+    // The random policy's side, counted by the same rule.
+    assert_eq!(report["uniform_episodes"], 12, "{report}");
+    let uniform_distinct = report["uniform_distinct_trajectories"].as_u64().expect("count");
+    assert!((2..=12).contains(&uniform_distinct) && report["uniform_valid_trajectories"].as_u64() >= Some(uniform_distinct), "{report}");
     // Both distributions overlap the reward-proportional target without matching it: TV 0
     // would mean a constant reward or empty histograms, TV 1 disjoint supports (no
     // terminal positions read, or the wrong entries).
