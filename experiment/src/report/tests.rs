@@ -15,23 +15,6 @@ launch = "launch/demo.toml"
 agents = [2]
 "#;
 
-struct Tmp(PathBuf);
-
-impl Tmp {
-    fn new(tag: &str) -> Self {
-        let p = std::env::temp_dir().join(format!("macfn-exp-report-{tag}-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&p);
-        std::fs::create_dir_all(&p).unwrap();
-        Self(p)
-    }
-}
-
-impl Drop for Tmp {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
-
 /// A finished run of `spec` under `runs_dir`: 3 rounds of 48 steps, the greedy return rising
 /// to `greedy` and the distinctive trajectories to `distinct`.
 fn finished(runs_dir: &Path, spec: &RunSpec, greedy: f64, distinct: usize) {
@@ -82,17 +65,17 @@ fn picture(path: &Path) -> (u32, u32, usize) {
 
 #[test]
 fn tables_are_mean_and_std_over_seeds_with_the_best_complete_cell_bold_and_missing_runs_listed() {
-    let tmp = Tmp::new("tables");
+    let tmp = tempfile::tempdir().unwrap();
     let grid = Grid::parse(Path::new("experiments/t.toml"), GRID).unwrap();
     let runs = grid.expand();
-    let runs_dir = tmp.0.join("runs");
+    let runs_dir = tmp.path().join("runs");
     // MACFN: greedy 1, 2, 3 -> 2.00 +- sqrt(2/3) = 0.82; distinct 3, 4, 5 -> 4.0 +- 0.8.
     // IDDPG: greedy 2.5 x 3 -> 2.50 +- 0.00 (the best greedy); distinct 1 x 3.
     // MADDPG: seeds 0 and 1 only (greedy 9: higher, but incomplete, so never bold); seed 2 missing.
     for (spec, (g, d)) in runs.iter().zip([(1.0, 3), (2.0, 4), (3.0, 5), (2.5, 1), (2.5, 1), (2.5, 1), (9.0, 9), (9.0, 9)]) {
         finished(&runs_dir, spec, g, d);
     }
-    let out = tmp.0.join("results");
+    let out = tmp.path().join("results");
     let opts = ReportOptions { runs_dir: runs_dir.clone(), out: out.clone(), paper: None, command: "macfn experiment report t".into() };
     let w = write_report(std::slice::from_ref(&grid), &opts).unwrap();
     assert_eq!(w.counts.get("finished"), Some(&8));
@@ -125,10 +108,10 @@ fn tables_are_mean_and_std_over_seeds_with_the_best_complete_cell_bold_and_missi
 
 #[test]
 fn partial_and_unusable_runs_are_reported_not_averaged() {
-    let tmp = Tmp::new("partial");
+    let tmp = tempfile::tempdir().unwrap();
     let grid = Grid::parse(Path::new("experiments/t.toml"), GRID).unwrap();
     let runs = grid.expand();
-    let runs_dir = tmp.0.join("runs");
+    let runs_dir = tmp.path().join("runs");
     for spec in &runs[..3] {
         finished(&runs_dir, spec, 1.0, 2);
     }
@@ -140,7 +123,7 @@ fn partial_and_unusable_runs_are_reported_not_averaged() {
     // IDDPG seed 1: a summary that is not JSON.
     finished(&runs_dir, &runs[4], 5.0, 5);
     std::fs::write(runs[4].dir(&runs_dir).join("summary.json"), "{").unwrap();
-    let out = tmp.0.join("results");
+    let out = tmp.path().join("results");
     let opts = ReportOptions { runs_dir, out, paper: None, command: "r".into() };
     let w = write_report(std::slice::from_ref(&grid), &opts).unwrap();
     let md = std::fs::read_to_string(&w.readme).unwrap();
@@ -157,7 +140,7 @@ fn partial_and_unusable_runs_are_reported_not_averaged() {
 
 #[test]
 fn the_paper_numbers_stand_next_to_the_table_of_the_same_task_and_agent_counts() {
-    let tmp = Tmp::new("paper");
+    let tmp = tempfile::tempdir().unwrap();
     let text = GRID
         .replace("robot-navigation-sparse", "food-collection-sparse")
         .replace("launch/demo.toml", "launch/food-collection-sparse.toml")
@@ -165,7 +148,7 @@ fn the_paper_numbers_stand_next_to_the_table_of_the_same_task_and_agent_counts()
     let grid = Grid::parse(Path::new("experiments/t.toml"), &text).unwrap();
     let paper = PaperNumbers::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../experiments/paper_numbers.toml")).unwrap();
     let comparability = paper.comparability.clone();
-    let opts = ReportOptions { runs_dir: tmp.0.join("runs"), out: tmp.0.join("results"), paper: Some(paper), command: "r".into() };
+    let opts = ReportOptions { runs_dir: tmp.path().join("runs"), out: tmp.path().join("results"), paper: Some(paper), command: "r".into() };
     let w = write_report(std::slice::from_ref(&grid), &opts).unwrap();
     let md = std::fs::read_to_string(&w.readme).unwrap();
     assert!(md.contains("The paper's Table 1 (food-collection-sparse, 5 seeds;"), "{md}");

@@ -19,24 +19,6 @@ fn runs() -> Vec<RunSpec> {
     Grid::parse(Path::new("t.toml"), GRID).unwrap().expand()
 }
 
-/// A fresh temporary directory (removed when dropped).
-struct Tmp(PathBuf);
-
-impl Tmp {
-    fn new(tag: &str) -> Self {
-        let p = std::env::temp_dir().join(format!("macfn-exp-runner-{tag}-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&p);
-        std::fs::create_dir_all(&p).unwrap();
-        Self(p)
-    }
-}
-
-impl Drop for Tmp {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
-
 const HEADER: &str = "round,version,episodes_seen,transitions_seen,sample_return_mean,greedy_return_mean,distinct_trajectories,updates,loss_first,loss_last,loss_mean,inverse_loss,updates_per_s,collect_s,read_s,train_s,deploy_s,env_steps_per_s,env_steps\n";
 
 fn write_rounds(dir: &Path, n: usize) {
@@ -70,10 +52,10 @@ fn started(spec: &RunSpec, dir: &Path, rounds: usize) {
 
 #[test]
 fn fresh_finished_and_partial_runs_are_told_apart() {
-    let tmp = Tmp::new("states");
+    let tmp = tempfile::tempdir().unwrap();
     let runs = runs();
     let (mac, mad) = (&runs[0], &runs[1]);
-    let dir = mac.dir(&tmp.0);
+    let dir = mac.dir(tmp.path());
     assert_eq!(classify(mac, &dir).unwrap(), RunState::Fresh, "no directory");
     std::fs::create_dir_all(&dir).unwrap();
     assert_eq!(classify(mac, &dir).unwrap(), RunState::Fresh, "an empty directory");
@@ -89,18 +71,18 @@ fn fresh_finished_and_partial_runs_are_told_apart() {
         other => panic!("{other:?}"),
     }
     // The baseline's run of the same cell is a directory of its own.
-    let dir = mad.dir(&tmp.0);
+    let dir = mad.dir(tmp.path());
     started(mad, &dir, 1);
     assert_eq!(classify(mad, &dir).unwrap(), RunState::Partial { rounds_done: 1 });
 }
 
 #[test]
 fn a_directory_of_another_method_or_spec_is_refused_not_reused() {
-    let tmp = Tmp::new("foreign");
+    let tmp = tempfile::tempdir().unwrap();
     let runs = runs();
     let (mac, mad) = (&runs[0], &runs[1]);
     // The MADDPG run's directory holds a trainer that trained MACFN (made by hand, say).
-    let dir = mad.dir(&tmp.0);
+    let dir = mad.dir(tmp.path());
     started(mad, &dir, 2);
     std::fs::write(dir.join(TRAINER_STATE), r#"{"total_updates":5}"#).unwrap();
     let e = classify(mad, &dir).unwrap_err().to_string();
@@ -109,7 +91,7 @@ fn a_directory_of_another_method_or_spec_is_refused_not_reused() {
     let e = classify(mad, &dir).unwrap_err().to_string();
     assert!(e.contains("its trainer trained comix, the run is maddpg"), "{e}");
     // A finished summary of another method.
-    let dir = mac.dir(&tmp.0);
+    let dir = mac.dir(tmp.path());
     started(mac, &dir, 3);
     std::fs::write(dir.join("summary.json"), summary("facmac", 3)).unwrap();
     let e = classify(mac, &dir).unwrap_err().to_string();
@@ -122,7 +104,7 @@ fn a_directory_of_another_method_or_spec_is_refused_not_reused() {
     let e = classify(mac, &dir).unwrap_err().to_string();
     assert!(e.contains("made for another spec (episodes_per_round \"8\" there, \"4\" now)"), "{e}");
     // A directory that `macfn experiment run` did not make.
-    let stray = tmp.0.join("stray");
+    let stray = tmp.path().join("stray");
     std::fs::create_dir_all(&stray).unwrap();
     std::fs::write(stray.join("notes.txt"), "x").unwrap();
     let e = classify(mac, &stray).unwrap_err().to_string();
@@ -131,9 +113,9 @@ fn a_directory_of_another_method_or_spec_is_refused_not_reused() {
 
 #[test]
 fn rounds_without_a_checkpoint_or_beyond_the_spec_cannot_resume() {
-    let tmp = Tmp::new("broken");
+    let tmp = tempfile::tempdir().unwrap();
     let spec = &runs()[0];
-    let dir = spec.dir(&tmp.0);
+    let dir = spec.dir(tmp.path());
     started(spec, &dir, 2);
     std::fs::remove_file(dir.join(CHECKPOINT)).unwrap();
     let e = classify(spec, &dir).unwrap_err().to_string();
@@ -150,14 +132,14 @@ fn rounds_without_a_checkpoint_or_beyond_the_spec_cannot_resume() {
 
 #[test]
 fn a_row_cut_short_by_a_crash_is_not_a_round() {
-    let tmp = Tmp::new("cut");
-    write_rounds(&tmp.0, 2);
-    assert_eq!(rounds_done(&tmp.0).unwrap(), 2);
-    let mut t = std::fs::read_to_string(tmp.0.join("rounds.csv")).unwrap();
+    let tmp = tempfile::tempdir().unwrap();
+    write_rounds(tmp.path(), 2);
+    assert_eq!(rounds_done(tmp.path()).unwrap(), 2);
+    let mut t = std::fs::read_to_string(tmp.path().join("rounds.csv")).unwrap();
     t.push_str("3,3,12,144");
-    std::fs::write(tmp.0.join("rounds.csv"), t).unwrap();
-    assert_eq!(rounds_done(&tmp.0).unwrap(), 2);
-    assert_eq!(rounds_done(&tmp.0.join("none")).unwrap(), 0);
+    std::fs::write(tmp.path().join("rounds.csv"), t).unwrap();
+    assert_eq!(rounds_done(tmp.path()).unwrap(), 2);
+    assert_eq!(rounds_done(&tmp.path().join("none")).unwrap(), 0);
 }
 
 #[test]
@@ -184,12 +166,12 @@ fn launch_arguments_carry_dir_domain_namespace_and_the_rounds_still_to_run() {
 
 #[test]
 fn attempts_accumulate() {
-    let tmp = Tmp::new("attempts");
-    assert!(attempts(&tmp.0).unwrap().is_empty());
+    let tmp = tempfile::tempdir().unwrap();
+    assert!(attempts(tmp.path()).unwrap().is_empty());
     let a = Attempt { started: 1, wall_s: 2.5, rounds_before: 0, rounds_after: 1, exit: Some(130), domain: 60 };
-    record_attempt(&tmp.0, a.clone()).unwrap();
-    record_attempt(&tmp.0, Attempt { wall_s: 4.0, rounds_before: 1, rounds_after: 3, exit: Some(0), ..a.clone() }).unwrap();
-    let all = attempts(&tmp.0).unwrap();
+    record_attempt(tmp.path(), a.clone()).unwrap();
+    record_attempt(tmp.path(), Attempt { wall_s: 4.0, rounds_before: 1, rounds_after: 3, exit: Some(0), ..a.clone() }).unwrap();
+    let all = attempts(tmp.path()).unwrap();
     assert_eq!(all.len(), 2);
     assert_eq!(all[0], a);
     assert_eq!(all.iter().map(|a| a.wall_s).sum::<f64>(), 6.5);
@@ -200,8 +182,8 @@ fn attempts_accumulate() {
 /// the next run still starts.
 #[test]
 fn run_grid_launches_each_run_once_and_skips_finished_ones() {
-    let tmp = Tmp::new("grid");
-    let fake = tmp.0.join("macfn");
+    let tmp = tempfile::tempdir().unwrap();
+    let fake = tmp.path().join("macfn");
     // Args: launch FILE --run-dir DIR --domain-id D --namespace NS --set k=v ...
     let script = format!(
         r#"#!/bin/sh
@@ -213,7 +195,7 @@ printf '%s' '{header}' > "$dir/rounds.csv"
 for r in 1 2 3; do echo "$r,$r,4,48,0.1,0.5,1,100,1,1,1,0,100,1,1,1,1,1000,48" >> "$dir/rounds.csv"; done
 echo '{summary}' | sed "s/METHOD/$method/" > "$dir/summary.json"
 "#,
-        log = tmp.0.join("calls.txt").display(),
+        log = tmp.path().join("calls.txt").display(),
         header = HEADER.trim_end().to_owned() + "\n",
         summary = summary("METHOD", 3).replace('\n', " "),
     );
@@ -221,7 +203,7 @@ echo '{summary}' | sed "s/METHOD/$method/" > "$dir/summary.json"
     std::fs::set_permissions(&fake, std::os::unix::fs::PermissionsExt::from_mode(0o755)).unwrap();
     let root = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/.."));
     let launcher = Launcher { macfn: fake, root: root.to_owned(), env: Vec::new() };
-    let runs_dir = tmp.0.join("runs");
+    let runs_dir = tmp.path().join("runs");
     let mut runs = runs();
     let mut comix = runs[1].clone();
     comix.method = "comix".into();
@@ -235,7 +217,7 @@ echo '{summary}' | sed "s/METHOD/$method/" > "$dir/summary.json"
     assert_eq!(out.finished, vec![runs[0].id.clone(), runs[1].id.clone()]);
     assert_eq!(out.failed.len(), 1);
     assert!(out.failed[0].1.contains("exited with exit status: 3"), "{:?}", out.failed);
-    assert_eq!(std::fs::read_to_string(tmp.0.join("calls.txt")).unwrap(), "60 macfn\n61 maddpg\n62 comix\n");
+    assert_eq!(std::fs::read_to_string(tmp.path().join("calls.txt")).unwrap(), "60 macfn\n61 maddpg\n62 comix\n");
     for r in &runs[..2] {
         let a = attempts(&r.dir(&runs_dir)).unwrap();
         assert_eq!((a.len(), a[0].rounds_after, a[0].exit, a[0].domain), (1, 3, Some(0), r.domain));
@@ -244,9 +226,9 @@ echo '{summary}' | sed "s/METHOD/$method/" > "$dir/summary.json"
     let out = run_grid(&launcher, &runs, &opts, &stop).unwrap();
     assert_eq!(out.skipped, vec![runs[0].id.clone(), runs[1].id.clone()]);
     assert!(out.finished.is_empty());
-    assert_eq!(std::fs::read_to_string(tmp.0.join("calls.txt")).unwrap().lines().count(), 4);
+    assert_eq!(std::fs::read_to_string(tmp.path().join("calls.txt")).unwrap().lines().count(), 4);
     // Pinned to one domain (`--domain-id`), every launch gets it.
     let opts = GridRun { domain: Some(7), ..opts };
     run_grid(&launcher, &runs, &opts, &stop).unwrap();
-    assert!(std::fs::read_to_string(tmp.0.join("calls.txt")).unwrap().ends_with("7 comix\n"));
+    assert!(std::fs::read_to_string(tmp.path().join("calls.txt")).unwrap().ends_with("7 comix\n"));
 }
