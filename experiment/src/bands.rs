@@ -25,7 +25,7 @@ pub struct Panel {
 }
 
 /// A colour per method (matplotlib's tab10, in the order of `grid::METHODS`).
-const PALETTE: [RGBColor; 8] = [
+pub(crate) const PALETTE: [RGBColor; 8] = [
     RGBColor(214, 39, 40),
     RGBColor(31, 119, 180),
     RGBColor(255, 127, 14),

@@ -5,7 +5,8 @@
 //! domain and namespace ([`runner`], resumable) or a job list for an existing scheduler
 //! ([`export`]) -> the run directories' `rounds.csv` and `summary.json` -> [`report`]:
 //! tables in the form of the paper's Tables 1 and 2, curves against environment steps
-//! with std bands ([`bands`]), the raw CSV.
+//! with std bands ([`bands`]), MACFN's flow-sampled trajectories from its bags
+//! ([`trajectories`]), the raw CSV.
 //!
 //! The binary (`macfn experiment`, in `nodes/`) parses the command line, reads the
 //! environment once and calls in here.
@@ -17,6 +18,7 @@ pub mod paper;
 pub mod report;
 pub mod runner;
 pub mod stats;
+pub mod trajectories;
 
 /// Errors of the experiment tools; messages carry the file and the values.
 #[derive(Debug, thiserror::Error)]

@@ -22,7 +22,7 @@ use crate::{
     paper::PaperNumbers,
     runner::{attempts, classify, RunState, SummaryView},
     stats::mean_std,
-    Error, Result,
+    trajectories, Error, Result,
 };
 
 /// The fields of a `rounds.csv` row (`macfn_trainer::metrics::RoundRow`) the report reads.
@@ -273,6 +273,59 @@ fn plot_column(path: &Path, grid: &Grid, data: &[RunData], col: &(String, usize)
     band_plot(path, &format!("{} ({})", col_title(col), grid.name), &panels)
 }
 
+/// Flow-sampled episodes per planar task (MPE, point robots): the last [`TRAJECTORY_PANELS`]
+/// of the last recorded round of the first finished MACFN seed, read back from its bags.
+/// A column without such a run or whose bags are gone (a clone of the results without the
+/// runs) says so instead; unreadable bags are reported, not fatal to the report.
+fn trajectory_section(md: &mut String, written: &mut Written, grid: &Grid, data: &[RunData], sub: &Path, runs_dir: &Path) {
+    let mut lines = Vec::new();
+    for col in grid.columns() {
+        let title = col_title(&col);
+        let Some(run) = cell(data, &col, "macfn").into_iter().filter(|d| d.status == Status::Finished).min_by_key(|d| d.spec.seed) else {
+            lines.push(format!("{title}: no finished MACFN run."));
+            continue;
+        };
+        let bags = run.spec.dir(runs_dir).join("bags");
+        if !bags.exists() {
+            lines.push(format!("{title}: the bags of `{}` are not here (kept out of git).", run.spec.id));
+            continue;
+        }
+        match trajectories::last_sampled(&bags, &run.spec.namespace, TRAJECTORY_PANELS) {
+            Err(e) => lines.push(format!("{title}: cannot read `{}`: {e}", bags.display())),
+            Ok((task, episodes, _)) => {
+                let Some(xy) = trajectories::planar(&task) else {
+                    continue; // not a planar task (MaMuJoCo): no picture
+                };
+                let panels: Vec<trajectories::Panel> = episodes.iter().filter_map(|e| trajectories::panel(&task, &xy, e)).collect();
+                let name = format!("{}-trajectories.png", col_file(&col));
+                let png = sub.join(&name);
+                let head = format!("{title}: flow-sampled episodes of the last round, MACFN seed {}", run.spec.seed);
+                match trajectories::trajectory_plot(&png, &head, &panels) {
+                    Err(e) => lines.push(format!("{title}: {e}")),
+                    Ok(()) => {
+                        lines.push(format!("![{title}: flow-sampled trajectories]({}/{name})", grid.name));
+                        written.pictures.push(png);
+                    }
+                }
+            }
+        }
+    }
+    if !lines.is_empty() {
+        let _ = writeln!(
+            md,
+            "### Flow-sampled trajectories\n\nThe last {TRAJECTORY_PANELS} flow-sampled episodes that MACFN collected (its last round, first finished seed), one \
+             panel each: every agent's path from its start (circle) to its end (dot); foods, landmarks and the prey in grey \
+             where an agent observes them.\n"
+        );
+        for l in lines {
+            let _ = writeln!(md, "{l}\n");
+        }
+    }
+}
+
+/// Episodes per trajectory picture.
+const TRAJECTORY_PANELS: usize = 4;
+
 /// Every run's `rounds.csv` rows in one CSV, each row led by the run's id, task, agents,
 /// method, seed and status; the columns are the union of the files' headers (a run whose
 /// file lacks one leaves it empty).
@@ -426,11 +479,16 @@ pub fn write_report(grids: &[Grid], opts: &ReportOptions) -> Result<Written> {
         }
         let _ = writeln!(md, "### Curves\n");
         for col in grid.columns() {
+            if !data.iter().any(|d| d.spec.column() == col && !d.rows.is_empty()) {
+                let _ = writeln!(md, "{}: no rounds recorded yet.\n", col_title(&col));
+                continue;
+            }
             let png = sub.join(format!("{}.png", col_file(&col)));
             plot_column(&png, grid, &data, &col)?;
             let _ = writeln!(md, "![{}]({}/{}.png)\n", col_title(&col), grid.name, col_file(&col));
             written.pictures.push(png);
         }
+        trajectory_section(&mut md, &mut written, grid, &data, &sub, &opts.runs_dir);
         let _ = writeln!(md, "### Time per run and training speed\n");
         let _ = writeln!(md, "Wall seconds per finished run (all its attempts, from `experiment_attempts.json`) and updates/s of training (mean over its rounds), mean over the finished seeds:\n");
         let cols = grid.columns();

@@ -86,6 +86,9 @@ fn a_tiny_grid_runs_every_run_skips_them_when_finished_and_reports_both_methods(
         assert_eq!(rows, 3, "{m}: {md}");
     }
     assert!(std::fs::metadata(out.join("tiny/robot-navigation-sparse-n2.png"))?.len() > 1000);
+    // MACFN's flow-sampled episodes, read back from its bags.
+    assert!(md.contains("](tiny/robot-navigation-sparse-n2-trajectories.png)"), "{md}");
+    assert!(std::fs::metadata(out.join("tiny/robot-navigation-sparse-n2-trajectories.png"))?.len() > 1000);
     let csv = std::fs::read_to_string(out.join("tiny/rounds.csv"))?;
     assert_eq!(csv.lines().count(), 1 + 2 * 2, "{csv}");
     Ok(())

@@ -158,5 +158,8 @@ fn the_paper_numbers_stand_next_to_the_table_of_the_same_task_and_agent_counts()
     assert!(line_of(paper_part, "| MACFN |").ends_with("| **2.35 ± 0.13** |"), "{}", line_of(paper_part, "| MACFN |"));
     assert!(md.contains(&comparability));
     assert_eq!(w.counts["missing"], 2 * 3 * 3);
-    assert_eq!(w.pictures.len(), 2);
+    // No run has a round: no empty curve pictures, a line per column instead.
+    assert!(w.pictures.is_empty(), "{:?}", w.pictures);
+    assert!(md.contains("food-collection-sparse N=5: no rounds recorded yet."), "{md}");
+    assert!(md.contains("food-collection-sparse N=3: no finished MACFN run."), "{md}");
 }
