@@ -75,6 +75,25 @@ fn a_tiny_grid_runs_every_run_skips_them_when_finished_and_reports_both_methods(
         assert_eq!(attempts(&runs_dir.join(id))?.len(), 1, "{id} was launched again");
     }
 
+    // Cut after its last round, before its summary (the summary is gone, the rounds and the
+    // checkpoint are there): resumed with the 0 rounds it lacks, it evaluates the checkpoint
+    // and writes the summary; nothing is trained again.
+    let cut = runs_dir.join(IDS[1]);
+    let old: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(cut.join("summary.json"))?)?;
+    std::fs::remove_file(cut.join("summary.json"))?;
+    let (code, log) = macfn(&mut run, "run3", &run_args, Duration::from_secs(120))?;
+    assert_eq!(code, 0, "resuming the cut run failed:\n{log}");
+    assert!(log.contains("1 finished now, 1 already finished, 0 failed"), "{log}");
+    let a = attempts(&cut)?;
+    assert_eq!(a.len(), 2, "{a:?}");
+    assert_eq!((a[1]["rounds_before"].as_u64(), a[1]["rounds_after"].as_u64(), a[1]["exit"].as_i64()), (Some(2), Some(2), Some(0)), "{a:?}");
+    assert!(std::fs::read_to_string(cut.join("experiment.log"))?.contains("--set rounds=0"));
+    let new: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(cut.join("summary.json"))?)?;
+    let keys = |v: &serde_json::Value| (v["updates"].as_u64(), v["distinct_trajectories"].as_u64(), v["env_steps"].as_u64());
+    assert_eq!(keys(&new), keys(&old), "the same training and data: {new}");
+    assert_eq!((new["rounds"].as_u64(), new["first_round"].as_u64()), (Some(0), Some(3)), "{new}");
+    assert_eq!(std::fs::read_to_string(cut.join("rounds.csv"))?.lines().count(), 3, "no round added");
+
     let report_args = ["experiment", "report", grid_s.as_str(), "--runs-dir", runs_s.as_str(), "--out", out_s.as_str(), "--paper", "none"];
     let (code, log) = macfn(&mut run, "report", &report_args, Duration::from_secs(60))?;
     assert_eq!(code, 0, "macfn experiment report failed:\n{log}");
