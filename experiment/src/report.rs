@@ -13,6 +13,7 @@ use std::{
     path::{Path, PathBuf},
 };
 
+use macfn_trainer::rounds::Summary;
 use serde::Deserialize;
 
 use crate::{
@@ -20,7 +21,7 @@ use crate::{
     grid::{Grid, RunSpec, METHODS},
     io_err,
     paper::PaperNumbers,
-    runner::{attempts, classify, RunState, SummaryView},
+    runner::{attempts, classify, RunState},
     stats::mean_std,
     trajectories, Error, Result,
 };
@@ -63,7 +64,7 @@ pub enum Status {
 pub struct RunData {
     pub spec: RunSpec,
     pub status: Status,
-    pub summary: Option<SummaryView>,
+    pub summary: Option<Summary>,
     pub rows: Vec<RoundView>,
     /// Wall seconds of all its attempts (`experiment_attempts.json`).
     pub wall_s: f64,
@@ -80,13 +81,13 @@ fn read_run(spec: &RunSpec, runs_dir: &Path) -> RunData {
     if !dir.exists() {
         return data;
     }
-    let read = || -> Result<(Status, Option<SummaryView>, Vec<RoundView>, f64)> {
+    let read = || -> Result<(Status, Option<Summary>, Vec<RoundView>, f64)> {
         let state = classify(spec, &dir)?;
         let rows: Vec<RoundView> = macfn_trainer::metrics::read_rows(&dir.join("rounds.csv"))?;
         let wall = attempts(&dir)?.iter().map(|a| a.wall_s).sum();
         Ok(match state {
             RunState::Fresh => (Status::Missing, None, rows, wall),
-            RunState::Finished(s) => (Status::Finished, Some(s), rows, wall),
+            RunState::Finished(s) => (Status::Finished, Some(*s), rows, wall),
             RunState::Partial { rounds_done } => (Status::Partial { rounds_done }, None, rows, wall),
         })
     };
@@ -118,7 +119,7 @@ struct Cell {
     seeds: usize,
 }
 
-fn summarise(runs: &[&RunData], value: impl Fn(&SummaryView) -> f64) -> Cell {
+fn summarise(runs: &[&RunData], value: impl Fn(&Summary) -> f64) -> Cell {
     let vals: Vec<f64> = runs.iter().filter(|d| d.status == Status::Finished).filter_map(|d| d.summary.as_ref()).map(&value).collect();
     Cell { mean_std: mean_std(&vals), finished: vals.len(), seeds: runs.len() }
 }
@@ -133,7 +134,7 @@ fn col_file(col: &(String, usize)) -> String {
 
 /// Markdown table rows: method x columns, `digits` decimals, the best complete mean of
 /// each column in bold.
-fn value_table(out: &mut String, grid: &Grid, data: &[RunData], cols: &[(String, usize)], digits: usize, header: &str, value: fn(&SummaryView) -> f64) {
+fn value_table(out: &mut String, grid: &Grid, data: &[RunData], cols: &[(String, usize)], digits: usize, header: &str, value: fn(&Summary) -> f64) {
     let cells: Vec<Vec<Cell>> = grid.methods.iter().map(|m| cols.iter().map(|c| summarise(&cell(data, c, m), value)).collect()).collect();
     let best: Vec<Option<f64>> = (0..cols.len())
         .map(|j| cells.iter().filter(|row| row[j].finished == row[j].seeds && row[j].seeds > 0).filter_map(|row| row[j].mean_std.map(|m| m.0)).reduce(f64::max))

@@ -19,6 +19,7 @@ use std::{
 };
 
 use indicatif::{MultiProgress, ProgressBar, ProgressDrawTarget, ProgressStyle};
+use macfn_trainer::rounds::Summary;
 use nix::{sys::signal, unistd::Pid};
 use serde::{Deserialize, Serialize};
 
@@ -91,33 +92,6 @@ impl SpecFile {
     }
 }
 
-/// The fields of the trainer's `summary.json` (`macfn_trainer::rounds::Summary`) the grid reads.
-#[derive(Clone, Debug, PartialEq, Deserialize)]
-pub struct SummaryView {
-    /// "macfn" or the baseline's name (absent from summaries written before the baselines
-    /// trained in the loop: those are MACFN's).
-    #[serde(default = "macfn_method")]
-    pub method: String,
-    pub task: String,
-    pub agents: usize,
-    /// Rounds of the last trainer call, from `first_round`.
-    pub rounds: usize,
-    pub first_round: usize,
-    pub episodes_seen: usize,
-    pub transitions_seen: usize,
-    pub updates: u64,
-    pub distinct_trajectories: usize,
-    pub distinct_threshold: f64,
-    pub valid_trajectories: usize,
-    pub valid_return: Option<f64>,
-    pub greedy_return_before: f64,
-    pub greedy_return_after: f64,
-}
-
-fn macfn_method() -> String {
-    "macfn".into()
-}
-
 /// The method whose trainer made `dir` (its `trainer_state.json`: a baseline's names its
 /// method, the flows' has no `method`); `None` before the trainer has saved a checkpoint.
 pub fn trained_method(dir: &Path) -> Result<Option<String>> {
@@ -130,27 +104,20 @@ pub fn trained_method(dir: &Path) -> Result<Option<String>> {
     let v: serde_json::Value =
         serde_json::from_str(&text).map_err(|e| Error::Parse { path: path.display().to_string(), detail: format!("not a trainer state: {e}") })?;
     Ok(Some(match v.get("method") {
-        None => macfn_method(),
+        None => "macfn".to_owned(),
         Some(serde_json::Value::String(m)) => m.clone(),
         Some(other) => return Err(Error::Parse { path: path.display().to_string(), detail: format!("method {other} is not a method name") }),
     }))
 }
 
-impl SummaryView {
-    /// Reads `<dir>/summary.json` (`None` when there is none).
-    pub fn read(dir: &Path) -> Result<Option<Self>> {
-        let path = dir.join("summary.json");
-        if !path.exists() {
-            return Ok(None);
-        }
-        let text = std::fs::read_to_string(&path).map_err(io_err(&path))?;
-        serde_json::from_str(&text).map(Some).map_err(|e| Error::Parse { path: path.display().to_string(), detail: format!("not a trainer summary: {e}") })
+/// Reads `<dir>/summary.json`, the trainer's [`Summary`] (`None` when there is none).
+pub fn read_summary(dir: &Path) -> Result<Option<Summary>> {
+    let path = dir.join("summary.json");
+    if !path.exists() {
+        return Ok(None);
     }
-
-    /// The last round the run reached.
-    pub fn last_round(&self) -> usize {
-        (self.first_round + self.rounds).saturating_sub(1)
-    }
+    let text = std::fs::read_to_string(&path).map_err(io_err(&path))?;
+    serde_json::from_str(&text).map(Some).map_err(|e| Error::Parse { path: path.display().to_string(), detail: format!("not a trainer summary: {e}") })
 }
 
 /// What a run directory holds against its spec.
@@ -159,7 +126,7 @@ pub enum RunState {
     /// No directory (or an empty one): the run starts from scratch.
     Fresh,
     /// `summary.json` matches the spec: skipped.
-    Finished(SummaryView),
+    Finished(Box<Summary>),
     /// Started, not finished: `rounds_done` rounds in `rounds.csv`; launched again for the rest.
     Partial { rounds_done: usize },
 }
@@ -227,7 +194,7 @@ pub fn classify(spec: &RunSpec, dir: &Path) -> Result<RunState> {
             ));
         }
     }
-    if let Some(s) = SummaryView::read(dir)? {
+    if let Some(s) = read_summary(dir)? {
         if s.method != spec.method {
             return Err(run_err(spec, dir, format!("summary.json is of method {}, the run is {}; delete the directory to rerun it", s.method, spec.method)));
         }
@@ -246,7 +213,7 @@ pub fn classify(spec: &RunSpec, dir: &Path) -> Result<RunState> {
                 ),
             ));
         }
-        return Ok(RunState::Finished(s));
+        return Ok(RunState::Finished(Box::new(s)));
     }
     let done = rounds_done(dir)?;
     if done > spec.rounds {
@@ -318,7 +285,7 @@ fn record_attempt(dir: &Path, a: Attempt) -> Result<()> {
 /// How one launch ended.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Outcome {
-    Finished(SummaryView),
+    Finished(Box<Summary>),
     /// Stopped by Ctrl-C/SIGTERM; resumable.
     Interrupted,
     /// The launch failed (exit code, or finished without a matching summary); see the log.

@@ -20,7 +20,7 @@ use std::{
 
 use macfn_bags::{read_dataset_with, ReadOptions};
 use macfn_msgs::{contract::Contract, payload::ActMode};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use tracing::{info, warn};
 
 use crate::{
@@ -109,20 +109,25 @@ impl LoopConfig {
     }
 }
 
-/// `summary.json`: what the run did.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+/// `summary.json`: what the run did. Read back by `macfn experiment` (fields newer than
+/// the first summaries have defaults: such a file is MACFN's, without these).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Summary {
     /// "macfn" or the baseline's name.
+    #[serde(default = "macfn_method")]
     pub method: String,
     pub task: String,
     pub agents: usize,
+    /// Rounds of this trainer call, from `first_round`.
     pub rounds: usize,
     pub first_round: usize,
+    #[serde(default)]
     pub resumed: bool,
     pub episodes_seen: usize,
     pub updates: u64,
     pub transitions_seen: usize,
     /// Environment steps of the exploring episodes collected ([`RoundRow::env_steps`]).
+    #[serde(default)]
     pub env_steps: u64,
     /// Valid distinctive trajectories among the flow-sampled episodes trained on.
     pub distinct_trajectories: usize,
@@ -132,9 +137,23 @@ pub struct Summary {
     pub valid_return: Option<f64>,
     pub greedy_return_before: f64,
     pub greedy_return_after: f64,
+    #[serde(default)]
     pub greedy_returns_before: Vec<f64>,
+    #[serde(default)]
     pub greedy_returns_after: Vec<f64>,
+    #[serde(default)]
     pub weights: Vec<PathBuf>,
+}
+
+fn macfn_method() -> String {
+    "macfn".into()
+}
+
+impl Summary {
+    /// The last round the run reached.
+    pub fn last_round(&self) -> usize {
+        (self.first_round + self.rounds).saturating_sub(1)
+    }
 }
 
 /// How [`run_rounds`] ended.
