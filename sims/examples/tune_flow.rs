@@ -12,7 +12,7 @@
 //! Prints per round the collected, greedy and sampled returns, then a FINAL line: sampled return
 //! against the target sampler's and the uniform policy's, terminal TV against the uniform policy's.
 
-use macfn_flow::{Inflow, Mode, Objective};
+use macfn_flow::Mode;
 use macfn_sims::{
     offline::{self, Budget},
     Modes, Nav, Sim,
@@ -20,10 +20,6 @@ use macfn_sims::{
 use macfn_trainer::TrainConfig;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-
-fn widths(s: &str) -> Vec<usize> {
-    s.split('x').map(|w| w.parse().expect("layer widths like 64x64")).collect()
-}
 
 fn main() {
     let mut cfg = TrainConfig::default();
@@ -36,7 +32,6 @@ fn main() {
         match key {
             "task" => task = v.to_string(),
             "n" => n = num(),
-            "seed" => cfg.seed = num() as u64,
             "rounds" => budget.rounds = num(),
             "episodes" => budget.episodes = num(),
             "updates" => budget.updates = num(),
@@ -46,31 +41,11 @@ fn main() {
             "target" => target_n = num(),
             "cell" => cell = Some(v.parse().expect("cell size")),
             "png" => png = Some(v.into()),
-            "objective" => {
-                cfg.objective = match v {
-                    "fm" => Objective::FlowMatching,
-                    "tb" => Objective::TrajectoryBalance,
-                    _ => panic!("objective is fm or tb, got {v}"),
+            _ => {
+                if !offline::set_train_key(&mut cfg, key, v).unwrap_or_else(|e| panic!("{e}")) {
+                    panic!("unknown key {key}")
                 }
             }
-            "inflow" => {
-                cfg.inflow = match v {
-                    "parents" => Inflow::InverseParents,
-                    "edge" => Inflow::ObservedEdge,
-                    "pedges" => Inflow::ParentEdges,
-                    _ => panic!("inflow is parents, edge or pedges, got {v}"),
-                }
-            }
-            "hidden" => cfg.hidden = widths(v),
-            "inv_hidden" => cfg.inverse_hidden = widths(v),
-            "lr" => cfg.lr = v.parse().expect("lr"),
-            "inv_lr" => cfg.inverse_lr = v.parse().expect("inv_lr"),
-            "batch" => cfg.batch_episodes = num(),
-            "k_hat" => cfg.k_hat = num(),
-            "eps" => cfg.eps = v.parse().expect("eps"),
-            "pretrain" => cfg.inverse_pretrain_updates = num(),
-            "replay" => cfg.replay_episodes = num(),
-            _ => panic!("unknown key {key}"),
         }
     }
     let mut sim: Box<dyn Sim> = match task.as_str() {

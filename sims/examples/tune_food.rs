@@ -36,9 +36,9 @@
 
 use std::time::Instant;
 
-use macfn_flow::{batch::EpisodeData, Inflow, Learner, Mode, Objective, Policy};
+use macfn_flow::{batch::EpisodeData, Inflow, Learner, Mode, Policy};
 use macfn_msgs::payload::Diversity;
-use macfn_sims::{rollout, uniform, FoodCollection, Rollout, Sim};
+use macfn_sims::{offline, rollout, uniform, FoodCollection, Rollout, Sim};
 use macfn_trainer::{diversity::Distinct, TrainConfig, Trainer};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -56,10 +56,6 @@ fn sd(v: &[f32]) -> f32 {
 
 fn num<T: std::str::FromStr>(key: &str, v: &str) -> T {
     v.parse().unwrap_or_else(|_| panic!("bad value {v:?} for {key}"))
-}
-
-fn widths(s: &str) -> Vec<usize> {
-    s.split('x').map(|w| w.parse().expect("width")).collect()
 }
 
 /// One episode with the flow policies (None: uniform actions).
@@ -536,31 +532,6 @@ fn main() {
             "eval" => eval = num(key, v),
             "uniform_n" => uniform_n = num(key, v),
             "k" => k = num(key, v),
-            "hidden" => cfg.hidden = widths(v),
-            "inv_hidden" => cfg.inverse_hidden = widths(v),
-            "lr" => cfg.lr = num(key, v),
-            "inv_lr" => cfg.inverse_lr = num(key, v),
-            "batch" => cfg.batch_episodes = num(key, v),
-            "k_hat" => cfg.k_hat = num(key, v),
-            "eps" => cfg.eps = num(key, v),
-            "pretrain" => cfg.inverse_pretrain_updates = num(key, v),
-            "observed" => cfg.include_observed = v != "0",
-            "seed" => cfg.seed = num(key, v),
-            "replay" => cfg.replay_episodes = num(key, v),
-            "objective" => {
-                cfg.objective = match v {
-                    "fm" => Objective::FlowMatching,
-                    "tb" => Objective::TrajectoryBalance,
-                    _ => panic!("objective is fm or tb, got {v}"),
-                }
-            }
-            "inflow" => {
-                cfg.inflow = match v {
-                    "edge" => Inflow::ObservedEdge,
-                    "parents" => Inflow::InverseParents,
-                    _ => panic!("inflow is edge or parents, got {v}"),
-                }
-            }
             "n" => n = num(key, v),
             "view" => view = if v == "inf" { f64::INFINITY } else { num(key, v) },
             "unit" => unit = num(key, v),
@@ -574,7 +545,11 @@ fn main() {
             "final" => final_n = num(key, v),
             "alpha" => ALPHA.set(num(key, v)).expect("alpha given twice"),
             "qgreedy" => qgreedy = v.split(',').map(|x| num(key, x)).collect(),
-            _ => panic!("unknown key {key}"),
+            _ => {
+                if !offline::set_train_key(&mut cfg, key, v).unwrap_or_else(|e| panic!("{e}")) {
+                    panic!("unknown key {key}")
+                }
+            }
         }
     }
     if first == 0 {

@@ -7,13 +7,54 @@
 
 use std::path::Path;
 
-use macfn_flow::{Mode, Policy};
+use macfn_flow::{Inflow, Mode, Objective, Policy};
 use macfn_msgs::payload::Arena;
 use macfn_trainer::{terminal::Histogram, TrainConfig, Trainer};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use crate::{rollout, uniform, Rollout, Sim};
+
+/// Sets the [`TrainConfig`] key `key` of the tuning examples' `key=value` arguments (`hidden`,
+/// `inv_hidden` as `64x64`, `lr`, `inv_lr`, `batch`, `k_hat`, `eps`, `pretrain`, `replay`,
+/// `seed`, `observed` 0/1, `objective` fm | tb, `inflow` parents | edge | pedges). `Ok(false)`:
+/// not a training key (the caller's own); `Err`: a training key with a value it cannot take.
+pub fn set_train_key(cfg: &mut TrainConfig, key: &str, v: &str) -> Result<bool, String> {
+    fn num<T: std::str::FromStr>(key: &str, v: &str) -> Result<T, String> {
+        v.parse().map_err(|_| format!("bad value {v:?} for {key}"))
+    }
+    let widths = |v: &str| v.split('x').map(|w| num(key, w)).collect::<Result<Vec<usize>, _>>();
+    match key {
+        "hidden" => cfg.hidden = widths(v)?,
+        "inv_hidden" => cfg.inverse_hidden = widths(v)?,
+        "lr" => cfg.lr = num(key, v)?,
+        "inv_lr" => cfg.inverse_lr = num(key, v)?,
+        "batch" => cfg.batch_episodes = num(key, v)?,
+        "k_hat" => cfg.k_hat = num(key, v)?,
+        "eps" => cfg.eps = num(key, v)?,
+        "pretrain" => cfg.inverse_pretrain_updates = num(key, v)?,
+        "replay" => cfg.replay_episodes = num(key, v)?,
+        "seed" => cfg.seed = num(key, v)?,
+        "observed" => cfg.include_observed = v != "0",
+        "objective" => {
+            cfg.objective = match v {
+                "fm" => Objective::FlowMatching,
+                "tb" => Objective::TrajectoryBalance,
+                _ => return Err(format!("objective is fm or tb, got {v}")),
+            }
+        }
+        "inflow" => {
+            cfg.inflow = match v {
+                "parents" => Inflow::InverseParents,
+                "edge" => Inflow::ObservedEdge,
+                "pedges" => Inflow::ParentEdges,
+                _ => return Err(format!("inflow is parents, edge or pedges, got {v}")),
+            }
+        }
+        _ => return Ok(false),
+    }
+    Ok(true)
+}
 
 /// Budget of an offline run.
 #[derive(Debug, Clone)]
@@ -168,5 +209,24 @@ pub fn proportionality(arena: &Arena, cell: f64, sampled: &[Rollout], uniform: &
         tv: got.tv(&target),
         uniform_tv: uni.tv(&target),
         grids: [target.normalized(), got.normalized(), uni.normalized()],
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn training_keys_are_set_other_keys_left_to_the_caller_and_bad_values_refused() {
+        let mut cfg = TrainConfig::default();
+        for (k, v) in [("hidden", "128x128"), ("objective", "tb"), ("inflow", "edge"), ("k_hat", "255"), ("seed", "7"), ("observed", "0")] {
+            assert_eq!(set_train_key(&mut cfg, k, v), Ok(true), "{k}={v}");
+        }
+        assert_eq!(cfg.hidden, [128, 128]);
+        assert_eq!((cfg.objective, cfg.inflow, cfg.k_hat, cfg.seed, cfg.include_observed), (Objective::TrajectoryBalance, Inflow::ObservedEdge, 255, 7, false));
+        assert_eq!(set_train_key(&mut cfg, "rounds", "3"), Ok(false));
+        assert!(set_train_key(&mut cfg, "objective", "db").unwrap_err().contains("fm or tb"));
+        assert!(set_train_key(&mut cfg, "hidden", "64xx").is_err());
+        assert_eq!(cfg.hidden, [128, 128], "a refused value changes nothing");
     }
 }
