@@ -293,7 +293,7 @@ fn trajectory_section(md: &mut String, written: &mut Written, grid: &Grid, data:
         }
         match trajectories::last_sampled(&bags, &run.spec.namespace, TRAJECTORY_PANELS) {
             Err(e) => lines.push(format!("{title}: cannot read `{}`: {e}", bags.display())),
-            Ok((task, episodes, _)) => {
+            Ok((task, episodes)) => {
                 let Some(xy) = trajectories::planar(&task) else {
                     continue; // not a planar task (MaMuJoCo): no picture
                 };

@@ -10,7 +10,7 @@
 //! landmarks; `other<k>_*` (the other agents) are already drawn as agents. Nothing is
 //! interpolated: an entity no agent sees at a step has no point there.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use macfn_bags::{bag_files, read_dataset_with, Episode, ReadOptions};
 use macfn_msgs::{
@@ -91,7 +91,7 @@ pub fn panel(task: &TaskInfo, xy: &[[usize; 2]], ep: &Episode) -> Option<Panel> 
 
 /// The last `want` flow-sampled episodes of the bags in `bag_dir` (recorded under the
 /// namespace `ns`), read from the newest files back until there are enough, with their task.
-pub fn last_sampled(bag_dir: &Path, ns: &str, want: usize) -> Result<(TaskInfo, Vec<Episode>, Vec<PathBuf>)> {
+pub fn last_sampled(bag_dir: &Path, ns: &str, want: usize) -> Result<(TaskInfo, Vec<Episode>)> {
     let files = bag_files(bag_dir).map_err(|e| Error::Parse { path: bag_dir.display().to_string(), detail: e.to_string() })?;
     let contract = Contract::new(ns).map_err(|e| Error::Parse { path: bag_dir.display().to_string(), detail: e.to_string() })?;
     let options = ReadOptions { contract, modes: Some(vec![ActMode::Sample]) };
@@ -101,7 +101,7 @@ pub fn last_sampled(bag_dir: &Path, ns: &str, want: usize) -> Result<(TaskInfo, 
         let data = read_dataset_with(&tail, &options).map_err(|e| Error::Parse { path: bag_dir.display().to_string(), detail: e.to_string() })?;
         if data.episodes.len() >= want || k >= files.len() {
             let skip = data.episodes.len().saturating_sub(want);
-            return Ok((data.task.info().clone(), data.episodes.into_iter().skip(skip).collect(), tail));
+            return Ok((data.task.info().clone(), data.episodes.into_iter().skip(skip).collect()));
         }
         k += 1;
     }
