@@ -1,6 +1,7 @@
 //! Hyperparameters of the five baselines: one TOML file per method in `baselines/configs/`,
 //! every value cited there against the FACMAC reference code (oxwhirl/facmac,
-//! `src/config/algs/<method>_pp.yaml`); [`BaselineConfig::reference`] embeds those files.
+//! `src/config/algs/<method>_pp.yaml`, and `configs/mamujoco/` against its `*_mamujoco.yaml`:
+//! [`Family`]); [`BaselineConfig::reference_in`] embeds those files.
 
 use serde::{Deserialize, Serialize};
 
@@ -149,35 +150,81 @@ pub struct BaselineConfig {
     pub qmix: Option<QmixConfig>,
 }
 
-const IDDPG: &str = include_str!("../configs/iddpg.toml");
-const MADDPG: &str = include_str!("../configs/maddpg.toml");
-const COVDN: &str = include_str!("../configs/covdn.toml");
-const COMIX: &str = include_str!("../configs/comix.toml");
-const FACMAC: &str = include_str!("../configs/facmac.toml");
+/// Which of the reference's settings families a task belongs to: its `*_pp.yaml` files (the
+/// particle environments; also the point robots here) or its `*_mamujoco.yaml` ones.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum Family {
+    /// `baselines/configs/<method>.toml`.
+    #[default]
+    Mpe,
+    /// `baselines/configs/mamujoco/<method>.toml`.
+    Mamujoco,
+}
+
+impl Family {
+    /// Both, the default first.
+    pub const ALL: [Family; 2] = [Family::Mpe, Family::Mamujoco];
+
+    /// The lower-case name (`--baseline-family`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Family::Mpe => "mpe",
+            Family::Mamujoco => "mamujoco",
+        }
+    }
+}
+
+impl std::str::FromStr for Family {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        Family::ALL.into_iter().find(|f| f.name() == s).ok_or_else(|| Error::Config(format!("unknown settings family {s:?} (mpe, mamujoco)")))
+    }
+}
+
+/// The embedded reference files: (path under baselines/, text), by family and method.
+fn embedded(family: Family, method: Method) -> (&'static str, &'static str) {
+    macro_rules! file {
+        ($p:literal) => {
+            ($p, include_str!(concat!("../", $p)))
+        };
+    }
+    match (family, method) {
+        (Family::Mpe, Method::Iddpg) => file!("configs/iddpg.toml"),
+        (Family::Mpe, Method::Maddpg) => file!("configs/maddpg.toml"),
+        (Family::Mpe, Method::Covdn) => file!("configs/covdn.toml"),
+        (Family::Mpe, Method::Comix) => file!("configs/comix.toml"),
+        (Family::Mpe, Method::Facmac) => file!("configs/facmac.toml"),
+        (Family::Mamujoco, Method::Iddpg) => file!("configs/mamujoco/iddpg.toml"),
+        (Family::Mamujoco, Method::Maddpg) => file!("configs/mamujoco/maddpg.toml"),
+        (Family::Mamujoco, Method::Covdn) => file!("configs/mamujoco/covdn.toml"),
+        (Family::Mamujoco, Method::Comix) => file!("configs/mamujoco/comix.toml"),
+        (Family::Mamujoco, Method::Facmac) => file!("configs/mamujoco/facmac.toml"),
+    }
+}
 
 impl BaselineConfig {
-    /// The reference settings of `method` (`baselines/configs/<method>.toml`).
+    /// The reference settings of `method` for the particle tasks (`baselines/configs/<method>.toml`).
     pub fn reference(method: Method) -> Self {
-        let (text, path) = match method {
-            Method::Iddpg => (IDDPG, "configs/iddpg.toml"),
-            Method::Maddpg => (MADDPG, "configs/maddpg.toml"),
-            Method::Covdn => (COVDN, "configs/covdn.toml"),
-            Method::Comix => (COMIX, "configs/comix.toml"),
-            Method::Facmac => (FACMAC, "configs/facmac.toml"),
-        };
+        Self::reference_in(Family::Mpe, method)
+    }
+
+    /// The reference settings of `method` in `family`.
+    pub fn reference_in(family: Family, method: Method) -> Self {
+        let (path, text) = embedded(family, method);
         // The embedded files are parsed and validated by the tests.
         Self::from_toml(text, path).unwrap_or_else(|e| panic!("embedded {path}: {e}"))
     }
 
-    /// The text of the embedded reference file of `method` (to copy into run directories).
+    /// The text of the embedded reference file of `method` for the particle tasks (to copy into
+    /// run directories).
     pub fn reference_text(method: Method) -> &'static str {
-        match method {
-            Method::Iddpg => IDDPG,
-            Method::Maddpg => MADDPG,
-            Method::Covdn => COVDN,
-            Method::Comix => COMIX,
-            Method::Facmac => FACMAC,
-        }
+        embedded(Family::Mpe, method).1
+    }
+
+    /// The path (under `baselines/`) and text of the embedded reference file of `method` in `family`.
+    pub fn reference_file(family: Family, method: Method) -> (&'static str, &'static str) {
+        embedded(family, method)
     }
 
     /// Parse and validate TOML; `path` names the source in errors.
@@ -251,14 +298,42 @@ mod tests {
 
     #[test]
     fn every_reference_file_parses_and_round_trips() {
-        for m in Method::ALL {
-            let c = BaselineConfig::reference(m);
+        for (f, m) in Family::ALL.into_iter().flat_map(|f| Method::ALL.map(|m| (f, m))) {
+            let c = BaselineConfig::reference_in(f, m);
             assert_eq!(c.method, m);
             assert_eq!(c.lr, 3e-4, "{m:?}: the paper's learning rate");
             let back = BaselineConfig::from_toml(&c.to_toml(), "round trip").unwrap();
             assert_eq!(back, c);
             assert_eq!(m.name().parse::<Method>().unwrap(), m);
         }
+    }
+
+    #[test]
+    fn mamujoco_files_change_only_the_reference_family_keys() {
+        for m in Method::ALL {
+            let (mpe, mj) = (BaselineConfig::reference(m), BaselineConfig::reference_in(Family::Mamujoco, m));
+            let (path, text) = BaselineConfig::reference_file(Family::Mamujoco, m);
+            assert_eq!(path, format!("configs/mamujoco/{}.toml", m.name()));
+            assert_eq!(BaselineConfig::from_toml(text, path).unwrap(), mj);
+            // oxwhirl/facmac *_mamujoco.yaml against *_pp.yaml: gamma, batch 100 transitions,
+            // buffer 1e6 transitions, one update per step, 400 units, 10,000 random steps, 2 hypernet layers.
+            assert_eq!((mj.gamma, mj.batch_episodes, mj.buffer_episodes, mj.updates_per_episode), (0.99, 2, 20_000, 50), "{m:?}");
+            assert_eq!((mj.hidden.as_slice(), mj.exploration.start_steps), (&[400usize, 400][..], 10_000), "{m:?}");
+            let mut same = mj.clone();
+            same.gamma = mpe.gamma;
+            same.batch_episodes = mpe.batch_episodes;
+            same.buffer_episodes = mpe.buffer_episodes;
+            same.updates_per_episode = mpe.updates_per_episode;
+            same.hidden = mpe.hidden.clone();
+            same.exploration.start_steps = mpe.exploration.start_steps;
+            if let (Some(q), Some(p)) = (same.qmix.as_mut(), mpe.qmix.as_ref()) {
+                assert_eq!(q.hypernet_layers, 2, "{m:?}");
+                q.hypernet_layers = p.hypernet_layers;
+            }
+            assert_eq!(same, mpe, "{m:?}: a MaMuJoCo file differs from the MPE one beyond the family's keys");
+        }
+        assert_eq!("mamujoco".parse::<Family>().unwrap(), Family::Mamujoco);
+        assert!("mujoco".parse::<Family>().unwrap_err().to_string().contains("mpe, mamujoco"));
     }
 
     #[test]

@@ -25,7 +25,7 @@ pub mod replay;
 mod testing;
 pub mod weights;
 
-pub use config::{BaselineConfig, Method};
+pub use config::{BaselineConfig, Family, Method};
 pub use error::{Error, Result};
 pub use learner::{checkpoint_method, BaselineLearner, Probe, TaskSpec, TrainStats};
 pub use policy::{ActorPolicy, AgentPolicy, BaselineMeta, Explore, UtilityPolicy, KIND_ACTOR, KIND_FLOW, KIND_UTILITY};

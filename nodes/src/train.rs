@@ -23,7 +23,7 @@ use anyhow::{bail, Context as _, Result};
 use futures::FutureExt;
 use indicatif::ProgressBar;
 use macfn_bags::{read_dataset_with, ReadOptions};
-use macfn_baselines::{BaselineConfig, Method};
+use macfn_baselines::{BaselineConfig, Family, Method};
 use macfn_msgs::{
     contract::{Contract, Topic},
     payload::{self, ActMode, AgentStatus, BagEvent},
@@ -60,6 +60,12 @@ pub struct TrainArgs {
     /// Copied into the run directory as baseline_config.toml.
     #[arg(long)]
     pub baseline_config: Option<PathBuf>,
+    /// Without --baseline-config, which built-in reference files a baseline takes: mpe
+    /// (baselines/configs/<method>.toml, from the reference's *_pp.yaml; the particle tasks and
+    /// point robots) or mamujoco (baselines/configs/mamujoco/<method>.toml, from its
+    /// *_mamujoco.yaml). The MaMuJoCo launch files pass mamujoco.
+    #[arg(long, default_value = "mpe", value_parser = |s: &str| s.parse::<Family>().map_err(|e| e.to_string()))]
+    pub baseline_family: Family,
     /// Seed (overrides the config's).
     #[arg(long)]
     pub seed: Option<u64>,
@@ -134,7 +140,10 @@ fn parse_method(s: &str) -> std::result::Result<LoopMethod, String> {
 fn baseline_config(args: &TrainArgs, method: Method) -> Result<(BaselineConfig, String)> {
     let (text, source) = match &args.baseline_config {
         Some(p) => (std::fs::read_to_string(p).with_context(|| format!("cannot read baseline config {}", p.display()))?, p.display().to_string()),
-        None => (BaselineConfig::reference_text(method).to_owned(), format!("baselines/configs/{}.toml (built in)", method.name())),
+        None => {
+            let (path, text) = BaselineConfig::reference_file(args.baseline_family, method);
+            (text.to_owned(), format!("baselines/{path} (built in)"))
+        }
     };
     let cfg = BaselineConfig::from_toml(&text, &source)?;
     if cfg.method != method {
