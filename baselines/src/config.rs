@@ -182,28 +182,28 @@ impl std::str::FromStr for Family {
     }
 }
 
-/// The embedded reference files: (path under baselines/, text), by family and method.
-fn embedded(family: Family, method: Method) -> (&'static str, &'static str) {
-    macro_rules! file {
-        ($p:literal) => {
-            ($p, include_str!(concat!("../", $p)))
-        };
-    }
-    match (family, method) {
-        (Family::Mpe, Method::Iddpg) => file!("configs/iddpg.toml"),
-        (Family::Mpe, Method::Maddpg) => file!("configs/maddpg.toml"),
-        (Family::Mpe, Method::Covdn) => file!("configs/covdn.toml"),
-        (Family::Mpe, Method::Comix) => file!("configs/comix.toml"),
-        (Family::Mpe, Method::Facmac) => file!("configs/facmac.toml"),
-        (Family::Mamujoco, Method::Iddpg) => file!("configs/mamujoco/iddpg.toml"),
-        (Family::Mamujoco, Method::Maddpg) => file!("configs/mamujoco/maddpg.toml"),
-        (Family::Mamujoco, Method::Covdn) => file!("configs/mamujoco/covdn.toml"),
-        (Family::Mamujoco, Method::Comix) => file!("configs/mamujoco/comix.toml"),
-        (Family::Mamujoco, Method::Facmac) => file!("configs/mamujoco/facmac.toml"),
-    }
-}
-
 impl BaselineConfig {
+    /// The path (under `baselines/`) and text of the embedded reference file of `method` in `family`.
+    pub fn reference_file(family: Family, method: Method) -> (&'static str, &'static str) {
+        macro_rules! file {
+            ($p:literal) => {
+                ($p, include_str!(concat!("../", $p)))
+            };
+        }
+        match (family, method) {
+            (Family::Mpe, Method::Iddpg) => file!("configs/iddpg.toml"),
+            (Family::Mpe, Method::Maddpg) => file!("configs/maddpg.toml"),
+            (Family::Mpe, Method::Covdn) => file!("configs/covdn.toml"),
+            (Family::Mpe, Method::Comix) => file!("configs/comix.toml"),
+            (Family::Mpe, Method::Facmac) => file!("configs/facmac.toml"),
+            (Family::Mamujoco, Method::Iddpg) => file!("configs/mamujoco/iddpg.toml"),
+            (Family::Mamujoco, Method::Maddpg) => file!("configs/mamujoco/maddpg.toml"),
+            (Family::Mamujoco, Method::Covdn) => file!("configs/mamujoco/covdn.toml"),
+            (Family::Mamujoco, Method::Comix) => file!("configs/mamujoco/comix.toml"),
+            (Family::Mamujoco, Method::Facmac) => file!("configs/mamujoco/facmac.toml"),
+        }
+    }
+
     /// The reference settings of `method` for the particle tasks (`baselines/configs/<method>.toml`).
     pub fn reference(method: Method) -> Self {
         Self::reference_in(Family::Mpe, method)
@@ -211,7 +211,7 @@ impl BaselineConfig {
 
     /// The reference settings of `method` in `family`.
     pub fn reference_in(family: Family, method: Method) -> Self {
-        let (path, text) = embedded(family, method);
+        let (path, text) = Self::reference_file(family, method);
         // The embedded files are parsed and validated by the tests.
         Self::from_toml(text, path).unwrap_or_else(|e| panic!("embedded {path}: {e}"))
     }
@@ -219,12 +219,7 @@ impl BaselineConfig {
     /// The text of the embedded reference file of `method` for the particle tasks (to copy into
     /// run directories).
     pub fn reference_text(method: Method) -> &'static str {
-        embedded(Family::Mpe, method).1
-    }
-
-    /// The path (under `baselines/`) and text of the embedded reference file of `method` in `family`.
-    pub fn reference_file(family: Family, method: Method) -> (&'static str, &'static str) {
-        embedded(family, method)
+        Self::reference_file(Family::Mpe, method).1
     }
 
     /// Parse and validate TOML; `path` names the source in errors.
