@@ -152,11 +152,9 @@ pub struct BaselineConfig {
 
 /// Which of the reference's settings families a task belongs to: its `*_pp.yaml` files (the
 /// particle environments; also the point robots here) or its `*_mamujoco.yaml` ones.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, Default)]
-#[serde(rename_all = "lowercase")]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Family {
-    /// `baselines/configs/<method>.toml`.
-    #[default]
+    /// `baselines/configs/<method>.toml` (the default).
     Mpe,
     /// `baselines/configs/mamujoco/<method>.toml`.
     Mamujoco,
@@ -214,12 +212,6 @@ impl BaselineConfig {
         let (path, text) = Self::reference_file(family, method);
         // The embedded files are parsed and validated by the tests.
         Self::from_toml(text, path).unwrap_or_else(|e| panic!("embedded {path}: {e}"))
-    }
-
-    /// The text of the embedded reference file of `method` for the particle tasks (to copy into
-    /// run directories).
-    pub fn reference_text(method: Method) -> &'static str {
-        Self::reference_file(Family::Mpe, method).1
     }
 
     /// Parse and validate TOML; `path` names the source in errors.
@@ -333,7 +325,7 @@ mod tests {
 
     #[test]
     fn bad_configs_are_refused_with_the_value() {
-        let text = BaselineConfig::reference_text(Method::Comix);
+        let (_, text) = BaselineConfig::reference_file(Family::Mpe, Method::Comix);
         let e = BaselineConfig::from_toml(&text.replace("gamma = 0.85", "gamma = 1.5"), "x.toml").unwrap_err().to_string();
         assert!(e.contains("gamma = 1.5"), "{e}");
         let e = BaselineConfig::from_toml(&format!("{text}\nsurprise = 1\n"), "x.toml").unwrap_err().to_string();

@@ -10,7 +10,7 @@
 use std::time::Duration;
 
 use macfn_bags::{read_dataset, read_messages, Episode};
-use macfn_baselines::{AgentPolicy, BaselineConfig, Explore, Method};
+use macfn_baselines::{AgentPolicy, BaselineConfig, Explore, Family, Method};
 use macfn_msgs::{contract::Contract, payload::ActMode, UInt8MultiArray};
 use macfn_tests::{bag_files, domain, launch_with, temp_dir};
 use rand::SeedableRng;
@@ -64,7 +64,7 @@ fn maddpg_trains_in_the_loop_and_the_agents_run_its_actors() -> anyhow::Result<(
     assert_eq!(code, 0, "macfn launch failed:\n{output}");
 
     // The method's config file is in the run directory, as the flows' train config is.
-    assert_eq!(std::fs::read_to_string(run_dir.join("baseline_config.toml"))?, BaselineConfig::reference_text(Method::Maddpg));
+    assert_eq!(std::fs::read_to_string(run_dir.join("baseline_config.toml"))?, BaselineConfig::reference_file(Family::Mpe, Method::Maddpg).1);
     assert!(!run_dir.join("train_config.json").exists(), "a baseline run wrote the flows' config");
     let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(run_dir.join("summary.json"))?)?;
     assert_eq!((summary["method"].as_str(), summary["updates"].as_u64(), summary["env_steps"].as_u64()), (Some("maddpg"), Some(40), Some(192)), "{summary}");
