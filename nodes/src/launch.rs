@@ -217,9 +217,31 @@ pub(crate) fn stop_all(procs: &mut [Running], grace: Duration) {
     }
     for p in procs.iter_mut().filter(|p| p.status.is_none()) {
         eprintln!("[launch] {} did not stop within {:.1} s of SIGINT: killing it", p.name, grace.as_secs_f64());
+        // A child that ignores SIGINT is hung: its threads' stacks say where, before they go.
+        match thread_stacks(p.child.id()) {
+            Some(text) => {
+                for line in text.lines() {
+                    eprintln!("[launch] {} stacks: {line}", p.name);
+                }
+            }
+            None => eprintln!("[launch] {}: no stacks (gdb not on PATH or it failed)", p.name),
+        }
         let _ = p.child.kill();
         p.status = p.child.wait().ok();
     }
+}
+
+/// The backtraces of every thread of process `pid`, from `gdb -batch` (at most 60 s), or None
+/// without gdb. For the diagnosis of a hung child only: nothing depends on it.
+pub(crate) fn thread_stacks(pid: u32) -> Option<String> {
+    let out = Command::new("timeout")
+        .args(["60", "gdb", "-nx", "-batch", "-p", &pid.to_string(), "-ex", "thread apply all bt"])
+        .stdin(Stdio::null())
+        .output()
+        .ok()?;
+    let text = String::from_utf8_lossy(&out.stdout);
+    let stacks: String = text.lines().filter(|l| l.starts_with("Thread ") || l.starts_with('#')).map(|l| format!("{l}\n")).collect();
+    (!stacks.is_empty()).then_some(stacks)
 }
 
 /// Loads and checks a launch file.
@@ -371,6 +393,27 @@ mod tests {
     }
 
     const GOOD: &str = "[run]\nname = \"x\"\n[[process]]\nname = \"a\"\nrole = \"r\"\ncommand = [\"true\"]\n";
+
+    /// A child that ignores SIGINT is killed after the grace period; where gdb is installed
+    /// (these machines and CI), its stacks are taken first.
+    #[test]
+    fn a_child_that_ignores_sigint_is_killed_and_its_stacks_taken() {
+        let child = std::process::Command::new("sh").args(["-c", "trap '' INT; exec sleep 30"]).spawn().unwrap();
+        let pid = child.id();
+        std::thread::sleep(std::time::Duration::from_millis(200));
+        if std::process::Command::new("gdb").arg("--version").output().is_ok_and(|o| o.status.success()) {
+            let stacks = super::thread_stacks(pid).expect("gdb is installed, so the stacks of a live process come back");
+            assert!(stacks.contains("Thread 1") && stacks.contains("#0"), "{stacks}");
+        } else {
+            eprintln!("gdb not on PATH: the stacks part of this test does not run");
+        }
+        let mut procs = vec![super::Running { name: "stubborn".into(), main: false, child, status: None }];
+        let t = std::time::Instant::now();
+        super::stop_all(&mut procs, std::time::Duration::from_millis(300));
+        assert!(procs[0].status.is_some(), "stop_all returned with the child still running");
+        assert!(t.elapsed() < std::time::Duration::from_secs(25), "the kill waited for the child's own exit");
+        assert!(!std::path::Path::new(&format!("/proc/{pid}")).exists(), "pid {pid} is still there");
+    }
 
     #[test]
     fn bad_launch_files_are_refused_with_what_is_wrong() {
