@@ -2,7 +2,10 @@
 //! reference `CQMixMAC.cem_sampling`): for each observation, x ~ N(mu, std) pre-tanh with
 //! mu = 0, std = 1 at the start; Q at a = box(tanh(x)); the `elites` samples of highest Q refit
 //! mu and the unbiased std; after `iterations` rounds the best sample of the last round is the
-//! action. Batched: one forward pass per round over all observations' samples.
+//! action. Batched: one forward pass per round over all observations' samples, its rows split
+//! by observation between `threads` threads. The draws stay on the caller's thread, in order,
+//! and each row's Q is computed the same way however the rows are split, so the actions do not
+//! depend on the thread count (tested).
 
 use rand::Rng;
 
@@ -28,11 +31,14 @@ pub struct CemScratch {
     rows_x: Vec<f32>,
     rows_a: Vec<f32>,
     order: Vec<usize>,
-    cache: QCache,
+    caches: Vec<QCache>,
+    q: Vec<f32>,
 }
 
-/// CEM actions (`b x act_dim`) of utility `q` for observation rows `obs` (`b x obs_dim`).
-pub fn cem_actions(q: &QNet, obs: &[f32], low: &[f32], high: &[f32], cfg: &CemConfig, rng: &mut impl Rng, s: &mut CemScratch) -> Vec<f32> {
+/// CEM actions (`b x act_dim`) of utility `q` for observation rows `obs` (`b x obs_dim`), the
+/// forward passes on up to `threads` threads.
+#[allow(clippy::too_many_arguments)]
+pub fn cem_actions(q: &QNet, obs: &[f32], low: &[f32], high: &[f32], cfg: &CemConfig, threads: usize, rng: &mut impl Rng, s: &mut CemScratch) -> Vec<f32> {
     let (od, ad, n) = (q.x_dim, q.act_dim, cfg.samples);
     let b = obs.len() / od.max(1);
     let mut mu = vec![0.0f32; b * ad];
@@ -56,7 +62,8 @@ pub fn cem_actions(q: &QNet, obs: &[f32], low: &[f32], high: &[f32], cfg: &CemCo
                 }
             }
         }
-        let qv = q.forward(&s.rows_x, &s.rows_a, &mut s.cache);
+        forward_split(q, &s.rows_x, &s.rows_a, n, threads.clamp(1, b.max(1)), &mut s.caches, &mut s.q);
+        let qv = &s.q;
         let last = it + 1 == cfg.iterations;
         for r in 0..b {
             let qr = &qv[r * n..(r + 1) * n];
@@ -82,6 +89,25 @@ pub fn cem_actions(q: &QNet, obs: &[f32], low: &[f32], high: &[f32], cfg: &CemCo
     best
 }
 
+/// Q of rows `x`, `a` into `out`, on `threads` threads, each taking whole groups of `group`
+/// rows (one observation's samples).
+fn forward_split(q: &QNet, x: &[f32], a: &[f32], group: usize, threads: usize, caches: &mut Vec<QCache>, out: &mut Vec<f32>) {
+    let (xd, ad) = (q.x_dim, q.act_dim);
+    let rows = a.len() / ad.max(1);
+    out.resize(rows, 0.0);
+    caches.resize_with(threads, QCache::default);
+    if threads == 1 {
+        out.copy_from_slice(q.forward(x, a, &mut caches[0]));
+        return;
+    }
+    let per = rows.div_ceil(group).div_ceil(threads) * group;
+    std::thread::scope(|scope| {
+        for (((cache, out), x), a) in caches.iter_mut().zip(out.chunks_mut(per)).zip(x.chunks(per * xd)).zip(a.chunks(per * ad)) {
+            scope.spawn(move || out.copy_from_slice(q.forward(x, a, cache)));
+        }
+    });
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -103,10 +129,29 @@ mod tests {
         p[16] = 1.0; // W1[0, 0]
         let cfg = CemConfig { samples: 64, elites: 6, iterations: 2 };
         let obs = vec![0.3, -0.2, 1.0, 1.0];
-        let a = cem_actions(&q, &obs, &[0.0], &[2.0], &cfg, &mut rng, &mut CemScratch::default());
+        let a = cem_actions(&q, &obs, &[0.0], &[2.0], &cfg, 1, &mut rng, &mut CemScratch::default());
         assert_eq!(a.len(), 2);
         for v in a {
             assert!((1.8..=2.0).contains(&v), "CEM action {v} should be near the upper corner 2.0");
+        }
+    }
+
+    /// The grid's shapes (the MPE and MaMuJoCo hidden widths, a batch of next observations):
+    /// the same actions, bit for bit, on 1, 2 and 3 threads.
+    #[test]
+    fn the_actions_do_not_depend_on_the_thread_count() {
+        let cfg = CemConfig { samples: 64, elites: 6, iterations: 2 };
+        for (od, ad, hidden, b) in [(16, 2, vec![64, 64], 37), (12, 3, vec![400, 400], 9)] {
+            let mut rng = ChaCha8Rng::seed_from_u64(11);
+            let q = QNet::new(od, ad, &hidden, &mut rng);
+            let obs: Vec<f32> = (0..b * od).map(|_| normal(&mut rng)).collect();
+            let (low, high) = (vec![-1.0; ad], vec![0.5; ad]);
+            let run = |threads| cem_actions(&q, &obs, &low, &high, &cfg, threads, &mut ChaCha8Rng::seed_from_u64(3), &mut CemScratch::default());
+            let one = run(1);
+            assert_eq!(one.len(), b * ad);
+            for threads in [2, 3] {
+                assert_eq!(run(threads), one, "hidden {hidden:?}: {threads} threads changed the actions");
+            }
         }
     }
 

@@ -135,6 +135,8 @@ pub struct BaselineLearner {
     batch: Batch,
     /// CEM buffers kept between updates (tens of MB per update otherwise).
     cem_scratch: CemScratch,
+    /// Threads of the CEM forward passes in the TD targets (the results do not depend on it).
+    threads: usize,
     /// The replay's environment steps in the checkpoint this learner was restored from.
     checkpoint_env_steps: Option<u64>,
 }
@@ -218,10 +220,17 @@ impl BaselineLearner {
             critic_opt,
             batch: Batch::default(),
             cem_scratch: CemScratch::default(),
+            threads: macfn_flow::par::default_threads(),
             checkpoint_env_steps: None,
             config,
             task,
         })
+    }
+
+    /// Threads of the CEM methods' TD targets (default: the machine's parallelism, as the
+    /// flows' loss); the updates are the same on any number.
+    pub fn set_threads(&mut self, threads: usize) {
+        self.threads = threads.max(1);
     }
 
     /// The configuration.
@@ -381,7 +390,16 @@ impl BaselineLearner {
                 } else {
                     let a = &self.task.agents[i];
                     let cem = self.config.cem.as_ref().expect("validated: CEM methods have [cem]");
-                    cem_actions(&self.critics_target[i], &batch.next_obs[i], &a.action_low, &a.action_high, cem, &mut self.rng, &mut self.cem_scratch)
+                    cem_actions(
+                        &self.critics_target[i],
+                        &batch.next_obs[i],
+                        &a.action_low,
+                        &a.action_high,
+                        cem,
+                        self.threads,
+                        &mut self.rng,
+                        &mut self.cem_scratch,
+                    )
                 }
             })
             .collect();

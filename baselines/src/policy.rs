@@ -129,7 +129,7 @@ impl UtilityPolicy {
     pub fn act(&self, obs: &[f32], explore_now: bool, rng: &mut impl Rng) -> Result<Vec<f32>> {
         let x = self.meta.input(obs)?;
         let m = &self.meta;
-        let mut a = cem_actions(&self.q, &x, &m.action_low, &m.action_high, &self.cem, rng, &mut CemScratch::default());
+        let mut a = cem_actions(&self.q, &x, &m.action_low, &m.action_high, &self.cem, 1, rng, &mut CemScratch::default());
         if explore_now {
             explore(&mut a, &m.action_low, &m.action_high, m.explore, rng);
         }

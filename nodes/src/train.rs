@@ -106,7 +106,8 @@ pub struct TrainArgs {
     /// Loop mode: greedy evaluation after every this many rounds (0: only before and after).
     #[arg(long, default_value_t = 1)]
     pub eval_every: usize,
-    /// Threads of the training updates (default: every core; the results do not depend on it).
+    /// Threads of the training updates: the flows' loss, and the CEM over Q_i in COVDN's and
+    /// COMIX's TD targets (default: every core; the results do not depend on it).
     #[arg(long, env = "MACFN_THREADS")]
     pub threads: Option<usize>,
     /// Distance threshold of the distinctive-trajectory count (mean per-step
@@ -286,7 +287,10 @@ fn run_loop(args: TrainArgs, cfg: TrainConfig, c: &Contract, setup: &RosSetup) -
             if args.config.is_some() {
                 info!(method = m.name(), "--config holds the flows' settings; a baseline uses its own (--baseline-config)");
             }
-            let (t, resumed) = BaselineTrainer::open(task.clone(), bcfg, &text, cfg.seed, &args.out)?;
+            let (mut t, resumed) = BaselineTrainer::open(task.clone(), bcfg, &text, cfg.seed, &args.out)?;
+            if let Some(threads) = args.threads {
+                t.set_threads(threads);
+            }
             (Box::new(t), resumed)
         }
     };

@@ -84,6 +84,8 @@ pub struct BaselineTrainer {
     bags: Vec<String>,
     /// Environment steps in the checkpoint a resumed learner must reach again.
     resume_env_steps: Option<u64>,
+    /// Threads of the learner's CEM passes, when set (else the learner's default).
+    threads: Option<usize>,
 }
 
 fn io(path: &Path) -> impl FnOnce(std::io::Error) -> Error + '_ {
@@ -108,7 +110,15 @@ impl BaselineTrainer {
             std::fs::remove_file(&updates).map_err(io(&updates))?;
         }
         let updates_log = CsvLog::open(&updates)?;
-        Ok((Self { task, config, seed, learner: None, dir: dir.to_owned(), updates_log, bags: Vec::new(), resume_env_steps: None }, false))
+        Ok((Self { task, config, seed, learner: None, dir: dir.to_owned(), updates_log, bags: Vec::new(), resume_env_steps: None, threads: None }, false))
+    }
+
+    /// Threads of the CEM methods' TD targets (COVDN, COMIX); the updates do not depend on it.
+    pub fn set_threads(&mut self, threads: usize) {
+        self.threads = Some(threads);
+        if let Some(l) = &mut self.learner {
+            l.set_threads(threads);
+        }
     }
 
     fn resume(task: Task, config: &BaselineConfig, dir: &Path) -> Result<Self> {
@@ -154,6 +164,7 @@ impl BaselineTrainer {
             updates_log,
             bags: state.bags,
             resume_env_steps: Some(state.env_steps),
+            threads: None,
         })
     }
 
@@ -224,7 +235,11 @@ impl RoundLearner for BaselineTrainer {
             }
             let spec = self.spec(data);
             tracing::info!(method = self.config.method.name(), state_scale = ?spec.state_scale, obs_scale = ?spec.obs_scale, "baseline input scales, from the first bag");
-            self.learner = Some(BaselineLearner::new(spec, self.config.clone(), self.seed)?);
+            let mut learner = BaselineLearner::new(spec, self.config.clone(), self.seed)?;
+            if let Some(t) = self.threads {
+                learner.set_threads(t);
+            }
+            self.learner = Some(learner);
         }
         let learner = self.learner_mut()?;
         for (e, ep) in data.episodes.iter().zip(dataset::episodes(data)) {

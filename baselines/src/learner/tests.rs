@@ -145,6 +145,9 @@ fn training_is_deterministic_per_seed() {
         let mut a = learner(method, 4);
         let mut b = learner(method, 4);
         let mut c = learner(method, 5);
+        // The thread count of the CEM passes does not change the updates.
+        a.set_threads(3);
+        b.set_threads(1);
         for l in [&mut a, &mut b, &mut c] {
             let s = l.train(3).unwrap();
             assert!(s.critic_loss.is_finite() && s.updates == 3);
