@@ -72,6 +72,10 @@ fn loop_trainer_resumes_from_its_checkpoint_and_continues_the_curve() -> anyhow:
     let second = summary(&run_dir)?;
     assert_eq!((second["updates"].as_u64(), second["resumed"].as_bool(), second["first_round"].as_u64()), (Some(3000), Some(true), Some(3)), "{second}");
     assert_eq!(second["episodes_seen"].as_u64(), Some(96), "{second}");
+    // Before training stays the untrained (uniform) networks' return; the resumed policies' own
+    // evaluation is reported beside it.
+    assert_eq!(second["greedy_return_before"], first["greedy_return_before"], "the resumed run lost the untrained figure: {second}");
+    assert!(second["greedy_return_at_resume"].as_f64().is_some_and(f64::is_finite), "{second}");
 
     // The second run's recorder added files and left the first run's alone (the resumed
     // trainer's replay data are those files).

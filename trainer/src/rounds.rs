@@ -32,6 +32,9 @@ use crate::{
     write_atomic, Error, Result,
 };
 
+/// The untrained networks' greedy test returns of a run (JSON list), kept for its resumes.
+pub const UNTRAINED_FILE: &str = "greedy_untrained.json";
+
 /// An error of the world outside the loop (the ROS side), carried through it.
 pub type External = Box<dyn std::error::Error + Send + Sync>;
 
@@ -135,7 +138,11 @@ pub struct Summary {
     /// Flow-sampled episodes with a return at least `valid_return` (null: every one valid).
     pub valid_trajectories: usize,
     pub valid_return: Option<f64>,
+    /// The untrained networks' greedy test return (on a resumed run: the first call's).
     pub greedy_return_before: f64,
+    /// A resumed run: the greedy test return of the policies it resumed with.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub greedy_return_at_resume: Option<f64>,
     pub greedy_return_after: f64,
     #[serde(default)]
     pub greedy_returns_before: Vec<f64>,
@@ -267,6 +274,27 @@ pub fn run_rounds(
     let before = collect.collect(config.eval_episodes, ActMode::Greedy, "eval before").map_err(external("greedy evaluation before training"))?.returns;
     let before_mean = mean(&before);
     info!(mean = before_mean, episodes = before.len(), "greedy test return before training");
+    // "Before training" is the untrained networks' return: a fresh run keeps it, a resumed one
+    // reads it back, and its own evaluation (of the resumed policies) is `greedy_return_at_resume`.
+    let untrained_path = dir.join(UNTRAINED_FILE);
+    let (before, at_resume) = if resumed && untrained_path.exists() {
+        let text = std::fs::read_to_string(&untrained_path).map_err(|e| Error::Io { path: untrained_path.display().to_string(), source: e })?;
+        let saved: Vec<f64> = serde_json::from_str(&text).map_err(|e| Error::Resume {
+            path: untrained_path.display().to_string(),
+            detail: format!(
+                "not a list of the untrained networks' greedy returns ({e}); delete it to resume (the summary's before figure is then the resumed policies')"
+            ),
+        })?;
+        (saved, Some(before_mean))
+    } else {
+        if resumed {
+            warn!(file = %untrained_path.display(), "no untrained networks' greedy returns saved (a run from before they were): the summary's before figure is the resumed policies'");
+        } else {
+            write_atomic(&untrained_path, serde_json::to_string(&before).expect("f64s serialise").as_bytes())?;
+        }
+        (before, None)
+    };
+    let before_mean = mean(&before);
     if curve.is_empty() {
         curve.push(Point { round: 0.0, sampled: f64::NAN, greedy: before_mean, distinct: tally.distinct.count() as f64 });
     }
@@ -366,6 +394,7 @@ pub fn run_rounds(
         valid_trajectories: tally.distinct.valid(),
         valid_return: Some(tally.distinct.valid_return()).filter(|v| v.is_finite()),
         greedy_return_before: before_mean,
+        greedy_return_at_resume: at_resume,
         greedy_return_after: mean(&after),
         greedy_returns_before: before,
         greedy_returns_after: after,
