@@ -2,10 +2,10 @@
 //! reference `CQMixMAC.cem_sampling`): for each observation, x ~ N(mu, std) pre-tanh with
 //! mu = 0, std = 1 at the start; Q at a = box(tanh(x)); the `elites` samples of highest Q refit
 //! mu and the unbiased std; after `iterations` rounds the best sample of the last round is the
-//! action. Batched: one forward pass per round over all observations' samples, its rows split
-//! by observation between `threads` threads. The draws stay on the caller's thread, in order,
-//! and each row's Q is computed the same way however the rows are split, so the actions do not
-//! depend on the thread count (tested).
+//! action. Batched: one forward pass per round over all observations' samples. The observations
+//! are split between `threads` threads (samples, forward pass, elites); the draws stay on the
+//! caller's thread, in order, and each row is computed the same way however the rows are split,
+//! so the actions do not depend on the thread count (tested against the plain loop).
 
 use rand::Rng;
 
@@ -14,8 +14,18 @@ use crate::nets::{QCache, QNet};
 
 /// A standard normal draw (Box-Muller).
 pub fn normal(rng: &mut impl Rng) -> f32 {
+    normal_from(uniforms(rng))
+}
+
+/// The two uniforms of one [`normal`] draw, in the order it takes them.
+fn uniforms(rng: &mut impl Rng) -> [f32; 2] {
     let u1: f32 = rng.gen_range(f32::MIN_POSITIVE..1.0);
     let u2: f32 = rng.gen();
+    [u1, u2]
+}
+
+/// Box-Muller of `[u1, u2]`.
+fn normal_from([u1, u2]: [f32; 2]) -> f32 {
     (-2.0 * u1.ln()).sqrt() * (std::f32::consts::TAU * u2).cos()
 }
 
@@ -27,85 +37,129 @@ pub(crate) fn to_box(u: f32, low: f32, high: f32) -> f32 {
 /// Reusable buffers of [`cem_actions`].
 #[derive(Debug, Clone, Default)]
 pub struct CemScratch {
+    u: Vec<[f32; 2]>,
     x: Vec<f32>,
     rows_x: Vec<f32>,
     rows_a: Vec<f32>,
-    order: Vec<usize>,
-    caches: Vec<QCache>,
-    q: Vec<f32>,
+    workers: Vec<Worker>,
 }
 
-/// CEM actions (`b x act_dim`) of utility `q` for observation rows `obs` (`b x obs_dim`), the
-/// forward passes on up to `threads` threads.
+/// One thread's buffers.
+#[derive(Debug, Clone, Default)]
+struct Worker {
+    cache: QCache,
+    order: Vec<usize>,
+}
+
+/// CEM actions (`b x act_dim`) of utility `q` for observation rows `obs` (`b x obs_dim`), on up
+/// to `threads` threads.
 #[allow(clippy::too_many_arguments)]
 pub fn cem_actions(q: &QNet, obs: &[f32], low: &[f32], high: &[f32], cfg: &CemConfig, threads: usize, rng: &mut impl Rng, s: &mut CemScratch) -> Vec<f32> {
     let (od, ad, n) = (q.x_dim, q.act_dim, cfg.samples);
     let b = obs.len() / od.max(1);
     let mut mu = vec![0.0f32; b * ad];
     let mut sd = vec![1.0f32; b * ad];
+    let mut best = vec![0.0f32; b * ad];
     s.rows_x.clear();
     for r in 0..b {
         for _ in 0..n {
             s.rows_x.extend_from_slice(&obs[r * od..(r + 1) * od]);
         }
     }
-    let mut best = vec![0.0f32; b * ad];
+    s.x.resize(b * n * ad, 0.0);
+    s.rows_a.resize(b * n * ad, 0.0);
+    let threads = threads.clamp(1, b.max(1));
+    s.workers.resize_with(threads, Worker::default);
+    // Observations per thread, and the rows of their samples.
+    let per = b.div_ceil(threads).max(1);
+    let (per_a, per_x) = (per * n * ad, per * n * od);
     for it in 0..cfg.iterations {
-        s.x.clear();
-        s.rows_a.clear();
-        for r in 0..b {
-            for _ in 0..n {
-                for k in 0..ad {
-                    let x = mu[r * ad + k] + sd[r * ad + k] * normal(rng);
-                    s.x.push(x);
-                    s.rows_a.push(to_box(x.tanh(), low[k], high[k]));
+        // The draws on this thread, observation by observation, sample by sample.
+        s.u.clear();
+        s.u.extend((0..b * n * ad).map(|_| uniforms(rng)));
+        let round = Round { q, low, high, cfg, last: it + 1 == cfg.iterations };
+        let jobs = s
+            .workers
+            .iter_mut()
+            .zip(s.u.chunks(per_a.max(1)))
+            .zip(s.x.chunks_mut(per_a.max(1)))
+            .zip(s.rows_a.chunks_mut(per_a.max(1)))
+            .zip(s.rows_x.chunks(per_x.max(1)))
+            .zip(mu.chunks_mut(per * ad.max(1)).zip(sd.chunks_mut(per * ad.max(1))).zip(best.chunks_mut(per * ad.max(1))))
+            .map(|(((((w, u), x), a), rows_x), ((mu, sd), best))| Share { w, u, x, a, rows_x, mu, sd, best });
+        if threads == 1 {
+            jobs.for_each(|job| round.run(job));
+        } else {
+            std::thread::scope(|scope| {
+                for job in jobs {
+                    scope.spawn(|| round.run(job));
                 }
-            }
-        }
-        forward_split(q, &s.rows_x, &s.rows_a, n, threads.clamp(1, b.max(1)), &mut s.caches, &mut s.q);
-        let qv = &s.q;
-        let last = it + 1 == cfg.iterations;
-        for r in 0..b {
-            let qr = &qv[r * n..(r + 1) * n];
-            s.order.clear();
-            s.order.extend(0..n);
-            // Highest Q first; NaN sorts last.
-            s.order.sort_by(|&i, &j| qr[j].partial_cmp(&qr[i]).unwrap_or(std::cmp::Ordering::Equal));
-            if last {
-                let top = s.order[0];
-                best[r * ad..(r + 1) * ad].copy_from_slice(&s.rows_a[(r * n + top) * ad..(r * n + top + 1) * ad]);
-                continue;
-            }
-            let elites = &s.order[..cfg.elites];
-            for k in 0..ad {
-                let vals = elites.iter().map(|&e| s.x[(r * n + e) * ad + k]);
-                let m = vals.clone().sum::<f32>() / cfg.elites as f32;
-                let var = vals.map(|v| (v - m) * (v - m)).sum::<f32>() / (cfg.elites - 1) as f32;
-                mu[r * ad + k] = m;
-                sd[r * ad + k] = var.sqrt();
-            }
+            });
         }
     }
     best
 }
 
-/// Q of rows `x`, `a` into `out`, on `threads` threads, each taking whole groups of `group`
-/// rows (one observation's samples).
-fn forward_split(q: &QNet, x: &[f32], a: &[f32], group: usize, threads: usize, caches: &mut Vec<QCache>, out: &mut Vec<f32>) {
-    let (xd, ad) = (q.x_dim, q.act_dim);
-    let rows = a.len() / ad.max(1);
-    out.resize(rows, 0.0);
-    caches.resize_with(threads, QCache::default);
-    if threads == 1 {
-        out.copy_from_slice(q.forward(x, a, &mut caches[0]));
-        return;
-    }
-    let per = rows.div_ceil(group).div_ceil(threads) * group;
-    std::thread::scope(|scope| {
-        for (((cache, out), x), a) in caches.iter_mut().zip(out.chunks_mut(per)).zip(x.chunks(per * xd)).zip(a.chunks(per * ad)) {
-            scope.spawn(move || out.copy_from_slice(q.forward(x, a, cache)));
+/// One CEM round's settings.
+struct Round<'a> {
+    q: &'a QNet,
+    low: &'a [f32],
+    high: &'a [f32],
+    cfg: &'a CemConfig,
+    last: bool,
+}
+
+/// One thread's observations in a round: their draws, samples, rows and distributions.
+struct Share<'a> {
+    w: &'a mut Worker,
+    u: &'a [[f32; 2]],
+    x: &'a mut [f32],
+    a: &'a mut [f32],
+    rows_x: &'a [f32],
+    mu: &'a mut [f32],
+    sd: &'a mut [f32],
+    best: &'a mut [f32],
+}
+
+impl Round<'_> {
+    /// Samples at mu + sd * N(0, 1) (pre-tanh), Q of each, then per observation the elites'
+    /// mean and unbiased std, or in the last round the best sample.
+    fn run(&self, s: Share<'_>) {
+        let (ad, n) = (self.q.act_dim, self.cfg.samples);
+        let obs = s.mu.len() / ad.max(1);
+        for r in 0..obs {
+            for j in 0..n {
+                for k in 0..ad {
+                    let i = (r * n + j) * ad + k;
+                    let x = s.mu[r * ad + k] + s.sd[r * ad + k] * normal_from(s.u[i]);
+                    s.x[i] = x;
+                    s.a[i] = to_box(x.tanh(), self.low[k], self.high[k]);
+                }
+            }
         }
-    });
+        let qv = self.q.forward(s.rows_x, s.a, &mut s.w.cache);
+        let order = &mut s.w.order;
+        for r in 0..obs {
+            let qr = &qv[r * n..(r + 1) * n];
+            order.clear();
+            order.extend(0..n);
+            // Highest Q first; NaN sorts last.
+            order.sort_by(|&i, &j| qr[j].partial_cmp(&qr[i]).unwrap_or(std::cmp::Ordering::Equal));
+            if self.last {
+                let top = order[0];
+                s.best[r * ad..(r + 1) * ad].copy_from_slice(&s.a[(r * n + top) * ad..(r * n + top + 1) * ad]);
+                continue;
+            }
+            let elites = &order[..self.cfg.elites];
+            for k in 0..ad {
+                let vals = elites.iter().map(|&e| s.x[(r * n + e) * ad + k]);
+                let m = vals.clone().sum::<f32>() / self.cfg.elites as f32;
+                let var = vals.map(|v| (v - m) * (v - m)).sum::<f32>() / (self.cfg.elites - 1) as f32;
+                s.mu[r * ad + k] = m;
+                s.sd[r * ad + k] = var.sqrt();
+            }
+        }
+    }
 }
 
 #[cfg(test)]
@@ -136,8 +190,46 @@ mod tests {
         }
     }
 
+    /// CEM as the plain one-thread loop over observations, samples and action dimensions
+    /// (the implementation before the work was split between threads).
+    fn plain_cem(q: &QNet, obs: &[f32], low: &[f32], high: &[f32], cfg: &CemConfig, rng: &mut impl Rng) -> Vec<f32> {
+        let (od, ad, n) = (q.x_dim, q.act_dim, cfg.samples);
+        let b = obs.len() / od;
+        let (mut mu, mut sd, mut best) = (vec![0.0f32; b * ad], vec![1.0f32; b * ad], vec![0.0f32; b * ad]);
+        let rows_x: Vec<f32> = (0..b).flat_map(|r| (0..n).flat_map(move |_| obs[r * od..(r + 1) * od].iter().copied())).collect();
+        for it in 0..cfg.iterations {
+            let (mut xs, mut rows_a) = (Vec::new(), Vec::new());
+            for r in 0..b {
+                for _ in 0..n {
+                    for k in 0..ad {
+                        let x = mu[r * ad + k] + sd[r * ad + k] * normal(rng);
+                        xs.push(x);
+                        rows_a.push(to_box(x.tanh(), low[k], high[k]));
+                    }
+                }
+            }
+            let qv = q.forward(&rows_x, &rows_a, &mut QCache::default()).to_vec();
+            for r in 0..b {
+                let qr = &qv[r * n..(r + 1) * n];
+                let mut order: Vec<usize> = (0..n).collect();
+                order.sort_by(|&i, &j| qr[j].partial_cmp(&qr[i]).unwrap_or(std::cmp::Ordering::Equal));
+                if it + 1 == cfg.iterations {
+                    best[r * ad..(r + 1) * ad].copy_from_slice(&rows_a[(r * n + order[0]) * ad..(r * n + order[0] + 1) * ad]);
+                    continue;
+                }
+                for k in 0..ad {
+                    let vals: Vec<f32> = order[..cfg.elites].iter().map(|&e| xs[(r * n + e) * ad + k]).collect();
+                    let m = vals.iter().sum::<f32>() / cfg.elites as f32;
+                    mu[r * ad + k] = m;
+                    sd[r * ad + k] = (vals.iter().map(|v| (v - m) * (v - m)).sum::<f32>() / (cfg.elites - 1) as f32).sqrt();
+                }
+            }
+        }
+        best
+    }
+
     /// The grid's shapes (the MPE and MaMuJoCo hidden widths, a batch of next observations):
-    /// the same actions, bit for bit, on 1, 2 and 3 threads.
+    /// the plain loop's actions, bit for bit, on 1, 2 and 3 threads, and with reused buffers.
     #[test]
     fn the_actions_do_not_depend_on_the_thread_count() {
         let cfg = CemConfig { samples: 64, elites: 6, iterations: 2 };
@@ -146,11 +238,12 @@ mod tests {
             let q = QNet::new(od, ad, &hidden, &mut rng);
             let obs: Vec<f32> = (0..b * od).map(|_| normal(&mut rng)).collect();
             let (low, high) = (vec![-1.0; ad], vec![0.5; ad]);
-            let run = |threads| cem_actions(&q, &obs, &low, &high, &cfg, threads, &mut ChaCha8Rng::seed_from_u64(3), &mut CemScratch::default());
-            let one = run(1);
-            assert_eq!(one.len(), b * ad);
-            for threads in [2, 3] {
-                assert_eq!(run(threads), one, "hidden {hidden:?}: {threads} threads changed the actions");
+            let plain = plain_cem(&q, &obs, &low, &high, &cfg, &mut ChaCha8Rng::seed_from_u64(3));
+            assert_eq!(plain.len(), b * ad);
+            let mut scratch = CemScratch::default();
+            for threads in [1, 2, 3, 2] {
+                let a = cem_actions(&q, &obs, &low, &high, &cfg, threads, &mut ChaCha8Rng::seed_from_u64(3), &mut scratch);
+                assert_eq!(a, plain, "hidden {hidden:?}: {threads} threads changed the actions");
             }
         }
     }
