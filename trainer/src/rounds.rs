@@ -273,7 +273,12 @@ pub fn run_rounds(
 
     let before = collect.collect(config.eval_episodes, ActMode::Greedy, "eval before").map_err(external("greedy evaluation before training"))?.returns;
     let before_mean = mean(&before);
-    info!(mean = before_mean, episodes = before.len(), "greedy test return before training");
+    info!(
+        mean = before_mean,
+        episodes = before.len(),
+        "{}",
+        if resumed { "greedy test return of the resumed policies" } else { "greedy test return before training" }
+    );
     // "Before training" is the untrained networks' return: a fresh run keeps it, a resumed one
     // reads it back, and its own evaluation (of the resumed policies) is `greedy_return_at_resume`.
     let untrained_path = dir.join(UNTRAINED_FILE);
