@@ -379,8 +379,9 @@ pub struct GridOutcome {
 }
 
 /// Runs `runs` one after another (finished ones skipped), with a progress bar over them
-/// and one over the current run's rounds; a failed run is reported and the next one
-/// starts; Ctrl-C stops the current run (resumable) and the grid.
+/// and one over the current run's rounds; a run that fails before finishing a round is tried
+/// once more, a failed run is reported and the next one starts; Ctrl-C stops the current run
+/// (resumable) and the grid.
 pub fn run_grid(launcher: &Launcher, runs: &[RunSpec], opts: &GridRun, stop: &AtomicBool) -> Result<GridOutcome> {
     // Refuse a conflicting directory before anything starts, not hours into the grid.
     let states: Vec<RunState> = runs.iter().map(|s| classify(s, &s.dir(&opts.runs_dir))).collect::<Result<_>>()?;
@@ -412,7 +413,16 @@ pub fn run_grid(launcher: &Launcher, runs: &[RunSpec], opts: &GridRun, stop: &At
         run_bar.set_message(format!("{} (domain {domain})", spec.id));
         say(format!("[experiment] {}: {} -> {} (log {})", spec.id, state.label(spec), dir.display(), dir.join(LOG_FILE).display()));
         let t0 = Instant::now();
-        let result = launcher.run(spec, &dir, domain, stop, |done| run_bar.set_position(done as u64));
+        let mut result = launcher.run(spec, &dir, domain, stop, |done| run_bar.set_position(done as u64));
+        if let Ok(Outcome::Failed(why)) = &result {
+            // A launch that failed before finishing a round is tried once more at once: the
+            // start-up hang seen here (a RustDDS discovery deadlock while the recorder creates
+            // its endpoints; BENCHMARKS.md "Experiment grid") is a race, not a property of the run.
+            if attempts(&dir)?.last().is_some_and(|a| a.rounds_after == a.rounds_before) && !stop.load(Ordering::SeqCst) {
+                say(format!("[experiment] {} failed before finishing a round ({why}); trying it once more", spec.id));
+                result = launcher.run(spec, &dir, domain, stop, |done| run_bar.set_position(done as u64));
+            }
+        }
         run_bar.finish_and_clear();
         multi.remove(&run_bar);
         match result? {

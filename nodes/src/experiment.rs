@@ -26,7 +26,8 @@ pub enum ExperimentCmd {
     /// Run a grid: one `macfn launch` per run (task x N x method x seed), one after another, each in
     /// its own run directory <runs-dir>/<grid>/<task>-n<N>/<method>/seed<s>, ROS domain and
     /// namespace, its output in <run>/experiment.log. Resumable: finished runs are skipped, an
-    /// interrupted run continues from its checkpoint; Ctrl-C stops the current run cleanly.
+    /// interrupted run continues from its checkpoint, a run that fails before finishing a round
+    /// is tried once more at once; Ctrl-C stops the current run cleanly.
     /// Run it from the repository root. Exit code: 0 every selected run finished, 1 one failed
     /// (the others still ran; see its experiment.log), 130 interrupted (run it again to resume).
     Run(RunArgs),

@@ -178,8 +178,8 @@ fn attempts_accumulate() {
 }
 
 /// The grid loop over a stand-in `macfn` (a shell script that writes what the trainer would):
-/// every run launched once, in its own domain, then skipped; a failing launch is reported and
-/// the next run still starts.
+/// every run launched once, in its own domain, then skipped; a launch failing before its first
+/// round is tried once more, then reported, and the next run still starts.
 #[test]
 fn run_grid_launches_each_run_once_and_skips_finished_ones() {
     let tmp = tempfile::tempdir().unwrap();
@@ -217,7 +217,9 @@ echo '{summary}' | sed "s/METHOD/$method/" > "$dir/summary.json"
     assert_eq!(out.finished, vec![runs[0].id.clone(), runs[1].id.clone()]);
     assert_eq!(out.failed.len(), 1);
     assert!(out.failed[0].1.contains("exited with exit status: 3"), "{:?}", out.failed);
-    assert_eq!(std::fs::read_to_string(tmp.path().join("calls.txt")).unwrap(), "60 macfn\n61 maddpg\n62 comix\n");
+    // The failing launch made no round: it was tried once more at once.
+    assert_eq!(std::fs::read_to_string(tmp.path().join("calls.txt")).unwrap(), "60 macfn\n61 maddpg\n62 comix\n62 comix\n");
+    assert_eq!(attempts(&runs[2].dir(&runs_dir)).unwrap().len(), 2);
     for r in &runs[..2] {
         let a = attempts(&r.dir(&runs_dir)).unwrap();
         assert_eq!((a.len(), a[0].rounds_after, a[0].exit, a[0].domain), (1, 3, Some(0), r.domain));
@@ -226,7 +228,7 @@ echo '{summary}' | sed "s/METHOD/$method/" > "$dir/summary.json"
     let out = run_grid(&launcher, &runs, &opts, &stop).unwrap();
     assert_eq!(out.skipped, vec![runs[0].id.clone(), runs[1].id.clone()]);
     assert!(out.finished.is_empty());
-    assert_eq!(std::fs::read_to_string(tmp.path().join("calls.txt")).unwrap().lines().count(), 4);
+    assert_eq!(std::fs::read_to_string(tmp.path().join("calls.txt")).unwrap().lines().count(), 6);
     // Pinned to one domain (`--domain-id`), every launch gets it.
     let opts = GridRun { domain: Some(7), ..opts };
     run_grid(&launcher, &runs, &opts, &stop).unwrap();
