@@ -4,6 +4,10 @@
 //! paper's numbers beside them, curves against environment steps with std bands (PNG),
 //! time per run and updates/s per method, and one raw CSV of every run's rounds.
 //!
+//! A run is read from its run directory, or, where that is not here, from the copy of its
+//! small files that every report keeps in its output folder ([`ARCHIVED`]), so that the
+//! committed results regenerate on a fresh clone.
+//!
 //! Only finished runs enter a mean; a cell with fewer finished seeds than the grid has says
 //! so ("2 of 3 seeds"), and is never bold; missing, partial and unreadable runs are listed.
 
@@ -13,7 +17,6 @@ use std::{
     path::{Path, PathBuf},
 };
 
-use macfn_trainer::rounds::Summary;
 use serde::Deserialize;
 
 use crate::{
@@ -21,7 +24,7 @@ use crate::{
     grid::{Grid, RunSpec, METHODS},
     io_err,
     paper::PaperNumbers,
-    runner::{attempts, classify, RunState},
+    runner::{attempts, classify, RunState, RunSummary, ATTEMPTS_FILE, SPEC_FILE, TRAINER_STATE},
     stats::mean_std,
     trajectories, Error, Result,
 };
@@ -64,27 +67,60 @@ pub enum Status {
 pub struct RunData {
     pub spec: RunSpec,
     pub status: Status,
-    pub summary: Option<Summary>,
+    pub summary: Option<RunSummary>,
     pub rows: Vec<RoundView>,
     /// Wall seconds of all its attempts (`experiment_attempts.json`).
     pub wall_s: f64,
+    /// The directory it was read from: its run directory, or its copy in the report's folder.
+    pub dir: PathBuf,
+    /// Read from the copy in the report's folder (its run directory is not here).
+    pub archived: bool,
 }
 
-/// Reads every run of `runs` under `runs_dir`.
-pub fn read_runs(runs: &[RunSpec], runs_dir: &Path) -> Vec<RunData> {
-    runs.iter().map(|spec| read_run(spec, runs_dir)).collect()
+/// The files of a finished run that the report keeps beside itself, in
+/// `<out>/<run id>/` (the run directories' layout): the spec, the attempts, the summary,
+/// every round, the untrained networks' return and the method's config and state; not
+/// the bags, weights, checkpoint or logs. A report reads a run from there when its run
+/// directory is not under `--runs-dir`, so the committed results regenerate without the
+/// runs. Files a run lacks (a MACFN run has no baseline config) are skipped.
+pub const ARCHIVED: &[&str] = &[
+    SPEC_FILE,
+    ATTEMPTS_FILE,
+    "summary.json",
+    "rounds.csv",
+    macfn_trainer::rounds::UNTRAINED_FILE,
+    macfn_trainer::trainer::CONFIG_FILE,
+    macfn_trainer::baseline::CONFIG_FILE,
+    TRAINER_STATE,
+];
+
+/// Reads every run of `runs`: from its directory under `runs_dir`, else from its copy under
+/// `archive` (the report's folder; see [`ARCHIVED`]).
+pub fn read_runs(runs: &[RunSpec], runs_dir: &Path, archive: &Path) -> Vec<RunData> {
+    runs.iter()
+        .map(|spec| {
+            let live = read_run(spec, &spec.dir(runs_dir));
+            if live.status != Status::Missing {
+                return live;
+            }
+            match read_run(spec, &spec.dir(archive)) {
+                copy if copy.status == Status::Missing => live,
+                copy => RunData { archived: true, ..copy },
+            }
+        })
+        .collect()
 }
 
-fn read_run(spec: &RunSpec, runs_dir: &Path) -> RunData {
-    let dir = spec.dir(runs_dir);
-    let mut data = RunData { spec: spec.clone(), status: Status::Missing, summary: None, rows: Vec::new(), wall_s: 0.0 };
+fn read_run(spec: &RunSpec, dir: &Path) -> RunData {
+    let mut data =
+        RunData { spec: spec.clone(), status: Status::Missing, summary: None, rows: Vec::new(), wall_s: 0.0, dir: dir.to_path_buf(), archived: false };
     if !dir.exists() {
         return data;
     }
-    let read = || -> Result<(Status, Option<Summary>, Vec<RoundView>, f64)> {
-        let state = classify(spec, &dir)?;
+    let read = || -> Result<(Status, Option<RunSummary>, Vec<RoundView>, f64)> {
+        let state = classify(spec, dir)?;
         let rows: Vec<RoundView> = macfn_trainer::metrics::read_rows(&dir.join("rounds.csv"))?;
-        let wall = attempts(&dir)?.iter().map(|a| a.wall_s).sum();
+        let wall = attempts(dir)?.iter().map(|a| a.wall_s).sum();
         Ok(match state {
             RunState::Fresh => (Status::Missing, None, rows, wall),
             RunState::Finished(s) => (Status::Finished, Some(*s), rows, wall),
@@ -107,6 +143,30 @@ fn read_run(spec: &RunSpec, runs_dir: &Path) -> RunData {
     data
 }
 
+/// Copies the [`ARCHIVED`] files of every finished run read from its run directory to
+/// `<archive>/<run id>/`, replacing an older copy; returns how many runs it copied.
+fn archive_runs(data: &[RunData], archive: &Path) -> Result<usize> {
+    let mut n = 0;
+    for d in data.iter().filter(|d| d.status == Status::Finished && !d.archived) {
+        let to = d.spec.dir(archive);
+        if to == d.dir {
+            continue;
+        }
+        if to.exists() {
+            std::fs::remove_dir_all(&to).map_err(io_err(&to))?;
+        }
+        std::fs::create_dir_all(&to).map_err(io_err(&to))?;
+        for name in ARCHIVED {
+            let from = d.dir.join(name);
+            if from.exists() {
+                std::fs::copy(&from, to.join(name)).map_err(io_err(&from))?;
+            }
+        }
+        n += 1;
+    }
+    Ok(n)
+}
+
 /// The cells of one (task, N) column and one method: its runs, in seed order.
 fn cell<'a>(data: &'a [RunData], col: &(String, usize), method: &str) -> Vec<&'a RunData> {
     data.iter().filter(|d| d.spec.task == col.0 && d.spec.agents == col.1 && d.spec.method == method).collect()
@@ -119,7 +179,7 @@ struct Cell {
     seeds: usize,
 }
 
-fn summarise(runs: &[&RunData], value: impl Fn(&Summary) -> f64) -> Cell {
+fn summarise(runs: &[&RunData], value: impl Fn(&RunSummary) -> f64) -> Cell {
     let vals: Vec<f64> = runs.iter().filter(|d| d.status == Status::Finished).filter_map(|d| d.summary.as_ref()).map(&value).collect();
     Cell { mean_std: mean_std(&vals), finished: vals.len(), seeds: runs.len() }
 }
@@ -134,7 +194,7 @@ fn col_file(col: &(String, usize)) -> String {
 
 /// Markdown table rows: method x columns, `digits` decimals, the best complete mean of
 /// each column in bold.
-fn value_table(out: &mut String, grid: &Grid, data: &[RunData], cols: &[(String, usize)], digits: usize, header: &str, value: fn(&Summary) -> f64) {
+fn value_table(out: &mut String, grid: &Grid, data: &[RunData], cols: &[(String, usize)], digits: usize, header: &str, value: fn(&RunSummary) -> f64) {
     let cells: Vec<Vec<Cell>> = grid.methods.iter().map(|m| cols.iter().map(|c| summarise(&cell(data, c, m), value)).collect()).collect();
     let best: Vec<Option<f64>> = (0..cols.len())
         .map(|j| cells.iter().filter(|row| row[j].finished == row[j].seeds && row[j].seeds > 0).filter_map(|row| row[j].mean_std.map(|m| m.0)).reduce(f64::max))
@@ -278,7 +338,7 @@ fn plot_column(path: &Path, grid: &Grid, data: &[RunData], col: &(String, usize)
 /// of the last recorded round of the first finished MACFN seed, read back from its bags.
 /// A column without such a run or whose bags are gone (a clone of the results without the
 /// runs) says so instead; unreadable bags are reported, not fatal to the report.
-fn trajectory_section(md: &mut String, written: &mut Written, grid: &Grid, data: &[RunData], sub: &Path, runs_dir: &Path) {
+fn trajectory_section(md: &mut String, written: &mut Written, grid: &Grid, data: &[RunData], sub: &Path) {
     let mut lines = Vec::new();
     for col in grid.columns() {
         let title = col_title(&col);
@@ -286,9 +346,20 @@ fn trajectory_section(md: &mut String, written: &mut Written, grid: &Grid, data:
             lines.push(format!("{title}: no finished MACFN run."));
             continue;
         };
-        let bags = run.spec.dir(runs_dir).join("bags");
+        let bags = run.dir.join("bags");
+        let name = format!("{}-trajectories.png", col_file(&col));
+        let png = sub.join(&name);
         if !bags.exists() {
-            lines.push(format!("{title}: the bags of `{}` are not here (kept out of git).", run.spec.id));
+            if png.exists() {
+                // Drawn by an earlier report that had the bags (they stay out of git).
+                lines.push(format!(
+                    "![{title}: flow-sampled trajectories]({}/{name})\n\n(drawn by an earlier report from the bags of `{}`, which are not here)",
+                    grid.name, run.spec.id
+                ));
+                written.pictures.push(png);
+            } else {
+                lines.push(format!("{title}: the bags of `{}` are not here (kept out of git).", run.spec.id));
+            }
             continue;
         }
         match trajectories::last_sampled(&bags, &run.spec.namespace, TRAJECTORY_PANELS) {
@@ -298,8 +369,6 @@ fn trajectory_section(md: &mut String, written: &mut Written, grid: &Grid, data:
                     continue; // not a planar task (MaMuJoCo): no picture
                 };
                 let panels: Vec<trajectories::Panel> = episodes.iter().filter_map(|e| trajectories::panel(&task, &xy, e)).collect();
-                let name = format!("{}-trajectories.png", col_file(&col));
-                let png = sub.join(&name);
                 let head = format!("{title}: flow-sampled episodes of the last round, MACFN seed {}", run.spec.seed);
                 match trajectories::trajectory_plot(&png, &head, &panels) {
                     Err(e) => lines.push(format!("{title}: {e}")),
@@ -330,11 +399,11 @@ const TRAJECTORY_PANELS: usize = 4;
 /// Every run's `rounds.csv` rows in one CSV, each row led by the run's id, task, agents,
 /// method, seed and status; the columns are the union of the files' headers (a run whose
 /// file lacks one leaves it empty).
-fn raw_csv(path: &Path, data: &[RunData], runs_dir: &Path) -> Result<usize> {
+fn raw_csv(path: &Path, data: &[RunData]) -> Result<usize> {
     let mut header: Vec<String> = Vec::new();
     let mut tables: Vec<(&RunData, Vec<BTreeMap<String, String>>)> = Vec::new();
     for d in data {
-        let file = d.spec.dir(runs_dir).join("rounds.csv");
+        let file = d.dir.join("rounds.csv");
         if !file.exists() || matches!(d.status, Status::Missing | Status::Broken(_)) {
             continue;
         }
@@ -397,14 +466,25 @@ pub struct Written {
     pub csvs: Vec<PathBuf>,
     /// Runs per status word (finished, partial, missing, unusable) over all grids.
     pub counts: BTreeMap<String, usize>,
+    /// Finished runs whose files were copied to the report's folder ([`ARCHIVED`]).
+    pub archived: usize,
 }
 
-/// Writes `<out>/README.md`, `<out>/<grid>/<task>-n<N>.png` and `<out>/<grid>/rounds.csv` for `grids`.
+/// Writes `<out>/README.md`, `<out>/<grid>/<task>-n<N>.png` and `<out>/<grid>/rounds.csv` for
+/// `grids`, and copies the finished runs' small files to `<out>/<run id>/` ([`ARCHIVED`]).
 pub fn write_report(grids: &[Grid], opts: &ReportOptions) -> Result<Written> {
     let mut written = Written { readme: opts.out.join("README.md"), ..Default::default() };
     let mut md = String::new();
     let _ = writeln!(md, "# Experiments (issue 14): MACFN against IDDPG, MADDPG, COVDN, COMIX and FACMAC\n");
-    let _ = writeln!(md, "Made by `{}` from the run directories under `{}`; regenerate it rather than edit it.\n", opts.command, opts.runs_dir.display());
+    let _ = writeln!(
+        md,
+        "Made by `{}` from the run directories under `{}` and, for a run not there, the copy of its small files that a report \
+         keeps under `{}/<grid runs>/<task>-n<N>/<method>/seed<s>/` (spec, attempts, summary, rounds, configs; not the bags or \
+         weights); regenerate it rather than edit it.\n",
+        opts.command,
+        opts.runs_dir.display(),
+        opts.out.display()
+    );
     let _ = writeln!(
         md,
         "How to read it: every cell is the mean ± std (population std, numpy's `np.std`) over the seeds of a method's \
@@ -417,7 +497,8 @@ pub fn write_report(grids: &[Grid], opts: &ReportOptions) -> Result<Written> {
     );
     for grid in grids {
         let runs = grid.expand();
-        let data = read_runs(&runs, &opts.runs_dir);
+        let data = read_runs(&runs, &opts.runs_dir, &opts.out);
+        written.archived += archive_runs(&data, &opts.out)?;
         let sub = opts.out.join(&grid.name);
         std::fs::create_dir_all(&sub).map_err(io_err(&sub))?;
         let _ = writeln!(md, "## Grid `{}` ({})\n", grid.name, grid.path.display());
@@ -441,9 +522,22 @@ pub fn write_report(grids: &[Grid], opts: &ReportOptions) -> Result<Written> {
             *counts.entry(word.into()).or_default() += 1;
             *written.counts.entry(word.into()).or_default() += 1;
         }
+        let copies = data.iter().filter(|d| d.archived).count();
+        let rebuilt: Vec<&str> = data.iter().filter_map(|d| d.summary.as_ref()?.reconstructed.as_deref()).collect();
+        let mut from = String::new();
+        if copies > 0 {
+            from = format!(" ({copies} read from their copies in `{}`", opts.out.join(&grid.runs).display());
+            if !rebuilt.is_empty() {
+                let mut sources = rebuilt.clone();
+                sources.sort_unstable();
+                sources.dedup();
+                let _ = write!(from, "; {} of them rebuilt from {}: their `summary.json` lacks what that did not hold", rebuilt.len(), sources.join("; "));
+            }
+            from.push(')');
+        }
         let _ = writeln!(
             md,
-            "\nRuns: {} of {}; {}.\n",
+            "\nRuns: {} of {}; {}{from}.\n",
             counts.get("finished").copied().unwrap_or(0),
             data.len(),
             counts.iter().map(|(k, v)| format!("{v} {k}")).collect::<Vec<_>>().join(", ")
@@ -489,7 +583,7 @@ pub fn write_report(grids: &[Grid], opts: &ReportOptions) -> Result<Written> {
             let _ = writeln!(md, "![{}]({}/{}.png)\n", col_title(&col), grid.name, col_file(&col));
             written.pictures.push(png);
         }
-        trajectory_section(&mut md, &mut written, grid, &data, &sub, &opts.runs_dir);
+        trajectory_section(&mut md, &mut written, grid, &data, &sub);
         let _ = writeln!(md, "### Time per run and training speed\n");
         let _ = writeln!(md, "Wall seconds per finished run (all its attempts, from `experiment_attempts.json`) and updates/s of training (mean over its rounds), mean over the finished seeds:\n");
         let cols = grid.columns();
@@ -513,7 +607,9 @@ pub fn write_report(grids: &[Grid], opts: &ReportOptions) -> Result<Written> {
                 .collect();
             let _ = writeln!(md, "| {} | {} |", method_label(m), cells.join(" | "));
         }
-        let _ = writeln!(md, "\nWall time of the finished runs together: {:.1} h.\n", grid_wall / 3600.0);
+        let untimed = data.iter().filter(|d| d.status == Status::Finished && d.wall_s <= 0.0).count();
+        let untimed = if untimed > 0 { format!(" ({untimed} finished runs have no recorded wall time: `?`)") } else { String::new() };
+        let _ = writeln!(md, "\nWall time of the finished runs together: {:.1} h{untimed}.\n", grid_wall / 3600.0);
         let not_done: Vec<&RunData> = data.iter().filter(|d| d.status != Status::Finished).collect();
         if !not_done.is_empty() {
             let _ = writeln!(md, "### Runs not finished\n");
@@ -524,7 +620,7 @@ pub fn write_report(grids: &[Grid], opts: &ReportOptions) -> Result<Written> {
             let _ = writeln!(md);
         }
         let csv_path = sub.join("rounds.csv");
-        let rows = raw_csv(&csv_path, &data, &opts.runs_dir)?;
+        let rows = raw_csv(&csv_path, &data)?;
         let _ = writeln!(md, "Raw data: [`{}/rounds.csv`]({}/rounds.csv), every round of every run ({rows} rows).\n", grid.name, grid.name);
         written.csvs.push(csv_path);
     }

@@ -19,7 +19,6 @@ use std::{
 };
 
 use indicatif::{MultiProgress, ProgressBar, ProgressDrawTarget, ProgressStyle};
-use macfn_trainer::rounds::Summary;
 use nix::{sys::signal, unistd::Pid};
 use serde::{Deserialize, Serialize};
 
@@ -110,8 +109,44 @@ pub fn trained_method(dir: &Path) -> Result<Option<String>> {
     }))
 }
 
-/// Reads `<dir>/summary.json`, the trainer's [`Summary`] (`None` when there is none).
-pub fn read_summary(dir: &Path) -> Result<Option<Summary>> {
+/// The fields of a finished run's `summary.json` (the trainer's `macfn_trainer::rounds::Summary`)
+/// that the grid reads: what checks it against its spec, and what the report shows. A view
+/// rather than the trainer's type, so that a run of which only the report's raw CSV is left
+/// (rebuilt from it: `reconstructed` says from what) reads as well; such a run lacks the
+/// fields the CSV does not hold, `greedy_return_before` among them.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+pub struct RunSummary {
+    #[serde(default = "macfn_method")]
+    pub method: String,
+    pub task: String,
+    pub agents: usize,
+    /// Rounds of the trainer call that finished it, from `first_round`.
+    pub rounds: usize,
+    pub first_round: usize,
+    pub distinct_trajectories: usize,
+    pub distinct_threshold: f64,
+    pub valid_return: Option<f64>,
+    pub greedy_return_after: f64,
+    #[serde(default)]
+    pub greedy_return_before: Option<f64>,
+    /// Set on a summary that the trainer did not write: where it was rebuilt from.
+    #[serde(default)]
+    pub reconstructed: Option<String>,
+}
+
+fn macfn_method() -> String {
+    "macfn".into()
+}
+
+impl RunSummary {
+    /// The last round of the run.
+    pub fn last_round(&self) -> usize {
+        (self.first_round + self.rounds).saturating_sub(1)
+    }
+}
+
+/// Reads `<dir>/summary.json` as a [`RunSummary`] (`None` when there is none).
+pub fn read_summary(dir: &Path) -> Result<Option<RunSummary>> {
     let path = dir.join("summary.json");
     if !path.exists() {
         return Ok(None);
@@ -126,7 +161,7 @@ pub enum RunState {
     /// No directory (or an empty one): the run starts from scratch.
     Fresh,
     /// `summary.json` matches the spec: skipped.
-    Finished(Box<Summary>),
+    Finished(Box<RunSummary>),
     /// Started, not finished: `rounds_done` rounds in `rounds.csv`; launched again for the rest.
     Partial { rounds_done: usize },
 }
@@ -285,7 +320,7 @@ fn record_attempt(dir: &Path, a: Attempt) -> Result<()> {
 /// How one launch ended.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Outcome {
-    Finished(Box<Summary>),
+    Finished(Box<RunSummary>),
     /// Stopped by Ctrl-C/SIGTERM; resumable.
     Interrupted,
     /// The launch failed (exit code, or finished without a matching summary); see the log.
@@ -428,11 +463,11 @@ pub fn run_grid(launcher: &Launcher, runs: &[RunSpec], opts: &GridRun, stop: &At
         match result? {
             Outcome::Finished(s) => {
                 say(format!(
-                    "[experiment] {} finished in {:.0} s: greedy return {:.3} (before {:.3}), {} valid distinctive trajectories",
+                    "[experiment] {} finished in {:.0} s: greedy return {:.3} (before {}), {} valid distinctive trajectories",
                     spec.id,
                     t0.elapsed().as_secs_f64(),
                     s.greedy_return_after,
-                    s.greedy_return_before,
+                    s.greedy_return_before.map_or("?".into(), |b| format!("{b:.3}")),
                     s.distinct_trajectories
                 ));
                 out.finished.push(spec.id.clone());

@@ -89,12 +89,15 @@ pub struct ExportArgs {
 
 #[derive(Debug, Clone, clap::Args)]
 pub struct ReportArgs {
-    /// Grid files; default: every grid in experiments/ that has a run directory under --runs-dir.
+    /// Grid files; default: every grid in experiments/ that has runs under --runs-dir or --out.
     pub grids: Vec<PathBuf>,
     /// Directory of the run directories.
     #[arg(long, default_value = "runs")]
     pub runs_dir: PathBuf,
-    /// Output directory: README.md, one folder per grid (PNGs, rounds.csv).
+    /// Output directory: README.md, one folder per grid (PNGs, rounds.csv), and a copy of every
+    /// finished run's small files (spec, attempts, summary, rounds.csv, configs; not the bags or
+    /// weights) under <out>/<grid runs>/<task>-n<N>/<method>/seed<s>/. A run whose directory is
+    /// not under --runs-dir is read from that copy, so committed results regenerate anywhere.
     #[arg(long, default_value = "results")]
     pub out: PathBuf,
     /// The paper's numbers, shown beside our tables ("none" for no paper tables).
@@ -238,12 +241,17 @@ fn report_grids(a: ReportArgs, root: &Path) -> Result<i32> {
         files.sort();
         for f in files {
             let g = Grid::load(&f)?;
-            if a.runs_dir.join(&g.runs).is_dir() {
+            if a.runs_dir.join(&g.runs).is_dir() || a.out.join(&g.runs).is_dir() {
                 grids.push(g);
             }
         }
         if grids.is_empty() {
-            bail!("no grid in {} has a run directory under {}: run one first, or name the grid files", dir.display(), a.runs_dir.display());
+            bail!(
+                "no grid in {} has run directories under {} or {}: run one first, or name the grid files",
+                dir.display(),
+                a.runs_dir.display(),
+                a.out.display()
+            );
         }
     } else {
         for f in &a.grids {
@@ -263,6 +271,14 @@ fn report_grids(a: ReportArgs, root: &Path) -> Result<i32> {
     std::fs::create_dir_all(&a.out).with_context(|| format!("cannot create {}", a.out.display()))?;
     let written = report::write_report(&grids, &ReportOptions { runs_dir: a.runs_dir.clone(), out: a.out.clone(), paper, command })?;
     let counts: Vec<String> = written.counts.iter().map(|(k, v)| format!("{v} {k}")).collect();
-    println!("report: {} ({} pictures, {} CSV files); runs: {}", written.readme.display(), written.pictures.len(), written.csvs.len(), counts.join(", "));
+    println!(
+        "report: {} ({} pictures, {} CSV files); runs: {}; {} finished runs copied to {}",
+        written.readme.display(),
+        written.pictures.len(),
+        written.csvs.len(),
+        counts.join(", "),
+        written.archived,
+        a.out.display()
+    );
     Ok(0)
 }

@@ -1,7 +1,8 @@
 //! `macfn experiment` over real DDS: a tiny grid (robot-navigation-sparse, 2 agents, MACFN and
 //! MADDPG, 1 seed) run with `macfn experiment run`, each run a `macfn launch` of
 //! launch/demo.toml in its own run directory; run again it skips both (finished); then
-//! `macfn experiment report` turns the run directories into a README with both methods' rows.
+//! `macfn experiment report` turns the run directories into a README with both methods' rows,
+//! and again, from its own copies of the runs, once the run directories are gone.
 //!
 //! Budget: 2 rounds of 4 episodes and 10 updates, 2 test episodes per evaluation, per run;
 //! about 30 s for both runs.
@@ -110,5 +111,22 @@ fn a_tiny_grid_runs_every_run_skips_them_when_finished_and_reports_both_methods(
     assert!(std::fs::metadata(out.join("tiny/robot-navigation-sparse-n2-trajectories.png"))?.len() > 1000);
     let csv = std::fs::read_to_string(out.join("tiny/rounds.csv"))?;
     assert_eq!(csv.lines().count(), 1 + 2 * 2, "{csv}");
+    // The report keeps each run's small files beside itself (the method's own config among
+    // them), not its bags or weights, and reports from them once the run directories are gone.
+    for (id, config) in IDS.iter().zip(["train_config.json", "baseline_config.toml"]) {
+        let (live, copy) = (runs_dir.join(id), out.join(id));
+        for name in ["experiment.json", "experiment_attempts.json", "summary.json", "rounds.csv", config] {
+            assert_eq!(std::fs::read(copy.join(name))?, std::fs::read(live.join(name))?, "{id}: {name}");
+        }
+        assert!(!copy.join("bags").exists() && !copy.join("checkpoint.safetensors").exists(), "{id}");
+    }
+    std::fs::remove_dir_all(&runs_dir)?;
+    let (code, log) = macfn(&mut run, "report2", &report_args, Duration::from_secs(60))?;
+    assert_eq!(code, 0, "macfn experiment report without the run directories failed:\n{log}");
+    let again = std::fs::read_to_string(out.join("README.md"))?;
+    assert!(again.contains("Runs: 2 of 2; 2 finished (2 read from their copies in"), "{again}");
+    let table = |md: &str| md.lines().filter(|l| l.starts_with("| MACFN | ") || l.starts_with("| MADDPG | ")).map(str::to_owned).collect::<Vec<_>>();
+    assert_eq!(table(&again), table(&md));
+    assert_eq!(std::fs::read_to_string(out.join("tiny/rounds.csv"))?, csv);
     Ok(())
 }

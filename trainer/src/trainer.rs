@@ -63,7 +63,8 @@ pub struct TrainerState {
 const MAX_LOSS: f32 = 1e6;
 const CHECKPOINT: &str = "checkpoint.safetensors";
 const STATE: &str = "trainer_state.json";
-const CONFIG: &str = "train_config.json";
+/// `<run>/train_config.json`: the MACFN training config of the run.
+pub const CONFIG_FILE: &str = "train_config.json";
 /// Directory of the untrained networks, `untrained/agent_<i>.safetensors`, written by a fresh run.
 pub const UNTRAINED: &str = "untrained";
 
@@ -99,7 +100,7 @@ impl Trainer {
         let learner = Learner::new(lc)?;
         std::fs::create_dir_all(dir.join("weights")).map_err(|source| Error::Io { path: dir.display().to_string(), source })?;
         let cfg_text = serde_json::to_string_pretty(&config).unwrap_or_default();
-        write_atomic(&dir.join(CONFIG), cfg_text.as_bytes())?;
+        write_atomic(&dir.join(CONFIG_FILE), cfg_text.as_bytes())?;
         let path = dir.join("updates.csv");
         if path.exists() {
             std::fs::remove_file(&path).map_err(|source| Error::Io { path: path.display().to_string(), source })?;
@@ -134,7 +135,7 @@ impl Trainer {
             return Err(fail(CHECKPOINT, format!("a {m} run (a baseline's checkpoint); cannot resume it as MACFN")));
         }
         let state: TrainerState = serde_json::from_slice(&read(STATE)?).map_err(|e| fail(STATE, e.to_string()))?;
-        let config: TrainConfig = serde_json::from_slice(&read(CONFIG)?).map_err(|e| fail(CONFIG, e.to_string()))?;
+        let config: TrainConfig = serde_json::from_slice(&read(CONFIG_FILE)?).map_err(|e| fail(CONFIG_FILE, e.to_string()))?;
         let learner = Learner::from_bytes(&checkpoint).map_err(|e| fail(CHECKPOINT, e.to_string()))?;
         if let Some((field, saved, now)) = state.task.difference(&task) {
             return Err(fail(STATE, format!("the run was trained on another task: {field} is {saved} there and {now} in the data now")));

@@ -163,3 +163,58 @@ fn the_paper_numbers_stand_next_to_the_table_of_the_same_task_and_agent_counts()
     assert!(md.contains("food-collection-sparse N=5: no rounds recorded yet."), "{md}");
     assert!(md.contains("food-collection-sparse N=3: no finished MACFN run."), "{md}");
 }
+
+#[test]
+fn a_report_keeps_each_finished_runs_small_files_and_reads_a_run_from_them_when_its_directory_is_gone() {
+    let tmp = tempfile::tempdir().unwrap();
+    let grid = Grid::parse(Path::new("experiments/t.toml"), GRID).unwrap();
+    let runs = grid.expand();
+    let runs_dir = tmp.path().join("runs");
+    for (spec, g) in runs[..3].iter().zip([1.0, 2.0, 3.0]) {
+        finished(&runs_dir, spec, g, 3);
+    }
+    let live = runs[0].dir(&runs_dir);
+    std::fs::create_dir_all(live.join("bags")).unwrap();
+    std::fs::write(live.join("checkpoint.safetensors"), b"x").unwrap();
+    let out = tmp.path().join("results");
+    let opts = ReportOptions { runs_dir: runs_dir.clone(), out: out.clone(), paper: None, command: "r".into() };
+    let first = write_report(std::slice::from_ref(&grid), &opts).unwrap();
+    assert_eq!(first.archived, 3);
+    let copy = runs[0].dir(&out);
+    for name in [SPEC_FILE, "summary.json", "rounds.csv", "experiment_attempts.json"] {
+        assert_eq!(std::fs::read(copy.join(name)).unwrap(), std::fs::read(live.join(name)).unwrap(), "{name}");
+    }
+    assert!(!copy.join("bags").exists() && !copy.join("checkpoint.safetensors").exists(), "bags and weights stay out of the copy");
+    let md_first = std::fs::read_to_string(&first.readme).unwrap();
+    let csv_first = std::fs::read_to_string(out.join("t/rounds.csv")).unwrap();
+
+    // The run directories are gone (a fresh clone): the same tables, curves and raw rows.
+    std::fs::remove_dir_all(&runs_dir).unwrap();
+    let again = write_report(std::slice::from_ref(&grid), &opts).unwrap();
+    assert_eq!(again.archived, 0);
+    let md = std::fs::read_to_string(&again.readme).unwrap();
+    assert_eq!(line_of(&md, "| MACFN |"), line_of(&md_first, "| MACFN |"));
+    assert_eq!(line_of(&md, "| MACFN |"), "| MACFN | **2.00 ± 0.82** |");
+    assert_eq!(line_of(md.split("Time per run").nth(1).unwrap(), "| MACFN |"), "| MACFN | 60 s, 250 upd/s |");
+    assert!(md.contains("Runs: 3 of 9; 3 finished, 6 missing (3 read from their copies in"), "{md}");
+    assert_eq!(std::fs::read_to_string(out.join("t/rounds.csv")).unwrap(), csv_first);
+
+    // A copy rebuilt from an earlier raw CSV: only the fields the report reads, and where from.
+    std::fs::write(
+        runs[1].dir(&out).join("summary.json"),
+        r#"{"method":"macfn","task":"robot-navigation-sparse","agents":2,"rounds":3,"first_round":1,"distinct_trajectories":3,
+            "distinct_threshold":0.5,"valid_return":1.0,"greedy_return_after":5.0,"reconstructed":"old/rounds.csv"}"#,
+    )
+    .unwrap();
+    let md = std::fs::read_to_string(write_report(std::slice::from_ref(&grid), &opts).unwrap().readme).unwrap();
+    assert_eq!(line_of(&md, "| MACFN |"), "| MACFN | **3.00 ± 1.63** |");
+    assert!(md.contains("1 of them rebuilt from old/rounds.csv"), "{md}");
+
+    // A run directory that is back wins over the copy, and replaces it.
+    finished(&runs_dir, &runs[1], 2.0, 3);
+    let w = write_report(std::slice::from_ref(&grid), &opts).unwrap();
+    assert_eq!(w.archived, 1);
+    let md = std::fs::read_to_string(&w.readme).unwrap();
+    assert_eq!(line_of(&md, "| MACFN |"), "| MACFN | **2.00 ± 0.82** |");
+    assert!(!std::fs::read_to_string(runs[1].dir(&out).join("summary.json")).unwrap().contains("reconstructed"));
+}
