@@ -79,7 +79,7 @@ pub struct RunData {
 
 /// The files of a finished run that the report keeps beside itself, in
 /// `<out>/<run id>/` (the run directories' layout): the spec, the attempts, the summary,
-/// every round, the untrained networks' return and the method's config and state; not
+/// every round, the returns before training and the method's config and state; not
 /// the bags, weights, checkpoint or logs. A report reads a run from there when its run
 /// directory is not under `--runs-dir`, so the committed results regenerate without the
 /// runs. Files a run lacks (a MACFN run has no baseline config) are skipped.
@@ -88,7 +88,7 @@ pub const ARCHIVED: &[&str] = &[
     ATTEMPTS_FILE,
     "summary.json",
     "rounds.csv",
-    macfn_trainer::rounds::UNTRAINED_FILE,
+    macfn_trainer::rounds::BEFORE_FILE,
     macfn_trainer::trainer::CONFIG_FILE,
     macfn_trainer::baseline::CONFIG_FILE,
     TRAINER_STATE,

@@ -32,8 +32,11 @@ use crate::{
     write_atomic, Error, Result,
 };
 
-/// The untrained networks' greedy test returns of a run (JSON list), kept for its resumes.
-pub const UNTRAINED_FILE: &str = "greedy_untrained.json";
+/// The greedy test returns of a run before its training (JSON list), kept for its resumes. In a
+/// fresh run the agents hold no weights yet then, so they act uniformly at random over the box:
+/// these are the uniform policy's returns on the test episodes, not the untrained networks'
+/// (`macfn eval` measures those).
+pub const BEFORE_FILE: &str = "greedy_before.json";
 
 /// An error of the world outside the loop (the ROS side), carried through it.
 pub type External = Box<dyn std::error::Error + Send + Sync>;
@@ -138,7 +141,8 @@ pub struct Summary {
     /// Flow-sampled episodes with a return at least `valid_return` (null: every one valid).
     pub valid_trajectories: usize,
     pub valid_return: Option<f64>,
-    /// The untrained networks' greedy test return (on a resumed run: the first call's).
+    /// The greedy test return before training (on a resumed run: the first call's). The agents
+    /// hold no weights yet then and act uniformly at random ([`BEFORE_FILE`]).
     pub greedy_return_before: f64,
     /// A resumed run: the greedy test return of the policies it resumed with.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -279,23 +283,24 @@ pub fn run_rounds(
         "{}",
         if resumed { "greedy test return of the resumed policies" } else { "greedy test return before training" }
     );
-    // "Before training" is the untrained networks' return: a fresh run keeps it, a resumed one
-    // reads it back, and its own evaluation (of the resumed policies) is `greedy_return_at_resume`.
-    let untrained_path = dir.join(UNTRAINED_FILE);
-    let (before, at_resume) = if resumed && untrained_path.exists() {
-        let text = std::fs::read_to_string(&untrained_path).map_err(|e| Error::Io { path: untrained_path.display().to_string(), source: e })?;
+    // "Before training" is a fresh run's first evaluation (agents without weights: uniform
+    // actions): it keeps it, a resumed run reads it back, and its own evaluation (of the
+    // resumed policies) is `greedy_return_at_resume`.
+    let before_path = dir.join(BEFORE_FILE);
+    let (before, at_resume) = if resumed && before_path.exists() {
+        let text = std::fs::read_to_string(&before_path).map_err(|e| Error::Io { path: before_path.display().to_string(), source: e })?;
         let saved: Vec<f64> = serde_json::from_str(&text).map_err(|e| Error::Resume {
-            path: untrained_path.display().to_string(),
+            path: before_path.display().to_string(),
             detail: format!(
-                "not a list of the untrained networks' greedy returns ({e}); delete it to resume (the summary's before figure is then the resumed policies')"
+                "not a list of the greedy returns before training ({e}); delete it to resume (the summary's before figure is then the resumed policies')"
             ),
         })?;
         (saved, Some(before_mean))
     } else {
         if resumed {
-            warn!(file = %untrained_path.display(), "no untrained networks' greedy returns saved (a run from before they were): the summary's before figure is the resumed policies'");
+            warn!(file = %before_path.display(), "no greedy returns before training saved (a run from before they were): the summary's before figure is the resumed policies'");
         } else {
-            write_atomic(&untrained_path, serde_json::to_string(&before).expect("f64s serialise").as_bytes())?;
+            write_atomic(&before_path, serde_json::to_string(&before).expect("f64s serialise").as_bytes())?;
         }
         (before, None)
     };

@@ -225,11 +225,7 @@ fn a_resumed_run_deploys_its_checkpoint_first_and_continues_its_curves() {
     let (mut c, mut d) = fx.world(c.commands);
     c.greedy = vec![7.0, 9.0];
     let Outcome::Finished(s) = run_rounds(&mut trainer, true, &config(1), &mut c, &mut d, &mut Quiet).unwrap() else { panic!() };
-    assert_eq!(
-        (s.greedy_return_before, s.greedy_return_at_resume),
-        (1.5, Some(8.0)),
-        "before training is the untrained networks' return, kept from the first call"
-    );
+    assert_eq!((s.greedy_return_before, s.greedy_return_at_resume), (1.5, Some(8.0)), "the return before training is kept from the first call");
     let events = fx.events();
     assert_eq!(events[0], Event::Deploy { version: 10 }, "the resumed policies go out before anything is collected: {events:?}");
     assert_eq!(events[1], collect(2, ActMode::Greedy, "eval before"));
