@@ -116,7 +116,7 @@ pub fn trained_method(dir: &Path) -> Result<Option<String>> {
 /// fields the CSV does not hold, `greedy_return_before` among them.
 #[derive(Clone, Debug, PartialEq, Deserialize)]
 pub struct RunSummary {
-    #[serde(default = "macfn_method")]
+    #[serde(default = "macfn_trainer::rounds::macfn_method")]
     pub method: String,
     pub task: String,
     pub agents: usize,
@@ -134,14 +134,10 @@ pub struct RunSummary {
     pub reconstructed: Option<String>,
 }
 
-fn macfn_method() -> String {
-    "macfn".into()
-}
-
 impl RunSummary {
     /// The last round of the run.
     pub fn last_round(&self) -> usize {
-        (self.first_round + self.rounds).saturating_sub(1)
+        macfn_trainer::rounds::last_round(self.first_round, self.rounds)
     }
 }
 

@@ -156,14 +156,20 @@ pub struct Summary {
     pub weights: Vec<PathBuf>,
 }
 
-fn macfn_method() -> String {
+/// The method of a summary that names none (written before baselines existed).
+pub fn macfn_method() -> String {
     "macfn".into()
+}
+
+/// The last round of a trainer call of `rounds` rounds from `first_round`.
+pub fn last_round(first_round: usize, rounds: usize) -> usize {
+    (first_round + rounds).saturating_sub(1)
 }
 
 impl Summary {
     /// The last round the run reached.
     pub fn last_round(&self) -> usize {
-        (self.first_round + self.rounds).saturating_sub(1)
+        last_round(self.first_round, self.rounds)
     }
 }
 
