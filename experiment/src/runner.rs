@@ -5,7 +5,8 @@
 //! ([`classify`]): a run whose `summary.json` matches is skipped; a started one is launched
 //! again in the same directory with the rounds it still lacks (the trainer resumes from
 //! its `checkpoint.safetensors`, and its `--rounds` counts the rounds of that call); a
-//! directory made by another spec is refused, never overwritten. Ctrl-C (or SIGTERM) is
+//! directory made by another spec is refused, never overwritten. A run whose directory is
+//! gone but whose copy in the report's folder is finished is skipped too ([`locate`]). Ctrl-C (or SIGTERM) is
 //! passed to the running launch as SIGINT, which stops its processes cleanly; the
 //! checkpoint stays, and the next `macfn experiment run` resumes that run.
 
@@ -171,6 +172,26 @@ impl RunState {
             RunState::Partial { rounds_done } => format!("partial ({rounds_done}/{} rounds)", spec.rounds),
         }
     }
+}
+
+/// Where `spec` stands before a grid launches it: as its directory under `runs_dir` says
+/// ([`classify`]), except that a run with no directory there (or an empty one) whose copy
+/// under `archive` is finished counts as finished. `archive` is a report's folder
+/// (`macfn experiment report --out`, which keeps each finished run's small files there:
+/// [`crate::report::ARCHIVED`]), so results committed from another machine, or kept after
+/// their run directories were lost, are not run again. A copy that does not match the spec
+/// (another budget, say) is not a finished run: the run starts fresh, and the next report
+/// replaces the copy with it. Also returns the directory the state was read from.
+pub fn locate(spec: &RunSpec, runs_dir: &Path, archive: Option<&Path>) -> Result<(RunState, PathBuf)> {
+    let dir = spec.dir(runs_dir);
+    let state = classify(spec, &dir)?;
+    if let (RunState::Fresh, Some(archive)) = (&state, archive) {
+        let copy = spec.dir(archive);
+        if let Ok(finished @ RunState::Finished(_)) = classify(spec, &copy) {
+            return Ok((finished, copy));
+        }
+    }
+    Ok((state, dir))
 }
 
 /// Complete rows of `<dir>/rounds.csv` (lines after the header ending in a newline).
@@ -397,6 +418,8 @@ pub struct GridRun {
     pub domain: Option<u16>,
     /// Show the progress bars (off: plain lines only).
     pub progress: bool,
+    /// A report's folder: runs finished there are skipped too ([`locate`]); `None`: only `runs_dir` counts.
+    pub archive: Option<PathBuf>,
 }
 
 /// What [`run_grid`] did.
@@ -415,7 +438,7 @@ pub struct GridOutcome {
 /// (resumable) and the grid.
 pub fn run_grid(launcher: &Launcher, runs: &[RunSpec], opts: &GridRun, stop: &AtomicBool) -> Result<GridOutcome> {
     // Refuse a conflicting directory before anything starts, not hours into the grid.
-    let states: Vec<RunState> = runs.iter().map(|s| classify(s, &s.dir(&opts.runs_dir))).collect::<Result<_>>()?;
+    let states: Vec<(RunState, PathBuf)> = runs.iter().map(|s| locate(s, &opts.runs_dir, opts.archive.as_deref())).collect::<Result<_>>()?;
     let multi = MultiProgress::with_draw_target(if opts.progress { ProgressDrawTarget::stderr() } else { ProgressDrawTarget::hidden() });
     let grid_bar = multi.add(ProgressBar::new(runs.len() as u64));
     grid_bar.set_style(ProgressStyle::with_template("grid {pos}/{len} runs [{elapsed_precise}] {wide_bar} {msg}").expect("template"));
@@ -427,8 +450,11 @@ pub fn run_grid(launcher: &Launcher, runs: &[RunSpec], opts: &GridRun, stop: &At
             eprintln!("{line}");
         }
     };
-    for (spec, state) in runs.iter().zip(&states) {
+    for (spec, (state, read_from)) in runs.iter().zip(&states) {
         if let RunState::Finished(_) = state {
+            if *read_from != spec.dir(&opts.runs_dir) {
+                say(format!("[experiment] {}: finished in the report's copy {}; skipped", spec.id, read_from.display()));
+            }
             out.skipped.push(spec.id.clone());
             grid_bar.inc(1);
             continue;

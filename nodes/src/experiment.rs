@@ -17,7 +17,7 @@ use macfn_experiment::{
     grid::{Grid, RunSpec},
     paper::PaperNumbers,
     report::{self, ReportOptions},
-    runner::{self, classify, GridRun, Launcher},
+    runner::{self, GridRun, Launcher},
 };
 
 /// `macfn experiment <command>`.
@@ -73,6 +73,12 @@ pub struct RunArgs {
     /// No progress bars (plain lines: for job schedulers and logs).
     #[arg(long)]
     pub no_progress: bool,
+    /// The report's folder (`macfn experiment report --out`): a run with no directory under
+    /// --runs-dir whose copy there is finished counts as finished and is skipped, so the committed
+    /// results are not run again where the run directories are gone. "none": only --runs-dir counts
+    /// (to rerun them here).
+    #[arg(long, default_value = "results")]
+    pub results: String,
 }
 
 #[derive(Debug, Clone, clap::Args)]
@@ -158,21 +164,24 @@ fn run_grid(a: RunArgs, root: &Path) -> Result<i32> {
         None => crate::ros::domain_id_in_env()?,
     };
     let macfn = std::env::current_exe().context("cannot locate the macfn binary")?;
+    let archive = (a.results != "none").then(|| PathBuf::from(&a.results));
     if a.dry_run {
-        let mut counts = std::collections::BTreeMap::<String, usize>::new();
+        let mut counts = std::collections::BTreeMap::<&str, usize>::new();
         for r in &runs {
             let dir = r.dir(&a.sel.runs_dir);
-            let (state, done) = match classify(r, &dir) {
-                Ok(s) => {
-                    let done = match &s {
-                        runner::RunState::Partial { rounds_done } => *rounds_done,
-                        _ => 0,
+            let (kind, state, done) = match runner::locate(r, &a.sel.runs_dir, archive.as_deref()) {
+                Ok((s, from)) => {
+                    let (kind, done) = match &s {
+                        runner::RunState::Fresh => ("to run", 0),
+                        runner::RunState::Finished(_) => ("finished", 0),
+                        runner::RunState::Partial { rounds_done } => ("partial", *rounds_done),
                     };
-                    (s.label(r), done)
+                    let copy = if from == dir { String::new() } else { format!(" (the report's copy in {})", from.display()) };
+                    (kind, format!("{}{copy}", s.label(r)), done)
                 }
-                Err(e) => (format!("CANNOT RUN: {e}"), 0),
+                Err(e) => ("cannot run", format!("CANNOT RUN: {e}"), 0),
             };
-            *counts.entry(state.split(' ').next().unwrap_or("").to_owned()).or_default() += 1;
+            *counts.entry(kind).or_default() += 1;
             let args = runner::launch_args(r, &dir, done, pinned.unwrap_or(r.domain), macfn_experiment::grid::takes_method(root, r)?);
             println!("{:<60} {state}\n    {} {}", r.id, macfn.display(), args.join(" "));
         }
@@ -184,7 +193,7 @@ fn run_grid(a: RunArgs, root: &Path) -> Result<i32> {
     let flag = stop.clone();
     ctrlc::set_handler(move || flag.store(true, Ordering::SeqCst)).context("cannot install the Ctrl-C handler")?;
     let launcher = Launcher { macfn, root: root.to_owned(), env: child_env(root) };
-    let opts = GridRun { runs_dir: a.sel.runs_dir.clone(), domain: pinned, progress: !a.no_progress };
+    let opts = GridRun { runs_dir: a.sel.runs_dir.clone(), domain: pinned, progress: !a.no_progress, archive };
     let out = runner::run_grid(&launcher, &runs, &opts, &stop)?;
     eprintln!(
         "[experiment] {}: {} finished now, {} already finished, {} failed{}",

@@ -76,6 +76,38 @@ fn fresh_finished_and_partial_runs_are_told_apart() {
     assert_eq!(classify(mad, &dir).unwrap(), RunState::Partial { rounds_done: 1 });
 }
 
+/// What a report keeps of a finished run ([`crate::report::ARCHIVED`]), copied to `to`.
+fn keep_copy(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for name in crate::report::ARCHIVED.iter().filter(|n| from.join(n).exists()) {
+        std::fs::copy(from.join(name), to.join(name)).unwrap();
+    }
+}
+
+#[test]
+fn a_run_finished_in_the_reports_copy_counts_as_finished_where_its_directory_is_gone() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (runs_dir, archive) = (tmp.path().join("runs"), tmp.path().join("results"));
+    let mac = &runs()[0];
+    let dir = mac.dir(&runs_dir);
+    started(mac, &dir, 3);
+    std::fs::write(dir.join("summary.json"), summary("macfn", 3)).unwrap();
+    keep_copy(&dir, &mac.dir(&archive));
+    std::fs::remove_dir_all(&runs_dir).unwrap();
+    let (state, from) = locate(mac, &runs_dir, Some(&archive)).unwrap();
+    assert!(matches!(state, RunState::Finished(_)), "{state:?}");
+    assert_eq!(from, mac.dir(&archive));
+    // Without the report's folder, or with a run directory begun again, the directory decides.
+    assert_eq!(locate(mac, &runs_dir, None).unwrap(), (RunState::Fresh, dir.clone()));
+    started(mac, &dir, 1);
+    assert_eq!(locate(mac, &runs_dir, Some(&archive)).unwrap(), (RunState::Partial { rounds_done: 1 }, dir.clone()));
+    std::fs::remove_dir_all(&runs_dir).unwrap();
+    // A copy made for another budget is not this run's: it runs fresh.
+    let mut longer = mac.clone();
+    longer.rounds = 4;
+    assert_eq!(locate(&longer, &runs_dir, Some(&archive)).unwrap(), (RunState::Fresh, longer.dir(&runs_dir)));
+}
+
 #[test]
 fn a_directory_of_another_method_or_spec_is_refused_not_reused() {
     let tmp = tempfile::tempdir().unwrap();
@@ -211,7 +243,7 @@ echo '{summary}' | sed "s/METHOD/$method/" > "$dir/summary.json"
     comix.sets.insert("method".into(), "comix".into());
     comix.domain = 62;
     runs.push(comix);
-    let opts = GridRun { runs_dir: runs_dir.clone(), domain: None, progress: false };
+    let opts = GridRun { runs_dir: runs_dir.clone(), domain: None, progress: false, archive: None };
     let stop = AtomicBool::new(false);
     let out = run_grid(&launcher, &runs, &opts, &stop).unwrap();
     assert_eq!(out.finished, vec![runs[0].id.clone(), runs[1].id.clone()]);
@@ -230,7 +262,19 @@ echo '{summary}' | sed "s/METHOD/$method/" > "$dir/summary.json"
     assert!(out.finished.is_empty());
     assert_eq!(std::fs::read_to_string(tmp.path().join("calls.txt")).unwrap().lines().count(), 6);
     // Pinned to one domain (`--domain-id`), every launch gets it.
-    let opts = GridRun { domain: Some(7), ..opts };
-    run_grid(&launcher, &runs, &opts, &stop).unwrap();
+    let pinned = GridRun { domain: Some(7), ..opts.clone() };
+    run_grid(&launcher, &runs, &pinned, &stop).unwrap();
     assert!(std::fs::read_to_string(tmp.path().join("calls.txt")).unwrap().ends_with("7 comix\n"));
+    // The run directories gone, the report's copies of the finished runs keep them from running again.
+    let archive = tmp.path().join("results");
+    for r in &runs[..2] {
+        keep_copy(&r.dir(&runs_dir), &r.dir(&archive));
+    }
+    std::fs::remove_dir_all(&runs_dir).unwrap();
+    let calls = || std::fs::read_to_string(tmp.path().join("calls.txt")).unwrap().lines().count();
+    let before = calls();
+    let out = run_grid(&launcher, &runs[..2], &GridRun { archive: Some(archive), ..opts.clone() }, &stop).unwrap();
+    assert_eq!((out.skipped, calls()), (vec![runs[0].id.clone(), runs[1].id.clone()], before));
+    let out = run_grid(&launcher, &runs[..2], &opts, &stop).unwrap();
+    assert_eq!((out.finished.len(), calls()), (2, before + 2), "without the copies they run again");
 }
