@@ -52,17 +52,11 @@ pub fn band_plot(path: &Path, title: &str, panels: &[Panel]) -> Result<()> {
         let finite = |p: &&(f64, f64, f64)| p.0.is_finite() && p.1.is_finite() && p.2.is_finite();
         let xs = range(panel.bands.iter().flat_map(|b| b.points.iter().filter(finite).map(|p| p.0)));
         let ys = range(panel.bands.iter().flat_map(|b| b.points.iter().filter(finite).flat_map(|p| [p.1 - p.2, p.1 + p.2])));
-        let (Some((mut x0, mut x1)), Some((mut y0, mut y1))) = (xs, ys) else {
+        let (Some(xs), Some(ys)) = (xs, ys) else {
             area.draw(&Text::new(format!("{}: no data", panel.title), (20, 40), ("sans-serif", 18))).map_err(|e| err(e.to_string()))?;
             continue;
         };
-        if x1 - x0 < 1e-9 {
-            x0 -= 0.5;
-            x1 += 0.5;
-        }
-        let pad = ((y1 - y0) * 0.08).max(1e-3);
-        y0 -= pad;
-        y1 += pad;
+        let ((x0, x1), (y0, y1)) = macfn_trainer::plot::axes(xs, ys);
         let mut chart = ChartBuilder::on(area)
             .caption(&panel.title, ("sans-serif", 18))
             .margin(12)

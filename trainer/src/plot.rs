@@ -14,6 +14,17 @@ pub struct Series<'a> {
 
 const COLORS: [RGBColor; 4] = [RGBColor(31, 119, 180), RGBColor(214, 39, 40), RGBColor(44, 160, 44), RGBColor(148, 103, 189)];
 
+/// The axes around data spanning `x` and `y`: a flat x range widened to one unit, y padded
+/// by 8 % of its span (at least 1e-3) so that no point sits on the frame.
+pub fn axes((mut x0, mut x1): (f64, f64), (y0, y1): (f64, f64)) -> ((f64, f64), (f64, f64)) {
+    if x1 - x0 < 1e-9 {
+        x0 -= 0.5;
+        x1 += 0.5;
+    }
+    let pad = ((y1 - y0) * 0.08).max(1e-3);
+    ((x0, x1), (y0 - pad, y1 + pad))
+}
+
 /// Draws `series` as lines with markers into a PNG at `path`; `log_y` plots log10(y).
 pub fn line_plot(path: &Path, title: &str, x_label: &str, y_label: &str, series: &[Series<'_>], log_y: bool) -> Result<()> {
     let err = |e: String| Error::Plot { path: path.display().to_string(), detail: e };
@@ -22,15 +33,9 @@ pub fn line_plot(path: &Path, title: &str, x_label: &str, y_label: &str, series:
     if pts.is_empty() {
         return Ok(());
     }
-    let (mut x0, mut x1) = pts.iter().fold((f64::MAX, f64::MIN), |(a, b), p| (a.min(p.0), b.max(p.0)));
-    let (mut y0, mut y1) = pts.iter().fold((f64::MAX, f64::MIN), |(a, b), p| (a.min(p.1), b.max(p.1)));
-    if x1 - x0 < 1e-9 {
-        x0 -= 0.5;
-        x1 += 0.5;
-    }
-    let pad = ((y1 - y0) * 0.08).max(1e-3);
-    y0 -= pad;
-    y1 += pad;
+    let xs = pts.iter().fold((f64::MAX, f64::MIN), |(a, b), p| (a.min(p.0), b.max(p.0)));
+    let ys = pts.iter().fold((f64::MAX, f64::MIN), |(a, b), p| (a.min(p.1), b.max(p.1)));
+    let ((x0, x1), (y0, y1)) = axes(xs, ys);
     let root = BitMapBackend::new(path, (900, 480)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
     let mut chart = ChartBuilder::on(&root)
