@@ -146,7 +146,7 @@ fn root() -> &'static Path {
 
 #[test]
 fn every_preset_parses_and_matches_its_launch_files() {
-    for name in ["small", "agents", "paper"] {
+    for name in ["small", "agents", "paper", "credibility"] {
         let path = root().join(format!("experiments/{name}.toml"));
         let g = Grid::load(&path).unwrap_or_else(|e| panic!("{e}"));
         g.check_launch_files(root()).unwrap_or_else(|e| panic!("{e}"));
