@@ -2,7 +2,8 @@
 //! MADDPG, 1 seed) run with `macfn experiment run`, each run a `macfn launch` of
 //! launch/demo.toml in its own run directory; run again it skips both (finished); then
 //! `macfn experiment report` turns the run directories into a README with both methods' rows,
-//! and again, from its own copies of the runs, once the run directories are gone.
+//! and again, from its own copies of the runs, once the run directories are gone; and
+//! `macfn experiment run` skips the runs finished in those copies.
 //!
 //! Budget: 2 rounds of 4 episodes and 10 updates, 2 test episodes per evaluation, per run;
 //! about 30 s for both runs.
@@ -128,5 +129,16 @@ fn a_tiny_grid_runs_every_run_skips_them_when_finished_and_reports_both_methods(
     let table = |md: &str| md.lines().filter(|l| l.starts_with("| MACFN | ") || l.starts_with("| MADDPG | ")).map(str::to_owned).collect::<Vec<_>>();
     assert_eq!(table(&again), table(&md));
     assert_eq!(std::fs::read_to_string(out.join("tiny/rounds.csv"))?, csv);
+    // Nor does `experiment run` launch them again where only the report's copies are left,
+    // unless told to ignore them.
+    let with_copies = [&run_args[..], &["--results", out_s.as_str()]].concat();
+    let (code, log) = macfn(&mut run, "run4", &with_copies, Duration::from_secs(60))?;
+    assert_eq!(code, 0, "macfn experiment run over the copies failed:\n{log}");
+    assert!(log.contains("0 finished now, 2 already finished, 0 failed"), "{log}");
+    assert!(!runs_dir.exists(), "nothing was launched, so no run directory was made");
+    let dry = [&run_args[..], &["--dry-run", "--results", "none"]].concat();
+    let (code, log) = macfn(&mut run, "dry", &dry, Duration::from_secs(60))?;
+    assert_eq!(code, 0, "{log}");
+    assert!(log.contains("2 runs of") && log.contains("(2 to run)"), "with --results none both are to run again:\n{log}");
     Ok(())
 }
