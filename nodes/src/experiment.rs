@@ -246,6 +246,8 @@ fn report_grids(a: ReportArgs, root: &Path) -> Result<i32> {
             .with_context(|| format!("cannot list {} (or name the grid files)", dir.display()))?
             .filter_map(|e| e.ok().map(|e| e.path()))
             .filter(|p| p.extension().is_some_and(|x| x == "toml") && p.file_name().is_some_and(|n| n != "paper_numbers.toml"))
+            // Named as from the repository root (experiments/small.toml), as the report prints them.
+            .map(|p| p.strip_prefix(root).map(Path::to_path_buf).unwrap_or(p))
             .collect();
         files.sort();
         for f in files {
