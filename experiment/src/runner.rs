@@ -6,9 +6,9 @@
 //! again in the same directory with the rounds it still lacks (the trainer resumes from
 //! its `checkpoint.safetensors`, and its `--rounds` counts the rounds of that call); a
 //! directory made by another spec is refused, never overwritten. A run whose directory is
-//! gone but whose copy in the report's folder is finished is skipped too ([`locate`]). Ctrl-C (or SIGTERM) is
-//! passed to the running launch as SIGINT, which stops its processes cleanly; the
-//! checkpoint stays, and the next `macfn experiment run` resumes that run.
+//! gone but whose copy in the report's folder is finished is skipped too ([`locate`]).
+//! Ctrl-C (or SIGTERM) is passed to the running launch as SIGINT, which stops its processes
+//! cleanly; the checkpoint stays, and the next `macfn experiment run` resumes that run.
 
 use std::{
     collections::BTreeMap,
@@ -164,12 +164,20 @@ pub enum RunState {
 }
 
 impl RunState {
-    /// One word (and the rounds) for listings.
+    /// The state in a word or two, for counts: "to run", "finished", "partial".
+    pub fn kind(&self) -> &'static str {
+        match self {
+            RunState::Fresh => "to run",
+            RunState::Finished(_) => "finished",
+            RunState::Partial { .. } => "partial",
+        }
+    }
+
+    /// [`Self::kind`], with the rounds of a partial run, for listings.
     pub fn label(&self, spec: &RunSpec) -> String {
         match self {
-            RunState::Fresh => "to run".into(),
-            RunState::Finished(_) => "finished".into(),
             RunState::Partial { rounds_done } => format!("partial ({rounds_done}/{} rounds)", spec.rounds),
+            other => other.kind().into(),
         }
     }
 }

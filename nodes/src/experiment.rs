@@ -171,13 +171,12 @@ fn run_grid(a: RunArgs, root: &Path) -> Result<i32> {
             let dir = r.dir(&a.sel.runs_dir);
             let (kind, state, done) = match runner::locate(r, &a.sel.runs_dir, archive.as_deref()) {
                 Ok((s, from)) => {
-                    let (kind, done) = match &s {
-                        runner::RunState::Fresh => ("to run", 0),
-                        runner::RunState::Finished(_) => ("finished", 0),
-                        runner::RunState::Partial { rounds_done } => ("partial", *rounds_done),
+                    let done = match &s {
+                        runner::RunState::Partial { rounds_done } => *rounds_done,
+                        _ => 0,
                     };
                     let copy = if from == dir { String::new() } else { format!(" (the report's copy in {})", from.display()) };
-                    (kind, format!("{}{copy}", s.label(r)), done)
+                    (s.kind(), format!("{}{copy}", s.label(r)), done)
                 }
                 Err(e) => ("cannot run", format!("CANNOT RUN: {e}"), 0),
             };
