@@ -17,6 +17,7 @@ pub mod grid;
 pub mod paper;
 pub mod report;
 pub mod runner;
+pub mod settings;
 pub mod stats;
 pub mod trajectories;
 
@@ -45,4 +46,10 @@ pub type Result<T> = std::result::Result<T, Error>;
 /// An I/O error naming `path`.
 pub(crate) fn io_err(path: &std::path::Path) -> impl FnOnce(std::io::Error) -> Error + '_ {
     move |err| Error::Io { path: path.display().to_string(), err }
+}
+
+/// The repository root, where the tests read the real launch files and configs.
+#[cfg(test)]
+pub(crate) fn test_root() -> &'static std::path::Path {
+    std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/.."))
 }

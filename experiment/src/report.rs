@@ -96,14 +96,14 @@ pub const ARCHIVED: &[&str] = &[
 
 /// Reads every run of `runs`: from its directory under `runs_dir`, else from its copy under
 /// `archive` (the report's folder; see [`ARCHIVED`]).
-pub fn read_runs(runs: &[RunSpec], runs_dir: &Path, archive: &Path) -> Vec<RunData> {
+pub fn read_runs(root: &Path, runs: &[RunSpec], runs_dir: &Path, archive: &Path) -> Vec<RunData> {
     runs.iter()
         .map(|spec| {
-            let live = read_run(spec, &spec.dir(runs_dir));
+            let live = read_run(root, spec, &spec.dir(runs_dir));
             if live.status != Status::Missing {
                 return live;
             }
-            match read_run(spec, &spec.dir(archive)) {
+            match read_run(root, spec, &spec.dir(archive)) {
                 copy if copy.status == Status::Missing => live,
                 copy => RunData { archived: true, ..copy },
             }
@@ -111,14 +111,14 @@ pub fn read_runs(runs: &[RunSpec], runs_dir: &Path, archive: &Path) -> Vec<RunDa
         .collect()
 }
 
-fn read_run(spec: &RunSpec, dir: &Path) -> RunData {
+fn read_run(root: &Path, spec: &RunSpec, dir: &Path) -> RunData {
     let mut data =
         RunData { spec: spec.clone(), status: Status::Missing, summary: None, rows: Vec::new(), wall_s: 0.0, dir: dir.to_path_buf(), archived: false };
     if !dir.exists() {
         return data;
     }
     let read = || -> Result<(Status, Option<RunSummary>, Vec<RoundView>, f64)> {
-        let state = classify(spec, dir)?;
+        let state = classify(root, spec, dir)?;
         let rows: Vec<RoundView> = macfn_trainer::metrics::read_rows(&dir.join("rounds.csv"))?;
         let wall = attempts(dir)?.iter().map(|a| a.wall_s).sum();
         Ok(match state {
@@ -450,6 +450,9 @@ fn status_word(s: &Status) -> String {
 
 /// Options of [`write_report`].
 pub struct ReportOptions {
+    /// The repository root: where the runs' launch files and settings are read
+    /// ([`crate::settings::changed`]).
+    pub root: PathBuf,
     pub runs_dir: PathBuf,
     pub out: PathBuf,
     /// The paper's numbers (None: no paper tables).
@@ -497,7 +500,7 @@ pub fn write_report(grids: &[Grid], opts: &ReportOptions) -> Result<Written> {
     );
     for grid in grids {
         let runs = grid.expand();
-        let data = read_runs(&runs, &opts.runs_dir, &opts.out);
+        let data = read_runs(&opts.root, &runs, &opts.runs_dir, &opts.out);
         written.archived += archive_runs(&data, &opts.out)?;
         let sub = opts.out.join(&grid.name);
         std::fs::create_dir_all(&sub).map_err(io_err(&sub))?;

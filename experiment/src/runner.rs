@@ -5,7 +5,8 @@
 //! ([`classify`]): a run whose `summary.json` matches is skipped; a started one is launched
 //! again in the same directory with the rounds it still lacks (the trainer resumes from
 //! its `checkpoint.safetensors`, and its `--rounds` counts the rounds of that call); a
-//! directory made by another spec is refused, never overwritten. A run whose directory is
+//! directory made by another spec, or with other settings than its trainer would be given
+//! now ([`crate::settings`]: a config file changed since), is refused, never overwritten. A run whose directory is
 //! gone but whose copy in the report's folder is finished is skipped too ([`locate`]).
 //! Ctrl-C (or SIGTERM) is passed to the running launch as SIGINT, which stops its processes
 //! cleanly; the checkpoint stays, and the next `macfn experiment run` resumes that run.
@@ -190,12 +191,12 @@ impl RunState {
 /// their run directories were lost, are not run again. A copy that does not match the spec
 /// (another budget, say) is not a finished run: the run starts fresh, and the next report
 /// replaces the copy with it. Also returns the directory the state was read from.
-pub fn locate(spec: &RunSpec, runs_dir: &Path, archive: Option<&Path>) -> Result<(RunState, PathBuf)> {
+pub fn locate(root: &Path, spec: &RunSpec, runs_dir: &Path, archive: Option<&Path>) -> Result<(RunState, PathBuf)> {
     let dir = spec.dir(runs_dir);
-    let state = classify(spec, &dir)?;
+    let state = classify(root, spec, &dir)?;
     if let (RunState::Fresh, Some(archive)) = (&state, archive) {
         let copy = spec.dir(archive);
-        if let Ok(finished @ RunState::Finished(_)) = classify(spec, &copy) {
+        if let Ok(finished @ RunState::Finished(_)) = classify(root, spec, &copy) {
             return Ok((finished, copy));
         }
     }
@@ -217,8 +218,10 @@ fn run_err(spec: &RunSpec, dir: &Path, detail: impl Into<String>) -> Error {
 }
 
 /// Reads the run directory `dir` against `spec`: fresh, finished or partial; a directory
-/// made for another spec, or one that cannot resume, is an error saying what to do.
-pub fn classify(spec: &RunSpec, dir: &Path) -> Result<RunState> {
+/// made for another spec, or with other settings than its trainer would be given now
+/// ([`crate::settings::changed`]; `root`: the repository root, where the launch files and
+/// configs are read), or one that cannot resume, is an error saying what to do.
+pub fn classify(root: &Path, spec: &RunSpec, dir: &Path) -> Result<RunState> {
     let spec_path = dir.join(SPEC_FILE);
     if !spec_path.exists() {
         let empty = match std::fs::read_dir(dir) {
@@ -253,6 +256,9 @@ pub fn classify(spec: &RunSpec, dir: &Path) -> Result<RunState> {
                 ),
             ));
         }
+    }
+    if let Some(why) = crate::settings::changed(root, spec, dir)? {
+        return Err(run_err(spec, dir, format!("made with other settings: {why}; delete the directory to rerun it with these")));
     }
     if let Some(s) = read_summary(dir)? {
         if s.method != spec.method {
@@ -369,7 +375,7 @@ impl Launcher {
     /// `tick(rounds_done)` is called about every half second while it runs; `stop` set
     /// (Ctrl-C) passes SIGINT to the launch and waits for it to stop.
     pub fn run(&self, spec: &RunSpec, dir: &Path, domain: u16, stop: &AtomicBool, mut tick: impl FnMut(usize)) -> Result<Outcome> {
-        let state = classify(spec, dir)?;
+        let state = classify(&self.root, spec, dir)?;
         let before = match &state {
             RunState::Finished(s) => return Ok(Outcome::Finished(s.clone())),
             RunState::Fresh => 0,
@@ -411,7 +417,7 @@ impl Launcher {
         if !status.success() {
             return Ok(Outcome::Failed(format!("macfn launch exited with {status}; see {}", log_path.display())));
         }
-        match classify(spec, dir)? {
+        match classify(&self.root, spec, dir)? {
             RunState::Finished(s) => Ok(Outcome::Finished(s)),
             other => Ok(Outcome::Failed(format!("macfn launch ended without a summary matching the run ({}); see {}", other.label(spec), log_path.display()))),
         }
@@ -446,7 +452,7 @@ pub struct GridOutcome {
 /// (resumable) and the grid.
 pub fn run_grid(launcher: &Launcher, runs: &[RunSpec], opts: &GridRun, stop: &AtomicBool) -> Result<GridOutcome> {
     // Refuse a conflicting directory before anything starts, not hours into the grid.
-    let states: Vec<(RunState, PathBuf)> = runs.iter().map(|s| locate(s, &opts.runs_dir, opts.archive.as_deref())).collect::<Result<_>>()?;
+    let states: Vec<(RunState, PathBuf)> = runs.iter().map(|s| locate(&launcher.root, s, &opts.runs_dir, opts.archive.as_deref())).collect::<Result<_>>()?;
     let multi = MultiProgress::with_draw_target(if opts.progress { ProgressDrawTarget::stderr() } else { ProgressDrawTarget::hidden() });
     let grid_bar = multi.add(ProgressBar::new(runs.len() as u64));
     grid_bar.set_style(ProgressStyle::with_template("grid {pos}/{len} runs [{elapsed_precise}] {wide_bar} {msg}").expect("template"));

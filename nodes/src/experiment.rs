@@ -169,7 +169,7 @@ fn run_grid(a: RunArgs, root: &Path) -> Result<i32> {
         let mut counts = std::collections::BTreeMap::<&str, usize>::new();
         for r in &runs {
             let dir = r.dir(&a.sel.runs_dir);
-            let (kind, state, done) = match runner::locate(r, &a.sel.runs_dir, archive.as_deref()) {
+            let (kind, state, done) = match runner::locate(root, r, &a.sel.runs_dir, archive.as_deref()) {
                 Ok((s, from)) => {
                     let done = match &s {
                         runner::RunState::Partial { rounds_done } => *rounds_done,
@@ -279,7 +279,7 @@ fn report_grids(a: ReportArgs, root: &Path) -> Result<i32> {
         a.out.display()
     );
     std::fs::create_dir_all(&a.out).with_context(|| format!("cannot create {}", a.out.display()))?;
-    let written = report::write_report(&grids, &ReportOptions { runs_dir: a.runs_dir.clone(), out: a.out.clone(), paper, command })?;
+    let written = report::write_report(&grids, &ReportOptions { root: root.to_owned(), runs_dir: a.runs_dir.clone(), out: a.out.clone(), paper, command })?;
     let counts: Vec<String> = written.counts.iter().map(|(k, v)| format!("{v} {k}")).collect();
     println!(
         "report: {} ({} pictures, {} CSV files); runs: {}; {} finished runs copied to {}",

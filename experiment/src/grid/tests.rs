@@ -141,7 +141,7 @@ fn budgets_domains_and_names_are_checked() {
 }
 
 fn root() -> &'static Path {
-    Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/.."))
+    crate::test_root()
 }
 
 #[test]

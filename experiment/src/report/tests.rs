@@ -76,7 +76,13 @@ fn tables_are_mean_and_std_over_seeds_with_the_best_complete_cell_bold_and_missi
         finished(&runs_dir, spec, g, d);
     }
     let out = tmp.path().join("results");
-    let opts = ReportOptions { runs_dir: runs_dir.clone(), out: out.clone(), paper: None, command: "macfn experiment report t".into() };
+    let opts = ReportOptions {
+        root: crate::test_root().into(),
+        runs_dir: runs_dir.clone(),
+        out: out.clone(),
+        paper: None,
+        command: "macfn experiment report t".into(),
+    };
     let w = write_report(std::slice::from_ref(&grid), &opts).unwrap();
     assert_eq!(w.counts.get("finished"), Some(&8));
     assert_eq!(w.counts.get("missing"), Some(&1));
@@ -123,8 +129,11 @@ fn partial_and_unusable_runs_are_reported_not_averaged() {
     // IDDPG seed 1: a summary that is not JSON.
     finished(&runs_dir, &runs[4], 5.0, 5);
     std::fs::write(runs[4].dir(&runs_dir).join("summary.json"), "{").unwrap();
+    // IDDPG seed 2: finished with a discount that is no longer the config's.
+    finished(&runs_dir, &runs[5], 5.0, 5);
+    std::fs::write(runs[5].dir(&runs_dir).join(crate::settings::BASELINE_COPY), "method = \"iddpg\"\ngamma = 0.5\n").unwrap();
     let out = tmp.path().join("results");
-    let opts = ReportOptions { runs_dir, out, paper: None, command: "r".into() };
+    let opts = ReportOptions { root: crate::test_root().into(), runs_dir, out, paper: None, command: "r".into() };
     let w = write_report(std::slice::from_ref(&grid), &opts).unwrap();
     let md = std::fs::read_to_string(&w.readme).unwrap();
     assert_eq!(line_of(&md, "| IDDPG |"), "| IDDPG | missing (0 of 3 seeds) |");
@@ -132,8 +141,9 @@ fn partial_and_unusable_runs_are_reported_not_averaged() {
     assert!(md.contains("| `t/robot-navigation-sparse-n2/iddpg/seed0` | partial (3 rounds) |"), "{md}");
     let broken = line_of(&md, "| `t/robot-navigation-sparse-n2/iddpg/seed1` |");
     assert!(broken.contains("unusable") && broken.contains("summary.json"), "{broken}");
-    assert!(md.contains("| `t/robot-navigation-sparse-n2/iddpg/seed2` | missing |"), "{md}");
-    assert_eq!((w.counts["finished"], w.counts["partial"], w.counts["unusable"], w.counts["missing"]), (3, 1, 1, 4));
+    let stale = line_of(&md, "| `t/robot-navigation-sparse-n2/iddpg/seed2` |");
+    assert!(stale.contains("unusable") && stale.contains("made with other settings") && stale.contains("gamma 0.5 there"), "{stale}");
+    assert_eq!((w.counts["finished"], w.counts["partial"], w.counts["unusable"], w.counts["missing"]), (3, 1, 2, 3));
     // The picture is still drawn (no curve for a method without a finished run).
     assert!(std::fs::metadata(&w.pictures[0]).unwrap().len() > 1000);
 }
@@ -148,7 +158,13 @@ fn the_paper_numbers_stand_next_to_the_table_of_the_same_task_and_agent_counts()
     let grid = Grid::parse(Path::new("experiments/t.toml"), &text).unwrap();
     let paper = PaperNumbers::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../experiments/paper_numbers.toml")).unwrap();
     let comparability = paper.comparability.clone();
-    let opts = ReportOptions { runs_dir: tmp.path().join("runs"), out: tmp.path().join("results"), paper: Some(paper), command: "r".into() };
+    let opts = ReportOptions {
+        root: crate::test_root().into(),
+        runs_dir: tmp.path().join("runs"),
+        out: tmp.path().join("results"),
+        paper: Some(paper),
+        command: "r".into(),
+    };
     let w = write_report(std::slice::from_ref(&grid), &opts).unwrap();
     let md = std::fs::read_to_string(&w.readme).unwrap();
     assert!(md.contains("The paper's Table 1 (food-collection-sparse, 5 seeds;"), "{md}");
@@ -177,7 +193,7 @@ fn a_report_keeps_each_finished_runs_small_files_and_reads_a_run_from_them_when_
     std::fs::create_dir_all(live.join("bags")).unwrap();
     std::fs::write(live.join("checkpoint.safetensors"), b"x").unwrap();
     let out = tmp.path().join("results");
-    let opts = ReportOptions { runs_dir: runs_dir.clone(), out: out.clone(), paper: None, command: "r".into() };
+    let opts = ReportOptions { root: crate::test_root().into(), runs_dir: runs_dir.clone(), out: out.clone(), paper: None, command: "r".into() };
     let first = write_report(std::slice::from_ref(&grid), &opts).unwrap();
     assert_eq!(first.archived, 3);
     let copy = runs[0].dir(&out);

@@ -56,24 +56,24 @@ fn fresh_finished_and_partial_runs_are_told_apart() {
     let runs = runs();
     let (mac, mad) = (&runs[0], &runs[1]);
     let dir = mac.dir(tmp.path());
-    assert_eq!(classify(mac, &dir).unwrap(), RunState::Fresh, "no directory");
+    assert_eq!(classify(crate::test_root(), mac, &dir).unwrap(), RunState::Fresh, "no directory");
     std::fs::create_dir_all(&dir).unwrap();
-    assert_eq!(classify(mac, &dir).unwrap(), RunState::Fresh, "an empty directory");
+    assert_eq!(classify(crate::test_root(), mac, &dir).unwrap(), RunState::Fresh, "an empty directory");
     started(mac, &dir, 0);
-    assert_eq!(classify(mac, &dir).unwrap(), RunState::Partial { rounds_done: 0 }, "started, no round yet");
+    assert_eq!(classify(crate::test_root(), mac, &dir).unwrap(), RunState::Partial { rounds_done: 0 }, "started, no round yet");
     started(mac, &dir, 2);
-    assert_eq!(classify(mac, &dir).unwrap(), RunState::Partial { rounds_done: 2 });
-    assert_eq!(classify(mac, &dir).unwrap().label(mac), "partial (2/3 rounds)");
+    assert_eq!(classify(crate::test_root(), mac, &dir).unwrap(), RunState::Partial { rounds_done: 2 });
+    assert_eq!(classify(crate::test_root(), mac, &dir).unwrap().label(mac), "partial (2/3 rounds)");
     write_rounds(&dir, 3);
     std::fs::write(dir.join("summary.json"), summary("macfn", 3)).unwrap();
-    match classify(mac, &dir).unwrap() {
+    match classify(crate::test_root(), mac, &dir).unwrap() {
         RunState::Finished(s) => assert_eq!((s.method.as_str(), s.greedy_return_after, s.last_round()), ("macfn", 1.5, 3)),
         other => panic!("{other:?}"),
     }
     // The baseline's run of the same cell is a directory of its own.
     let dir = mad.dir(tmp.path());
     started(mad, &dir, 1);
-    assert_eq!(classify(mad, &dir).unwrap(), RunState::Partial { rounds_done: 1 });
+    assert_eq!(classify(crate::test_root(), mad, &dir).unwrap(), RunState::Partial { rounds_done: 1 });
 }
 
 /// What a report keeps of a finished run ([`crate::report::ARCHIVED`]), copied to `to`.
@@ -94,18 +94,47 @@ fn a_run_finished_in_the_reports_copy_counts_as_finished_where_its_directory_is_
     std::fs::write(dir.join("summary.json"), summary("macfn", 3)).unwrap();
     keep_copy(&dir, &mac.dir(&archive));
     std::fs::remove_dir_all(&runs_dir).unwrap();
-    let (state, from) = locate(mac, &runs_dir, Some(&archive)).unwrap();
+    let (state, from) = locate(crate::test_root(), mac, &runs_dir, Some(&archive)).unwrap();
     assert!(matches!(state, RunState::Finished(_)), "{state:?}");
     assert_eq!(from, mac.dir(&archive));
     // Without the report's folder, or with a run directory begun again, the directory decides.
-    assert_eq!(locate(mac, &runs_dir, None).unwrap(), (RunState::Fresh, dir.clone()));
+    assert_eq!(locate(crate::test_root(), mac, &runs_dir, None).unwrap(), (RunState::Fresh, dir.clone()));
     started(mac, &dir, 1);
-    assert_eq!(locate(mac, &runs_dir, Some(&archive)).unwrap(), (RunState::Partial { rounds_done: 1 }, dir.clone()));
+    assert_eq!(locate(crate::test_root(), mac, &runs_dir, Some(&archive)).unwrap(), (RunState::Partial { rounds_done: 1 }, dir.clone()));
     std::fs::remove_dir_all(&runs_dir).unwrap();
     // A copy made for another budget is not this run's: it runs fresh.
     let mut longer = mac.clone();
     longer.rounds = 4;
-    assert_eq!(locate(&longer, &runs_dir, Some(&archive)).unwrap(), (RunState::Fresh, longer.dir(&runs_dir)));
+    assert_eq!(locate(crate::test_root(), &longer, &runs_dir, Some(&archive)).unwrap(), (RunState::Fresh, longer.dir(&runs_dir)));
+}
+
+/// A finished MADDPG run whose `baseline_config.toml` is the built-in one with `gamma` set to 0.5.
+fn finished_with_gamma_half(spec: &RunSpec, dir: &Path) {
+    started(spec, dir, 3);
+    std::fs::write(dir.join("summary.json"), summary("maddpg", 3)).unwrap();
+    let (_, reference) = macfn_baselines::BaselineConfig::reference_file(macfn_baselines::Family::Mpe, macfn_baselines::Method::Maddpg);
+    let text: String = reference.lines().map(|l| if l.starts_with("gamma =") { "gamma = 0.5\n".to_owned() } else { format!("{l}\n") }).collect();
+    std::fs::write(dir.join(crate::settings::BASELINE_COPY), text).unwrap();
+}
+
+#[test]
+fn a_run_made_with_other_settings_is_neither_finished_nor_reused() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (runs_dir, archive) = (tmp.path().join("runs"), tmp.path().join("results"));
+    let mad = &runs()[1];
+    let dir = mad.dir(&runs_dir);
+    finished_with_gamma_half(mad, &dir);
+    let e = classify(crate::test_root(), mad, &dir).unwrap_err().to_string();
+    assert!(e.contains("made with other settings: baseline_config.toml differs from baselines/configs/maddpg.toml (built in) (gamma 0.5 there"), "{e}");
+    assert!(e.contains("delete the directory"), "{e}");
+    // The report's copy of such a run does not count as finished: the run starts fresh.
+    keep_copy(&dir, &mad.dir(&archive));
+    std::fs::remove_dir_all(&runs_dir).unwrap();
+    assert_eq!(locate(crate::test_root(), mad, &runs_dir, Some(&archive)).unwrap(), (RunState::Fresh, dir.clone()));
+    // With the settings of today it is finished again.
+    let (_, reference) = macfn_baselines::BaselineConfig::reference_file(macfn_baselines::Family::Mpe, macfn_baselines::Method::Maddpg);
+    std::fs::write(mad.dir(&archive).join(crate::settings::BASELINE_COPY), reference).unwrap();
+    assert!(matches!(locate(crate::test_root(), mad, &runs_dir, Some(&archive)).unwrap().0, RunState::Finished(_)));
 }
 
 #[test]
@@ -117,29 +146,29 @@ fn a_directory_of_another_method_or_spec_is_refused_not_reused() {
     let dir = mad.dir(tmp.path());
     started(mad, &dir, 2);
     std::fs::write(dir.join(TRAINER_STATE), r#"{"total_updates":5}"#).unwrap();
-    let e = classify(mad, &dir).unwrap_err().to_string();
+    let e = classify(crate::test_root(), mad, &dir).unwrap_err().to_string();
     assert!(e.contains("its trainer trained macfn, the run is maddpg") && e.contains("delete the directory"), "{e}");
     std::fs::write(dir.join(TRAINER_STATE), r#"{"method":"comix"}"#).unwrap();
-    let e = classify(mad, &dir).unwrap_err().to_string();
+    let e = classify(crate::test_root(), mad, &dir).unwrap_err().to_string();
     assert!(e.contains("its trainer trained comix, the run is maddpg"), "{e}");
     // A finished summary of another method.
     let dir = mac.dir(tmp.path());
     started(mac, &dir, 3);
     std::fs::write(dir.join("summary.json"), summary("facmac", 3)).unwrap();
-    let e = classify(mac, &dir).unwrap_err().to_string();
+    let e = classify(crate::test_root(), mac, &dir).unwrap_err().to_string();
     assert!(e.contains("summary.json is of method facmac, the run is macfn"), "{e}");
     // The spec on disk is of another budget: the directory is not run with this one.
     std::fs::remove_file(dir.join("summary.json")).unwrap();
     let mut other = mac.clone();
     other.sets.insert("episodes_per_round".into(), "8".into());
     std::fs::write(dir.join(SPEC_FILE), serde_json::to_string(&SpecFile::from(&other)).unwrap()).unwrap();
-    let e = classify(mac, &dir).unwrap_err().to_string();
+    let e = classify(crate::test_root(), mac, &dir).unwrap_err().to_string();
     assert!(e.contains("made for another spec (episodes_per_round \"8\" there, \"4\" now)"), "{e}");
     // A directory that `macfn experiment run` did not make.
     let stray = tmp.path().join("stray");
     std::fs::create_dir_all(&stray).unwrap();
     std::fs::write(stray.join("notes.txt"), "x").unwrap();
-    let e = classify(mac, &stray).unwrap_err().to_string();
+    let e = classify(crate::test_root(), mac, &stray).unwrap_err().to_string();
     assert!(e.contains("has no experiment.json"), "{e}");
 }
 
@@ -150,15 +179,15 @@ fn rounds_without_a_checkpoint_or_beyond_the_spec_cannot_resume() {
     let dir = spec.dir(tmp.path());
     started(spec, &dir, 2);
     std::fs::remove_file(dir.join(CHECKPOINT)).unwrap();
-    let e = classify(spec, &dir).unwrap_err().to_string();
+    let e = classify(crate::test_root(), spec, &dir).unwrap_err().to_string();
     assert!(e.contains("rounds.csv has 2 rounds but there is no checkpoint.safetensors"), "{e}");
     started(spec, &dir, 5);
-    let e = classify(spec, &dir).unwrap_err().to_string();
+    let e = classify(crate::test_root(), spec, &dir).unwrap_err().to_string();
     assert!(e.contains("rounds.csv has 5 rounds, more than the spec's 3"), "{e}");
     // A summary that stops short of the spec's rounds is not a finished run of it.
     started(spec, &dir, 2);
     std::fs::write(dir.join("summary.json"), summary("macfn", 2)).unwrap();
-    let e = classify(spec, &dir).unwrap_err().to_string();
+    let e = classify(crate::test_root(), spec, &dir).unwrap_err().to_string();
     assert!(e.contains("up to round 2") && e.contains("3 rounds"), "{e}");
 }
 
@@ -233,8 +262,7 @@ echo '{summary}' | sed "s/METHOD/$method/" > "$dir/summary.json"
     );
     std::fs::write(&fake, script).unwrap();
     std::fs::set_permissions(&fake, std::os::unix::fs::PermissionsExt::from_mode(0o755)).unwrap();
-    let root = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/.."));
-    let launcher = Launcher { macfn: fake, root: root.to_owned(), env: Vec::new() };
+    let launcher = Launcher { macfn: fake, root: crate::test_root().to_owned(), env: Vec::new() };
     let runs_dir = tmp.path().join("runs");
     let mut runs = runs();
     let mut comix = runs[1].clone();
