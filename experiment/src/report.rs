@@ -23,7 +23,7 @@ use crate::{
     bands::{band_plot, Band, Panel},
     grid::{Grid, RunSpec, METHODS},
     io_err,
-    paper::PaperNumbers,
+    paper::{PaperNumbers, PaperTable},
     runner::{attempts, classify, RunState, RunSummary, ATTEMPTS_FILE, SPEC_FILE, TRAINER_STATE},
     stats::mean_std,
     trajectories, Error, Result,
@@ -236,42 +236,38 @@ pub fn method_label(m: &str) -> String {
     }
 }
 
+/// The paper's numbers at the columns of `cols` it has a table for (any of its tables: the
+/// single-count group of `small` holds food collection and predator-prey at N = 3, Tables 1 and
+/// 2), in one table under ours; nothing when it has none of them.
 fn paper_table(out: &mut String, paper: &PaperNumbers, grid: &Grid, cols: &[(String, usize)]) {
-    let Some(task) = cols.first().map(|c| c.0.clone()) else { return };
-    for t in paper.for_task(&task, "greedy_return") {
-        let ns: Vec<usize> = t.agents.iter().copied().filter(|n| cols.iter().any(|c| c.1 == *n)).collect();
-        if ns.is_empty() {
+    // (column, its paper table, the index of its agent count there).
+    let found: Vec<(&(String, usize), &PaperTable, usize)> =
+        cols.iter().filter_map(|c| paper.for_task(&c.0, "greedy_return").find_map(|t| t.agents.iter().position(|a| *a == c.1).map(|j| (c, t, j)))).collect();
+    if found.is_empty() {
+        return;
+    }
+    let mut tables: Vec<String> = found.iter().map(|(c, t, _)| format!("{} ({}, {} seeds)", t.label, c.0, t.seeds)).collect();
+    tables.dedup();
+    let _ = writeln!(out, "\nThe paper's {}; {}:\n", tables.join(", "), paper.source);
+    let _ = writeln!(out, "| method | {} |", found.iter().map(|(c, _, _)| format!("{} N={}", c.0, c.1)).collect::<Vec<_>>().join(" | "));
+    let _ = writeln!(out, "|---|{}", "---|".repeat(found.len()));
+    let best: Vec<f64> = found.iter().map(|(_, t, j)| t.values.values().map(|v| v[*j][0]).fold(f64::MIN, f64::max)).collect();
+    for m in METHODS.iter().filter(|m| grid.methods.iter().any(|g| g == *m)) {
+        if !found.iter().any(|(_, t, _)| t.values.contains_key(*m)) {
             continue;
         }
-        let _ = writeln!(out, "\nThe paper's {} ({}, {} seeds; {}):\n", t.label, task, t.seeds, paper.source);
-        let _ = writeln!(out, "| method | {} |", ns.iter().map(|n| format!("{task} N={n}")).collect::<Vec<_>>().join(" | "));
-        let _ = writeln!(out, "|---|{}", "---|".repeat(ns.len()));
-        let best: Vec<f64> = ns
+        let cells: Vec<String> = found
             .iter()
-            .map(|n| {
-                let j = t.agents.iter().position(|a| a == n).expect("filtered");
-                t.values.values().map(|v| v[j][0]).fold(f64::MIN, f64::max)
+            .zip(&best)
+            .map(|((_, t, j), b)| match t.values.get(*m) {
+                Some(v) if v[*j][0] == *b => format!("**{:.2} ± {:.2}**", v[*j][0], v[*j][1]),
+                Some(v) => format!("{:.2} ± {:.2}", v[*j][0], v[*j][1]),
+                None => "-".to_owned(),
             })
             .collect();
-        for m in METHODS.iter().filter(|m| grid.methods.iter().any(|g| g == *m)) {
-            let Some(v) = t.values.get(*m) else { continue };
-            let cells: Vec<String> = ns
-                .iter()
-                .zip(&best)
-                .map(|(n, b)| {
-                    let j = t.agents.iter().position(|a| a == n).expect("filtered");
-                    let text = format!("{:.2} ± {:.2}", v[j][0], v[j][1]);
-                    if v[j][0] == *b {
-                        format!("**{text}**")
-                    } else {
-                        text
-                    }
-                })
-                .collect();
-            let _ = writeln!(out, "| {} | {} |", method_label(m), cells.join(" | "));
-        }
-        let _ = writeln!(out, "\n{}", paper.comparability);
+        let _ = writeln!(out, "| {} | {} |", method_label(m), cells.join(" | "));
     }
+    let _ = writeln!(out, "\n{}", paper.comparability);
 }
 
 /// The column groups of a grid: one per task with several agent counts (the paper's

@@ -167,7 +167,7 @@ fn the_paper_numbers_stand_next_to_the_table_of_the_same_task_and_agent_counts()
     };
     let w = write_report(std::slice::from_ref(&grid), &opts).unwrap();
     let md = std::fs::read_to_string(&w.readme).unwrap();
-    assert!(md.contains("The paper's Table 1 (food-collection-sparse, 5 seeds;"), "{md}");
+    assert!(md.contains("The paper's Table 1 (food-collection-sparse, 5 seeds); Luo et al."), "{md}");
     assert!(md.contains("| method | food-collection-sparse N=3 | food-collection-sparse N=5 |"), "{md}");
     // MACFN's N = 5 of Table 1 is 2.35 +- 0.13, the best there.
     let paper_part = md.split("The paper's Table 1").nth(1).unwrap();
@@ -178,6 +178,34 @@ fn the_paper_numbers_stand_next_to_the_table_of_the_same_task_and_agent_counts()
     assert!(w.pictures.is_empty(), "{:?}", w.pictures);
     assert!(md.contains("food-collection-sparse N=5: no rounds recorded yet."), "{md}");
     assert!(md.contains("food-collection-sparse N=3: no finished MACFN run."), "{md}");
+}
+
+#[test]
+fn a_group_of_several_tasks_shows_the_paper_numbers_of_every_task_it_has_a_table_for() {
+    // As `small`: one group of single counts, the first task without a paper table.
+    let tmp = tempfile::tempdir().unwrap();
+    let text = format!(
+        "{GRID}[[task]]\ntask = \"food-collection-sparse\"\nlaunch = \"launch/food-collection-sparse.toml\"\nagents = [3]\n\
+         [[task]]\ntask = \"predator-prey-sparse\"\nlaunch = \"launch/predator-prey-sparse.toml\"\nagents = [3]\n"
+    );
+    let grid = Grid::parse(Path::new("experiments/t.toml"), &text).unwrap();
+    let paper = PaperNumbers::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../experiments/paper_numbers.toml")).unwrap();
+    let opts = ReportOptions {
+        root: crate::test_root().into(),
+        runs_dir: tmp.path().join("runs"),
+        out: tmp.path().join("results"),
+        paper: Some(paper),
+        command: "r".into(),
+    };
+    let w = write_report(std::slice::from_ref(&grid), &opts).unwrap();
+    let md = std::fs::read_to_string(&w.readme).unwrap();
+    assert!(md.contains("The paper's Table 1 (food-collection-sparse, 5 seeds), Table 2 (predator-prey-sparse, 5 seeds); Luo et al."), "{md}");
+    let paper_part = md.split("The paper's Table 1").nth(1).unwrap();
+    assert_eq!(line_of(paper_part, "| method |"), "| method | food-collection-sparse N=3 | predator-prey-sparse N=3 |");
+    // Table 1 N = 3: MACFN 2.00 +- 0.05 (best); Table 2 N = 3: MACFN 1.55 +- 0.03 (best), IDDPG 1.31 +- 0.18.
+    assert_eq!(line_of(paper_part, "| MACFN |"), "| MACFN | **2.00 ± 0.05** | **1.55 ± 0.03** |");
+    assert_eq!(line_of(paper_part, "| IDDPG |"), "| IDDPG | 1.19 ± 0.20 | 1.31 ± 0.18 |");
+    assert_eq!(md.matches("The paper's ").count(), 1, "one paper table, under the return table: {md}");
 }
 
 #[test]
