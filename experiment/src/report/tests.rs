@@ -148,25 +148,35 @@ fn partial_and_unusable_runs_are_reported_not_averaged() {
     assert!(std::fs::metadata(&w.pictures[0]).unwrap().len() > 1000);
 }
 
-#[test]
-fn the_paper_numbers_stand_next_to_the_table_of_the_same_task_and_agent_counts() {
+fn paper() -> PaperNumbers {
+    PaperNumbers::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../experiments/paper_numbers.toml")).unwrap()
+}
+
+/// The report, with the repository's paper numbers, of the grid file `text` with no run
+/// directories: (its temporary directory, what it wrote, its README).
+fn report_with_paper(text: &str) -> (tempfile::TempDir, Written, String) {
     let tmp = tempfile::tempdir().unwrap();
-    let text = GRID
-        .replace("robot-navigation-sparse", "food-collection-sparse")
-        .replace("launch/demo.toml", "launch/food-collection-sparse.toml")
-        .replace("[2]", "[3, 5]");
-    let grid = Grid::parse(Path::new("experiments/t.toml"), &text).unwrap();
-    let paper = PaperNumbers::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../experiments/paper_numbers.toml")).unwrap();
-    let comparability = paper.comparability.clone();
+    let grid = Grid::parse(Path::new("experiments/t.toml"), text).unwrap();
     let opts = ReportOptions {
         root: crate::test_root().into(),
         runs_dir: tmp.path().join("runs"),
         out: tmp.path().join("results"),
-        paper: Some(paper),
+        paper: Some(paper()),
         command: "r".into(),
     };
     let w = write_report(std::slice::from_ref(&grid), &opts).unwrap();
     let md = std::fs::read_to_string(&w.readme).unwrap();
+    (tmp, w, md)
+}
+
+#[test]
+fn the_paper_numbers_stand_next_to_the_table_of_the_same_task_and_agent_counts() {
+    let text = GRID
+        .replace("robot-navigation-sparse", "food-collection-sparse")
+        .replace("launch/demo.toml", "launch/food-collection-sparse.toml")
+        .replace("[2]", "[3, 5]");
+    let (_tmp, w, md) = report_with_paper(&text);
+    let comparability = paper().comparability;
     assert!(md.contains("The paper's Table 1 (food-collection-sparse, 5 seeds); Luo et al."), "{md}");
     assert!(md.contains("| method | food-collection-sparse N=3 | food-collection-sparse N=5 |"), "{md}");
     // MACFN's N = 5 of Table 1 is 2.35 +- 0.13, the best there.
@@ -183,22 +193,11 @@ fn the_paper_numbers_stand_next_to_the_table_of_the_same_task_and_agent_counts()
 #[test]
 fn a_group_of_several_tasks_shows_the_paper_numbers_of_every_task_it_has_a_table_for() {
     // As `small`: one group of single counts, the first task without a paper table.
-    let tmp = tempfile::tempdir().unwrap();
     let text = format!(
         "{GRID}[[task]]\ntask = \"food-collection-sparse\"\nlaunch = \"launch/food-collection-sparse.toml\"\nagents = [3]\n\
          [[task]]\ntask = \"predator-prey-sparse\"\nlaunch = \"launch/predator-prey-sparse.toml\"\nagents = [3]\n"
     );
-    let grid = Grid::parse(Path::new("experiments/t.toml"), &text).unwrap();
-    let paper = PaperNumbers::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../experiments/paper_numbers.toml")).unwrap();
-    let opts = ReportOptions {
-        root: crate::test_root().into(),
-        runs_dir: tmp.path().join("runs"),
-        out: tmp.path().join("results"),
-        paper: Some(paper),
-        command: "r".into(),
-    };
-    let w = write_report(std::slice::from_ref(&grid), &opts).unwrap();
-    let md = std::fs::read_to_string(&w.readme).unwrap();
+    let (_tmp, _, md) = report_with_paper(&text);
     assert!(md.contains("The paper's Table 1 (food-collection-sparse, 5 seeds), Table 2 (predator-prey-sparse, 5 seeds); Luo et al."), "{md}");
     let paper_part = md.split("The paper's Table 1").nth(1).unwrap();
     assert_eq!(line_of(paper_part, "| method |"), "| method | food-collection-sparse N=3 | predator-prey-sparse N=3 |");
