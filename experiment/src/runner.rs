@@ -6,8 +6,9 @@
 //! again in the same directory with the rounds it still lacks (the trainer resumes from
 //! its `checkpoint.safetensors`, and its `--rounds` counts the rounds of that call); a
 //! directory made by another spec, or with other settings than its trainer would be given
-//! now ([`crate::settings`]: a config file changed since), is refused, never overwritten. A run whose directory is
-//! gone but whose copy in the report's folder is finished is skipped too ([`locate`]).
+//! now ([`crate::settings`]: a config file changed since), is refused, never overwritten. A
+//! run whose directory is gone but whose copy in the report's folder is finished is skipped
+//! too ([`locate`]).
 //! Ctrl-C (or SIGTERM) is passed to the running launch as SIGINT, which stops its processes
 //! cleanly; the checkpoint stays, and the next `macfn experiment run` resumes that run.
 
