@@ -1,7 +1,9 @@
 //! `macfn experiment report`: the run directories of one or more grids -> `README.md`
 //! with tables in the form of the paper's Tables 1 and 2 (mean +- std over seeds of the
 //! final greedy test return and of the valid distinctive trajectories, best in bold), the
-//! paper's numbers beside them, curves against environment steps with std bands (PNG),
+//! paper's numbers beside them, the result in words under each table (where a baseline is
+//! above MACFN, MACFN's lead over the best baseline against the paper's), curves against
+//! environment steps with std bands (PNG),
 //! time per run and updates/s per method, and one raw CSV of every run's rounds.
 //!
 //! A run is read from its run directory, or, where that is not here, from the copy of its
@@ -192,14 +194,25 @@ fn col_file(col: &(String, usize)) -> String {
     format!("{}-n{}", col.0, col.1)
 }
 
-/// Markdown table rows: method x columns, `digits` decimals, the best complete mean of
-/// each column in bold.
-fn value_table(out: &mut String, grid: &Grid, data: &[RunData], cols: &[(String, usize)], digits: usize, header: &str, value: fn(&RunSummary) -> f64) {
-    let cells: Vec<Vec<Cell>> = grid.methods.iter().map(|m| cols.iter().map(|c| summarise(&cell(data, c, m), value)).collect()).collect();
+/// What a table shows: its name in words, the decimals shown, and its value in a run's summary.
+#[derive(Clone, Copy)]
+struct Measure {
+    what: &'static str,
+    digits: usize,
+    value: fn(&RunSummary) -> f64,
+}
+
+const GREEDY: Measure = Measure { what: "final greedy test return", digits: 2, value: |s| s.greedy_return_after };
+const DISTINCT: Measure = Measure { what: "valid distinctive trajectories", digits: 1, value: |s| s.distinct_trajectories as f64 };
+
+/// Markdown table rows: method x columns, the best complete mean of each column in bold.
+fn value_table(out: &mut String, grid: &Grid, data: &[RunData], cols: &[(String, usize)], measure: Measure) {
+    let digits = measure.digits;
+    let cells = cells_of(grid, data, cols, measure.value);
     let best: Vec<Option<f64>> = (0..cols.len())
         .map(|j| cells.iter().filter(|row| row[j].finished == row[j].seeds && row[j].seeds > 0).filter_map(|row| row[j].mean_std.map(|m| m.0)).reduce(f64::max))
         .collect();
-    let _ = writeln!(out, "| {header} | {} |", cols.iter().map(col_title).collect::<Vec<_>>().join(" | "));
+    let _ = writeln!(out, "| method | {} |", cols.iter().map(col_title).collect::<Vec<_>>().join(" | "));
     let _ = writeln!(out, "|---|{}", "---|".repeat(cols.len()));
     for (m, row) in grid.methods.iter().zip(&cells) {
         let shown: Vec<String> = row
@@ -221,6 +234,93 @@ fn value_table(out: &mut String, grid: &Grid, data: &[RunData], cols: &[(String,
             .collect();
         let _ = writeln!(out, "| {} | {} |", method_label(m), shown.join(" | "));
     }
+}
+
+/// The cells of a table: one row per method of `grid`, one cell per column.
+fn cells_of(grid: &Grid, data: &[RunData], cols: &[(String, usize)], value: fn(&RunSummary) -> f64) -> Vec<Vec<Cell>> {
+    grid.methods.iter().map(|m| cols.iter().map(|c| summarise(&cell(data, c, m), value)).collect()).collect()
+}
+
+/// The table's result in words, a line per column where MACFN's seeds all finished: the
+/// baselines whose mean is above MACFN's (else MACFN's lead over the next), each with whether
+/// the two ±1 std ranges overlap; and, where `paper` has the column, MACFN's ratio to the best
+/// baseline here and in the paper (scale-free, as the reward formulas differ) and MACFN's
+/// value as a share of the paper's. Only cells whose seeds all finished are compared.
+/// Returns whether it wrote anything.
+fn plainly(out: &mut String, grid: &Grid, data: &[RunData], cols: &[(String, usize)], measure: Measure, paper: Option<&PaperNumbers>) -> bool {
+    let Some(mi) = grid.methods.iter().position(|m| m == "macfn") else { return false };
+    let Measure { what, digits, value } = measure;
+    let cells = cells_of(grid, data, cols, value);
+    let complete = |c: &Cell| if c.finished == c.seeds && c.seeds > 0 { c.mean_std } else { None };
+    let round = |x: f64| format!("{x:.digits$}").parse::<f64>().unwrap_or(x);
+    let shown = |(m, s): (f64, f64)| format!("{m:.digits$} ± {s:.digits$}");
+    let apart = |a: (f64, f64), b: (f64, f64)| {
+        let gap = (a.0 - b.0).abs();
+        let ranges = if gap > a.1 + b.1 { "the ±1 std ranges do not overlap" } else { "the ±1 std ranges overlap" };
+        format!("gap {gap:.digits$}; {ranges}")
+    };
+    let mut lines = Vec::new();
+    for (j, col) in cols.iter().enumerate() {
+        let Some(ours) = complete(&cells[mi][j]) else {
+            if cells.iter().any(|row| row[j].finished > 0) {
+                lines.push(format!("- {}: not compared: MACFN has {} of {} seeds finished.", col_title(col), cells[mi][j].finished, cells[mi][j].seeds));
+            }
+            continue;
+        };
+        let mut rivals: Vec<(&str, (f64, f64))> = grid
+            .methods
+            .iter()
+            .zip(&cells)
+            .enumerate()
+            .filter(|(i, _)| *i != mi)
+            .filter_map(|(_, (m, row))| complete(&row[j]).map(|c| (m.as_str(), c)))
+            .collect();
+        rivals.sort_by(|a, b| b.1 .0.total_cmp(&a.1 .0));
+        let above: Vec<String> = rivals
+            .iter()
+            .filter(|(_, c)| round(c.0) > round(ours.0))
+            .map(|(m, c)| format!("{} {} ({})", method_label(m), shown(*c), apart(*c, ours)))
+            .collect();
+        let tied: Vec<String> = rivals.iter().filter(|(_, c)| round(c.0) == round(ours.0)).map(|(m, c)| format!("{} {}", method_label(m), shown(*c))).collect();
+        let tied = if tied.is_empty() { String::new() } else { format!(", tied with {}", tied.join(", ")) };
+        let mut line = if !above.is_empty() {
+            format!("- {}: **{} above MACFN's {}**{tied}.", col_title(col), above.join(", "), shown(ours))
+        } else if let Some((m, c)) = rivals.iter().find(|(_, c)| round(c.0) < round(ours.0)) {
+            format!("- {}: MACFN's {} is the highest{tied}; next {} {} ({}).", col_title(col), shown(ours), method_label(m), shown(*c), apart(ours, *c))
+        } else if !tied.is_empty() {
+            format!("- {}: MACFN's {}{tied}.", col_title(col), shown(ours))
+        } else {
+            format!("- {}: MACFN's {}; no baseline has all its seeds finished.", col_title(col), shown(ours))
+        };
+        let in_paper = paper.and_then(|p| p.for_task(&col.0, "greedy_return").find_map(|t| t.agents.iter().position(|a| *a == col.1).map(|k| (t, k))));
+        if let Some((t, k)) = in_paper {
+            let best_here = rivals.first().filter(|(_, c)| c.0 > 0.0);
+            let best_there =
+                t.values.iter().filter(|(m, _)| *m != "macfn").map(|(m, v)| (m.as_str(), v[k][0])).max_by(|a, b| a.1.total_cmp(&b.1)).filter(|b| b.1 > 0.0);
+            if let (Some((mh, ch)), Some((mt, vt)), Some(pm)) = (best_here, best_there, t.values.get("macfn").map(|v| v[k][0])) {
+                let _ = write!(
+                    line,
+                    " MACFN over the best baseline: {:.2} x here ({}), {:.2} x in the paper's {} ({}); MACFN's {:.digits$} is {:.0} % of the paper's {pm:.2}.",
+                    ours.0 / ch.0,
+                    method_label(mh),
+                    pm / vt,
+                    t.label,
+                    method_label(mt),
+                    ours.0,
+                    100.0 * ours.0 / pm
+                );
+            }
+        }
+        lines.push(line);
+    }
+    if lines.is_empty() {
+        return false;
+    }
+    let _ = writeln!(out, "\nIn words ({what}; only cells whose seeds all finished):\n");
+    for l in &lines {
+        let _ = writeln!(out, "{l}");
+    }
+    true
 }
 
 /// The paper's spelling of a method.
@@ -542,13 +642,20 @@ pub fn write_report(grids: &[Grid], opts: &ReportOptions) -> Result<Written> {
             counts.iter().map(|(k, v)| format!("{v} {k}")).collect::<Vec<_>>().join(", ")
         );
         for (title, cols) in groups(grid) {
-            let _ = writeln!(md, "### {title}: final greedy test return\n");
-            value_table(&mut md, grid, &data, &cols, 2, "method", |s| s.greedy_return_after);
+            let _ = writeln!(md, "### {title}: {}\n", GREEDY.what);
+            value_table(&mut md, grid, &data, &cols, GREEDY);
             if let Some(paper) = &opts.paper {
                 paper_table(&mut md, paper, grid, &cols);
             }
-            let _ = writeln!(md, "\n### {title}: valid distinctive trajectories\n");
-            value_table(&mut md, grid, &data, &cols, 1, "method", |s| s.distinct_trajectories as f64);
+            let said = plainly(&mut md, grid, &data, &cols, GREEDY, opts.paper.as_ref());
+            let _ = writeln!(md, "\n### {title}: {}\n", DISTINCT.what);
+            value_table(&mut md, grid, &data, &cols, DISTINCT);
+            if plainly(&mut md, grid, &data, &cols, DISTINCT, None) || said {
+                let _ = writeln!(
+                    md,
+                    "\nWhat the measurements suggest, and what was tried: BENCHMARKS.md, \"Experiment grid (issue 14)\" and the sections after it."
+                );
+            }
             let _ = writeln!(md);
             let mut rules: Vec<String> = Vec::new();
             for col in &cols {
@@ -560,8 +667,13 @@ pub fn write_report(grids: &[Grid], opts: &ReportOptions) -> Result<Written> {
                         }
                     }
                 }
-                let shown: Vec<String> =
-                    seen.iter().map(|(d, v)| format!("valid from return {}, distinct beyond {d}", v.map_or("(any)".into(), |v| v.to_string()))).collect();
+                let shown: Vec<String> = seen
+                    .iter()
+                    .map(|(d, v)| match v {
+                        Some(v) => format!("valid from return {v}, distinct beyond {d}"),
+                        None => format!("every episode valid (the task has no validity rule, so the count measures only repetition), distinct beyond {d}"),
+                    })
+                    .collect();
                 if !shown.is_empty() {
                     let warn = if seen.len() > 1 { " (**runs disagree**: not comparable)" } else { "" };
                     rules.push(format!("{}: {}{warn}", col_title(col), shown.join("; ")));

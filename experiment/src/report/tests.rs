@@ -30,11 +30,11 @@ fn finished(runs_dir: &Path, spec: &RunSpec, greedy: f64, distinct: usize) {
     }
     std::fs::write(dir.join("rounds.csv"), t).unwrap();
     let summary = format!(
-        r#"{{"method":"{}","task":"robot-navigation-sparse","agents":2,"rounds":3,"first_round":1,"resumed":false,"episodes_seen":12,
+        r#"{{"method":"{}","task":"{}","agents":{},"rounds":3,"first_round":1,"resumed":false,"episodes_seen":12,
             "updates":300,"transitions_seen":144,"env_steps":144,"distinct_trajectories":{distinct},"distinct_threshold":0.5,
             "valid_trajectories":4,"valid_return":1.0,"greedy_return_before":0.1,"greedy_return_after":{greedy},
             "greedy_returns_before":[],"greedy_returns_after":[],"weights":[]}}"#,
-        spec.method
+        spec.method, spec.task, spec.agents
     );
     std::fs::write(dir.join("summary.json"), summary).unwrap();
     std::fs::write(dir.join("experiment_attempts.json"), r#"[{"started":0,"wall_s":60.0,"rounds_before":0,"rounds_after":3,"exit":0,"domain":60}]"#).unwrap();
@@ -87,7 +87,7 @@ fn tables_are_mean_and_std_over_seeds_with_the_best_complete_cell_bold_and_missi
     assert_eq!(w.counts.get("finished"), Some(&8));
     assert_eq!(w.counts.get("missing"), Some(&1));
     let md = std::fs::read_to_string(&w.readme).unwrap();
-    let greedy = md.split("final greedy test return").nth(1).unwrap();
+    let greedy = md.split(": final greedy test return").nth(1).unwrap();
     assert_eq!(line_of(greedy, "| MACFN |"), "| MACFN | 2.00 ± 0.82 |");
     assert_eq!(line_of(greedy, "| IDDPG |"), "| IDDPG | **2.50 ± 0.00** |");
     assert_eq!(line_of(greedy, "| MADDPG |"), "| MADDPG | 9.00 ± 0.00 (2 of 3 seeds) |");
@@ -97,6 +97,17 @@ fn tables_are_mean_and_std_over_seeds_with_the_best_complete_cell_bold_and_missi
     assert!(md.contains("Runs: 8 of 9; 8 finished, 1 missing."), "{md}");
     assert!(md.contains("| `t/robot-navigation-sparse-n2/maddpg/seed2` | missing |"), "the missing run is listed: {md}");
     assert!(md.contains("valid from return 1, distinct beyond 0.5"), "{md}");
+    // In words: the baseline above MACFN, plainly, and MACFN's lead where it has one; MADDPG,
+    // with a seed missing, is not compared.
+    assert_eq!(
+        line_of(greedy, "- robot-navigation-sparse N=2:"),
+        "- robot-navigation-sparse N=2: **IDDPG 2.50 ± 0.00 (gap 0.50; the ±1 std ranges overlap) above MACFN's 2.00 ± 0.82**."
+    );
+    assert_eq!(
+        line_of(distinct, "- robot-navigation-sparse N=2:"),
+        "- robot-navigation-sparse N=2: MACFN's 4.0 ± 0.8 is the highest; next IDDPG 1.0 ± 0.0 (gap 3.0; the ±1 std ranges do not overlap)."
+    );
+    assert_eq!(md.matches("What the measurements suggest").count(), 1, "{md}");
     // One picture per column, decodable and not blank.
     assert_eq!(w.pictures, vec![out.join("t/robot-navigation-sparse-n2.png")]);
     let (width, height, colours) = picture(&w.pictures[0]);
@@ -138,6 +149,7 @@ fn partial_and_unusable_runs_are_reported_not_averaged() {
     let md = std::fs::read_to_string(&w.readme).unwrap();
     assert_eq!(line_of(&md, "| IDDPG |"), "| IDDPG | missing (0 of 3 seeds) |");
     assert_eq!(line_of(&md, "| MACFN |"), "| MACFN | **1.00 ± 0.00** |");
+    assert_eq!(line_of(&md, "- robot-navigation-sparse N=2:"), "- robot-navigation-sparse N=2: MACFN's 1.00 ± 0.00; no baseline has all its seeds finished.");
     assert!(md.contains("| `t/robot-navigation-sparse-n2/iddpg/seed0` | partial (3 rounds) |"), "{md}");
     let broken = line_of(&md, "| `t/robot-navigation-sparse-n2/iddpg/seed1` |");
     assert!(broken.contains("unusable") && broken.contains("summary.json"), "{broken}");
@@ -260,4 +272,36 @@ fn a_report_keeps_each_finished_runs_small_files_and_reads_a_run_from_them_when_
     let md = std::fs::read_to_string(&w.readme).unwrap();
     assert_eq!(line_of(&md, "| MACFN |"), "| MACFN | **2.00 ± 0.82** |");
     assert!(!std::fs::read_to_string(runs[1].dir(&out).join("summary.json")).unwrap().contains("reconstructed"));
+}
+
+#[test]
+fn in_words_a_macfn_lead_is_set_against_the_papers_and_an_unfinished_macfn_is_not_compared() {
+    let text = GRID
+        .replace("robot-navigation-sparse", "food-collection-sparse")
+        .replace("launch/demo.toml", "launch/food-collection-sparse.toml")
+        .replace("[2]", "[3, 4]");
+    let tmp = tempfile::tempdir().unwrap();
+    let grid = Grid::parse(Path::new("experiments/t.toml"), &text).unwrap();
+    let runs_dir = tmp.path().join("runs");
+    // N = 3: MACFN 1.8, IDDPG 1.8 (a tie), MADDPG 1.5; N = 4: MACFN's seed 2 unfinished.
+    for spec in grid.expand() {
+        let greedy = match spec.method.as_str() {
+            "maddpg" => 1.5,
+            _ => 1.8,
+        };
+        if !(spec.agents == 4 && spec.method == "macfn" && spec.seed == 2) {
+            finished(&runs_dir, &spec, greedy, 3);
+        }
+    }
+    let opts = ReportOptions { root: crate::test_root().into(), runs_dir, out: tmp.path().join("results"), paper: Some(paper()), command: "r".into() };
+    let w = write_report(std::slice::from_ref(&grid), &opts).unwrap();
+    let md = std::fs::read_to_string(&w.readme).unwrap();
+    // The paper's Table 1 at N = 3: MACFN 2.00, its best baseline MADDPG 1.72 (2.00 / 1.72 = 1.16).
+    assert_eq!(
+        line_of(&md, "- food-collection-sparse N=3:"),
+        "- food-collection-sparse N=3: MACFN's 1.80 ± 0.00 is the highest, tied with IDDPG 1.80 ± 0.00; next MADDPG 1.50 ± 0.00 (gap 0.30; \
+         the ±1 std ranges do not overlap). MACFN over the best baseline: 1.00 x here (IDDPG), 1.16 x in the paper's Table 1 (MADDPG); \
+         MACFN's 1.80 is 90 % of the paper's 2.00."
+    );
+    assert_eq!(line_of(&md, "- food-collection-sparse N=4:"), "- food-collection-sparse N=4: not compared: MACFN has 2 of 3 seeds finished.");
 }
