@@ -142,12 +142,22 @@ pub struct BaselineConfig {
     /// reference's choice; README, Credibility: keeps the actors out of tanh saturation).
     #[serde(default)]
     pub actor_reg_pre_tanh: f32,
+    /// One critic Q(o_i, a_i) for every agent, fitted on every agent's transitions (IDDPG,
+    /// FACMAC; needs agents of one width), as the reference's `critics/facmac.py` (shared, no
+    /// agent id). The critic is not deployed, so execution stays decentralised. Default off:
+    /// one critic per agent. Written into a run's copy only when on.
+    #[serde(default, skip_serializing_if = "is_false")]
+    pub shared_critic: bool,
     /// Exploration while collecting.
     pub exploration: ExplorationConfig,
     /// CEM settings (COVDN, COMIX).
     pub cem: Option<CemConfig>,
     /// QMIX mixer sizes (COMIX, FACMAC).
     pub qmix: Option<QmixConfig>,
+}
+
+fn is_false(b: &bool) -> bool {
+    !*b
 }
 
 /// Which of the reference's settings families a task belongs to: its `*_pp.yaml` files (the
@@ -257,6 +267,9 @@ impl BaselineConfig {
                 "act_noise {} / act_noise_final {} must be finite and >= 0, actor_reg {} finite, actor_reg_pre_tanh {} finite and >= 0",
                 e.act_noise, e.act_noise_final, self.actor_reg, self.actor_reg_pre_tanh
             ));
+        }
+        if self.shared_critic && !matches!(self.method, Method::Iddpg | Method::Facmac) {
+            return bad("shared_critic applies to IDDPG and FACMAC (per-agent critics that are not deployed)".into());
         }
         let needs_cem = !self.method.has_actor();
         match (&self.cem, needs_cem) {

@@ -15,7 +15,8 @@
 //!     once, the gradient through the mixer (the centralised policy gradient).
 //!
 //! Each optimiser (actors together; critics + mixer together) clips its global gradient norm.
-//! Networks are per agent (no parameter sharing). Seeded: the same data and seed give the
+//! Networks are per agent (no parameter sharing), except that IDDPG and FACMAC may share one
+//! critic Q over every agent (`shared_critic`, the reference's critic): Q_i = Q. Seeded: the same data and seed give the
 //! same parameters bit for bit.
 
 use macfn_flow::adam::{Adam, AdamConfig};
@@ -186,6 +187,15 @@ impl BaselineLearner {
         let critics: Vec<QNet> = if method == Method::Maddpg {
             let joint_act: usize = task.agents.iter().map(|a| a.act_dim).sum();
             vec![QNet::new(task.state_dim, joint_act, h, &mut rng)]
+        } else if config.shared_critic {
+            let a = &task.agents[0];
+            if let Some((i, b)) = task.agents.iter().enumerate().find(|(_, b)| b.obs_dim != a.obs_dim || b.act_dim != a.act_dim) {
+                return Err(Error::Config(format!(
+                    "shared_critic needs agents of one width: agent 0 has obs {} / action {}, agent {i} obs {} / action {}",
+                    a.obs_dim, a.act_dim, b.obs_dim, b.act_dim
+                )));
+            }
+            vec![QNet::new(a.obs_dim, a.act_dim, h, &mut rng)]
         } else {
             task.agents.iter().map(|a| QNet::new(a.obs_dim, a.act_dim, h, &mut rng)).collect()
         };
@@ -225,6 +235,15 @@ impl BaselineLearner {
             config,
             task,
         })
+    }
+
+    /// The critic (utility) of agent `i`: its own, or the shared one.
+    fn critic_of(&self, i: usize) -> usize {
+        if self.config.shared_critic {
+            0
+        } else {
+            i
+        }
     }
 
     /// Threads of the CEM methods' TD targets (default: the machine's parallelism, as the
@@ -318,7 +337,7 @@ impl BaselineLearner {
             Ok(AgentPolicy::Actor(ActorPolicy { meta, actor: self.actors[agent].clone() }))
         } else {
             let cem = self.config.cem.clone().ok_or_else(|| Error::Config("no [cem] settings".into()))?;
-            Ok(AgentPolicy::Utility(UtilityPolicy { meta, q: self.critics[agent].clone(), cem }))
+            Ok(AgentPolicy::Utility(UtilityPolicy { meta, q: self.critics[self.critic_of(agent)].clone(), cem }))
         }
     }
 
@@ -391,7 +410,7 @@ impl BaselineLearner {
                     let a = &self.task.agents[i];
                     let cem = self.config.cem.as_ref().expect("validated: CEM methods have [cem]");
                     cem_actions(
-                        &self.critics_target[i],
+                        &self.critics_target[self.critic_of(i)],
                         &batch.next_obs[i],
                         &a.action_low,
                         &a.action_high,
@@ -406,8 +425,9 @@ impl BaselineLearner {
         let next_q: Vec<f32> = match method {
             Method::Maddpg => self.critics_target[0].forward(&batch.next_state, &joint(&next_actions, b), &mut QCache::default()).to_vec(),
             _ => {
-                let per_agent: Vec<Vec<f32>> =
-                    (0..n).map(|i| self.critics_target[i].forward(&batch.next_obs[i], &next_actions[i], &mut QCache::default()).to_vec()).collect();
+                let per_agent: Vec<Vec<f32>> = (0..n)
+                    .map(|i| self.critics_target[self.critic_of(i)].forward(&batch.next_obs[i], &next_actions[i], &mut QCache::default()).to_vec())
+                    .collect();
                 let qs = joint(&per_agent, b);
                 match &self.mixer_target {
                     Some(m) => m.forward(&qs, &batch.next_state, n, &mut QmixCache::default()),
@@ -447,19 +467,21 @@ impl BaselineLearner {
             }
             Method::Iddpg => {
                 for i in 0..n {
+                    let ci = self.critic_of(i);
                     let mut c = QCache::default();
-                    let q = self.critics[i].forward(&batch.obs[i], &batch.act[i], &mut c).to_vec();
+                    let q = self.critics[ci].forward(&batch.obs[i], &batch.act[i], &mut c).to_vec();
                     let yi: Vec<f32> = (0..b).map(|r| y[r * n + i]).collect();
                     let m = (b * n) as f32;
                     let dq: Vec<f32> = q.iter().zip(&yi).map(|(q, y)| 2.0 * (q - y) / m).collect();
                     stats.critic_loss += q.iter().zip(&yi).map(|(q, y)| (q - y) * (q - y)).sum::<f32>() / m;
                     stats.q_mean += q.iter().sum::<f32>() / m;
-                    self.critics[i].backward(&mut c, &dq, &mut self.critic_opt.grads[i]);
+                    self.critics[ci].backward(&mut c, &dq, &mut self.critic_opt.grads[ci]);
                 }
             }
             _ => {
                 let mut caches = vec![QCache::default(); n];
-                let per_agent: Vec<Vec<f32>> = (0..n).map(|i| self.critics[i].forward(&batch.obs[i], &batch.act[i], &mut caches[i]).to_vec()).collect();
+                let per_agent: Vec<Vec<f32>> =
+                    (0..n).map(|i| self.critics[self.critic_of(i)].forward(&batch.obs[i], &batch.act[i], &mut caches[i]).to_vec()).collect();
                 let qs = joint(&per_agent, b);
                 let mixer = self.mixer.as_ref().expect("mixed methods have a mixer");
                 let mut mc = QmixCache::default();
@@ -469,8 +491,9 @@ impl BaselineLearner {
                 stats.q_mean = qtot.iter().sum::<f32>() / b as f32;
                 let dq = mixer.backward(&mut mc, &dy, n, Some(&mut self.critic_opt.grads[n_critics..]));
                 for i in 0..n {
+                    let ci = self.critic_of(i);
                     let dqi: Vec<f32> = (0..b).map(|r| dq[r * n + i]).collect();
-                    self.critics[i].backward(&mut caches[i], &dqi, &mut self.critic_opt.grads[i]);
+                    self.critics[ci].backward(&mut caches[i], &dqi, &mut self.critic_opt.grads[ci]);
                 }
             }
         }
@@ -490,6 +513,7 @@ impl BaselineLearner {
     /// The actors' gradient of the policy loss into `actor_opt.grads`; returns the loss.
     fn actor_grads(&mut self, batch: &Batch) -> f32 {
         let (b, n) = (batch.b, self.task.agents.len());
+        let q_of: Vec<usize> = (0..n).map(|i| self.critic_of(i)).collect();
         let Some(opt) = self.actor_opt.as_mut() else { return 0.0 };
         opt.zero();
         let mut caches = vec![ActorCache::default(); n];
@@ -501,10 +525,11 @@ impl BaselineLearner {
             Method::Iddpg => {
                 let m = (b * n) as f32;
                 for i in 0..n {
+                    let q_i = &self.critics[q_of[i]];
                     let mut c = QCache::default();
-                    let q = self.critics[i].forward(&batch.obs[i], &acts[i], &mut c).to_vec();
+                    let q = q_i.forward(&batch.obs[i], &acts[i], &mut c).to_vec();
                     loss -= q.iter().sum::<f32>() / m;
-                    d_act.push(self.critics[i].action_grad(&c, &vec![-1.0 / m; b]));
+                    d_act.push(q_i.action_grad(&c, &vec![-1.0 / m; b]));
                 }
             }
             Method::Maddpg => {
@@ -523,7 +548,7 @@ impl BaselineLearner {
             }
             _ => {
                 let mut qc = vec![QCache::default(); n];
-                let per_agent: Vec<Vec<f32>> = (0..n).map(|i| self.critics[i].forward(&batch.obs[i], &acts[i], &mut qc[i]).to_vec()).collect();
+                let per_agent: Vec<Vec<f32>> = (0..n).map(|i| self.critics[q_of[i]].forward(&batch.obs[i], &acts[i], &mut qc[i]).to_vec()).collect();
                 let mixer = self.mixer.as_ref().expect("FACMAC has a mixer");
                 let mut mc = QmixCache::default();
                 let qtot = mixer.forward(&joint(&per_agent, b), &batch.state, n, &mut mc);
@@ -531,7 +556,7 @@ impl BaselineLearner {
                 let dq = mixer.backward(&mut mc, &vec![-1.0 / b as f32; b], n, None);
                 for i in 0..n {
                     let dqi: Vec<f32> = (0..b).map(|r| dq[r * n + i]).collect();
-                    d_act.push(self.critics[i].action_grad(&qc[i], &dqi));
+                    d_act.push(self.critics[q_of[i]].action_grad(&qc[i], &dqi));
                 }
             }
         }

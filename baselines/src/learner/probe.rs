@@ -89,7 +89,7 @@ impl BaselineLearner {
             }
             method => {
                 let mut caches = vec![QCache::default(); n];
-                let qs: Vec<Vec<f32>> = (0..n).map(|i| self.critics[i].forward(&obs[i], &act[i], &mut caches[i]).to_vec()).collect();
+                let qs: Vec<Vec<f32>> = (0..n).map(|i| self.critics[self.critic_of(i)].forward(&obs[i], &act[i], &mut caches[i]).to_vec()).collect();
                 match (&self.mixer, method) {
                     (Some(m), _) => {
                         let mut mc = QmixCache::default();
@@ -99,14 +99,18 @@ impl BaselineLearner {
                             let dq = m.backward(&mut mc, &vec![1.0; b], n, None);
                             for i in 0..n {
                                 let dqi: Vec<f32> = (0..b).map(|r| dq[r * n + i]).collect();
-                                per.push(self.critics[i].action_grad(&caches[i], &dqi));
+                                per.push(self.critics[self.critic_of(i)].action_grad(&caches[i], &dqi));
                             }
                         }
                         (qtot, per)
                     }
                     _ => {
                         let q = (0..b).map(|r| qs.iter().map(|q| q[r]).sum::<f32>() / n as f32).collect();
-                        let per = if grad { (0..n).map(|i| self.critics[i].action_grad(&caches[i], &vec![1.0 / n as f32; b])).collect() } else { Vec::new() };
+                        let per = if grad {
+                            (0..n).map(|i| self.critics[self.critic_of(i)].action_grad(&caches[i], &vec![1.0 / n as f32; b])).collect()
+                        } else {
+                            Vec::new()
+                        };
                         (q, per)
                     }
                 }

@@ -64,58 +64,111 @@ fn set_param(mlp: &mut Mlp, k: usize, v: f64) {
     mlp.params_mut()[k] = v as f32;
 }
 
+/// The critic group's gradient of the TD loss against central differences, network by network.
+fn check_critic_grads(mut l: BaselineLearner, label: &str) {
+    let mut batch = Batch::default();
+    l.replay.sample(6, &mut l.rng, &mut batch).unwrap();
+    let y = l.td_targets(&batch);
+    l.critic_grads(&batch, &y);
+    let grads = l.critic_opt.grads.clone();
+    let n_nets = grads.len();
+    assert_eq!(n_nets, critic_mlps(&mut l).len());
+    for net in 0..n_nets {
+        let base: Vec<f64> = critic_mlps(&mut l)[net].params().iter().map(|&v| f64::from(v)).collect();
+        let loss = |p: &[f64]| -> f64 {
+            let mut c = l.clone();
+            for (k, v) in p.iter().enumerate() {
+                set_param(critic_mlps(&mut c)[net], k, *v);
+            }
+            f64::from(c.critic_grads(&batch, &y).critic_loss)
+        };
+        for k in 0..base.len() {
+            close(grads[net][k], central_diff(&loss, &base, k, 1e-3), &format!("{label} critic net {net} param {k}"));
+        }
+    }
+}
+
+/// The actors' gradient of the policy loss (with a visible regulariser) against central differences.
+fn check_actor_grads(mut l: BaselineLearner, label: &str) {
+    l.config.actor_reg = 0.3;
+    l.config.actor_reg_pre_tanh = 0.2;
+    let mut batch = Batch::default();
+    l.replay.sample(6, &mut l.rng, &mut batch).unwrap();
+    l.actor_grads(&batch);
+    let grads = l.actor_opt.as_ref().unwrap().grads.clone();
+    for i in 0..l.actors.len() {
+        let base: Vec<f64> = l.actors[i].mlp.params().iter().map(|&v| f64::from(v)).collect();
+        let loss = |p: &[f64]| -> f64 {
+            let mut c = l.clone();
+            for (k, v) in p.iter().enumerate() {
+                set_param(&mut c.actors[i].mlp, k, *v);
+            }
+            f64::from(c.actor_grads(&batch))
+        };
+        for k in 0..base.len() {
+            close(grads[i][k], central_diff(&loss, &base, k, 1e-3), &format!("{label} actor {i} param {k}"));
+        }
+    }
+}
+
 #[test]
 fn critic_and_mixer_gradients_match_finite_differences() {
     for method in Method::ALL {
-        let mut l = learner(method, 1);
-        let mut batch = Batch::default();
-        l.replay.sample(6, &mut l.rng, &mut batch).unwrap();
-        let y = l.td_targets(&batch);
-        l.critic_grads(&batch, &y);
-        let grads = l.critic_opt.grads.clone();
-        let n_nets = grads.len();
-        assert_eq!(n_nets, critic_mlps(&mut l).len());
-        for net in 0..n_nets {
-            let base: Vec<f64> = critic_mlps(&mut l)[net].params().iter().map(|&v| f64::from(v)).collect();
-            let loss = |p: &[f64]| -> f64 {
-                let mut c = l.clone();
-                for (k, v) in p.iter().enumerate() {
-                    set_param(critic_mlps(&mut c)[net], k, *v);
-                }
-                f64::from(c.critic_grads(&batch, &y).critic_loss)
-            };
-            for k in 0..base.len() {
-                close(grads[net][k], central_diff(&loss, &base, k, 1e-3), &format!("{method:?} critic net {net} param {k}"));
-            }
-        }
+        check_critic_grads(learner(method, 1), &format!("{method:?}"));
     }
 }
 
 #[test]
 fn actor_gradients_match_finite_differences() {
     for method in [Method::Iddpg, Method::Maddpg, Method::Facmac] {
-        let mut l = learner(method, 2);
-        // Make the regulariser visible next to the Q term.
-        l.config.actor_reg = 0.3;
-        l.config.actor_reg_pre_tanh = 0.2;
-        let mut batch = Batch::default();
-        l.replay.sample(6, &mut l.rng, &mut batch).unwrap();
-        l.actor_grads(&batch);
-        let grads = l.actor_opt.as_ref().unwrap().grads.clone();
-        for i in 0..l.actors.len() {
-            let base: Vec<f64> = l.actors[i].mlp.params().iter().map(|&v| f64::from(v)).collect();
-            let loss = |p: &[f64]| -> f64 {
-                let mut c = l.clone();
-                for (k, v) in p.iter().enumerate() {
-                    set_param(&mut c.actors[i].mlp, k, *v);
-                }
-                f64::from(c.actor_grads(&batch))
-            };
-            for k in 0..base.len() {
-                close(grads[i][k], central_diff(&loss, &base, k, 1e-3), &format!("{method:?} actor {i} param {k}"));
-            }
-        }
+        check_actor_grads(learner(method, 2), &format!("{method:?}"));
     }
+}
+
+/// A learner with one critic shared by two agents of one width (obs 3, actions 2).
+fn shared_learner(method: Method, seed: u64) -> BaselineLearner {
+    let mut t = task();
+    t.agents[0] = t.agents[1].clone();
+    t.agents[0].obs_dim = 3;
+    t.agents[1].obs_dim = 3;
+    t.obs_scale = vec![vec![1.0, 4.0, 1.0], vec![0.5, 1.0, 2.0]];
+    let mut c = tiny_config(method);
+    c.shared_critic = true;
+    let mut l = BaselineLearner::new(t.clone(), c, seed).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(seed + 100);
+    for _ in 0..4 {
+        let (ep, st) = random_episode(&mut rng, &t);
+        l.add_episode(&ep, &st).unwrap();
+    }
+    l
+}
+
+#[test]
+fn a_shared_critic_is_one_network_whose_gradient_sums_every_agents() {
+    for method in [Method::Iddpg, Method::Facmac] {
+        let l = shared_learner(method, 3);
+        assert_eq!((l.critics.len(), l.critics_target.len(), l.actors.len()), (1, 1, 2), "{method:?}");
+        check_critic_grads(l.clone(), &format!("{method:?} shared"));
+        check_actor_grads(l.clone(), &format!("{method:?} shared"));
+        // Training runs, and the checkpoint holds the one critic.
+        let mut l = l;
+        l.train(2).unwrap();
+        let back = BaselineLearner::from_bytes(&l.to_bytes()).unwrap();
+        assert_eq!(back.critics[0].mlp.params(), l.critics[0].mlp.params(), "{method:?}");
+    }
+    // Agents of different widths cannot share; nor can the CEM methods, whose utilities are the policies.
+    let mut c = tiny_config(Method::Iddpg);
+    c.shared_critic = true;
+    let e = BaselineLearner::new(task(), c, 0).unwrap_err().to_string();
+    assert!(e.contains("shared_critic needs agents of one width"), "{e}");
+    let mut c = tiny_config(Method::Covdn);
+    c.shared_critic = true;
+    assert!(c.validate().unwrap_err().to_string().contains("shared_critic applies to IDDPG and FACMAC"));
+    // Off by default, and then absent from the written copy, so copies made before the key read the same.
+    assert!(!tiny_config(Method::Facmac).to_toml().contains("shared_critic"));
+    let mut c = tiny_config(Method::Facmac);
+    c.shared_critic = true;
+    assert!(c.to_toml().contains("shared_critic = true"));
 }
 
 #[test]
