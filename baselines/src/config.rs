@@ -144,8 +144,8 @@ pub struct BaselineConfig {
     pub actor_reg_pre_tanh: f32,
     /// One critic Q(o_i, a_i) for every agent, fitted on every agent's transitions (IDDPG,
     /// FACMAC; needs agents of one width), as the reference's `critics/facmac.py` (shared, no
-    /// agent id). The critic is not deployed, so execution stays decentralised. Default off:
-    /// one critic per agent. Written into a run's copy only when on.
+    /// agent id). The critic is not deployed, so execution stays decentralised. Off when
+    /// absent: one critic per agent. Written into a run's copy only when on.
     #[serde(default, skip_serializing_if = "is_false")]
     pub shared_critic: bool,
     /// Exploration while collecting.
@@ -326,12 +326,18 @@ mod tests {
             same.updates_per_episode = mpe.updates_per_episode;
             same.hidden = mpe.hidden.clone();
             same.exploration.start_steps = mpe.exploration.start_steps;
+            // Reacher's and hopper's agents differ in width (8 / 11, 9 / 10 / 9), so no shared critic there.
+            assert!(!mj.shared_critic, "{m:?}");
+            same.shared_critic = mpe.shared_critic;
             if let (Some(q), Some(p)) = (same.qmix.as_mut(), mpe.qmix.as_ref()) {
                 assert_eq!(q.hypernet_layers, 2, "{m:?}");
                 q.hypernet_layers = p.hypernet_layers;
             }
             assert_eq!(same, mpe, "{m:?}: a MaMuJoCo file differs from the MPE one beyond the family's keys");
         }
+        // The reference's FACMAC and IDDPG share one critic over the agents on the particle tasks.
+        let shared: Vec<bool> = Method::ALL.iter().map(|m| BaselineConfig::reference(*m).shared_critic).collect();
+        assert_eq!(shared, [true, false, false, false, true], "{:?}", Method::ALL);
         assert_eq!("mamujoco".parse::<Family>().unwrap(), Family::Mamujoco);
         assert!("mujoco".parse::<Family>().unwrap_err().to_string().contains("mpe, mamujoco"));
     }

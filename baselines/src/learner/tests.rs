@@ -22,6 +22,8 @@ pub(super) fn task() -> TaskSpec {
 
 pub(super) fn tiny_config(method: Method) -> BaselineConfig {
     let mut c = BaselineConfig::reference(method);
+    // Per-agent critics: the tiny task's agents differ in width (`shared_learner` shares).
+    c.shared_critic = false;
     c.hidden = vec![5, 4];
     c.batch_episodes = 2;
     if let Some(q) = &mut c.qmix {
@@ -164,7 +166,7 @@ fn a_shared_critic_is_one_network_whose_gradient_sums_every_agents() {
     let mut c = tiny_config(Method::Covdn);
     c.shared_critic = true;
     assert!(c.validate().unwrap_err().to_string().contains("shared_critic applies to IDDPG and FACMAC"));
-    // Off by default, and then absent from the written copy, so copies made before the key read the same.
+    // When off, absent from the written copy (as in copies made before the key existed).
     assert!(!tiny_config(Method::Facmac).to_toml().contains("shared_critic"));
     let mut c = tiny_config(Method::Facmac);
     c.shared_critic = true;
