@@ -311,6 +311,17 @@ fn plainly(out: &mut String, grid: &Grid, data: &[RunData], cols: &[(String, usi
                 );
             }
         }
+        let unfinished: Vec<String> = grid
+            .methods
+            .iter()
+            .zip(&cells)
+            .enumerate()
+            .filter(|(i, (_, row))| *i != mi && complete(&row[j]).is_none())
+            .map(|(_, (m, row))| format!("{} ({} of {} seeds)", method_label(m), row[j].finished, row[j].seeds))
+            .collect();
+        if !unfinished.is_empty() {
+            let _ = write!(line, " Not compared, seeds unfinished: {}.", unfinished.join(", "));
+        }
         lines.push(line);
     }
     if lines.is_empty() {

@@ -101,11 +101,13 @@ fn tables_are_mean_and_std_over_seeds_with_the_best_complete_cell_bold_and_missi
     // with a seed missing, is not compared.
     assert_eq!(
         line_of(greedy, "- robot-navigation-sparse N=2:"),
-        "- robot-navigation-sparse N=2: **IDDPG 2.50 ± 0.00 (gap 0.50; the ±1 std ranges overlap) above MACFN's 2.00 ± 0.82**."
+        "- robot-navigation-sparse N=2: **IDDPG 2.50 ± 0.00 (gap 0.50; the ±1 std ranges overlap) above MACFN's 2.00 ± 0.82**. \
+         Not compared, seeds unfinished: MADDPG (2 of 3 seeds)."
     );
     assert_eq!(
         line_of(distinct, "- robot-navigation-sparse N=2:"),
-        "- robot-navigation-sparse N=2: MACFN's 4.0 ± 0.8 is the highest; next IDDPG 1.0 ± 0.0 (gap 3.0; the ±1 std ranges do not overlap)."
+        "- robot-navigation-sparse N=2: MACFN's 4.0 ± 0.8 is the highest; next IDDPG 1.0 ± 0.0 (gap 3.0; the ±1 std ranges do not overlap). \
+         Not compared, seeds unfinished: MADDPG (2 of 3 seeds)."
     );
     assert_eq!(md.matches("What the measurements suggest").count(), 1, "{md}");
     // One picture per column, decodable and not blank.
@@ -149,7 +151,11 @@ fn partial_and_unusable_runs_are_reported_not_averaged() {
     let md = std::fs::read_to_string(&w.readme).unwrap();
     assert_eq!(line_of(&md, "| IDDPG |"), "| IDDPG | missing (0 of 3 seeds) |");
     assert_eq!(line_of(&md, "| MACFN |"), "| MACFN | **1.00 ± 0.00** |");
-    assert_eq!(line_of(&md, "- robot-navigation-sparse N=2:"), "- robot-navigation-sparse N=2: MACFN's 1.00 ± 0.00; no baseline has all its seeds finished.");
+    assert_eq!(
+        line_of(&md, "- robot-navigation-sparse N=2:"),
+        "- robot-navigation-sparse N=2: MACFN's 1.00 ± 0.00; no baseline has all its seeds finished. \
+         Not compared, seeds unfinished: IDDPG (0 of 3 seeds), MADDPG (0 of 3 seeds)."
+    );
     assert!(md.contains("| `t/robot-navigation-sparse-n2/iddpg/seed0` | partial (3 rounds) |"), "{md}");
     let broken = line_of(&md, "| `t/robot-navigation-sparse-n2/iddpg/seed1` |");
     assert!(broken.contains("unusable") && broken.contains("summary.json"), "{broken}");
