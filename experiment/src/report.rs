@@ -255,7 +255,8 @@ fn plainly(out: &mut String, grid: &Grid, data: &[RunData], cols: &[(String, usi
     let round = |x: f64| format!("{x:.digits$}").parse::<f64>().unwrap_or(x);
     let shown = |(m, s): (f64, f64)| format!("{m:.digits$} ± {s:.digits$}");
     let apart = |a: (f64, f64), b: (f64, f64)| {
-        let gap = (a.0 - b.0).abs();
+        // Of the shown (rounded) means, so that the gap reads off the table.
+        let gap = (round(a.0) - round(b.0)).abs();
         let ranges = if gap > a.1 + b.1 { "the ±1 std ranges do not overlap" } else { "the ±1 std ranges overlap" };
         format!("gap {gap:.digits$}; {ranges}")
     };
