@@ -170,11 +170,18 @@ fn paper() -> PaperNumbers {
     PaperNumbers::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../experiments/paper_numbers.toml")).unwrap()
 }
 
-/// The report, with the repository's paper numbers, of the grid file `text` with no run
-/// directories: (its temporary directory, what it wrote, its README).
-fn report_with_paper(text: &str) -> (tempfile::TempDir, Written, String) {
+/// `GRID` on food collection at the agent counts `agents` (e.g. "[3, 5]").
+fn food_grid(agents: &str) -> String {
+    GRID.replace("robot-navigation-sparse", "food-collection-sparse").replace("launch/demo.toml", "launch/food-collection-sparse.toml").replace("[2]", agents)
+}
+
+/// The report, with the repository's paper numbers, of the grid file `text` after `runs`
+/// wrote its run directories under the given folder: (its temporary directory, what it
+/// wrote, its README).
+fn report_with_paper(text: &str, runs: impl Fn(&Path, &Grid)) -> (tempfile::TempDir, Written, String) {
     let tmp = tempfile::tempdir().unwrap();
     let grid = Grid::parse(Path::new("experiments/t.toml"), text).unwrap();
+    runs(&tmp.path().join("runs"), &grid);
     let opts = ReportOptions {
         root: crate::test_root().into(),
         runs_dir: tmp.path().join("runs"),
@@ -189,11 +196,7 @@ fn report_with_paper(text: &str) -> (tempfile::TempDir, Written, String) {
 
 #[test]
 fn the_paper_numbers_stand_next_to_the_table_of_the_same_task_and_agent_counts() {
-    let text = GRID
-        .replace("robot-navigation-sparse", "food-collection-sparse")
-        .replace("launch/demo.toml", "launch/food-collection-sparse.toml")
-        .replace("[2]", "[3, 5]");
-    let (_tmp, w, md) = report_with_paper(&text);
+    let (_tmp, w, md) = report_with_paper(&food_grid("[3, 5]"), |_, _| {});
     let comparability = paper().comparability;
     assert!(md.contains("The paper's Table 1 (food-collection-sparse, 5 seeds); Luo et al."), "{md}");
     assert!(md.contains("| method | food-collection-sparse N=3 | food-collection-sparse N=5 |"), "{md}");
@@ -215,7 +218,7 @@ fn a_group_of_several_tasks_shows_the_paper_numbers_of_every_task_it_has_a_table
         "{GRID}[[task]]\ntask = \"food-collection-sparse\"\nlaunch = \"launch/food-collection-sparse.toml\"\nagents = [3]\n\
          [[task]]\ntask = \"predator-prey-sparse\"\nlaunch = \"launch/predator-prey-sparse.toml\"\nagents = [3]\n"
     );
-    let (_tmp, _, md) = report_with_paper(&text);
+    let (_tmp, _, md) = report_with_paper(&text, |_, _| {});
     assert!(md.contains("The paper's Table 1 (food-collection-sparse, 5 seeds), Table 2 (predator-prey-sparse, 5 seeds); Luo et al."), "{md}");
     let paper_part = md.split("The paper's Table 1").nth(1).unwrap();
     assert_eq!(line_of(paper_part, "| method |"), "| method | food-collection-sparse N=3 | predator-prey-sparse N=3 |");
@@ -282,26 +285,15 @@ fn a_report_keeps_each_finished_runs_small_files_and_reads_a_run_from_them_when_
 
 #[test]
 fn in_words_a_macfn_lead_is_set_against_the_papers_and_an_unfinished_macfn_is_not_compared() {
-    let text = GRID
-        .replace("robot-navigation-sparse", "food-collection-sparse")
-        .replace("launch/demo.toml", "launch/food-collection-sparse.toml")
-        .replace("[2]", "[3, 4]");
-    let tmp = tempfile::tempdir().unwrap();
-    let grid = Grid::parse(Path::new("experiments/t.toml"), &text).unwrap();
-    let runs_dir = tmp.path().join("runs");
     // N = 3: MACFN 1.8, IDDPG 1.8 (a tie), MADDPG 1.5; N = 4: MACFN's seed 2 unfinished.
-    for spec in grid.expand() {
-        let greedy = match spec.method.as_str() {
-            "maddpg" => 1.5,
-            _ => 1.8,
-        };
-        if !(spec.agents == 4 && spec.method == "macfn" && spec.seed == 2) {
-            finished(&runs_dir, &spec, greedy, 3);
+    let (_tmp, _, md) = report_with_paper(&food_grid("[3, 4]"), |runs_dir, grid| {
+        for spec in grid.expand() {
+            let greedy = if spec.method == "maddpg" { 1.5 } else { 1.8 };
+            if !(spec.agents == 4 && spec.method == "macfn" && spec.seed == 2) {
+                finished(runs_dir, &spec, greedy, 3);
+            }
         }
-    }
-    let opts = ReportOptions { root: crate::test_root().into(), runs_dir, out: tmp.path().join("results"), paper: Some(paper()), command: "r".into() };
-    let w = write_report(std::slice::from_ref(&grid), &opts).unwrap();
-    let md = std::fs::read_to_string(&w.readme).unwrap();
+    });
     // The paper's Table 1 at N = 3: MACFN 2.00, its best baseline MADDPG 1.72 (2.00 / 1.72 = 1.16).
     assert_eq!(
         line_of(&md, "- food-collection-sparse N=3:"),
