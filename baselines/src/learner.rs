@@ -16,8 +16,8 @@
 //!
 //! Each optimiser (actors together; critics + mixer together) clips its global gradient norm.
 //! Networks are per agent (no parameter sharing), except that IDDPG and FACMAC may share one
-//! critic Q over every agent (`shared_critic`, the reference's critic): Q_i = Q. Seeded: the same data and seed give the
-//! same parameters bit for bit.
+//! critic Q over every agent (`shared_critic`, the reference's critic): Q_i = Q. Seeded: the
+//! same data and seed give the same parameters bit for bit.
 
 use macfn_flow::adam::{Adam, AdamConfig};
 use macfn_flow::batch::EpisodeData;

@@ -298,7 +298,7 @@ fn plainly(out: &mut String, grid: &Grid, data: &[RunData], cols: &[(String, usi
             let best_here = rivals.first().filter(|(_, c)| c.0 > 0.0);
             let best_there =
                 t.values.iter().filter(|(m, _)| *m != "macfn").map(|(m, v)| (m.as_str(), v[k][0])).max_by(|a, b| a.1.total_cmp(&b.1)).filter(|b| b.1 > 0.0);
-            if let (Some((mh, ch)), Some((mt, vt)), Some(pm)) = (best_here, best_there, t.values.get("macfn").map(|v| v[k][0])) {
+            if let (Some((mh, ch)), Some((mt, vt)), Some(pm)) = (best_here, best_there, t.values.get("macfn").map(|v| v[k][0]).filter(|pm| *pm > 0.0)) {
                 let _ = write!(
                     line,
                     " MACFN over the best baseline: {:.2} x here ({}), {:.2} x in the paper's {} ({}); MACFN's {:.digits$} is {:.0} % of the paper's {pm:.2}.",
