@@ -26,7 +26,7 @@ use crate::{
     grid::{Grid, RunSpec, METHODS},
     io_err,
     paper::{PaperNumbers, PaperTable},
-    runner::{attempts, classify, RunState, RunSummary, ATTEMPTS_FILE, SPEC_FILE, TRAINER_STATE},
+    runner::{attempts, classify, locate, RunState, RunSummary, ATTEMPTS_FILE, SPEC_FILE, TRAINER_STATE},
     stats::mean_std,
     trajectories, Error, Result,
 };
@@ -96,19 +96,15 @@ pub const ARCHIVED: &[&str] = &[
     TRAINER_STATE,
 ];
 
-/// Reads every run of `runs`: from its directory under `runs_dir`, else from its copy under
-/// `archive` (the report's folder; see [`ARCHIVED`]).
+/// Reads every run of `runs` from where [`locate`] finds it: its directory under `runs_dir`,
+/// else its finished copy under `archive` (the report's folder; see [`ARCHIVED`]). A run whose
+/// directory cannot be used is read from that directory, so the report says why.
 pub fn read_runs(root: &Path, runs: &[RunSpec], runs_dir: &Path, archive: &Path) -> Vec<RunData> {
     runs.iter()
         .map(|spec| {
-            let live = read_run(root, spec, &spec.dir(runs_dir));
-            if live.status != Status::Missing {
-                return live;
-            }
-            match read_run(root, spec, &spec.dir(archive)) {
-                copy if copy.status == Status::Missing => live,
-                copy => RunData { archived: true, ..copy },
-            }
+            let live = spec.dir(runs_dir);
+            let dir = locate(root, spec, runs_dir, Some(archive)).map_or_else(|_| live.clone(), |(_, dir)| dir);
+            RunData { archived: dir != live, ..read_run(root, spec, &dir) }
         })
         .collect()
 }
