@@ -9,17 +9,16 @@
 //! other settings is neither skipped as finished nor reported as if made with these.
 //!
 //! What the trainer gets is read from the launch file's trainer process, as `macfn launch`
-//! would start it: its command with the launch variables and the run's `--set`s substituted,
-//! then `--config` (the flows), `--baseline-config` or else `--baseline-family` (a baseline's
-//! built-in reference file) and `--seed`. The comparison is of values, not of text: a
-//! comment (a citation, say) may change without making every run stale.
+//! would start it (`macfn-launchfile` reads the file for both): its command with the launch
+//! variables and the run's `--set`s substituted, then `--config` (the flows),
+//! `--baseline-config` or else `--baseline-family` (a baseline's built-in reference file) and
+//! `--seed`. The comparison is of values, not of text: a comment (a citation, say) may change
+//! without making every run stale.
 
-use std::{
-    collections::BTreeMap,
-    path::{Path, PathBuf},
-};
+use std::path::{Path, PathBuf};
 
 use macfn_baselines::{BaselineConfig, Family, Method};
+use macfn_launchfile::LaunchFile;
 use macfn_trainer::TrainConfig;
 use serde_json::Value;
 
@@ -46,34 +45,23 @@ fn parse_err(path: &Path, detail: impl Into<String>) -> Error {
     Error::Parse { path: path.display().to_string(), detail: detail.into() }
 }
 
-/// The trainer's command of the launch file at `root/<spec.launch>`, its `{placeholders}`
-/// substituted from the file's `[run.vars]` and the run's sets (`None`: the launch has no
-/// process of role `trainer`).
+/// The trainer's command of the launch file at `root/<spec.launch>` for `spec`'s sets, as
+/// `macfn launch` would start it (`None`: the launch has no process of role `trainer`). The
+/// launcher's own variables, which depend on where and when it runs (`{run_dir}`, `{time}`,
+/// `{macfn}`, `{python}`), stand as `<run_dir>` and so on: what is read from the command
+/// (the flags [`settings`] names) does not depend on them.
 fn trainer_command(root: &Path, spec: &RunSpec) -> Result<Option<Vec<String>>> {
     let path = root.join(&spec.launch);
-    let text = std::fs::read_to_string(&path).map_err(io_err(&path))?;
-    let value: toml::Value = toml::from_str(&text).map_err(|e| parse_err(&path, format!("not a launch file: {e}")))?;
-    let mut vars: BTreeMap<String, String> = BTreeMap::new();
-    if let Some(t) = value.get("run").and_then(|r| r.get("vars")).and_then(toml::Value::as_table) {
-        for (k, v) in t {
-            let v = v.as_str().ok_or_else(|| parse_err(&path, format!("[run.vars] {k} is not a string")))?;
-            vars.insert(k.clone(), v.to_owned());
-        }
-    }
-    vars.extend(spec.sets.iter().map(|(k, v)| (k.clone(), v.clone())));
-    let procs = value.get("process").and_then(toml::Value::as_array).ok_or_else(|| parse_err(&path, "no [[process]]: not a launch file"))?;
-    let Some(trainer) = procs.iter().find(|p| p.get("role").and_then(toml::Value::as_str) == Some("trainer")) else {
+    let file = LaunchFile::load(&path).map_err(|e| parse_err(&path, e.to_string()))?;
+    let Some(trainer) = file.process("trainer") else {
         return Ok(None);
     };
-    let command = trainer.get("command").and_then(toml::Value::as_array).ok_or_else(|| parse_err(&path, "the trainer process has no command"))?;
-    command
-        .iter()
-        .map(|a| {
-            let a = a.as_str().ok_or_else(|| parse_err(&path, "a command argument of the trainer is not a string"))?;
-            Ok(vars.iter().fold(a.to_owned(), |s, (k, v)| s.replace(&format!("{{{k}}}"), v)))
-        })
-        .collect::<Result<Vec<String>>>()
-        .map(Some)
+    let mut vars = file.vars("<time>", &spec.sets);
+    for own in ["run_dir", "macfn", "python"] {
+        vars.entry(own.to_owned()).or_insert_with(|| format!("<{own}>"));
+    }
+    let (_, argv) = trainer.instance(&vars, 0).map_err(|e| parse_err(&path, format!("the trainer's command: {e}")))?;
+    Ok(Some(argv))
 }
 
 /// The value after `flag` in `args`.

@@ -3,6 +3,7 @@
 //! every child (SIGINT, then SIGKILL after a grace period) on Ctrl-C, when one
 //! of them fails (naming it and its exit status), or when the `main` process
 //! finishes. `--only <role>` starts just one machine's part of the same file.
+//! The file's format, its checks and the `{KEY}` substitution are `macfn-launchfile`'s.
 
 use std::{
     collections::BTreeMap,
@@ -17,9 +18,9 @@ use std::{
 };
 
 use anyhow::{bail, Context as _, Result};
+use macfn_launchfile::{substitute, LaunchFile};
 use macfn_msgs::contract::{self, NAMESPACE_ENV};
 use nix::{sys::signal, unistd::Pid};
-use serde::Deserialize;
 
 /// Options of `macfn launch`.
 #[derive(Debug, Clone, clap::Args)]
@@ -43,88 +44,6 @@ pub struct LaunchArgs {
 
 fn parse_kv(s: &str) -> Result<(String, String), String> {
     s.split_once('=').map(|(k, v)| (k.to_owned(), v.to_owned())).ok_or_else(|| format!("expected KEY=VALUE, got {s:?}"))
-}
-
-/// The launch file.
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct LaunchFile {
-    pub run: RunSection,
-    #[serde(rename = "process")]
-    pub processes: Vec<ProcessSpec>,
-}
-
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct RunSection {
-    /// Name of the run, used in `{name}` and the default run directory.
-    pub name: String,
-    /// ROS domain of every child when neither `--domain-id` nor the caller's ROS_DOMAIN_ID
-    /// names one (so a user's own domain wins over the file's); default 0.
-    pub domain_id: Option<u16>,
-    /// Namespace of every child's topics and nodes (e.g. "/team_a"), for several runs in
-    /// one domain; `--namespace` and MACFN_NAMESPACE override it. Default: none.
-    pub namespace: Option<String>,
-    /// Run directory; `{name}` and `{time}` are substituted. Default `runs/{name}__{time}`.
-    pub run_dir: Option<String>,
-    /// Seconds a child gets to exit after SIGINT before SIGKILL.
-    #[serde(default = "default_grace")]
-    pub stop_grace_s: f64,
-    /// Default values for `{KEY}` placeholders (overridden by `--set`).
-    #[serde(default)]
-    pub vars: BTreeMap<String, String>,
-}
-
-fn default_grace() -> f64 {
-    5.0
-}
-
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct ProcessSpec {
-    /// Name shown as the output prefix; `{i}` is the instance index when `count` > 1.
-    pub name: String,
-    /// Role for `--only` (bridge, agents, recorder, trainer, ...).
-    pub role: String,
-    /// Program and arguments. Placeholders: `{macfn}` (this binary), `{python}`
-    /// (`$MACFN_PYTHON`, else `python3`), `{run_dir}`, `{name}`, `{i}`, `{vars...}`.
-    pub command: Vec<String>,
-    /// Number of instances (agents): a number, or a placeholder such as `"{agents}"`.
-    #[serde(default = "one")]
-    pub count: Count,
-    /// The run is over when this process exits successfully.
-    #[serde(default)]
-    pub main: bool,
-    /// Give this process the terminal (its progress bar) instead of prefixing its output.
-    #[serde(default)]
-    pub terminal: bool,
-    /// Extra environment variables.
-    #[serde(default)]
-    pub env: BTreeMap<String, String>,
-}
-
-/// `count = 3` or `count = "{agents}"`.
-#[derive(Debug, Deserialize)]
-#[serde(untagged)]
-pub enum Count {
-    Number(usize),
-    Text(String),
-}
-
-fn one() -> Count {
-    Count::Number(1)
-}
-
-impl Count {
-    fn resolve(&self, vars: &BTreeMap<String, String>, process: &str) -> Result<usize> {
-        match self {
-            Count::Number(n) => Ok(*n),
-            Count::Text(t) => {
-                let s = substitute(t, vars)?;
-                s.trim().parse().with_context(|| format!("process {process}: count {t:?} is {s:?}, not a number"))
-            }
-        }
-    }
 }
 
 pub(crate) struct Running {
@@ -157,19 +76,6 @@ pub(crate) fn spawn_child(name: &str, argv: &[String], domain: u16, namespace: &
     }
     eprintln!("[launch] started {name} (pid {}): {}", child.id(), argv.join(" "));
     Ok(child)
-}
-
-fn substitute(s: &str, vars: &BTreeMap<String, String>) -> Result<String> {
-    let mut out = s.to_owned();
-    for (k, v) in vars {
-        out = out.replace(&format!("{{{k}}}"), v);
-    }
-    if let Some(start) = out.find('{') {
-        if let Some(len) = out[start..].find('}') {
-            bail!("unknown placeholder {} in {s:?}", &out[start..start + len + 1]);
-        }
-    }
-    Ok(out)
 }
 
 /// Threads copying children's output; [`drain_output`] lets them finish.
@@ -244,21 +150,6 @@ pub(crate) fn thread_stacks(pid: u32) -> Option<String> {
     (!stacks.is_empty()).then_some(stacks)
 }
 
-/// Loads and checks a launch file.
-pub fn load(path: &Path) -> Result<LaunchFile> {
-    let text = std::fs::read_to_string(path).with_context(|| format!("cannot read launch file {}", path.display()))?;
-    let file: LaunchFile = toml::from_str(&text).with_context(|| format!("launch file {} is not valid", path.display()))?;
-    if file.processes.is_empty() {
-        bail!("launch file {} has no [[process]]", path.display());
-    }
-    for p in &file.processes {
-        if p.command.is_empty() {
-            bail!("process {} in {} has an empty command", p.name, path.display());
-        }
-    }
-    Ok(file)
-}
-
 /// The run's ROS domain: `--domain-id`, else the caller's ROS_DOMAIN_ID, else the file's, else 0.
 fn pick_domain(flag: Option<u16>, env: Option<u16>, file: Option<u16>) -> u16 {
     flag.or(env).or(file).unwrap_or(0)
@@ -268,7 +159,7 @@ fn pick_domain(flag: Option<u16>, env: Option<u16>, file: Option<u16>) -> u16 {
 /// `namespace`: the caller's (`--namespace` or MACFN_NAMESPACE, checked), which wins over
 /// the file's `[run] namespace`.
 pub fn run(args: LaunchArgs, namespace: Option<&str>) -> Result<i32> {
-    let file = load(&args.file)?;
+    let file = LaunchFile::load(&args.file)?;
     let roles: Vec<&str> = file.processes.iter().map(|p| p.role.as_str()).collect();
     for r in &args.only {
         if !roles.contains(&r.as_str()) {
@@ -286,12 +177,7 @@ pub fn run(args: LaunchArgs, namespace: Option<&str>) -> Result<i32> {
     };
     let namespace = namespace.as_str();
     let time = chrono_like_now();
-    let mut vars = file.run.vars.clone();
-    vars.insert("name".into(), file.run.name.clone());
-    vars.insert("time".into(), time);
-    for (k, v) in &args.set {
-        vars.insert(k.clone(), v.clone());
-    }
+    let mut vars = file.vars(&time, args.set.iter().map(|(k, v)| (k, v)));
     let run_dir = match &args.run_dir {
         Some(d) => d.display().to_string(),
         None => substitute(file.run.run_dir.as_deref().unwrap_or("runs/{name}__{time}"), &vars)?,
@@ -311,10 +197,7 @@ pub fn run(args: LaunchArgs, namespace: Option<&str>) -> Result<i32> {
     let mut procs: Vec<Running> = Vec::new();
     for spec in file.processes.iter().filter(|p| args.only.is_empty() || args.only.contains(&p.role)) {
         for i in 0..spec.count.resolve(&vars, &spec.name)? {
-            let mut v = vars.clone();
-            v.insert("i".into(), i.to_string());
-            let name = substitute(&spec.name, &v)?;
-            let argv: Vec<String> = spec.command.iter().map(|a| substitute(a, &v)).collect::<Result<_>>()?;
+            let (name, argv) = spec.instance(&vars, i)?;
             let child = match spawn_child(&name, &argv, domain, namespace, &spec.env, spec.terminal) {
                 Ok(c) => c,
                 Err(e) => {
@@ -378,21 +261,7 @@ fn chrono_like_now() -> String {
 
 #[cfg(test)]
 mod tests {
-    use super::{load, pick_domain, substitute, Count};
-    use std::collections::BTreeMap;
-
-    /// Loads `text` as a launch file; the error's whole chain as one string.
-    fn load_text(text: &str) -> Result<super::LaunchFile, String> {
-        let dir = std::env::temp_dir().join(format!("macfn-launch-test-{}-{}", std::process::id(), text.len()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let path = dir.join("bad.toml");
-        std::fs::write(&path, text).unwrap();
-        let r = load(&path).map_err(|e| format!("{e:#}"));
-        std::fs::remove_dir_all(&dir).ok();
-        r
-    }
-
-    const GOOD: &str = "[run]\nname = \"x\"\n[[process]]\nname = \"a\"\nrole = \"r\"\ncommand = [\"true\"]\n";
+    use super::pick_domain;
 
     /// A child that ignores SIGINT is killed after the grace period; where gdb is installed
     /// (these machines and CI), its stacks are taken first.
@@ -413,34 +282,6 @@ mod tests {
         assert!(procs[0].status.is_some(), "stop_all returned with the child still running");
         assert!(t.elapsed() < std::time::Duration::from_secs(25), "the kill waited for the child's own exit");
         assert!(!std::path::Path::new(&format!("/proc/{pid}")).exists(), "pid {pid} is still there");
-    }
-
-    #[test]
-    fn bad_launch_files_are_refused_with_what_is_wrong() {
-        assert!(load_text(GOOD).is_ok());
-        let cases = [
-            ("[run\nname = 1", "not valid"),
-            (&GOOD.replace("[run]\n", "[run]\ncolour = \"red\"\n"), "unknown field `colour`"),
-            (&GOOD.replace("role = \"r\"\n", "role = \"r\"\nrestart = true\n"), "unknown field `restart`"),
-            (&GOOD.replace("[\"true\"]", "[]"), "empty command"),
-            ("[run]\nname = \"x\"\n", "missing field `process`"),
-            ("process = []\n[run]\nname = \"x\"\n", "no [[process]]"),
-            (&GOOD.replace("role = \"r\"\n", "role = \"r\"\ncount = -1\n"), "not valid"),
-        ];
-        for (text, want) in cases {
-            let err = load_text(text).expect_err(text);
-            assert!(err.contains(want), "{text:?}: error {err:?} does not say {want:?}");
-        }
-    }
-
-    #[test]
-    fn unknown_placeholders_and_bad_counts_are_refused() {
-        let vars: BTreeMap<String, String> = [("agents".to_string(), "3".to_string()), ("name".to_string(), "n".to_string())].into();
-        assert_eq!(substitute("{name}-{agents}", &vars).unwrap(), "n-3");
-        assert!(format!("{:#}", substitute("{nmae}", &vars).unwrap_err()).contains("unknown placeholder {nmae}"));
-        assert_eq!(Count::Text("{agents}".into()).resolve(&vars, "p").unwrap(), 3);
-        let err = format!("{:#}", Count::Text("{name}".into()).resolve(&vars, "p").unwrap_err());
-        assert!(err.contains("not a number"), "{err}");
     }
 
     #[test]
