@@ -307,22 +307,26 @@ impl RoundLearner for BaselineTrainer {
         Ok(stats)
     }
 
-    fn save(&mut self) -> Result<Vec<(PathBuf, Vec<u8>)>> {
+    fn save_policies(&mut self) -> Result<Vec<(PathBuf, Vec<u8>)>> {
         let dir = self.dir.clone();
-        let (method, seed, bags, task) = (self.config.method, self.seed, self.bags.clone(), self.task.clone());
-        let learner = self.learner_mut()?;
         let mut out = Vec::new();
-        for (i, p) in learner.policies()?.iter().enumerate() {
+        for (i, p) in self.learner_mut()?.policies()?.iter().enumerate() {
             let path = dir.join("weights").join(format!("agent_{i}.safetensors"));
             let bytes = p.to_bytes();
             write_atomic(&path, &bytes)?;
             out.push((path, bytes));
         }
+        Ok(out)
+    }
+
+    fn save_checkpoint(&mut self) -> Result<()> {
+        let dir = self.dir.clone();
+        let (method, seed, bags, task) = (self.config.method, self.seed, self.bags.clone(), self.task.clone());
+        let learner = self.learner_mut()?;
         write_atomic(&dir.join(CHECKPOINT), &learner.to_bytes())?;
         let state = BaselineState { method, seed, version: learner.version(), env_steps: learner.env_steps(), bags, task };
         let text = serde_json::to_string_pretty(&state).map_err(|e| Error::Mismatch(format!("the baseline state does not serialise: {e}")))?;
-        write_atomic(&dir.join(STATE), text.as_bytes())?;
-        Ok(out)
+        write_atomic(&dir.join(STATE), text.as_bytes())
     }
 
     fn plot_losses(&self) -> Result<()> {

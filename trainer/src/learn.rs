@@ -39,9 +39,13 @@ pub trait RoundLearner {
     fn default_updates(&self, config: &LoopConfig) -> usize;
     /// Up to `updates` updates; `progress(i, loss)` after each one stops early by returning false.
     fn train(&mut self, updates: usize, progress: &mut dyn FnMut(usize, f32) -> bool) -> Result<RoundStats>;
-    /// Writes every agent's policy file (`weights/agent_<i>.safetensors`), the checkpoint and the
-    /// resume state, each atomically; returns the policy files' paths and bytes.
-    fn save(&mut self) -> Result<Vec<(PathBuf, Vec<u8>)>>;
+    /// Writes every agent's policy file (`weights/agent_<i>.safetensors`), each atomically;
+    /// returns their paths and bytes.
+    fn save_policies(&mut self) -> Result<Vec<(PathBuf, Vec<u8>)>>;
+    /// Writes the checkpoint and the resume state, each atomically: where a resumed run starts.
+    /// The round loop writes it only once a round's row is written, so that a run resumes
+    /// from the end of its last finished round, whenever it stopped.
+    fn save_checkpoint(&mut self) -> Result<()>;
     /// `loss.png` from the run's `updates.csv`.
     fn plot_losses(&self) -> Result<()>;
 }
@@ -76,8 +80,11 @@ impl RoundLearner for Trainer {
     fn train(&mut self, updates: usize, progress: &mut dyn FnMut(usize, f32) -> bool) -> Result<RoundStats> {
         Trainer::train(self, updates, progress)
     }
-    fn save(&mut self) -> Result<Vec<(PathBuf, Vec<u8>)>> {
-        Trainer::save(self)
+    fn save_policies(&mut self) -> Result<Vec<(PathBuf, Vec<u8>)>> {
+        Trainer::save_policies(self)
+    }
+    fn save_checkpoint(&mut self) -> Result<()> {
+        Trainer::save_checkpoint(self)
     }
     fn plot_losses(&self) -> Result<()> {
         crate::rounds::plot_losses(Trainer::dir(self))

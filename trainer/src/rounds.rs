@@ -11,7 +11,10 @@
 //! its weights and returns once each runs them (over ROS: the latched policy topics and the
 //! agents' statuses). [`Progress`] shows what happens and says whether to stop. The loop
 //! writes `rounds.csv` ([`RoundRow`]), `summary.json` ([`Summary`]), `returns.png`,
-//! `distinct.png` and `loss.png`; a run directory with a checkpoint resumes where it stopped.
+//! `distinct.png` and `loss.png`. The checkpoint is written once a round's row is, so a run
+//! directory with a checkpoint resumes from the end of its last finished round, whenever it
+//! stopped: a round cut short (in collection, training, deployment or evaluation) is run again
+//! whole, and every run trains on the same budget however often it was resumed.
 
 use std::{
     path::{Path, PathBuf},
@@ -178,7 +181,9 @@ impl Summary {
 pub enum Outcome {
     /// Every round ran; `summary.json` is written. (Boxed: far larger than the other variant.)
     Finished(Box<Summary>),
-    /// Stopped by [`Progress::interrupted`] while training; the checkpoint at `version` is saved.
+    /// Stopped by [`Progress::interrupted`] while training; the round's collection and updates
+    /// are dropped, and the checkpoint at `version` (the last finished round's) is where a
+    /// resume starts.
     Interrupted { version: u64 },
 }
 
@@ -245,7 +250,8 @@ fn external(what: &'static str) -> impl FnOnce(External) -> Error {
 /// Runs `config.rounds` rounds of Algorithm 1 on `trainer` (opened on its run directory;
 /// `resumed` as its `open` said). A resumed run first re-reads the bags it had
 /// trained on, cuts `rounds.csv` to its checkpoint and deploys the checkpoint's policies,
-/// so that it collects with them rather than with whatever the agents hold.
+/// so that it collects with them rather than with whatever the agents hold. The checkpoint
+/// is saved after each round's row (see the module doc).
 pub fn run_rounds(
     trainer: &mut dyn RoundLearner,
     resumed: bool,
@@ -269,13 +275,25 @@ pub fn run_rounds(
         trainer.check_resumed()?;
         info!(version = trainer.version(), episodes = tally.episodes, "resumed the run in {}", dir.display());
         let version = trainer.version();
-        curve = truncate_rows(&rounds_path, |r: &RoundRow| r.version <= version)?.iter().map(Point::from).collect();
-        let saved = trainer.save()?;
+        let kept = truncate_rows(&rounds_path, |r: &RoundRow| r.version <= version)?;
+        let last = kept.last().map_or(0, |r| r.version);
+        if last != version {
+            return Err(Error::Resume {
+                path: dir.display().to_string(),
+                detail: format!(
+                    "the checkpoint (version {version}) is ahead of rounds.csv's last finished round (version {last}): it was saved in the middle of a round (by a macfn from before checkpoints waited for the round's row), and resuming it would train the run on more than its budget; delete the run directory to rerun it"
+                ),
+            });
+        }
+        curve = kept.iter().map(Point::from).collect();
+        let saved = trainer.save_policies()?;
         deploy.deploy(version, &saved).map_err(external("deploying the resumed policies"))?;
         info!(version, rounds_done = curve.len(), "every agent runs the resumed policy");
         weights = saved.into_iter().map(|(p, _)| p).collect();
     }
     let first_round = curve.last().map_or(1, |p| p.round as usize + 1);
+    // The version of the checkpoint on disk (none yet: 0, a fresh start).
+    let mut checkpointed = trainer.version();
     let last_round = first_round + config.rounds - 1;
     let updates_per_round = trainer.default_updates(config);
     info!(method = trainer.method(), updates_per_round, "training");
@@ -336,9 +354,14 @@ pub fn run_rounds(
         })?;
         progress.finish();
         if progress.interrupted() {
-            trainer.save()?;
-            warn!(version = trainer.version(), "interrupted: checkpoint saved in {}; start the trainer again to resume", dir.display());
-            return Ok(Outcome::Interrupted { version: trainer.version() });
+            warn!(
+                round,
+                dropped_updates = stats.updates,
+                checkpoint_version = checkpointed,
+                "interrupted while training: this round is dropped; start the trainer again to resume from the checkpoint in {}",
+                dir.display()
+            );
+            return Ok(Outcome::Interrupted { version: checkpointed });
         }
         info!(
             round,
@@ -352,7 +375,7 @@ pub fn run_rounds(
         let train_s = t_train.elapsed().as_secs_f64();
 
         let t_deploy = Instant::now();
-        let saved = trainer.save()?;
+        let saved = trainer.save_policies()?;
         let version = trainer.version();
         deploy.deploy(version, &saved).map_err(external("deploying the new policies"))?;
         let deploy_s = t_deploy.elapsed().as_secs_f64();
@@ -388,6 +411,8 @@ pub fn run_rounds(
             env_steps_per_s: round_steps as f64 / collect_s.max(1e-9),
         };
         rounds_log.row(&row)?;
+        trainer.save_checkpoint()?;
+        checkpointed = version;
         curve.push(Point::from(&row));
         weights = saved.into_iter().map(|(p, _)| p).collect();
         trainer.plot_losses()?;

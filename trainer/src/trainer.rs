@@ -296,6 +296,14 @@ impl Trainer {
     /// Writes every agent's weights (`weights/agent_<i>.safetensors`) and the
     /// checkpoint, each atomically; returns the weights' paths and bytes.
     pub fn save(&self) -> Result<Vec<(PathBuf, Vec<u8>)>> {
+        let out = self.save_policies()?;
+        self.save_checkpoint()?;
+        Ok(out)
+    }
+
+    /// Writes every agent's policy file (`weights/agent_<i>.safetensors`) atomically; returns
+    /// their paths and bytes.
+    pub fn save_policies(&self) -> Result<Vec<(PathBuf, Vec<u8>)>> {
         let mut out = Vec::new();
         for (i, p) in self.policies()?.iter().enumerate() {
             let path = self.dir.join("weights").join(format!("agent_{i}.safetensors"));
@@ -303,6 +311,11 @@ impl Trainer {
             write_atomic(&path, &bytes)?;
             out.push((path, bytes));
         }
+        Ok(out)
+    }
+
+    /// Writes the checkpoint and the resume state (`trainer_state.json`), each atomically.
+    pub fn save_checkpoint(&self) -> Result<()> {
         write_atomic(&self.dir.join(CHECKPOINT), &self.learner.to_bytes())?;
         let state = TrainerState {
             total_updates: self.total_updates,
@@ -315,8 +328,7 @@ impl Trainer {
             task: self.task.clone(),
         };
         let text = serde_json::to_string_pretty(&state).expect("state serialises");
-        write_atomic(&self.dir.join(STATE), text.as_bytes())?;
-        Ok(out)
+        write_atomic(&self.dir.join(STATE), text.as_bytes())
     }
 
     pub fn dir(&self) -> &Path {

@@ -239,16 +239,65 @@ fn a_resumed_run_deploys_its_checkpoint_first_and_continues_its_curves() {
 }
 
 #[test]
-fn an_interrupt_while_training_saves_the_checkpoint_and_deploys_nothing() {
+fn an_interrupted_round_is_dropped_and_the_resumed_run_trains_on_the_same_budget() {
     let fx = Fixture::new("interrupt");
     let (mut trainer, _) = fx.trainer();
     let (mut c, mut d) = fx.world(0);
+    // Round 1 trains 5 updates; round 2 is interrupted after its 2nd.
     let out = run_rounds(&mut trainer, false, &config(3), &mut c, &mut d, &mut StopAfter { after: 7, seen: 0 }).unwrap();
-    assert_eq!(out, Outcome::Interrupted { version: 7 });
+    assert_eq!(out, Outcome::Interrupted { version: 5 }, "the checkpoint on disk is round 1's");
     assert!(!fx.events().iter().any(|e| matches!(e, Event::Deploy { version: 7 })));
-    let (trainer, resumed) = fx.trainer();
-    assert!(resumed && trainer.version() == 7, "the checkpoint holds the interrupted round's updates");
+    drop(trainer);
+    let (mut trainer, resumed) = fx.trainer();
+    assert!(resumed);
+    assert_eq!(trainer.version(), 5, "the interrupted round's 2 updates are not in the checkpoint");
     assert_eq!(fx.rows().len(), 1, "the interrupted round writes no row");
+    assert_eq!(trainer.bags().len(), 1, "nor is its collection trained on");
+
+    // Resumed for the two rounds left: the rows, episodes and updates of a straight run.
+    let (mut c, mut d) = fx.world(c.commands);
+    let Outcome::Finished(s) = run_rounds(&mut trainer, true, &config(2), &mut c, &mut d, &mut Quiet).unwrap() else { panic!("not finished") };
+    let rows = fx.rows();
+    assert_eq!(rows.iter().map(|r| (r.round, r.version, r.episodes_seen)).collect::<Vec<_>>(), [(1, 5, 4), (2, 10, 8), (3, 15, 12)]);
+    assert_eq!((s.first_round, s.episodes_seen, s.updates), (2, 12, 15));
+    assert_eq!(trainer.bags().len(), 3);
+    let updates: Vec<u64> = read_rows::<UpdateRow>(&fx.dir.join("updates.csv")).unwrap().iter().map(|r| r.update).collect();
+    assert_eq!(updates, (1..=15).collect::<Vec<_>>(), "updates.csv is one continuous curve");
+}
+
+#[test]
+fn a_run_stopped_after_a_rounds_policies_went_out_but_before_its_row_redoes_that_round() {
+    let fx = Fixture::new("no-row");
+    let (mut trainer, _) = fx.trainer();
+    let (mut c, mut d) = fx.world(0);
+    // Round 2's greedy evaluation fails (the 4th call: eval before, collect 1/2, collect 2/2,
+    // eval 2/2): after its training, its policy files and their deployment.
+    c.fail_on = Some(4);
+    assert!(run_rounds(&mut trainer, false, &config(2), &mut c, &mut d, &mut Quiet).is_err());
+    assert!(fx.events().iter().any(|e| matches!(e, Event::Deploy { version: 10 })), "{:?}", fx.events());
+    drop(trainer);
+    let (trainer, resumed) = fx.trainer();
+    assert!(resumed);
+    assert_eq!((trainer.version(), trainer.bags().len(), fx.rows().len()), (5, 1, 1), "the checkpoint is round 1's, as its row");
+}
+
+#[test]
+fn a_checkpoint_saved_in_the_middle_of_a_round_is_refused_rather_than_trained_past_its_budget() {
+    let fx = Fixture::new("mid-round");
+    let (mut trainer, _) = fx.trainer();
+    let (mut c, mut d) = fx.world(0);
+    run_rounds(&mut trainer, false, &config(1), &mut c, &mut d, &mut Quiet).unwrap();
+    // What an older macfn left when interrupted while training: 2 more updates checkpointed.
+    trainer.train(2, |_, _| true).unwrap();
+    trainer.save().unwrap();
+    drop(trainer);
+    fx.events();
+    let (mut trainer, resumed) = fx.trainer();
+    assert!(resumed);
+    let (mut c, mut d) = fx.world(c.commands);
+    let e = run_rounds(&mut trainer, true, &config(1), &mut c, &mut d, &mut Quiet).unwrap_err().to_string();
+    assert!(e.contains("the checkpoint (version 7) is ahead of rounds.csv's last finished round (version 5)") && e.contains("delete the run directory"), "{e}");
+    assert!(fx.events().is_empty(), "nothing deployed or collected: {:?}", fx.events());
 }
 
 #[test]
