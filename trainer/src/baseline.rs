@@ -309,14 +309,7 @@ impl RoundLearner for BaselineTrainer {
 
     fn save_policies(&mut self) -> Result<Vec<(PathBuf, Vec<u8>)>> {
         let dir = self.dir.clone();
-        let mut out = Vec::new();
-        for (i, p) in self.learner_mut()?.policies()?.iter().enumerate() {
-            let path = dir.join("weights").join(format!("agent_{i}.safetensors"));
-            let bytes = p.to_bytes();
-            write_atomic(&path, &bytes)?;
-            out.push((path, bytes));
-        }
-        Ok(out)
+        crate::write_policy_files(&dir, self.learner_mut()?.policies()?.iter().map(|p| p.to_bytes()))
     }
 
     fn save_checkpoint(&mut self) -> Result<()> {

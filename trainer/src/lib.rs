@@ -59,3 +59,17 @@ pub fn write_atomic(path: &std::path::Path, bytes: &[u8]) -> Result<()> {
     std::fs::write(&tmp, bytes).map_err(io)?;
     std::fs::rename(&tmp, path).map_err(io)
 }
+
+/// Writes the policy files the agents run, `<dir>/weights/agent_<i>.safetensors` for the i-th
+/// of `files`, each atomically; returns their paths and bytes.
+pub(crate) fn write_policy_files(dir: &std::path::Path, files: impl IntoIterator<Item = Vec<u8>>) -> Result<Vec<(std::path::PathBuf, Vec<u8>)>> {
+    files
+        .into_iter()
+        .enumerate()
+        .map(|(i, bytes)| {
+            let path = dir.join("weights").join(format!("agent_{i}.safetensors"));
+            write_atomic(&path, &bytes)?;
+            Ok((path, bytes))
+        })
+        .collect()
+}

@@ -304,14 +304,7 @@ impl Trainer {
     /// Writes every agent's policy file (`weights/agent_<i>.safetensors`) atomically; returns
     /// their paths and bytes.
     pub fn save_policies(&self) -> Result<Vec<(PathBuf, Vec<u8>)>> {
-        let mut out = Vec::new();
-        for (i, p) in self.policies()?.iter().enumerate() {
-            let path = self.dir.join("weights").join(format!("agent_{i}.safetensors"));
-            let bytes = p.to_bytes();
-            write_atomic(&path, &bytes)?;
-            out.push((path, bytes));
-        }
-        Ok(out)
+        crate::write_policy_files(&self.dir, self.policies()?.iter().map(|p| p.to_bytes()))
     }
 
     /// Writes the checkpoint and the resume state (`trainer_state.json`), each atomically.
