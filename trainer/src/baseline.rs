@@ -4,7 +4,8 @@
 //! exploration the agents apply while collecting) deployed like the flows' weights.
 //!
 //! Run directory: `baseline_config.toml` (the config file used, as written, with its
-//! citations), `weights/agent_<i>.safetensors`, `checkpoint.safetensors` (the learner:
+//! citations), `weights/agent_<i>.safetensors`, `untrained/agent_<i>.safetensors` (the networks
+//! before any update, built from the first bag, for `macfn eval`), `checkpoint.safetensors` (the learner:
 //! networks, targets, Adam moments, RNG; format `macfn-baseline-checkpoint`),
 //! `trainer_state.json` ([`BaselineState`]: the bags, the task, the seed) and `updates.csv`
 //! ([`BaselineUpdateRow`]). A directory with a checkpoint resumes exactly: the learner from
@@ -239,6 +240,10 @@ impl RoundLearner for BaselineTrainer {
             if let Some(t) = self.threads {
                 learner.set_threads(t);
             }
+            if !known {
+                // The networks before any update, as the flows keep theirs (`macfn eval --weights <run>/untrained`).
+                crate::write_policy_files(&self.dir, crate::trainer::UNTRAINED, learner.policies()?.iter().map(|p| p.to_bytes()))?;
+            }
             self.learner = Some(learner);
         }
         let learner = self.learner_mut()?;
@@ -309,7 +314,7 @@ impl RoundLearner for BaselineTrainer {
 
     fn save_policies(&mut self) -> Result<Vec<(PathBuf, Vec<u8>)>> {
         let dir = self.dir.clone();
-        crate::write_policy_files(&dir, self.learner_mut()?.policies()?.iter().map(|p| p.to_bytes()))
+        crate::write_policy_files(&dir, "weights", self.learner_mut()?.policies()?.iter().map(|p| p.to_bytes()))
     }
 
     fn save_checkpoint(&mut self) -> Result<()> {

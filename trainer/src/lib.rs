@@ -60,14 +60,17 @@ pub fn write_atomic(path: &std::path::Path, bytes: &[u8]) -> Result<()> {
     std::fs::rename(&tmp, path).map_err(io)
 }
 
-/// Writes the policy files the agents run, `<dir>/weights/agent_<i>.safetensors` for the i-th
-/// of `files`, each atomically; returns their paths and bytes.
-pub(crate) fn write_policy_files(dir: &std::path::Path, files: impl IntoIterator<Item = Vec<u8>>) -> Result<Vec<(std::path::PathBuf, Vec<u8>)>> {
+/// Writes policy files as the agents load them, `<dir>/<folder>/agent_<i>.safetensors` for the
+/// i-th of `files`, each atomically (`folder`: `weights`, or `untrained` for a fresh run's
+/// networks before any update); returns their paths and bytes.
+pub(crate) fn write_policy_files(dir: &std::path::Path, folder: &str, files: impl IntoIterator<Item = Vec<u8>>) -> Result<Vec<(std::path::PathBuf, Vec<u8>)>> {
+    let folder = dir.join(folder);
+    std::fs::create_dir_all(&folder).map_err(|source| Error::Io { path: folder.display().to_string(), source })?;
     files
         .into_iter()
         .enumerate()
         .map(|(i, bytes)| {
-            let path = dir.join("weights").join(format!("agent_{i}.safetensors"));
+            let path = folder.join(format!("agent_{i}.safetensors"));
             write_atomic(&path, &bytes)?;
             Ok((path, bytes))
         })

@@ -38,7 +38,7 @@ use crate::{
 /// The greedy test returns of a run before its training (JSON list), kept for its resumes. In a
 /// fresh run the agents hold no weights yet then, so they act uniformly at random over the box:
 /// these are the uniform policy's returns on the test episodes, not the untrained networks'
-/// (`macfn eval` measures those).
+/// (`macfn eval --weights <run>/untrained` measures those; every method keeps them).
 pub const BEFORE_FILE: &str = "greedy_before.json";
 
 /// An error of the world outside the loop (the ROS side), carried through it.

@@ -419,6 +419,12 @@ fn a_baseline_trains_in_the_same_loop_deploys_its_policies_and_resumes_exactly()
         let rows = fx.rows();
         assert_eq!(rows.iter().map(|r| (r.round, r.version, r.env_steps, r.transitions_seen)).collect::<Vec<_>>(), [(1, 5, 12, 12), (2, 10, 24, 24)]);
         assert!(rows.iter().all(|r| r.loss_mean.is_finite() && r.loss_mean > 0.0), "{rows:?}");
+        for i in 0..2 {
+            let read = |folder: &str| std::fs::read(fx.dir.join(format!("{folder}/agent_{i}.safetensors"))).unwrap();
+            let untrained = macfn_baselines::AgentPolicy::from_bytes(&read("untrained")).unwrap();
+            assert_eq!((untrained.kind(), untrained.version()), (macfn_baselines::AgentPolicy::from_bytes(&read("weights")).unwrap().kind(), 0));
+            assert_ne!(read("untrained"), read("weights"), "agent {i}: the networks before any update are kept apart");
+        }
         // The inputs (synthetic values up to a few thousand) are scaled into [-1, 1].
         let spec = t.learner().expect("built from the first bag").task().clone();
         assert!(spec.state_scale.iter().all(|&d| d >= 1.0) && spec.state_scale.iter().any(|&d| d > 100.0), "{:?}", spec.state_scale);
