@@ -358,7 +358,7 @@ pub fn run_rounds(
                 round,
                 dropped_updates = stats.updates,
                 checkpoint_version = checkpointed,
-                "interrupted while training: this round is dropped; start the trainer again to resume from the checkpoint in {}",
+                "interrupted while training: this round is dropped; started again on {}, the trainer resumes from the end of the last finished round (checkpoint_version; 0: from the start)",
                 dir.display()
             );
             return Ok(Outcome::Interrupted { version: checkpointed });
