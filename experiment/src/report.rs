@@ -98,13 +98,21 @@ pub const ARCHIVED: &[&str] = &[
 
 /// Reads every run of `runs` from where [`locate`] finds it: its directory under `runs_dir`,
 /// else its finished copy under `archive` (the report's folder; see [`ARCHIVED`]). A run whose
-/// directory cannot be used is read from that directory, so the report says why.
+/// directory, or (with no directory) whose copy, cannot be used is read from there, so the
+/// report says why; the grid runs it again.
 pub fn read_runs(root: &Path, runs: &[RunSpec], runs_dir: &Path, archive: &Path) -> Vec<RunData> {
     runs.iter()
         .map(|spec| {
             let live = spec.dir(runs_dir);
             let dir = locate(root, spec, runs_dir, Some(archive)).map_or_else(|_| live.clone(), |(_, dir)| dir);
-            RunData { archived: dir != live, ..read_run(root, spec, &dir) }
+            let data = RunData { archived: dir != live, ..read_run(root, spec, &dir) };
+            if data.status == Status::Missing && spec.dir(archive).exists() {
+                let copy = read_run(root, spec, &spec.dir(archive));
+                if matches!(copy.status, Status::Broken(_)) {
+                    return RunData { archived: true, ..copy };
+                }
+            }
+            data
         })
         .collect()
 }

@@ -204,6 +204,45 @@ pub fn locate(root: &Path, spec: &RunSpec, runs_dir: &Path, archive: Option<&Pat
     Ok((state, dir))
 }
 
+/// The columns of `rounds.csv` (`macfn_trainer::metrics::RoundRow`) the budget check reads.
+#[derive(Deserialize)]
+struct RoundSteps {
+    round: usize,
+    version: u64,
+    updates: u64,
+}
+
+/// Whether a round of `<dir>/rounds.csv` trained more (or fewer) updates than its row says:
+/// each row's `version` (updates so far) must step by its `updates` from the row before. A
+/// resume by a `macfn` from before the checkpoint waited for the round's row (commit b722d88)
+/// ran an interrupted round again on top of the part it had checkpointed: its row then counts
+/// 500 updates where the version moved by more, and the round's episodes were collected twice.
+fn overtrained(dir: &Path) -> Result<Option<String>> {
+    let path = dir.join("rounds.csv");
+    let bytes = match std::fs::read(&path) {
+        Ok(b) => b,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+        Err(e) => return Err(io_err(&path)(e)),
+    };
+    // Complete rows only, as [`rounds_done`] counts them (a crash may cut the last one short).
+    let complete = bytes.iter().rposition(|&b| b == b'\n').map_or(&bytes[..0], |end| &bytes[..=end]);
+    let mut before = 0;
+    for r in csv::Reader::from_reader(complete).deserialize::<RoundSteps>() {
+        let r = r.map_err(|e| Error::Parse { path: path.display().to_string(), detail: e.to_string() })?;
+        if r.version != before + r.updates {
+            return Ok(Some(format!(
+                "rounds.csv's round {} moved the version from {before} to {} ({} updates) but counts {} updates",
+                r.round,
+                r.version,
+                r.version.saturating_sub(before),
+                r.updates
+            )));
+        }
+        before = r.version;
+    }
+    Ok(None)
+}
+
 /// Complete rows of `<dir>/rounds.csv` (lines after the header ending in a newline).
 pub fn rounds_done(dir: &Path) -> Result<usize> {
     let path = dir.join("rounds.csv");
@@ -260,6 +299,13 @@ pub fn classify(root: &Path, spec: &RunSpec, dir: &Path) -> Result<RunState> {
     }
     if let Some(why) = crate::settings::changed(root, spec, dir)? {
         return Err(run_err(spec, dir, format!("made with other settings: {why}; delete the directory to rerun it with these")));
+    }
+    if let Some(why) = overtrained(dir)? {
+        return Err(run_err(
+            spec,
+            dir,
+            format!("{why}, so it did not train on the budget (a round interrupted and trained again by a macfn from before b722d88); delete the directory (and its copy under the report's folder) to rerun it"),
+        ));
     }
     if let Some(s) = read_summary(dir)? {
         if s.method != spec.method {

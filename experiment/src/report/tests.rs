@@ -26,7 +26,7 @@ fn finished(runs_dir: &Path, spec: &RunSpec, greedy: f64, distinct: usize) {
         .to_owned();
     for r in 1..=3usize {
         let g = if r == 2 { f64::NAN } else { greedy * r as f64 / 3.0 };
-        t.push_str(&format!("{r},{r},{},{},0.1,{g},{},100,1,1,1,0,250,1,1,1,1,1000,{}\n", 4 * r, 48 * r, distinct * r / 3, 48 * r));
+        t.push_str(&format!("{r},{},{},{},0.1,{g},{},100,1,1,1,0,250,1,1,1,1,1000,{}\n", 100 * r, 4 * r, 48 * r, distinct * r / 3, 48 * r));
     }
     std::fs::write(dir.join("rounds.csv"), t).unwrap();
     let summary = format!(
@@ -281,6 +281,16 @@ fn a_report_keeps_each_finished_runs_small_files_and_reads_a_run_from_them_when_
     let md = std::fs::read_to_string(&w.readme).unwrap();
     assert_eq!(line_of(&md, "| MACFN |"), "| MACFN | **2.00 ± 0.82** |");
     assert!(!std::fs::read_to_string(runs[1].dir(&out).join("summary.json")).unwrap().contains("reconstructed"));
+
+    // A copy whose round trained more updates than its row says is no finished run: the report
+    // says why (and the grid runs it again).
+    let rounds = runs[2].dir(&out).join("rounds.csv");
+    let t = std::fs::read_to_string(&rounds).unwrap().replacen("\n1,100,", "\n1,157,", 1);
+    std::fs::write(&rounds, t).unwrap();
+    let md = std::fs::read_to_string(write_report(std::slice::from_ref(&grid), &opts).unwrap().readme).unwrap();
+    let why = line_of(&md, &format!("| `{}` |", runs[2].id));
+    assert!(why.contains("unusable: ") && why.contains("round 1 moved the version from 0 to 157 (157 updates) but counts 100 updates"), "{why}");
+    assert_eq!(line_of(&md, "| MACFN |"), "| MACFN | 1.50 ± 0.50 (2 of 3 seeds) |");
 }
 
 #[test]

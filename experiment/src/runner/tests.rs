@@ -24,7 +24,7 @@ const HEADER: &str = "round,version,episodes_seen,transitions_seen,sample_return
 fn write_rounds(dir: &Path, n: usize) {
     let mut t = HEADER.to_owned();
     for r in 1..=n {
-        t.push_str(&format!("{r},{r},{},{},0.1,0.5,{r},100,1,1,1,0,100,1,1,1,1,1000,{}\n", 4 * r, 48 * r, 48 * r));
+        t.push_str(&format!("{r},{},{},{},0.1,0.5,{r},100,1,1,1,0,100,1,1,1,1,1000,{}\n", 100 * r, 4 * r, 48 * r, 48 * r));
     }
     std::fs::write(dir.join("rounds.csv"), t).unwrap();
 }
@@ -106,6 +106,28 @@ fn a_run_finished_in_the_reports_copy_counts_as_finished_where_its_directory_is_
     let mut longer = mac.clone();
     longer.rounds = 4;
     assert_eq!(locate(crate::test_root(), &longer, &runs_dir, Some(&archive)).unwrap(), (RunState::Fresh, longer.dir(&runs_dir)));
+}
+
+#[test]
+fn a_run_with_a_round_trained_past_its_updates_is_refused_and_its_copy_runs_again() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (runs_dir, archive) = (tmp.path().join("runs"), tmp.path().join("results"));
+    let mac = &runs()[0];
+    let dir = mac.dir(&runs_dir);
+    started(mac, &dir, 3);
+    std::fs::write(dir.join("summary.json"), summary("macfn", 3)).unwrap();
+    assert!(matches!(classify(crate::test_root(), mac, &dir).unwrap(), RunState::Finished(_)));
+    // Round 2 went from version 100 to 257 while its row counts 100 updates (an interrupted
+    // round trained again on top of its checkpointed part), and every version after with it.
+    let t = std::fs::read_to_string(dir.join("rounds.csv")).unwrap();
+    let t: String = t.lines().map(|l| format!("{}\n", l.replacen(",200,", ",257,", 1).replacen(",300,", ",357,", 1))).collect();
+    std::fs::write(dir.join("rounds.csv"), t).unwrap();
+    let e = classify(crate::test_root(), mac, &dir).unwrap_err().to_string();
+    assert!(e.contains("round 2 moved the version from 100 to 257 (157 updates) but counts 100 updates") && e.contains("delete the directory"), "{e}");
+    // Its copy in the report's folder is not a finished run either: the run starts afresh.
+    keep_copy(&dir, &mac.dir(&archive));
+    std::fs::remove_dir_all(&runs_dir).unwrap();
+    assert_eq!(locate(crate::test_root(), mac, &runs_dir, Some(&archive)).unwrap(), (RunState::Fresh, dir));
 }
 
 /// A finished MADDPG run whose `baseline_config.toml` is the built-in one with `gamma` set to 0.5.
@@ -253,7 +275,7 @@ for a in "$@"; do case "$a" in method=*) method="${{a#method=}}";; esac; done
 echo "$domain $method" >> "{log}"
 if [ "$method" = "comix" ]; then exit 3; fi
 printf '%s' '{header}' > "$dir/rounds.csv"
-for r in 1 2 3; do echo "$r,$r,4,48,0.1,0.5,1,100,1,1,1,0,100,1,1,1,1,1000,48" >> "$dir/rounds.csv"; done
+for r in 1 2 3; do echo "$r,$((r * 100)),4,48,0.1,0.5,1,100,1,1,1,0,100,1,1,1,1,1000,48" >> "$dir/rounds.csv"; done
 echo '{summary}' | sed "s/METHOD/$method/" > "$dir/summary.json"
 "#,
         log = tmp.path().join("calls.txt").display(),
