@@ -304,7 +304,7 @@ pub fn classify(root: &Path, spec: &RunSpec, dir: &Path) -> Result<RunState> {
         return Err(run_err(
             spec,
             dir,
-            format!("{why}, so it did not train on the budget (a round interrupted and trained again by a macfn from before b722d88); delete the directory (and its copy under the report's folder) to rerun it"),
+            format!("{why}, so it did not train on the budget (a round interrupted and trained again by a macfn from before b722d88); `macfn experiment run` runs such a copy in the report's folder again, and refuses such a run directory: delete it (and its copy) to rerun it"),
         ));
     }
     if let Some(s) = read_summary(dir)? {

@@ -123,7 +123,10 @@ fn a_run_with_a_round_trained_past_its_updates_is_refused_and_its_copy_runs_agai
     let t: String = t.lines().map(|l| format!("{}\n", l.replacen(",200,", ",257,", 1).replacen(",300,", ",357,", 1))).collect();
     std::fs::write(dir.join("rounds.csv"), t).unwrap();
     let e = classify(crate::test_root(), mac, &dir).unwrap_err().to_string();
-    assert!(e.contains("round 2 moved the version from 100 to 257 (157 updates) but counts 100 updates") && e.contains("delete the directory"), "{e}");
+    assert!(
+        e.contains("round 2 moved the version from 100 to 257 (157 updates) but counts 100 updates") && e.contains("refuses such a run directory: delete it"),
+        "{e}"
+    );
     // Its copy in the report's folder is not a finished run either: the run starts afresh.
     keep_copy(&dir, &mac.dir(&archive));
     std::fs::remove_dir_all(&runs_dir).unwrap();
