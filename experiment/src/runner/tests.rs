@@ -84,14 +84,20 @@ fn keep_copy(from: &Path, to: &Path) {
     }
 }
 
+/// A finished run of `mac` under `runs_dir`; returns its directory.
+fn finished_macfn(mac: &RunSpec, runs_dir: &Path) -> std::path::PathBuf {
+    let dir = mac.dir(runs_dir);
+    started(mac, &dir, 3);
+    std::fs::write(dir.join("summary.json"), summary("macfn", 3)).unwrap();
+    dir
+}
+
 #[test]
 fn a_run_finished_in_the_reports_copy_counts_as_finished_where_its_directory_is_gone() {
     let tmp = tempfile::tempdir().unwrap();
     let (runs_dir, archive) = (tmp.path().join("runs"), tmp.path().join("results"));
     let mac = &runs()[0];
-    let dir = mac.dir(&runs_dir);
-    started(mac, &dir, 3);
-    std::fs::write(dir.join("summary.json"), summary("macfn", 3)).unwrap();
+    let dir = finished_macfn(mac, &runs_dir);
     keep_copy(&dir, &mac.dir(&archive));
     std::fs::remove_dir_all(&runs_dir).unwrap();
     let (state, from) = locate(crate::test_root(), mac, &runs_dir, Some(&archive)).unwrap();
@@ -113,9 +119,7 @@ fn a_run_with_a_round_trained_past_its_updates_is_refused_and_its_copy_runs_agai
     let tmp = tempfile::tempdir().unwrap();
     let (runs_dir, archive) = (tmp.path().join("runs"), tmp.path().join("results"));
     let mac = &runs()[0];
-    let dir = mac.dir(&runs_dir);
-    started(mac, &dir, 3);
-    std::fs::write(dir.join("summary.json"), summary("macfn", 3)).unwrap();
+    let dir = finished_macfn(mac, &runs_dir);
     assert!(matches!(classify(crate::test_root(), mac, &dir).unwrap(), RunState::Finished(_)));
     // Round 2 went from version 100 to 257 while its row counts 100 updates (an interrupted
     // round trained again on top of its checkpointed part), and every version after with it.
