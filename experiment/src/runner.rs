@@ -219,15 +219,8 @@ struct RoundSteps {
 /// 500 updates where the version moved by more, and the round's episodes were collected twice.
 fn overtrained(dir: &Path) -> Result<Option<String>> {
     let path = dir.join("rounds.csv");
-    let bytes = match std::fs::read(&path) {
-        Ok(b) => b,
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
-        Err(e) => return Err(io_err(&path)(e)),
-    };
-    // Complete rows only, as [`rounds_done`] counts them (a crash may cut the last one short).
-    let complete = bytes.iter().rposition(|&b| b == b'\n').map_or(&bytes[..0], |end| &bytes[..=end]);
     let mut before = 0;
-    for r in csv::Reader::from_reader(complete).deserialize::<RoundSteps>() {
+    for r in csv::Reader::from_reader(complete_rows(dir)?.as_slice()).deserialize::<RoundSteps>() {
         let r = r.map_err(|e| Error::Parse { path: path.display().to_string(), detail: e.to_string() })?;
         if r.version != before + r.updates {
             return Ok(Some(format!(
@@ -243,14 +236,23 @@ fn overtrained(dir: &Path) -> Result<Option<String>> {
     Ok(None)
 }
 
-/// Complete rows of `<dir>/rounds.csv` (lines after the header ending in a newline).
-pub fn rounds_done(dir: &Path) -> Result<usize> {
+/// `<dir>/rounds.csv` up to its last newline (a crash may cut the last row short; empty when
+/// there is no file).
+fn complete_rows(dir: &Path) -> Result<Vec<u8>> {
     let path = dir.join("rounds.csv");
     match std::fs::read(&path) {
-        Ok(bytes) => Ok(bytes.iter().filter(|&&b| b == b'\n').count().saturating_sub(1)),
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(0),
+        Ok(mut bytes) => {
+            bytes.truncate(bytes.iter().rposition(|&b| b == b'\n').map_or(0, |end| end + 1));
+            Ok(bytes)
+        }
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(Vec::new()),
         Err(e) => Err(io_err(&path)(e)),
     }
+}
+
+/// Complete rows of `<dir>/rounds.csv` (lines after the header ending in a newline).
+pub fn rounds_done(dir: &Path) -> Result<usize> {
+    Ok(complete_rows(dir)?.iter().filter(|&&b| b == b'\n').count().saturating_sub(1))
 }
 
 fn run_err(spec: &RunSpec, dir: &Path, detail: impl Into<String>) -> Error {
