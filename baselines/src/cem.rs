@@ -2,10 +2,12 @@
 //! reference `CQMixMAC.cem_sampling`): for each observation, x ~ N(mu, std) pre-tanh with
 //! mu = 0, std = 1 at the start; Q at a = box(tanh(x)); the `elites` samples of highest Q refit
 //! mu and the unbiased std; after `iterations` rounds the best sample of the last round is the
-//! action. Batched: one forward pass per round over all observations' samples. The observations
-//! are split between `threads` threads (samples, forward pass, elites); the draws stay on the
-//! caller's thread, in order, and each row is computed the same way however the rows are split,
-//! so the actions do not depend on the thread count (tested against the plain loop).
+//! action. Batched: one forward pass per round over all observations' samples, each
+//! observation's part of the first layer computed once for its samples and rounds
+//! ([`QNet::forward_grouped`]). The observations are split between `threads` threads (samples,
+//! forward pass, elites); the draws stay on the caller's thread, in order, and each row is
+//! computed the same way however the rows are split, so the actions do not depend on the thread
+//! count (tested against the plain loop).
 
 use rand::Rng;
 
@@ -29,6 +31,26 @@ fn normal_from([u1, u2]: [f32; 2]) -> f32 {
     (-2.0 * u1.ln()).sqrt() * (std::f32::consts::TAU * u2).cos()
 }
 
+/// tanh in f32 without the libm call (`tanhf` and its `expm1f` were a quarter of a COVDN
+/// update, `perf`, BENCHMARKS "CEM"): the odd rational minimax approximation p(x) / q(x) of
+/// degrees 13 and 6 in x that Eigen and XLA use for f32, on x clamped to +-7.905 (beyond which
+/// tanh rounds to +-1 in f32), x itself below 4e-4. Within 5e-7 of tanh (tested in f64; 8 f32
+/// ulps near +-1, far below what moves a CEM sample).
+#[inline]
+pub(crate) fn tanh(x: f32) -> f32 {
+    const CLAMP: f32 = 7.905_311;
+    const P: [f32; 7] = [4.893_524_6e-3, 6.372_619_3e-4, 1.485_722_4e-5, 5.122_297e-8, -8.604_672e-11, 2.000_188e-13, -2.760_768_5e-16];
+    const Q: [f32; 4] = [4.893_525e-3, 2.268_434_6e-3, 1.185_347e-4, 1.198_258_4e-6];
+    if x.abs() < 4e-4 {
+        return x;
+    }
+    let x = x.clamp(-CLAMP, CLAMP);
+    let x2 = x * x;
+    let p = x * P.iter().rev().fold(0.0, |acc, c| acc * x2 + c);
+    let q = Q.iter().rev().fold(0.0, |acc, c| acc * x2 + c);
+    p / q
+}
+
 /// Map u in [-1, 1] to the box.
 pub(crate) fn to_box(u: f32, low: f32, high: f32) -> f32 {
     low + 0.5 * (u + 1.0) * (high - low)
@@ -39,7 +61,6 @@ pub(crate) fn to_box(u: f32, low: f32, high: f32) -> f32 {
 pub struct CemScratch {
     u: Vec<[f32; 2]>,
     x: Vec<f32>,
-    rows_x: Vec<f32>,
     rows_a: Vec<f32>,
     workers: Vec<Worker>,
 }
@@ -49,6 +70,8 @@ pub struct CemScratch {
 struct Worker {
     cache: QCache,
     order: Vec<usize>,
+    /// The observations' part of the first layer ([`QNet::x_pre`]), from the first round.
+    pre: Vec<f32>,
 }
 
 /// CEM actions (`b x act_dim`) of utility `q` for observation rows `obs` (`b x obs_dim`), on up
@@ -60,33 +83,27 @@ pub fn cem_actions(q: &QNet, obs: &[f32], low: &[f32], high: &[f32], cfg: &CemCo
     let mut mu = vec![0.0f32; b * ad];
     let mut sd = vec![1.0f32; b * ad];
     let mut best = vec![0.0f32; b * ad];
-    s.rows_x.clear();
-    for r in 0..b {
-        for _ in 0..n {
-            s.rows_x.extend_from_slice(&obs[r * od..(r + 1) * od]);
-        }
-    }
     s.x.resize(b * n * ad, 0.0);
     s.rows_a.resize(b * n * ad, 0.0);
     let threads = threads.clamp(1, b.max(1));
     s.workers.resize_with(threads, Worker::default);
     // Observations per thread, and the rows of their samples.
     let per = b.div_ceil(threads).max(1);
-    let (per_a, per_x) = (per * n * ad, per * n * od);
+    let per_a = per * n * ad;
     for it in 0..cfg.iterations {
         // The draws on this thread, observation by observation, sample by sample.
         s.u.clear();
         s.u.extend((0..b * n * ad).map(|_| uniforms(rng)));
-        let round = Round { q, low, high, cfg, last: it + 1 == cfg.iterations };
+        let round = Round { q, low, high, cfg, first: it == 0, last: it + 1 == cfg.iterations };
         let jobs = s
             .workers
             .iter_mut()
             .zip(s.u.chunks(per_a.max(1)))
             .zip(s.x.chunks_mut(per_a.max(1)))
             .zip(s.rows_a.chunks_mut(per_a.max(1)))
-            .zip(s.rows_x.chunks(per_x.max(1)))
+            .zip(obs[..b * od].chunks((per * od).max(1)))
             .zip(mu.chunks_mut(per * ad.max(1)).zip(sd.chunks_mut(per * ad.max(1))).zip(best.chunks_mut(per * ad.max(1))))
-            .map(|(((((w, u), x), a), rows_x), ((mu, sd), best))| Share { w, u, x, a, rows_x, mu, sd, best });
+            .map(|(((((w, u), x), a), obs), ((mu, sd), best))| Share { w, u, x, a, obs, mu, sd, best });
         if threads == 1 {
             jobs.for_each(|job| round.run(job));
         } else {
@@ -106,6 +123,7 @@ struct Round<'a> {
     low: &'a [f32],
     high: &'a [f32],
     cfg: &'a CemConfig,
+    first: bool,
     last: bool,
 }
 
@@ -115,7 +133,7 @@ struct Share<'a> {
     u: &'a [[f32; 2]],
     x: &'a mut [f32],
     a: &'a mut [f32],
-    rows_x: &'a [f32],
+    obs: &'a [f32],
     mu: &'a mut [f32],
     sd: &'a mut [f32],
     best: &'a mut [f32],
@@ -133,11 +151,14 @@ impl Round<'_> {
                     let i = (r * n + j) * ad + k;
                     let x = s.mu[r * ad + k] + s.sd[r * ad + k] * normal_from(s.u[i]);
                     s.x[i] = x;
-                    s.a[i] = to_box(x.tanh(), self.low[k], self.high[k]);
+                    s.a[i] = to_box(tanh(x), self.low[k], self.high[k]);
                 }
             }
         }
-        let qv = self.q.forward(s.rows_x, s.a, &mut s.w.cache);
+        if self.first {
+            s.w.pre = self.q.x_pre(s.obs);
+        }
+        let qv = self.q.forward_grouped(&s.w.pre, s.a, n, &mut s.w.cache);
         let order = &mut s.w.order;
         for r in 0..obs {
             let qr = &qv[r * n..(r + 1) * n];
@@ -191,12 +212,12 @@ mod tests {
     }
 
     /// CEM as the plain one-thread loop over observations, samples and action dimensions
-    /// (the implementation before the work was split between threads).
+    /// (the implementation before the work was split between threads; its Q is
+    /// `forward_grouped`, which `nets::tests` checks against `forward` on the full rows).
     fn plain_cem(q: &QNet, obs: &[f32], low: &[f32], high: &[f32], cfg: &CemConfig, rng: &mut impl Rng) -> Vec<f32> {
         let (od, ad, n) = (q.x_dim, q.act_dim, cfg.samples);
         let b = obs.len() / od;
         let (mut mu, mut sd, mut best) = (vec![0.0f32; b * ad], vec![1.0f32; b * ad], vec![0.0f32; b * ad]);
-        let rows_x: Vec<f32> = (0..b).flat_map(|r| (0..n).flat_map(move |_| obs[r * od..(r + 1) * od].iter().copied())).collect();
         for it in 0..cfg.iterations {
             let (mut xs, mut rows_a) = (Vec::new(), Vec::new());
             for r in 0..b {
@@ -204,11 +225,11 @@ mod tests {
                     for k in 0..ad {
                         let x = mu[r * ad + k] + sd[r * ad + k] * normal(rng);
                         xs.push(x);
-                        rows_a.push(to_box(x.tanh(), low[k], high[k]));
+                        rows_a.push(to_box(tanh(x), low[k], high[k]));
                     }
                 }
             }
-            let qv = q.forward(&rows_x, &rows_a, &mut QCache::default()).to_vec();
+            let qv = q.forward_grouped(&q.x_pre(obs), &rows_a, n, &mut QCache::default()).to_vec();
             for r in 0..b {
                 let qr = &qv[r * n..(r + 1) * n];
                 let mut order: Vec<usize> = (0..n).collect();
@@ -246,6 +267,23 @@ mod tests {
                 assert_eq!(a, plain, "hidden {hidden:?}: {threads} threads changed the actions");
             }
         }
+    }
+
+    #[test]
+    fn tanh_is_within_5e_7_of_the_f64_tanh() {
+        let mut worst = (0.0f64, 0.0f32);
+        for i in -2_000_000..=2_000_000 {
+            let x = i as f32 * 5e-6; // [-10, 10]
+            let e = (f64::from(tanh(x)) - f64::from(x).tanh()).abs();
+            if e > worst.0 {
+                worst = (e, x);
+            }
+        }
+        assert!(worst.0 <= 5e-7, "tanh({}) is {} off", worst.1, worst.0);
+        for x in [f32::INFINITY, f32::NEG_INFINITY, 1e30, -1e30] {
+            assert_eq!(tanh(x), x.signum(), "tanh({x})");
+        }
+        assert!(tanh(f32::NAN).is_nan(), "tanh(NaN) must stay NaN");
     }
 
     #[test]

@@ -202,16 +202,18 @@ impl QNet {
         self.mlp.forward(&cache.input, &mut cache.mlp)
     }
 
-    /// Q of rows where every row has the same `x` (one observation, many candidate actions).
-    pub fn forward_shared_x<'c>(&self, x: &[f32], a: &[f32], cache: &'c mut QCache) -> &'c [f32] {
-        let (xd, ad) = (self.x_dim, self.act_dim);
-        let n = a.len() / ad.max(1);
-        let inp = self.mlp.input_mut(&mut cache.mlp, n);
-        for r in 0..n {
-            inp[r * (xd + ad)..r * (xd + ad) + xd].copy_from_slice(&x[..xd]);
-            inp[r * (xd + ad) + xd..(r + 1) * (xd + ad)].copy_from_slice(&a[r * ad..(r + 1) * ad]);
-        }
-        self.mlp.forward_cached(&mut cache.mlp)
+    /// The `x` part of the first layer for rows `x` (`b x x_dim`), for [`QNet::forward_grouped`].
+    pub fn x_pre(&self, x: &[f32]) -> Vec<f32> {
+        self.mlp.shared_pre(x, self.x_dim)
+    }
+
+    /// Q of `group` candidate actions per row of `x` (CEM: one observation, many actions):
+    /// the rows `[x(r / group); a(r)]`, `a` being `(b * group) x act_dim`, with `pre =
+    /// x_pre(x)`, so the `x` part of the first layer is computed once per observation. The
+    /// same Q as [`QNet::forward`] on the repeated rows up to float rounding; no gradients.
+    pub fn forward_grouped<'c>(&self, pre: &[f32], a: &[f32], group: usize, cache: &'c mut QCache) -> &'c [f32] {
+        cache.input.clear();
+        self.mlp.forward_grouped(pre, a, group, &mut cache.mlp)
     }
 
     /// Accumulate into `grads` the parameter gradient for `dq = dL/dQ` (`n`), last forward.
@@ -305,11 +307,13 @@ mod tests {
         for k in 0..a.len() {
             close(ga[k], central_diff(&loss, &a64, k, 1e-3), &format!("action {k}"));
         }
-        // Shared-x rows give the same Q as explicit rows.
-        let mut c2 = QCache::default();
-        let x0 = x[..3].repeat(n);
+        // Grouped rows (each x with several actions) give the Q of the repeated rows.
+        let group = a.len() / 2;
+        let x0 = x[..3].repeat(group);
         let q1 = q.forward(&x0, &a, &mut cache).to_vec();
-        let q2 = q.forward_shared_x(&x[..3], &a, &mut c2).to_vec();
-        assert_eq!(q1, q2);
+        let q2 = q.forward_grouped(&q.x_pre(&x[..3]), &a, group, &mut QCache::default()).to_vec();
+        for (g, w) in q2.iter().zip(&q1) {
+            assert!((g - w).abs() <= 1e-5 * (1.0 + w.abs()), "grouped {g} against {w}");
+        }
     }
 }

@@ -147,9 +147,68 @@ impl Mlp {
 
     #[inline(always)]
     fn forward_impl(&self, cache: &mut MlpCache) {
+        self.layers_from(cache, 0);
+    }
+
+    /// Layer 0's pre-activations of the shared leading input columns: rows `x_shared`
+    /// (`b x s`) times the first `s` columns of layer 0's weight, plus its bias (`b x h1`).
+    /// For [`Mlp::forward_grouped`].
+    pub fn shared_pre(&self, x_shared: &[f32], s: usize) -> Vec<f32> {
+        let (i, o) = (self.sizes[0], self.sizes[1]);
+        assert!((1..=i).contains(&s), "shared_pre: {s} shared columns of a {i}-wide input");
+        let b = x_shared.len() / s;
+        let (weight, bias) = self.params[..o * i + o].split_at(o * i);
+        let mut pre = bias.repeat(b);
+        // pre += x_shared W[:, :s]^T: W[:, :s]^T (s x o) viewed with strides (1, i).
+        gemm(b, s, o, 1.0, Mat { data: x_shared, rs: s, cs: 1 }, Mat { data: weight, rs: 1, cs: i }, 1.0, &mut pre);
+        pre
+    }
+
+    /// Forward pass on the rows `[x_shared(r / group); x_rows(r)]`, given `shared =
+    /// shared_pre(x_shared, s)`: each shared row's part of layer 0 is computed once for its
+    /// `group` rows (one observation, many candidate actions), not `group` times. `x_rows` is
+    /// `(b * group) x (in - s)`. The same output as [`Mlp::forward`] on the full rows up to
+    /// float rounding; the input rows are not kept, so [`Mlp::backward`] refuses this cache.
+    pub fn forward_grouped<'c>(&self, shared: &[f32], x_rows: &[f32], group: usize, cache: &'c mut MlpCache) -> &'c [f32] {
+        let (i, o) = (self.sizes[0], self.sizes[1]);
+        let b = shared.len() / o;
+        let n = b * group;
+        let r = x_rows.len().checked_div(n).unwrap_or(0);
+        assert!(r <= i && x_rows.len() == n * r, "forward_grouped: {} row values for {n} rows of at most {i}", x_rows.len());
+        let s = i - r;
+        if cache.acts.len() != self.sizes.len() {
+            cache.acts.resize_with(self.sizes.len(), Vec::new);
+        }
+        cache.n = n;
+        cache.acts[0].clear();
+        pulp::Arch::new().dispatch(|| {
+            let weight = &self.params[..o * i];
+            let y = &mut cache.acts[1];
+            resize(y, n * o);
+            // y = x_rows W[:, s:]^T: the last r columns of W, transposed, strides (1, i).
+            gemm(n, r, o, 1.0, Mat { data: x_rows, rs: r, cs: 1 }, Mat { data: &weight[s..], rs: 1, cs: i }, 0.0, y);
+            let hidden = self.layers() > 1;
+            for (rows, pre) in y.chunks_mut(group * o).zip(shared.chunks_exact(o)) {
+                for row in rows.chunks_exact_mut(o) {
+                    for (v, p) in row.iter_mut().zip(pre) {
+                        *v += p;
+                        if hidden {
+                            *v = v.max(0.0);
+                        }
+                    }
+                }
+            }
+            self.layers_from(cache, 1);
+        });
+        cache.output()
+    }
+
+    /// Layers `start..` of the forward pass on `cache.acts[start]`.
+    #[inline(always)]
+    fn layers_from(&self, cache: &mut MlpCache, start: usize) {
         let n = cache.n;
         let last = self.layers() - 1;
-        for l in 0..self.layers() {
+        for l in start..self.layers() {
             let (i, o) = (self.sizes[l], self.sizes[l + 1]);
             let w = self.offset(l);
             let (weight, bias) = self.params[w..w + o * i + o].split_at(o * i);
@@ -193,6 +252,7 @@ impl Mlp {
     fn backward_impl(&self, cache: &mut MlpCache, dout: &[f32], grads: &mut [f32]) {
         let n = cache.n;
         assert_eq!(dout.len(), n * self.out_dim(), "dout shape");
+        assert_eq!(cache.acts[0].len(), n * self.in_dim(), "backward needs the input rows: not after forward_grouped");
         assert_eq!(grads.len(), self.params.len(), "grads shape");
         let MlpCache { acts, delta, delta_prev, .. } = cache;
         delta.clear();
@@ -338,6 +398,36 @@ mod tests {
         let mut g = vec![0.0; mlp.params().len()];
         mlp.backward(&mut cache, &c, &mut g);
         (rng, mlp, x, c, g)
+    }
+
+    /// Grouped rows (one shared part, many row parts) give what the full rows give, for
+    /// hidden and output-only nets and every split of the input; and backward refuses them.
+    #[test]
+    fn forward_grouped_matches_forward_on_the_full_rows() {
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        for (sizes, split, group) in [(vec![22, 64, 64, 1], 20, 64), (vec![5, 7, 3], 3, 4), (vec![4, 2], 1, 3), (vec![3, 6, 1], 3, 2)] {
+            let mlp = Mlp::new(&sizes, &mut rng);
+            let (i, b) = (sizes[0], 9);
+            let shared: Vec<f32> = (0..b * split).map(|_| rng.gen_range(-2.0..2.0)).collect();
+            let rows: Vec<f32> = (0..b * group * (i - split)).map(|_| rng.gen_range(-2.0..2.0)).collect();
+            let full: Vec<f32> = (0..b * group)
+                .flat_map(|r| {
+                    shared[r / group * split..(r / group + 1) * split].iter().chain(&rows[r * (i - split)..(r + 1) * (i - split)]).copied().collect::<Vec<_>>()
+                })
+                .collect();
+            let want = mlp.forward(&full, &mut MlpCache::default()).to_vec();
+            let mut cache = MlpCache::default();
+            let got = mlp.forward_grouped(&mlp.shared_pre(&shared, split), &rows, group, &mut cache).to_vec();
+            assert_eq!(got.len(), want.len(), "{sizes:?}");
+            for (g, w) in got.iter().zip(&want) {
+                assert!((g - w).abs() <= 1e-5 * (1.0 + w.abs()), "{sizes:?} split {split}: {g} against {w}");
+            }
+            let out = mlp.out_dim();
+            let refused = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                mlp.backward(&mut cache, &vec![1.0; b * group * out], &mut vec![0.0; mlp.params().len()])
+            }));
+            assert!(refused.is_err(), "backward after forward_grouped must refuse");
+        }
     }
 
     #[test]
