@@ -39,7 +39,7 @@ use std::time::Instant;
 use macfn_flow::{batch::EpisodeData, Inflow, Learner, Mode, Policy};
 use macfn_msgs::payload::Diversity;
 use macfn_sims::{offline, rollout, uniform, FoodCollection, Rollout, Sim};
-use macfn_trainer::{diversity::Distinct, TrainConfig, Trainer};
+use macfn_trainer::{diversity::Distinct, metrics::RecentUpdates, TrainConfig, Trainer};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -636,24 +636,16 @@ fn main() {
         let greedy = mean(&rets(&evaluate(&mut sim, Some(&pol), Mode::Greedy, eval)));
         let held_out = evaluate(&mut sim, Some(&pol), Mode::Sample, eval);
         let sampled = mean(&rets(&held_out));
-        let csv = std::fs::read_to_string(dir.join("updates.csv")).unwrap_or_default();
-        let rows: Vec<Vec<f64>> = csv
-            .lines()
-            .filter(|l| !l.starts_with("update"))
-            .rev()
-            .take(updates.max(1))
-            .map(|l| l.split(',').filter_map(|x| x.parse().ok()).collect())
-            .collect();
-        let col = |c: usize| rows.iter().filter_map(|r| r.get(c)).sum::<f64>() / rows.len().max(1) as f64;
+        let recent = RecentUpdates::read(&dir.join("updates.csv"), updates).expect("updates.csv");
         eprintln!(
             "round {round}: collected {collect_r:.3} | loss {:.4} -> {:.4} (mean {:.4}; terminal {:.4}, non-terminal {:.4}; in {:.2} out {:.2}) inv {:.5} | greedy {greedy:.3} sampled {sampled:.3} | valid-distinct {}/{sampled_eps} | {:.1} upd/s",
             stats.first_loss,
             stats.last_loss,
             stats.mean_loss,
-            col(2),
-            col(3),
-            col(4),
-            col(5),
+            recent.mean(|r| r.terminal),
+            recent.mean(|r| r.non_terminal),
+            recent.mean(|r| r.mean_log_inflow),
+            recent.mean(|r| r.mean_log_outflow),
             stats.inverse_loss,
             distinct.count(),
             stats.updates_per_s

@@ -28,7 +28,7 @@ use std::time::Instant;
 
 use macfn_flow::{batch::EpisodeData, sample::uniform_action, AgentSpec, Learner, LearnerConfig, LossConfig, Mode, Policy};
 use macfn_msgs::payload::TaskInfo;
-use macfn_trainer::{TrainConfig, Trainer};
+use macfn_trainer::{metrics::RecentUpdates, TrainConfig, Trainer};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
@@ -343,18 +343,10 @@ fn main() {
         let greedy: Vec<f32> = (0..eval).map(|_| episode(Some(&p), k, Mode::Greedy, &mut rng).1).collect();
         let sampled: Vec<f32> = (0..eval).map(|_| episode(Some(&p), k, Mode::Sample, &mut rng).1).collect();
         // Terminal vs non-terminal parts of the loss, from the trainer's updates.csv.
-        let csv = std::fs::read_to_string(dir.join("updates.csv")).unwrap_or_default();
-        let rows: Vec<Vec<f64>> = csv
-            .lines()
-            .filter(|l| !l.starts_with("update"))
-            .rev()
-            .take(updates.max(1))
-            .map(|l| l.split(',').filter_map(|x| x.parse().ok()).collect())
-            .collect();
-        let col = |c: usize| rows.iter().filter_map(|r| r.get(c)).sum::<f64>() / rows.len().max(1) as f64;
+        let recent = RecentUpdates::read(&dir.join("updates.csv"), updates).expect("updates.csv");
         eprintln!(
             "round {round}: collected {collect_r:.3} | loss {:.5} -> {:.5} (mean {:.5}; terminal {:.5}, non-terminal {:.5}; in {:.2} out {:.2}) inv {:.5} parent RMS {:.3} | greedy {:.3} sampled {:.3} | {:.1} upd/s, train {train_s:.1}s",
-            stats.first_loss, stats.last_loss, stats.mean_loss, col(2), col(3), col(4), col(5), stats.inverse_loss, col(8), mean(&greedy), mean(&sampled), stats.updates_per_s
+            stats.first_loss, stats.last_loss, stats.mean_loss, recent.mean(|r| r.terminal), recent.mean(|r| r.non_terminal), recent.mean(|r| r.mean_log_inflow), recent.mean(|r| r.mean_log_outflow), stats.inverse_loss, recent.mean(|r| r.parent_rms), mean(&greedy), mean(&sampled), stats.updates_per_s
         );
         if diag {
             diagnostics(&p, &mut rng);

@@ -105,6 +105,22 @@ pub fn read_rows<T: DeserializeOwned>(path: &Path) -> Result<Vec<T>> {
     reader.deserialize().map(|r| r.map_err(err)).collect()
 }
 
+/// The last rows of `updates.csv`: the tuning examples' per-round summary of the loss's parts.
+pub struct RecentUpdates(Vec<UpdateRow>);
+
+impl RecentUpdates {
+    /// The last `n` rows of `path` (fewer if it has fewer).
+    pub fn read(path: &Path, n: usize) -> Result<Self> {
+        let mut rows = read_rows::<UpdateRow>(path)?;
+        Ok(Self(rows.split_off(rows.len().saturating_sub(n))))
+    }
+
+    /// The mean of one column over those rows (NaN if there are none).
+    pub fn mean(&self, column: impl Fn(&UpdateRow) -> f32) -> f64 {
+        self.0.iter().map(|r| f64::from(column(r))).sum::<f64>() / self.0.len() as f64
+    }
+}
+
 /// Rewrites `path` (atomically) with only the rows that `keep` accepts; returns them.
 /// A resumed run cuts what was measured after its checkpoint, so its curves go on without repeats.
 pub fn truncate_rows<T: Serialize + DeserializeOwned>(path: &Path, keep: impl Fn(&T) -> bool) -> Result<Vec<T>> {
@@ -182,6 +198,36 @@ mod tests {
         assert!(e.contains("rows.csv") && e.contains("field"), "{e}");
         assert!(truncate_rows(&path, |_: &Row| true).is_err());
         assert_eq!(std::fs::read_to_string(&path).unwrap(), torn);
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
+    fn recent_updates_average_only_the_last_rows() {
+        let dir = std::env::temp_dir().join(format!("macfn-metrics-means-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("updates.csv");
+        std::fs::remove_file(&path).ok();
+        let mut log = CsvLog::open(&path).unwrap();
+        for u in 1..=4u64 {
+            let x = u as f32;
+            let row = UpdateRow {
+                update: u,
+                loss: x,
+                terminal: 10.0 * x,
+                non_terminal: 0.0,
+                mean_log_inflow: 0.0,
+                mean_log_outflow: 0.0,
+                inverse_loss: 0.0,
+                episodes: 1,
+                parent_rms: f32::NAN,
+            };
+            log.row(&row).unwrap();
+        }
+        let recent = RecentUpdates::read(&path, 2).unwrap();
+        assert_eq!(recent.mean(|r| r.loss), 3.5);
+        assert_eq!(recent.mean(|r| r.terminal), 35.0);
+        assert_eq!(RecentUpdates::read(&path, 10).unwrap().mean(|r| r.loss), 2.5, "fewer rows than asked: all of them");
+        assert!(RecentUpdates::read(&dir.join("none.csv"), 2).unwrap().mean(|r| r.loss).is_nan());
         std::fs::remove_dir_all(&dir).ok();
     }
 }
