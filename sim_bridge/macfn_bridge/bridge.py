@@ -37,6 +37,7 @@ from macfn_bridge.contract import Contract
 from macfn_bridge.diagnostics import Reporter, Totals
 from macfn_bridge.envs import MultiAgentEnv, Vec, check_action
 from macfn_bridge.inbox import Inbox
+from macfn_bridge.loglimit import LogLimit, clip
 from macfn_bridge.payload import Command, CommandDone, CommandError, End, EpisodeEvent, Mode, Shutdown, Stamp, Start, parse_command
 from macfn_bridge.payload import Timing as TimingPayload
 from macfn_bridge.wire import Malformed, RawClock, RawJointState, read_joint_state
@@ -113,6 +114,9 @@ class Bridge:
         self._missing = 0  # actions still to come for the current step
         self._answered: list[OrderedDict[int, None]] = [OrderedDict() for _ in range(n)]
         self._terminal: OrderedDict[int, None] = OrderedDict()
+        # One bad peer floods the log at most this much (every bad message is still counted).
+        self._command_log = LogLimit()
+        self._action_log = [LogLimit() for _ in range(n)]
 
         pub, name = node.create_publisher, contract.relative
         self.pub_task = pub(String, name("task"), self._qos("task"))
@@ -175,38 +179,56 @@ class Bridge:
         return self.contract.qos(key)
 
     # ---- callbacks (main thread, from Inbox.poll) ----
+    # Neither raises for any message: a malformed one is counted, logged (rate-limited) and
+    # ignored, and the bridge goes on.
 
     def _on_command(self, msg: String) -> None:
         try:
             cmd = parse_command(msg.data)
-        except CommandError as e:
-            self.totals.refused[e.fault] += 1
-            self.log.error(f"ignoring malformed command {msg.data!r}: {e}")
+        except Exception as e:  # a CommandError; anything else (a fault of the reader) leaves the text unread too
+            fault, why = (e.fault, str(e)) if isinstance(e, CommandError) else ("not_json", f"{type(e).__name__}: {e}")
+            if (line := self._refuse_command(fault, f"ignoring malformed command {clip(repr(msg.data))}: {clip(why)}")) is not None:
+                self.log.error(line)
             return
         cid = cmd.command
         if cid in self._seen_commands:
-            self.totals.refused["duplicate_id"] += 1
-            self.log.warning(f"ignoring duplicate command id {cid}")
+            if (line := self._refuse_command("duplicate_id", f"ignoring duplicate command id {cid}")) is not None:
+                self.log.warning(line)
             return
         self._seen_commands.add(cid)
         self.totals.accepted += 1
         self.commands.append(cmd)
+
+    def _refuse_command(self, fault: str, text: str) -> str | None:
+        """Counts a refused command; the line to log about it, or None (rate limit)."""
+        self.totals.refused[fault] += 1
+        return self._command_log.line(text, time.monotonic())
+
+    def _reject_action(self, i: int, why: str) -> None:
+        self.counters.rejected[i] += 1
+        text = f"rejected action of agent {i} at step {self._step.t} (episode {self.episode - 1}): {clip(why)}"
+        if (line := self._action_log[i].line(text, time.monotonic())) is not None:
+            self.log.warning(line)
 
     def _on_action(self, i: int, raw: bytes) -> None:
         s = self._step
         try:
             ns, effort = read_joint_state(raw)
         except Malformed as e:
-            self.counters.rejected[i] += 1
-            self.log.warning(f"rejected action of agent {i} at step {s.t} (episode {self.episode - 1}): {e}")
+            self._reject_action(i, str(e))
+            return
+        except Exception as e:  # read_joint_state raises Malformed only; anything else still leaves the bytes unread
+            self._reject_action(i, f"unreadable JointState: {type(e).__name__}: {e}")
             return
         if ns in self._terminal and ns not in self._answered[i]:
             self._remember(i, ns)  # the answer to a terminal observation: expected, unused
         elif ns == s.stamp and s.actions[i] is None:
-            why = check_action(self.spec, i, effort)
+            try:
+                why = check_action(self.spec, i, effort)
+            except Exception as e:  # check_action takes any floats; should it fail, the action is still not valid
+                why = f"unreadable effort: {type(e).__name__}: {e}"
             if why is not None:
-                self.counters.rejected[i] += 1
-                self.log.warning(f"rejected action of agent {i} at step {s.t} (episode {self.episode - 1}): {why}")
+                self._reject_action(i, why)
                 return
             s.actions[i] = np.array(effort, dtype=np.float64)
             self._missing -= 1

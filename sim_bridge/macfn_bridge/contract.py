@@ -20,9 +20,9 @@ if TYPE_CHECKING:
 
 ENV_VAR = "MACFN_TOPICS"
 NAMESPACE_ENV = "MACFN_NAMESPACE"
-# Topics of the bridge's diagnostics and visualisation (issue 15), used when the contract file
-# does not name them. TODO(issue 15): move them into msgs/topics.toml (the Rust `Topics` denies
-# unknown keys, so the Rust side must learn them in the same change); the file's entry wins.
+# Topics of the bridge's visualisation (--markers) that msgs/topics.toml does not name (the
+# Rust `Topics` denies unknown keys, so a key in the file needs the Rust side to know it too);
+# an entry in the file wins.
 EXTRA_TOPICS = {
     "markers": "/macfn/markers",  # visualization_msgs/msg/MarkerArray, frame world (--markers)
     "pose": "/agent_{i}/pose",  # geometry_msgs/msg/PoseStamped, frame world (--markers)

@@ -10,7 +10,8 @@ One DiagnosticStatus per concern, named `<node>: <concern>` (the node's name, so
                         rejected (malformed CDR, wrong length, non-finite, outside the box),
                         stale (a stamp that is not the awaited one), duplicate (a second
                         answer to a stamp); WARN while any of them rose since the last report
-    <node>: commands    accepted commands, and the refused ones by fault: not_json,
+    <node>: commands    accepted commands, and the refused ones by fault: not_json (not a
+                        JSON object that can be read: not JSON, nested too deep, ...),
                         unknown_op, bad_field (payload.CommandError: a missing field, a
                         negative count, ...), duplicate_id (an id seen before); undecodable
                         messages dropped by the inbox; WARN while any refusal rose

@@ -15,11 +15,14 @@ twice); services, timers and guard conditions of the node are not served.
 
 from __future__ import annotations
 
+import time
 from collections.abc import Sequence
 
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.subscription import Subscription
+
+from macfn_bridge.loglimit import LogLimit
 
 SLICE_S = 0.1  # longest single rcl_wait: Python signal handlers run between two
 
@@ -31,7 +34,8 @@ class Inbox:
         self._by_ptr = {s.handle.pointer: s for s in self.subs}
         self._ws = _rclpy.WaitSet(len(self.subs), 0, 0, 0, 0, 0, node.context.handle)
         self.taken = 0  # messages taken over the Inbox's life
-        self.dropped = 0  # messages that could not be decoded (logged), over the Inbox's life
+        self.dropped = 0  # messages that could not be decoded (logged, rate-limited), over the Inbox's life
+        self._drop_log = LogLimit()
 
     def poll(self, timeout: float) -> int:
         """Waits up to `timeout` seconds, but never more than SLICE_S, for a message on any
@@ -58,8 +62,10 @@ class Inbox:
                 try:
                     got = s.handle.take_message(s.msg_type, s.raw)
                 except Exception as e:  # rclpy raises plain RuntimeErrors for bytes it cannot decode
-                    self.node.get_logger().error(f"dropping an undecodable message on {s.topic_name}: {e}")
                     self.dropped += 1
+                    line = self._drop_log.line(f"dropping an undecodable message on {s.topic_name}: {e}", time.monotonic())
+                    if line is not None:
+                        self.node.get_logger().error(line)
                     break
                 if got is None:
                     break

@@ -2,25 +2,32 @@
 msgs/src/payload.rs (the Rust types are the contract; msgs/tests/data/ holds fixtures
 that both sides parse and re-encode, msgs/tests/fixtures.rs and tests/test_payload.py).
 
-`to_json()` writes what the bridge has always written: `json.dumps` with its default
-separators and the keys in the order of the fields here. `from_json()` / the `parse_*`
-functions accept what serde accepts for the Rust type, no more: integers must be JSON
-integers in the Rust type's range, floats may be integers, strings are strings, an enum
-value must be one of its names, a missing field is an error unless the Rust field has a
-default, and unknown fields are ignored (except in `Arena` and `Diversity`, which deny
-them, like the Rust types). NaN/Infinity literals and duplicate keys are refused, as serde_json does.
-A value that does not fit raises `PayloadError` naming the payload, the field and the value.
+`to_json()` writes `json.dumps` with its default separators (strict_json.dumps) and the
+keys in the order of the fields here. `from_json()` / the `parse_*` functions read the text
+with strict_json.loads and accept what serde accepts for the Rust type, no more: integers
+must be JSON integers in the Rust type's range, floats may be integers, strings are strings,
+an enum value must be one of its names, a missing field is an error unless the Rust field
+has a default, and unknown fields are ignored (except in `Arena` and `Diversity`, which deny
+them, like the Rust types). NaN/Infinity literals, duplicate keys and nesting deeper than
+serde_json's recursion limit are refused, as serde_json does. A text that does not fit
+raises `PayloadError` naming the payload, and the field and the value where there is one;
+no text makes a parser raise anything else.
 """
 
 from __future__ import annotations
 
-import json
-import math
 from dataclasses import dataclass, field
-from typing import Any, Literal, TypeAlias, TypeVar, cast
+from typing import Any, Literal, TypeAlias
+
+# The reader's names that payload users import from here too.
+from macfn_bridge.strict_json import U64 as U64
+from macfn_bridge.strict_json import Obj as Obj
+from macfn_bridge.strict_json import PayloadError as PayloadError
+from macfn_bridge.strict_json import Reader, guarded, is_int, is_number, tag
+from macfn_bridge.strict_json import dumps as dumps
+from macfn_bridge.strict_json import loads as loads
 
 NS = 1_000_000_000
-U64 = 2**64 - 1
 
 Mode: TypeAlias = Literal["sample", "greedy"]
 Status: TypeAlias = Literal["complete", "aborted"]
@@ -28,166 +35,6 @@ ClosedByName: TypeAlias = Literal["command", "split"]
 MODES: tuple[Mode, ...] = ("sample", "greedy")
 STATUSES: tuple[Status, ...] = ("complete", "aborted")
 CLOSED_BY: tuple[ClosedByName, ...] = ("command", "split")
-
-Obj: TypeAlias = dict[str, Any]
-E = TypeVar("E", bound=str)
-
-
-class PayloadError(ValueError):
-    """A JSON text that is not the payload it should be."""
-
-
-# ---- reading JSON values, with the checks serde makes ----
-
-
-def _refuse_constant(name: str) -> float:
-    raise PayloadError(f"{name} is not JSON")
-
-
-def _no_duplicates(pairs: list[tuple[str, Any]]) -> Obj:
-    d: Obj = {}
-    for k, v in pairs:
-        if k in d:
-            raise PayloadError(f"duplicate field {k!r}")
-        d[k] = v
-    return d
-
-
-def loads(text: str | bytes, what: str) -> Obj:
-    """The JSON object in `text` (strict JSON: no NaN/Infinity, no duplicate keys)."""
-    try:
-        v = json.loads(text, parse_constant=_refuse_constant, object_pairs_hook=_no_duplicates)
-    except PayloadError as e:
-        raise PayloadError(f"{what}: {e}") from None
-    except (ValueError, TypeError) as e:  # json.JSONDecodeError, UnicodeDecodeError
-        raise PayloadError(f"{what}: not JSON: {e}") from None
-    if not isinstance(v, dict):
-        raise PayloadError(f"{what}: expected a JSON object, got {type(v).__name__}")
-    return cast(Obj, v)
-
-
-class _Reader:
-    """Typed access to the fields of one JSON object, errors naming `what` and the field."""
-
-    def __init__(self, d: Any, what: str):
-        if not isinstance(d, dict):
-            raise PayloadError(f"{what}: expected a JSON object, got {d!r}")
-        self.d, self.what = cast(Obj, d), what
-
-    def _get(self, key: str) -> Any:
-        if key not in self.d:
-            raise PayloadError(f"{self.what}: missing field {key!r}")
-        return self.d[key]
-
-    def fail(self, key: str, expected: str, v: Any) -> PayloadError:
-        return PayloadError(f"{self.what}: field {key!r} must be {expected}, got {v!r}")
-
-    def integer(self, key: str, lo: int = 0, hi: int = U64) -> int:
-        v = self._get(key)
-        if not _is_int(v) or not lo <= v <= hi:
-            raise self.fail(key, f"an integer in [{lo}, {hi}]", v)
-        return cast(int, v)
-
-    def number(self, key: str) -> float:
-        v = self._get(key)
-        if not _is_number(v):
-            raise self.fail(key, "a finite number", v)
-        return float(v)
-
-    def string(self, key: str, default: str | None = None) -> str:
-        if default is not None and key not in self.d:
-            return default
-        v = self._get(key)
-        if not isinstance(v, str):
-            raise self.fail(key, "a string", v)
-        return v
-
-    def boolean(self, key: str) -> bool:
-        v = self._get(key)
-        if not isinstance(v, bool):
-            raise self.fail(key, "true or false", v)
-        return v
-
-    def enum(self, key: str, names: tuple[E, ...]) -> E:
-        v = self._get(key)
-        if v not in names:
-            raise self.fail(key, " or ".join(repr(n) for n in names), v)
-        return cast(E, v)
-
-    def ints(self, key: str) -> list[int]:
-        v = self._get(key)
-        if not isinstance(v, list) or not all(_is_int(x) and 0 <= x <= U64 for x in v):
-            raise self.fail(key, "a list of integers >= 0", v)
-        return list(v)
-
-    def floats(self, key: str) -> list[float]:
-        v = self._get(key)
-        if not isinstance(v, list) or not all(_is_number(x) for x in v):
-            raise self.fail(key, "a list of finite numbers", v)
-        return [float(x) for x in v]
-
-    def strs(self, key: str, optional: bool = False) -> list[str]:
-        """A list of strings; `optional`: absent means empty (serde's default Vec, which
-        has no null)."""
-        if optional and key not in self.d:
-            return []
-        v = self._get(key)
-        if not isinstance(v, list) or not all(isinstance(x, str) for x in v):
-            raise self.fail(key, "a list of strings", v)
-        return list(v)
-
-    def obj(self, key: str) -> Any:
-        return self._get(key)
-
-    def float_rows(self, key: str) -> list[list[float]]:
-        v = self._get(key)
-        if not isinstance(v, list) or not all(isinstance(r, list) and all(_is_number(x) for x in r) for r in v):
-            raise self.fail(key, "a list of lists of finite numbers", v)
-        return [[float(x) for x in r] for r in v]
-
-    def str_rows(self, key: str) -> list[list[str]]:
-        v = self._get(key)
-        if not isinstance(v, list) or not all(isinstance(r, list) and all(isinstance(x, str) for x in r) for r in v):
-            raise self.fail(key, "a list of lists of strings", v)
-        return [list(r) for r in v]
-
-    def pair(self, key: str) -> list[Any]:
-        v = self._get(key)
-        if not isinstance(v, list) or len(v) != 2:
-            raise self.fail(key, "a list of 2 values", v)
-        return v
-
-    def deny_unknown(self, known: tuple[str, ...]) -> None:
-        extra = sorted(set(self.d) - set(known))
-        if extra:
-            raise PayloadError(f"{self.what}: unknown field(s) {', '.join(map(repr, extra))}")
-
-
-def _is_int(v: Any) -> bool:
-    return isinstance(v, int) and not isinstance(v, bool)
-
-
-def _is_number(v: Any) -> bool:
-    """A JSON number that fits a finite f64 (json.loads makes 1e400 inf; serde_json refuses it)."""
-    if isinstance(v, bool) or not isinstance(v, (int, float)):
-        return False
-    try:
-        return math.isfinite(v)
-    except OverflowError:  # an int beyond the f64 range
-        return False
-
-
-def _tag(d: Obj, tag: str, what: str) -> str:
-    t = d.get(tag)
-    if t is None:
-        raise PayloadError(f"{what}: missing field {tag!r}")
-    if not isinstance(t, str):
-        raise PayloadError(f"{what}: field {tag!r} must be a string, got {t!r}")
-    return t
-
-
-def dumps(d: Obj) -> str:
-    return json.dumps(d)
 
 
 # ---- the payloads ----
@@ -209,7 +56,7 @@ class Stamp:
 
     @classmethod
     def from_dict(cls, d: Any, what: str) -> Stamp:
-        r = _Reader(d, what)
+        r = Reader(d, what)
         return cls(r.integer("sec", -(2**31), 2**31 - 1), r.integer("nanosec", 0, 2**32 - 1))
 
 
@@ -226,12 +73,12 @@ class Arena:
 
     @classmethod
     def from_dict(cls, d: Any, what: str = "Arena") -> Arena:
-        r = _Reader(d, what)
+        r = Reader(d, what)
         r.deny_unknown(("position", "bounds", "proportional_target"))
         p, b = r.pair("position"), r.pair("bounds")
-        if not all(_is_int(x) and 0 <= x <= U64 for x in p):
+        if not all(is_int(x) and 0 <= x <= U64 for x in p):
             raise r.fail("position", "2 integers >= 0", p)
-        if not all(_is_number(x) for x in b):
+        if not all(is_number(x) for x in b):
             raise r.fail("bounds", "2 finite numbers", b)
         return cls((p[0], p[1]), (float(b[0]), float(b[1])), r.boolean("proportional_target"))
 
@@ -250,7 +97,7 @@ class Diversity:
 
     @classmethod
     def from_dict(cls, d: Any, what: str = "Diversity") -> Diversity:
-        r = _Reader(d, what)
+        r = Reader(d, what)
         r.deny_unknown(("valid_return", "distance"))
         distance = r.number("distance")
         if not distance > 0:  # as the Rust Task checks
@@ -294,7 +141,7 @@ class TaskInfo:
 
     @classmethod
     def from_dict(cls, d: Any) -> TaskInfo:
-        r = _Reader(d, "TaskInfo")
+        r = Reader(d, "TaskInfo")
         arena = r.d.get("arena")
         diversity = r.d.get("diversity")
         return cls(
@@ -314,6 +161,7 @@ class TaskInfo:
         )
 
     @classmethod
+    @guarded("TaskInfo")
     def from_json(cls, text: str | bytes) -> TaskInfo:
         return cls.from_dict(loads(text, "TaskInfo"))
 
@@ -357,7 +205,8 @@ CommandFault: TypeAlias = Literal["not_json", "unknown_op", "bad_field"]
 
 class CommandError(PayloadError):
     """A text that is not a Command, and why in one word (`fault`, a diagnostics counter):
-    "not_json" (not a JSON object), "unknown_op" (`op` missing or neither run nor shutdown),
+    "not_json" (not a JSON object that can be read: not JSON, a duplicate key, nested too
+    deep, too large), "unknown_op" (`op` missing or neither run nor shutdown),
     "bad_field" (a field missing or out of range, e.g. a negative `episodes`)."""
 
     def __init__(self, message: str, fault: CommandFault):
@@ -365,6 +214,7 @@ class CommandError(PayloadError):
         self.fault: CommandFault = fault
 
 
+@guarded("Command", lambda message: CommandError(message, "not_json"))
 def parse_command(text: str | bytes) -> Command:
     """A `/macfn/command` payload; `CommandError` says what is wrong with any other text."""
     try:
@@ -374,15 +224,15 @@ def parse_command(text: str | bytes) -> Command:
     op = d.get("op")
     if op not in ("run", "shutdown"):
         try:
-            op = _tag(d, "op", "Command")  # missing, or not a string
+            op = tag(d, "op", "Command")  # missing, or not a string
         except PayloadError as e:
             raise CommandError(str(e), "unknown_op") from None
         raise CommandError(f"Command: unknown op {op!r}, expected 'run' or 'shutdown'", "unknown_op")
     try:
         if op == "run":
-            r = _Reader(d, "Command run")
+            r = Reader(d, "Command run")
             return Run(r.integer("command"), r.integer("episodes"), r.enum("mode", MODES))
-        return Shutdown(_Reader(d, "Command shutdown").integer("command"))
+        return Shutdown(Reader(d, "Command shutdown").integer("command"))
     except PayloadError as e:
         raise CommandError(str(e), "bad_field") from None
 
@@ -443,7 +293,7 @@ class Timing:
 
     @classmethod
     def from_dict(cls, d: Any) -> Timing:
-        r = _Reader(d, "command_done: timing")
+        r = Reader(d, "command_done: timing")
         return cls(r.number("sim_s"), r.number("publish_s"), r.number("wait_s"), r.integer("steps"))
 
 
@@ -480,18 +330,19 @@ class CommandDone:
 EpisodeEvent: TypeAlias = Start | End | CommandDone
 
 
+@guarded("EpisodeEvent")
 def parse_episode_event(text: str | bytes) -> EpisodeEvent:
     d = loads(text, "EpisodeEvent")
-    ev = _tag(d, "event", "EpisodeEvent")
+    ev = tag(d, "event", "EpisodeEvent")
     if ev == "start":
-        r = _Reader(d, "EpisodeEvent start")
+        r = Reader(d, "EpisodeEvent start")
         return Start(r.integer("episode"), r.integer("command"), r.integer("seed"), r.enum("mode", MODES), Stamp.from_dict(r.obj("stamp"), "start: stamp"))
     if ev == "end":
-        r = _Reader(d, "EpisodeEvent end")
+        r = Reader(d, "EpisodeEvent end")
         return End(r.integer("episode"), r.integer("command"), r.enum("status", STATUSES), r.string("reason", default=""), r.integer("steps"),
                    r.number("return"), Stamp.from_dict(r.obj("stamp"), "end: stamp"))  # fmt: skip
     if ev == "command_done":
-        r = _Reader(d, "EpisodeEvent command_done")
+        r = Reader(d, "EpisodeEvent command_done")
         extra = {k: r.ints(k) if k in d else None for k in ("rejected", "stale", "duplicate")}
         timing = Timing.from_dict(d["timing"]) if "timing" in d else None
         return CommandDone(r.integer("command"), r.integer("episodes"), r.integer("aborted"), r.floats("returns"), extra["rejected"],
@@ -519,8 +370,9 @@ class AgentStatus:
         return dumps(self.to_dict())
 
     @classmethod
+    @guarded("AgentStatus")
     def from_json(cls, text: str | bytes) -> AgentStatus:
-        r = _Reader(loads(text, "AgentStatus"), "AgentStatus")
+        r = Reader(loads(text, "AgentStatus"), "AgentStatus")
         return cls(r.integer("agent"), r.integer("received_version"), r.integer("running_version"), r.integer("rejected"))
 
 
@@ -564,13 +416,14 @@ class BagClosed:
 BagEvent: TypeAlias = BagReady | BagClosed
 
 
+@guarded("BagEvent")
 def parse_bag_event(text: str | bytes) -> BagEvent:
     d = loads(text, "BagEvent")
-    ev = _tag(d, "event", "BagEvent")
+    ev = tag(d, "event", "BagEvent")
     if ev == "ready":
-        return BagReady(_Reader(d, "BagEvent ready").string("file"))
+        return BagReady(Reader(d, "BagEvent ready").string("file"))
     if ev == "closed":
-        r = _Reader(d, "BagEvent closed")
+        r = Reader(d, "BagEvent closed")
         command = None if d.get("command") is None else r.integer("command")
         closed = BagClosed(r.string("path"), r.enum("closed_by", CLOSED_BY), command, r.integer("messages"), r.strs("split_files", optional=True))
         if closed.closed_by == "command" and command is None:

@@ -12,6 +12,7 @@ from std_msgs.msg import String
 
 from fake_agents import NS, Domain, start_run, stop
 from macfn_bridge.diagnostics import Reporter, Totals
+from macfn_bridge.loglimit import LogLimit, clip
 
 STEP_NS = 10_000_000
 T = 12
@@ -119,3 +120,14 @@ def test_diagnostics_count_bad_actions_and_bad_commands(tmp_path: Path, cleanup,
         assert why in text, why
         if not why.startswith("ignoring"):
             assert f"ignoring malformed command {data!r}" in text
+
+
+def test_log_limit_lets_a_burst_through_then_one_line_a_period() -> None:
+    lim = LogLimit(burst=3, period_s=1.0)
+    assert [lim.line(f"bad {k}", 10.0) for k in range(5)] == ["bad 0", "bad 1", "bad 2", None, None]
+    assert lim.line("bad 5", 10.5) is None  # half a line refilled
+    assert lim.line("bad 6", 11.0) == "bad 6 (3 similar line(s) before this one not logged)"  # one line a second
+    assert lim.line("bad 7", 11.0) is None
+    assert [lim.line(f"bad {k}", 100.0) for k in (8, 9, 10, 11)] == [  # refilled, up to the burst
+        "bad 8 (1 similar line(s) before this one not logged)", "bad 9", "bad 10", None]  # fmt: skip
+    assert clip("x" * 300) == "x" * 300 and clip("x" * 301) == "x" * 300 + "... (301 characters)"

@@ -199,8 +199,8 @@ def test_prey_reward_is_the_documented_formula(task: str) -> None:
 
 
 def test_the_sharper_rewards_spread_more_than_the_reference_forms() -> None:
-    """The reason for the change (README): under uniform actions the new forms' sd(log R)
-    is several times the k = 0.3 forms' (measured 0.73 vs 0.14 food, 0.43 vs 0.12 prey)."""
+    """Why the tasks use k = 1 (README): under uniform actions their sd(log R) is several
+    times the k = 0.3 forms' (measured 0.73 vs 0.14 food, 0.43 vs 0.12 prey)."""
     sd = {}
     for task in FORMS:
         env = make_env(task, 3)

@@ -1,23 +1,27 @@
 """The payload classes (macfn_bridge/payload.py) against the wire fixtures shared with the
-Rust types (msgs/tests/data/, README there; msgs/tests/fixtures.rs reads the same files),
-and against the exact strings the bridge published before these classes existed."""
+Rust types (msgs/tests/data/, README there; msgs/tests/fixtures.rs reads the same files)
+and against exact strings captured from the bridge over DDS; the strict JSON reader
+(macfn_bridge/strict_json.py): its depth limit and its errors."""
 
 from __future__ import annotations
 
 import dataclasses
 import importlib.util
 import json
+import random
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import pytest
 
+from macfn_bridge import payload, strict_json
 from macfn_bridge.envs import make_env
 from macfn_bridge.payload import (
-    AgentStatus, Arena, CommandDone, CommandError, End, PayloadError, Run, Shutdown, Stamp, Start, TaskInfo, Timing,
+    AgentStatus, Arena, CommandDone, CommandError, End, PayloadError, Run, Shutdown, Stamp, Start, TaskInfo, Timing, loads,
     parse_bag_event, parse_command, parse_episode_event,
 )  # fmt: skip
+from macfn_bridge.strict_json import MAX_DEPTH, guarded, too_deep
 
 DATA = Path(__file__).resolve().parents[2] / "msgs" / "tests" / "data"
 PARSERS: dict[str, Callable[[str], Any]] = {
@@ -75,8 +79,8 @@ def test_generated_fixtures_are_what_the_bridge_writes() -> None:
         assert (DATA / name).read_text() == text, f"{name}: run msgs/tests/data/generate.py"
 
 
-# What the bridge published over DDS before payload.py (captured from its subscribers, same
-# arguments; the timing seconds, wall-clock, made up): the classes must write exactly these bytes.
+# Strings the bridge published over DDS, captured from its subscribers (same arguments; the
+# timing seconds, wall-clock, made up): the classes must write exactly these bytes.
 BEFORE = {
     "point-robot": '{"task": "point-robot", "n_agents": 1, "obs_dims": [2], "action_dims": [1], "action_low": [[-1.0]], '
     '"action_high": [[1.0]], "state_dim": 2, "episode_len": 12, "seed": 0, "obs_labels": [["x", "y"]], "action_labels": [["heading"]]}',
@@ -90,7 +94,7 @@ ARENA = ', "arena": {"position": [0, 1], "bounds": [-1.0, 13.0], "proportional_t
 
 
 def test_the_bridge_writes_the_bytes_it_wrote_before() -> None:
-    # the TaskInfo of before, with the new arena as the last key
+    # the captured TaskInfo, with `arena` as the last key
     assert make_env("point-robot").spec.task_info(0).to_json() == BEFORE["point-robot"][:-1] + ARENA
     assert Start(2, 8, 7, "greedy", Stamp.of_ns(3_000_000_000)).to_json() == BEFORE["start"]
     why = "no valid action from agent(s) 1 at step 3 within 0.5 s"
@@ -131,3 +135,105 @@ def test_commands_parse_and_errors_name_the_field() -> None:
             parse_command(text)
         assert why in str(e.value) and e.value.fault == fault, (text, str(e.value), e.value.fault)
         assert isinstance(e.value, PayloadError)
+
+
+def nested_objects(depth: int) -> str:
+    """An object `depth` levels deep: {"a": {"a": ... 1 ...}}."""
+    return '{"a": ' * depth + "1" + "}" * depth
+
+
+def nested_arrays(depth: int) -> str:
+    """An object holding arrays, `depth` levels in all: {"a": [[...[]...]]}."""
+    return '{"a": ' + "[" * (depth - 1) + "]" * (depth - 1) + "}"
+
+
+def test_depth_limit_refuses_deep_texts_without_parsing_them(monkeypatch: pytest.MonkeyPatch) -> None:
+    def no_json(*args: Any, **kwargs: Any) -> Any:
+        raise AssertionError("json.loads called on a text nested too deep")
+
+    monkeypatch.setattr(strict_json.json, "loads", no_json)
+    for text, at in [("[" * 5000, MAX_DEPTH), ('{"a":' * 5000, 5 * MAX_DEPTH), ("[" * 5000 + "]" * 5000, MAX_DEPTH),
+                     (nested_objects(MAX_DEPTH + 1), 6 * MAX_DEPTH), (nested_arrays(MAX_DEPTH + 1), 6 + MAX_DEPTH - 1)]:  # fmt: skip
+        with pytest.raises(PayloadError) as e:
+            loads(text, "Command")
+        assert str(e.value) == f"Command: nesting too deep: more than {MAX_DEPTH} levels of arrays and objects (at character {at})"
+        assert text[at] in "[{" and too_deep(text) == at
+    for parse, what in [(parse_command, "Command"), (parse_episode_event, "EpisodeEvent"), (parse_bag_event, "BagEvent"),
+                        (TaskInfo.from_json, "TaskInfo"), (AgentStatus.from_json, "AgentStatus")]:  # fmt: skip
+        for text in ("[" * 5000, '{"a":' * 5000, b"[" * 5000):
+            with pytest.raises(PayloadError, match=f"^{what}: nesting too deep: more than {MAX_DEPTH} levels"):
+                parse(text)
+    with pytest.raises(CommandError) as ce:
+        parse_command("[" * 5000)
+    assert ce.value.fault == "not_json"
+
+
+def test_depth_limit_exactly_at_the_limit_is_read() -> None:
+    assert MAX_DEPTH == 127  # serde_json's: it refuses 128 levels, as the Rust payload types do
+    for text in (nested_objects(MAX_DEPTH), nested_arrays(MAX_DEPTH)):
+        assert too_deep(text) is None and isinstance(loads(text, "X"), dict)
+        with pytest.raises(PayloadError, match="nesting too deep"):
+            loads('{"a": [' + text[6:-1] + "]}", "X")  # its value in an array: one level more
+    # a deep value in an unknown field is ignored up to the limit, as serde ignores it
+    run = '{"op": "run", "command": 1, "episodes": 2, "mode": "sample", "x": ' + "[" * (MAX_DEPTH - 1) + "]" * (MAX_DEPTH - 1) + "}"
+    assert parse_command(run) == Run(1, 2, "sample")
+    with pytest.raises(CommandError, match="^Command: nesting too deep"):
+        parse_command(run.replace('"x": ', '"x": [', 1).replace("]}", "]]}"))
+
+
+def test_depth_counts_no_brackets_inside_strings() -> None:
+    deep = "[" * 5000 + "{" * 5000
+    for value in (deep, '\\"' + deep, deep + "\\\\", '\\\\\\"]]]' + deep, "\\u005b" * 5000):
+        text = json.dumps({"a": value, "b": [value], value: 1})
+        assert too_deep(text) is None
+        d = loads(text, "X")
+        assert d["a"] == d["b"][0] == value and d[value] == 1
+    # a string ends at the first quote not escaped: brackets after it count again
+    head = '{"a": "\\\\", '  # the string holds one backslash: its quote is not escaped
+    assert too_deep(head + "[" * 200) == len(head) + MAX_DEPTH - 1  # the "[" of level MAX_DEPTH + 1
+    assert too_deep('{"a": "' + "[" * 200) is None  # unterminated: not JSON, which json.loads says
+    with pytest.raises(PayloadError, match="^X: not JSON: Unterminated string"):
+        loads('{"a": "' + "[" * 200, "X")
+
+
+def test_recursion_and_memory_errors_become_payload_errors(monkeypatch: pytest.MonkeyPatch) -> None:
+    for exc, why in [(RecursionError, "nesting too deep to read"), (MemoryError, "too large to read")]:
+
+        def fail(*args: Any, exc: type[BaseException] = exc, **kwargs: Any) -> Any:
+            raise exc()
+
+        with monkeypatch.context() as m:  # in json.loads
+            m.setattr(strict_json.json, "loads", fail)
+            with pytest.raises(PayloadError, match=f"^TaskInfo: {why}$"):
+                TaskInfo.from_json("{}")
+        with monkeypatch.context() as m:  # after it, in a payload class
+            m.setattr(payload, "Run", fail)
+            with pytest.raises(CommandError, match=f"^Command: {why}$") as e:
+                parse_command('{"op": "run", "command": 1, "episodes": 2, "mode": "sample"}')
+            assert e.value.fault == "not_json"
+
+        @guarded("Thing")
+        def parse(text: str) -> int:
+            raise exc()
+
+        with pytest.raises(PayloadError, match=f"^Thing: {why}$"):
+            parse("x")
+
+
+def test_no_mangled_fixture_makes_a_parser_raise_anything_but_payload_error() -> None:
+    """Every fixture cut short at each character, and with pieces of JSON and other text put in
+    at random places: each parser returns or raises PayloadError, nothing else."""
+    rng = random.Random(0)
+    pieces = ["[", "]", "{", "}", '"', "\\", ",", ":", "1e400", "NaN", "null", "true", "9" * 5000, '"\\ud800"', "\x00", "\xff",
+              "18446744073709551616", "[" * 5000, '{"a":' * 500]  # fmt: skip
+    for name in GOOD + BAD:
+        text = (DATA / name).read_text().rstrip("\n")
+        texts = [text[:k] for k in range(len(text))]
+        for _ in range(200):
+            k = rng.randrange(len(text))
+            texts.append(text[:k] + rng.choice(pieces) + text[k + rng.randrange(8) :])
+        for t in texts:
+            try:
+                PARSERS[kind(name)](t)
+            except PayloadError:
+                pass

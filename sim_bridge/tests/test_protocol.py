@@ -1,5 +1,6 @@
 """The bridge's protocol over real DDS: a bridge subprocess and rclpy fake agents, each
-test on its own ROS_DOMAIN_ID (61-65 plus $MACFN_DOMAIN_OFFSET, conftest.domain_id)."""
+test on its own ROS_DOMAIN_ID (its pytest_protocol_* entry of tests/domains.toml plus
+$MACFN_DOMAIN_OFFSET, conftest.domain_id)."""
 
 from __future__ import annotations
 
@@ -11,9 +12,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from std_msgs.msg import String
 
 from fake_agents import NS, Domain, FakeAgents, start_bridge, start_run, stop
 from macfn_bridge.envs.point import NAVIGATION_EXPONENT, destinations, terminal_reward
+from macfn_bridge.strict_json import MAX_DEPTH
 
 STEP_NS = 10_000_000
 T = 12
@@ -39,6 +42,10 @@ def test_lockstep_events_and_command_done(tmp_path: Path, cleanup, domain: Domai
     assert info["task"] == "robot-navigation-sparse" and info["n_agents"] == 2 and info["seed"] == 5
     assert info["obs_dims"] == [3, 3] and info["action_low"] == [[-1.0], [-1.0]] and info["episode_len"] == 12
 
+    # Nested far deeper than strict_json.MAX_DEPTH (json.loads would raise RecursionError):
+    # refused unread, logged and counted; the bridge goes on with the commands after them.
+    for nested in ("[" * 5000, '{"a":' * 5000):
+        agents.pub_cmd.publish(String(data=nested))
     agents.command({"op": "run", "command": 6, "episodes": 1})  # malformed (no mode): ignored, id 6 not taken
     agents.command({"op": "run", "command": 7, "episodes": 2, "mode": "sample"})
     agents.command({"op": "run", "command": 7, "episodes": 5, "mode": "sample"})  # duplicate id: ignored
@@ -91,6 +98,10 @@ def test_lockstep_events_and_command_done(tmp_path: Path, cleanup, domain: Domai
     assert "rejected=[0, 0] stale=[0, 0] duplicate=[0, 0]" in text
     assert "ignoring duplicate command id 7" in text
     assert """ignoring malformed command '{"op": "run", "command": 6, "episodes": 1}': Command run: missing field 'mode'""" in text
+    deep = [line for line in text.splitlines() if "ignoring malformed command" in line and "nesting too deep" in line]
+    assert len(deep) == 2, text
+    assert all(f"Command: nesting too deep: more than {MAX_DEPTH} levels of arrays and objects" in line for line in deep)
+    assert "ignoring malformed command '[[[[" in deep[0] and "... (5002 characters): " in deep[0]  # the quote clipped
 
 
 def test_timeout_aborts_and_bad_actions_are_rejected(tmp_path: Path, cleanup, domain: Domain) -> None:

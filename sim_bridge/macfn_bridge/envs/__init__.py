@@ -48,7 +48,7 @@ TASKS: dict[str, tuple[Callable[[int], MultiAgentEnv], int]] = {
     "robot-modes-sparse": (lambda n: RobotModesSparse(n_agents=n), 2),
     "food-collection-sparse": (_food, 3),
     "predator-prey-sparse": (_prey, 3),
-    # the MPE rewards before issue 13 (exponent 0.3 on the plain distance), for comparison
+    # the earlier MPE reward forms (exponent 0.3 on the plain distance), kept for comparison
     "food-collection-sparse-k0.3": (_food_reference, 3),
     "predator-prey-sparse-k0.3": (_prey_reference, 3),
     "reacher-2x1-sparse": (_mujoco("reacher-2x1-sparse"), 2),

@@ -63,7 +63,8 @@ class Sharpness(NamedTuple):
 MPE_DISTANCE = 2.0
 FOOD_SHARPNESS = Sharpness(1.0, 0.3, Diversity(valid_return=2.0, distance=MPE_DISTANCE))
 PREY_SHARPNESS = Sharpness(1.0, 1.0, Diversity(valid_return=0.7, distance=MPE_DISTANCE))
-# The forms before issue 13: the CFlowNets reference's exponent on the plain distance.
+# The earlier forms (the *-k0.3 tasks), kept for comparison: the CFlowNets reference's
+# exponent on the plain distance.
 FOOD_REFERENCE = Sharpness(REFERENCE_EXPONENT, 1.0, Diversity(valid_return=2.9, distance=MPE_DISTANCE))
 PREY_REFERENCE = Sharpness(REFERENCE_EXPONENT, 1.0, Diversity(valid_return=0.68, distance=MPE_DISTANCE))
 

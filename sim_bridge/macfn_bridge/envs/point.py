@@ -13,7 +13,7 @@ uses k = 1 (R = sum_j 1 / (d_j^2 + 0.5)): our choice following the paper's words
 the minimum distances between the N destinations and the agents"), sharper than the
 reference so that reaching the destinations shows within a small training budget (with
 k = 0.3 the uniform policy's terminal rewards lie within about 20 % of each other;
-sim_bridge/README.md, issue 6).
+sim_bridge/README.md, "Point robots").
 """
 
 from __future__ import annotations
@@ -156,7 +156,7 @@ class RobotNavigationSparse(_PointRobots):
         return np.concatenate([self.pos.reshape(-1), [self.t / EPISODE_LEN]])
 
 
-# robot-modes-sparse: a sharp, multi-modal target with translation dynamics (issue 13).
+# robot-modes-sparse: a sharp, multi-modal target with translation dynamics.
 MODES_EPISODE_LEN = 4
 MODES_CENTRES = ((1.5, 1.5), (1.5, -1.5), (-1.5, 1.5), (-1.5, -1.5))
 MODES_WIDTH = 0.3  # sigma of each bump
