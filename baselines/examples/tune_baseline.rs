@@ -15,7 +15,7 @@
 
 use std::time::Instant;
 
-use macfn_baselines::{AgentPolicy, BaselineConfig, BaselineLearner, Method, TaskSpec};
+use macfn_baselines::{BaselineConfig, BaselineLearner, BaselinePolicy, Method, TaskSpec};
 use macfn_flow::{AgentSpec, Mode};
 use macfn_sims::{rollout, uniform, Nav, Sim};
 use rand::SeedableRng;
@@ -25,8 +25,8 @@ fn mean(v: &[f32]) -> f32 {
     v.iter().sum::<f32>() / v.len().max(1) as f32
 }
 
-fn run_episode(sim: &mut Nav, policies: &[AgentPolicy], mode: Mode, rng: &mut ChaCha8Rng) -> macfn_sims::Rollout {
-    rollout(sim, rng, |i, o, rng| policies[i].act(o, 1, mode, rng).expect("act"))
+fn run_episode(sim: &mut Nav, policies: &[BaselinePolicy], mode: Mode, rng: &mut ChaCha8Rng) -> macfn_sims::Rollout {
+    rollout(sim, rng, |i, o, rng| policies[i].act(o, mode == Mode::Sample, rng).expect("act"))
 }
 
 fn main() {

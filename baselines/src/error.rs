@@ -17,38 +17,55 @@ pub enum Error {
     /// An episode that does not fit the agents or the state.
     #[error("episode: {0}")]
     Episode(String),
-    /// A slice had the wrong length.
-    #[error("{what}: expected length {expected}, got {got}")]
-    Length {
-        /// What was measured.
-        what: String,
-        /// Expected length.
-        expected: usize,
-        /// Actual length.
-        got: usize,
-    },
-    /// An input held NaN or an infinity.
-    #[error("{what}: value {value} at index {index} is not finite")]
-    NonFinite {
-        /// Which input.
-        what: String,
-        /// Index of the first bad value.
-        index: usize,
-        /// The bad value.
-        value: f32,
-    },
     /// Training asked for before the replay holds a transition.
     #[error("replay buffer is empty: add episodes before training")]
     EmptyReplay,
-    /// The policy file names a kind this build cannot run.
-    #[error("policy file kind {found:?} is not one this build runs (flow, {actor}, {utility})", actor = crate::policy::KIND_ACTOR, utility = crate::policy::KIND_UTILITY)]
-    UnknownKind {
-        /// The "kind" metadata value.
+    /// A policy file of another kind than the one read.
+    #[error("policy file of kind {found:?}, not {expected:?}")]
+    WrongKind {
+        /// The kind asked for.
+        expected: &'static str,
+        /// The file's "kind" metadata value.
         found: String,
     },
-    /// A baseline policy file that is malformed (metadata or tensors).
-    #[error("policy file: {0}")]
-    File(String),
+    /// A policy file whose kind does not fit the method it names.
+    #[error("policy file kind {kind:?} does not fit method {method:?}")]
+    KindOfMethod {
+        /// The file's kind.
+        kind: &'static str,
+        /// The file's method.
+        method: crate::config::Method,
+    },
+    /// A policy file's observation divisors.
+    #[error("policy file: obs_scale {scale:?}: need obs_dim = {obs_dim} finite divisors > 0, or none")]
+    ObsScale {
+        /// The file's obs_dim.
+        obs_dim: usize,
+        /// The divisors.
+        scale: Vec<f32>,
+    },
+    /// A policy file whose network has a zero width or no hidden layer.
+    #[error("policy file: obs_dim {obs_dim}, act_dim {act_dim}, hidden {hidden:?}: no zero widths allowed")]
+    Widths {
+        /// Observation width.
+        obs_dim: usize,
+        /// Action width.
+        act_dim: usize,
+        /// Hidden widths.
+        hidden: Vec<usize>,
+    },
+    /// A policy file's exploration noise.
+    #[error("policy file: explore std {std} must be finite and >= 0")]
+    ExploreStd {
+        /// The standard deviation.
+        std: f32,
+    },
+    /// A utility file's CEM settings.
+    #[error("policy file: cem {cem:?}: need 2 <= elites <= samples <= 65536 and iterations >= 1")]
+    Cem {
+        /// The settings.
+        cem: crate::config::CemConfig,
+    },
     /// A learner checkpoint that is truncated, damaged or not one.
     #[error("baseline checkpoint: {0}")]
     Checkpoint(String),
@@ -61,20 +78,3 @@ pub enum Error {
 
 /// Result with the crate's [`Error`].
 pub type Result<T> = std::result::Result<T, Error>;
-
-/// Error unless `got == expected`.
-pub(crate) fn check_len(what: &str, expected: usize, got: usize) -> Result<()> {
-    if expected == got {
-        Ok(())
-    } else {
-        Err(Error::Length { what: what.to_string(), expected, got })
-    }
-}
-
-/// Error at the first non-finite value.
-pub(crate) fn check_finite(what: &str, xs: &[f32]) -> Result<()> {
-    match xs.iter().position(|x| !x.is_finite()) {
-        None => Ok(()),
-        Some(index) => Err(Error::NonFinite { what: what.to_string(), index, value: xs[index] }),
-    }
-}

@@ -31,7 +31,7 @@ use crate::config::{BaselineConfig, Method};
 use crate::error::{Error, Result};
 use crate::mixer::{Mixer, Qmix, QmixCache};
 use crate::nets::{soft_update, Actor, ActorCache, QCache, QNet};
-use crate::policy::{ActorPolicy, AgentPolicy, Explore, UtilityPolicy};
+use crate::policy::{ActorPolicy, BaselinePolicy, Explore, UtilityPolicy};
 use crate::replay::{joint, Batch, Dims, Replay};
 use crate::weights::meta_for;
 
@@ -319,7 +319,7 @@ impl BaselineLearner {
     }
 
     /// The deployable policy of `agent` (actor or CEM utility, with the current exploration).
-    pub fn policy(&self, agent: usize) -> Result<AgentPolicy> {
+    pub fn policy(&self, agent: usize) -> Result<BaselinePolicy> {
         let spec = self.task.agents.get(agent).ok_or_else(|| Error::Config(format!("agent {agent} out of range (have {})", self.task.agents.len())))?;
         let meta = meta_for(
             &self.task.task,
@@ -334,15 +334,15 @@ impl BaselineLearner {
             self.task.obs_scale.get(agent).cloned().unwrap_or_default(),
         );
         if self.config.method.has_actor() {
-            Ok(AgentPolicy::Actor(ActorPolicy { meta, actor: self.actors[agent].clone() }))
+            Ok(BaselinePolicy::Actor(ActorPolicy { meta, actor: self.actors[agent].clone() }))
         } else {
             let cem = self.config.cem.clone().ok_or_else(|| Error::Config("no [cem] settings".into()))?;
-            Ok(AgentPolicy::Utility(UtilityPolicy { meta, q: self.critics[self.critic_of(agent)].clone(), cem }))
+            Ok(BaselinePolicy::Utility(UtilityPolicy { meta, q: self.critics[self.critic_of(agent)].clone(), cem }))
         }
     }
 
     /// Every agent's policy.
-    pub fn policies(&self) -> Result<Vec<AgentPolicy>> {
+    pub fn policies(&self) -> Result<Vec<BaselinePolicy>> {
         (0..self.task.agents.len()).map(|i| self.policy(i)).collect()
     }
 

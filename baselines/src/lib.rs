@@ -11,8 +11,8 @@
 //! - [`cem`]: the cross-entropy method over Q_i.
 //! - [`replay`]: transitions (s, o, a, r, s', o', done) from `EpisodeData` + global states.
 //! - [`learner`]: [`BaselineLearner`] (`add_episode`, `train(updates)`, `policy(agent)`).
-//! - [`policy`] + [`weights`]: [`AgentPolicy`] { Flow, Actor, Utility }, `from_bytes`
-//!   dispatching on the file's "kind", `act(obs, k, mode, rng)` like the flow policy's.
+//! - [`policy`] + [`weights`]: [`ActorPolicy`] and [`UtilityPolicy`], what an agent runs, and
+//!   their policy files (kinds [`KIND_ACTOR`], [`KIND_UTILITY`]).
 pub mod cem;
 pub mod config;
 pub mod error;
@@ -28,4 +28,4 @@ pub mod weights;
 pub use config::{BaselineConfig, Family, Method};
 pub use error::{Error, Result};
 pub use learner::{checkpoint_method, BaselineLearner, Probe, TaskSpec, TrainStats};
-pub use policy::{ActorPolicy, AgentPolicy, BaselineMeta, Explore, UtilityPolicy, KIND_ACTOR, KIND_FLOW, KIND_UTILITY};
+pub use policy::{ActorPolicy, BaselineMeta, BaselinePolicy, Explore, UtilityPolicy, KIND_ACTOR, KIND_UTILITY};

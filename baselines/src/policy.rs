@@ -1,25 +1,22 @@
-//! What an agent node runs: [`AgentPolicy`] = a flow policy (MACFN), a deterministic actor
-//! (IDDPG, MADDPG, FACMAC) or a utility acted on by CEM (COVDN, COMIX), each on the agent's own
-//! observation only. `act(obs, k, mode, rng)` has the flow policy's signature: `Mode::Sample`
-//! is collection (flow sampling; for the baselines, Gaussian noise on the action, clipped to
-//! the box, or uniform actions before `start_steps`), `Mode::Greedy` the test return (the
-//! largest flow; the noise-free action). The file format is in [`crate::weights`].
+//! The baselines' policies, as an agent runs them on its own observation only: a deterministic
+//! actor (IDDPG, MADDPG, FACMAC) or a utility acted on by CEM (COVDN, COMIX). `act(obs, explore,
+//! rng)`: with `explore` (collection) Gaussian noise on the action, clipped to the box, or
+//! uniform actions before `start_steps`; without it (the test return) the noise-free action.
+//! Their files are in [`crate::weights`].
 
-use macfn_flow::{Mode, Policy};
+use macfn_flow::PolicyHeader;
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::cem::{cem_actions, normal, CemScratch};
 use crate::config::{CemConfig, Method};
-use crate::error::{check_finite, check_len, Error, Result};
+use crate::error::Result;
 use crate::nets::{Actor, ActorCache, QNet};
 
 /// The "kind" metadata value of a deterministic-actor file.
 pub const KIND_ACTOR: &str = "ddpg-actor";
 /// The "kind" metadata value of a CEM-utility file.
 pub const KIND_UTILITY: &str = "cem-utility";
-/// The "kind" a flow file has (flow files written before kinds existed have none).
-pub const KIND_FLOW: &str = "flow";
 
 /// How a baseline policy explores in `Mode::Sample`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -34,28 +31,15 @@ pub enum Explore {
     Uniform,
 }
 
-/// Everything about a baseline policy besides its weights (the file's `__metadata__`).
+/// Everything about a baseline policy besides its weights (the file's `__metadata__`): the
+/// header every policy file has, and the baselines' own fields.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct BaselineMeta {
-    /// Task name.
-    pub task: String,
-    /// Agent index.
-    pub agent: usize,
-    /// Observation width.
-    pub obs_dim: usize,
-    /// Action width.
-    pub act_dim: usize,
-    /// Lower corner of the action box.
-    pub action_low: Vec<f32>,
-    /// Upper corner of the action box.
-    pub action_high: Vec<f32>,
-    /// Hidden widths of the MLP.
-    pub hidden: Vec<usize>,
-    /// Training version (updates behind it).
-    pub version: u64,
+    /// Task, agent, dimensions, box, widths, version.
+    pub header: PolicyHeader,
     /// The method that trained it.
     pub method: Method,
-    /// Exploration in `Mode::Sample`.
+    /// Exploration in collection.
     pub explore: Explore,
     /// Divisor of each observation dimension before the network (empty = none).
     pub obs_scale: Vec<f32>,
@@ -81,17 +65,6 @@ pub struct UtilityPolicy {
     pub cem: CemConfig,
 }
 
-/// One agent's policy, of any kind.
-#[derive(Debug, Clone)]
-pub enum AgentPolicy {
-    /// MACFN flow policy.
-    Flow(Policy),
-    /// Deterministic actor.
-    Actor(ActorPolicy),
-    /// CEM over a utility.
-    Utility(UtilityPolicy),
-}
-
 /// Noise (or a uniform draw) on `a` in place, clipped to the box.
 pub(crate) fn explore(a: &mut [f32], low: &[f32], high: &[f32], how: Explore, rng: &mut impl Rng) {
     for (k, v) in a.iter_mut().enumerate() {
@@ -106,8 +79,7 @@ pub(crate) fn explore(a: &mut [f32], low: &[f32], high: &[f32], how: Explore, rn
 impl BaselineMeta {
     /// The network's input: `obs` checked, then divided by `obs_scale`.
     fn input(&self, obs: &[f32]) -> Result<Vec<f32>> {
-        check_len("observation (obs_dim)", self.obs_dim, obs.len())?;
-        check_finite("observation", obs)?;
+        self.header.check_observation(obs)?;
         Ok(if self.obs_scale.is_empty() { obs.to_vec() } else { obs.iter().zip(&self.obs_scale).map(|(x, d)| x / d).collect() })
     }
 }
@@ -118,7 +90,7 @@ impl ActorPolicy {
         let x = self.meta.input(obs)?;
         let mut a = self.actor.forward(&x, &mut ActorCache::default()).to_vec();
         if explore_now {
-            explore(&mut a, &self.meta.action_low, &self.meta.action_high, self.meta.explore, rng);
+            explore(&mut a, &self.meta.header.action_low, &self.meta.header.action_high, self.meta.explore, rng);
         }
         Ok(a)
     }
@@ -128,106 +100,46 @@ impl UtilityPolicy {
     /// The CEM action for `obs`; with `explore` the metadata's exploration is applied.
     pub fn act(&self, obs: &[f32], explore_now: bool, rng: &mut impl Rng) -> Result<Vec<f32>> {
         let x = self.meta.input(obs)?;
-        let m = &self.meta;
-        let mut a = cem_actions(&self.q, &x, &m.action_low, &m.action_high, &self.cem, 1, rng, &mut CemScratch::default());
+        let h = &self.meta.header;
+        let mut a = cem_actions(&self.q, &x, &h.action_low, &h.action_high, &self.cem, 1, rng, &mut CemScratch::default());
         if explore_now {
-            explore(&mut a, &m.action_low, &m.action_high, m.explore, rng);
+            explore(&mut a, &h.action_low, &h.action_high, self.meta.explore, rng);
         }
         Ok(a)
     }
 }
 
-impl AgentPolicy {
-    /// "flow", [`KIND_ACTOR`] or [`KIND_UTILITY`].
+/// A baseline's policy, of either kind.
+#[derive(Debug, Clone, PartialEq)]
+pub enum BaselinePolicy {
+    /// Deterministic actor (IDDPG, MADDPG, FACMAC).
+    Actor(ActorPolicy),
+    /// CEM over a utility (COVDN, COMIX).
+    Utility(UtilityPolicy),
+}
+
+impl BaselinePolicy {
+    /// The metadata.
+    pub fn meta(&self) -> &BaselineMeta {
+        match self {
+            BaselinePolicy::Actor(p) => &p.meta,
+            BaselinePolicy::Utility(p) => &p.meta,
+        }
+    }
+
+    /// [`KIND_ACTOR`] or [`KIND_UTILITY`].
     pub fn kind(&self) -> &'static str {
         match self {
-            AgentPolicy::Flow(_) => KIND_FLOW,
-            AgentPolicy::Actor(_) => KIND_ACTOR,
-            AgentPolicy::Utility(_) => KIND_UTILITY,
-        }
-    }
-    /// The method: None for a flow policy.
-    pub fn method(&self) -> Option<Method> {
-        self.baseline_meta().map(|m| m.method)
-    }
-    fn baseline_meta(&self) -> Option<&BaselineMeta> {
-        match self {
-            AgentPolicy::Flow(_) => None,
-            AgentPolicy::Actor(p) => Some(&p.meta),
-            AgentPolicy::Utility(p) => Some(&p.meta),
-        }
-    }
-    /// Task name.
-    pub fn task(&self) -> &str {
-        match (self, self.baseline_meta()) {
-            (AgentPolicy::Flow(p), _) => &p.meta().task,
-            (_, Some(m)) => &m.task,
-            _ => "",
-        }
-    }
-    /// Agent index.
-    pub fn agent(&self) -> usize {
-        match self {
-            AgentPolicy::Flow(p) => p.meta().agent,
-            AgentPolicy::Actor(p) => p.meta.agent,
-            AgentPolicy::Utility(p) => p.meta.agent,
-        }
-    }
-    /// Training version.
-    pub fn version(&self) -> u64 {
-        match self {
-            AgentPolicy::Flow(p) => p.meta().version,
-            AgentPolicy::Actor(p) => p.meta.version,
-            AgentPolicy::Utility(p) => p.meta.version,
-        }
-    }
-    /// Observation and action widths.
-    pub fn dims(&self) -> (usize, usize) {
-        match self {
-            AgentPolicy::Flow(p) => (p.meta().obs_dim, p.meta().act_dim),
-            AgentPolicy::Actor(p) => (p.meta.obs_dim, p.meta.act_dim),
-            AgentPolicy::Utility(p) => (p.meta.obs_dim, p.meta.act_dim),
-        }
-    }
-    /// The action box (low, high).
-    pub fn action_box(&self) -> (&[f32], &[f32]) {
-        match self {
-            AgentPolicy::Flow(p) => (&p.meta().action_low, &p.meta().action_high),
-            AgentPolicy::Actor(p) => (&p.meta.action_low, &p.meta.action_high),
-            AgentPolicy::Utility(p) => (&p.meta.action_low, &p.meta.action_high),
+            BaselinePolicy::Actor(_) => KIND_ACTOR,
+            BaselinePolicy::Utility(_) => KIND_UTILITY,
         }
     }
 
-    /// Error naming the first field where this policy and the node disagree.
-    pub fn check_matches(&self, task: &str, agent: usize, obs_dim: usize, act_dim: usize) -> Result<()> {
-        if let AgentPolicy::Flow(p) = self {
-            return Ok(p.check_matches(task, agent, obs_dim, act_dim)?);
-        }
-        let mismatch = |field, policy: String, node: String| Err(Error::Flow(macfn_flow::Error::PolicyMismatch { field, policy, node }));
-        let (od, ad) = self.dims();
-        if self.task() != task {
-            return mismatch("task", format!("{:?}", self.task()), format!("{task:?}"));
-        }
-        if self.agent() != agent {
-            return mismatch("agent", self.agent().to_string(), agent.to_string());
-        }
-        if od != obs_dim {
-            return mismatch("obs_dim", od.to_string(), obs_dim.to_string());
-        }
-        if ad != act_dim {
-            return mismatch("act_dim", ad.to_string(), act_dim.to_string());
-        }
-        Ok(())
-    }
-
-    /// One decision on `obs`: flow policies sample among `k` candidates (`mode` as theirs);
-    /// baselines ignore `k` and explore in `Mode::Sample`, act noise-free in `Mode::Greedy`.
-    pub fn act(&self, obs: &[f32], k: usize, mode: Mode, rng: &mut impl Rng) -> Result<Vec<f32>> {
-        let explore_now = mode == Mode::Sample;
+    /// The action for `obs`; with `explore` the metadata's exploration is applied.
+    pub fn act(&self, obs: &[f32], explore_now: bool, rng: &mut impl Rng) -> Result<Vec<f32>> {
         match self {
-            AgentPolicy::Flow(p) => Ok(p.act(obs, k, mode, rng)?),
-            AgentPolicy::Actor(p) => p.act(obs, explore_now, rng),
-            AgentPolicy::Utility(p) => p.act(obs, explore_now, rng),
+            BaselinePolicy::Actor(p) => p.act(obs, explore_now, rng),
+            BaselinePolicy::Utility(p) => p.act(obs, explore_now, rng),
         }
     }
 }

@@ -1,197 +1,113 @@
-//! Baseline policy files, in the flow policy file's style (`macfn_flow::weights`): safetensors
-//! whose `__metadata__` holds "format" = "macfn-policy", "format_version" = "1", "kind"
-//! ([`KIND_ACTOR`] or [`KIND_UTILITY`]) and every [`BaselineMeta`] field JSON-encoded (a
-//! utility file also "cem"); tensors `actor.l{l}.weight` / `.bias` or `utility.l{l}.*` (F32).
-//! The prefixed names make a flow-only reader refuse a baseline file ("missing tensor
-//! l0.weight") instead of running a utility as a flow. [`AgentPolicy::from_bytes`] dispatches on
-//! "kind": none or "flow" is a flow file (`Policy::from_bytes`), anything else unknown is refused.
+//! Baseline policy files ([`macfn_flow::header`]: the format, the header and the "kind" every
+//! policy file has), kind [`KIND_ACTOR`] or [`KIND_UTILITY`], with the [`BaselineMeta`] fields
+//! JSON-encoded (a utility file also "cem"); tensors `actor.l{l}.weight` / `.bias` or
+//! `utility.l{l}.*` (F32). The prefixed names keep a file of one kind from ever reading as another.
 
 use std::collections::HashMap;
 
-use macfn_flow::mlp::Mlp;
-use macfn_flow::Policy;
-use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
-use safetensors::tensor::{Dtype, SafeTensors, TensorView};
+use macfn_flow::header::{kind_of, PolicyHeader};
+use macfn_flow::tensors::{check_tensor_count, json, meta_field, mlp_tensors, read_file, read_mlp, write_tensors};
+use safetensors::SafeTensors;
 
 use crate::config::{CemConfig, Method};
 use crate::error::{Error, Result};
 use crate::nets::{widths, Actor, QNet};
-use crate::policy::{ActorPolicy, AgentPolicy, BaselineMeta, UtilityPolicy, KIND_ACTOR, KIND_FLOW, KIND_UTILITY};
+use crate::policy::{ActorPolicy, BaselineMeta, BaselinePolicy, Explore, UtilityPolicy, KIND_ACTOR, KIND_UTILITY};
 
-/// The "format" value shared with flow policy files.
-pub const FORMAT: &str = macfn_flow::weights::FORMAT;
-/// The format version of baseline files.
-pub const FORMAT_VERSION: u32 = 1;
-
-fn json<T: serde::Serialize>(v: &T) -> String {
-    serde_json::to_string(v).unwrap_or_default()
-}
-
-fn field<T: serde::de::DeserializeOwned>(meta: &HashMap<String, String>, name: &str) -> Result<T> {
-    let raw = meta.get(name).ok_or_else(|| Error::File(format!("metadata field {name:?} is missing")))?;
-    serde_json::from_str(raw).map_err(|e| Error::File(format!("metadata field {name:?} = {raw:?}: {e}")))
-}
-
-pub(crate) fn mlp_tensors(mlp: &Mlp, prefix: &str) -> Vec<(String, Vec<usize>, Vec<u8>)> {
-    mlp.tensor_layout()
-        .into_iter()
-        .map(|(name, shape, range)| (format!("{prefix}{name}"), shape, mlp.params()[range].iter().flat_map(|x| x.to_le_bytes()).collect()))
-        .collect()
-}
-
-pub(crate) fn write(tensors: &[(String, Vec<usize>, Vec<u8>)], meta: HashMap<String, String>) -> Vec<u8> {
-    let views: Vec<(String, TensorView<'_>)> =
-        tensors.iter().filter_map(|(n, s, d)| TensorView::new(Dtype::F32, s.clone(), d).ok().map(|v| (n.clone(), v))).collect();
-    debug_assert_eq!(views.len(), tensors.len(), "byte lengths match shapes by construction");
-    safetensors::serialize(views, Some(meta)).unwrap_or_default()
-}
-
-/// Read an MLP of widths `sizes` under `prefix`, every tensor F32 of its exact shape and finite.
-pub(crate) fn read_mlp(st: &SafeTensors<'_>, prefix: &str, sizes: &[usize]) -> Result<Mlp> {
-    let mut mlp = Mlp::new(sizes, &mut ChaCha8Rng::seed_from_u64(0));
-    let layout = mlp.tensor_layout();
-    for (name, shape, range) in layout {
-        let full = format!("{prefix}{name}");
-        let t = st.tensor(&full).map_err(|_| Error::File(format!("missing tensor {full:?}")))?;
-        if t.dtype() != Dtype::F32 || t.shape() != shape.as_slice() {
-            return Err(Error::File(format!("tensor {full:?}: expected F32 {shape:?} (widths {sizes:?}), got {:?} {:?}", t.dtype(), t.shape())));
-        }
-        for (dst, b) in mlp.params_mut()[range].iter_mut().zip(t.data().chunks_exact(4)) {
-            *dst = f32::from_le_bytes([b[0], b[1], b[2], b[3]]);
-        }
-    }
-    if let Some(i) = mlp.params().iter().position(|x| !x.is_finite()) {
-        return Err(Error::File(format!("tensor under {prefix:?}: parameter {i} is {}", mlp.params()[i])));
-    }
-    Ok(mlp)
-}
-
-fn base_meta(m: &BaselineMeta, kind: &str) -> HashMap<String, String> {
-    let mut meta = HashMap::new();
-    meta.insert("format".into(), FORMAT.into());
-    meta.insert("format_version".into(), FORMAT_VERSION.to_string());
-    meta.insert("kind".into(), kind.into());
-    meta.insert("task".into(), json(&m.task));
-    meta.insert("agent".into(), json(&m.agent));
-    meta.insert("obs_dim".into(), json(&m.obs_dim));
-    meta.insert("act_dim".into(), json(&m.act_dim));
-    meta.insert("action_low".into(), json(&m.action_low));
-    meta.insert("action_high".into(), json(&m.action_high));
-    meta.insert("hidden".into(), json(&m.hidden));
-    meta.insert("version".into(), json(&m.version));
+fn to_meta(m: &BaselineMeta, kind: &str) -> HashMap<String, String> {
+    let mut meta = m.header.to_meta(kind);
     meta.insert("method".into(), json(&m.method));
     meta.insert("explore".into(), json(&m.explore));
     meta.insert("obs_scale".into(), json(&m.obs_scale));
     meta
 }
 
-fn read_meta(meta: &HashMap<String, String>) -> Result<BaselineMeta> {
-    match meta.get("format_version") {
-        Some(v) if v.trim() == FORMAT_VERSION.to_string() => {}
-        other => return Err(Error::File(format!("format_version {other:?}: this build reads {FORMAT_VERSION}"))),
+/// The file's tensors and its metadata, read as a baseline file of `kind`.
+fn read_meta<'a>(bytes: &'a [u8], kind: &'static str) -> Result<(SafeTensors<'a>, HashMap<String, String>, BaselineMeta)> {
+    let (st, meta) = read_file(bytes)?;
+    let header = PolicyHeader::from_meta(&meta)?;
+    let found = kind_of(&meta);
+    if found != kind {
+        return Err(Error::WrongKind { expected: kind, found: found.to_string() });
     }
-    let m = BaselineMeta {
-        task: field(meta, "task")?,
-        agent: field(meta, "agent")?,
-        obs_dim: field(meta, "obs_dim")?,
-        act_dim: field(meta, "act_dim")?,
-        action_low: field(meta, "action_low")?,
-        action_high: field(meta, "action_high")?,
-        hidden: field(meta, "hidden")?,
-        version: field(meta, "version")?,
-        method: field(meta, "method")?,
-        explore: field(meta, "explore")?,
-        obs_scale: field(meta, "obs_scale")?,
-    };
-    if !m.obs_scale.is_empty() && (m.obs_scale.len() != m.obs_dim || m.obs_scale.iter().any(|x| !(x.is_finite() && *x > 0.0))) {
-        return Err(Error::File(format!("obs_scale {:?}: need obs_dim = {} finite divisors > 0, or none", m.obs_scale, m.obs_dim)));
+    let m = BaselineMeta { header, method: meta_field(&meta, "method")?, explore: meta_field(&meta, "explore")?, obs_scale: meta_field(&meta, "obs_scale")? };
+    let h = &m.header;
+    if !m.obs_scale.is_empty() && (m.obs_scale.len() != h.obs_dim || m.obs_scale.iter().any(|x| !(x.is_finite() && *x > 0.0))) {
+        return Err(Error::ObsScale { obs_dim: h.obs_dim, scale: m.obs_scale.clone() });
     }
-    if m.action_low.len() != m.act_dim || m.action_high.len() != m.act_dim {
-        return Err(Error::File(format!("action box {:?}..{:?} needs act_dim = {} bounds each", m.action_low, m.action_high, m.act_dim)));
+    if h.obs_dim == 0 || h.hidden.is_empty() {
+        return Err(Error::Widths { obs_dim: h.obs_dim, act_dim: h.act_dim, hidden: h.hidden.clone() });
     }
-    macfn_flow::sample::check_box(&m.action_low, &m.action_high)?;
-    if m.obs_dim == 0 || m.act_dim == 0 || m.hidden.is_empty() || m.hidden.contains(&0) {
-        return Err(Error::File(format!("obs_dim {}, act_dim {}, hidden {:?}: no zero widths allowed", m.obs_dim, m.act_dim, m.hidden)));
-    }
-    if let crate::policy::Explore::Gaussian { std } = m.explore {
+    if let Explore::Gaussian { std } = m.explore {
         if !(std.is_finite() && std >= 0.0) {
-            return Err(Error::File(format!("explore std {std} must be finite and >= 0")));
+            return Err(Error::ExploreStd { std });
         }
     }
-    Ok(m)
-}
-
-fn check_count(st: &SafeTensors<'_>, sizes: &[usize]) -> Result<()> {
-    let expected = 2 * (sizes.len() - 1);
-    if st.len() != expected {
-        return Err(Error::File(format!("{} tensors, expected {expected} (widths {sizes:?})", st.len())));
+    if m.method.has_actor() != (kind == KIND_ACTOR) {
+        return Err(Error::KindOfMethod { kind, method: m.method });
     }
-    Ok(())
+    Ok((st, meta, m))
 }
 
 impl ActorPolicy {
     /// The policy file.
     pub fn to_bytes(&self) -> Vec<u8> {
-        write(&mlp_tensors(&self.actor.mlp, "actor."), base_meta(&self.meta, KIND_ACTOR))
+        write_tensors(&mlp_tensors(&self.actor.mlp, "actor."), to_meta(&self.meta, KIND_ACTOR))
+    }
+
+    /// Parses and validates an actor file.
+    pub fn from_bytes(bytes: &[u8]) -> Result<Self> {
+        let (st, _, m) = read_meta(bytes, KIND_ACTOR)?;
+        let h = &m.header;
+        let sizes = widths(h.obs_dim, &h.hidden, h.act_dim);
+        let why = format!("widths {sizes:?}");
+        let mlp = read_mlp(&st, "actor.", &sizes, &why)?;
+        check_tensor_count(&st, sizes.len() - 1, &why)?;
+        let actor = Actor { low: h.action_low.clone(), high: h.action_high.clone(), mlp };
+        Ok(ActorPolicy { meta: m, actor })
     }
 }
 
 impl UtilityPolicy {
     /// The policy file.
     pub fn to_bytes(&self) -> Vec<u8> {
-        let mut meta = base_meta(&self.meta, KIND_UTILITY);
+        let mut meta = to_meta(&self.meta, KIND_UTILITY);
         meta.insert("cem".into(), json(&self.cem));
-        write(&mlp_tensors(&self.q.mlp, "utility."), meta)
+        write_tensors(&mlp_tensors(&self.q.mlp, "utility."), meta)
+    }
+
+    /// Parses and validates a utility file.
+    pub fn from_bytes(bytes: &[u8]) -> Result<Self> {
+        let (st, meta, m) = read_meta(bytes, KIND_UTILITY)?;
+        let cem: CemConfig = meta_field(&meta, "cem")?;
+        if cem.samples < 2 || cem.elites < 2 || cem.elites > cem.samples || cem.iterations == 0 || cem.samples > 1 << 16 {
+            return Err(Error::Cem { cem });
+        }
+        let h = &m.header;
+        let sizes = widths(h.obs_dim + h.act_dim, &h.hidden, 1);
+        let why = format!("widths {sizes:?}");
+        let mlp = read_mlp(&st, "utility.", &sizes, &why)?;
+        check_tensor_count(&st, sizes.len() - 1, &why)?;
+        let q = QNet { x_dim: h.obs_dim, act_dim: h.act_dim, mlp };
+        Ok(UtilityPolicy { meta: m, q, cem })
     }
 }
 
-impl AgentPolicy {
-    /// The policy file of any kind.
+impl BaselinePolicy {
+    /// The policy file.
     pub fn to_bytes(&self) -> Vec<u8> {
         match self {
-            AgentPolicy::Flow(p) => p.to_bytes(),
-            AgentPolicy::Actor(p) => p.to_bytes(),
-            AgentPolicy::Utility(p) => p.to_bytes(),
+            BaselinePolicy::Actor(p) => p.to_bytes(),
+            BaselinePolicy::Utility(p) => p.to_bytes(),
         }
     }
 
-    /// Parse and validate a policy file of any kind (see the module doc).
-    pub fn from_bytes(bytes: &[u8]) -> Result<AgentPolicy> {
-        let (_, header) = SafeTensors::read_metadata(bytes).map_err(|e| Error::File(format!("not a safetensors file: {e}")))?;
-        let meta = header.metadata().clone().unwrap_or_default();
-        match meta.get("format") {
-            Some(f) if f == FORMAT => {}
-            other => return Err(Error::File(format!("not a {FORMAT} file: metadata field \"format\" is {other:?}"))),
+    /// Parses and validates a policy file of either baseline kind.
+    pub fn from_bytes(bytes: &[u8]) -> Result<Self> {
+        match kind_of(&macfn_flow::tensors::read_metadata(bytes)?) {
+            KIND_UTILITY => Ok(BaselinePolicy::Utility(UtilityPolicy::from_bytes(bytes)?)),
+            _ => Ok(BaselinePolicy::Actor(ActorPolicy::from_bytes(bytes)?)),
         }
-        let kind = meta.get("kind").map(String::as_str).unwrap_or(KIND_FLOW);
-        if kind == KIND_FLOW {
-            return Ok(AgentPolicy::Flow(Policy::from_bytes(bytes)?));
-        }
-        if kind != KIND_ACTOR && kind != KIND_UTILITY {
-            return Err(Error::UnknownKind { found: kind.to_string() });
-        }
-        let st = SafeTensors::deserialize(bytes).map_err(|e| Error::File(format!("not a safetensors file: {e}")))?;
-        let m = read_meta(&meta)?;
-        if m.method.has_actor() != (kind == KIND_ACTOR) {
-            return Err(Error::File(format!("kind {kind:?} does not fit method {:?}", m.method.name())));
-        }
-        if kind == KIND_ACTOR {
-            let sizes = widths(m.obs_dim, &m.hidden, m.act_dim);
-            let mlp = read_mlp(&st, "actor.", &sizes)?;
-            check_count(&st, &sizes)?;
-            let actor = Actor { low: m.action_low.clone(), high: m.action_high.clone(), mlp };
-            return Ok(AgentPolicy::Actor(ActorPolicy { meta: m, actor }));
-        }
-        let cem: CemConfig = field(&meta, "cem")?;
-        if cem.samples < 2 || cem.elites < 2 || cem.elites > cem.samples || cem.iterations == 0 || cem.samples > 1 << 16 {
-            return Err(Error::File(format!("cem {cem:?}: need 2 <= elites <= samples <= 65536 and iterations >= 1")));
-        }
-        let sizes = widths(m.obs_dim + m.act_dim, &m.hidden, 1);
-        let mlp = read_mlp(&st, "utility.", &sizes)?;
-        check_count(&st, &sizes)?;
-        let q = QNet { x_dim: m.obs_dim, act_dim: m.act_dim, mlp };
-        Ok(AgentPolicy::Utility(UtilityPolicy { meta: m, q, cem }))
     }
 }
 
@@ -210,14 +126,16 @@ pub(crate) fn meta_for(
     obs_scale: Vec<f32>,
 ) -> BaselineMeta {
     BaselineMeta {
-        task: task.into(),
-        agent,
-        obs_dim,
-        act_dim: low.len(),
-        action_low: low.to_vec(),
-        action_high: high.to_vec(),
-        hidden: hidden.to_vec(),
-        version,
+        header: PolicyHeader {
+            task: task.into(),
+            agent,
+            obs_dim,
+            act_dim: low.len(),
+            action_low: low.to_vec(),
+            action_high: high.to_vec(),
+            hidden: hidden.to_vec(),
+            version,
+        },
         method,
         explore,
         obs_scale,
@@ -227,9 +145,9 @@ pub(crate) fn meta_for(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::policy::Explore;
-    use macfn_flow::{AgentSpec, FlowNet, Mode};
-    use rand::{Rng, RngCore};
+    use macfn_flow::{tensors::write_tensors, Policy};
+    use rand::{Rng, RngCore, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
 
     fn actor_policy() -> ActorPolicy {
         let mut rng = ChaCha8Rng::seed_from_u64(1);
@@ -245,57 +163,34 @@ mod tests {
         UtilityPolicy { meta, q, cem: CemConfig { samples: 64, elites: 6, iterations: 2 } }
     }
 
-    fn flow_policy() -> Policy {
-        let mut rng = ChaCha8Rng::seed_from_u64(3);
-        let spec = AgentSpec { obs_dim: 3, act_dim: 2, action_low: vec![-1.0, 0.0], action_high: vec![1.0, 2.0] };
-        Policy::for_agent("nav", 1, &spec, FlowNet::new(3, 2, &[6, 5], &mut rng), 7).unwrap()
-    }
-
     fn with_meta(bytes: &[u8], key: &str, value: Option<&str>) -> Vec<u8> {
-        let st = SafeTensors::deserialize(bytes).unwrap();
-        let (_, header) = SafeTensors::read_metadata(bytes).unwrap();
-        let mut meta = header.metadata().clone().unwrap();
+        let (st, mut meta) = read_file(bytes).unwrap();
         match value {
             Some(v) => meta.insert(key.into(), v.into()),
             None => meta.remove(key),
         };
         let tensors: Vec<(String, Vec<usize>, Vec<u8>)> =
             st.tensors().into_iter().map(|(n, t)| (n.to_string(), t.shape().to_vec(), t.data().to_vec())).collect();
-        write(&tensors, meta)
+        write_tensors(&tensors, meta)
     }
 
     #[test]
-    fn every_kind_round_trips_bit_exact_and_acts_the_same() {
+    fn both_kinds_round_trip_bit_exact_and_act_the_same() {
         let mut rng = ChaCha8Rng::seed_from_u64(4);
         let obs = [0.2, -0.4, 0.5];
-        let a = AgentPolicy::Actor(actor_policy());
-        let u = AgentPolicy::Utility(utility_policy());
-        let f = AgentPolicy::Flow(flow_policy());
-        for p in [a, u, f] {
-            let q = AgentPolicy::from_bytes(&p.to_bytes()).unwrap();
-            assert_eq!(q.kind(), p.kind());
-            assert_eq!((q.task(), q.agent(), q.version(), q.dims()), (p.task(), p.agent(), p.version(), p.dims()));
-            // Same weights: the same decisions from the same random stream.
-            for mode in [Mode::Greedy, Mode::Sample] {
-                let seed = rng.next_u64();
-                let x = p.act(&obs, 50, mode, &mut ChaCha8Rng::seed_from_u64(seed)).unwrap();
-                let y = q.act(&obs, 50, mode, &mut ChaCha8Rng::seed_from_u64(seed)).unwrap();
-                assert_eq!(x, y, "{} {mode:?}", p.kind());
-                assert!((-1.0..=1.0).contains(&x[0]) && (0.0..=2.0).contains(&x[1]), "{x:?}");
-            }
-            p.check_matches("nav", p.agent(), 3, 2).unwrap();
-            let e = p.check_matches("nav", 5, 3, 2).unwrap_err().to_string();
-            assert!(e.contains("agent") && e.contains('5'), "{e}");
-            assert!(p.check_matches("food", p.agent(), 3, 2).unwrap_err().to_string().contains("task"));
-            assert!(p.check_matches("nav", p.agent(), 4, 2).unwrap_err().to_string().contains("obs_dim"));
-            assert!(p.act(&[0.0, f32::NAN, 0.0], 10, Mode::Greedy, &mut rng).is_err());
-            assert!(p.act(&[0.0; 2], 10, Mode::Greedy, &mut rng).is_err());
+        let a = actor_policy();
+        assert_eq!(ActorPolicy::from_bytes(&a.to_bytes()).unwrap(), a);
+        let u = utility_policy();
+        let v = UtilityPolicy::from_bytes(&u.to_bytes()).unwrap();
+        assert_eq!(v, u);
+        for explore in [false, true] {
+            let seed = rng.next_u64();
+            let x = u.act(&obs, explore, &mut ChaCha8Rng::seed_from_u64(seed)).unwrap();
+            assert_eq!(x, v.act(&obs, explore, &mut ChaCha8Rng::seed_from_u64(seed)).unwrap());
+            assert!((-1.0..=1.0).contains(&x[0]) && (0.0..=2.0).contains(&x[1]), "{x:?}");
         }
-        if let AgentPolicy::Actor(p) = AgentPolicy::from_bytes(&actor_policy().to_bytes()).unwrap() {
-            assert_eq!(p, actor_policy());
-        } else {
-            panic!("actor file read as another kind");
-        }
+        assert!(a.act(&[0.0, f32::NAN, 0.0], false, &mut rng).is_err());
+        assert!(u.act(&[0.0; 2], false, &mut rng).is_err());
     }
 
     #[test]
@@ -319,9 +214,9 @@ mod tests {
     #[test]
     fn foreign_and_corrupt_files_are_refused() {
         let good = actor_policy().to_bytes();
-        assert!(AgentPolicy::from_bytes(b"hello").unwrap_err().to_string().contains("not a safetensors file"));
+        assert!(ActorPolicy::from_bytes(b"hello").unwrap_err().to_string().contains("not a safetensors file"));
         for cut in (0..good.len()).step_by(7) {
-            assert!(AgentPolicy::from_bytes(&good[..cut]).is_err(), "cut {cut}");
+            assert!(ActorPolicy::from_bytes(&good[..cut]).is_err(), "cut {cut}");
         }
         let mut rng = ChaCha8Rng::seed_from_u64(6);
         for len in [1usize, 9, 64, 1000] {
@@ -331,40 +226,47 @@ mod tests {
                 if len > 8 && rng.gen_bool(0.5) {
                     b[..8].copy_from_slice(&((len - 8) as u64).to_le_bytes());
                 }
-                assert!(AgentPolicy::from_bytes(&b).is_err());
+                assert!(ActorPolicy::from_bytes(&b).is_err());
             }
         }
         for i in 0..good.len() {
             let mut b = good.clone();
             b[i] ^= 0x5a;
-            let _ = AgentPolicy::from_bytes(&b);
+            let _ = ActorPolicy::from_bytes(&b);
         }
-        let e = AgentPolicy::from_bytes(&with_meta(&good, "kind", Some("sac-actor"))).unwrap_err();
-        assert!(matches!(e, Error::UnknownKind { ref found } if found == "sac-actor"), "{e}");
-        let e = AgentPolicy::from_bytes(&with_meta(&good, "format", Some("other"))).unwrap_err().to_string();
+        let e = ActorPolicy::from_bytes(&with_meta(&good, "kind", Some("sac-actor"))).unwrap_err();
+        assert!(matches!(e, Error::WrongKind { ref found, .. } if found == "sac-actor"), "{e}");
+        let e = ActorPolicy::from_bytes(&with_meta(&good, "format", Some("other"))).unwrap_err().to_string();
         assert!(e.contains("\"format\""), "{e}");
-        let e = AgentPolicy::from_bytes(&with_meta(&good, "format_version", Some("2"))).unwrap_err().to_string();
+        let e = ActorPolicy::from_bytes(&with_meta(&good, "format_version", Some("2"))).unwrap_err().to_string();
         assert!(e.contains("format_version"), "{e}");
-        let e = AgentPolicy::from_bytes(&with_meta(&good, "obs_dim", Some("4"))).unwrap_err().to_string();
+        let e = ActorPolicy::from_bytes(&with_meta(&good, "obs_dim", Some("4"))).unwrap_err().to_string();
         assert!(e.contains("obs_scale") && e.contains("obs_dim = 4"), "{e}");
         let wider = with_meta(&with_meta(&good, "obs_dim", Some("4")), "obs_scale", Some("[]"));
-        let e = AgentPolicy::from_bytes(&wider).unwrap_err().to_string();
+        let e = ActorPolicy::from_bytes(&wider).unwrap_err().to_string();
         assert!(e.contains("actor.l0.weight") && e.contains("[6, 4]"), "{e}");
-        let e = AgentPolicy::from_bytes(&with_meta(&good, "method", Some("\"covdn\""))).unwrap_err().to_string();
+        let e = ActorPolicy::from_bytes(&with_meta(&good, "method", Some("\"covdn\""))).unwrap_err().to_string();
         assert!(e.contains("does not fit"), "{e}");
-        let e = AgentPolicy::from_bytes(&with_meta(&good, "action_low", Some("[-1.0]"))).unwrap_err().to_string();
+        let e = ActorPolicy::from_bytes(&with_meta(&good, "action_low", Some("[-1.0]"))).unwrap_err().to_string();
         assert!(e.contains("act_dim = 2"), "{e}");
-        let e = AgentPolicy::from_bytes(&with_meta(&good, "obs_scale", Some("[1.0, 0.0, 1.0]"))).unwrap_err().to_string();
+        let e = ActorPolicy::from_bytes(&with_meta(&good, "obs_scale", Some("[1.0, 0.0, 1.0]"))).unwrap_err().to_string();
         assert!(e.contains("obs_scale"), "{e}");
-        let e = AgentPolicy::from_bytes(&with_meta(&good, "task", None)).unwrap_err().to_string();
-        assert!(e.contains("\"task\" is missing"), "{e}");
-        // Missing "kind" means a flow file: an actor's tensors are not a flow net's.
-        assert!(AgentPolicy::from_bytes(&with_meta(&good, "kind", None)).is_err());
+        let e = ActorPolicy::from_bytes(&with_meta(&good, "task", None)).unwrap_err().to_string();
+        assert!(e.contains("\"task\": missing"), "{e}");
+        // A file without "kind" is a flow file, never an actor.
+        assert!(matches!(ActorPolicy::from_bytes(&with_meta(&good, "kind", None)), Err(Error::WrongKind { .. })));
         let ub = utility_policy().to_bytes();
-        let e = AgentPolicy::from_bytes(&with_meta(&ub, "cem", Some("{\"samples\":4,\"elites\":9,\"iterations\":1}"))).unwrap_err().to_string();
+        let e = UtilityPolicy::from_bytes(&with_meta(&ub, "cem", Some("{\"samples\":4,\"elites\":9,\"iterations\":1}"))).unwrap_err().to_string();
         assert!(e.contains("elites"), "{e}");
-        // A flow-only reader refuses baseline files rather than running a utility as a flow.
+        // A NaN weight is refused, naming the tensor.
+        let mut bad = actor_policy();
+        bad.actor.mlp.params_mut()[3] = f32::NAN;
+        let e = ActorPolicy::from_bytes(&bad.to_bytes()).unwrap_err().to_string();
+        assert!(e.contains("actor.l0.weight") && e.contains("not finite"), "{e}");
+        // Readers of one kind refuse the others' files rather than run them.
         assert!(Policy::from_bytes(&ub).is_err());
         assert!(Policy::from_bytes(&good).is_err());
+        assert!(matches!(UtilityPolicy::from_bytes(&good), Err(Error::WrongKind { .. })));
+        assert!(matches!(ActorPolicy::from_bytes(&ub), Err(Error::WrongKind { .. })));
     }
 }

@@ -14,8 +14,8 @@ use std::time::Instant;
 use macfn_flow::{
     batch::EpisodeData,
     par,
-    policy::{ActScratch, Policy, PolicyMeta},
-    AgentSpec, FlowNet, Learner, LearnerConfig, Mode,
+    policy::{ActScratch, Policy},
+    AgentSpec, FlowNet, Learner, LearnerConfig, Mode, PolicyHeader,
 };
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -54,8 +54,7 @@ fn matmul_rate(m: usize, k: usize, n: usize, threads: usize) -> f64 {
 fn policy(obs_dim: usize) -> Policy {
     let mut rng = ChaCha8Rng::seed_from_u64(1);
     let net = FlowNet::new(obs_dim, ACT, &[HID, HID], &mut rng);
-    let meta = PolicyMeta {
-        format_version: 1,
+    let meta = PolicyHeader {
         task: "bench".into(),
         agent: 0,
         obs_dim,

@@ -16,7 +16,7 @@ use crate::inverse::{InverseNet, DEFAULT_INVERSE_HIDDEN, DEFAULT_INVERSE_LR};
 use crate::loss::{flow_matching_loss, trajectory_balance_loss, AgentSpec, LossConfig, LossStats, LossWorkspace, Objective, PhaseTimes};
 use crate::policy::Policy;
 use crate::sample::check_box;
-use crate::weights::{self, f32_bytes, json, meta_field, mlp_tensors, read_f32, read_mlp};
+use crate::tensors::{self, f32_bytes, json, meta_field, mlp_tensors, read_f32, read_mlp};
 
 /// "format" metadata value of a learner checkpoint.
 pub const CHECKPOINT_FORMAT: &str = "macfn-checkpoint";
@@ -212,13 +212,13 @@ impl Learner {
             }
         }
         meta.insert("adam_steps".to_string(), json(&steps));
-        weights::write_tensors(&tensors, meta)
+        tensors::write_tensors(&tensors, meta)
     }
 
     /// Restore a checkpoint written by [`Learner::to_bytes`].
     pub fn from_bytes(bytes: &[u8]) -> Result<Self> {
-        let (st, meta) = weights::read_file(bytes)?;
-        weights::check_format(&meta, CHECKPOINT_FORMAT, CHECKPOINT_VERSION)?;
+        let (st, meta) = tensors::read_file(bytes)?;
+        tensors::check_format(&meta, CHECKPOINT_FORMAT, CHECKPOINT_VERSION)?;
         let config: LearnerConfig = meta_field(&meta, "config")?;
         let mut l = Learner::new(config)?;
         l.version = meta_field(&meta, "version")?;

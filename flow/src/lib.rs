@@ -10,11 +10,12 @@
 //! - [`adam::Adam`] / [`adam::AdamConfig`]: Adam with bias correction and global-norm clipping.
 //! - [`sample`]: `Mode {Sample, Greedy}`, `choose` (softmax / argmax of log-flows),
 //!   `uniform_action`, `fill_uniform`, `check_box`, `log_volume`.
-//! - [`policy::Policy`] + [`policy::PolicyMeta`]: what a node loads; `act(obs, k, mode, rng)`,
+//! - [`policy::Policy`]: the flow policy a node loads; `act(obs, k, mode, rng)`,
 //!   `act_with` (reusable [`policy::ActScratch`]), `choose_among` (fixed candidates),
 //!   `check_matches(task, agent, obs_dim, act_dim)`.
-//! - [`weights`]: `Policy::to_bytes` / `Policy::from_bytes`, safetensors with
-//!   `__metadata__` "format" = "macfn-policy", "format_version" = "1" and JSON fields.
+//! - [`header`]: the policy file of every method ("format" = "macfn-policy", a "kind", the
+//!   [`header::PolicyHeader`] fields); [`weights`]: `Policy::to_bytes` / `Policy::from_bytes`,
+//!   the flow kind; [`tensors`]: the safetensors helpers every network file uses.
 //! - [`decomposition`]: Lemma 1 (joint policy = product of individual policies).
 //! - [`batch::EpisodeData`], [`loss::flow_matching_loss`] (+ [`loss::LossConfig`],
 //!   [`loss::KHatRule`], [`loss::LossStats`], [`loss::AgentSpec`], [`loss::Parents`]).
@@ -27,6 +28,7 @@ pub mod decomposition;
 pub mod error;
 pub mod flow_net;
 mod gemm;
+pub mod header;
 pub mod inverse;
 pub mod learner;
 pub mod loss;
@@ -34,11 +36,13 @@ pub mod mlp;
 pub mod par;
 pub mod policy;
 pub mod sample;
+pub mod tensors;
 pub mod weights;
 
 pub use error::{Error, Result};
 pub use flow_net::FlowNet;
+pub use header::PolicyHeader;
 pub use learner::{Learner, LearnerConfig};
 pub use loss::{AgentSpec, Inflow, KHatRule, LossConfig, LossStats, Objective, PhaseTimes};
-pub use policy::{Policy, PolicyMeta};
+pub use policy::Policy;
 pub use sample::Mode;

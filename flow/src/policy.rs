@@ -5,30 +5,8 @@ use rand::Rng;
 
 use crate::error::{check_finite, check_len, Error, Result};
 use crate::flow_net::{FlowCache, FlowNet};
+use crate::header::PolicyHeader;
 use crate::sample::{check_box, choose, fill_uniform, Mode};
-
-/// Everything about a policy besides its weights (stored in the file's `__metadata__`).
-#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct PolicyMeta {
-    /// Weights-file format version ([`crate::weights::FORMAT_VERSION`]).
-    pub format_version: u32,
-    /// Task name.
-    pub task: String,
-    /// Agent index.
-    pub agent: usize,
-    /// Observation width.
-    pub obs_dim: usize,
-    /// Action width.
-    pub act_dim: usize,
-    /// Lower corner of the action box.
-    pub action_low: Vec<f32>,
-    /// Upper corner of the action box.
-    pub action_high: Vec<f32>,
-    /// Hidden widths of the flow MLP.
-    pub hidden: Vec<usize>,
-    /// Training version (monotone; the number of flow updates behind it).
-    pub version: u64,
-}
 
 /// Reusable buffers for [`Policy::act_with`].
 #[derive(Debug, Clone, Default)]
@@ -40,7 +18,7 @@ pub struct ActScratch {
 /// A deployable flow policy: metadata plus the agent's edge-flow network.
 #[derive(Debug, Clone)]
 pub struct Policy {
-    meta: PolicyMeta,
+    header: PolicyHeader,
     net: FlowNet,
     engine: crate::par::Engine,
     /// bf16 copy of the hidden weights, made on the first bf16 decision.
@@ -49,28 +27,27 @@ pub struct Policy {
 
 impl PartialEq for Policy {
     fn eq(&self, other: &Self) -> bool {
-        self.meta == other.meta && self.net == other.net
+        self.header == other.header && self.net == other.net
     }
 }
 
 impl Policy {
-    /// Pair metadata with a network, checking that they agree.
-    pub fn new(meta: PolicyMeta, net: FlowNet) -> Result<Self> {
-        check_len("action_low (act_dim)", meta.act_dim, meta.action_low.len())?;
-        check_box(&meta.action_low, &meta.action_high)?;
-        check_len("network obs_dim", meta.obs_dim, net.obs_dim)?;
-        check_len("network act_dim", meta.act_dim, net.act_dim)?;
-        if net.hidden() != meta.hidden.as_slice() {
-            return Err(Error::Config(format!("network hidden {:?} disagrees with meta hidden {:?}", net.hidden(), meta.hidden)));
+    /// Pairs a header with a network, checking that they agree.
+    pub fn new(header: PolicyHeader, net: FlowNet) -> Result<Self> {
+        check_len("action_low (act_dim)", header.act_dim, header.action_low.len())?;
+        check_box(&header.action_low, &header.action_high)?;
+        check_len("network obs_dim", header.obs_dim, net.obs_dim)?;
+        check_len("network act_dim", header.act_dim, net.act_dim)?;
+        if net.hidden() != header.hidden.as_slice() {
+            return Err(Error::Config(format!("network hidden {:?} disagrees with the header's hidden {:?}", net.hidden(), header.hidden)));
         }
-        Ok(Self { meta, net, engine: crate::par::Engine::default(), bf16: std::sync::OnceLock::new() })
+        Ok(Self { header, net, engine: crate::par::Engine::default(), bf16: std::sync::OnceLock::new() })
     }
 
     /// The policy of `agent` of `task` running `net` on the action box of `spec`, at flow
-    /// version `version` (its metadata taken from the network and the spec).
+    /// version `version` (its header taken from the network and the spec).
     pub fn for_agent(task: &str, agent: usize, spec: &crate::AgentSpec, net: FlowNet, version: u64) -> Result<Self> {
-        let meta = PolicyMeta {
-            format_version: crate::weights::FORMAT_VERSION,
+        let header = PolicyHeader {
             task: task.to_owned(),
             agent,
             obs_dim: spec.obs_dim,
@@ -80,7 +57,7 @@ impl Policy {
             hidden: net.hidden().to_vec(),
             version,
         };
-        Self::new(meta, net)
+        Self::new(header, net)
     }
 
     /// Sets how decisions are computed (threads, bf16 on AMX); bf16 falls back to f32 on a
@@ -94,9 +71,9 @@ impl Policy {
         self.engine
     }
 
-    /// The metadata.
-    pub fn meta(&self) -> &PolicyMeta {
-        &self.meta
+    /// The header (task, agent, dimensions, box, widths, version).
+    pub fn header(&self) -> &PolicyHeader {
+        &self.header
     }
     /// The flow network.
     pub fn net(&self) -> &FlowNet {
@@ -105,21 +82,7 @@ impl Policy {
 
     /// Error naming the first field where this policy and the node disagree.
     pub fn check_matches(&self, task: &str, agent: usize, obs_dim: usize, act_dim: usize) -> Result<()> {
-        let m = &self.meta;
-        let mismatch = |field, policy: String, node: String| Err(Error::PolicyMismatch { field, policy, node });
-        if m.task != task {
-            return mismatch("task", format!("{:?}", m.task), format!("{task:?}"));
-        }
-        if m.agent != agent {
-            return mismatch("agent", m.agent.to_string(), agent.to_string());
-        }
-        if m.obs_dim != obs_dim {
-            return mismatch("obs_dim", m.obs_dim.to_string(), obs_dim.to_string());
-        }
-        if m.act_dim != act_dim {
-            return mismatch("act_dim", m.act_dim.to_string(), act_dim.to_string());
-        }
-        Ok(())
+        self.header.check_matches(task, agent, obs_dim, act_dim)
     }
 
     /// Flow sampling over `k` uniform candidates (allocates; see [`Policy::act_with`]).
@@ -133,9 +96,9 @@ impl Policy {
         if k == 0 {
             return Err(Error::Config("number of candidates k must be at least 1, got 0".into()));
         }
-        let ad = self.meta.act_dim;
+        let ad = self.header.act_dim;
         scratch.candidates.resize(k * ad, 0.0);
-        fill_uniform(&self.meta.action_low, &self.meta.action_high, &mut scratch.candidates, rng);
+        fill_uniform(&self.header.action_low, &self.header.action_high, &mut scratch.candidates, rng);
         let ActScratch { candidates, cache } = scratch;
         let idx = self.choose_among(obs, candidates, mode, rng, cache)?;
         Ok(candidates[idx * ad..(idx + 1) * ad].to_vec())
@@ -143,7 +106,7 @@ impl Policy {
 
     /// Index of the chosen candidate among `candidates` (`k x act_dim`) for `obs`.
     pub fn choose_among(&self, obs: &[f32], candidates: &[f32], mode: Mode, rng: &mut impl Rng, cache: &mut FlowCache) -> Result<usize> {
-        let (od, ad) = (self.meta.obs_dim, self.meta.act_dim);
+        let (od, ad) = (self.header.obs_dim, self.header.act_dim);
         check_len("observation (obs_dim)", od, obs.len())?;
         check_finite("observation", obs)?;
         let k = candidates.len() / ad.max(1);
@@ -167,8 +130,7 @@ mod tests {
     pub(crate) fn tiny_policy(seed: u64, hidden: &[usize]) -> Policy {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let net = FlowNet::new(3, 2, hidden, &mut rng);
-        let meta = PolicyMeta {
-            format_version: crate::weights::FORMAT_VERSION,
+        let meta = PolicyHeader {
             task: "line".into(),
             agent: 1,
             obs_dim: 3,

@@ -21,8 +21,8 @@ use std::{
 };
 
 use anyhow::{bail, Context as _, Result};
+use macfn_agent::AgentPolicy;
 use macfn_bags::Episode;
-use macfn_baselines::AgentPolicy;
 use macfn_msgs::{
     contract::{Contract, Topic},
     payload::{self, ActMode, AgentStatus, Arena},
@@ -206,8 +206,9 @@ pub fn run(args: EvalArgs, c: &Contract) -> Result<()> {
     for (i, f) in files.iter().enumerate() {
         let p = AgentPolicy::from_bytes(&std::fs::read(f).with_context(|| format!("cannot read {}", f.display()))?)
             .with_context(|| format!("{} is not a macfn policy file", f.display()))?;
-        if p.task() != args.task || p.agent() != i {
-            bail!("{} is agent {} of task {}, not agent {i} of task {}", f.display(), p.agent(), p.task(), args.task);
+        let h = p.header();
+        if h.task != args.task || h.agent != i {
+            bail!("{} is agent {} of task {}, not agent {i} of task {}", f.display(), h.agent, h.task, args.task);
         }
     }
     let n = files.len();

@@ -4,7 +4,7 @@
 //! every action and status it saw. Each test has its own domains (tests/domains.toml).
 
 use anyhow::{bail, Result};
-use macfn_flow::{FlowNet, Policy, PolicyMeta};
+use macfn_flow::{FlowNet, Policy, PolicyHeader};
 use macfn_tests::{domain, op, Report, Run, Scenario};
 use rand::SeedableRng;
 use serde_json::{json, Value};
@@ -40,17 +40,7 @@ fn linear_policy(meta_agent: usize, dims_of: usize, obs_dim: usize, version: u64
     assert_eq!(p.len(), obs_dim + act_dim + 1, "one linear layer: weights [1, obs+act] then bias");
     p.iter_mut().for_each(|w| *w = 0.0);
     p[obs_dim..obs_dim + act_dim].iter_mut().for_each(|w| *w = slope);
-    let meta = PolicyMeta {
-        format_version: macfn_flow::weights::FORMAT_VERSION,
-        task: TASK.into(),
-        agent: meta_agent,
-        obs_dim,
-        act_dim,
-        action_low: low,
-        action_high: high,
-        hidden: vec![],
-        version,
-    };
+    let meta = PolicyHeader { task: TASK.into(), agent: meta_agent, obs_dim, act_dim, action_low: low, action_high: high, hidden: vec![], version };
     Policy::new(meta, net).expect("consistent policy").to_bytes()
 }
 
@@ -423,7 +413,7 @@ fn agents_in_different_namespaces_of_one_domain_are_isolated() -> Result<()> {
 #[test]
 fn runs_a_baseline_actor_noise_free_when_greedy_and_exploring_when_sampling() -> Result<()> {
     use macfn_baselines::{BaselineConfig, BaselineLearner, Method, TaskSpec};
-    use macfn_flow::{AgentSpec, Mode};
+    use macfn_flow::AgentSpec;
     let d = domain("agent_baseline")?;
     let mut run = Run::new("agent-baseline")?;
     let specs: Vec<AgentSpec> = (0..2)
@@ -450,7 +440,7 @@ fn runs_a_baseline_actor_noise_free_when_greedy_and_exploring_when_sampling() ->
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
     for (t, p) in positions.iter().enumerate() {
         let o: Vec<f32> = p.iter().map(|&v| v as f32).collect();
-        let want = actor.act(&o, 1, Mode::Greedy, &mut rng)?[0];
+        let want = actor.act(&o, false, &mut rng)?[0];
         let greedy = acts.iter().find(|a| a.stamp == (1, t as u32 * 10 * MS)).expect("greedy action").effort[0];
         let sampled = acts.iter().find(|a| a.stamp == (2, t as u32 * 10 * MS)).expect("sampled action").effort[0];
         assert!((greedy - f64::from(want)).abs() < 1e-5, "t={t}: greedy action {greedy} is not the actor's {want}");

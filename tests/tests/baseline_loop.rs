@@ -10,7 +10,7 @@
 use std::time::Duration;
 
 use macfn_bags::{read_dataset, read_messages, Episode};
-use macfn_baselines::{AgentPolicy, BaselineConfig, Explore, Family, Method};
+use macfn_baselines::{BaselineConfig, BaselinePolicy, Explore, Family, Method};
 use macfn_msgs::{contract::Contract, payload::ActMode, UInt8MultiArray};
 use macfn_tests::{bag_files, domain, launch_with, temp_dir};
 use rand::SeedableRng;
@@ -33,8 +33,8 @@ fn column(path: &std::path::Path, name: &str) -> anyhow::Result<Vec<f64>> {
 
 /// The actor of a policy file's bytes (a MADDPG file holds one).
 fn actor(bytes: &[u8]) -> anyhow::Result<macfn_baselines::ActorPolicy> {
-    match AgentPolicy::from_bytes(bytes)? {
-        AgentPolicy::Actor(a) => Ok(a),
+    match BaselinePolicy::from_bytes(bytes)? {
+        BaselinePolicy::Actor(a) => Ok(a),
         other => anyhow::bail!("a {} policy, not a deterministic actor", other.kind()),
     }
 }
@@ -80,7 +80,7 @@ fn maddpg_trains_in_the_loop_and_the_agents_run_its_actors() -> anyhow::Result<(
     let finals: Vec<_> = (0..2).map(|i| std::fs::read(run_dir.join(format!("weights/agent_{i}.safetensors")))).collect::<Result<_, _>>()?;
     for (i, bytes) in finals.iter().enumerate() {
         let a = actor(bytes)?;
-        assert_eq!((a.meta.agent, a.meta.version, a.meta.method), (i, 40, Method::Maddpg));
+        assert_eq!((a.meta.header.agent, a.meta.header.version, a.meta.method), (i, 40, Method::Maddpg));
         assert_eq!(a.meta.explore, Explore::Gaussian { std: 0.1 }, "the reference's act_noise");
     }
 
@@ -109,7 +109,7 @@ fn maddpg_trains_in_the_loop_and_the_agents_run_its_actors() -> anyhow::Result<(
         let policy = raw.messages.iter().rfind(|m| m.topic == c.policy(agent)).expect("the bag holds the agent's policy");
         let msg: UInt8MultiArray = macfn_msgs::cdr::decode(&policy.data)?;
         let before = actor(&msg.data)?;
-        assert_eq!(before.meta.version, 20);
+        assert_eq!(before.meta.header.version, 20);
         let d = deviations(&before, &round2, agent)?;
         let mean = d.iter().sum::<f64>() / d.len() as f64;
         assert!((0.03..0.15).contains(&mean), "agent {agent}: mean |action - actor| {mean:.4} while collecting is not exploration noise of std 0.1");

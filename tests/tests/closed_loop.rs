@@ -97,7 +97,7 @@ fn closed_loop_records_trains_and_deploys() -> anyhow::Result<()> {
         .output()?;
     assert!(out.status.success(), "offline training failed: {}", String::from_utf8_lossy(&out.stderr));
     let p = Policy::from_bytes(&std::fs::read(offline.join("weights/agent_1.safetensors"))?)?;
-    assert_eq!((p.meta().agent, p.meta().version, p.meta().task.as_str()), (1, 40, "robot-navigation-sparse"));
+    assert_eq!((p.header().agent, p.header().version, p.header().task.as_str()), (1, 40, "robot-navigation-sparse"));
     // A time budget stops it first (a million updates would take hours here), with
     // weights and a checkpoint the next run resumes from.
     let timed = dir.join("timed");
@@ -114,7 +114,7 @@ fn closed_loop_records_trains_and_deploys() -> anyhow::Result<()> {
     let done = state["total_updates"].as_u64().expect("total_updates");
     assert!((1..1_000_000).contains(&done), "{state}");
     let p = Policy::from_bytes(&std::fs::read(timed.join("weights/agent_0.safetensors"))?)?;
-    assert_eq!(p.meta().version, done);
+    assert_eq!(p.header().version, done);
     let bad = std::process::Command::new(&bin).args(["train", "--max-duration", "0", "--out"]).arg(&timed).args(["--bags", "x"]).output()?;
     assert_eq!(bad.status.code(), Some(2), "a zero time budget must be refused: {}", String::from_utf8_lossy(&bad.stderr));
     let info = std::process::Command::new(&bin).args(["bag", "info"]).arg(&bags[1]).output()?;

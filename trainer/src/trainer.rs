@@ -413,7 +413,7 @@ mod tests {
         for (i, (path, bytes)) in saved.iter().enumerate() {
             assert_eq!(&std::fs::read(path).unwrap(), bytes);
             let p = Policy::from_bytes(bytes).unwrap();
-            assert_eq!((p.meta().agent, p.meta().version), (i, 320));
+            assert_eq!((p.header().agent, p.header().version), (i, 320));
         }
         assert!(!dir.join("weights/agent_0.safetensors.tmp").exists());
         let lines = std::fs::read_to_string(dir.join("updates.csv")).unwrap().lines().count();
@@ -450,7 +450,7 @@ mod tests {
 
         // untrained/ holds the version-0 networks, not the resumed checkpoint's.
         let untrained = Policy::from_bytes(&std::fs::read(b.join("untrained/agent_0.safetensors")).unwrap()).unwrap();
-        assert_eq!(untrained.meta().version, 0);
+        assert_eq!(untrained.header().version, 0);
         let curve = |d: &Path| std::fs::read_to_string(d.join("updates.csv")).unwrap();
         assert_eq!(curve(&a).lines().count(), 31);
         assert_eq!(curve(&a), curve(&b), "the resumed run's curve differs from the straight run's");

@@ -20,7 +20,7 @@ use safetensors::tensor::{Dtype, SafeTensors};
 use super::{BaselineLearner, TaskSpec};
 use crate::config::BaselineConfig;
 use crate::error::{Error, Result};
-use crate::weights::{mlp_tensors, read_mlp, write};
+use macfn_flow::tensors::{mlp_tensors, read_mlp, write_tensors as write};
 
 /// "format" metadata value of a baseline learner checkpoint.
 pub const CHECKPOINT_FORMAT: &str = "macfn-baseline-checkpoint";
@@ -129,10 +129,7 @@ impl BaselineLearner {
         let mut load = |name: &str, mlps: Vec<&mut macfn_flow::mlp::Mlp>| -> Result<()> {
             for (k, m) in mlps.into_iter().enumerate() {
                 let sizes = m.sizes().to_vec();
-                *m = read_mlp(&st, &format!("{name}{k}."), &sizes).map_err(|e| match e {
-                    Error::File(m) => bad(m),
-                    other => other,
-                })?;
+                *m = read_mlp(&st, &format!("{name}{k}."), &sizes, "from its config and task").map_err(|e| bad(e.to_string()))?;
                 count += 2 * (sizes.len() - 1);
             }
             Ok(())

@@ -219,7 +219,7 @@ fn training_is_deterministic_per_seed() {
         // The policy kind follows the method.
         let p = a.policy(1).unwrap();
         assert_eq!(p.kind(), if method.has_actor() { crate::policy::KIND_ACTOR } else { crate::policy::KIND_UTILITY });
-        assert_eq!(p.method(), Some(method));
+        assert_eq!(p.meta().method, method);
         assert!(a.policy(2).is_err());
     }
 }

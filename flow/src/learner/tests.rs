@@ -55,8 +55,8 @@ fn checkpoint_resumes_exactly() {
 fn policy_carries_meta_and_checks_agent() {
     let l = Learner::new(line_config(6)).unwrap();
     let p = l.policy(1).unwrap();
-    assert_eq!(p.meta().agent, 1);
-    assert_eq!(p.meta().hidden, vec![16, 16]);
+    assert_eq!(p.header().agent, 1);
+    assert_eq!(p.header().hidden, vec![16, 16]);
     assert!(p.check_matches("line", 1, 2, 1).is_ok());
     assert!(l.policy(2).is_err());
     let mut bad = line_config(1);

@@ -57,7 +57,7 @@ impl Deploy for FakeDeploy {
         for (i, (path, bytes)) in weights.iter().enumerate() {
             assert_eq!(&std::fs::read(path)?, bytes, "{} is not what was deployed", path.display());
             let p = Policy::from_bytes(bytes)?;
-            assert_eq!((p.meta().agent, p.meta().version), (i, version));
+            assert_eq!((p.header().agent, p.header().version), (i, version));
         }
         self.log.borrow_mut().push(Event::Deploy { version });
         Ok(())
@@ -365,9 +365,9 @@ impl Deploy for BaselineDeploy {
         assert_eq!(weights.len(), 2);
         for (i, (path, bytes)) in weights.iter().enumerate() {
             assert_eq!(&std::fs::read(path)?, bytes, "{} is not what was deployed", path.display());
-            let p = macfn_baselines::AgentPolicy::from_bytes(bytes)?;
+            let p = macfn_baselines::BaselinePolicy::from_bytes(bytes)?;
             let kind = if self.method.has_actor() { macfn_baselines::KIND_ACTOR } else { macfn_baselines::KIND_UTILITY };
-            assert_eq!((p.agent(), p.version(), p.method(), p.kind()), (i, version, Some(self.method), kind));
+            assert_eq!((p.meta().header.agent, p.meta().header.version, p.meta().method, p.kind()), (i, version, self.method, kind));
         }
         self.log.borrow_mut().push(Event::Deploy { version });
         Ok(())
@@ -421,8 +421,8 @@ fn a_baseline_trains_in_the_same_loop_deploys_its_policies_and_resumes_exactly()
         assert!(rows.iter().all(|r| r.loss_mean.is_finite() && r.loss_mean > 0.0), "{rows:?}");
         for i in 0..2 {
             let read = |folder: &str| std::fs::read(fx.dir.join(format!("{folder}/agent_{i}.safetensors"))).unwrap();
-            let untrained = macfn_baselines::AgentPolicy::from_bytes(&read("untrained")).unwrap();
-            assert_eq!((untrained.kind(), untrained.version()), (macfn_baselines::AgentPolicy::from_bytes(&read("weights")).unwrap().kind(), 0));
+            let untrained = macfn_baselines::BaselinePolicy::from_bytes(&read("untrained")).unwrap();
+            assert_eq!((untrained.kind(), untrained.meta().header.version), (macfn_baselines::BaselinePolicy::from_bytes(&read("weights")).unwrap().kind(), 0));
             assert_ne!(read("untrained"), read("weights"), "agent {i}: the networks before any update are kept apart");
         }
         // The inputs (synthetic values up to a few thousand) are scaled into [-1, 1].
@@ -447,11 +447,10 @@ fn a_baseline_trains_in_the_same_loop_deploys_its_policies_and_resumes_exactly()
         for i in 0..2 {
             // (The files' metadata is a hash map, written in no fixed order: compare the networks.)
             let w = |f: &Fixture| {
-                let p = macfn_baselines::AgentPolicy::from_bytes(&std::fs::read(f.dir.join(format!("weights/agent_{i}.safetensors"))).unwrap()).unwrap();
+                let p = macfn_baselines::BaselinePolicy::from_bytes(&std::fs::read(f.dir.join(format!("weights/agent_{i}.safetensors"))).unwrap()).unwrap();
                 match p {
-                    macfn_baselines::AgentPolicy::Actor(a) => a.actor.mlp.params().to_vec(),
-                    macfn_baselines::AgentPolicy::Utility(u) => u.q.mlp.params().to_vec(),
-                    macfn_baselines::AgentPolicy::Flow(_) => panic!("a flow file"),
+                    macfn_baselines::BaselinePolicy::Actor(a) => a.actor.mlp.params().to_vec(),
+                    macfn_baselines::BaselinePolicy::Utility(u) => u.q.mlp.params().to_vec(),
                 }
             };
             assert!(w(&fx) == w(&straight), "{method:?} agent {i}: the resumed run's networks differ from the straight run's");
