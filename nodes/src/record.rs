@@ -166,32 +166,19 @@ fn known_type(t: &str) -> bool {
 /// Every topic of the contract for `n` agents. Index 0 is the task, 1 the episode topic.
 fn contract_topics(c: &Contract, n: usize) -> Vec<TopicSpec> {
     use contract::Topic as T;
-    let spec = |key: T, type_name: String, role: Role| {
-        let catch_up = match (role, key) {
-            (Role::Step, T::Reward) => CatchUp::ToLastStep,
-            (Role::Step, _) => CatchUp::ToEnd,
-            _ => CatchUp::No,
-        };
-        let latched = c.qos_of(key).latched;
-        let topic = Topic { name: c.name(key), type_name, latched, write: true, catch_up, offered_qos: None };
-        TopicSpec { topic, role, wait_for_publisher: !latched && matches!(role, Role::Episode | Role::Step), extra: false }
-    };
-    let (st, js) = (StringMsg::type_name(), JointState::type_name());
-    let mut v = vec![
-        spec(T::Task, st.clone(), Role::Task),
-        spec(T::Episode, st.clone(), Role::Episode),
-        spec(T::Command, st.clone(), Role::Plain),
-        spec(T::State, js.clone(), Role::Step),
-        spec(T::Reward, js.clone(), Role::Step),
-        spec(T::Clock, Clock::type_name(), Role::Clock),
-    ];
-    for i in 0..n {
-        v.push(spec(T::Observation(i), js.clone(), Role::Step));
-        v.push(spec(T::Action(i), js.clone(), Role::Step));
-        v.push(spec(T::Policy(i), UInt8MultiArray::type_name(), Role::Plain));
-        v.push(spec(T::Status(i), st.clone(), Role::Plain));
-    }
-    v
+    macfn_bags::record::contract_topics(c, n)
+        .into_iter()
+        .map(|(key, topic)| {
+            let role = match key {
+                T::Task => Role::Task,
+                T::Episode => Role::Episode,
+                T::State | T::Reward | T::Observation(_) | T::Action(_) => Role::Step,
+                T::Clock => Role::Clock,
+                _ => Role::Plain,
+            };
+            TopicSpec { wait_for_publisher: !topic.latched && matches!(role, Role::Episode | Role::Step), topic, role, extra: false }
+        })
+        .collect()
 }
 
 /// The topics to record: all of the contract's, or the `--topics` selection (validated).

@@ -7,7 +7,8 @@
 //!   recorder to close their bags (`/macfn/bag`); [`RosDeploy`] publishes each agent's
 //!   network on its own latched `/agent_<i>/policy` topic and waits until every agent
 //!   reports it has it (`/agent_<i>/status`).
-//! - Offline mode (`--bags`): trains from recorded bags and writes the weights.
+//! - Offline mode (`--bags`): the same round loop over recorded bags (one round of `--updates`
+//!   updates on every file given, `macfn_trainer::BagFiles`), writing the weights.
 //!
 //! `--method` picks what the loop trains: `macfn` (the flows, `--config` their settings) or a
 //! baseline (`iddpg`, `maddpg`, `covdn`, `comix`, `facmac`; `--baseline-config` its settings,
@@ -30,9 +31,8 @@ use macfn_msgs::{
     StringMsg, Task, UInt8MultiArray,
 };
 use macfn_trainer::{
-    dataset,
     rounds::{self, Collect, Collected, Deploy, External, LoopConfig, Outcome, Progress},
-    BaselineTrainer, RoundLearner, TrainConfig, Trainer,
+    BagFiles, BaselineTrainer, RoundLearner, TrainConfig, Trainer,
 };
 use ros2_client::{Publisher, Subscription};
 use tracing::{info, warn};
@@ -182,11 +182,36 @@ pub fn run(args: TrainArgs, c: &Contract, setup: &RosSetup) -> Result<()> {
     std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
     if args.bags.is_empty() {
         run_loop(args, cfg, c, setup)
-    } else if let LoopMethod::Baseline(m) = args.method {
-        bail!("offline training (--bags) trains the flows only; a baseline ({}) trains in the loop (without --bags)", m.name())
     } else {
         run_offline(args, cfg, c)
     }
+}
+
+/// The learner `--method` names, on the run directory (resumed when it holds a checkpoint).
+fn open_learner(args: &TrainArgs, cfg: TrainConfig, task: &Task) -> Result<(Box<dyn RoundLearner>, bool)> {
+    Ok(match args.method {
+        LoopMethod::Macfn => {
+            let (mut t, resumed) = Trainer::open(task.clone(), cfg, &args.out)?;
+            if let Some(threads) = args.threads {
+                t.set_threads(threads);
+            }
+            if let Some(o) = macfn_sims::parent_oracle(task) {
+                t.set_parent_oracle(o);
+            }
+            (Box::new(t), resumed)
+        }
+        LoopMethod::Baseline(m) => {
+            let (bcfg, text) = baseline_config(args, m)?;
+            if args.config.is_some() {
+                info!(method = m.name(), "--config holds the flows' settings; a baseline uses its own (--baseline-config)");
+            }
+            let (mut t, resumed) = BaselineTrainer::open(task.clone(), bcfg, &text, cfg.seed, &args.out)?;
+            if let Some(threads) = args.threads {
+                t.set_threads(threads);
+            }
+            (Box::new(t), resumed)
+        }
+    })
 }
 
 fn expand(globs: &[String]) -> Result<Vec<PathBuf>> {
@@ -201,50 +226,45 @@ fn expand(globs: &[String]) -> Result<Vec<PathBuf>> {
     Ok(files)
 }
 
+/// The round loop of one round over the bags given: `--updates` updates (or fewer, at
+/// `--max-duration` or Ctrl-C; the round is kept either way), weights and checkpoint written;
+/// the same command again resumes and trains `--updates` more.
 fn run_offline(args: TrainArgs, cfg: TrainConfig, c: &Contract) -> Result<()> {
     let files = expand(&args.bags)?;
-    let data = read_dataset_with(&files, &ReadOptions { contract: c.clone(), ..ReadOptions::sample_only() }).context("reading the bags")?;
-    for w in &data.warnings {
-        warn!("{w}");
-    }
-    info!(files = files.len(), episodes = data.episodes.len(), aborted = data.skipped_aborted, incomplete = data.skipped_incomplete, "dataset read");
-    if data.episodes.is_empty() {
-        bail!(
-            "the bags hold no complete flow-sampled episodes ({} aborted, {} incomplete): nothing to train on",
-            data.skipped_aborted,
-            data.skipped_incomplete
-        );
-    }
-    let (mut trainer, resumed) = Trainer::open(data.task.clone(), cfg, &args.out)?;
-    if let Some(t) = args.threads {
-        trainer.set_threads(t);
-    }
+    let read = ReadOptions { contract: c.clone(), ..ReadOptions::sample_only() };
+    let first = read_dataset_with(&files[..1], &read).with_context(|| format!("reading {}", files[0].display()))?;
+    let (mut trainer, resumed) = open_learner(&args, cfg, &first.task)?;
     if resumed {
         info!(dir = %args.out.display(), version = trainer.version(), "resuming the run in this directory (its saved config is used)");
     }
-    trainer.add_episodes(dataset::episodes(&data));
+    // A resumed run reads its own bags again; the world yields the others.
+    let known: std::collections::HashSet<&String> = trainer.bags().iter().collect();
+    let new: Vec<PathBuf> = files.iter().filter(|f| !known.contains(&f.display().to_string())).cloned().collect();
+    info!(files = files.len(), new = new.len(), updates = args.updates, "training on the bags");
+    let mut world = BagFiles::new(new);
+    let config = LoopConfig {
+        rounds: 1,
+        episodes_per_round: 0,
+        first_round_episodes: None,
+        updates_per_round: Some(args.updates),
+        eval_episodes: 0,
+        eval_every: 0,
+        distinct_threshold: args.distinct_threshold,
+        valid_return: args.valid_return,
+        contract: c.clone(),
+    };
     let shutdown = Shutdown::install()?;
-    let pb = bar(args.updates as u64, "updates");
     // (A budget too large for an Instant is no budget, not a panic.)
     let deadline = args.max_duration.and_then(|s| Instant::now().checked_add(Duration::try_from_secs_f64(s).ok()?));
-    let mut out_of_time = false;
-    let stats = trainer.train(args.updates, |_, loss| {
-        pb.inc(1);
-        pb.set_message(format!("loss {loss:.4}"));
-        out_of_time = deadline.is_some_and(|d| Instant::now() >= d);
-        !shutdown.requested() && !out_of_time
-    })?;
-    pb.finish_and_clear();
-    if out_of_time && stats.updates < args.updates {
-        info!(updates = stats.updates, max_duration_s = args.max_duration, "time budget reached; run the same command again to continue");
+    let mut progress = Bar { pb: None, shutdown: shutdown.clone(), deadline, keep_on_stop: true };
+    let outcome = rounds::run_rounds(trainer.as_mut(), resumed, &config, &mut world, &mut progress)?;
+    let Outcome::Finished(s) = outcome else { return Ok(()) };
+    let updates = s.updates;
+    if shutdown.requested() || deadline.is_some_and(|d| Instant::now() >= d) {
+        info!(version = updates, max_duration_s = args.max_duration, "stopped early; run the same command again to continue");
     }
-    let saved = trainer.save()?;
-    rounds::plot_losses(trainer.dir())?;
-    if shutdown.requested() {
-        warn!(updates = stats.updates, version = trainer.version(), "interrupted: checkpoint saved; run the same command again to resume");
-    }
-    info!(updates = stats.updates, first_loss = stats.first_loss, last_loss = stats.last_loss, ups = stats.updates_per_s, "trained");
-    for (p, _) in &saved {
+    info!(version = updates, episodes = s.episodes_seen, "trained");
+    for p in &s.weights {
         println!("weights: {}", p.display());
     }
     Ok(())
@@ -274,26 +294,7 @@ fn run_loop(args: TrainArgs, cfg: TrainConfig, c: &Contract, setup: &RosSetup) -
         deploy.pubs.push(ros.publisher::<UInt8MultiArray>(Topic::Policy(i))?);
         deploy.subs.push(ros.subscription::<StringMsg>(Topic::Status(i))?);
     }
-    let (mut trainer, resumed): (Box<dyn RoundLearner>, bool) = match args.method {
-        LoopMethod::Macfn => {
-            let (mut t, resumed) = Trainer::open(task.clone(), cfg, &args.out)?;
-            if let Some(threads) = args.threads {
-                t.set_threads(threads);
-            }
-            (Box::new(t), resumed)
-        }
-        LoopMethod::Baseline(m) => {
-            let (bcfg, text) = baseline_config(&args, m)?;
-            if args.config.is_some() {
-                info!(method = m.name(), "--config holds the flows' settings; a baseline uses its own (--baseline-config)");
-            }
-            let (mut t, resumed) = BaselineTrainer::open(task.clone(), bcfg, &text, cfg.seed, &args.out)?;
-            if let Some(threads) = args.threads {
-                t.set_threads(threads);
-            }
-            (Box::new(t), resumed)
-        }
-    };
+    let (mut trainer, resumed) = open_learner(&args, cfg, &task)?;
     info!(method = trainer.method(), task = %task.task, agents = n, dir = %args.out.display(), resumed, "trainer up");
 
     // Wait for the agents (their latched status), the recorder and the bridge.
@@ -332,9 +333,10 @@ fn run_loop(args: TrainArgs, cfg: TrainConfig, c: &Contract, setup: &RosSetup) -
         valid_return: args.valid_return,
         contract: c.clone(),
     };
-    let mut collect = RosCollect { bridge, bag_sub, c: c.clone(), shutdown: shutdown.clone() };
-    let mut progress = Bar { pb: None, shutdown: shutdown.clone() };
-    let outcome = rounds::run_rounds(trainer.as_mut(), resumed, &config, &mut collect, &mut deploy, &mut progress)?;
+    let collect = RosCollect { bridge, bag_sub, c: c.clone(), shutdown: shutdown.clone() };
+    let mut progress = Bar { pb: None, shutdown: shutdown.clone(), deadline: None, keep_on_stop: false };
+    let mut world = rounds::Parts { collect, deploy };
+    let outcome = rounds::run_rounds(trainer.as_mut(), resumed, &config, &mut world, &mut progress)?;
     let Outcome::Finished(s) = outcome else { return Ok(()) };
     let weights = s.weights.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", ");
     println!();
@@ -355,7 +357,7 @@ fn run_loop(args: TrainArgs, cfg: TrainConfig, c: &Contract, setup: &RosSetup) -
     println!("   metrics: {}, {}", args.out.join("rounds.csv").display(), args.out.join("updates.csv").display());
     println!("   plots: {}, {}", args.out.join("loss.png").display(), args.out.join("returns.png").display());
     if !args.keep_bridge {
-        collect.bridge.shutdown_bridge()?;
+        world.collect.bridge.shutdown_bridge()?;
     }
     Ok(())
 }
@@ -440,10 +442,13 @@ impl Deploy for RosDeploy {
     }
 }
 
-/// A progress bar per training phase; Ctrl-C interrupts.
+/// A progress bar per training phase; Ctrl-C interrupts (the loop drops the round; offline,
+/// `keep_on_stop`, the round ends there and is kept), a deadline ends the round's training.
 struct Bar {
     pb: Option<ProgressBar>,
     shutdown: Shutdown,
+    deadline: Option<Instant>,
+    keep_on_stop: bool,
 }
 
 impl Progress for Bar {
@@ -462,7 +467,10 @@ impl Progress for Bar {
         }
     }
     fn interrupted(&self) -> bool {
-        self.shutdown.requested()
+        !self.keep_on_stop && self.shutdown.requested()
+    }
+    fn out_of_time(&self) -> bool {
+        (self.keep_on_stop && self.shutdown.requested()) || self.deadline.is_some_and(|d| Instant::now() >= d)
     }
 }
 

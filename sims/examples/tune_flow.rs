@@ -1,7 +1,7 @@
 //! Algorithm 1 on a Rust re-implementation of a bridge task, without ROS, and how close the
 //! trained flows sample to proportional to reward.
 //!
-//! cargo run --release -p macfn-sims --example tune_flow -- [key=value ...]
+//! cargo run --release -p macfn-sims --features research --example tune_flow -- [key=value ...]
 //! keys: task (nav = robot-navigation-sparse, modes = robot-modes-sparse; default nav), n (agents,
 //! default 2), seed, rounds, episodes (per round), updates (per round), eval (episodes per round's
 //! evaluation), k (candidates), final (flow-sampled episodes of the final measure), target
@@ -9,12 +9,12 @@
 //! trainer's: objective (fm | tb), inflow (parents | edge | pedges), hidden (e.g. 64x64), inv_hidden, lr, inv_lr,
 //! batch, k_hat, eps, pretrain, replay; png (a path: the terminal positions of the target, the
 //! flow-sampled and the uniform-policy episodes as a picture).
-//! Prints per round the collected, greedy and sampled returns, then a FINAL line: sampled return
+//! Prints per round the collected and greedy returns, then a FINAL line: sampled return
 //! against the target sampler's and the uniform policy's, terminal TV against the uniform policy's.
 
 use macfn_flow::Mode;
 use macfn_sims::{
-    offline::{self, Budget},
+    offline::{self, Budget, Learn},
     Modes, Nav, Sim,
 };
 use macfn_trainer::TrainConfig;
@@ -23,7 +23,7 @@ use rand_chacha::ChaCha8Rng;
 
 fn main() {
     let mut cfg = TrainConfig::default();
-    let mut budget = Budget { rounds: 8, episodes: 32, updates: 1000, eval: 16, k: 1000 };
+    let mut budget = Budget { rounds: 8, episodes: 32, first: None, updates: 1000, eval: 16, k: 1000 };
     let (mut task, mut n, mut final_n, mut target_n, mut cell) = ("nav".to_string(), 2usize, 4000usize, 200_000usize, None::<f64>);
     let mut png: Option<std::path::PathBuf> = None;
     for arg in std::env::args().skip(1) {
@@ -60,8 +60,11 @@ fn main() {
     let dir = std::env::temp_dir().join(format!("tune_flow_{}_{}", std::process::id(), cfg.seed));
     let t0 = std::time::Instant::now();
     let seed = cfg.seed;
-    let out = offline::train(sim.as_mut(), cfg, &budget, &dir, |r| {
-        eprintln!("round {}: collected {:.3} greedy {:.3} sampled {:.3} (mean loss {:.5})", r.round, r.collected, r.greedy, r.sampled, r.mean_loss)
+    let out = offline::train(sim.as_ref(), &Learn::Macfn(cfg), &budget, &dir, |r| {
+        eprintln!(
+            "round {}: collected {:.3} greedy {:.3} (mean loss {:.5}, {:.0} updates/s)",
+            r.round, r.sample_return_mean, r.greedy_return_mean, r.loss_mean, r.updates_per_s
+        )
     })
     .expect("training");
     let train_s = t0.elapsed().as_secs_f64();
@@ -84,7 +87,7 @@ fn main() {
         p.tv,
         p.tv / p.uniform_tv,
         p.uniform_tv,
-        out.untrained_greedy,
+        out.untrained_greedy.iter().sum::<f64>() / out.untrained_greedy.len().max(1) as f64,
         args.join(" ")
     );
     let _ = std::fs::remove_dir_all(&dir);

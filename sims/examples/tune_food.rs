@@ -1,26 +1,18 @@
 //! Tuning and diagnosis on food-collection-sparse (N agents, N foods, 25 steps, actions in
 //! [0, 1]^5, R = sum_j 1 / ((min_i |p_i - f_j| / 0.3)^2 + 0.5) at the last step), on the
 //! Rust re-implementation `macfn_sims::FoodCollection` (mpe2 simple_spread physics, pinned
-//! against the bridge's env by sims/tests/food.rs), run the way the ROS loop does
-//! Algorithm 1: rounds of E episodes sampled with the current policies (Mode::Sample, K
-//! uniform candidates; uniform actions before the first training), added to a `Trainer`,
-//! then `train(updates)`.
+//! against the bridge's env by sims/tests/food.rs), trained by the stack's round loop in the
+//! in-process world (`macfn_sims::offline::train`), as `macfn launch` runs it over ROS.
 //!
-//! cargo run --release -p macfn-sims --example tune_food -- [key=value ...]
+//! cargo run --release -p macfn-sims --features research --example tune_food -- [key=value ...]
 //!
 //! Loop: rounds (5), episodes (per round, 32), first (episodes of the uniform round, default
-//! = episodes), updates (per round, 1000), eval (greedy and sampled episodes per
-//! evaluation, 64, on the same fresh layouts every time: common random numbers), uniform_n
-//! (episodes of the uniform policy, 1000), k (candidates when acting, 1000), seed, threads (1).
+//! = episodes), updates (per round, 1000), eval (greedy test episodes per evaluation, 64),
+//! uniform_n (episodes of the uniform policy, 1000), k (candidates when acting, 1000), seed.
 //! Trainer: hidden (e.g. 64x64), inv_hidden, lr, inv_lr, batch, k_hat, eps, pretrain,
 //! observed (0/1), replay, inflow=edge|parents, objective=fm|tb.
 //! Task: n (agents, 3), view (view radius, 1.0; `inf`: full observation), unit (0.3), p
 //! (exponent on the squared distance, 1).
-//! Prototypes from the example's side: beta (train on R^beta, the greedy return is still
-//! measured on R), mix (fraction of each collected round's episodes played with uniform
-//! actions instead of the flow policies: an exploration mix), elite (0..1: keep only the
-//! best fraction of each round's collected episodes for training: data selection), alpha
-//! (flow-sampled actions proportional to F^alpha instead of F, in collection and evaluation).
 //! Diagnosis: baselines=1 (information at t = 0, scripted policies, a full-information
 //! oracle; then exits unless rounds > 0), diag=1 (after every round: the loss's residual by
 //! t, the fit of the terminal inflow to log R on held-out episodes, the inverse networks'
@@ -30,16 +22,15 @@
 //! qgreedy=EPISODES,CANDIDATES,CONTINUATIONS,BETA (greedy on the exact observed-edge target by
 //! Monte Carlo; then exits unless rounds > 0). The results: sims/FOOD.md.
 //!
-//! Prints the uniform policy's return, the untrained networks' greedy return, per round the
-//! collected (flow-sampled) return, greedy and sampled returns, the valid-distinct share,
-//! and a RESULT line.
+//! Prints the uniform policy's return, per round the collected (flow-sampled) and greedy
+//! returns and the valid-distinct count, the untrained networks' greedy return, and a RESULT line.
 
 use std::time::Instant;
 
-use macfn_flow::{batch::EpisodeData, Inflow, Learner, Mode, Policy};
+use macfn_flow::{Inflow, Learner, Mode, Policy};
 use macfn_msgs::payload::Diversity;
 use macfn_sims::{offline, rollout, uniform, FoodCollection, Rollout, Sim};
-use macfn_trainer::{diversity::Distinct, metrics::RecentUpdates, TrainConfig, Trainer};
+use macfn_trainer::{diversity::Distinct, metrics::RecentUpdates, TrainConfig};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -58,27 +49,19 @@ fn num<T: std::str::FromStr>(key: &str, v: &str) -> T {
     v.parse().unwrap_or_else(|_| panic!("bad value {v:?} for {key}"))
 }
 
-/// One episode with the flow policies (None: uniform actions).
+/// One episode with the flow policies (None: uniform actions), acted on directly.
 fn play(sim: &mut FoodCollection, policies: Option<&[Policy]>, k: usize, mode: Mode, rng: &mut ChaCha8Rng) -> Rollout {
     let info = sim.info();
-    let alpha = *ALPHA.get().unwrap_or(&1.0);
     rollout(sim, rng, |i, o, rng| match policies {
-        Some(p) if matches!(mode, Mode::Sample) && alpha != 1.0 => {
-            // Sampling proportional to F^alpha over the K candidates (a prototype: sharper
-            // than the policy's own proportional draw where the learned flows are too flat).
-            let cands: Vec<f32> = (0..k * 5).map(|_| rng.gen::<f32>()).collect();
-            let lf = p[i].net().log_flow(&o.repeat(k), &cands).expect("flow");
-            let w: Vec<f32> = lf.iter().map(|&l| alpha * l).collect();
-            let j = macfn_flow::sample::choose(&w, Mode::Sample, rng);
-            cands[j * 5..j * 5 + 5].to_vec()
-        }
         Some(p) => p[i].act(o, k, mode, rng).expect("act"),
         None => uniform(&info, i, rng),
     })
 }
 
-/// Key `alpha`: flow-sampled actions proportional to F^alpha (default 1, the policy's own draw).
-static ALPHA: std::sync::OnceLock<f32> = std::sync::OnceLock::new();
+/// The flow policies of a run directory's `weights/`.
+fn flows(dir: &std::path::Path) -> Vec<Policy> {
+    offline::read_policies(&dir.join("weights")).expect("weights").iter().map(|b| Policy::from_bytes(b).expect("a flow policy file")).collect()
+}
 
 /// mpe2's 5-dim force for a desired (ux, uy) in [-1, 1]^2.
 fn force(ux: f64, uy: f64) -> Vec<f32> {
@@ -518,8 +501,8 @@ fn main() {
     let mut cfg = TrainConfig::default();
     let (mut rounds, mut episodes, mut first, mut updates, mut eval, mut k, mut uniform_n) =
         (5usize, 32usize, 0usize, 1000usize, 64usize, 1000usize, 1000usize);
-    let (mut n, mut view, mut unit, mut p, mut beta, mut mix, mut elite) = (3usize, 1.0f64, 0.3f64, 1.0f64, 1.0f32, 0.0f64, 1.0f64);
-    let (mut base, mut diag, mut threads, mut final_n) = (false, false, 1usize, 0usize);
+    let (mut n, mut view, mut unit, mut p) = (3usize, 1.0f64, 0.3f64, 1.0f64);
+    let (mut base, mut diag, mut final_n) = (false, false, 0usize);
     // qgreedy=EPISODES,CANDIDATES,ROLLOUTS,BETA: `q_uniform_greedy`, then exit unless rounds > 0
     let mut qgreedy: Vec<f64> = Vec::new();
     for arg in std::env::args().skip(1) {
@@ -536,14 +519,9 @@ fn main() {
             "view" => view = if v == "inf" { f64::INFINITY } else { num(key, v) },
             "unit" => unit = num(key, v),
             "p" => p = num(key, v),
-            "beta" => beta = num(key, v),
-            "mix" => mix = num(key, v),
-            "elite" => elite = num(key, v),
             "baselines" => base = v != "0",
             "diag" => diag = v != "0",
-            "threads" => threads = num(key, v),
             "final" => final_n = num(key, v),
-            "alpha" => ALPHA.set(num(key, v)).expect("alpha given twice"),
             "qgreedy" => qgreedy = v.split(',').map(|x| num(key, x)).collect(),
             _ => {
                 if !offline::set_train_key(&mut cfg, key, v).unwrap_or_else(|e| panic!("{e}")) {
@@ -574,88 +552,45 @@ fn main() {
             return;
         }
     }
-    eprintln!("config {cfg:?}; rounds {rounds}, episodes {episodes} (first {first}), updates {updates}, eval {eval}, K {k}; n {n} view {view} unit {unit} p {p} beta {beta} mix {mix} elite {elite}");
+    eprintln!(
+        "config {cfg:?}; rounds {rounds}, episodes {episodes} (first {first}), updates {updates}, eval {eval}, K {k}; n {n} view {view} unit {unit} p {p}"
+    );
     let dir = std::env::temp_dir().join(format!("tune_food_{}_{}", std::process::id(), cfg.seed));
-    let mut trainer = Trainer::new(info.clone().try_into().expect("a valid task"), cfg.clone(), &dir).expect("trainer");
-    trainer.set_threads(threads);
-    let eval_seed = cfg.seed.wrapping_mul(0x9e37_79b9).wrapping_add(77);
-    // Every evaluation plays the same `eval` layouts (and the uniform policy starts with them).
-    let evaluate = |sim: &mut FoodCollection, p: Option<&[Policy]>, mode: Mode, count: usize| -> Vec<Rollout> {
-        let mut r = ChaCha8Rng::seed_from_u64(eval_seed);
-        (0..count).map(|_| play(sim, p, k, mode, &mut r)).collect()
-    };
     let rets = |v: &[Rollout]| v.iter().map(|r| r.ret).collect::<Vec<f32>>();
-    let uni = rets(&evaluate(&mut sim, None, Mode::Sample, uniform_n.max(eval)));
-    let uni_valid = uni.iter().filter(|&&r| f64::from(r) >= 2.0).count() as f64 / uni.len() as f64;
-    eprintln!("uniform random return ({} episodes): {:.3} (first {eval}: {:.3}); valid {:.1}%", uni.len(), mean(&uni), mean(&uni[..eval]), 100.0 * uni_valid);
-    let p0 = trainer.policies().expect("policies");
-    let initial = mean(&rets(&evaluate(&mut sim, Some(&p0), Mode::Greedy, eval)));
-    let initial_s = mean(&rets(&evaluate(&mut sim, Some(&p0), Mode::Sample, eval)));
-    eprintln!("initial (untrained) greedy return: {initial:.3}, sampled {initial_s:.3}");
-    let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed.wrapping_add(1000));
-    let rule = info.diversity.unwrap_or(Diversity { valid_return: 2.0, distance: 2.0 });
-    let mut distinct = Distinct::new(rule);
-    let (mut sampled_eps, mut train_s, total_s) = (0usize, 0.0f64, Instant::now());
-    let mut policies: Option<Vec<Policy>> = None;
-    let mut greedy_curve = Vec::new();
-    let mut last = (0.0, 0.0);
-    for round in 0..rounds {
-        let count = if round == 0 { first } else { episodes };
-        let collected: Vec<Rollout> = (0..count)
-            .map(|e| {
-                let uniform_mix = policies.is_some() && (e as f64) < mix * count as f64;
-                play(&mut sim, if uniform_mix { None } else { policies.as_deref() }, k, Mode::Sample, &mut rng)
-            })
-            .collect();
-        if policies.is_some() {
-            for r in &collected {
-                let states: Vec<Vec<f64>> = r.states.iter().map(|s| s.iter().map(|&x| f64::from(x)).collect()).collect();
-                distinct.offer(&states, f64::from(r.ret));
-                sampled_eps += 1;
-            }
-        }
-        let collect_r = mean(&rets(&collected));
-        let mut chosen: Vec<&Rollout> = collected.iter().collect();
-        if elite < 1.0 {
-            chosen.sort_by(|a, b| b.ret.total_cmp(&a.ret));
-            chosen.truncate(((elite * count as f64).ceil() as usize).max(1));
-        }
-        let data: Vec<EpisodeData> = chosen
-            .into_iter()
-            .map(|r| {
-                let mut d = r.data.clone();
-                d.rewards.iter_mut().filter(|r| **r > 0.0).for_each(|r| *r = r.powf(beta));
-                d
-            })
-            .collect();
-        trainer.add_episodes(data);
-        let t0 = Instant::now();
-        let stats = trainer.train(updates, |_, _| true).expect("train");
-        train_s += t0.elapsed().as_secs_f64();
-        let pol = trainer.policies().expect("policies");
-        let greedy = mean(&rets(&evaluate(&mut sim, Some(&pol), Mode::Greedy, eval)));
-        let held_out = evaluate(&mut sim, Some(&pol), Mode::Sample, eval);
-        let sampled = mean(&rets(&held_out));
+    let mut urng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0x0d15);
+    let uni_eps: Vec<Rollout> = (0..uniform_n).map(|_| play(&mut sim, None, k, Mode::Sample, &mut urng)).collect();
+    let uni = rets(&uni_eps);
+    let uni_valid = uni.iter().filter(|&&r| f64::from(r) >= 2.0).count() as f64 / uni.len().max(1) as f64;
+    eprintln!("uniform random return ({} episodes): {:.3}; valid {:.1}%", uni.len(), mean(&uni), 100.0 * uni_valid);
+    let budget = offline::Budget { rounds, episodes, first: Some(first), updates, eval, k };
+    let total_s = Instant::now();
+    let mut dsim = sim.clone();
+    let out = offline::train(&sim, &offline::Learn::Macfn(cfg.clone()), &budget, &dir, |row| {
         let recent = RecentUpdates::read(&dir.join("updates.csv"), updates).expect("updates.csv");
         eprintln!(
-            "round {round}: collected {collect_r:.3} | loss {:.4} -> {:.4} (mean {:.4}; terminal {:.4}, non-terminal {:.4}; in {:.2} out {:.2}) inv {:.5} | greedy {greedy:.3} sampled {sampled:.3} | valid-distinct {}/{sampled_eps} | {:.1} upd/s",
-            stats.first_loss,
-            stats.last_loss,
-            stats.mean_loss,
+            "round {}: collected {:.3} | loss {:.4} -> {:.4} (mean {:.4}; terminal {:.4}, non-terminal {:.4}; in {:.2} out {:.2}) inv {:.5} | greedy {:.3} | valid-distinct {}/{} | {:.1} upd/s",
+            row.round,
+            row.sample_return_mean,
+            row.loss_first,
+            row.loss_last,
+            row.loss_mean,
             recent.mean(|r| r.terminal),
             recent.mean(|r| r.non_terminal),
             recent.mean(|r| r.mean_log_inflow),
             recent.mean(|r| r.mean_log_outflow),
-            stats.inverse_loss,
-            distinct.count(),
-            stats.updates_per_s
+            row.inverse_loss,
+            row.greedy_return_mean,
+            row.distinct_trajectories,
+            row.episodes_seen,
+            row.updates_per_s
         );
         if diag {
-            trainer.save().expect("save");
             let bytes = std::fs::read(dir.join("checkpoint.safetensors")).expect("checkpoint");
             let mut learner = Learner::from_bytes(&bytes).expect("learner");
+            let pol = flows(&dir);
             let mut drng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0xd1a9);
-            let uni_eps: Vec<Rollout> = (0..eval).map(|_| play(&mut sim, None, k, Mode::Sample, &mut drng)).collect();
+            let held_out: Vec<Rollout> = (0..eval).map(|_| play(&mut dsim, Some(&pol), k, Mode::Sample, &mut drng)).collect();
+            let uni_eps: Vec<Rollout> = (0..eval).map(|_| play(&mut dsim, None, k, Mode::Sample, &mut drng)).collect();
             for (name, set) in [("flow-sampled", &held_out), ("uniform", &uni_eps)] {
                 let (rms, corr, sdr, sdin) = residuals(&mut learner, &cfg, set, &mut drng);
                 let buckets = [(1, 1), (2, 5), (6, 12), (13, 20), (21, 24), (25, 25)];
@@ -674,32 +609,24 @@ fn main() {
                     inverse_error(&mut learner, &uni_eps)
                 );
             }
-            eprintln!("  diag action ranking vs Monte Carlo E[R | s, a, uniform after]: {}", action_fit(&pol, &sim, &uni_eps, f64::from(beta), &mut drng));
+            eprintln!("  diag action ranking vs Monte Carlo E[R | s, a, uniform after]: {}", action_fit(&pol, &dsim, &uni_eps, 1.0, &mut drng));
             eprintln!("  diag alignment with a food-seeking push (cos greedy / cos flow-mean / |u| greedy): {}", alignment(&pol, &uni_eps, k, &mut drng));
         }
-        greedy_curve.push(format!("{greedy:.2}"));
-        last = (greedy, sampled);
-        policies = Some(pol);
-    }
-    // The uniform policy's valid-distinct count over the same number of episodes.
-    let mut ud = Distinct::new(info.diversity.unwrap_or(Diversity { valid_return: 2.0, distance: 2.0 }));
-    let mut urng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0x0d15);
-    for _ in 0..sampled_eps {
-        let r = play(&mut sim, None, k, Mode::Sample, &mut urng);
-        let states: Vec<Vec<f64>> = r.states.iter().map(|s| s.iter().map(|&x| f64::from(x)).collect()).collect();
-        ud.offer(&states, f64::from(r.ret));
-    }
+    })
+    .expect("training");
+    let untrained = out.untrained_greedy.iter().sum::<f64>() / out.untrained_greedy.len().max(1) as f64;
+    eprintln!("untrained networks' greedy return: {untrained:.3}");
     // Key `final`: valid-distinct among that many fresh flow-sampled episodes of the final
     // policies against as many uniform ones.
     let mut final_s = String::new();
     if final_n > 0 {
-        let pol = policies.as_deref().expect("trained policies");
+        let pol = flows(&dir);
         let mut frng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0xf1a1);
         let rule = info.diversity.unwrap_or(Diversity { valid_return: 2.0, distance: 2.0 });
         let (mut fd, mut fu) = (Distinct::new(rule), Distinct::new(rule));
         let (mut fr, mut ur) = (Vec::new(), Vec::new());
         for _ in 0..final_n {
-            for (d, p, rets) in [(&mut fd, Some(pol), &mut fr), (&mut fu, None, &mut ur)] {
+            for (d, p, rets) in [(&mut fd, Some(pol.as_slice()), &mut fr), (&mut fu, None, &mut ur)] {
                 let r = play(&mut sim, p, k, Mode::Sample, &mut frng);
                 let states: Vec<Vec<f64>> = r.states.iter().map(|s| s.iter().map(|&x| f64::from(x)).collect()).collect();
                 d.offer(&states, f64::from(r.ret));
@@ -716,16 +643,19 @@ fn main() {
             fu.valid()
         );
     }
+    let s = &out.summary;
+    let curve: Vec<String> = out.rounds.iter().map(|r| format!("{:.2}", r.greedy_return_mean)).collect();
+    let train_s: f64 = out.rounds.iter().map(|r| r.train_s).sum();
+    let collected = out.rounds.last().map_or(f64::NAN, |r| r.sample_return_mean);
     println!(
-        "RESULT seed {} uniform {:.3} initial {initial:.3} greedy {:.3} sampled {:.3} gain_vs_max {:.3} | curve {} | valid-distinct {}/{sampled_eps} (uniform {}) | train_s {train_s:.0} total_s {:.0}{final_s} | {args}",
+        "RESULT seed {} uniform {:.3} initial {untrained:.3} greedy {:.3} collected {collected:.3} gain_vs_max {:.3} | curve {} | valid-distinct {}/{} | train_s {train_s:.0} total_s {:.0}{final_s} | {args}",
         cfg.seed,
         mean(&uni),
-        last.0,
-        last.1,
-        last.0 - mean(&uni).max(initial),
-        greedy_curve.join(" "),
-        distinct.count(),
-        ud.count(),
+        s.greedy_return_after,
+        s.greedy_return_after - f64::from(mean(&uni)).max(untrained),
+        curve.join(" "),
+        s.distinct_trajectories,
+        s.episodes_seen,
         total_s.elapsed().as_secs_f64(),
     );
     let _ = std::fs::remove_dir_all(&dir);

@@ -6,21 +6,28 @@
 //! reward; the tests pin each against numbers the Python env produces). The stack itself never
 //! uses them: episodes in the real loop come from the bridge over ROS.
 
+pub mod error;
 pub mod modes;
 pub mod mpe;
 pub mod nav;
 pub mod offline;
+pub mod registry;
+pub mod world;
 
 use macfn_flow::batch::EpisodeData;
 use macfn_msgs::payload::TaskInfo;
 use rand_chacha::ChaCha8Rng;
 
+pub use error::{Error, Result};
+pub use macfn_trainer::ParentOracle;
 pub use modes::Modes;
 pub use mpe::{FoodCollection, PredatorPrey};
 pub use nav::Nav;
+pub use registry::{parent_oracle, twin};
+pub use world::{AgentOptions, SimWorld};
 
 /// A cooperative multi-agent task with a fixed episode length and a team reward.
-pub trait Sim {
+pub trait Sim: SimClone + Send {
     /// The task as the bridge announces it (dimensions, boxes, labels, arena).
     fn info(&self) -> TaskInfo;
     /// Start an episode; `rng` draws the layout where the task has a random one.
@@ -34,6 +41,24 @@ pub trait Sim {
     fn step(&mut self, actions: &[Vec<f32>]) -> f32;
     /// Planar positions of the agents (for terminal-position measures), when the task has them.
     fn positions(&self) -> Vec<(f32, f32)>;
+    /// The observation o of agent `agent` from which `action` leads to `o_next`, where the
+    /// dynamics are simple enough to invert (an oracle for the inverse network's parents); None
+    /// otherwise.
+    fn parent(&self, _agent: usize, _o_next: &[f32], _action: &[f32]) -> Option<Vec<f32>> {
+        None
+    }
+}
+
+/// A copy of a boxed [`Sim`] (every sim is `Clone`).
+pub trait SimClone {
+    /// A copy, in its current state.
+    fn boxed(&self) -> Box<dyn Sim>;
+}
+
+impl<T: Sim + Clone + 'static> SimClone for T {
+    fn boxed(&self) -> Box<dyn Sim> {
+        Box::new(self.clone())
+    }
 }
 
 /// One episode: the flow crate's training record, the global states s_0..=s_T and the return.

@@ -1,7 +1,9 @@
-//! `robot-navigation-sparse` (sim_bridge/macfn_bridge/envs/point.py): N agents start at (0, 0)
-//! and make 12 unit steps, heading (a + 1) * 45 degrees for a in [-1, 1]; observation of agent i
-//! (x_i, y_i, t / 12); state (x_0, y_0, ..., t / 12); reward at step 12 only,
-//! R = sum_j 1 / ((min_i |p_i - g_j|^2)^k + 0.5) over N destinations g_j, k = 1.
+//! The point robots of sim_bridge/macfn_bridge/envs/point.py. `robot-navigation-sparse`: N
+//! agents start at (0, 0) and make 12 unit steps, heading (a + 1) * 45 degrees for a in [-1, 1];
+//! observation of agent i (x_i, y_i, t / 12); state (x_0, y_0, ..., t / 12); reward at step 12
+//! only, R = sum_j 1 / ((min_i |p_i - g_j|^2)^k + 0.5) over N destinations g_j, k = 1.
+//! `point-robot`: the CFlowNets reference robot, one agent, the destinations of N = 2, k = 0.3,
+//! observation and state (x, y).
 
 use macfn_msgs::payload::{Arena, TaskInfo};
 use rand_chacha::ChaCha8Rng;
@@ -31,19 +33,31 @@ pub fn heading(a: f32) -> (f32, f32) {
     (ang.cos(), ang.sin())
 }
 
-/// robot-navigation-sparse with `n` agents (the exponent can be changed for experiments).
+/// The point-robot reference's exponent.
+pub const REFERENCE_EXPONENT: f32 = 0.3;
+
+/// robot-navigation-sparse with `n` agents, or point-robot (the exponent can be changed for
+/// experiments).
 #[derive(Debug, Clone)]
 pub struct Nav {
     pub n: usize,
     pub goals: Vec<(f32, f32)>,
     pub exponent: f32,
+    /// point-robot: observation (x, y), no step counter.
+    point: bool,
     pos: Vec<(f32, f32)>,
     t: usize,
 }
 
 impl Nav {
+    /// robot-navigation-sparse with `n` agents.
     pub fn new(n: usize) -> Self {
-        Nav { n, goals: destinations(n), exponent: EXPONENT, pos: vec![(0.0, 0.0); n], t: 0 }
+        Nav { n, goals: destinations(n), exponent: EXPONENT, point: false, pos: vec![(0.0, 0.0); n], t: 0 }
+    }
+
+    /// point-robot.
+    pub fn point_robot() -> Self {
+        Nav { n: 1, goals: destinations(2), exponent: REFERENCE_EXPONENT, point: true, pos: vec![(0.0, 0.0)], t: 0 }
     }
 
     /// The terminal reward of positions `pos`.
@@ -58,25 +72,30 @@ impl Nav {
     }
 
     /// Observation of a robot at `p` after `t` steps.
-    pub fn obs_at(p: (f32, f32), t: usize) -> Vec<f32> {
-        vec![p.0, p.1, t as f32 / T as f32]
+    pub fn obs_at(&self, p: (f32, f32), t: usize) -> Vec<f32> {
+        if self.point {
+            vec![p.0, p.1]
+        } else {
+            vec![p.0, p.1, t as f32 / T as f32]
+        }
     }
 }
 
 impl Sim for Nav {
     fn info(&self) -> TaskInfo {
         let n = self.n;
+        let labels: Vec<String> = if self.point { vec!["x".into(), "y".into()] } else { vec!["x".into(), "y".into(), "t".into()] };
         TaskInfo {
-            task: "robot-navigation-sparse".into(),
+            task: if self.point { "point-robot" } else { "robot-navigation-sparse" }.into(),
             n_agents: n,
-            obs_dims: vec![3; n],
+            obs_dims: vec![labels.len(); n],
             action_dims: vec![1; n],
             action_low: vec![vec![-1.0]; n],
             action_high: vec![vec![1.0]; n],
-            state_dim: 2 * n + 1,
+            state_dim: if self.point { 2 } else { 2 * n + 1 },
             episode_len: T,
             seed: 0,
-            obs_labels: vec![vec!["x".into(), "y".into(), "t".into()]; n],
+            obs_labels: vec![labels; n],
             action_labels: vec![vec!["heading".into()]; n],
             arena: Some(Arena { position: [0, 1], bounds: [-1.0, T as f64 + 1.0], proportional_target: true }),
             diversity: None,
@@ -89,12 +108,14 @@ impl Sim for Nav {
     }
 
     fn observe(&self, agent: usize) -> Vec<f32> {
-        Nav::obs_at(self.pos[agent], self.t)
+        self.obs_at(self.pos[agent], self.t)
     }
 
     fn state(&self) -> Vec<f32> {
         let mut s: Vec<f32> = self.pos.iter().flat_map(|&(x, y)| [x, y]).collect();
-        s.push(self.t as f32 / T as f32);
+        if !self.point {
+            s.push(self.t as f32 / T as f32);
+        }
         s
     }
 
@@ -115,6 +136,19 @@ impl Sim for Nav {
 
     fn positions(&self) -> Vec<(f32, f32)> {
         self.pos.clone()
+    }
+
+    /// p = p' - (cos, sin)((a + 1) 45 degrees); the step counter one step back.
+    fn parent(&self, _agent: usize, o_next: &[f32], action: &[f32]) -> Option<Vec<f32>> {
+        if o_next.len() != self.obs_at((0.0, 0.0), 0).len() || action.len() != 1 {
+            return None;
+        }
+        let (dx, dy) = heading(action[0]);
+        let mut p = vec![o_next[0] - dx, o_next[1] - dy];
+        if !self.point {
+            p.push(o_next[2] - 1.0 / T as f32);
+        }
+        Some(p)
     }
 }
 
@@ -139,6 +173,17 @@ mod tests {
         assert!((r.ret - 0.133_854_84).abs() < 1e-4, "{}", r.ret);
         assert_eq!(r.data.obs[0].len(), T + 1);
         assert!(r.states[T].iter().zip([s, s, s, s, 1.0]).all(|(a, b)| (a - b).abs() < 1e-4), "{:?}", r.states[T]);
+        // The parent oracle inverts every step.
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        for mut sim in [Nav::new(2), Nav::point_robot()] {
+            let r = rollout(&mut sim, &mut rng, |_, _, rng| vec![rand::Rng::gen_range(rng, -1.0..1.0)]);
+            for t in 0..T {
+                let (o, a, next) = (&r.data.obs[0][t], &r.data.actions[0][t], &r.data.obs[0][t + 1]);
+                let back = sim.parent(0, next, a).unwrap();
+                assert!(back.iter().zip(o).all(|(b, o)| (b - o).abs() < 1e-4), "{back:?} vs {o:?}");
+            }
+            assert_eq!(sim.parent(0, &[0.0; 5], &[0.0]), None, "not an observation of the task");
+        }
         // python: destinations(3)
         let d = destinations(3);
         assert!((d[0].0 - 5.0).abs() < 1e-4 && (d[0].1 - 10.0).abs() < 1e-4);

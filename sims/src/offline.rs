@@ -1,29 +1,42 @@
-//! Algorithm 1 without ROS, over a [`Sim`]: rounds of E flow-sampled episodes with the current
-//! policies (uniform actions before the first training), added to a [`Trainer`], then
-//! `train(updates)`, the way `macfn train` runs it over the bridge; plus the measures of
-//! reward-proportional sampling (sampled return against the target sampler's, terminal-position
-//! TV to the target against the uniform policy's). For tuning runs and learning tests; the
-//! stack's own loop is `macfn_trainer::rounds::run_rounds`.
+//! Algorithm 1 without ROS: the stack's own round loop (`macfn_trainer::rounds::run_rounds`)
+//! over the in-process world ([`crate::world`]) of a [`Sim`], for MACFN or any baseline, as
+//! `macfn launch` runs it over ROS ([`train`]); test episodes of policy files in a fresh world
+//! ([`evaluate`]); and the measures of reward-proportional sampling (sampled return against the
+//! target sampler's, terminal-position TV to the target against the uniform policy's), on
+//! episodes acted on directly ([`episode`]). For tuning runs and learning checks.
 
 use std::path::Path;
 
-use macfn_flow::{Inflow, Mode, Objective, Policy};
-use macfn_msgs::payload::Arena;
-use macfn_trainer::{terminal::Histogram, TrainConfig, Trainer};
-use rand::SeedableRng;
+use macfn_agent::AgentPolicy;
+use macfn_baselines::BaselineConfig;
+use macfn_flow::{policy::ActScratch, Inflow, Mode, Objective};
+use macfn_msgs::{
+    contract::Contract,
+    payload::{ActMode, Arena},
+    Task,
+};
+use macfn_trainer::{
+    metrics::RoundRow,
+    rounds::{self, run_rounds, LoopConfig, Progress, Summary},
+    terminal::Histogram,
+    trainer::UNTRAINED,
+    BaselineTrainer, RoundLearner, TrainConfig, Trainer,
+};
 use rand_chacha::ChaCha8Rng;
 
+use crate::error::{Error, Result};
+use crate::world::{AgentOptions, SimWorld};
 use crate::{rollout, uniform, Rollout, Sim};
 
 /// Sets the [`TrainConfig`] key `key` of the tuning examples' `key=value` arguments (`hidden`,
 /// `inv_hidden` as `64x64`, `lr`, `inv_lr`, `batch`, `k_hat`, `eps`, `pretrain`, `replay`,
 /// `seed`, `observed` 0/1, `objective` fm | tb, `inflow` parents | edge | pedges). `Ok(false)`:
 /// not a training key (the caller's own); `Err`: a training key with a value it cannot take.
-pub fn set_train_key(cfg: &mut TrainConfig, key: &str, v: &str) -> Result<bool, String> {
-    fn num<T: std::str::FromStr>(key: &str, v: &str) -> Result<T, String> {
+pub fn set_train_key(cfg: &mut TrainConfig, key: &str, v: &str) -> std::result::Result<bool, String> {
+    fn num<T: std::str::FromStr>(key: &str, v: &str) -> std::result::Result<T, String> {
         v.parse().map_err(|_| format!("bad value {v:?} for {key}"))
     }
-    let widths = |v: &str| v.split('x').map(|w| num(key, w)).collect::<Result<Vec<usize>, _>>();
+    let widths = |v: &str| v.split('x').map(|w| num(key, w)).collect::<std::result::Result<Vec<usize>, _>>();
     match key {
         "hidden" => cfg.hidden = widths(v)?,
         "inv_hidden" => cfg.inverse_hidden = widths(v)?,
@@ -56,36 +69,70 @@ pub fn set_train_key(cfg: &mut TrainConfig, key: &str, v: &str) -> Result<bool, 
     Ok(true)
 }
 
-/// Budget of an offline run.
+/// Budget of an offline run (the launch files' loop settings).
 #[derive(Debug, Clone)]
 pub struct Budget {
     pub rounds: usize,
     /// Episodes collected per round.
     pub episodes: usize,
+    /// Episodes of the first round (uniform actions); `None`: `episodes`.
+    pub first: Option<usize>,
     /// Updates per round.
     pub updates: usize,
-    /// Greedy and sampled episodes of each round's evaluation.
+    /// Greedy test episodes per evaluation (before training and after every round).
     pub eval: usize,
     /// Candidates per decision (the agents' K).
     pub k: usize,
 }
 
-/// One round's returns.
-#[derive(Debug, Clone, Copy)]
-pub struct RoundReport {
-    pub round: usize,
-    /// Mean return of the episodes collected for training this round.
-    pub collected: f32,
-    pub greedy: f32,
-    pub sampled: f32,
-    pub mean_loss: f32,
+/// What learns: MACFN's flows or a baseline, with its settings.
+#[derive(Debug, Clone)]
+pub enum Learn {
+    /// The flows, with the trainer's settings (their seed is the run's).
+    Macfn(TrainConfig),
+    /// A baseline, with its settings; `seed` is the run's.
+    Baseline { config: BaselineConfig, seed: u64 },
 }
 
-/// The outcome: the untrained networks' greedy return, the rounds, the final policies.
+impl Learn {
+    /// The run's seed: the world's (the bridge's `--seed`) and the learner's.
+    pub fn seed(&self) -> u64 {
+        match self {
+            Learn::Macfn(c) => c.seed,
+            Learn::Baseline { seed, .. } => *seed,
+        }
+    }
+
+    /// The learner in `dir` for `task` (resumed when `dir` holds a checkpoint).
+    pub fn open(&self, task: Task, dir: &Path) -> macfn_trainer::Result<(Box<dyn RoundLearner>, bool)> {
+        Ok(match self {
+            Learn::Macfn(cfg) => {
+                let oracle = crate::parent_oracle(&task);
+                let (mut t, resumed) = Trainer::open(task, cfg.clone(), dir)?;
+                if let Some(o) = oracle {
+                    t.set_parent_oracle(o);
+                }
+                (Box::new(t), resumed)
+            }
+            Learn::Baseline { config, seed } => {
+                let text = toml::to_string(config).map_err(|e| macfn_trainer::Error::Mismatch(format!("the baseline's settings do not serialise: {e}")))?;
+                let (t, resumed) = BaselineTrainer::open(task, config.clone(), &text, *seed, dir)?;
+                (Box::new(t), resumed)
+            }
+        })
+    }
+}
+
+/// The outcome of an offline run.
 pub struct Outcome {
-    pub untrained_greedy: f32,
-    pub rounds: Vec<RoundReport>,
-    pub policies: Vec<Policy>,
+    /// The run's `summary.json`.
+    pub summary: Summary,
+    /// The run's `rounds.csv`.
+    pub rounds: Vec<RoundRow>,
+    /// The untrained networks' greedy returns on the same test episodes as the loop's.
+    pub untrained_greedy: Vec<f64>,
+    /// The final policies.
+    pub policies: Vec<AgentPolicy>,
 }
 
 /// Mean of `v` (NaN when empty).
@@ -97,49 +144,79 @@ pub fn mean(v: &[f32]) -> f32 {
     }
 }
 
-/// One episode of `sim` with `policies` (None: uniform actions).
-pub fn episode(sim: &mut dyn Sim, policies: Option<&[Policy]>, k: usize, mode: Mode, rng: &mut ChaCha8Rng) -> Rollout {
+/// One episode of `sim` with `policies` (None: uniform actions), acted on directly, without
+/// agents or a recording: for the many thousands of episodes of a measure.
+pub fn episode(sim: &mut dyn Sim, policies: Option<&[AgentPolicy]>, k: usize, mode: Mode, rng: &mut ChaCha8Rng) -> Rollout {
     let info = sim.info();
+    let mut scratch = ActScratch::default();
     rollout(sim, rng, |i, o, rng| match policies {
-        Some(p) => p[i].act(o, k, mode, rng).expect("the policy fits the task it was trained on"),
+        Some(p) => p[i].act(o, k, mode, rng, &mut scratch).expect("the policy fits the task it was trained on"),
         None => uniform(&info, i, rng),
     })
 }
 
-/// Returns of `n` episodes.
-pub fn returns(sim: &mut dyn Sim, policies: Option<&[Policy]>, k: usize, mode: Mode, n: usize, rng: &mut ChaCha8Rng) -> Vec<f32> {
+/// Returns of `n` such episodes.
+pub fn returns(sim: &mut dyn Sim, policies: Option<&[AgentPolicy]>, k: usize, mode: Mode, n: usize, rng: &mut ChaCha8Rng) -> Vec<f32> {
     (0..n).map(|_| episode(sim, policies, k, mode, rng).ret).collect()
 }
 
-/// Runs Algorithm 1 on `sim` with trainer config `cfg` in run directory `dir`; `on_round` sees
-/// every round as it ends.
-pub fn train(sim: &mut dyn Sim, cfg: TrainConfig, budget: &Budget, dir: &Path, mut on_round: impl FnMut(&RoundReport)) -> macfn_trainer::Result<Outcome> {
-    let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed.wrapping_add(1000));
-    let task = sim.info().try_into().map_err(|e| macfn_trainer::Error::Mismatch(format!("the sim's task does not validate: {e}")))?;
-    let mut trainer = Trainer::new(task, cfg, dir)?;
-    let untrained = trainer.policies()?;
-    let untrained_greedy = mean(&returns(sim, Some(&untrained), budget.k, Mode::Greedy, budget.eval, &mut rng));
-    let mut policies: Option<Vec<Policy>> = None;
-    let mut rounds = Vec::new();
-    for round in 1..=budget.rounds {
-        let collected: Vec<Rollout> = (0..budget.episodes).map(|_| episode(sim, policies.as_deref(), budget.k, Mode::Sample, &mut rng)).collect();
-        let collected_mean = mean(&collected.iter().map(|r| r.ret).collect::<Vec<_>>());
-        trainer.add_episodes(collected.into_iter().map(|r| r.data).collect());
-        let stats = trainer.train(budget.updates, |_, _| true)?;
-        let p = trainer.policies()?;
-        let report = RoundReport {
-            round,
-            collected: collected_mean,
-            greedy: mean(&returns(sim, Some(&p), budget.k, Mode::Greedy, budget.eval, &mut rng)),
-            sampled: mean(&returns(sim, Some(&p), budget.k, Mode::Sample, budget.eval, &mut rng)),
-            mean_loss: stats.mean_loss,
-        };
-        on_round(&report);
-        rounds.push(report);
-        policies = Some(p);
+/// The policy files `agent_<i>.safetensors` of `folder`, in agent order.
+pub fn read_policies(folder: &Path) -> Result<Vec<Vec<u8>>> {
+    let mut files = Vec::new();
+    loop {
+        let path = folder.join(format!("agent_{}.safetensors", files.len()));
+        if !path.exists() {
+            return Ok(files);
+        }
+        files.push(std::fs::read(&path).map_err(|source| Error::Io { path, source })?);
     }
-    let policies = policies.map_or_else(|| trainer.policies(), Ok)?;
-    Ok(Outcome { untrained_greedy, rounds, policies })
+}
+
+/// Greedy or flow-sampled test episodes of `policies` (policy files, one per agent) in a fresh
+/// world of `sim` with the bridge's `seed`, recorded into `bags`: their returns.
+pub fn evaluate(sim: &dyn Sim, seed: u64, k: usize, policies: &[Vec<u8>], episodes: usize, mode: ActMode, bags: &Path) -> Result<Vec<f64>> {
+    let mut world = SimWorld::new(sim.boxed(), seed, AgentOptions { k, ..AgentOptions::default() }, &Contract::default(), bags)?;
+    world.start_with(policies)?;
+    let returns = world.run(episodes, mode)?.returns;
+    world.finish()?;
+    Ok(returns)
+}
+
+/// Runs Algorithm 1 (`macfn_trainer::rounds::run_rounds`) on `sim` in the in-process world, in
+/// run directory `dir` (its bags under `dir/bags`), as `macfn launch` runs it over ROS; then
+/// measures the untrained networks on the same test episodes. `on_round` sees every round's row.
+pub fn train(sim: &dyn Sim, learn: &Learn, budget: &Budget, dir: &Path, on_round: impl FnMut(&RoundRow)) -> Result<Outcome> {
+    struct Rounds<F>(F);
+    impl<F: FnMut(&RoundRow)> Progress for Rounds<F> {
+        fn round_done(&mut self, row: &RoundRow) {
+            (self.0)(row)
+        }
+    }
+    let seed = learn.seed();
+    let contract = Contract::default();
+    let mut world = SimWorld::new(sim.boxed(), seed, AgentOptions { k: budget.k, ..AgentOptions::default() }, &contract, &dir.join("bags"))?;
+    let (mut learner, resumed) = learn.open(world.task().clone(), dir)?;
+    let config = LoopConfig {
+        rounds: budget.rounds,
+        episodes_per_round: budget.episodes,
+        first_round_episodes: budget.first,
+        updates_per_round: Some(budget.updates),
+        eval_episodes: budget.eval,
+        eval_every: 1,
+        distinct_threshold: None,
+        valid_return: None,
+        contract,
+    };
+    let summary = match run_rounds(learner.as_mut(), resumed, &config, &mut world, &mut Rounds(on_round))? {
+        rounds::Outcome::Finished(s) => *s,
+        rounds::Outcome::Interrupted { version } => return Err(Error::Interrupted { version }),
+    };
+    world.finish()?;
+    let rows = macfn_trainer::metrics::read_rows(&dir.join("rounds.csv"))?;
+    let untrained = read_policies(&dir.join(UNTRAINED))?;
+    let untrained_greedy = evaluate(sim, seed, budget.k, &untrained, budget.eval, ActMode::Greedy, &dir.join("untrained_bags"))?;
+    let policies = read_policies(&dir.join("weights"))?.iter().map(|b| AgentPolicy::from_bytes(b)).collect::<std::result::Result<_, _>>()?;
+    Ok(Outcome { summary, rounds: rows, untrained_greedy, policies })
 }
 
 /// How close sampling is to proportional to reward, on a task with an arena whose reward is a

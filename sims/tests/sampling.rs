@@ -8,7 +8,7 @@
 
 use macfn_flow::{Inflow, Mode};
 use macfn_sims::{
-    offline::{self, Budget},
+    offline::{self, Budget, Learn},
     Nav,
 };
 use macfn_trainer::TrainConfig;
@@ -19,9 +19,9 @@ use rand_chacha::ChaCha8Rng;
 fn observed_edge_flows_sample_towards_the_reward_proportional_target_at_a_tiny_budget() {
     let mut sim = Nav::new(2);
     let cfg = TrainConfig { inflow: Inflow::ObservedEdge, seed: 3, ..TrainConfig::default() };
-    let budget = Budget { rounds: 4, episodes: 32, updates: 400, eval: 4, k: 256 };
+    let budget = Budget { rounds: 4, episodes: 32, first: None, updates: 400, eval: 4, k: 256 };
     let dir = std::env::temp_dir().join(format!("macfn-sampling-{}", std::process::id()));
-    let out = offline::train(&mut sim, cfg, &budget, &dir, |_| ()).expect("training");
+    let out = offline::train(&sim, &Learn::Macfn(cfg), &budget, &dir, |_| ()).expect("training");
     std::fs::remove_dir_all(&dir).ok();
     let mut rng = ChaCha8Rng::seed_from_u64(11);
     let uniform: Vec<_> = (0..6000).map(|_| offline::episode(&mut sim, None, 0, Mode::Sample, &mut rng)).collect();

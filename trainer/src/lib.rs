@@ -6,6 +6,7 @@
 //! (receiving bags, publishing weights) is `macfn train`
 //! in `nodes/`.
 
+pub mod bag_files;
 pub mod baseline;
 pub mod config;
 pub mod dataset;
@@ -17,10 +18,11 @@ pub mod rounds;
 pub mod terminal;
 pub mod trainer;
 
+pub use bag_files::BagFiles;
 pub use baseline::BaselineTrainer;
 pub use config::TrainConfig;
 pub use learn::RoundLearner;
-pub use trainer::{RoundStats, Trainer};
+pub use trainer::{ParentOracle, RoundStats, Trainer};
 
 /// Errors of the trainer; messages carry the values.
 #[derive(Debug, thiserror::Error)]

@@ -26,9 +26,9 @@ pub struct UpdateRow {
     pub episodes: usize,
     /// RMS error of the inverse networks' parents G_i(o_{t+1}, a) at uniform actions a (one
     /// per transition of the minibatch, before this update's step), against the true parent,
-    /// where the trainer knows the dynamics (the point robots: see `trainer::known_parent`);
-    /// NaN elsewhere. The loss queries G at uniform actions while G is trained only on the
-    /// actions the policy took, so this is the error the inflows actually see (finding 8).
+    /// where the trainer has the task's parent oracle (`Trainer::set_parent_oracle`: the point
+    /// robots' twins offer one); NaN elsewhere. The loss queries G at uniform actions while G is
+    /// trained only on the actions the policy took, so this is the error the inflows see.
     pub parent_rms: f32,
 }
 

@@ -65,6 +65,37 @@ pub trait Deploy {
     fn deploy(&mut self, version: u64, weights: &[(PathBuf, Vec<u8>)]) -> std::result::Result<(), External>;
 }
 
+impl<T: Collect + ?Sized> Collect for &mut T {
+    fn collect(&mut self, episodes: usize, mode: ActMode, label: &str) -> std::result::Result<Collected, External> {
+        (**self).collect(episodes, mode, label)
+    }
+}
+
+impl<T: Deploy + ?Sized> Deploy for &mut T {
+    fn deploy(&mut self, version: u64, weights: &[(PathBuf, Vec<u8>)]) -> std::result::Result<(), External> {
+        (**self).deploy(version, weights)
+    }
+}
+
+/// A world made of two parts, one collecting and one deploying (the ROS side's subscriptions
+/// and publishers are such parts); the in-process world is one value implementing both.
+pub struct Parts<C, D> {
+    pub collect: C,
+    pub deploy: D,
+}
+
+impl<C: Collect, D> Collect for Parts<C, D> {
+    fn collect(&mut self, episodes: usize, mode: ActMode, label: &str) -> std::result::Result<Collected, External> {
+        self.collect.collect(episodes, mode, label)
+    }
+}
+
+impl<C, D: Deploy> Deploy for Parts<C, D> {
+    fn deploy(&mut self, version: u64, weights: &[(PathBuf, Vec<u8>)]) -> std::result::Result<(), External> {
+        self.deploy.deploy(version, weights)
+    }
+}
+
 /// Progress of the long phases, and the request to stop (Ctrl-C).
 pub trait Progress {
     /// A training phase of `len` updates starts.
@@ -73,8 +104,14 @@ pub trait Progress {
     fn update(&mut self, _loss: f32) {}
     /// The phase ended.
     fn finish(&mut self) {}
-    /// Stop at the next update (the checkpoint is saved first).
+    /// A round ended, with its row of `rounds.csv`.
+    fn round_done(&mut self, _row: &RoundRow) {}
+    /// Stop at the next update and drop the round (a resume runs it again whole).
     fn interrupted(&self) -> bool {
+        false
+    }
+    /// End the round's training at the next update and keep the round as it is (a time budget).
+    fn out_of_time(&self) -> bool {
         false
     }
 }
@@ -252,12 +289,11 @@ fn external(what: &'static str) -> impl FnOnce(External) -> Error {
 /// trained on, cuts `rounds.csv` to its checkpoint and deploys the checkpoint's policies,
 /// so that it collects with them rather than with whatever the agents hold. The checkpoint
 /// is saved after each round's row (see the module doc).
-pub fn run_rounds(
+pub fn run_rounds<W: Collect + Deploy>(
     trainer: &mut dyn RoundLearner,
     resumed: bool,
     config: &LoopConfig,
-    collect: &mut impl Collect,
-    deploy: &mut impl Deploy,
+    world: &mut W,
     progress: &mut impl Progress,
 ) -> Result<Outcome> {
     let read = ReadOptions { contract: config.contract.clone(), ..ReadOptions::sample_only() };
@@ -287,7 +323,7 @@ pub fn run_rounds(
         }
         curve = kept.iter().map(Point::from).collect();
         let saved = trainer.save_policies()?;
-        deploy.deploy(version, &saved).map_err(external("deploying the resumed policies"))?;
+        world.deploy(version, &saved).map_err(external("deploying the resumed policies"))?;
         info!(version, rounds_done = curve.len(), "every agent runs the resumed policy");
         weights = saved.into_iter().map(|(p, _)| p).collect();
     }
@@ -299,7 +335,13 @@ pub fn run_rounds(
     info!(method = trainer.method(), updates_per_round, "training");
     let mut rounds_log = CsvLog::<RoundRow>::open(&rounds_path)?;
 
-    let before = collect.collect(config.eval_episodes, ActMode::Greedy, "eval before").map_err(external("greedy evaluation before training"))?.returns;
+    let evaluate = |world: &mut W, label: &str, what: &'static str| -> Result<Vec<f64>> {
+        if config.eval_episodes == 0 {
+            return Ok(Vec::new());
+        }
+        Ok(world.collect(config.eval_episodes, ActMode::Greedy, label).map_err(external(what))?.returns)
+    };
+    let before = evaluate(world, "eval before", "greedy evaluation before training")?;
     let before_mean = mean(&before);
     info!(
         mean = before_mean,
@@ -339,7 +381,7 @@ pub fn run_rounds(
             Some(n) if round == 1 => n,
             _ => config.episodes_per_round,
         };
-        let collected = collect.collect(episodes, ActMode::Sample, &format!("collect {round}/{last_round}")).map_err(external("collecting episodes"))?;
+        let collected = world.collect(episodes, ActMode::Sample, &format!("collect {round}/{last_round}")).map_err(external("collecting episodes"))?;
         let sampled = mean(&collected.returns);
         let collect_s = t_collect.elapsed().as_secs_f64();
         let t_read = Instant::now();
@@ -350,7 +392,7 @@ pub fn run_rounds(
         progress.start(&format!("train {round}/{last_round}"), updates_per_round as u64);
         let stats = trainer.train(updates_per_round, &mut |_, loss| {
             progress.update(loss);
-            !progress.interrupted()
+            !progress.interrupted() && !progress.out_of_time()
         })?;
         progress.finish();
         if progress.interrupted() {
@@ -377,13 +419,12 @@ pub fn run_rounds(
         let t_deploy = Instant::now();
         let saved = trainer.save_policies()?;
         let version = trainer.version();
-        deploy.deploy(version, &saved).map_err(external("deploying the new policies"))?;
+        world.deploy(version, &saved).map_err(external("deploying the new policies"))?;
         let deploy_s = t_deploy.elapsed().as_secs_f64();
         info!(round, version, "every agent received the new policy");
         // Every eval_every rounds, and always after the last one (the "after" return).
         let greedy = if round == last_round || (config.eval_every > 0 && round % config.eval_every == 0) {
-            after =
-                collect.collect(config.eval_episodes, ActMode::Greedy, &format!("eval {round}/{last_round}")).map_err(external("greedy evaluation"))?.returns;
+            after = evaluate(world, &format!("eval {round}/{last_round}"), "greedy evaluation")?;
             mean(&after)
         } else {
             f64::NAN
@@ -412,6 +453,7 @@ pub fn run_rounds(
         };
         rounds_log.row(&row)?;
         trainer.save_checkpoint()?;
+        progress.round_done(&row);
         checkpointed = version;
         curve.push(Point::from(&row));
         weights = saved.into_iter().map(|(p, _)| p).collect();

@@ -42,7 +42,13 @@ pub struct Trainer {
     total_updates: u64,
     /// Bag files whose episodes are in the replay data, in order (for resuming).
     bags: Vec<String>,
+    /// The task's true parents, where its dynamics are known: [`UpdateRow::parent_rms`].
+    oracle: Option<ParentOracle>,
 }
+
+/// The observation o of an agent from which an action leads to o': `(agent, o_next, action)`;
+/// None where it is not known. Offered by a task's simulator (`macfn_sims::parent_oracle`).
+pub type ParentOracle = Box<dyn Fn(usize, &[f32], &[f32]) -> Option<Vec<f32>> + Send>;
 
 /// What a checkpoint needs besides the learner to resume exactly.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -121,6 +127,7 @@ impl Trainer {
             pretrained: false,
             total_updates: 0,
             bags: Vec::new(),
+            oracle: None,
         })
     }
 
@@ -159,7 +166,14 @@ impl Trainer {
             pretrained: state.pretrained,
             total_updates: state.total_updates,
             bags: state.bags,
+            oracle: None,
         })
+    }
+
+    /// Measures the inverse network against the task's true parents from now on
+    /// ([`UpdateRow::parent_rms`]; without an oracle it is NaN).
+    pub fn set_parent_oracle(&mut self, oracle: ParentOracle) {
+        self.oracle = Some(oracle);
     }
 
     /// Threads of the updates from now on (default: every core; the results do not depend on them).
@@ -250,9 +264,10 @@ impl Trainer {
         Ok(stats)
     }
 
-    /// [`UpdateRow::parent_rms`] on `batch`: one uniform action per transition (NaN when
-    /// the task's dynamics are not known here).
+    /// [`UpdateRow::parent_rms`] on `batch`: one uniform action per transition (NaN without an
+    /// oracle).
     fn parent_rms(&mut self, batch: &[EpisodeData]) -> Result<f32> {
+        let Some(oracle) = &self.oracle else { return Ok(f32::NAN) };
         let (mut sum, mut n) = (0.0f64, 0usize);
         // Its own generator, so that training draws the same minibatches and samples as without it.
         let mut rng = ChaCha8Rng::seed_from_u64(self.config.seed ^ 0x9a7e ^ self.total_updates.rotate_left(20));
@@ -263,7 +278,7 @@ impl Trainer {
             for ep in batch {
                 for o in &ep.obs[i][1..] {
                     let a = macfn_flow::sample::uniform_action(&low, &high, &mut rng)?;
-                    let Some(p) = known_parent(&self.task.task, o, &a, self.task.episode_len) else {
+                    let Some(p) = oracle(i, o, &a) else {
                         return Ok(f32::NAN);
                     };
                     o_next.extend_from_slice(o);
@@ -324,27 +339,6 @@ impl Trainer {
     pub fn dir(&self) -> &Path {
         &self.dir
     }
-}
-
-/// The true parent of `o_next` under `action`, for the tasks whose dynamics are simple
-/// enough to invert here: the point robots of sim_bridge/macfn_bridge/envs/point.py
-/// (p' = p + (cos, sin)((a + 1) 45 degrees); observation (x, y) for `point-robot`,
-/// (x, y, t / T) for `robot-navigation-sparse`). None for every other task.
-pub fn known_parent(task: &str, o_next: &[f32], action: &[f32], episode_len: usize) -> Option<Vec<f32>> {
-    let dims = match task {
-        "point-robot" => 2,
-        "robot-navigation-sparse" => 3,
-        _ => return None,
-    };
-    if o_next.len() != dims || action.len() != 1 {
-        return None;
-    }
-    let angle = ((action[0] + 1.0) * 45.0).to_radians();
-    let mut p = vec![o_next[0] - angle.cos(), o_next[1] - angle.sin()];
-    if dims == 3 {
-        p.push(o_next[2] - 1.0 / episode_len.max(1) as f32);
-    }
-    Some(p)
 }
 
 #[cfg(test)]
@@ -484,10 +478,13 @@ mod tests {
     }
 
     #[test]
-    fn parent_error_is_measured_where_the_dynamics_are_known() {
-        // Uniform walks of robot-navigation-sparse (p' = p + (cos, sin)((a + 1) 45 deg), obs (x, y, t/12)).
+    fn parent_error_is_measured_where_an_oracle_knows_the_dynamics() {
+        // Uniform walks of the point robots (p' = p + (cos, sin)((a + 1) 45 deg), obs (x, y, t/12)).
+        let step = |a: f32| {
+            let ang = ((a + 1.0) * 45.0f32).to_radians();
+            (ang.cos(), ang.sin())
+        };
         let mut info = info();
-        info.task = "robot-navigation-sparse".into();
         info.obs_dims = vec![3, 3];
         info.obs_labels = vec![vec!["x".into(), "y".into(), "t".into()]; 2];
         info.episode_len = 12;
@@ -499,12 +496,9 @@ mod tests {
                 for t in 0..12 {
                     for i in 0..2 {
                         let a: f32 = rng.gen_range(-1.0..=1.0);
-                        let ang = ((a + 1.0) * 45.0f32).to_radians();
+                        let (dx, dy) = step(a);
                         let o = &obs[i][t];
-                        let next = vec![o[0] + ang.cos(), o[1] + ang.sin(), (t + 1) as f32 / 12.0];
-                        // The known parent inverts the step exactly.
-                        let back = known_parent("robot-navigation-sparse", &next, &[a], 12).unwrap();
-                        assert!(back.iter().zip(o).all(|(b, o)| (b - o).abs() < 1e-5), "{back:?} vs {o:?}");
+                        let next = vec![o[0] + dx, o[1] + dy, (t + 1) as f32 / 12.0];
                         actions[i].push(vec![a]);
                         obs[i].push(next);
                     }
@@ -516,7 +510,18 @@ mod tests {
             .collect();
         let dir = std::env::temp_dir().join(format!("macfn-trainer-parent-{}", std::process::id()));
         let cfg = TrainConfig { inverse_pretrain_updates: 0, ..TrainConfig::default() };
-        let mut t = Trainer::new(info.try_into().unwrap(), cfg, &dir).unwrap();
+        let task: Task = info.try_into().unwrap();
+        // Without an oracle the column is NaN.
+        let mut blind = Trainer::new(task.clone(), cfg.clone(), &dir).unwrap();
+        blind.add_episodes(eps.clone());
+        blind.train(2, |_, _| true).unwrap();
+        let rows: Vec<UpdateRow> = crate::metrics::read_rows(&dir.join("updates.csv")).unwrap();
+        assert!(rows.iter().all(|r| r.parent_rms.is_nan()), "no oracle, no parent error");
+        let mut t = Trainer::new(task, cfg, &dir).unwrap();
+        t.set_parent_oracle(Box::new(move |_, o_next: &[f32], a: &[f32]| {
+            let (dx, dy) = step(a[0]);
+            Some(vec![o_next[0] - dx, o_next[1] - dy, o_next[2] - 1.0 / 12.0])
+        }));
         t.add_episodes(eps);
         t.train(300, |_, _| true).unwrap();
         let rows: Vec<UpdateRow> = crate::metrics::read_rows(&dir.join("updates.csv")).unwrap();
@@ -525,7 +530,6 @@ mod tests {
         // Untrained parents are off by about a unit step; training on the taken actions
         // brings the error at uniform actions down.
         assert!(first.is_finite() && last < 0.5 * first, "parent RMS {first} at the start, {last} after 250 updates");
-        assert_eq!(known_parent("line", &[0.0, 0.0], &[0.0], 3), None);
         std::fs::remove_dir_all(&dir).ok();
     }
 

@@ -8,7 +8,9 @@
 //!   files written, and the `BagEvent::Closed` events to publish on `/macfn/bag`.
 //! - [`RecordOptions`] and [`Topic`] ([`options`]): what a recording is set up with.
 //! - [`DropCounter`] ([`drops`]): messages received against the DDS sequence numbers.
+//! - [`contract_topics`]: the topics of a run's recording, as the contract names them.
 
+mod contract;
 mod drops;
 mod file;
 mod options;
@@ -21,6 +23,7 @@ use std::time::{Instant, SystemTime};
 
 use macfn_msgs::payload::EpisodeEvent;
 
+pub use contract::contract_topics;
 pub use drops::{DropCounter, DropReport, PublisherStats};
 pub use options::{first_free_index, CatchUp, RecordOptions, Topic};
 pub use router::{Finished, Router, CATCH_UP_LIMIT, LAST_STEP_GRACE, MAX_HELD, MAX_HOLD};

@@ -147,7 +147,7 @@ fn a_fresh_run_collects_trains_deploys_and_evaluates_on_schedule() {
     let (mut trainer, resumed) = fx.trainer();
     assert!(!resumed);
     let (mut c, mut d) = fx.world(0);
-    let out = run_rounds(&mut trainer, false, &config(3), &mut c, &mut d, &mut Quiet).unwrap();
+    let out = run_rounds(&mut trainer, false, &config(3), &mut Parts { collect: &mut c, deploy: &mut d }, &mut Quiet).unwrap();
 
     use ActMode::{Greedy, Sample};
     assert_eq!(
@@ -191,7 +191,8 @@ fn the_first_round_of_a_fresh_run_can_collect_more_episodes() {
     let fx = Fixture::new("first");
     let (mut trainer, _) = fx.trainer();
     let (mut c, mut d) = fx.world(0);
-    run_rounds(&mut trainer, false, &LoopConfig { first_round_episodes: Some(7), ..config(2) }, &mut c, &mut d, &mut Quiet).unwrap();
+    run_rounds(&mut trainer, false, &LoopConfig { first_round_episodes: Some(7), ..config(2) }, &mut Parts { collect: &mut c, deploy: &mut d }, &mut Quiet)
+        .unwrap();
     let collected: Vec<Event> = fx.events().into_iter().filter(|e| matches!(e, Event::Collect { mode: ActMode::Sample, .. })).collect();
     assert_eq!(collected, [collect(7, ActMode::Sample, "collect 1/2"), collect(4, ActMode::Sample, "collect 2/2")]);
     assert_eq!(fx.rows().iter().map(|r| r.episodes_seen).collect::<Vec<_>>(), [7, 11]);
@@ -210,7 +211,7 @@ fn a_resumed_run_deploys_its_checkpoint_first_and_continues_its_curves() {
     let fx = Fixture::new("resume");
     let (mut trainer, _) = fx.trainer();
     let (mut c, mut d) = fx.world(0);
-    run_rounds(&mut trainer, false, &config(2), &mut c, &mut d, &mut Quiet).unwrap();
+    run_rounds(&mut trainer, false, &config(2), &mut Parts { collect: &mut c, deploy: &mut d }, &mut Quiet).unwrap();
     // Trained on after the last checkpoint, then lost in a crash: a row and 5 updates.
     trainer.train(5, |_, _| true).unwrap();
     let mut lost = fx.rows()[1].clone();
@@ -224,7 +225,9 @@ fn a_resumed_run_deploys_its_checkpoint_first_and_continues_its_curves() {
     assert_eq!(trainer.version(), 10);
     let (mut c, mut d) = fx.world(c.commands);
     c.greedy = vec![7.0, 9.0];
-    let Outcome::Finished(s) = run_rounds(&mut trainer, true, &config(1), &mut c, &mut d, &mut Quiet).unwrap() else { panic!() };
+    let Outcome::Finished(s) = run_rounds(&mut trainer, true, &config(1), &mut Parts { collect: &mut c, deploy: &mut d }, &mut Quiet).unwrap() else {
+        panic!()
+    };
     assert_eq!((s.greedy_return_before, s.greedy_return_at_resume), (1.5, Some(8.0)), "the return before training is kept from the first call");
     let events = fx.events();
     assert_eq!(events[0], Event::Deploy { version: 10 }, "the resumed policies go out before anything is collected: {events:?}");
@@ -244,7 +247,7 @@ fn an_interrupted_round_is_dropped_and_the_resumed_run_trains_on_the_same_budget
     let (mut trainer, _) = fx.trainer();
     let (mut c, mut d) = fx.world(0);
     // Round 1 trains 5 updates; round 2 is interrupted after its 2nd.
-    let out = run_rounds(&mut trainer, false, &config(3), &mut c, &mut d, &mut StopAfter { after: 7, seen: 0 }).unwrap();
+    let out = run_rounds(&mut trainer, false, &config(3), &mut Parts { collect: &mut c, deploy: &mut d }, &mut StopAfter { after: 7, seen: 0 }).unwrap();
     assert_eq!(out, Outcome::Interrupted { version: 5 }, "the checkpoint on disk is round 1's");
     assert!(!fx.events().iter().any(|e| matches!(e, Event::Deploy { version: 7 })));
     drop(trainer);
@@ -256,7 +259,9 @@ fn an_interrupted_round_is_dropped_and_the_resumed_run_trains_on_the_same_budget
 
     // Resumed for the two rounds left: the rows, episodes and updates of a straight run.
     let (mut c, mut d) = fx.world(c.commands);
-    let Outcome::Finished(s) = run_rounds(&mut trainer, true, &config(2), &mut c, &mut d, &mut Quiet).unwrap() else { panic!("not finished") };
+    let Outcome::Finished(s) = run_rounds(&mut trainer, true, &config(2), &mut Parts { collect: &mut c, deploy: &mut d }, &mut Quiet).unwrap() else {
+        panic!("not finished")
+    };
     let rows = fx.rows();
     assert_eq!(rows.iter().map(|r| (r.round, r.version, r.episodes_seen)).collect::<Vec<_>>(), [(1, 5, 4), (2, 10, 8), (3, 15, 12)]);
     assert_eq!((s.first_round, s.episodes_seen, s.updates), (2, 12, 15));
@@ -273,7 +278,7 @@ fn a_run_stopped_after_a_rounds_policies_went_out_but_before_its_row_redoes_that
     // Round 2's greedy evaluation fails (the 4th call: eval before, collect 1/2, collect 2/2,
     // eval 2/2): after its training, its policy files and their deployment.
     c.fail_on = Some(4);
-    assert!(run_rounds(&mut trainer, false, &config(2), &mut c, &mut d, &mut Quiet).is_err());
+    assert!(run_rounds(&mut trainer, false, &config(2), &mut Parts { collect: &mut c, deploy: &mut d }, &mut Quiet).is_err());
     assert!(fx.events().iter().any(|e| matches!(e, Event::Deploy { version: 10 })), "{:?}", fx.events());
     drop(trainer);
     let (trainer, resumed) = fx.trainer();
@@ -286,7 +291,7 @@ fn a_checkpoint_saved_in_the_middle_of_a_round_is_refused_rather_than_trained_pa
     let fx = Fixture::new("mid-round");
     let (mut trainer, _) = fx.trainer();
     let (mut c, mut d) = fx.world(0);
-    run_rounds(&mut trainer, false, &config(1), &mut c, &mut d, &mut Quiet).unwrap();
+    run_rounds(&mut trainer, false, &config(1), &mut Parts { collect: &mut c, deploy: &mut d }, &mut Quiet).unwrap();
     // What an older macfn left when interrupted while training: 2 more updates checkpointed.
     trainer.train(2, |_, _| true).unwrap();
     trainer.save().unwrap();
@@ -295,7 +300,7 @@ fn a_checkpoint_saved_in_the_middle_of_a_round_is_refused_rather_than_trained_pa
     let (mut trainer, resumed) = fx.trainer();
     assert!(resumed);
     let (mut c, mut d) = fx.world(c.commands);
-    let e = run_rounds(&mut trainer, true, &config(1), &mut c, &mut d, &mut Quiet).unwrap_err().to_string();
+    let e = run_rounds(&mut trainer, true, &config(1), &mut Parts { collect: &mut c, deploy: &mut d }, &mut Quiet).unwrap_err().to_string();
     assert!(e.contains("the checkpoint (version 7) is ahead of rounds.csv's last finished round (version 5)") && e.contains("delete the run directory"), "{e}");
     assert!(fx.events().is_empty(), "nothing deployed or collected: {:?}", fx.events());
 }
@@ -306,7 +311,7 @@ fn a_failing_world_is_reported_with_the_phase() {
     let (mut trainer, _) = fx.trainer();
     let (mut c, mut d) = fx.world(0);
     c.fail_on = Some(2);
-    let e = run_rounds(&mut trainer, false, &config(1), &mut c, &mut d, &mut Quiet).unwrap_err().to_string();
+    let e = run_rounds(&mut trainer, false, &config(1), &mut Parts { collect: &mut c, deploy: &mut d }, &mut Quiet).unwrap_err().to_string();
     assert_eq!(e, "collecting episodes: the bridge made no progress for 120 s");
     // Bags of another task are refused, not trained on.
     let fx = Fixture::new("other-task");
@@ -321,7 +326,9 @@ fn a_failing_world_is_reported_with_the_phase() {
             Ok(Collected { returns: vec![0.0], files: vec![self.0.clone()] })
         }
     }
-    let e = run_rounds(&mut trainer, false, &config(1), &mut Other(path), &mut FakeDeploy { log: fx.log.clone() }, &mut Quiet).unwrap_err().to_string();
+    let e = run_rounds(&mut trainer, false, &config(1), &mut Parts { collect: Other(path), deploy: FakeDeploy { log: fx.log.clone() } }, &mut Quiet)
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("n_agents is 3 in the bags, 2 in the trainer"), "{e}");
     assert_eq!(trainer.replay_len(), 0);
 }
@@ -335,7 +342,9 @@ fn only_valid_flow_sampled_episodes_count_as_distinctive_with_the_task_rule_unle
         let (mut trainer, _) = fx.trainer_with(d);
         let (mut c, mut dep) = fx.world(0);
         let cfg = LoopConfig { distinct_threshold: distance, valid_return, ..config(3) };
-        let Outcome::Finished(s) = run_rounds(&mut trainer, false, &cfg, &mut c, &mut dep, &mut Quiet).unwrap() else { panic!("not finished") };
+        let Outcome::Finished(s) = run_rounds(&mut trainer, false, &cfg, &mut Parts { collect: &mut c, deploy: &mut dep }, &mut Quiet).unwrap() else {
+            panic!("not finished")
+        };
         let rows = fx.rows();
         (s, rows.iter().map(|r| r.distinct_trajectories).collect::<Vec<_>>())
     };
@@ -402,7 +411,9 @@ fn a_baseline_trains_in_the_same_loop_deploys_its_policies_and_resumes_exactly()
         assert!(!resumed);
         assert_eq!(std::fs::read_to_string(fx.dir.join("baseline_config.toml")).unwrap(), format!("# the {} config\n", method.name()));
         let (mut c, mut d) = fx.baseline_world(0, method);
-        let Outcome::Finished(s) = run_rounds(&mut t, false, &config(2), &mut c, &mut d, &mut Quiet).unwrap() else { panic!("not finished") };
+        let Outcome::Finished(s) = run_rounds(&mut t, false, &config(2), &mut Parts { collect: &mut c, deploy: &mut d }, &mut Quiet).unwrap() else {
+            panic!("not finished")
+        };
         use ActMode::{Greedy, Sample};
         assert_eq!(
             fx.events(),
@@ -434,7 +445,9 @@ fn a_baseline_trains_in_the_same_loop_deploys_its_policies_and_resumes_exactly()
         let (mut t, resumed) = fx.baseline(method).unwrap();
         assert!(resumed && t.version() == 10);
         let (mut c, mut d) = fx.baseline_world(c.commands, method);
-        let Outcome::Finished(s) = run_rounds(&mut t, true, &config(1), &mut c, &mut d, &mut Quiet).unwrap() else { panic!("not finished") };
+        let Outcome::Finished(s) = run_rounds(&mut t, true, &config(1), &mut Parts { collect: &mut c, deploy: &mut d }, &mut Quiet).unwrap() else {
+            panic!("not finished")
+        };
         assert_eq!(fx.events()[0], Event::Deploy { version: 10 }, "the resumed policies go out first");
         assert_eq!((s.first_round, s.updates, s.env_steps), (3, 15, 36));
         assert_eq!(fx.rows().iter().map(|r| (r.round, r.env_steps)).collect::<Vec<_>>(), [(1, 12), (2, 24), (3, 36)]);
@@ -443,7 +456,7 @@ fn a_baseline_trains_in_the_same_loop_deploys_its_policies_and_resumes_exactly()
         let straight = Fixture::new(&format!("baseline-straight-{}", method.name()));
         let (mut t2, _) = straight.baseline(method).unwrap();
         let (mut c2, mut d2) = straight.baseline_world(0, method);
-        run_rounds(&mut t2, false, &config(3), &mut c2, &mut d2, &mut Quiet).unwrap();
+        run_rounds(&mut t2, false, &config(3), &mut Parts { collect: &mut c2, deploy: &mut d2 }, &mut Quiet).unwrap();
         for i in 0..2 {
             // (The files' metadata is a hash map, written in no fixed order: compare the networks.)
             let w = |f: &Fixture| {
@@ -478,7 +491,7 @@ fn straight_flow() -> Fixture {
     let fx = Fixture::new("flow-ckpt");
     let (mut trainer, _) = fx.trainer();
     let (mut c, mut d) = fx.world(0);
-    run_rounds(&mut trainer, false, &config(1), &mut c, &mut d, &mut Quiet).unwrap();
+    run_rounds(&mut trainer, false, &config(1), &mut Parts { collect: &mut c, deploy: &mut d }, &mut Quiet).unwrap();
     fx
 }
 
@@ -500,7 +513,7 @@ fn the_flows_objective_reaches_their_learner_through_the_round_loop() {
     };
     let (mut t, _) = Trainer::open(task, cfg, &fx.dir).unwrap();
     let (mut c, mut d) = fx.world(0);
-    let e = match run_rounds(&mut t, false, &config(1), &mut c, &mut d, &mut Quiet) {
+    let e = match run_rounds(&mut t, false, &config(1), &mut Parts { collect: &mut c, deploy: &mut d }, &mut Quiet) {
         Ok(_) => panic!("a trajectory-balance trainer trained on rewards along the way: the objective did not reach the learner"),
         Err(e) => e.to_string(),
     };
