@@ -34,8 +34,6 @@ import sys
 import tomllib
 from pathlib import Path
 
-METHODS = ["macfn", "iddpg", "maddpg", "covdn", "comix", "facmac"]
-
 
 def run_rates(run: Path):
     """(collect s, steps collected, train s, updates, rest s, rounds, episodes, steps) of one run,

@@ -24,7 +24,7 @@ pub struct Panel {
     pub bands: Vec<Band>,
 }
 
-/// A colour per method (matplotlib's tab10, in the order of `grid::METHODS`).
+/// A colour per method (matplotlib's tab10, in the order of the method registry, `macfn_trainer::methods`).
 pub(crate) const PALETTE: [RGBColor; 8] = [
     RGBColor(214, 39, 40),
     RGBColor(31, 119, 180),

@@ -14,8 +14,10 @@ use serde::Deserialize;
 
 use crate::{io_err, Error, Result};
 
-/// The methods of the comparison, in the paper's order (MACFN last there; first here).
-pub const METHODS: [&str; 6] = ["macfn", "iddpg", "maddpg", "covdn", "comix", "facmac"];
+/// The names of the methods of the comparison, in the registry's order (`macfn_trainer::methods`).
+pub fn method_names() -> Vec<&'static str> {
+    macfn_trainer::methods::METHODS.iter().map(|m| m.name).collect()
+}
 
 /// The largest ROS domain id that works with the default port mapping (tests/domains.toml).
 pub const MAX_DOMAIN: u16 = 101;
@@ -63,7 +65,7 @@ pub struct RawGrid {
     /// One sentence on what the grid is for (shown in the report).
     #[serde(default)]
     pub description: String,
-    /// Methods, each one of [`METHODS`].
+    /// Methods, each one of the registry's (`macfn_trainer::methods`).
     pub methods: Vec<String>,
     /// Seeds (the launch files' `seed`: the bridge's and the trainer's).
     pub seeds: Vec<u64>,
@@ -224,8 +226,8 @@ impl Grid {
         check_name(path, "runs", &runs)?;
         no_repeats(path, "methods", &raw.methods)?;
         for m in &raw.methods {
-            if !METHODS.contains(&m.as_str()) {
-                return Err(grid_err(path, format!("methods: unknown method {m:?} (known: {})", METHODS.join(", "))));
+            if macfn_trainer::methods::method(m).is_none() {
+                return Err(grid_err(path, format!("methods: unknown method {m:?} (known: {})", macfn_trainer::methods::names())));
             }
         }
         no_repeats(path, "seeds", &raw.seeds)?;

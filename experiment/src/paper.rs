@@ -4,7 +4,7 @@ use std::{collections::BTreeMap, path::Path};
 
 use serde::Deserialize;
 
-use crate::{grid::METHODS, io_err, Error, Result};
+use crate::{io_err, Error, Result};
 
 /// The file.
 #[derive(Clone, Debug, Deserialize)]
@@ -45,7 +45,7 @@ impl PaperNumbers {
                 return Err(bad(format!("{}: metric {:?} (only greedy_return is published)", t.label, t.metric)));
             }
             for (m, v) in &t.values {
-                if !METHODS.contains(&m.as_str()) {
+                if macfn_trainer::methods::method(m).is_none() {
                     return Err(bad(format!("{}: unknown method {m:?}", t.label)));
                 }
                 if v.len() != t.agents.len() {

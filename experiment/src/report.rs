@@ -23,7 +23,7 @@ use serde::Deserialize;
 
 use crate::{
     bands::{band_plot, Band, Panel},
-    grid::{Grid, RunSpec, METHODS},
+    grid::{method_names, Grid, RunSpec},
     io_err,
     paper::{PaperNumbers, PaperTable},
     runner::{attempts, classify, locate, RunState, RunSummary, ATTEMPTS_FILE, SPEC_FILE, TRAINER_STATE},
@@ -341,15 +341,7 @@ fn plainly(out: &mut String, grid: &Grid, data: &[RunData], cols: &[(String, usi
 
 /// The paper's spelling of a method.
 pub fn method_label(m: &str) -> String {
-    match m {
-        "macfn" => "MACFN".into(),
-        "iddpg" => "IDDPG".into(),
-        "maddpg" => "MADDPG".into(),
-        "covdn" => "COVDN".into(),
-        "comix" => "COMIX".into(),
-        "facmac" => "FACMAC".into(),
-        other => other.into(),
-    }
+    macfn_trainer::methods::method(m).map_or_else(|| m.to_owned(), |info| info.label.to_owned())
 }
 
 /// The paper's numbers at the columns of `cols` it has a table for (any of its tables: the
@@ -368,7 +360,7 @@ fn paper_table(out: &mut String, paper: &PaperNumbers, grid: &Grid, cols: &[(Str
     let _ = writeln!(out, "| method | {} |", found.iter().map(|(c, _, _)| format!("{} N={}", c.0, c.1)).collect::<Vec<_>>().join(" | "));
     let _ = writeln!(out, "|---|{}", "---|".repeat(found.len()));
     let best: Vec<f64> = found.iter().map(|(_, t, j)| t.values.values().map(|v| v[*j][0]).fold(f64::MIN, f64::max)).collect();
-    for m in METHODS.iter().filter(|m| grid.methods.iter().any(|g| g == *m)) {
+    for m in method_names().iter().filter(|m| grid.methods.iter().any(|g| g == *m)) {
         if !found.iter().any(|(_, t, _)| t.values.contains_key(*m)) {
             continue;
         }
@@ -435,7 +427,7 @@ fn plot_column(path: &Path, grid: &Grid, data: &[RunData], col: &(String, usize)
                 let runs = cell(data, col, m);
                 let finished = runs.iter().filter(|d| d.status == Status::Finished).count();
                 let name = if finished == runs.len() { method_label(m) } else { format!("{} ({finished} of {} seeds)", method_label(m), runs.len()) };
-                Band { name, color: METHODS.iter().position(|x| x == m).unwrap_or(7), points: curve(&runs, value) }
+                Band { name, color: method_names().iter().position(|x| x == m).unwrap_or(7), points: curve(&runs, value) }
             })
             .collect(),
     };

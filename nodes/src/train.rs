@@ -24,15 +24,16 @@ use anyhow::{bail, Context as _, Result};
 use futures::FutureExt;
 use indicatif::ProgressBar;
 use macfn_bags::{read_dataset_with, ReadOptions};
-use macfn_baselines::{BaselineConfig, Family, Method};
+use macfn_baselines::Family;
 use macfn_msgs::{
     contract::{Contract, Topic},
     payload::{self, ActMode, AgentStatus, BagEvent},
     StringMsg, Task, UInt8MultiArray,
 };
 use macfn_trainer::{
+    methods::{self, Learner, MethodInfo, Settings},
     rounds::{self, Collect, Collected, Deploy, External, LoopConfig, Outcome, Progress},
-    BagFiles, BaselineTrainer, RoundLearner, TrainConfig, Trainer,
+    BagFiles, RoundLearner,
 };
 use ros2_client::{Publisher, Subscription};
 use tracing::{info, warn};
@@ -53,8 +54,8 @@ pub struct TrainArgs {
     #[arg(long)]
     pub config: Option<PathBuf>,
     /// What the loop trains: macfn (the flows), or a baseline: iddpg, maddpg, covdn, comix, facmac.
-    #[arg(long, default_value = "macfn", value_parser = parse_method)]
-    pub method: LoopMethod,
+    #[arg(long, default_value = "macfn", value_parser = methods::parse)]
+    pub method: &'static MethodInfo,
     /// A baseline's settings (TOML, fields of `macfn_baselines::BaselineConfig`, its `method` the
     /// one of --method); default: the reference file baselines/configs/<method>.toml, built in.
     /// Copied into the run directory as baseline_config.toml.
@@ -121,36 +122,29 @@ pub struct TrainArgs {
     pub valid_return: Option<f64>,
 }
 
-/// What `macfn train` trains.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum LoopMethod {
-    /// MACFN: the flow networks.
-    Macfn,
-    /// One of the baselines.
-    Baseline(Method),
-}
-
-fn parse_method(s: &str) -> std::result::Result<LoopMethod, String> {
-    match s {
-        "macfn" => Ok(LoopMethod::Macfn),
-        _ => s.parse::<Method>().map(LoopMethod::Baseline).map_err(|_| format!("{s:?} is not a method (macfn, iddpg, maddpg, covdn, comix, facmac)")),
-    }
-}
-
-/// A baseline's config (the file given, else the built-in reference) and its text.
-fn baseline_config(args: &TrainArgs, method: Method) -> Result<(BaselineConfig, String)> {
-    let (text, source) = match &args.baseline_config {
-        Some(p) => (std::fs::read_to_string(p).with_context(|| format!("cannot read baseline config {}", p.display()))?, p.display().to_string()),
-        None => {
-            let (path, text) = BaselineConfig::reference_file(args.baseline_family, method);
-            (text.to_owned(), format!("baselines/{path} (built in)"))
+/// The settings of `--method`: the flows' (`--config`, else the defaults) or a baseline's
+/// (`--baseline-config`, else the built-in reference file of `--baseline-family`).
+fn settings(args: &TrainArgs) -> Result<Settings> {
+    let file = match args.method.learner {
+        Learner::Flows => args.config.as_ref(),
+        Learner::Baseline(_) => {
+            if args.config.is_some() {
+                info!(method = args.method.name, "--config holds the flows' settings; a baseline uses its own (--baseline-config)");
+            }
+            args.baseline_config.as_ref()
         }
     };
-    let cfg = BaselineConfig::from_toml(&text, &source)?;
-    if cfg.method != method {
-        bail!("baseline config {source} is for {}, not --method {}", cfg.method.name(), method.name());
+    let mut settings = match file {
+        Some(p) => {
+            let text = std::fs::read_to_string(p).with_context(|| format!("cannot read the settings file {}", p.display()))?;
+            methods::settings_from_toml(args.method, &text, &p.display().to_string())?
+        }
+        None => args.method.defaults(args.baseline_family),
+    };
+    if let (Settings::Macfn(cfg), Some(s)) = (&mut settings, args.seed) {
+        cfg.seed = s;
     }
-    Ok((cfg, text))
+    Ok(settings)
 }
 
 fn positive_seconds(s: &str) -> std::result::Result<f64, String> {
@@ -160,58 +154,33 @@ fn positive_seconds(s: &str) -> std::result::Result<f64, String> {
     }
 }
 
-fn load_config(args: &TrainArgs) -> Result<TrainConfig> {
-    let mut cfg = match &args.config {
-        Some(p) => {
-            let text = std::fs::read_to_string(p).with_context(|| format!("cannot read training config {}", p.display()))?;
-            toml::from_str(&text).with_context(|| format!("training config {} is not valid", p.display()))?
-        }
-        None => TrainConfig::default(),
-    };
-    if let Some(s) = args.seed {
-        cfg.seed = s;
-    }
-    Ok(cfg)
-}
-
 /// The trainer's default ROS node name (`-r __node:=` renames it).
 pub const NODE_NAME: &str = "macfn_trainer";
 
 pub fn run(args: TrainArgs, c: &Contract, setup: &RosSetup) -> Result<()> {
-    let cfg = load_config(&args)?;
+    let settings = settings(&args)?;
     std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
     if args.bags.is_empty() {
-        run_loop(args, cfg, c, setup)
+        run_loop(args, settings, c, setup)
     } else {
-        run_offline(args, cfg, c)
+        run_offline(args, settings, c)
     }
 }
 
-/// The learner `--method` names, on the run directory (resumed when it holds a checkpoint).
-fn open_learner(args: &TrainArgs, cfg: TrainConfig, task: &Task) -> Result<(Box<dyn RoundLearner>, bool)> {
-    Ok(match args.method {
-        LoopMethod::Macfn => {
-            let (mut t, resumed) = Trainer::open(task.clone(), cfg, &args.out)?;
-            if let Some(threads) = args.threads {
-                t.set_threads(threads);
-            }
-            if let Some(o) = macfn_sims::parent_oracle(task) {
-                t.set_parent_oracle(o);
-            }
-            (Box::new(t), resumed)
-        }
-        LoopMethod::Baseline(m) => {
-            let (bcfg, text) = baseline_config(args, m)?;
-            if args.config.is_some() {
-                info!(method = m.name(), "--config holds the flows' settings; a baseline uses its own (--baseline-config)");
-            }
-            let (mut t, resumed) = BaselineTrainer::open(task.clone(), bcfg, &text, cfg.seed, &args.out)?;
-            if let Some(threads) = args.threads {
-                t.set_threads(threads);
-            }
-            (Box::new(t), resumed)
-        }
-    })
+/// The learner of `settings` for `task` on the run directory (resumed when it holds a checkpoint).
+fn open_learner(args: &TrainArgs, settings: &Settings, task: &Task) -> Result<(Box<dyn RoundLearner>, bool)> {
+    let seed = match settings {
+        Settings::Macfn(cfg) => cfg.seed,
+        Settings::Baseline { .. } => args.seed.unwrap_or(0),
+    };
+    let (mut learner, resumed) = settings.open(task.clone(), seed, &args.out)?;
+    if let Some(threads) = args.threads {
+        learner.set_threads(threads);
+    }
+    if let Some(o) = macfn_sims::parent_oracle(task) {
+        learner.set_parent_oracle(o);
+    }
+    Ok((learner, resumed))
 }
 
 fn expand(globs: &[String]) -> Result<Vec<PathBuf>> {
@@ -229,11 +198,11 @@ fn expand(globs: &[String]) -> Result<Vec<PathBuf>> {
 /// The round loop of one round over the bags given: `--updates` updates (or fewer, at
 /// `--max-duration` or Ctrl-C; the round is kept either way), weights and checkpoint written;
 /// the same command again resumes and trains `--updates` more.
-fn run_offline(args: TrainArgs, cfg: TrainConfig, c: &Contract) -> Result<()> {
+fn run_offline(args: TrainArgs, settings: Settings, c: &Contract) -> Result<()> {
     let files = expand(&args.bags)?;
     let read = ReadOptions { contract: c.clone(), ..ReadOptions::sample_only() };
     let first = read_dataset_with(&files[..1], &read).with_context(|| format!("reading {}", files[0].display()))?;
-    let (mut trainer, resumed) = open_learner(&args, cfg, &first.task)?;
+    let (mut trainer, resumed) = open_learner(&args, &settings, &first.task)?;
     if resumed {
         info!(dir = %args.out.display(), version = trainer.version(), "resuming the run in this directory (its saved config is used)");
     }
@@ -270,7 +239,7 @@ fn run_offline(args: TrainArgs, cfg: TrainConfig, c: &Contract) -> Result<()> {
     Ok(())
 }
 
-fn run_loop(args: TrainArgs, cfg: TrainConfig, c: &Contract, setup: &RosSetup) -> Result<()> {
+fn run_loop(args: TrainArgs, settings: Settings, c: &Contract, setup: &RosSetup) -> Result<()> {
     let shutdown = Shutdown::install()?;
     let mut ros = RosNode::create(setup, c, None, vec![])?;
     let task_sub = ros.subscription::<StringMsg>(Topic::Task)?;
@@ -294,7 +263,7 @@ fn run_loop(args: TrainArgs, cfg: TrainConfig, c: &Contract, setup: &RosSetup) -
         deploy.pubs.push(ros.publisher::<UInt8MultiArray>(Topic::Policy(i))?);
         deploy.subs.push(ros.subscription::<StringMsg>(Topic::Status(i))?);
     }
-    let (mut trainer, resumed) = open_learner(&args, cfg, &task)?;
+    let (mut trainer, resumed) = open_learner(&args, &settings, &task)?;
     info!(method = trainer.method(), task = %task.task, agents = n, dir = %args.out.display(), resumed, "trainer up");
 
     // Wait for the agents (their latched status), the recorder and the bridge.

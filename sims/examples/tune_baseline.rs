@@ -81,7 +81,7 @@ fn main() {
     let dir = std::env::temp_dir().join(format!("tune_baseline_{}_{}_{seed}", std::process::id(), method.name()));
     let t0 = std::time::Instant::now();
     let budget = Budget { rounds, episodes, first: None, updates, eval, k };
-    let out = offline::train(&sim, &Learn::Baseline { config: cfg, seed }, &budget, &dir, |r| {
+    let out = offline::train(&sim, &Learn::baseline(cfg, seed), &budget, &dir, |r| {
         eprintln!(
             "round {} steps {}: collected {:.3} | greedy {:.3} | loss {:.5} | {:.0} upd/s",
             r.round, r.env_steps, r.sample_return_mean, r.greedy_return_mean, r.loss_mean, r.updates_per_s

@@ -60,7 +60,7 @@ fn main() {
     let dir = std::env::temp_dir().join(format!("tune_flow_{}_{}", std::process::id(), cfg.seed));
     let t0 = std::time::Instant::now();
     let seed = cfg.seed;
-    let out = offline::train(sim.as_ref(), &Learn::Macfn(cfg), &budget, &dir, |r| {
+    let out = offline::train(sim.as_ref(), &Learn::macfn(cfg), &budget, &dir, |r| {
         eprintln!(
             "round {}: collected {:.3} greedy {:.3} (mean loss {:.5}, {:.0} updates/s)",
             r.round, r.sample_return_mean, r.greedy_return_mean, r.loss_mean, r.updates_per_s

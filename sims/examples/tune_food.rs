@@ -565,7 +565,7 @@ fn main() {
     let budget = offline::Budget { rounds, episodes, first: Some(first), updates, eval, k };
     let total_s = Instant::now();
     let mut dsim = sim.clone();
-    let out = offline::train(&sim, &offline::Learn::Macfn(cfg.clone()), &budget, &dir, |row| {
+    let out = offline::train(&sim, &offline::Learn::macfn(cfg.clone()), &budget, &dir, |row| {
         let recent = RecentUpdates::read(&dir.join("updates.csv"), updates).expect("updates.csv");
         eprintln!(
             "round {}: collected {:.3} | loss {:.4} -> {:.4} (mean {:.4}; terminal {:.4}, non-terminal {:.4}; in {:.2} out {:.2}) inv {:.5} | greedy {:.3} | valid-distinct {}/{} | {:.1} upd/s",

@@ -16,11 +16,12 @@ use macfn_msgs::{
     Task,
 };
 use macfn_trainer::{
+    methods::Settings,
     metrics::RoundRow,
     rounds::{self, run_rounds, LoopConfig, Progress, Summary},
     terminal::Histogram,
     trainer::UNTRAINED,
-    BaselineTrainer, RoundLearner, TrainConfig, Trainer,
+    RoundLearner, TrainConfig,
 };
 use rand_chacha::ChaCha8Rng;
 
@@ -85,41 +86,44 @@ pub struct Budget {
     pub k: usize,
 }
 
-/// What learns: MACFN's flows or a baseline, with its settings.
+/// What learns: a method with its settings, and the run's seed (the world's, as the bridge's
+/// `--seed`, and the learner's; it overrides the flows' config seed).
 #[derive(Debug, Clone)]
-pub enum Learn {
-    /// The flows, with the trainer's settings (their seed is the run's).
-    Macfn(TrainConfig),
-    /// A baseline, with its settings; `seed` is the run's.
-    Baseline { config: BaselineConfig, seed: u64 },
+pub struct Learn {
+    pub settings: Settings,
+    pub seed: u64,
 }
 
 impl Learn {
-    /// The run's seed: the world's (the bridge's `--seed`) and the learner's.
-    pub fn seed(&self) -> u64 {
-        match self {
-            Learn::Macfn(c) => c.seed,
-            Learn::Baseline { seed, .. } => *seed,
-        }
+    /// MACFN with the flows' settings `cfg`, its seed the run's.
+    pub fn macfn(cfg: TrainConfig) -> Self {
+        Self { seed: cfg.seed, settings: Settings::Macfn(cfg) }
     }
 
-    /// The learner in `dir` for `task` (resumed when `dir` holds a checkpoint).
+    /// A baseline with its settings.
+    pub fn baseline(config: BaselineConfig, seed: u64) -> Self {
+        let text = toml::to_string(&config).unwrap_or_default();
+        Self { settings: Settings::Baseline { config, text }, seed }
+    }
+
+    /// The run's seed.
+    pub fn seed(&self) -> u64 {
+        self.seed
+    }
+
+    /// The learner in `dir` for `task` (resumed when `dir` holds a checkpoint), with the
+    /// twin's parent oracle where it has one.
     pub fn open(&self, task: Task, dir: &Path) -> macfn_trainer::Result<(Box<dyn RoundLearner>, bool)> {
-        Ok(match self {
-            Learn::Macfn(cfg) => {
-                let oracle = crate::parent_oracle(&task);
-                let (mut t, resumed) = Trainer::open(task, cfg.clone(), dir)?;
-                if let Some(o) = oracle {
-                    t.set_parent_oracle(o);
-                }
-                (Box::new(t), resumed)
-            }
-            Learn::Baseline { config, seed } => {
-                let text = toml::to_string(config).map_err(|e| macfn_trainer::Error::Mismatch(format!("the baseline's settings do not serialise: {e}")))?;
-                let (t, resumed) = BaselineTrainer::open(task, config.clone(), &text, *seed, dir)?;
-                (Box::new(t), resumed)
-            }
-        })
+        let oracle = crate::parent_oracle(&task);
+        let settings = match &self.settings {
+            Settings::Macfn(cfg) => Settings::Macfn(TrainConfig { seed: self.seed, ..cfg.clone() }),
+            other => other.clone(),
+        };
+        let (mut learner, resumed) = settings.open(task, self.seed, dir)?;
+        if let Some(o) = oracle {
+            learner.set_parent_oracle(o);
+        }
+        Ok((learner, resumed))
     }
 }
 

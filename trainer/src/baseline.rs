@@ -30,7 +30,6 @@ use crate::{
     learn::RoundLearner,
     metrics::{read_rows, truncate_rows, CsvLog},
     plot::{line_plot, Series},
-    rounds::LoopConfig,
     write_atomic, Error, Result, RoundStats,
 };
 
@@ -268,8 +267,11 @@ impl RoundLearner for BaselineTrainer {
         Ok(())
     }
 
-    fn default_updates(&self, config: &LoopConfig) -> usize {
-        config.updates_per_round.unwrap_or(config.episodes_per_round * self.config.updates_per_episode).max(1)
+    fn default_updates(&self, episodes_per_round: usize) -> usize {
+        (episodes_per_round * self.config.updates_per_episode).max(1)
+    }
+    fn set_threads(&mut self, threads: usize) {
+        BaselineTrainer::set_threads(self, threads)
     }
 
     fn train(&mut self, updates: usize, progress: &mut dyn FnMut(usize, f32) -> bool) -> Result<RoundStats> {

@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 use macfn_bags::Dataset;
 use macfn_msgs::Task;
 
-use crate::{dataset, rounds::LoopConfig, Result, RoundStats, Trainer};
+use crate::{dataset, trainer::ParentOracle, Result, RoundStats, Trainer};
 
 /// A learner of the round loop. `version` is the number of updates behind the current
 /// policies (the version the agents report); `save` writes the policy files the agents run,
@@ -35,8 +35,12 @@ pub trait RoundLearner {
     fn check_resumed(&self) -> Result<()> {
         Ok(())
     }
-    /// Updates per round when the loop's config does not fix them.
-    fn default_updates(&self, config: &LoopConfig) -> usize;
+    /// Updates per round of `episodes_per_round` episodes when the loop's config does not fix them.
+    fn default_updates(&self, episodes_per_round: usize) -> usize;
+    /// Threads of the updates from now on (the results do not depend on them).
+    fn set_threads(&mut self, threads: usize);
+    /// The task's parent oracle, for the learners that measure against it.
+    fn set_parent_oracle(&mut self, _oracle: ParentOracle) {}
     /// Up to `updates` updates; `progress(i, loss)` after each one stops early by returning false.
     fn train(&mut self, updates: usize, progress: &mut dyn FnMut(usize, f32) -> bool) -> Result<RoundStats>;
     /// Writes every agent's policy file (`weights/agent_<i>.safetensors`), each atomically;
@@ -74,8 +78,15 @@ impl RoundLearner for Trainer {
         }
         Ok(())
     }
-    fn default_updates(&self, config: &LoopConfig) -> usize {
-        config.updates_per_round(self.task.episode_len)
+    /// One per two environment steps collected, as in the paper.
+    fn default_updates(&self, episodes_per_round: usize) -> usize {
+        (episodes_per_round * self.task.episode_len / 2).max(1)
+    }
+    fn set_threads(&mut self, threads: usize) {
+        Trainer::set_threads(self, threads)
+    }
+    fn set_parent_oracle(&mut self, oracle: ParentOracle) {
+        Trainer::set_parent_oracle(self, oracle)
     }
     fn train(&mut self, updates: usize, progress: &mut dyn FnMut(usize, f32) -> bool) -> Result<RoundStats> {
         Trainer::train(self, updates, progress)
@@ -87,6 +98,6 @@ impl RoundLearner for Trainer {
         Trainer::save_checkpoint(self)
     }
     fn plot_losses(&self) -> Result<()> {
-        crate::rounds::plot_losses(Trainer::dir(self))
+        Trainer::plot_losses(self)
     }
 }

@@ -12,6 +12,7 @@ pub mod config;
 pub mod dataset;
 pub mod diversity;
 pub mod learn;
+pub mod methods;
 pub mod metrics;
 pub mod plot;
 pub mod rounds;
@@ -39,6 +40,8 @@ pub enum Error {
     Baseline(#[from] macfn_baselines::Error),
     #[error(transparent)]
     Bags(#[from] macfn_bags::Error),
+    #[error("settings {file}: {detail}")]
+    Settings { file: String, detail: String },
     #[error("plotting {path}: {detail}")]
     Plot { path: String, detail: String },
     #[error("cannot resume from {path}: {detail}")]

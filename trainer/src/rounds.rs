@@ -30,7 +30,7 @@ use crate::{
     dataset,
     diversity::{self, Distinct},
     learn::RoundLearner,
-    metrics::{read_rows, truncate_rows, CsvLog, RoundRow, UpdateRow},
+    metrics::{truncate_rows, CsvLog, RoundRow},
     plot::{line_plot, Series},
     write_atomic, Error, Result,
 };
@@ -146,13 +146,6 @@ pub struct LoopConfig {
     /// The contract the bags were recorded under (topic names, sim-time step); only their
     /// flow-sampled episodes are trained on.
     pub contract: Contract,
-}
-
-impl LoopConfig {
-    /// Updates per round for episodes of `episode_len` steps.
-    pub fn updates_per_round(&self, episode_len: usize) -> usize {
-        self.updates_per_round.unwrap_or((self.episodes_per_round * episode_len / 2).max(1))
-    }
 }
 
 /// `summary.json`: what the run did. Read back by `macfn experiment` (fields newer than
@@ -331,7 +324,7 @@ pub fn run_rounds<W: Collect + Deploy>(
     // The version of the checkpoint on disk (none yet: 0, a fresh start).
     let mut checkpointed = trainer.version();
     let last_round = first_round + config.rounds - 1;
-    let updates_per_round = trainer.default_updates(config);
+    let updates_per_round = config.updates_per_round.unwrap_or_else(|| trainer.default_updates(config.episodes_per_round));
     info!(method = trainer.method(), updates_per_round, "training");
     let mut rounds_log = CsvLog::<RoundRow>::open(&rounds_path)?;
 
@@ -486,15 +479,6 @@ pub fn run_rounds<W: Collect + Deploy>(
     let text = serde_json::to_string_pretty(&summary).expect("the summary serialises");
     write_atomic(&dir.join("summary.json"), text.as_bytes())?;
     Ok(Outcome::Finished(Box::new(summary)))
-}
-
-/// `loss.png` from the run's `updates.csv`.
-pub fn plot_losses(dir: &Path) -> Result<()> {
-    let rows: Vec<UpdateRow> = read_rows(&dir.join("updates.csv"))?;
-    let loss = rows.iter().map(|r| (r.update as f64, f64::from(r.loss))).collect();
-    let inverse = rows.iter().map(|r| (r.update as f64, f64::from(r.inverse_loss))).collect();
-    let series = [Series { name: "flow-matching loss", points: loss }, Series { name: "inverse-network MSE", points: inverse }];
-    line_plot(&dir.join("loss.png"), "training losses", "update", "loss", &series, true)
 }
 
 /// `returns.png`: sampled and greedy return per round; `distinct.png`: the distinctive-trajectory count.

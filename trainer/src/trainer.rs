@@ -12,7 +12,8 @@ use rand_chacha::ChaCha8Rng;
 use crate::{
     config::TrainConfig,
     dataset,
-    metrics::{truncate_rows, CsvLog, UpdateRow},
+    metrics::{read_rows, truncate_rows, CsvLog, UpdateRow},
+    plot::{line_plot, Series},
     write_atomic, Error, Result,
 };
 
@@ -338,6 +339,15 @@ impl Trainer {
 
     pub fn dir(&self) -> &Path {
         &self.dir
+    }
+
+    /// `loss.png` from the run's `updates.csv`: the flow-matching loss and the inverse networks' MSE.
+    pub fn plot_losses(&self) -> Result<()> {
+        let rows: Vec<UpdateRow> = read_rows(&self.dir.join("updates.csv"))?;
+        let loss = rows.iter().map(|r| (r.update as f64, f64::from(r.loss))).collect();
+        let inverse = rows.iter().map(|r| (r.update as f64, f64::from(r.inverse_loss))).collect();
+        let series = [Series { name: "flow-matching loss", points: loss }, Series { name: "inverse-network MSE", points: inverse }];
+        line_plot(&self.dir.join("loss.png"), "training losses", "update", "loss", &series, true)
     }
 }
 

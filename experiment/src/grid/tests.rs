@@ -150,7 +150,7 @@ fn every_preset_parses_and_matches_its_launch_files() {
         let path = root().join(format!("experiments/{name}.toml"));
         let g = Grid::load(&path).unwrap_or_else(|e| panic!("{e}"));
         g.check_launch_files(root()).unwrap_or_else(|e| panic!("{e}"));
-        assert_eq!(g.methods, METHODS, "{name}: every method");
+        assert_eq!(g.methods, method_names(), "{name}: every method");
         for r in g.expand() {
             assert!(takes_method(root(), &r).unwrap(), "{}: {} takes {{method}}", r.id, r.launch.display());
         }

@@ -8,7 +8,10 @@ use macfn_flow::Policy;
 use macfn_msgs::{payload::Diversity, Task};
 
 use super::*;
-use crate::{TrainConfig, Trainer};
+use crate::{
+    metrics::{read_rows, UpdateRow},
+    TrainConfig, Trainer,
+};
 
 #[derive(Clone, Debug, PartialEq)]
 enum Event {
@@ -199,11 +202,12 @@ fn the_first_round_of_a_fresh_run_can_collect_more_episodes() {
 }
 
 #[test]
-fn the_default_updates_per_round_are_one_per_two_steps() {
-    let cfg = LoopConfig { updates_per_round: None, ..config(1) };
-    assert_eq!(cfg.updates_per_round(25), 50);
-    assert_eq!(LoopConfig { episodes_per_round: 0, ..cfg.clone() }.updates_per_round(25), 1);
-    assert_eq!(LoopConfig { updates_per_round: Some(7), ..cfg }.updates_per_round(25), 7);
+fn the_flows_default_updates_per_round_are_one_per_two_steps() {
+    let fx = Fixture::new("default-updates");
+    let (trainer, _) = fx.trainer();
+    let steps = trainer.task.episode_len;
+    assert_eq!(RoundLearner::default_updates(&trainer, 4), 4 * steps / 2);
+    assert_eq!(RoundLearner::default_updates(&trainer, 0), 1);
 }
 
 #[test]
