@@ -9,7 +9,7 @@ source "$root/scripts/env.sh"
 cd "$root"
 echo "== lints: cargo fmt --check, cargo clippy -D warnings, mypy --strict (sim_bridge)"
 cargo fmt --all --check
-cargo clippy --release --locked --workspace --all-targets -- -D warnings
+cargo clippy --release --locked --workspace --all-targets --all-features -- -D warnings
 "$MACFN_PYTHON" -m mypy --config-file sim_bridge/pyproject.toml sim_bridge/macfn_bridge
 echo "== tests: cargo test --release (workspace)"
 cargo test --release --locked --workspace

@@ -16,7 +16,7 @@ use std::path::{Path, PathBuf};
 use yaml_rust2::{Yaml, YamlLoader};
 
 use crate::qos::{list_from_yaml, QosProfileInfo};
-use crate::writer::BagSummary;
+use crate::summary::BagSummary;
 use crate::{Error, Result};
 
 /// The metadata version rosbag2 Jazzy writes.
@@ -439,7 +439,7 @@ pub fn bag_files(path: &Path) -> Result<Vec<PathBuf>> {
 mod tests {
     use super::*;
     use crate::qos::{History, Reliability};
-    use crate::writer::ChannelSummary;
+    use crate::summary::ChannelSummary;
 
     fn summary(name: &str, start: u64, end: u64, topics: &[(&str, u64)]) -> BagSummary {
         BagSummary {

@@ -17,6 +17,7 @@ use mcap::records::{MessageHeader, Metadata};
 
 use crate::metadata::BagMetadata;
 pub use crate::qos::{Durability, History, Liveliness, QosProfileInfo, Reliability, RmwTime};
+pub use crate::summary::{BagSummary, ChannelSummary};
 use crate::{Error, Result};
 
 /// Chunk compression.
@@ -39,30 +40,6 @@ impl Default for WriterOptions {
     fn default() -> Self {
         Self { compression: Compression::Zstd, chunk_size: 1024 * 1024 }
     }
-}
-
-/// One channel of a finished bag.
-#[derive(Clone, Debug, PartialEq)]
-pub struct ChannelSummary {
-    pub topic: String,
-    pub type_name: String,
-    pub count: u64,
-    /// The offered QoS profiles written with the channel.
-    pub qos: Vec<QosProfileInfo>,
-    /// `RIHS01_...`, empty if unknown.
-    pub type_hash: String,
-}
-
-/// What a finished bag holds.
-#[derive(Clone, Debug, PartialEq)]
-pub struct BagSummary {
-    pub path: PathBuf,
-    pub message_count: u64,
-    /// In channel order.
-    pub channels: Vec<ChannelSummary>,
-    /// First and last log time (ns), if any message was written.
-    pub start_ns: Option<u64>,
-    pub end_ns: Option<u64>,
 }
 
 /// Writes one rosbag2-layout MCAP file. Call [`finish`](Self::finish) to close it; a dropped

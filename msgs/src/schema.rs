@@ -48,7 +48,7 @@ fn parts(type_name: &str) -> Option<(&'static str, Vec<(&'static str, &'static s
 
 /// The type description hash (`RIHS01_<sha256 hex>`) of a known type name, or `None`.
 /// Copied from the Jazzy packages' `share/<pkg>/msg/<Type>.json`; a test compares each with
-/// those files, and `bags/tests/python_cross_check.rs` with what rclpy's type support reports.
+/// those files, and `bags/src/tests/python_cross_check.rs` with what rclpy's type support reports.
 pub fn type_hash_of(type_name: &str) -> Option<&'static str> {
     Some(match type_name {
         "builtin_interfaces/msg/Time" => "RIHS01_b106235e25a4c5ed35098aa0a61a3ee9c9b18d197f398b0e4206cea9acf9c197",

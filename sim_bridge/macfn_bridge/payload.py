@@ -1,6 +1,6 @@
 """The JSON payloads of the `std_msgs/String` topics, one class each, as in
 msgs/src/payload.rs (the Rust types are the contract; msgs/tests/data/ holds fixtures
-that both sides parse and re-encode, msgs/tests/fixtures.rs and tests/test_payload.py).
+that both sides parse and re-encode, msgs/src/tests/fixtures.rs and tests/test_payload.py).
 
 `to_json()` writes `json.dumps` with its default separators (strict_json.dumps) and the
 keys in the order of the fields here. `from_json()` / the `parse_*` functions read the text

@@ -1,5 +1,5 @@
 """The payload classes (macfn_bridge/payload.py) against the wire fixtures shared with the
-Rust types (msgs/tests/data/, README there; msgs/tests/fixtures.rs reads the same files)
+Rust types (msgs/tests/data/, README there; msgs/src/tests/fixtures.rs reads the same files)
 and against exact strings captured from the bridge over DDS; the strict JSON reader
 (macfn_bridge/strict_json.py): its depth limit and its errors."""
 

@@ -1,7 +1,7 @@
 //! Tuning and diagnosis on food-collection-sparse (N agents, N foods, 25 steps, actions in
 //! [0, 1]^5, R = sum_j 1 / ((min_i |p_i - f_j| / 0.3)^2 + 0.5) at the last step), on the
 //! Rust re-implementation `macfn_sims::FoodCollection` (mpe2 simple_spread physics, pinned
-//! against the bridge's env by sims/tests/food.rs), trained by the stack's round loop in the
+//! against the bridge's env by sims/src/tests/food.rs), trained by the stack's round loop in the
 //! in-process world (`macfn_sims::offline::train`), as `macfn launch` runs it over ROS.
 //!
 //! cargo run --release -p macfn-sims --features research --example tune_food -- [key=value ...]
@@ -136,7 +136,7 @@ fn oracle(sim: &mut FoodCollection, gains: (f64, f64), rng: &mut ChaCha8Rng) -> 
                 pd(f[0] - p[0], f[1] - p[1], v[0], v[1], gains)
             })
             .collect();
-        ret += sim.step(&acts);
+        ret += sim.step(&acts) as f32;
     }
     ret
 }
@@ -384,10 +384,10 @@ fn q_uniform_greedy(sim: &FoodCollection, eps: usize, cands: usize, m: usize, be
                             let mut r2 = ChaCha8Rng::seed_from_u64(sd);
                             let mut c = s.clone();
                             let mut acts: Vec<Vec<f32>> = (0..n).map(|j| if j == i { a.clone() } else { uniform(&info, j, &mut r2) }).collect();
-                            let mut r = c.step(&acts);
+                            let mut r = c.step(&acts) as f32;
                             for _ in t + 1..T {
                                 acts = (0..n).map(|j| uniform(&info, j, &mut r2)).collect();
-                                r = c.step(&acts);
+                                r = c.step(&acts) as f32;
                             }
                             q += f64::from(r).powf(beta);
                         }
@@ -398,7 +398,7 @@ fn q_uniform_greedy(sim: &FoodCollection, eps: usize, cands: usize, m: usize, be
                     best.1
                 })
                 .collect();
-            ret += s.step(&joint);
+            ret += s.step(&joint) as f32;
         }
         total += ret;
     }
@@ -434,7 +434,7 @@ fn action_fit(p: &[Policy], sim: &FoodCollection, eps: &[Rollout], beta: f64, rn
                                 let mut r = 0.0;
                                 for u in t..T {
                                     let acts: Vec<Vec<f32>> = (0..n).map(|j| if j == i && u == t { a.clone() } else { uniform(&info, j, &mut r2) }).collect();
-                                    r = c.step(&acts);
+                                    r = c.step(&acts) as f32;
                                 }
                                 f64::from(r).powf(beta)
                             })

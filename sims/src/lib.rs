@@ -38,7 +38,7 @@ pub trait Sim: SimClone + Send {
     fn state(&self) -> Vec<f32>;
     /// Apply one joint action (one vector per agent, inside the task's box); the team reward
     /// received on reaching the next state.
-    fn step(&mut self, actions: &[Vec<f32>]) -> f32;
+    fn step(&mut self, actions: &[Vec<f32>]) -> f64;
     /// Planar positions of the agents (for terminal-position measures), when the task has them.
     fn positions(&self) -> Vec<(f32, f32)>;
     /// The observation o of agent `agent` from which `action` leads to `o_next`, where the
@@ -90,7 +90,7 @@ pub fn rollout(sim: &mut dyn Sim, rng: &mut ChaCha8Rng, mut act: impl FnMut(usiz
             data.actions[i].push(a);
         }
         let r = sim.step(&joint);
-        data.rewards.push(r);
+        data.rewards.push(r as f32);
     }
     states.push(sim.state());
     for i in 0..n {
@@ -105,3 +105,6 @@ pub fn uniform(info: &TaskInfo, agent: usize, rng: &mut ChaCha8Rng) -> Vec<f32> 
     use rand::Rng;
     info.action_low[agent].iter().zip(&info.action_high[agent]).map(|(&l, &h)| rng.gen_range(l as f32..h as f32)).collect()
 }
+
+#[cfg(test)]
+mod tests;

@@ -75,7 +75,7 @@ impl Sim for Modes {
         s
     }
 
-    fn step(&mut self, actions: &[Vec<f32>]) -> f32 {
+    fn step(&mut self, actions: &[Vec<f32>]) -> f64 {
         assert!(self.t < T, "step after the end of the episode");
         for (p, a) in self.pos.iter_mut().zip(actions) {
             p.0 += a[0];
@@ -83,7 +83,7 @@ impl Sim for Modes {
         }
         self.t += 1;
         if self.t == T {
-            Modes::reward(&self.pos)
+            f64::from(Modes::reward(&self.pos))
         } else {
             0.0
         }

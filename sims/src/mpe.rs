@@ -20,7 +20,7 @@
 //!
 //! Layouts: agents and foods uniform in [-1, 1]^2 (mpe2's ranges) from the caller's
 //! ChaCha8Rng, not mpe2's numpy generator, so episode seeds do not reproduce the bridge's
-//! layouts; dynamics, observations, state and reward do (sims/tests/food.rs replays episodes
+//! layouts; dynamics, observations, state and reward do (sims/src/tests/food.rs replays episodes
 //! of the Python env to 1e-4).
 
 use macfn_msgs::payload::{Diversity, TaskInfo};
@@ -291,9 +291,9 @@ impl Sim for FoodCollection {
         self.state_f64().into_iter().map(|x| x as f32).collect()
     }
 
-    fn step(&mut self, actions: &[Vec<f32>]) -> f32 {
+    fn step(&mut self, actions: &[Vec<f32>]) -> f64 {
         let a: Vec<Vec<f64>> = actions.iter().map(|a| a.iter().map(|&x| f64::from(x)).collect()).collect();
-        self.step_f64(&a) as f32
+        self.step_f64(&a)
     }
 
     fn positions(&self) -> Vec<(f32, f32)> {
@@ -484,9 +484,9 @@ impl Sim for PredatorPrey {
         self.state_f64().into_iter().map(|x| x as f32).collect()
     }
 
-    fn step(&mut self, actions: &[Vec<f32>]) -> f32 {
+    fn step(&mut self, actions: &[Vec<f32>]) -> f64 {
         let a: Vec<Vec<f64>> = actions.iter().map(|a| a.iter().map(|&x| f64::from(x)).collect()).collect();
-        self.step_f64(&a) as f32
+        self.step_f64(&a)
     }
 
     fn positions(&self) -> Vec<(f32, f32)> {

@@ -27,9 +27,10 @@ pub fn destinations(n: usize) -> Vec<(f32, f32)> {
     angles.into_iter().map(|a| ((r * a.cos()) as f32, (r * a.sin()) as f32)).collect()
 }
 
-/// The unit step of heading action `a`.
-pub fn heading(a: f32) -> (f32, f32) {
-    let ang = ((a + 1.0) * 45.0).to_radians();
+/// The unit step of heading action `a`, in f64 as the bridge computes it (Python floats), so
+/// that the twin's positions are the bridge's to the last bit.
+pub fn heading(a: f32) -> (f64, f64) {
+    let ang = ((f64::from(a) + 1.0) * 45.0).to_radians();
     (ang.cos(), ang.sin())
 }
 
@@ -45,7 +46,8 @@ pub struct Nav {
     pub exponent: f32,
     /// point-robot: observation (x, y), no step counter.
     point: bool,
-    pos: Vec<(f32, f32)>,
+    /// Positions in f64, as the bridge keeps them.
+    pos: Vec<(f64, f64)>,
     t: usize,
 }
 
@@ -60,24 +62,25 @@ impl Nav {
         Nav { n: 1, goals: destinations(2), exponent: REFERENCE_EXPONENT, point: true, pos: vec![(0.0, 0.0)], t: 0 }
     }
 
-    /// The terminal reward of positions `pos`.
-    pub fn reward(&self, pos: &[(f32, f32)]) -> f32 {
+    /// The terminal reward of positions `pos` (in f64, as the bridge computes it).
+    pub fn reward(&self, pos: &[(f64, f64)]) -> f64 {
         self.goals
             .iter()
             .map(|&(gx, gy)| {
-                let d2 = pos.iter().map(|&(x, y)| (x - gx).powi(2) + (y - gy).powi(2)).fold(f32::INFINITY, f32::min);
-                1.0 / (d2.powf(self.exponent) + 0.5)
+                let (gx, gy) = (f64::from(gx), f64::from(gy));
+                let d2 = pos.iter().map(|&(x, y)| (x - gx).powi(2) + (y - gy).powi(2)).fold(f64::INFINITY, f64::min);
+                1.0 / (d2.powf(f64::from(self.exponent)) + 0.5)
             })
             .sum()
     }
 
     /// Observation of a robot at `p` after `t` steps.
-    pub fn obs_at(&self, p: (f32, f32), t: usize) -> Vec<f32> {
-        if self.point {
-            vec![p.0, p.1]
-        } else {
-            vec![p.0, p.1, t as f32 / T as f32]
+    pub fn obs_at(&self, p: (f64, f64), t: usize) -> Vec<f32> {
+        let mut o = vec![p.0 as f32, p.1 as f32];
+        if !self.point {
+            o.push((t as f64 / T as f64) as f32);
         }
+        o
     }
 }
 
@@ -112,14 +115,14 @@ impl Sim for Nav {
     }
 
     fn state(&self) -> Vec<f32> {
-        let mut s: Vec<f32> = self.pos.iter().flat_map(|&(x, y)| [x, y]).collect();
+        let mut s: Vec<f32> = self.pos.iter().flat_map(|&(x, y)| [x as f32, y as f32]).collect();
         if !self.point {
-            s.push(self.t as f32 / T as f32);
+            s.push((self.t as f64 / T as f64) as f32);
         }
         s
     }
 
-    fn step(&mut self, actions: &[Vec<f32>]) -> f32 {
+    fn step(&mut self, actions: &[Vec<f32>]) -> f64 {
         assert!(self.t < T, "step after the end of the episode");
         for (p, a) in self.pos.iter_mut().zip(actions) {
             let (dx, dy) = heading(a[0]);
@@ -135,7 +138,7 @@ impl Sim for Nav {
     }
 
     fn positions(&self) -> Vec<(f32, f32)> {
-        self.pos.clone()
+        self.pos.iter().map(|&(x, y)| (x as f32, y as f32)).collect()
     }
 
     /// p = p' - (cos, sin)((a + 1) 45 degrees); the step counter one step back.
@@ -144,7 +147,7 @@ impl Sim for Nav {
             return None;
         }
         let (dx, dy) = heading(action[0]);
-        let mut p = vec![o_next[0] - dx, o_next[1] - dy];
+        let mut p = vec![o_next[0] - dx as f32, o_next[1] - dy as f32];
         if !self.point {
             p.push(o_next[2] - 1.0 / T as f32);
         }

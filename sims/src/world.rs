@@ -188,12 +188,12 @@ impl SimWorld {
                 break;
             }
             let r = self.sim.step(&actions);
-            ret += f64::from(r);
+            ret += r;
             let done = if t + 1 == len { 1.0 } else { 0.0 };
             let msg = JointState {
                 header: Header { stamp, frame_id: "world".into() },
                 name: vec!["reward".into(), "done".into()],
-                position: vec![f64::from(r), done],
+                position: vec![r, done],
                 ..Default::default()
             };
             self.publish(Topic::Reward, "bridge", &msg, Some(stamp), None)?;

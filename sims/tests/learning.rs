@@ -106,7 +106,7 @@ fn robot_navigation_greedy_return_rises_by_the_margin() {
 #[test]
 fn point_robot_greedy_return_rises_by_the_margin() {
     let cfg = TrainConfig { inflow: Inflow::InverseParents, ..TrainConfig::default() };
-    let budget = Budget { rounds: 5, episodes: 32, first: None, updates: 1000, eval: 8, k: 1000 };
+    let budget = Budget { rounds: 5, episodes: 32, first: None, updates: 2000, eval: 8, k: 1000 };
     greedy_return_rises("point-robot", &Nav::point_robot(), cfg, budget, 0.1, 1.0);
 }
 
@@ -160,8 +160,10 @@ fn the_worlds_bags_read_back_to_its_episodes_and_returns() {
             (dir.join(format!("agent_{}", h.agent)), macfn_flow::Policy::for_agent(&h.task, h.agent, &spec, p.net().clone(), 7).unwrap().to_bytes())
         })
         .collect();
+    // Each agent's file to the other: refused by both (another agent's policy), and said so.
+    let swapped: Vec<_> = files.iter().rev().cloned().collect();
+    assert!(matches!(w.hand_out(7, &swapped), Err(macfn_sims::Error::Refused { version: 7, received: 0, .. })), "another agent's policy is refused");
     w.hand_out(7, &files).unwrap();
-    assert!(matches!(w.hand_out(7, &files), Err(macfn_sims::Error::Refused { version: 7, .. })), "not newer: refused");
     let greedy = w.run(3, ActMode::Greedy).unwrap();
     let all = w.finish().unwrap();
     assert_eq!(all.len(), 3, "a file per command, and the one open at the end: {all:?}");
@@ -169,14 +171,18 @@ fn the_worlds_bags_read_back_to_its_episodes_and_returns() {
         let data = read_dataset_with(&collected.files, &ReadOptions { modes: Some(vec![mode]), ..ReadOptions::default() }).unwrap();
         assert_eq!(data.skipped_aborted + data.skipped_incomplete, 0);
         let rets: Vec<f64> = data.episodes.iter().map(|e| e.ret).collect();
-        assert_eq!(rets, collected.returns, "{mode:?}");
+        // (Through the end events' JSON: equal to the last bits but one.)
+        assert!(
+            rets.len() == collected.returns.len() && rets.iter().zip(&collected.returns).all(|(a, b)| (a - b).abs() < 1e-12),
+            "{mode:?}: {rets:?} vs {:?}",
+            collected.returns
+        );
         for e in &data.episodes {
             assert_eq!(e.steps(), 12);
             assert!((e.rewards.iter().sum::<f64>() - e.ret).abs() < 1e-6);
             assert_eq!(e.seed, 3 + e.episode, "the layout seed of episode {}", e.episode);
         }
     }
-    // A greedy episode's actions are the deployed flows' argmax, so two runs agree.
     let info = macfn_bags::bag_info(&greedy.files[0]).unwrap();
     assert!(info.closed_properly && info.episodes_complete == 3, "{info:?}");
     std::fs::remove_dir_all(&dir).ok();

@@ -1,6 +1,6 @@
 """Dump food-collection-sparse (and predator-prey-sparse) episodes of the Python env (sim_bridge/macfn_bridge/envs/mpe.py,
 mpe2 simple_spread physics) for the Rust re-implementation `macfn_sims::mpe::FoodCollection`
-to replay (sims/tests/food.rs).
+to replay (sims/src/tests/food.rs).
 
     PYTHONPATH=sim_bridge /work/main/.venv/bin/python sims/tests/make_food_fixture.py
 

@@ -1,5 +1,5 @@
 """Dumps every message of MCAP bags as decoded by the reference Python readers (`mcap` +
-`mcap-ros2-support`), one JSON object per line, for tests/tests/recorder.rs.
+`mcap-ros2-support`), one JSON object per line, for tests/tests/ros/recorder/.
 
 Usage: recorder_dump.py FILE.mcap [...]
 

@@ -241,7 +241,7 @@ impl RoundLearner for BaselineTrainer {
             }
             if !known {
                 // The networks before any update, as the flows keep theirs (`macfn eval --weights <run>/untrained`).
-                crate::write_policy_files(&self.dir, crate::trainer::UNTRAINED, learner.policies()?.iter().map(|p| p.to_bytes()))?;
+                crate::files::write_policy_files(&self.dir, crate::trainer::UNTRAINED, learner.policies()?.iter().map(|p| p.to_bytes()))?;
             }
             self.learner = Some(learner);
         }
@@ -316,7 +316,7 @@ impl RoundLearner for BaselineTrainer {
 
     fn save_policies(&mut self) -> Result<Vec<(PathBuf, Vec<u8>)>> {
         let dir = self.dir.clone();
-        crate::write_policy_files(&dir, "weights", self.learner_mut()?.policies()?.iter().map(|p| p.to_bytes()))
+        crate::files::write_policy_files(&dir, "weights", self.learner_mut()?.policies()?.iter().map(|p| p.to_bytes()))
     }
 
     fn save_checkpoint(&mut self) -> Result<()> {

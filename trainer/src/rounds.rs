@@ -41,8 +41,7 @@ use crate::{
 /// (`macfn eval --weights <run>/untrained` measures those; every method keeps them).
 pub const BEFORE_FILE: &str = "greedy_before.json";
 
-/// An error of the world outside the loop (the ROS side), carried through it.
-pub type External = Box<dyn std::error::Error + Send + Sync>;
+pub use crate::error::External;
 
 /// What a [`Collect::collect`] call ran.
 #[derive(Clone, Debug, Default, PartialEq)]

@@ -116,7 +116,7 @@ impl Trainer {
         // The networks before any update, so that their test return can be measured like the
         // trained ones' (`macfn eval --weights <run>/untrained`).
         let untrained = (0..task.n_agents).map(|i| learner.policy(i).map(|p| p.to_bytes())).collect::<std::result::Result<Vec<_>, _>>()?;
-        crate::write_policy_files(dir, UNTRAINED, untrained)?;
+        crate::files::write_policy_files(dir, UNTRAINED, untrained)?;
         Ok(Self {
             rng: ChaCha8Rng::seed_from_u64(config.seed ^ 0x5eed),
             task,
@@ -317,7 +317,7 @@ impl Trainer {
     /// Writes every agent's policy file (`weights/agent_<i>.safetensors`) atomically; returns
     /// their paths and bytes.
     pub fn save_policies(&self) -> Result<Vec<(PathBuf, Vec<u8>)>> {
-        crate::write_policy_files(&self.dir, "weights", self.policies()?.iter().map(|p| p.to_bytes()))
+        crate::files::write_policy_files(&self.dir, "weights", self.policies()?.iter().map(|p| p.to_bytes()))
     }
 
     /// Writes the checkpoint and the resume state (`trainer_state.json`), each atomically.

@@ -1,9 +1,7 @@
 //! The fixtures' text format (`key numbers...` lines, sims/tests/make_food_fixture.py) and
 //! the comparison of the tests.
 
-#![allow(dead_code)]
-
-use macfn_sims::mpe;
+use crate::mpe;
 
 #[derive(Default)]
 pub struct Case {

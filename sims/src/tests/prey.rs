@@ -1,11 +1,10 @@
-//! `macfn_sims::mpe::PredatorPrey` against the Python env (predator-prey-sparse on mpe2's
+//! `crate::mpe::PredatorPrey` against the Python env (predator-prey-sparse on mpe2's
 //! simple_tag physics, with the bridge's scripted prey): episodes with fixed layouts and
 //! actions from `make_food_fixture.py` (data/prey_fixture.txt), matched to 1e-4.
 
-use macfn_sims::{mpe, PredatorPrey, Sim};
+use crate::{mpe, PredatorPrey, Sim};
 
-mod common;
-use common::{close, load, pairs};
+use super::common::{close, load, pairs};
 
 #[test]
 fn replays_the_python_env() {
@@ -24,7 +23,7 @@ fn replays_the_python_env() {
             close(&format!("{} state t={t}", c.name), &sim.state_f64(), &c.states[t]);
             if t < mpe::T {
                 let a: Vec<Vec<f32>> = c.actions[t].iter().map(|a| a.iter().map(|&x| x as f32).collect()).collect();
-                let r = f64::from(sim.step(&a));
+                let r = sim.step(&a);
                 assert!((r - c.rewards[t]).abs() < 1e-4, "{} reward t={t}: rust {r} python {}", c.name, c.rewards[t]);
                 let q = sim.prey();
                 touched |= sim.predators().iter().any(|p| ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2)).sqrt() < mpe::PREDATOR_SIZE + mpe::PREY_SIZE);

@@ -6,8 +6,8 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use macfn_msgs::payload::{self, ActMode, AgentStatus, Arena, BagEvent, ClosedBy, Command, Diversity, EpisodeEvent, EpisodeStatus, TaskInfo};
-use macfn_msgs::Task;
+use crate::payload::{self, ActMode, AgentStatus, Arena, BagEvent, ClosedBy, Command, Diversity, EpisodeEvent, EpisodeStatus, TaskInfo};
+use crate::Task;
 use serde::de::DeserializeOwned;
 use serde::Serialize;
 use serde_json::Value;

@@ -1,56 +1,41 @@
-//! Learning in the real loop (bridge, one agent process per agent, recorder, trainer over DDS):
-//! after a tiny budget the greedy test return is above both baselines a learner must beat, by a
-//! stated margin, with an absolute floor, as the median over three trainer seeds:
+//! The round loop over ROS (bridge, one agent process per agent, recorder, trainer over DDS)
+//! against the same loop in the in-process world (`macfn_sims::world`), on one trainer seed:
+//! the transport and the processes, where `sims/tests/learning.rs` checks the learning itself
+//! on three seeds in process.
 //!
-//! - the policy the agents run before any training (uniform random actions), measured by the
-//!   loop itself before the first round;
-//! - the untrained networks (the run's `untrained/` weights, written by a fresh trainer),
-//!   measured by `macfn eval` on the same task with the same number of greedy episodes.
+//! robot-navigation-sparse, N = 2, 3 rounds of 32 episodes and 1000 updates, K = 1000, 8 greedy
+//! test episodes after each round, seed 0:
 //!
-//! The returns are not taken from the trainer's word: they are recomputed from the greedy
-//! episodes in the run's bags (the first greedy command is the evaluation before training,
-//! the last the one after) and checked against `summary.json`.
-//!
-//! Defaults: `TrainConfig` (the paper's inverse-parent inflow), K = 1000, 32 flow-sampled
-//! episodes per round, 8 greedy episodes per evaluation, trainer seeds 0, 1, 2.
-//!
-//! - robot-navigation-sparse, N = 2 (reward exponent 1, maximum 4): 3 rounds of 1000 updates
-//!   (about 30 s a seed). Offline (`trainer/examples/tune_nav.rs`, same loop and budget), 12 of
-//!   12 seeds ended 1.23-3.45 against 0.04-0.88 for the untrained networks; the uniform policy
-//!   scores 0.48. Margin 0.5, floor 1.0.
-//! - point-robot, the flat CFlowNets reference reward (k = 0.3, maximum about 2.3): 5 rounds of
-//!   3000 updates (about 60 s a seed). Seeds 0 and 1 went from 0.886 to 1.128 and 1.299 in the
-//!   loop. Margin 0.1, floor 1.0.
-//!
-//! Breaking the learning (the flow gradient zeroed in `Trainer::train`) makes both fail: the
-//! greedy return then stays the untrained networks'.
+//! - The two runs are the same run: every greedy test episode before training (the uniform
+//!   policy) and after it has the same return in both, to 1e-6 (the twin computes in f64, as the
+//!   bridge does; the agents, the recorder's core, the reader and the trainer are the same code),
+//!   so a fault of the transport (a lost, duplicated or reordered message) shows as a difference.
+//! - Over ROS the greedy return after training is above the better of the uniform policy and the
+//!   untrained networks (`macfn eval` of the run's `untrained/`), recomputed from the greedy
+//!   episodes in the run's bags and checked against `summary.json`.
 
-use std::{path::Path, sync::Mutex, time::Duration};
+use std::{path::Path, time::Duration};
 
 use macfn_bags::{read_dataset_with, ReadOptions};
 use macfn_msgs::payload::ActMode;
+use macfn_sims::{
+    offline::{self, Budget, Learn},
+    Nav,
+};
 use macfn_tests::{launch, loop_launch, temp_dir, LoopTask};
+use macfn_trainer::TrainConfig;
 
-/// The loops share two cores: one at a time.
-static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
-
-const SEEDS: [u64; 3] = [0, 1, 2];
 const EVAL_EPISODES: usize = 8;
 
 fn mean(v: &[f64]) -> f64 {
     v.iter().sum::<f64>() / v.len().max(1) as f64
 }
 
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
-}
-
-/// Greedy returns of one trainer seed: before training, untrained networks, after training.
+/// Greedy returns of one trainer seed: before training and after (per episode), untrained networks.
 struct Returns {
-    before: f64,
+    before: Vec<f64>,
     untrained: f64,
-    after: f64,
+    after: Vec<f64>,
 }
 
 /// The greedy commands' returns in the run's bags, in command order.
@@ -86,7 +71,7 @@ fn one_seed(task: &str, agents: usize, rounds: usize, updates: usize, domain: u1
         "--eval-episodes",
         &eval_s,
         "--eval-every",
-        "0",
+        "1",
     ];
     std::fs::write(&file, loop_launch(&format!("learning-{task}-{seed}"), &run_dir, LoopTask { task, agents, agent_k: 1000 }, &[], &trainer))?;
     let (code, output) = launch(&file, domain, Duration::from_secs(600))?;
@@ -99,8 +84,8 @@ fn one_seed(task: &str, agents: usize, rounds: usize, updates: usize, domain: u1
 
     // Recomputed from the bags: the evaluation before training, then the one after the last round.
     let greedy = greedy_returns_in_bags(&run_dir.join("bags"))?;
-    assert_eq!(greedy.len(), 2, "{task} seed {seed}: two greedy evaluations in the bags, found {}", greedy.len());
-    let (before, after) = (&greedy[0], &greedy[1]);
+    assert_eq!(greedy.len(), rounds + 1, "{task} seed {seed}: a greedy evaluation before training and after each round in the bags, found {}", greedy.len());
+    let (before, after) = (&greedy[0], &greedy[rounds]);
     assert_eq!(before.len(), EVAL_EPISODES, "{task} seed {seed}: greedy episodes before training in the bags");
     assert_eq!(after.len(), EVAL_EPISODES, "{task} seed {seed}: greedy episodes after training in the bags");
     for (what, bags, said) in [("before", before, listed("greedy_returns_before")), ("after", after, listed("greedy_returns_after"))] {
@@ -124,36 +109,40 @@ fn one_seed(task: &str, agents: usize, rounds: usize, updates: usize, domain: u1
     let report: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(eval_dir.join("eval.json"))?)?;
     assert_eq!(report["greedy_episodes"].as_u64(), Some(EVAL_EPISODES as u64), "{report}");
     let untrained = report["greedy_return_mean"].as_f64().expect("greedy_return_mean");
-    let r = Returns { before: mean(before), untrained, after: mean(after) };
+    let r = Returns { before: before.clone(), untrained, after: after.clone() };
     eprintln!(
         "{task}, {agents} agent(s), trainer seed {seed}: greedy test return {:.3} before training (uniform), {:.3} untrained networks, {:.3} after",
-        r.before, r.untrained, r.after
+        mean(&r.before),
+        r.untrained,
+        mean(&r.after)
     );
     std::fs::remove_dir_all(&dir).ok();
     Ok(r)
 }
 
-/// Runs the loop for each trainer seed and asserts that the median greedy return after training
-/// is at least `floor`, and the median gain over the better of the two baselines at least `margin`.
-fn greedy_return_rises(task: &str, agents: usize, rounds: usize, updates: usize, domain: &str, margin: f64, floor: f64) -> anyhow::Result<()> {
-    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    let domain = macfn_tests::domain(domain)?;
-    let runs: Vec<Returns> = SEEDS.iter().map(|&s| one_seed(task, agents, rounds, updates, domain, s)).collect::<anyhow::Result<_>>()?;
-    let after = median(runs.iter().map(|r| r.after).collect());
-    let gain = median(runs.iter().map(|r| r.after - r.before.max(r.untrained)).collect());
-    let table: Vec<String> = runs.iter().map(|r| format!("{:.3}/{:.3}/{:.3}", r.before, r.untrained, r.after)).collect();
-    eprintln!("{task}: before/untrained/after per seed {table:?}; median after {after:.3}, median gain {gain:.3}");
-    assert!(after >= floor, "{task}: median greedy return after training {after:.3} is below the floor {floor} ({table:?})");
-    assert!(gain >= margin, "{task}: median gain over max(uniform, untrained) {gain:.3} is below {margin} ({table:?})");
+/// The same greedy returns, episode by episode (1e-6: the end events' JSON and the twin's f32
+/// rewards' sum).
+fn same(what: &str, ros: &[f64], here: &[f64]) {
+    assert_eq!(ros.len(), here.len(), "{what}");
+    for (k, (a, b)) in here.iter().zip(ros).enumerate() {
+        assert!((a - b).abs() < 1e-6, "{what}, test episode {k}: in process {a}, over ROS {b} (all: {here:?} vs {ros:?})");
+    }
+}
+
+#[test]
+fn the_loop_over_ros_is_the_in_process_loop_and_learns() -> anyhow::Result<()> {
+    let (rounds, updates) = (3, 1000);
+    let domain = macfn_tests::domain("transport")?;
+    let r = one_seed("robot-navigation-sparse", 2, rounds, updates, domain, 0)?;
+    let gain = mean(&r.after) - mean(&r.before).max(r.untrained);
+    assert!(gain > 0.0, "greedy return after training {:.3}, {gain:.3} over max(uniform, untrained)", mean(&r.after));
+    // The same run in process: the bridge's seed 0, the agents' default seeds, the trainer's seed 0.
+    let dir = temp_dir("transport-world")?;
+    let cfg = TrainConfig { seed: 0, ..TrainConfig::default() };
+    let budget = Budget { rounds, episodes: 32, first: None, updates, eval: EVAL_EPISODES, k: 1000 };
+    let here = offline::train(&Nav::new(2), &Learn::macfn(cfg), &budget, &dir, |_| ())?;
+    same("before training (uniform)", &r.before, &here.summary.greedy_returns_before);
+    same("after training", &r.after, &here.summary.greedy_returns_after);
+    std::fs::remove_dir_all(&dir).ok();
     Ok(())
-}
-
-#[test]
-fn robot_navigation_two_agents_greedy_return_rises_by_the_margin() -> anyhow::Result<()> {
-    greedy_return_rises("robot-navigation-sparse", 2, 3, 1000, "learning_nav", 0.5, 1.0)
-}
-
-#[test]
-fn point_robot_greedy_return_rises_by_the_margin() -> anyhow::Result<()> {
-    greedy_return_rises("point-robot", 1, 5, 3000, "learning_point", 0.1, 1.0)
 }

@@ -1,7 +1,7 @@
 //! The nodes as a stock ROS 2 system sees them (issue 15, "Nodes that fit a ROS system",
 //! "/diagnostics", "Bad input"): real `macfn` processes started the way launch_ros starts
 //! them (`--ros-args -r __node:= -r __ns:= --params-file`), against an rclpy peer
-//! (`ros_interop/probe.py`) that reads their parameters through the parameter services,
+//! (`ros_interop_probe.py`) that reads their parameters through the parameter services,
 //! publishes best-effort observations, decodes `/diagnostics` and sends bad input.
 
 use std::time::Duration;
@@ -31,7 +31,7 @@ fn set_task() -> Value {
 /// Runs the probe with `cfg` in `domain`; its report.
 fn probe(run: &mut Run, name: &str, d: u16, cfg: Value) -> Result<Value> {
     let path = run.write(&format!("{name}.json"), &serde_json::to_vec_pretty(&cfg)?)?;
-    let script = root().join("tests/tests/ros_interop/probe.py");
+    let script = root().join("tests/tests/ros/ros_interop_probe.py");
     run.spawn(name, &python()?, &[script.as_os_str(), path.as_os_str()], &[("ROS_DOMAIN_ID", d.to_string()), ("MACFN_NAMESPACE", String::new())])?;
     let st = run.wait_exit(name, Duration::from_secs(150))?;
     let log = run.log(name);

@@ -15,7 +15,7 @@ use macfn_msgs::{cdr, Clock, JointState, StringMsg, UInt8MultiArray};
 use macfn_tests::{python, root};
 use serde_json::{json, Value};
 
-use crate::play::{Play, CL, JS, ST, U8};
+use crate::recorder::play::{Play, CL, JS, ST, U8};
 
 /// The normalised form of one stored message, decoded by macfn-msgs.
 pub fn normalise(m: &RawMessage) -> Result<Value> {
@@ -297,7 +297,7 @@ pub fn wait_on_disk(bags: &Path, want: &BTreeMap<String, usize>, timeout: std::t
 }
 
 /// Messages per topic of `published`.
-pub fn per_topic<'a>(published: impl IntoIterator<Item = &'a crate::play::Pub>) -> BTreeMap<String, usize> {
+pub fn per_topic<'a>(published: impl IntoIterator<Item = &'a crate::recorder::play::Pub>) -> BTreeMap<String, usize> {
     let mut n: BTreeMap<String, usize> = BTreeMap::new();
     for p in published {
         *n.entry(p.topic.clone()).or_default() += 1;

@@ -1,12 +1,11 @@
-//! `macfn_sims::mpe::FoodCollection` against the Python env: episodes of
+//! `crate::mpe::FoodCollection` against the Python env: episodes of
 //! sim_bridge/macfn_bridge/envs/mpe.py (mpe2 simple_spread physics) with fixed layouts and
 //! fixed actions, dumped by `make_food_fixture.py` into data/food_fixture.txt, replayed here;
 //! every observation, state and reward must match to 1e-4.
 
-use macfn_sims::{mpe, FoodCollection, Sim};
+use crate::{mpe, FoodCollection, Sim};
 
-mod common;
-use common::{close, load, pairs};
+use super::common::{close, load, pairs};
 
 #[test]
 fn replays_the_python_env() {
@@ -27,7 +26,7 @@ fn replays_the_python_env() {
             if t < mpe::T {
                 // f32 actions through the trait, as the trainer sends them
                 let a: Vec<Vec<f32>> = c.actions[t].iter().map(|a| a.iter().map(|&x| x as f32).collect()).collect();
-                let r = f64::from(sim.step(&a));
+                let r = sim.step(&a);
                 assert!((r - c.rewards[t]).abs() < 1e-4, "{} reward t={t}: rust {r} python {}", c.name, c.rewards[t]);
                 let p = sim.agents();
                 contact |= (0..c.n).any(|a| (a + 1..c.n).any(|b| ((p[a][0] - p[b][0]).powi(2) + (p[a][1] - p[b][1]).powi(2)).sqrt() < 2.0 * mpe::AGENT_SIZE));
@@ -66,7 +65,7 @@ fn reset_draws_layouts_in_the_box() {
     assert_eq!((info.obs_dims[0], info.state_dim, info.action_dims[0], info.episode_len), (20, 19, 5, 25));
     assert_eq!(info.obs_labels[0].len(), 20);
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
-    let r = macfn_sims::rollout(&mut sim, &mut rng, |i, _, rng| macfn_sims::uniform(&info, i, rng));
+    let r = crate::rollout(&mut sim, &mut rng, |i, _, rng| crate::uniform(&info, i, rng));
     assert_eq!(r.states.len(), mpe::T + 1);
     assert!(r.states[0].iter().take(12).enumerate().all(|(k, &x)| if k % 4 < 2 { x.abs() <= 1.0 } else { x == 0.0 }));
     assert!(r.ret > 0.0 && r.ret <= 6.0);
@@ -80,7 +79,7 @@ fn set_state_restores_the_episode() {
     let info = sim.info();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
     sim.reset(&mut rng);
-    let act = |rng: &mut rand_chacha::ChaCha8Rng| (0..3).map(|i| macfn_sims::uniform(&info, i, rng)).collect::<Vec<_>>();
+    let act = |rng: &mut rand_chacha::ChaCha8Rng| (0..3).map(|i| crate::uniform(&info, i, rng)).collect::<Vec<_>>();
     for _ in 0..7 {
         sim.step(&act(&mut rng));
     }

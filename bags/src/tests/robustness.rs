@@ -3,8 +3,8 @@
 
 use std::path::Path;
 
-use macfn_bags::testing::{Fate, SyntheticEpisode as E, SyntheticRun};
-use macfn_bags::{bag_info_bytes, read_bag_bytes, Compression, ReadOptions, WriterOptions};
+use crate::testing::{Fate, SyntheticEpisode as E, SyntheticRun};
+use crate::{bag_info_bytes, read_bag_bytes, Compression, ReadOptions, WriterOptions};
 
 /// xorshift64*, enough for test noise.
 struct Rng(u64);
@@ -98,9 +98,9 @@ fn fuzz_oom_string_length_in_summary_is_bounded() {
     let path = std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/fuzz_oom_string_length_in_summary.mcap"));
     if std::env::var_os(LIMITED).is_some() {
         let bytes = std::fs::read(path).unwrap();
-        let _ = macfn_bags::bag_info_bytes(path, &bytes);
-        let _ = macfn_bags::read_bag_bytes(path, &bytes, &macfn_bags::ReadOptions::default());
-        let _ = macfn_bags::read_messages_bytes(path, &bytes);
+        let _ = crate::bag_info_bytes(path, &bytes);
+        let _ = crate::read_bag_bytes(path, &bytes, &crate::ReadOptions::default());
+        let _ = crate::read_messages_bytes(path, &bytes);
         println!("read the fuzz input under RLIMIT_AS");
         return;
     }

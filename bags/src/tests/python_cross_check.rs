@@ -6,9 +6,9 @@
 
 use std::path::PathBuf;
 
-use macfn_bags::metadata::{read_metadata_yaml, write_metadata_yaml};
-use macfn_bags::testing::{Fate, SyntheticEpisode as E, SyntheticRun};
-use macfn_bags::BagMetadata;
+use crate::metadata::{read_metadata_yaml, write_metadata_yaml};
+use crate::testing::{Fate, SyntheticEpisode as E, SyntheticRun};
+use crate::BagMetadata;
 
 /// The variable that lets a machine without the venv skip this check.
 const SKIP_VAR: &str = "MACFN_SKIP_PYTHON";
@@ -45,9 +45,9 @@ fn python_mcap_reads_our_bag() {
     }
     write_metadata_yaml(&bag, &meta).unwrap();
     assert_eq!(read_metadata_yaml(&bag).unwrap(), meta);
-    let files = macfn_bags::bag_files(&bag).unwrap();
+    let files = crate::bag_files(&bag).unwrap();
     assert_eq!(files, [bag.join("run_000.mcap"), bag.join("run_001.mcap")]);
-    let infos: Vec<_> = files.iter().map(|f| macfn_bags::bag_info(f).unwrap()).collect();
+    let infos: Vec<_> = files.iter().map(|f| crate::bag_info(f).unwrap()).collect();
     let script = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/check_with_python_mcap.py");
     let out = std::process::Command::new(&python).arg(script).arg(&bag).args(macfn_msgs::schema::KNOWN_TYPES).output().expect("run python");
     let stdout = String::from_utf8_lossy(&out.stdout);
@@ -70,7 +70,7 @@ fn python_mcap_reads_our_bag() {
         assert_eq!(h.as_str(), macfn_msgs::schema::type_hash_of(t), "{t}");
     }
     // Reading the directory is reading its files.
-    let ds = macfn_bags::read_dataset(std::slice::from_ref(&bag)).unwrap();
+    let ds = crate::read_dataset(std::slice::from_ref(&bag)).unwrap();
     assert_eq!(ds.files, files);
     assert_eq!((ds.episodes.len(), ds.skipped_aborted), (3, 1));
 }

@@ -7,7 +7,7 @@
 //! Budget: robot-navigation-sparse, 2 agents, K = 1000, rounds of 32 flow-sampled
 //! episodes and 1000 updates (2 rounds, then 1 more after the restart), about 35 s.
 //!
-//! That the greedy return rises by a margin is asserted in `learning.rs`.
+//! That the greedy return rises by a margin is asserted in `transport.rs` (and in process in `sims/tests/learning.rs`).
 
 use std::time::Duration;
 

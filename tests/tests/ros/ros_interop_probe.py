@@ -1,4 +1,4 @@
-"""The rclpy side of tests/tests/ros_interop.rs: plays a stock ROS 2 peer of a macfn node.
+"""The rclpy side of tests/tests/ros/ros_interop.rs: plays a stock ROS 2 peer of a macfn node.
 
 Usage: probe.py CONFIG.json     prints one `REPORT <json>` line (exit 0), or `ERROR <text>` (exit 1)
 

@@ -8,7 +8,7 @@ use anyhow::Result;
 use macfn_bags::{bag_info, read_dataset};
 use macfn_tests::{macfn_bin, op};
 
-use crate::{
+use crate::recorder::{
     check::{check_file, file, per_topic, wait_on_disk, wall_ns},
     play::Play,
     Recording,

@@ -2,8 +2,8 @@
 
 use std::path::PathBuf;
 
-use macfn_bags::testing::{synthetic_task, write_synthetic_run, Fate, SyntheticEpisode as E, SyntheticRun};
-use macfn_bags::{bag_info, read_dataset, read_dataset_with, Compression, Error, ReadOptions, WriterOptions};
+use crate::testing::{synthetic_task, write_synthetic_run, Fate, SyntheticEpisode as E, SyntheticRun};
+use crate::{bag_info, read_dataset, read_dataset_with, Compression, Error, ReadOptions, WriterOptions};
 use macfn_msgs::payload::ActMode;
 
 fn mixed_episodes() -> Vec<E> {
@@ -93,7 +93,7 @@ fn file_has_ros2_profile_statistics_and_rosbag2_metadata() {
     assert!(yaml.contains(&format!("message_count: {}", stats.message_count)));
     // The bare node that rosbag2's MCAP storage plugin decodes (yaml.hpp), not metadata.yaml's wrapper.
     assert!(yaml.starts_with("version: 9\n"), "{yaml}");
-    let m = macfn_bags::BagMetadata::from_yaml(yaml).unwrap();
+    let m = crate::BagMetadata::from_yaml(yaml).unwrap();
     assert_eq!(m.message_count, stats.message_count);
     assert_eq!((m.starting_time_ns, m.duration_ns), (stats.message_start_time, stats.message_end_time - stats.message_start_time));
     assert_eq!(m.relative_file_paths, ["a.mcap"]);
@@ -178,8 +178,8 @@ fn missing_task_and_foreign_files_are_clear_errors() {
     let dir = tempfile::tempdir().unwrap();
     // A ros2 bag without /macfn/task.
     let path = dir.path().join("notask.mcap");
-    let mut w = macfn_bags::BagWriter::create(&path, WriterOptions::default()).unwrap();
-    let ch = w.add_channel("/chatter", "std_msgs/msg/String", &macfn_bags::QosProfileInfo::reliable(10)).unwrap();
+    let mut w = crate::BagWriter::create(&path, WriterOptions::default()).unwrap();
+    let ch = w.add_channel("/chatter", "std_msgs/msg/String", &crate::QosProfileInfo::reliable(10)).unwrap();
     w.write(ch, 1, 5, 5, &macfn_msgs::cdr::encode(&macfn_msgs::StringMsg::new("hi"))).unwrap();
     w.finish().unwrap();
     let err = read_dataset(std::slice::from_ref(&path)).unwrap_err();
@@ -187,8 +187,8 @@ fn missing_task_and_foreign_files_are_clear_errors() {
     assert!(bag_info(&path).unwrap().task.is_none());
 
     // Unknown types are refused by the writer.
-    let mut w = macfn_bags::BagWriter::create(dir.path().join("x.mcap"), WriterOptions::default()).unwrap();
-    assert!(matches!(w.add_channel("/x", "foo_msgs/msg/Bar", &macfn_bags::QosProfileInfo::latched()), Err(Error::UnknownType { .. })));
+    let mut w = crate::BagWriter::create(dir.path().join("x.mcap"), WriterOptions::default()).unwrap();
+    assert!(matches!(w.add_channel("/x", "foo_msgs/msg/Bar", &crate::QosProfileInfo::latched()), Err(Error::UnknownType { .. })));
 
     // Not MCAP.
     let txt = dir.path().join("notes.txt");
@@ -208,8 +208,8 @@ fn missing_task_and_foreign_files_are_clear_errors() {
 
     // A contract topic with a foreign type.
     let p = dir.path().join("foreign.mcap");
-    let mut w = macfn_bags::BagWriter::create(&p, WriterOptions::default()).unwrap();
-    let ch = w.add_channel("/macfn/state", "std_msgs/msg/String", &macfn_bags::QosProfileInfo::reliable(10)).unwrap();
+    let mut w = crate::BagWriter::create(&p, WriterOptions::default()).unwrap();
+    let ch = w.add_channel("/macfn/state", "std_msgs/msg/String", &crate::QosProfileInfo::reliable(10)).unwrap();
     w.write(ch, 1, 5, 5, &macfn_msgs::cdr::encode(&macfn_msgs::StringMsg::new("hi"))).unwrap();
     w.finish().unwrap();
     let err = bag_info(&p).unwrap_err();
@@ -217,8 +217,8 @@ fn missing_task_and_foreign_files_are_clear_errors() {
 
     // Undecodable CDR on a contract topic.
     let p = dir.path().join("badcdr.mcap");
-    let mut w = macfn_bags::BagWriter::create(&p, WriterOptions::default()).unwrap();
-    let ch = w.add_channel("/macfn/state", "sensor_msgs/msg/JointState", &macfn_bags::QosProfileInfo::reliable(10)).unwrap();
+    let mut w = crate::BagWriter::create(&p, WriterOptions::default()).unwrap();
+    let ch = w.add_channel("/macfn/state", "sensor_msgs/msg/JointState", &crate::QosProfileInfo::reliable(10)).unwrap();
     w.write(ch, 1, 5, 5, &[0, 1, 0, 0, 9, 9]).unwrap();
     w.finish().unwrap();
     let err = read_dataset(&[p]).unwrap_err();

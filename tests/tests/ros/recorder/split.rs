@@ -7,7 +7,7 @@ use anyhow::Result;
 use macfn_bags::bag_info;
 use serde_json::{json, Value};
 
-use crate::{
+use crate::recorder::{
     check::{bag_files, check_drops, check_split_events, check_split_files, wait_on_disk, wall_ns},
     play::{blob, task, Play, U8},
     Recording,

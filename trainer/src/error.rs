@@ -1,0 +1,35 @@
+//! Error type of the trainer crate; messages carry the values.
+
+/// Errors of the trainer; messages carry the values.
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    #[error("no complete episodes to train on ({0})")]
+    NoEpisodes(String),
+    #[error("dataset does not fit the trainer: {0}")]
+    Mismatch(String),
+    #[error("training diverged at update {update}: {what}")]
+    Diverged { update: u64, what: String },
+    #[error(transparent)]
+    Flow(#[from] macfn_flow::Error),
+    #[error(transparent)]
+    Baseline(#[from] macfn_baselines::Error),
+    #[error(transparent)]
+    Bags(#[from] macfn_bags::Error),
+    #[error("settings {file}: {detail}")]
+    Settings { file: String, detail: String },
+    #[error("plotting {path}: {detail}")]
+    Plot { path: String, detail: String },
+    #[error("cannot resume from {path}: {detail}")]
+    Resume { path: String, detail: String },
+    #[error("{path}: {detail}")]
+    Csv { path: String, detail: String },
+    #[error("{what}: {source}")]
+    External { what: &'static str, source: External },
+    #[error("{path}: {source}")]
+    Io { path: String, source: std::io::Error },
+}
+
+pub type Result<T> = std::result::Result<T, Error>;
+
+/// An error of the world outside the round loop (the ROS side, the in-process world), carried through it.
+pub type External = Box<dyn std::error::Error + Send + Sync>;
