@@ -22,33 +22,6 @@ pub fn method_names() -> Vec<&'static str> {
 /// The largest ROS domain id that works with the default port mapping (tests/domains.toml).
 pub const MAX_DOMAIN: u16 = 101;
 
-/// A task of the paper's experiments, as far as a grid needs it.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct TaskKind {
-    pub name: &'static str,
-    /// Agent counts the bridge runs it with (inclusive range).
-    pub agents: (usize, usize),
-    /// Episode length T (the paper's: 12, 25, 50; the hopper's episodes may end early).
-    pub episode_len: usize,
-    /// Environment steps of the paper's training budget (1M on MPE, 2M on MaMuJoCo).
-    pub paper_steps: u64,
-}
-
-/// The paper's six sparse tasks (sim_bridge/README.md "Tasks").
-pub const TASKS: [TaskKind; 6] = [
-    TaskKind { name: "robot-navigation-sparse", agents: (1, 10), episode_len: 12, paper_steps: 1_000_000 },
-    TaskKind { name: "food-collection-sparse", agents: (3, 5), episode_len: 25, paper_steps: 1_000_000 },
-    TaskKind { name: "predator-prey-sparse", agents: (3, 5), episode_len: 25, paper_steps: 1_000_000 },
-    TaskKind { name: "reacher-2x1-sparse", agents: (2, 2), episode_len: 50, paper_steps: 2_000_000 },
-    TaskKind { name: "swimmer-2x1-sparse", agents: (2, 2), episode_len: 50, paper_steps: 2_000_000 },
-    TaskKind { name: "hopper-3x1-sparse", agents: (3, 3), episode_len: 50, paper_steps: 2_000_000 },
-];
-
-/// The task named `name`, if the grid knows it.
-pub fn task_kind(name: &str) -> Option<&'static TaskKind> {
-    TASKS.iter().find(|t| t.name == name)
-}
-
 /// Launch variables the grid sets itself (per run), never through `budget` or `set`.
 const RESERVED: [&str; 9] = ["task", "agents", "seed", "method", "run_dir", "name", "time", "i", "macfn"];
 
@@ -88,7 +61,7 @@ pub struct RawDomains {
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RawTask {
-    /// One of [`TASKS`].
+    /// The task, as its launch file names it (`[run.vars] task`; checked against it).
     pub task: String,
     /// The launch file (relative to the repository root, where `macfn experiment` runs).
     pub launch: PathBuf,
@@ -117,7 +90,8 @@ pub struct Grid {
 /// One task of a grid with its resolved `--set`s (budget, then the task's own).
 #[derive(Clone, Debug, PartialEq)]
 pub struct GridTask {
-    pub kind: &'static TaskKind,
+    /// The task's name (the bridge's, and its launch file's `task`).
+    pub task: String,
     pub launch: PathBuf,
     pub agents: Vec<usize>,
     pub sets: BTreeMap<String, String>,
@@ -250,18 +224,15 @@ impl Grid {
         let mut tasks: Vec<GridTask> = Vec::new();
         for (k, t) in raw.tasks.iter().enumerate() {
             let key = format!("task[{k}] ({})", t.task);
-            let Some(kind) = task_kind(&t.task) else {
-                let known: Vec<&str> = TASKS.iter().map(|t| t.name).collect();
-                return Err(grid_err(path, format!("task[{k}].task: unknown task {:?} (known: {})", t.task, known.join(", "))));
-            };
-            if tasks.iter().any(|o| o.kind.name == kind.name) {
+            if t.task.is_empty() || !t.task.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_') {
+                return Err(grid_err(path, format!("task[{k}].task: {:?} is not a task name (letters, digits, '-' and '_')", t.task)));
+            }
+            if tasks.iter().any(|o| o.task == t.task) {
                 return Err(grid_err(path, format!("{key}: the task is listed twice (give one [[task]] several agents instead)")));
             }
             no_repeats(path, &format!("{key}.agents"), &t.agents)?;
-            for &n in &t.agents {
-                if n < kind.agents.0 || n > kind.agents.1 {
-                    return Err(grid_err(path, format!("{key}.agents: {} runs with {}..={} agents, not {n}", kind.name, kind.agents.0, kind.agents.1)));
-                }
+            if t.agents.contains(&0) {
+                return Err(grid_err(path, format!("{key}.agents: 0 agents")));
             }
             let mut all = budget.clone();
             sets(path, &format!("{key}.set"), &t.set, &mut all)?;
@@ -272,7 +243,7 @@ impl Grid {
             if t.launch.as_os_str().is_empty() {
                 return Err(grid_err(path, format!("{key}.launch is empty")));
             }
-            tasks.push(GridTask { kind, launch: t.launch.clone(), agents: t.agents.clone(), sets: all, rounds });
+            tasks.push(GridTask { task: t.task.clone(), launch: t.launch.clone(), agents: t.agents.clone(), sets: all, rounds });
         }
         Ok(Self {
             path: path.to_owned(),
@@ -300,17 +271,17 @@ impl Grid {
                 for m in &self.methods {
                     for &s in &self.seeds {
                         let index = out.len();
-                        let cell = format!("{}-n{n}", t.kind.name);
+                        let cell = format!("{}-n{n}", t.task);
                         let mut sets = t.sets.clone();
-                        sets.insert("task".into(), t.kind.name.into());
+                        sets.insert("task".into(), t.task.clone());
                         sets.insert("agents".into(), n.to_string());
                         sets.insert("seed".into(), s.to_string());
                         sets.insert("method".into(), m.clone());
-                        let namespace = format!("/exp_{}/{}_n{n}/{m}/seed{s}", self.runs, t.kind.name).replace('-', "_");
+                        let namespace = format!("/exp_{}/{}_n{n}/{m}/seed{s}", self.runs, t.task).replace('-', "_");
                         out.push(RunSpec {
                             index,
                             id: format!("{}/{cell}/{m}/seed{s}", self.runs),
-                            task: t.kind.name.into(),
+                            task: t.task.clone(),
                             agents: n,
                             method: m.clone(),
                             seed: s,
@@ -329,16 +300,26 @@ impl Grid {
 
     /// The report's columns in grid order: (task, N).
     pub fn columns(&self) -> Vec<(String, usize)> {
-        self.tasks.iter().flat_map(|t| t.agents.iter().map(move |&n| (t.kind.name.to_owned(), n))).collect()
+        self.tasks.iter().flat_map(|t| t.agents.iter().map(move |&n| (t.task.to_owned(), n))).collect()
     }
 
     /// Checks every task's launch file (under `root`) against the grid: it exists and parses,
-    /// and every `--set` the grid gives is a `{placeholder}` of it (a `--set` it lacks would
-    /// change nothing, silently). A method other than macfn needs the file to take
-    /// `{method}`, or the run would train MACFN under another name.
+    /// it is the task's (its `[run.vars] task`), and every `--set` the grid gives is a
+    /// `{placeholder}` of it (a `--set` it lacks would change nothing, silently). A method other
+    /// than macfn needs the file to take `{method}`, or the run would train MACFN under another name.
     pub fn check_launch_files(&self, root: &Path) -> Result<()> {
         for t in &self.tasks {
             let file = root.join(&t.launch);
+            let launch = macfn_launchfile::LaunchFile::load(&file).map_err(|e| grid_err(&self.path, format!("task {}: {e}", t.task)))?;
+            match launch.run.vars.get("task") {
+                Some(task) if *task == t.task => {}
+                other => {
+                    return Err(grid_err(
+                        &self.path,
+                        format!("task {}: {} is the launch file of task {other:?} ([run.vars] task), not of {}", t.task, t.launch.display(), t.task),
+                    ))
+                }
+            }
             let placeholders = launch_placeholders(&file)?;
             let mut keys: Vec<&str> = t.sets.keys().map(String::as_str).collect();
             keys.extend(["task", "agents", "seed"]);
@@ -346,7 +327,7 @@ impl Grid {
                 if !placeholders.contains(k) {
                     return Err(grid_err(
                         &self.path,
-                        format!("task {}: {} has no {{{k}}} placeholder, so --set {k}=... would change nothing", t.kind.name, t.launch.display()),
+                        format!("task {}: {} has no {{{k}}} placeholder, so --set {k}=... would change nothing", t.task, t.launch.display()),
                     ));
                 }
             }
@@ -357,7 +338,7 @@ impl Grid {
                         format!(
                             "task {}: {} takes no {{method}}, so method {m} would train MACFN (the trainer trains only MACFN until the \
                              baselines are in its loop); run the MACFN runs with --only '*/macfn/*'",
-                            t.kind.name,
+                            t.task,
                             t.launch.display()
                         ),
                     ));

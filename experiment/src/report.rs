@@ -384,9 +384,9 @@ fn groups(grid: &Grid) -> Vec<(String, Vec<(String, usize)>)> {
     let mut out = Vec::new();
     let mut singles = Vec::new();
     for t in &grid.tasks {
-        let cols: Vec<(String, usize)> = t.agents.iter().map(|&n| (t.kind.name.to_owned(), n)).collect();
+        let cols: Vec<(String, usize)> = t.agents.iter().map(|&n| (t.task.to_owned(), n)).collect();
         if cols.len() > 1 {
-            out.push((t.kind.name.to_owned(), cols));
+            out.push((t.task.to_owned(), cols));
         } else {
             singles.extend(cols);
         }
@@ -616,7 +616,7 @@ pub fn write_report(grids: &[Grid], opts: &ReportOptions) -> Result<Written> {
         let _ = writeln!(md, "| task | launch file | agents | budget (launch `--set`s, the same for every method) |\n|---|---|---|---|");
         for t in &grid.tasks {
             let sets: Vec<String> = t.sets.iter().map(|(k, v)| format!("{k}={v}")).collect();
-            let _ = writeln!(md, "| {} | `{}` | {:?} | {} |", t.kind.name, t.launch.display(), t.agents, sets.join(", "));
+            let _ = writeln!(md, "| {} | `{}` | {:?} | {} |", t.task, t.launch.display(), t.agents, sets.join(", "));
         }
         let mut counts: BTreeMap<String, usize> = BTreeMap::new();
         for d in &data {

@@ -110,10 +110,10 @@ fn unknown_keys_methods_tasks_and_repeats_are_refused_naming_file_and_key() {
     assert!(e.contains("seeds is empty"), "{e}");
     let e = err(&GRID.replace("task = \"food-collection-sparse\"", "task = \"robot-navigation-sparse\""));
     assert!(e.contains("task[1] (robot-navigation-sparse): the task is listed twice"), "{e}");
-    let e = err(&GRID.replace("task = \"food-collection-sparse\"", "task = \"food\""));
-    assert!(e.contains("task[1].task: unknown task \"food\"") && e.contains("hopper-3x1-sparse"), "{e}");
-    let e = err(&GRID.replace("agents = [3, 4]", "agents = [3, 9]"));
-    assert!(e.contains("task[1] (food-collection-sparse).agents: food-collection-sparse runs with 3..=5 agents, not 9"), "{e}");
+    let e = err(&GRID.replace("task = \"food-collection-sparse\"", "task = \"food collection\""));
+    assert!(e.contains("task[1].task: \"food collection\" is not a task name"), "{e}");
+    let e = err(&GRID.replace("agents = [3, 4]", "agents = [3, 0]"));
+    assert!(e.contains("task[1] (food-collection-sparse).agents: 0 agents"), "{e}");
     let e = err(&GRID.replace("agents = [3, 4]", "agents = [3, 3]"));
     assert!(e.contains(".agents lists 3 twice"), "{e}");
 }
@@ -184,6 +184,10 @@ fn a_set_the_launch_file_lacks_is_refused() {
     let text = GRID.replace("launch/demo.toml", "launch/nope.toml");
     let e = parse(&text).unwrap().check_launch_files(root()).unwrap_err().to_string();
     assert!(e.contains("launch/nope.toml"), "{e}");
+    // The launch file says which task it runs.
+    let text = GRID.replace("launch/demo.toml", "launch/predator-prey-sparse.toml");
+    let e = parse(&text).unwrap().check_launch_files(root()).unwrap_err().to_string();
+    assert!(e.contains("is the launch file of task Some(\"predator-prey-sparse\") ([run.vars] task), not of robot-navigation-sparse"), "{e}");
 }
 
 #[test]
