@@ -53,9 +53,6 @@ pub struct AgentArgs {
     /// Weights file to start with (a policy published later replaces it) (ROS parameter `weights`).
     #[arg(long)]
     pub weights: Option<PathBuf>,
-    /// Keep-last depth of the reliable topics (default from msgs/topics.toml).
-    #[arg(long)]
-    pub qos_depth: Option<usize>,
     /// Threads of one decision's forward pass [default: 1]: several agents usually
     /// share a host, and one thread per agent avoids them fighting over cores (ROS parameter `threads`).
     #[arg(long)]
@@ -189,7 +186,7 @@ pub fn run(args: AgentArgs, c: &Contract, setup: &RosSetup) -> Result<()> {
     let engine = Engine { threads: settings.threads, bf16 };
     info!(threads = settings.threads, precision = if bf16 { "bf16 (AMX)" } else { "f32" }, "decision engine");
     let obs_name = setup.args.remap_topic(&setup.identity, &contract_obs);
-    let mut ros = RosNode::create(setup, c, args.qos_depth, settings.declared(&obs_name, &params))?;
+    let mut ros = RosNode::create(setup, c, settings.declared(&obs_name, &params))?;
     let (obs_topic, act_topic, pol_topic, st_topic, diag_topic) =
         (ros.name(Topic::Observation(id)), ros.name(Topic::Action(id)), ros.name(Topic::Policy(id)), ros.name(Topic::Status(id)), ros.name(Topic::Diagnostics));
     let (task_topic, ep_topic) = (ros.name(Topic::Task), ros.name(Topic::Episode));

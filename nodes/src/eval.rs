@@ -67,14 +67,9 @@ pub struct EvalArgs {
     /// robot-navigation-sparse); when `--uniform` asks for more, the target uses all of them.
     #[arg(long, default_value_t = 2000)]
     pub target_episodes: usize,
-    /// Distance threshold of the distinctive-trajectory count. Default: the task's
-    /// (TaskInfo `diversity`), else 1.
-    #[arg(long)]
-    pub threshold: Option<f64>,
-    /// Return a flow-sampled episode needs to be a valid trajectory for that count.
-    /// Default: the task's (TaskInfo `diversity`), else every complete episode is valid.
-    #[arg(long, allow_hyphen_values = true)]
-    pub valid_return: Option<f64>,
+    /// The distinctive-trajectory count's rule.
+    #[command(flatten)]
+    pub distinct: DistinctArgs,
     /// Uniform-policy episodes (the agents without weights) whose valid distinctive
     /// trajectories are counted by the same rule as the flow-sampled ones: the random
     /// policy's side of that comparison. 0: none.
@@ -194,6 +189,20 @@ fn whole(records: Vec<EpisodeRecord>) -> Vec<Episode> {
     records.into_iter().filter_map(|r| r.episode).collect()
 }
 
+/// The rule of the distinctive-trajectory count (the paper's diversity metric), as `macfn train`
+/// and `macfn eval` both take it.
+#[derive(Debug, Clone, clap::Args)]
+pub struct DistinctArgs {
+    /// Distance threshold of the distinctive-trajectory count (mean per-step distance between
+    /// global states, in state units). Default: the task's (TaskInfo `diversity`), else 1.
+    #[arg(long)]
+    pub threshold: Option<f64>,
+    /// Return a flow-sampled episode needs to count as a valid trajectory for that count.
+    /// Default: the task's (TaskInfo `diversity`), else every complete episode is valid.
+    #[arg(long, allow_hyphen_values = true)]
+    pub valid_return: Option<f64>,
+}
+
 pub fn run(args: EvalArgs, c: &Contract) -> Result<()> {
     let shutdown = Shutdown::install()?;
     let mut files = Vec::new();
@@ -218,7 +227,7 @@ pub fn run(args: EvalArgs, c: &Contract) -> Result<()> {
     };
     let out = args.out.clone().unwrap_or_else(|| args.weights.parent().unwrap_or(&args.weights).join("eval"));
     std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
-    let mut ros = RosNode::in_domain(domain, c, "macfn_eval", None)?;
+    let mut ros = RosNode::in_domain(domain, c, "macfn_eval")?;
     let mut bridge = BridgeClient::new(&mut ros)?;
     let collect = Collect::new(&mut ros, n)?;
     let task_sub = ros.subscription::<StringMsg>(Topic::Task)?;
@@ -238,7 +247,7 @@ pub fn run(args: EvalArgs, c: &Contract) -> Result<()> {
             bridge.shutdown_bridge()?;
         }
         let task = task.context("no seed to evaluate (--seeds is empty)")?;
-        let mut distinct = Distinct::new(diversity::rule(&task, args.threshold, args.valid_return));
+        let mut distinct = Distinct::new(diversity::rule(&task, args.distinct.threshold, args.distinct.valid_return));
         for e in &sampled {
             distinct.offer(&e.states, e.ret);
         }
@@ -282,7 +291,7 @@ pub fn run(args: EvalArgs, c: &Contract) -> Result<()> {
         }
         if args.uniform > 0 {
             let counted = &uniform[..args.uniform.min(uniform.len())];
-            let mut d = Distinct::new(diversity::rule(&task, args.threshold, args.valid_return));
+            let mut d = Distinct::new(diversity::rule(&task, args.distinct.threshold, args.distinct.valid_return));
             for e in counted {
                 d.offer(&e.states, e.ret);
             }

@@ -233,7 +233,7 @@ pub fn run(args: RecordArgs, c: &Contract, setup: &RosSetup) -> Result<()> {
     let options = args.options(c);
     options.validate().context("macfn record")?;
     std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
-    let mut ros = RosNode::create(setup, c, None, vec![])?;
+    let mut ros = RosNode::create(setup, c, vec![])?;
     let bag_pub = ros.publisher::<StringMsg>(contract::Topic::Bag)?;
     let task_sub = ros.subscription::<StringMsg>(contract::Topic::Task)?;
     let diag_pub = ros.publisher::<DiagnosticArray>(contract::Topic::Diagnostics)?;

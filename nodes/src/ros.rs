@@ -123,7 +123,7 @@ pub struct RosNode {
     // Keeps the context alive for as long as the node.
     _context: Context,
     contract: Contract,
-    /// Keep-last depth of the non-latched topics.
+    /// Keep-last depth of the non-latched topics (the contract's).
     depth: usize,
     /// Remap rules and the identity they are expanded against (none for [`Self::in_domain`]).
     remaps: Option<(RosArgs, NodeIdentity)>,
@@ -131,16 +131,16 @@ pub struct RosNode {
 
 impl RosNode {
     /// Creates a node in an explicit ROS domain.
-    pub fn in_domain(domain: u16, contract: &Contract, name: &str, depth: Option<usize>) -> Result<Self> {
+    pub fn in_domain(domain: u16, contract: &Contract, name: &str) -> Result<Self> {
         let context = Context::with_options(ContextOptions::new().domain_id(domain))
             .with_context(|| format!("cannot create a DDS participant in ROS domain {domain}"))?;
-        Self::start(context, domain, contract, name, depth, NodeOptions::new().enable_rosout(true), None)
+        Self::start(context, domain, contract, name, NodeOptions::new().enable_rosout(true), None)
     }
 
     /// Creates the node `setup` describes (its name, namespace, domain, discovery, remaps),
     /// declaring `parameters` as read-only ROS parameters (served by the parameter services:
     /// `ros2 param list/get`, rclpy's parameter client).
-    pub fn create(setup: &RosSetup, contract: &Contract, depth: Option<usize>, parameters: Vec<(String, ParamValue)>) -> Result<Self> {
+    pub fn create(setup: &RosSetup, contract: &Contract, parameters: Vec<(String, ParamValue)>) -> Result<Self> {
         let domain = setup.domain;
         let mut builder = DomainParticipantBuilder::new(domain);
         if setup.discovery == Discovery::Localhost {
@@ -162,18 +162,10 @@ impl RosNode {
         }));
         let id = setup.identity.clone();
         let name = id.name.clone();
-        Self::start(context, domain, contract, &name, depth, options, Some((setup.args.clone(), id)))
+        Self::start(context, domain, contract, &name, options, Some((setup.args.clone(), id)))
     }
 
-    fn start(
-        context: Context,
-        domain: u16,
-        contract: &Contract,
-        name: &str,
-        depth: Option<usize>,
-        options: NodeOptions,
-        remaps: Option<(RosArgs, NodeIdentity)>,
-    ) -> Result<Self> {
+    fn start(context: Context, domain: u16, contract: &Contract, name: &str, options: NodeOptions, remaps: Option<(RosArgs, NodeIdentity)>) -> Result<Self> {
         let namespace = contract.node_namespace();
         let node_name = NodeName::new(namespace, name).map_err(|e| anyhow::anyhow!("bad node name {namespace}/{name}: {e}"))?;
         let mut node = context.new_node(node_name, options).map_err(|e| anyhow::anyhow!("cannot create node {name}: {e:?}"))?;
@@ -187,7 +179,7 @@ impl RosNode {
             })
             .context("cannot start the spinner thread")?;
         tracing::debug!(domain, node = name, namespace, "ROS node up");
-        Ok(Self { node, _context: context, depth: depth.unwrap_or(contract.qos.depth), contract: contract.clone(), remaps })
+        Ok(Self { node, _context: context, depth: contract.qos.depth, contract: contract.clone(), remaps })
     }
 
     /// The name a topic of the contract (or any fully qualified name) has on the wire: after

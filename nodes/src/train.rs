@@ -40,6 +40,7 @@ use tracing::{info, warn};
 
 use crate::{
     bridge_client::{bar, BridgeClient},
+    eval::DistinctArgs,
     ros::{next_valid, publish, RosNode, RosSetup, Shutdown},
 };
 
@@ -101,9 +102,6 @@ pub struct TrainArgs {
     /// Loop mode: seconds to wait for the bridge, agents and recorder to appear.
     #[arg(long, default_value_t = 60.0)]
     pub startup_timeout_s: f64,
-    /// Loop mode: leave the bridge running at the end (default: ask it to shut down).
-    #[arg(long)]
-    pub keep_bridge: bool,
     /// Loop mode: greedy evaluation after every this many rounds (0: only before and after).
     #[arg(long, default_value_t = 1)]
     pub eval_every: usize,
@@ -111,15 +109,9 @@ pub struct TrainArgs {
     /// COMIX's TD targets (default: every core; the results do not depend on it).
     #[arg(long, env = "MACFN_THREADS")]
     pub threads: Option<usize>,
-    /// Distance threshold of the distinctive-trajectory count (mean per-step
-    /// distance between global states, in state units). Default: the task's (TaskInfo
-    /// `diversity`), else 1.
-    #[arg(long)]
-    pub distinct_threshold: Option<f64>,
-    /// Return a flow-sampled episode needs to count as a valid trajectory for that count.
-    /// Default: the task's (TaskInfo `diversity`), else every complete episode is valid.
-    #[arg(long, allow_hyphen_values = true)]
-    pub valid_return: Option<f64>,
+    /// The distinctive-trajectory count's rule.
+    #[command(flatten)]
+    pub distinct: DistinctArgs,
 }
 
 /// The settings of `--method`: the flows' (`--config`, else the defaults) or a baseline's
@@ -218,8 +210,8 @@ fn run_offline(args: TrainArgs, settings: Settings, c: &Contract) -> Result<()> 
         updates_per_round: Some(args.updates),
         eval_episodes: 0,
         eval_every: 0,
-        distinct_threshold: args.distinct_threshold,
-        valid_return: args.valid_return,
+        distinct_threshold: args.distinct.threshold,
+        valid_return: args.distinct.valid_return,
         contract: c.clone(),
     };
     let shutdown = Shutdown::install()?;
@@ -241,7 +233,7 @@ fn run_offline(args: TrainArgs, settings: Settings, c: &Contract) -> Result<()> 
 
 fn run_loop(args: TrainArgs, settings: Settings, c: &Contract, setup: &RosSetup) -> Result<()> {
     let shutdown = Shutdown::install()?;
-    let mut ros = RosNode::create(setup, c, None, vec![])?;
+    let mut ros = RosNode::create(setup, c, vec![])?;
     let task_sub = ros.subscription::<StringMsg>(Topic::Task)?;
     let bag_sub = ros.subscription::<StringMsg>(Topic::Bag)?;
     let bridge = BridgeClient::new(&mut ros)?;
@@ -298,8 +290,8 @@ fn run_loop(args: TrainArgs, settings: Settings, c: &Contract, setup: &RosSetup)
         updates_per_round: args.updates_per_round,
         eval_episodes: args.eval_episodes,
         eval_every: args.eval_every,
-        distinct_threshold: args.distinct_threshold,
-        valid_return: args.valid_return,
+        distinct_threshold: args.distinct.threshold,
+        valid_return: args.distinct.valid_return,
         contract: c.clone(),
     };
     let collect = RosCollect { bridge, bag_sub, c: c.clone(), shutdown: shutdown.clone() };
@@ -325,9 +317,7 @@ fn run_loop(args: TrainArgs, settings: Settings, c: &Contract, setup: &RosSetup)
     );
     println!("   metrics: {}, {}", args.out.join("rounds.csv").display(), args.out.join("updates.csv").display());
     println!("   plots: {}, {}", args.out.join("loss.png").display(), args.out.join("returns.png").display());
-    if !args.keep_bridge {
-        world.collect.bridge.shutdown_bridge()?;
-    }
+    world.collect.bridge.shutdown_bridge()?;
     Ok(())
 }
 

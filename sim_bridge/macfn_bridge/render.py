@@ -94,7 +94,7 @@ class Frames:
             hi = max(13.0, float(np.max(goals)) + 2.0)
             self.canvas = Canvas2D(size, -1.0, hi)
             self._draw = self._points
-        elif task.startswith(("food-collection-sparse", "predator-prey-sparse")):  # and their -k0.3 variants
+        elif task in ("food-collection-sparse", "predator-prey-sparse"):
             self.canvas = Canvas2D(size, -1.6, 1.6)
             self._draw = self._mpe
         else:

@@ -77,12 +77,12 @@ def layout_of(env: MultiAgentEnv) -> Layout | None:
         agents = _pairs(labels, [("x", "y")] if task == "point-robot" else [(f"x_{i}", f"y_{i}") for i in range(n)])
         goals = tuple((float(x), float(y)) for x, y in e.goals)
         return Layout(task, agents, POINT_AGENT_RADIUS, (Group("destinations", POINT_GOAL_RADIUS, fixed=goals),))
-    if not task.startswith(("food-collection-sparse", "predator-prey-sparse")):  # and their -k0.3 variants
+    if task not in ("food-collection-sparse", "predator-prey-sparse"):
         return None
     world = e.world
     agents = _pairs(labels, [(f"x_{i}", f"y_{i}") for i in range(n)])
     size = float(world.agents[0].size)
-    if task.startswith("food-collection-sparse"):
+    if task == "food-collection-sparse":
         foods = _pairs(labels, [(f"food{j}_x", f"food{j}_y") for j in range(len(world.landmarks))])
         return Layout(task, agents, size, (Group("foods", float(world.landmarks[0].size), foods),), float(e.view_radius))
     prey = Group("prey", float(world.agents[n].size), _pairs(labels, [("prey_x", "prey_y")]))

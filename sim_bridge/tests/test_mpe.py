@@ -34,8 +34,6 @@ def closeness(d2, k=0.3, unit=1.0):
 FORMS = {
     "food-collection-sparse": (1.0, 0.3),
     "predator-prey-sparse": (1.0, 1.0),
-    "food-collection-sparse-k0.3": (0.3, 1.0),
-    "predator-prey-sparse-k0.3": (0.3, 1.0),
 }
 
 
@@ -63,9 +61,9 @@ def test_shapes_bounds_and_sparse_reward(task: str, n: int, obs_dim: int, state_
         env.step([np.zeros(5)] * n)
 
 
-@pytest.mark.parametrize("task", ["food-collection-sparse", "food-collection-sparse-k0.3"])
 @pytest.mark.parametrize("n", [3, 5])
-def test_food_reward_is_the_documented_formula(n: int, task: str) -> None:
+def test_food_reward_is_the_documented_formula(n: int) -> None:
+    task = "food-collection-sparse"
     env = make_env(task, n)
     assert env.spec.task == task
     k, unit = FORMS[task]
@@ -186,11 +184,12 @@ def test_mpe_fast_step_matches_the_parallel_env(task: str) -> None:
             assert np.array_equal(a.state.p_pos, b.state.p_pos) and np.array_equal(a.state.p_vel, b.state.p_vel)
 
 
-@pytest.mark.parametrize("task", ["predator-prey-sparse", "predator-prey-sparse-k0.3"])
-def test_prey_reward_is_the_documented_formula(task: str) -> None:
+def test_prey_reward_is_the_documented_formula() -> None:
+    task = "predator-prey-sparse"
     k, unit = FORMS[task]
     for n in (3, 4):
         env = make_env(task, n)
+        assert env.spec.task == task
         _, states, rewards, _ = rollout(env, seed=8)
         st = states[-1]  # (x, y, vx, vy) per predator, prey (x, y, vx, vy), landmarks, t
         pred = st[: 4 * n].reshape(n, 4)[:, :2]
@@ -198,15 +197,32 @@ def test_prey_reward_is_the_documented_formula(task: str) -> None:
         assert rewards[-1] == pytest.approx(float(np.mean(closeness(((pred - prey) ** 2).sum(axis=1), k, unit))))
 
 
-def test_the_sharper_rewards_spread_more_than_the_reference_forms() -> None:
+def final_positions(task: str, st: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """(agents (n, 2), foods (n, 2) or the prey (2,)) from a task's final state."""
+    pos = st[: 4 * n].reshape(n, 4)[:, :2]
+    return pos, (st[4 * n : 6 * n].reshape(n, 2) if task == "food-collection-sparse" else st[4 * n : 4 * n + 2])
+
+
+def earlier_form(task: str, pos: np.ndarray, target: np.ndarray) -> float:
+    """The reward form the tasks replaced (README, "Why k = 1"): exponent 0.3, unit 1."""
+    if task == "food-collection-sparse":
+        return float(closeness(((pos[:, None] - target[None]) ** 2).sum(axis=2).min(axis=0), 0.3, 1.0).sum())
+    return float(np.mean(closeness(((pos - target) ** 2).sum(axis=1), 0.3, 1.0)))
+
+
+@pytest.mark.parametrize("task,ratio,floor", [("food-collection-sparse", 3, 0.5), ("predator-prey-sparse", 2, 0.3)])
+def test_the_sharper_rewards_spread_more_than_the_earlier_form(task: str, ratio: float, floor: float) -> None:
     """Why the tasks use k = 1 (README): under uniform actions their sd(log R) is several
-    times the k = 0.3 forms' (measured 0.73 vs 0.14 food, 0.43 vs 0.12 prey)."""
-    sd = {}
-    for task in FORMS:
-        env = make_env(task, 3)
-        sd[task] = float(np.std(np.log([rollout(env, seed=s, rng_seed=s)[2][-1] for s in range(40)])))
-    assert sd["food-collection-sparse"] > 3 * sd["food-collection-sparse-k0.3"] and sd["food-collection-sparse"] > 0.5, sd
-    assert sd["predator-prey-sparse"] > 2 * sd["predator-prey-sparse-k0.3"] and sd["predator-prey-sparse"] > 0.3, sd
+    times that of the k = 0.3 form on the same final positions (measured 0.73 vs 0.14 food,
+    0.43 vs 0.12 prey)."""
+    env = make_env(task, 3)
+    ours, earlier = [], []
+    for s in range(40):
+        _, states, rewards, _ = rollout(env, seed=s, rng_seed=s)
+        ours.append(rewards[-1])
+        earlier.append(earlier_form(task, *final_positions(task, states[-1], 3)))
+    sd, sd_earlier = float(np.std(np.log(ours))), float(np.std(np.log(earlier)))
+    assert sd > ratio * sd_earlier and sd > floor, (sd, sd_earlier)
 
 
 @pytest.mark.parametrize("task", list(FORMS))

@@ -20,18 +20,6 @@ def _prey(n: int) -> MultiAgentEnv:
     return PredatorPreySparse(n_agents=n)
 
 
-def _food_reference(n: int) -> MultiAgentEnv:
-    from macfn_bridge.envs.mpe import FOOD_REFERENCE, FoodCollectionSparse
-
-    return FoodCollectionSparse(n_agents=n, sharpness=FOOD_REFERENCE, task="food-collection-sparse-k0.3")
-
-
-def _prey_reference(n: int) -> MultiAgentEnv:
-    from macfn_bridge.envs.mpe import PREY_REFERENCE, PredatorPreySparse
-
-    return PredatorPreySparse(n_agents=n, sharpness=PREY_REFERENCE, task="predator-prey-sparse-k0.3")
-
-
 def _mujoco(task: str) -> Callable[[int], MultiAgentEnv]:
     def make(n: int) -> MultiAgentEnv:
         from macfn_bridge.envs.mujoco import MujocoSparse  # imports gymnasium-robotics only when asked
@@ -48,9 +36,6 @@ TASKS: dict[str, tuple[Callable[[int], MultiAgentEnv], int]] = {
     "robot-modes-sparse": (lambda n: RobotModesSparse(n_agents=n), 2),
     "food-collection-sparse": (_food, 3),
     "predator-prey-sparse": (_prey, 3),
-    # the earlier MPE reward forms (exponent 0.3 on the plain distance), kept for comparison
-    "food-collection-sparse-k0.3": (_food_reference, 3),
-    "predator-prey-sparse-k0.3": (_prey_reference, 3),
     "reacher-2x1-sparse": (_mujoco("reacher-2x1-sparse"), 2),
     "swimmer-2x1-sparse": (_mujoco("swimmer-2x1-sparse"), 2),
     "hopper-3x1-sparse": (_mujoco("hopper-3x1-sparse"), 3),

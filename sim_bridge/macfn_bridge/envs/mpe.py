@@ -23,9 +23,8 @@ the other predators and the prey relative, the prey's velocity. At step 25
 
 Both are `closeness((d / scale)^2, exponent)` of the point robots (`Sharpness`): food
 collection with exponent 1 and distance unit 0.3, predator-prey with exponent 1 and unit 1.
-The earlier form, exponent 0.3 and unit 1 (the CFlowNets reference's, flat: sd(log R)
-0.14 and 0.12 under uniform actions), stays available as the task variants
-`food-collection-sparse-k0.3` and `predator-prey-sparse-k0.3` (sim_bridge/README.md).
+They replaced an earlier form, exponent 0.3 and unit 1 (the CFlowNets reference's), that
+was too flat: sd(log R) 0.14 and 0.12 under uniform actions (sim_bridge/README.md).
 """
 
 from __future__ import annotations
@@ -35,7 +34,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from macfn_bridge.envs.base import StepResult, TaskSpec, Vec
-from macfn_bridge.envs.point import REFERENCE_EXPONENT, closeness
+from macfn_bridge.envs.point import closeness
 from macfn_bridge.payload import Diversity
 
 EPISODE_LEN = 25
@@ -63,10 +62,6 @@ class Sharpness(NamedTuple):
 MPE_DISTANCE = 2.0
 FOOD_SHARPNESS = Sharpness(1.0, 0.3, Diversity(valid_return=2.0, distance=MPE_DISTANCE))
 PREY_SHARPNESS = Sharpness(1.0, 1.0, Diversity(valid_return=0.7, distance=MPE_DISTANCE))
-# The earlier forms (the *-k0.3 tasks), kept for comparison: the CFlowNets reference's
-# exponent on the plain distance.
-FOOD_REFERENCE = Sharpness(REFERENCE_EXPONENT, 1.0, Diversity(valid_return=2.9, distance=MPE_DISTANCE))
-PREY_REFERENCE = Sharpness(REFERENCE_EXPONENT, 1.0, Diversity(valid_return=0.68, distance=MPE_DISTANCE))
 
 
 class _Mpe:
@@ -80,6 +75,7 @@ class _Mpe:
     Reset goes through mpe2's `reset(seed)`, so layouts are mpe2's for that seed."""
 
     task = ""
+    sharpness: Sharpness
 
     def __init__(self, env: Any, learners: list[str]):
         self.env = env  # the PettingZoo parallel env (kept for reference and tests)
@@ -90,8 +86,6 @@ class _Mpe:
         self.n = len(learners)
         self.t = 0
         self._spaces = [self.raw.action_spaces[a.name] for a in self.world.agents]
-
-    sharpness: Sharpness
 
     def _make_spec(self, obs_labels: list[str], state_labels: list[str]) -> TaskSpec:
         n = self.n
@@ -141,12 +135,10 @@ class _Mpe:
 
 class FoodCollectionSparse(_Mpe):
     task = "food-collection-sparse"
+    sharpness = FOOD_SHARPNESS
 
-    def __init__(self, n_agents: int = 3, view_radius: float = VIEW_RADIUS, sharpness: Sharpness = FOOD_SHARPNESS, task: str | None = None):
+    def __init__(self, n_agents: int = 3, view_radius: float = VIEW_RADIUS):
         from mpe2 import simple_spread_v3
-
-        self.task = task or type(self).task
-        self.sharpness = sharpness
 
         if n_agents < 1:
             raise ValueError(f"{self.task}: need at least one agent, got {n_agents}")
@@ -209,12 +201,10 @@ def prey_action(prey: np.ndarray, predators: np.ndarray) -> np.ndarray:
 
 class PredatorPreySparse(_Mpe):
     task = "predator-prey-sparse"
+    sharpness = PREY_SHARPNESS
 
-    def __init__(self, n_agents: int = 3, sharpness: Sharpness = PREY_SHARPNESS, task: str | None = None):
+    def __init__(self, n_agents: int = 3):
         from mpe2 import simple_tag_v3
-
-        self.task = task or type(self).task
-        self.sharpness = sharpness
 
         if n_agents < 1:
             raise ValueError(f"{self.task}: need at least one predator, got {n_agents}")
