@@ -104,12 +104,14 @@ fn fuzz_oom_string_length_in_summary_is_bounded() {
         println!("read the fuzz input under RLIMIT_AS");
         return;
     }
-    let name = "fuzz_oom_string_length_in_summary_is_bounded";
+    // This test's name in the crate's test binary (its module path without the crate).
+    let module = module_path!().split_once("::").map_or("", |(_, m)| m);
+    let name = format!("{module}::fuzz_oom_string_length_in_summary_is_bounded");
     let out = std::process::Command::new("sh")
         .arg("-c")
         .arg(format!("ulimit -v {LIMIT_KIB} && exec \"$0\" \"$@\""))
         .arg(std::env::current_exe().unwrap())
-        .args(["--exact", name, "--test-threads", "1", "--nocapture"])
+        .args(["--exact", &name, "--test-threads", "1", "--nocapture"])
         .env(LIMITED, "1")
         .output()
         .unwrap();
