@@ -44,3 +44,14 @@ pub(crate) fn pool(n: usize) -> &'static rayon::ThreadPool {
     let n = n.clamp(1, MAX_POOLS);
     POOLS[n - 1].get_or_init(|| rayon::ThreadPoolBuilder::new().num_threads(n).thread_name(|i| format!("macfn-flow-{i}")).build().expect("rayon thread pool"))
 }
+
+/// Runs `f` on every one of `jobs` on `threads` threads (in order on the calling thread when
+/// one thread or one job).
+pub(crate) fn run<J: Send>(threads: usize, jobs: Vec<J>, f: impl Fn(J) + Sync + Send) {
+    if threads <= 1 || jobs.len() <= 1 {
+        jobs.into_iter().for_each(f);
+    } else {
+        use rayon::prelude::*;
+        pool(threads).install(|| jobs.into_par_iter().for_each(f));
+    }
+}

@@ -6,7 +6,7 @@
 //! default 2), seed, rounds, episodes (per round), updates (per round), eval (episodes per round's
 //! evaluation), k (candidates), final (flow-sampled episodes of the final measure), target
 //! (uniform episodes of the reward-proportional target, 200,000: on robot-modes-sparse 20,000 understated its return by 6 %), cell (grid of the terminal TV), and the
-//! trainer's: objective (fm | tb), inflow (parents | edge | pedges), hidden (e.g. 64x64), inv_hidden, lr, inv_lr,
+//! trainer's: objective (fm | tb), inflow (parents | edge), hidden (e.g. 64x64), inv_hidden, lr, inv_lr,
 //! batch, k_hat, eps, pretrain, replay; png (a path: the terminal positions of the target, the
 //! flow-sampled and the uniform-policy episodes as a picture).
 //! Prints per round the collected and greedy returns, then a FINAL line: sampled return

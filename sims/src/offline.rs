@@ -31,7 +31,7 @@ use crate::{rollout, uniform, Rollout, Sim};
 
 /// Sets the [`TrainConfig`] key `key` of the tuning examples' `key=value` arguments (`hidden`,
 /// `inv_hidden` as `64x64`, `lr`, `inv_lr`, `batch`, `k_hat`, `eps`, `pretrain`, `replay`,
-/// `seed`, `observed` 0/1, `objective` fm | tb, `inflow` parents | edge | pedges). `Ok(false)`:
+/// `seed`, `observed` 0/1, `objective` fm | tb, `inflow` parents | edge). `Ok(false)`:
 /// not a training key (the caller's own); `Err`: a training key with a value it cannot take.
 pub fn set_train_key(cfg: &mut TrainConfig, key: &str, v: &str) -> std::result::Result<bool, String> {
     fn num<T: std::str::FromStr>(key: &str, v: &str) -> std::result::Result<T, String> {
@@ -61,8 +61,7 @@ pub fn set_train_key(cfg: &mut TrainConfig, key: &str, v: &str) -> std::result::
             cfg.inflow = match v {
                 "parents" => Inflow::InverseParents,
                 "edge" => Inflow::ObservedEdge,
-                "pedges" => Inflow::ParentEdges,
-                _ => return Err(format!("inflow is parents, edge or pedges, got {v}")),
+                _ => return Err(format!("inflow is parents or edge, got {v}")),
             }
         }
         _ => return Ok(false),

@@ -24,18 +24,15 @@ pub struct TrainConfig {
     /// The eps of log(eps + flow), in units of the reward. The CFlowNets reference adds 1.0
     /// to sums of M = K_hat + 1 raw flows and to M R, which in this loss's form is eps = 1/M
     /// (0.01 at its M = 100; `macfn_flow::LossConfig::eps`); with this config's M = 16 and
-    /// two agents the reference's equivalent would be 1/256. 0.01 here, measured against 1.0: with 1.0, flows
-    /// below about 1 are matched only loosely, and most of robot-navigation-sparse's
-    /// rewards are below 1. Over 12 seeds of `examples/tune_nav.rs` (3000 updates) the
-    /// greedy return ended 1.23-3.45 (mean 2.31) with 0.01 against 0.47-2.96 (mean 1.69)
-    /// with 1.0; point-robot and food-collection-sparse trained as stably with either.
+    /// two agents the reference's equivalent would be 1/256. 0.01 here: with 1.0, flows below
+    /// about 1 are matched only loosely, and most of robot-navigation-sparse's rewards are
+    /// below 1 (both measured: BENCHMARKS.md, "Learning at a tiny budget").
     pub eps: f32,
     /// How the loss estimates inflows: `InverseParents` (the paper: inverse-network parents at
     /// K_hat uniform actions), `ObservedEdge` (the exact parent, the edge taken; flow
-    /// matching on the tree of action sequences) or `ParentEdges` (every inverse-parent edge
-    /// matched on its own); see `macfn_flow::loss` and BENCHMARKS.md (issue 13) for what each
-    /// gives: `ObservedEdge` samples in proportion to R and learns food collection, the paper's
-    /// keeps the stronger greedy policy on robot-navigation-sparse.
+    /// matching on the tree of action sequences); see `macfn_flow::loss` and BENCHMARKS.md for
+    /// what each gives: `ObservedEdge` samples in proportion to R and learns food collection,
+    /// the paper's keeps the stronger greedy policy on robot-navigation-sparse.
     pub inflow: macfn_flow::Inflow,
     /// What the flows are trained on: `FlowMatching` (the paper's, with `inflow`) or
     /// `TrajectoryBalance` (whole episodes, the flows normalised over the box as policies, log Z

@@ -140,7 +140,7 @@ pub fn trajectory_balance_loss(
         slot.a = if t_len == 0 { f64::NAN } else { log_pf - slot.log_r };
     };
     let threads = cfg.threads.max(1);
-    run(threads, ws.slots.iter_mut().enumerate().collect(), forward);
+    crate::par::run(threads, ws.slots.iter_mut().enumerate().collect(), forward);
     let t2 = std::time::Instant::now();
     ws.times.forward = (t2 - t1).as_secs_f64();
 
@@ -185,7 +185,7 @@ pub fn trajectory_balance_loss(
         }
     };
     let jobs: Vec<_> = ws.slots[..episodes.len()].chunks_mut(CHUNK_EPISODES).zip(ws.chunks.iter_mut()).collect();
-    run(threads, jobs, backward);
+    crate::par::run(threads, jobs, backward);
     ws.times.backward = t2.elapsed().as_secs_f64();
 
     let t3 = std::time::Instant::now();
@@ -207,14 +207,4 @@ pub fn trajectory_balance_loss(
         mean_log_outflow: sums[3] as f32,
         states: nonempty,
     })
-}
-
-/// `jobs` on `threads` threads (in order on one).
-fn run<J: Send>(threads: usize, jobs: Vec<J>, f: impl Fn(J) + Sync + Send) {
-    if threads <= 1 || jobs.len() <= 1 {
-        jobs.into_iter().for_each(f);
-    } else {
-        use rayon::prelude::*;
-        crate::par::pool(threads).install(|| jobs.into_par_iter().for_each(f));
-    }
 }

@@ -1,4 +1,5 @@
 use super::*;
+use rand::Rng;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
@@ -109,7 +110,7 @@ fn gradient_matches_finite_differences() {
         f.mlp.params_mut()[n - 6..].iter_mut().for_each(|w| *w *= 4.0);
     }
     let eps = vec![episode(&mut rng, &specs, 3, vec![0.0, 0.4, 2.5]), episode(&mut rng, &specs, 2, vec![0.0, 0.0])];
-    for inflow in [Inflow::InverseParents, Inflow::ObservedEdge, Inflow::ParentEdges] {
+    for inflow in [Inflow::InverseParents, Inflow::ObservedEdge] {
         let cfg = LossConfig { k_hat: 5, eps: 0.5, inflow, ..LossConfig::default() };
         check_gradient(&specs, &mut flows, &eps, &cfg);
     }
@@ -310,14 +311,6 @@ fn observed_edge_flow_matching_samples_r_over_uniform_action_sequences() {
     assert!(tv_learned < band, "observed edge: TV learned {tv_learned:.3} not below {band:.3}");
 }
 
-/// Every edge into a state matched on its own: the observed edge's target (R over uniform
-/// action sequences), with the virtual edges of uniform actions through exact parents.
-#[test]
-fn parent_edge_flow_matching_samples_r_over_uniform_action_sequences() {
-    let (tv_learned, band) = check_proportional("parent edges", line_cfg(Inflow::ParentEdges), 6000, triangle, |_| 1.0);
-    assert!(tv_learned < band, "parent edges: TV learned {tv_learned:.3} not below {band:.3}");
-}
-
 /// The loss written out with plain loops in f64 (one network call per row, exact
 /// translation parents), drawing the uniform samples in the documented order: per
 /// episode, per agent, the inflow actions (T * K_hat) then the outflow actions
@@ -327,7 +320,6 @@ fn naive_loss(specs: &[AgentSpec], flows: &[FlowNet], episodes: &[EpisodeData], 
     let n = specs.len();
     let k = cfg.k_hat(n);
     let edge = cfg.inflow == Inflow::ObservedEdge;
-    let per_edge = cfg.inflow == Inflow::ParentEdges;
     let k_in = if edge { 0 } else { k };
     let flow = |i: usize, o: &[f32], a: f32| -> f64 { f64::from(flows[i].log_flow(o, &[a]).unwrap()[0]).exp() };
     let (mut total, mut states) = (0.0f64, 0usize);
@@ -343,17 +335,6 @@ fn naive_loss(specs: &[AgentSpec], flows: &[FlowNet], episodes: &[EpisodeData], 
         }
         for t in 1..=t_len {
             let (mut inflow, mut outflow) = (1.0f64, 1.0f64);
-            // ParentEdges: the joint flow of each edge into s_t (the k-th parents of all
-            // agents, then the observed edge).
-            let mut edges = vec![1.0f64; k + 1];
-            for i in 0..n {
-                let o = &ep.obs[i][t];
-                for kk in 0..k {
-                    let a = draws[i].0.get((t - 1) * k + kk).copied().unwrap_or(0.0);
-                    edges[kk] *= flow(i, &[o[0] - a, o[1] - 1.0], a);
-                }
-                edges[k] *= flow(i, &ep.obs[i][t - 1], ep.actions[i][t - 1][0]);
-            }
             for i in 0..n {
                 let vol = f64::from(specs[i].action_high[0] - specs[i].action_low[0]);
                 let o = &ep.obs[i][t];
@@ -390,11 +371,7 @@ fn naive_loss(specs: &[AgentSpec], flows: &[FlowNet], episodes: &[EpisodeData], 
             let r = f64::from(ep.rewards[t - 1]);
             let out = if t < t_len { r + outflow } else { r };
             let eps = f64::from(cfg.eps);
-            total += if per_edge {
-                edges.iter().map(|e| ((eps + e).ln() - (eps + out).ln()).powi(2)).sum::<f64>() / (k + 1) as f64
-            } else {
-                ((eps + inflow).ln() - (eps + out).ln()).powi(2)
-            };
+            total += ((eps + inflow).ln() - (eps + out).ln()).powi(2);
             states += 1;
         }
     }
@@ -419,7 +396,7 @@ fn loss_matches_a_naive_f64_implementation() {
         })
         .collect();
     let mut checked = 0;
-    for inflow in [Inflow::InverseParents, Inflow::ObservedEdge, Inflow::ParentEdges] {
+    for inflow in [Inflow::InverseParents, Inflow::ObservedEdge] {
         for include_observed in [true, false] {
             for eps_value in [0.01f32, 0.7] {
                 let cfg = LossConfig { k_hat: 6, include_observed, eps: eps_value, inflow, threads: 2, ..LossConfig::default() };
@@ -435,7 +412,7 @@ fn loss_matches_a_naive_f64_implementation() {
             }
         }
     }
-    assert_eq!(checked, 12);
+    assert_eq!(checked, 8);
 }
 
 #[test]
