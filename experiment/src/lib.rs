@@ -1,4 +1,4 @@
-//! The paper's comparison (issue 14) as grids of independent runs, with no ROS inside:
+//! The paper's comparison as grids of independent runs, with no ROS inside:
 //!
 //! grid file (`experiments/*.toml`) -> [`grid::Grid`] (validated) -> [`grid::RunSpec`] per
 //! task x N x method x seed -> one `macfn launch` per run in its own run directory, ROS

@@ -582,7 +582,7 @@ pub struct Written {
 pub fn write_report(grids: &[Grid], opts: &ReportOptions) -> Result<Written> {
     let mut written = Written { readme: opts.out.join("README.md"), ..Default::default() };
     let mut md = String::new();
-    let _ = writeln!(md, "# Experiments (issue 14): MACFN against IDDPG, MADDPG, COVDN, COMIX and FACMAC\n");
+    let _ = writeln!(md, "# Experiments: MACFN against IDDPG, MADDPG, COVDN, COMIX and FACMAC\n");
     let _ = writeln!(
         md,
         "Made by `{}` from the run directories under `{}` and, for a run not there, the copy of its small files that a report \
@@ -661,7 +661,7 @@ pub fn write_report(grids: &[Grid], opts: &ReportOptions) -> Result<Written> {
             if plainly(&mut md, grid, &data, &cols, DISTINCT, None) || said {
                 let _ = writeln!(
                     md,
-                    "\nWhat the measurements suggest, and what was tried: BENCHMARKS.md, \"Experiment grid (issue 14)\" and the sections after it."
+                    "\nWhat the measurements suggest, and what was tried: BENCHMARKS.md, \"Experiment grid\" and the sections after it."
                 );
             }
             let _ = writeln!(md);

@@ -214,7 +214,7 @@ struct RoundSteps {
 
 /// Whether a round of `<dir>/rounds.csv` trained more (or fewer) updates than its row says:
 /// each row's `version` (updates so far) must step by its `updates` from the row before. A
-/// resume by a `macfn` from before the checkpoint waited for the round's row (commit b722d88)
+/// resume from a checkpoint saved in the middle of a round (which this `macfn` never writes)
 /// ran an interrupted round again on top of the part it had checkpointed: its row then counts
 /// 500 updates where the version moved by more, and the round's episodes were collected twice.
 fn overtrained(dir: &Path) -> Result<Option<String>> {
@@ -306,7 +306,7 @@ pub fn classify(root: &Path, spec: &RunSpec, dir: &Path) -> Result<RunState> {
         return Err(run_err(
             spec,
             dir,
-            format!("{why}, so it did not train on the budget (a round interrupted and trained again by a macfn from before b722d88); `macfn experiment run` runs such a copy in the report's folder again, and refuses such a run directory: delete it (and its copy) to rerun it"),
+            format!("{why}, so it did not train on the budget (a round interrupted and trained again from a checkpoint saved in its middle); `macfn experiment run` runs such a copy in the report's folder again, and refuses such a run directory: delete it (and its copy) to rerun it"),
         ));
     }
     if let Some(s) = read_summary(dir)? {

@@ -1,4 +1,4 @@
-//! One picture of flow-sampled trajectories per planar task (issue 14's report): a few
+//! One picture of flow-sampled trajectories per planar task (in the grids' report): a few
 //! flow-sampled episodes of a MACFN run's last recorded round, read back from its bags,
 //! one panel per episode, every agent's path on the field.
 //!

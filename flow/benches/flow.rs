@@ -1,4 +1,4 @@
-//! Flow-core benchmarks (issue 7): matmul rate, decision latency, training throughput.
+//! Flow-core benchmarks: matmul rate, decision latency, training throughput.
 //!
 //!     CARGO_TARGET_DIR=/tmp/target-flow cargo bench -p macfn-flow --bench flow [-- --quick]
 //!

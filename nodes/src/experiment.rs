@@ -1,4 +1,4 @@
-//! `macfn experiment`: the paper's comparison as grids of launches (issue 14). The grid
+//! `macfn experiment`: the paper's comparison as grids of launches. The grid
 //! files are `experiments/*.toml`; everything here is argument parsing and the environment,
 //! read once: the work is the `macfn-experiment` crate (no ROS in it; every run is a
 //! `macfn launch` child process).

@@ -37,7 +37,7 @@ pub struct TrainConfig {
     /// What the flows are trained on: `FlowMatching` (the paper's, with `inflow`) or
     /// `TrajectoryBalance` (whole episodes, the flows normalised over the box as policies, log Z
     /// fitted to each minibatch; `macfn_flow::loss::trajectory_balance_loss`; the reward must
-    /// come at the last step, and `inflow` is unused). BENCHMARKS.md (issue 13) compares them.
+    /// come at the last step, and `inflow` is unused). BENCHMARKS.md compares them.
     pub objective: macfn_flow::Objective,
     /// Inverse-network updates on all data before the first flow update.
     pub inverse_pretrain_updates: usize,

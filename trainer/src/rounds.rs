@@ -128,7 +128,7 @@ pub struct LoopConfig {
     pub episodes_per_round: usize,
     /// Episodes of round 1 of a fresh run (the agents' uniform actions, before any training);
     /// `None`: `episodes_per_round`. A broad first dataset is what lets the flows generalise
-    /// over random layouts (food collection, issue 13).
+    /// over random layouts (food collection).
     pub first_round_episodes: Option<usize>,
     /// Updates per round; `None`: one per two environment steps collected, as in the paper.
     pub updates_per_round: Option<usize>,
@@ -309,7 +309,7 @@ pub fn run_rounds<W: Collect + Deploy>(
             return Err(Error::Resume {
                 path: dir.display().to_string(),
                 detail: format!(
-                    "the checkpoint (version {version}) is ahead of rounds.csv's last finished round (version {last}): it was saved in the middle of a round (by a macfn from before checkpoints waited for the round's row), and resuming it would train the run on more than its budget; delete the run directory to rerun it"
+                    "the checkpoint (version {version}) is ahead of rounds.csv's last finished round (version {last}): it was saved in the middle of a round, and resuming it would train the run on more than its budget; delete the run directory to rerun it"
                 ),
             });
         }

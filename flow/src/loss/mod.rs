@@ -26,7 +26,7 @@
 //! puts density proportional to R on action sequences (uniform action sequences weighted
 //! by R, the target `macfn eval` measures). The paper's inflow through inverse parents
 //! instead makes the state density proportional to R per unit of state volume, and leaves
-//! the first step unconstrained when the start state is fixed (issue 13).
+//! the first step unconstrained when the start state is fixed.
 //!
 //!
 //! The file layout: this module holds the vocabulary (configs, specs, statistics, the

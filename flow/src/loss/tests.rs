@@ -289,7 +289,7 @@ fn check_proportional(name: &str, cfg: LossConfig, steps: usize, base: fn(f32) -
 /// reachable [-2, 2] is proportional to r. The other base measure is the uniform policy's
 /// terminal density (uniform action sequences weighted by R).
 ///
-/// It does not get there (issue 13, finding 1): measured TV 0.143, 0.167, 0.168, 0.184 after
+/// It does not get there: measured TV 0.143, 0.167, 0.168, 0.184 after
 /// 400, 1500, 4000, 6000 steps (the observed-edge inflow: 0.138, 0.122, 0.056, 0.044), as far
 /// from the target as the controls (0.12-0.16). The inflow integrates F over parents that
 /// never occur (x_1 - a at t = 0 for every a but x_1; parents outside the reachable set at

@@ -406,7 +406,7 @@ fn agents_in_different_namespaces_of_one_domain_are_isolated() -> Result<()> {
     Ok(())
 }
 
-/// A baseline's policy file (issue 14): the node runs a MADDPG actor from `--weights` (the
+/// A baseline's policy file: the node runs a MADDPG actor from `--weights` (the
 /// file's `kind` says which decision rule), noise-free in a greedy episode, exactly the actor's
 /// action for each observation; with noise in a sampled one. (Refusals of wrong or foreign
 /// baseline files are `macfn_baselines`' tests; the node refuses through the same check.)

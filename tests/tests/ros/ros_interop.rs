@@ -1,5 +1,5 @@
-//! The nodes as a stock ROS 2 system sees them (issue 15, "Nodes that fit a ROS system",
-//! "/diagnostics", "Bad input"): real `macfn` processes started the way launch_ros starts
+//! The nodes as a stock ROS 2 system sees them (names, parameters, `/diagnostics`, bad
+//! input): real `macfn` processes started the way launch_ros starts
 //! them (`--ros-args -r __node:= -r __ns:= --params-file`), against an rclpy peer
 //! (`ros_interop_probe.py`) that reads their parameters through the parameter services,
 //! publishes best-effort observations, decodes `/diagnostics` and sends bad input.
