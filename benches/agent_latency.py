@@ -1,4 +1,4 @@
-"""Agent-node latency benchmark (issue 4): observation-to-action latency of real
+"""Agent-node latency benchmark: observation-to-action latency of real
 `macfn agent` processes over real DDS (loopback), driven in lockstep like the bridge.
 
 For each configuration N x K it starts N processes `macfn agent --id i --k K --weights
@@ -56,7 +56,7 @@ NS = 1_000_000_000
 STEP_NS = 10_000_000
 EPISODE_LEN = 12  # robot-navigation-sparse
 TASK = "robot-navigation-sparse"
-SECTION = "## Agent node latency (issue 4)"
+SECTION = "## Agent node latency"
 BEGIN, END = "<!-- agent_latency.py: begin generated -->", "<!-- agent_latency.py: end generated -->"
 GOAL_MEDIAN_MS, GOAL_P99_MS, GOAL_RSS_MB = 3.0, 10.0, 50.0
 

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Flow-core bench (issue 7): macfn-flow (Rust) and its PyTorch peer, same shapes, same
+# Flow-core bench: macfn-flow (Rust) and its PyTorch peer, same shapes, same
 # machine, same thread counts, one command; prints both and the ratios.
 #
 #   bash benches/flow_bench.sh [--quick]

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""PyTorch peer of the macfn-flow bench (issue 7): the same decision and exactly the same
+"""PyTorch peer of the macfn-flow bench: the same decision and exactly the same
 flow-matching update, CPU, float32, torch.set_num_threads(threads).
 
 Not a project dependency. Install into a separate venv (see benches/flow_bench.sh):

@@ -1,5 +1,5 @@
-"""How a run's greedy (noise-free) MPE policies act: read back from its bags (issue 14's
-credibility probes). For the last greedy test round of each run directory, per agent over its
+"""How a run's greedy (noise-free) MPE policies act: read back from its bags (for the
+baselines' credibility probes). For the last greedy test round of each run directory, per agent over its
 episodes: the mean force |u| (mpe2: u = (a[2] - a[1], a[4] - a[3]) of the Box(0, 1, (5,))
 action), how constant its direction is within an episode (|mean_t u| / mean_t |u|: 1 for a fixed
 drift whatever the state, about 0.2 for independent uniform actions over 25 steps), the share of

@@ -1,4 +1,4 @@
-"""Learning in the real loop over ROS (issue 13): for each trainer seed, one `macfn launch` of a
+"""Learning in the real loop over ROS: for each trainer seed, one `macfn launch` of a
 launch file with its budget and training settings, then `macfn eval` of the trained weights
 (greedy and flow-sampled returns, valid distinctive trajectories, and on arena tasks the
 terminal TV to the reward-proportional target and that sampler's return). One line per seed

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""End-to-end loop-mode throughput (issue 6): runs `macfn launch` on a task with a
+"""End-to-end loop-mode throughput: runs `macfn launch` on a task with a
 fixed budget (paper ratio: one update per two environment steps) and reports,
 from the trainer's rounds.csv, environment steps per second while collecting,
 updates per second while training, and the share of wall time per phase.

@@ -1,4 +1,4 @@
-"""What exact reward-proportional sampling would collect on a task (issue 14's diversity reading).
+"""What exact reward-proportional sampling would collect on a task (the ceiling for reading the valid distinctive count).
 
 A GFlowNet samples whole trajectories with probability proportional to R(tau) times their
 probability under the uniform policy (the flows integrate over uniform actions), so its mean

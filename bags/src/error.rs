@@ -15,8 +15,6 @@ pub enum Error {
     Mcap { path: PathBuf, detail: String },
     #[error("{path}: topic {topic}: {detail}")]
     Schema { path: PathBuf, topic: String, detail: String },
-    #[error("{path}: topic {topic}: message at log time {log_time} ns: {source}")]
-    Decode { path: PathBuf, topic: String, log_time: u64, source: macfn_msgs::Error },
     #[error("{path}: no TaskInfo on {topic}; cannot interpret the bag")]
     NoTask { path: PathBuf, topic: String },
     #[error("{path}: invalid TaskInfo: {detail}")]

@@ -72,6 +72,10 @@ fn info_of(scan: Scan, contract: &Contract) -> Result<BagInfo> {
     let path = path.as_path();
     let mut warnings = Vec::new();
     warnings.extend(unclosed_warning(&scan));
+    warnings.extend(scan.undecodable_warnings());
+    if let Some(field) = scan.conflict {
+        warnings.push(format!("two different TaskInfo messages in one bag (field {field})"));
+    }
     let (mut complete, mut aborted, mut incomplete) = (0, 0, 0);
     let task = match task_of(&scan, contract) {
         Ok(task) => {

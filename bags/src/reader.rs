@@ -41,6 +41,9 @@ pub struct Dataset {
     pub skipped_incomplete: usize,
     /// Complete episodes left out by [`ReadOptions::modes`].
     pub skipped_mode: usize,
+    /// Messages that did not decode as their topic's payload, skipped (each file's warnings
+    /// say where); the episodes are built from the well-formed messages.
+    pub skipped_undecodable: usize,
     /// One line per skipped-incomplete episode, unclosed file, or oddity.
     pub warnings: Vec<String>,
     pub files: Vec<PathBuf>,
@@ -101,12 +104,16 @@ struct Acc {
     aborted: usize,
     incomplete: usize,
     skipped_mode: usize,
+    undecodable: usize,
     warnings: Vec<String>,
 }
 
 impl Acc {
     fn add(&mut self, scan: Scan, options: &ReadOptions) -> Result<()> {
         let path = &scan.path;
+        if let Some(field) = scan.conflict {
+            return Err(Error::TaskConflict { path: path.clone(), field });
+        }
         let task = task_of(&scan, &options.contract)?;
         let task = match &self.first {
             None => &self.first.insert((path.clone(), task)).1,
@@ -118,6 +125,8 @@ impl Acc {
             }
         };
         self.warnings.extend(unclosed_warning(&scan));
+        self.warnings.extend(scan.undecodable_warnings());
+        self.undecodable += scan.undecodable_count();
         for agent in scan.steps.obs.keys().chain(scan.steps.actions.keys()) {
             if *agent >= task.n_agents {
                 self.warnings.push(format!("{}: topics of agent {agent} ignored (task has {} agents)", path.display(), task.n_agents));
@@ -151,6 +160,7 @@ impl Acc {
             skipped_aborted: self.aborted,
             skipped_incomplete: self.incomplete,
             skipped_mode: self.skipped_mode,
+            skipped_undecodable: self.undecodable,
             warnings: self.warnings,
             files,
         })

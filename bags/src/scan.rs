@@ -38,6 +38,11 @@ pub(crate) struct Scan {
     /// Episode events in file order.
     pub events: Vec<EpisodeEvent>,
     pub steps: StepData,
+    /// Messages that could not be decoded as their topic's payload, skipped: per topic, how
+    /// many and the first one's error.
+    pub undecodable: BTreeMap<String, (usize, String)>,
+    /// A second, valid TaskInfo that differs from the first (the field): not one run's bag.
+    pub conflict: Option<&'static str>,
 }
 
 #[derive(Clone, Copy, Debug)]
@@ -412,6 +417,8 @@ fn scan_with<R: Read + Seek>(path: &Path, r: &mut R, len: u64, raw: bool, contra
             task: None,
             events: Vec::new(),
             steps: StepData::default(),
+            undecodable: BTreeMap::new(),
+            conflict: None,
         },
         contract,
         schemas: HashMap::new(),
@@ -469,6 +476,19 @@ fn scan_with<R: Read + Seek>(path: &Path, r: &mut R, len: u64, raw: bool, contra
 }
 
 impl Scan {
+    /// One warning line per topic with skipped messages.
+    pub fn undecodable_warnings(&self) -> Vec<String> {
+        self.undecodable
+            .iter()
+            .map(|(topic, (n, first))| format!("{}: {n} message(s) on {topic} did not decode and were skipped (the first {first})", self.path.display()))
+            .collect()
+    }
+
+    /// Messages skipped as undecodable, all topics.
+    pub fn undecodable_count(&self) -> usize {
+        self.undecodable.values().map(|(n, _)| n).sum()
+    }
+
     /// Counts a message on its topic and in the log-time bounds.
     fn count(&mut self, ch: &Chan, log_time: u64) {
         let stat = self.topics.entry(ch.topic.clone()).or_default();
@@ -483,31 +503,43 @@ impl Scan {
         });
     }
 
+    /// Counts a message and takes what it says. A message that does not decode as its topic's
+    /// payload (a malformed message some participant published, recorded as it came) is
+    /// skipped and counted, never fatal: the episodes are built from the well-formed ones.
     fn add(&mut self, ch: &Chan, kind: Kind, log_time: u64, data: &[u8]) -> Result<()> {
         self.count(ch, log_time);
-        let path = &self.path;
-        let decode_err = |source| Error::Decode { path: path.clone(), topic: ch.topic.clone(), log_time, source };
+        if let Err(e) = self.take(ch, kind, data) {
+            let entry = self.undecodable.entry(ch.topic.clone()).or_insert_with(|| (0, format!("at log time {log_time} ns: {e}")));
+            entry.0 += 1;
+        }
+        Ok(())
+    }
+
+    /// The payload of one message, or why it is not one.
+    fn take(&mut self, ch: &Chan, kind: Kind, data: &[u8]) -> std::result::Result<(), String> {
+        let str_payload = |data: &[u8]| cdr::decode::<StringMsg>(data).map(|s| s.data).map_err(|e| e.to_string());
         match kind {
             Kind::Other => {}
             Kind::Task => {
-                let s: StringMsg = cdr::decode(data).map_err(decode_err)?;
-                let task: TaskInfo = payload::parse(&ch.topic, "TaskInfo", &s.data).map_err(decode_err)?;
+                let text = str_payload(data)?;
+                let task: TaskInfo = payload::parse(&ch.topic, "TaskInfo", &text).map_err(|e| e.to_string())?;
+                macfn_msgs::Task::try_from(task.clone()).map_err(|e| e.to_string())?;
                 match &self.task {
                     None => self.task = Some(task),
                     Some(prev) => {
                         if let Some((field, _, _)) = prev.difference(&task) {
-                            return Err(Error::TaskConflict { path: path.clone(), field });
+                            self.conflict.get_or_insert(field);
                         }
                     }
                 }
             }
             Kind::Episode => {
-                let s: StringMsg = cdr::decode(data).map_err(decode_err)?;
-                let ev: EpisodeEvent = payload::parse(&ch.topic, "EpisodeEvent", &s.data).map_err(decode_err)?;
+                let text = str_payload(data)?;
+                let ev: EpisodeEvent = payload::parse(&ch.topic, "EpisodeEvent", &text).map_err(|e| e.to_string())?;
                 self.events.push(ev);
             }
             Kind::State | Kind::Reward | Kind::Obs(_) | Kind::Action(_) => {
-                let js: JointState = cdr::decode(data).map_err(decode_err)?;
+                let js: JointState = cdr::decode(data).map_err(|e| e.to_string())?;
                 let stamp = js.header.stamp.as_nanos();
                 let st = &mut self.steps;
                 match kind {

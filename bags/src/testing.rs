@@ -97,6 +97,10 @@ pub struct SyntheticRun {
     pub first_episode: u64,
     /// Sim second at which the first episode starts.
     pub start_sec: i32,
+    /// Malformed messages of a stranger between the run's own, on every topic the reader
+    /// decodes (text that is no JSON, JSON that is no payload, a task that does not validate,
+    /// bytes that are no CDR); a reader must skip them and find the same episodes.
+    pub strangers: bool,
 }
 
 struct Out {
@@ -107,15 +111,35 @@ struct Out {
 
 impl Out {
     fn put<M: RosMessage>(&mut self, ch: u16, msg: &M) -> Result<()> {
+        self.put_bytes(ch, &cdr::encode(msg))
+    }
+
+    fn put_bytes(&mut self, ch: u16, bytes: &[u8]) -> Result<()> {
         self.seq += 1;
         self.log += 1_000;
-        self.w.write(ch, self.seq, self.log, self.log, &cdr::encode(msg))
+        self.w.write(ch, self.seq, self.log, self.log, bytes)
+    }
+
+    /// The malformed messages of [`SyntheticRun::strangers`]: the number written.
+    fn strangers(&mut self, ch_task: u16, ch_ep: u16, step_channels: &[u16]) -> Result<usize> {
+        let texts = ["{not json", "[[[[[[[[", r#"{"event":"start","episode":"one"}"#, "null"];
+        for t in texts {
+            self.put(ch_ep, &StringMsg::new(t))?;
+        }
+        let mut bad_task = synthetic_task(2);
+        bad_task.n_agents = 0;
+        self.put(ch_task, &StringMsg::new(to_json(&bad_task)))?;
+        self.put(ch_task, &StringMsg::new("{\"task\": 7}"))?;
+        for &ch in step_channels {
+            self.put_bytes(ch, &[0, 1, 0, 0, 0xff, 0xff, 0xff])?;
+        }
+        Ok(texts.len() + 2 + step_channels.len())
     }
 }
 
 impl SyntheticRun {
     pub fn new(n_agents: usize, episodes: Vec<SyntheticEpisode>) -> Self {
-        Self { task: synthetic_task(n_agents), episodes, writer: WriterOptions::default(), command: 1, first_episode: 0, start_sec: 1 }
+        Self { task: synthetic_task(n_agents), episodes, writer: WriterOptions::default(), command: 1, first_episode: 0, start_sec: 1, strangers: false }
     }
 
     /// Writes and closes the bag; returns the episodes a reader must find complete.
@@ -126,7 +150,7 @@ impl SyntheticRun {
     /// [`write`](Self::write), also returning what the writer reports of the file (for a
     /// directory's `metadata.yaml`, [`crate::BagMetadata::add_file`]).
     pub fn write_summarised(&self, path: &Path) -> Result<(Vec<Episode>, crate::BagSummary)> {
-        let (out, expected) = self.write_open(path, false)?;
+        let (out, expected, _) = self.write_open(path, false)?;
         let summary = out.w.finish()?;
         Ok((expected, summary))
     }
@@ -135,13 +159,22 @@ impl SyntheticRun {
     /// end event, then half of one more episode is written and the writer is leaked
     /// without closing the file. Returns the episodes a reader must still find complete.
     pub fn write_killed(&self, path: &Path) -> Result<Vec<Episode>> {
-        let (out, expected) = self.write_open(path, true)?;
+        let (out, expected, _) = self.write_open(path, true)?;
         std::mem::forget(out);
         Ok(expected)
     }
 
+    /// Writes and closes the bag with [`SyntheticRun::strangers`]: the episodes a reader must
+    /// find complete and the number of malformed messages among the run's.
+    pub fn write_with_strangers(&self, path: &Path) -> Result<(Vec<Episode>, usize)> {
+        let run = SyntheticRun { strangers: true, ..self.clone() };
+        let (out, expected, strangers) = run.write_open(path, false)?;
+        out.w.finish()?;
+        Ok((expected, strangers))
+    }
+
     #[allow(clippy::needless_range_loop)]
-    fn write_open(&self, path: &Path, killed: bool) -> Result<(Out, Vec<Episode>)> {
+    fn write_open(&self, path: &Path, killed: bool) -> Result<(Out, Vec<Episode>, usize)> {
         let c = &Contract::default();
         let t = &c.topics;
         let task = &self.task;
@@ -162,6 +195,11 @@ impl SyntheticRun {
             ch_act.push(w.add_channel(&c.action(i), &js, &q("action"))?);
         }
         let mut out = Out { w, seq: 0, log: 1_700_000_000_000_000_000 };
+        let mut strangers = 0;
+        let step_channels: Vec<u16> = [ch_state, ch_reward].into_iter().chain(ch_obs.iter().copied()).chain(ch_act.iter().copied()).collect();
+        if self.strangers {
+            strangers += out.strangers(ch_task, ch_ep, &step_channels)?;
+        }
         out.put(ch_task, &StringMsg::new(to_json(task)))?;
         let cmd = Command::Run { command: self.command, episodes: self.episodes.len(), mode: ActMode::Sample };
         out.put(ch_cmd, &StringMsg::new(to_json(&cmd)))?;
@@ -182,6 +220,9 @@ impl SyntheticRun {
             if spec.fate != Fate::NoStart {
                 let ev = EpisodeEvent::Start { episode: e, command: self.command, seed: 100 + e, mode: spec.mode, stamp: stamp(0) };
                 out.put(ch_ep, &StringMsg::new(to_json(&ev)))?;
+            }
+            if self.strangers {
+                strangers += out.strangers(ch_task, ch_ep, &step_channels)?;
             }
             let mut ep = Episode {
                 file: path.to_path_buf(),
@@ -263,7 +304,7 @@ impl SyntheticRun {
             let done = EpisodeEvent::CommandDone { command: self.command, episodes: self.episodes.len(), aborted, returns };
             out.put(ch_ep, &StringMsg::new(to_json(&done)))?;
         }
-        Ok((out, expected))
+        Ok((out, expected, strangers))
     }
 }
 

@@ -659,10 +659,7 @@ pub fn write_report(grids: &[Grid], opts: &ReportOptions) -> Result<Written> {
             let _ = writeln!(md, "\n### {title}: {}\n", DISTINCT.what);
             value_table(&mut md, grid, &data, &cols, DISTINCT);
             if plainly(&mut md, grid, &data, &cols, DISTINCT, None) || said {
-                let _ = writeln!(
-                    md,
-                    "\nWhat the measurements suggest, and what was tried: BENCHMARKS.md, \"Experiment grid\" and the sections after it."
-                );
+                let _ = writeln!(md, "\nWhat the measurements suggest, and what was tried: BENCHMARKS.md, \"Experiment grid\" and the sections after it.");
             }
             let _ = writeln!(md);
             let mut rules: Vec<String> = Vec::new();

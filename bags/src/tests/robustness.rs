@@ -119,3 +119,24 @@ fn fuzz_oom_string_length_in_summary_is_bounded() {
     assert!(out.status.success(), "reading the fuzz input under a {LIMIT_KIB} KiB address-space limit failed ({}):\n{stdout}\n{stderr}", out.status);
     assert!(stdout.contains("read the fuzz input under RLIMIT_AS") && stdout.contains("1 passed"), "the child did not run the test:\n{stdout}\n{stderr}");
 }
+
+/// A malformed message some participant published on a topic the recorder writes (text that is
+/// no JSON, JSON that is no payload, a task that does not validate, bytes that are no CDR) is in
+/// the bag as it came: the reader skips and counts each one and builds the same episodes from
+/// the well-formed messages; `bag info` says the same.
+#[test]
+fn malformed_messages_in_a_bag_are_skipped_counted_and_lose_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("strangers.mcap");
+    let run = SyntheticRun::new(2, vec![E::complete(5), E::with(4, Fate::Aborted), E::complete(3)]);
+    let (expected, strangers) = run.write_with_strangers(&path).unwrap();
+    assert!(strangers > 20, "{strangers}");
+    let ds = crate::read_dataset(std::slice::from_ref(&path)).unwrap();
+    assert_eq!(ds.episodes, expected, "the same episodes as without the strangers");
+    assert_eq!((ds.skipped_aborted, ds.skipped_incomplete), (1, 0));
+    assert_eq!(ds.skipped_undecodable, strangers);
+    assert!(ds.warnings.iter().any(|w| w.contains("/macfn/episode") && w.contains("did not decode and were skipped")), "{:?}", ds.warnings);
+    let info = crate::bag_info(&path).unwrap();
+    assert_eq!((info.episodes_complete, info.episodes_aborted, info.episodes_incomplete), (2, 1, 0));
+    assert!(info.warnings.iter().any(|w| w.contains("/macfn/task")), "{:?}", info.warnings);
+}

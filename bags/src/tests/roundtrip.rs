@@ -215,12 +215,14 @@ fn missing_task_and_foreign_files_are_clear_errors() {
     let err = bag_info(&p).unwrap_err();
     assert!(matches!(err, Error::Schema { .. }) && err.to_string().contains("/macfn/state"), "{err}");
 
-    // Undecodable CDR on a contract topic.
+    // Undecodable CDR on a contract topic: skipped and said (here the bag has no task besides).
     let p = dir.path().join("badcdr.mcap");
     let mut w = crate::BagWriter::create(&p, WriterOptions::default()).unwrap();
     let ch = w.add_channel("/macfn/state", "sensor_msgs/msg/JointState", &crate::QosProfileInfo::reliable(10)).unwrap();
     w.write(ch, 1, 5, 5, &[0, 1, 0, 0, 9, 9]).unwrap();
     w.finish().unwrap();
+    let info = bag_info(&p).unwrap();
+    assert!(info.warnings.iter().any(|w| w.contains("1 message(s) on /macfn/state did not decode")), "{:?}", info.warnings);
     let err = read_dataset(&[p]).unwrap_err();
-    assert!(matches!(err, Error::Decode { .. }) && err.to_string().contains("/macfn/state"), "{err}");
+    assert!(matches!(err, Error::NoTask { .. }), "{err}");
 }
