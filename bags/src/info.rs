@@ -6,9 +6,9 @@ use std::path::{Path, PathBuf};
 use macfn_msgs::{contract::Contract, payload::TaskInfo};
 
 use crate::episodes::{assemble, Outcome};
+use crate::error::Result;
 use crate::reader::{task_of, unclosed_warning};
 use crate::scan::{scan_bytes, scan_file, Scan};
-use crate::Result;
 
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct TopicInfo {

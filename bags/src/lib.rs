@@ -17,6 +17,23 @@
 //! A file the recorder never closed (no summary) is read linearly up to its last complete
 //! chunk; anything that is not a ros2 MCAP gives an [`Error`] naming the file.
 
+//! ```
+//! use macfn_bags::{read_dataset, testing::{SyntheticEpisode, SyntheticRun}};
+//!
+//! let dir = std::env::temp_dir().join(format!("macfn-bags-doc-{}", std::process::id()));
+//! std::fs::create_dir_all(&dir).unwrap();
+//! let path = dir.join("run_000.mcap");
+//! // Two agents, three episodes of 5 steps, written as the recorder writes a run.
+//! let written = SyntheticRun::new(2, vec![SyntheticEpisode::complete(5); 3]).write(&path).unwrap();
+//! // The bag back as episodes: states, observations, actions and rewards matched by stamp.
+//! let data = read_dataset(&[path]).unwrap();
+//! assert_eq!(data.task.n_agents, 2);
+//! assert_eq!(data.episodes, written);
+//! let e = &data.episodes[0];
+//! assert_eq!((e.states.len(), e.actions[1].len(), e.rewards.len()), (6, 5, 5));
+//! # std::fs::remove_dir_all(&dir).ok();
+//! ```
+
 pub mod episodes;
 pub mod error;
 pub mod info;

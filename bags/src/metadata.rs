@@ -15,9 +15,9 @@ use std::path::{Path, PathBuf};
 
 use yaml_rust2::{Yaml, YamlLoader};
 
+use crate::error::{Error, Result};
 use crate::qos::{list_from_yaml, QosProfileInfo};
 use crate::summary::BagSummary;
-use crate::{Error, Result};
 
 /// The metadata version rosbag2 Jazzy writes.
 pub const VERSION: i64 = 9;

@@ -5,8 +5,8 @@ use std::path::{Path, PathBuf};
 use macfn_msgs::{contract::Contract, payload::ActMode, Task};
 
 use crate::episodes::{assemble, Episode, Outcome};
+use crate::error::{Error, Result};
 use crate::scan::{scan_bytes, scan_file, Scan};
-use crate::{Error, Result};
 
 /// How to read: the contract the bags were recorded under, and which episodes to keep.
 #[derive(Clone, Debug, Default)]

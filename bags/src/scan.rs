@@ -14,7 +14,7 @@ use mcap::records::Record;
 use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
 
 use crate::episodes::StepData;
-use crate::{Error, Result};
+use crate::error::{Error, Result};
 
 /// Per-topic facts.
 #[derive(Clone, Debug, Default)]

@@ -10,8 +10,8 @@ use macfn_msgs::ros::RosMessage;
 use macfn_msgs::{cdr, Clock, JointState, StringMsg, Time};
 
 use crate::episodes::Episode;
+use crate::error::Result;
 use crate::writer::{BagWriter, QosProfileInfo, WriterOptions};
-use crate::Result;
 
 /// What happens to a synthetic episode.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

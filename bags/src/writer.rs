@@ -15,10 +15,10 @@ use std::path::{Path, PathBuf};
 
 use mcap::records::{MessageHeader, Metadata};
 
+use crate::error::{Error, Result};
 use crate::metadata::BagMetadata;
 pub use crate::qos::{Durability, History, Liveliness, QosProfileInfo, Reliability, RmwTime};
 pub use crate::summary::{BagSummary, ChannelSummary};
-use crate::{Error, Result};
 
 /// Chunk compression.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]

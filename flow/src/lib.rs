@@ -21,6 +21,38 @@
 //!   [`loss::KHatRule`], [`loss::LossStats`], [`loss::AgentSpec`], [`loss::Parents`]).
 //! - [`learner::Learner`]: per-agent flows, inverses, Adam states and RNG;
 //!   `train_inverse`, `train_flows`, `policy(agent)`, `to_bytes` / `from_bytes` checkpoints.
+//!
+//! The main path, from episodes to the decision an agent node makes:
+//!
+//! ```
+//! use macfn_flow::{batch::EpisodeData, AgentSpec, Learner, LearnerConfig, Mode, Policy};
+//! use rand::SeedableRng;
+//!
+//! // Two agents on a line: observation (x, t), action a in [-1, 1], x' = x + a, two steps,
+//! // reward at the end.
+//! let spec = AgentSpec { obs_dim: 2, act_dim: 1, action_low: vec![-1.0], action_high: vec![1.0] };
+//! let episode = |a: f32| EpisodeData {
+//!     obs: vec![vec![vec![0.0, 0.0], vec![a, 1.0], vec![2.0 * a, 2.0]]; 2],
+//!     actions: vec![vec![vec![a], vec![a]]; 2],
+//!     rewards: vec![0.0, 1.0 + a],
+//! };
+//! let batch: Vec<EpisodeData> = [-0.5, 0.0, 0.5, 1.0].into_iter().map(episode).collect();
+//! let mut cfg = LearnerConfig::new("line", vec![spec.clone(), spec], 0);
+//! (cfg.hidden, cfg.inverse_hidden) = (vec![16], vec![16]);
+//! let mut learner = Learner::new(cfg).unwrap();
+//! for _ in 0..3 {
+//!     learner.train_inverse(&batch).unwrap(); // G_i: parents for the inflows
+//!     let stats = learner.train_flows(&batch).unwrap(); // one step on the flow-matching loss
+//!     assert!(stats.loss.is_finite());
+//! }
+//! // Agent 1's policy file, as the trainer publishes it and the agent node loads it.
+//! let bytes = learner.policy(1).unwrap().to_bytes();
+//! let policy = Policy::from_bytes(&bytes).unwrap();
+//! assert_eq!((policy.header().agent, policy.header().version), (1, 3));
+//! let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+//! let a = policy.act(&[0.5, 1.0], 100, Mode::Sample, &mut rng).unwrap(); // flow sampling over K = 100
+//! assert!((-1.0..=1.0).contains(&a[0]));
+//! ```
 pub mod adam;
 mod amx;
 pub mod batch;

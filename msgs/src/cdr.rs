@@ -3,7 +3,8 @@
 
 use byteorder::{BigEndian, LittleEndian};
 
-use crate::{ros::RosMessage, Error, Result};
+use crate::error::{Error, Result};
+use crate::ros::RosMessage;
 
 const CDR_LE: [u8; 4] = [0x00, 0x01, 0x00, 0x00];
 

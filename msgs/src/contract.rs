@@ -3,7 +3,7 @@
 
 use serde::Deserialize;
 
-use crate::{Error, Result};
+use crate::error::{Error, Result};
 
 const TOPICS_TOML: &str = include_str!("../topics.toml");
 

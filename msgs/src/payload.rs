@@ -3,7 +3,8 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::{Error, Result, Time};
+use crate::error::{Error, Result};
+use crate::Time;
 
 /// `/macfn/task`, latched: everything needed to interpret the other topics.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -27,7 +27,7 @@ use macfn_msgs::payload::{Diversity, TaskInfo};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
-use crate::Sim;
+use crate::sim::Sim;
 
 /// Steps per episode.
 pub const T: usize = 25;

@@ -8,7 +8,7 @@
 use macfn_msgs::payload::{Arena, TaskInfo};
 use rand_chacha::ChaCha8Rng;
 
-use crate::Sim;
+use crate::sim::Sim;
 
 /// Steps per episode.
 pub const T: usize = 12;

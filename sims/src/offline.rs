@@ -26,8 +26,8 @@ use macfn_trainer::{
 use rand_chacha::ChaCha8Rng;
 
 use crate::error::{Error, Result};
+use crate::sim::{rollout, uniform, Rollout, Sim};
 use crate::world::{AgentOptions, SimWorld};
-use crate::{rollout, uniform, Rollout, Sim};
 
 /// Sets the [`TrainConfig`] key `key` of the tuning examples' `key=value` arguments (`hidden`,
 /// `inv_hidden` as `64x64`, `lr`, `inv_lr`, `batch`, `k_hat`, `eps`, `pretrain`, `replay`,
@@ -113,7 +113,7 @@ impl Learn {
     /// The learner in `dir` for `task` (resumed when `dir` holds a checkpoint), with the
     /// twin's parent oracle where it has one.
     pub fn open(&self, task: Task, dir: &Path) -> macfn_trainer::Result<(Box<dyn RoundLearner>, bool)> {
-        let oracle = crate::parent_oracle(&task);
+        let oracle = crate::registry::parent_oracle(&task);
         let settings = match &self.settings {
             Settings::Macfn(cfg) => Settings::Macfn(TrainConfig { seed: self.seed, ..cfg.clone() }),
             other => other.clone(),

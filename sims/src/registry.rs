@@ -4,7 +4,12 @@
 
 use macfn_msgs::Task;
 
-use crate::{FoodCollection, Modes, Nav, PredatorPrey, Sim};
+use crate::{
+    modes::Modes,
+    mpe::{FoodCollection, PredatorPrey},
+    nav::Nav,
+    sim::Sim,
+};
 
 /// The twin of `task`, when one reproduces it exactly.
 pub fn twin(task: &Task) -> Option<Box<dyn Sim>> {
@@ -24,7 +29,7 @@ pub fn twin(task: &Task) -> Option<Box<dyn Sim>> {
 }
 
 /// The parent oracle of `task`'s twin, where the twin has one: `(agent, o_next, action) -> o`.
-pub fn parent_oracle(task: &Task) -> Option<crate::ParentOracle> {
+pub fn parent_oracle(task: &Task) -> Option<macfn_trainer::ParentOracle> {
     let sim = twin(task)?;
     let probe = vec![0.0; task.obs_dims[0]];
     let action: Vec<f32> = task.action_low[0].iter().map(|&x| x as f32).collect();

@@ -33,7 +33,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use crate::error::{Error, Result};
-use crate::Sim;
+use crate::sim::Sim;
 
 const NS: i64 = 1_000_000_000;
 

@@ -27,10 +27,12 @@ use serde::{Deserialize, Serialize};
 
 use crate::{
     dataset,
+    error::{Error, Result},
+    files::write_atomic,
     learn::RoundLearner,
     metrics::{read_rows, truncate_rows, CsvLog},
     plot::{line_plot, Series},
-    write_atomic, Error, Result, RoundStats,
+    trainer::RoundStats,
 };
 
 /// The copy of the config file in the run directory.

@@ -5,7 +5,7 @@ use macfn_bags::Dataset;
 use macfn_flow::{batch::EpisodeData, AgentSpec};
 use macfn_msgs::Task;
 
-use crate::{Error, Result};
+use crate::error::{Error, Result};
 
 /// The per-agent specs (dimensions, action box) of a task.
 pub fn agent_specs(task: &Task) -> Vec<AgentSpec> {

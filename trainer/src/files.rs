@@ -1,6 +1,6 @@
 //! The run directory's files written whole: a reader never sees half a file.
 
-use crate::{Error, Result};
+use crate::error::{Error, Result};
 
 /// Writes `bytes` to `path` through a temporary file and a rename, so a reader
 /// never sees a half-written file.

@@ -11,7 +11,11 @@ use std::path::{Path, PathBuf};
 use macfn_bags::Dataset;
 use macfn_msgs::Task;
 
-use crate::{dataset, trainer::ParentOracle, Result, RoundStats, Trainer};
+use crate::{
+    dataset,
+    error::Result,
+    trainer::{ParentOracle, RoundStats, Trainer},
+};
 
 /// A learner of the round loop. `version` is the number of updates behind the current
 /// policies (the version the agents report); `save` writes the policy files the agents run,

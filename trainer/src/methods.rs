@@ -8,7 +8,13 @@ use macfn_baselines::{BaselineConfig, Family, Method as Baseline, KIND_ACTOR, KI
 use macfn_flow::header::KIND_FLOW;
 use macfn_msgs::Task;
 
-use crate::{learn::RoundLearner, BaselineTrainer, Error, Result, TrainConfig, Trainer};
+use crate::{
+    baseline::BaselineTrainer,
+    config::TrainConfig,
+    error::{Error, Result},
+    learn::RoundLearner,
+    trainer::Trainer,
+};
 
 /// What a method trains: MACFN's flows, or one of the baselines.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]

@@ -7,7 +7,10 @@ use std::{fs::File, marker::PhantomData, path::Path};
 
 use serde::{de::DeserializeOwned, Deserialize, Serialize};
 
-use crate::{write_atomic, Error, Result};
+use crate::{
+    error::{Error, Result},
+    files::write_atomic,
+};
 
 /// One flow update (`updates.csv`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

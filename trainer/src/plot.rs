@@ -4,7 +4,7 @@ use std::path::Path;
 
 use plotters::prelude::*;
 
-use crate::{Error, Result};
+use crate::error::{Error, Result};
 
 /// One named curve.
 pub struct Series<'a> {

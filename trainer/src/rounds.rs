@@ -29,10 +29,11 @@ use tracing::{info, warn};
 use crate::{
     dataset,
     diversity::{self, Distinct},
+    error::{Error, Result},
+    files::write_atomic,
     learn::RoundLearner,
     metrics::{truncate_rows, CsvLog, RoundRow},
     plot::{line_plot, Series},
-    write_atomic, Error, Result,
 };
 
 /// The greedy test returns of a run before its training (JSON list), kept for its resumes. In a

@@ -12,9 +12,10 @@ use rand_chacha::ChaCha8Rng;
 use crate::{
     config::TrainConfig,
     dataset,
+    error::{Error, Result},
+    files::write_atomic,
     metrics::{read_rows, truncate_rows, CsvLog, UpdateRow},
     plot::{line_plot, Series},
-    write_atomic, Error, Result,
 };
 
 /// Summary of one round of updates.

@@ -68,7 +68,7 @@ impl Now {
 #[derive(Debug, thiserror::Error)]
 pub enum Error {
     #[error(transparent)]
-    Bag(#[from] crate::Error),
+    Bag(#[from] crate::error::Error),
     #[error("{path}: {source}")]
     Io { path: PathBuf, source: std::io::Error },
     #[error("record options: {field}: {detail}")]

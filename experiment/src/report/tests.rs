@@ -1,6 +1,7 @@
 use std::path::Path;
 
 use super::*;
+use crate::grid::RunSpec;
 use crate::runner::{SpecFile, SPEC_FILE};
 
 const GRID: &str = r#"
