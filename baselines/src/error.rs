@@ -14,9 +14,32 @@ pub enum Error {
         /// The parser's message.
         reason: String,
     },
-    /// An episode that does not fit the agents or the state.
-    #[error("episode: {0}")]
-    Episode(String),
+    /// An episode whose global states are not one per state of the episode.
+    #[error("episode: {transitions} transitions need {} global states, got {states}", transitions + 1)]
+    States {
+        /// Transitions of the episode.
+        transitions: usize,
+        /// Global states given.
+        states: usize,
+    },
+    /// A global state of the wrong width or with a non-finite value.
+    #[error("episode: the global state at t={t} is not {dim} finite values: {values:?}")]
+    State {
+        /// Its step.
+        t: usize,
+        /// The state width.
+        dim: usize,
+        /// What it holds.
+        values: Vec<f32>,
+    },
+    /// An episode of another number of agents than the learner's.
+    #[error("episode: {got} agents, the learner has {agents}")]
+    Agents {
+        /// The learner's agents.
+        agents: usize,
+        /// The episode's.
+        got: usize,
+    },
     /// Training asked for before the replay holds a transition.
     #[error("replay buffer is empty: add episodes before training")]
     EmptyReplay,

@@ -114,13 +114,13 @@ impl Replay {
     /// against the agents first (nothing is added on error).
     pub fn push_episode(&mut self, ep: &EpisodeData, states: &[Vec<f32>]) -> Result<()> {
         let dims: Vec<(usize, usize)> = self.dims.iter().map(|d| (d.obs, d.act)).collect();
-        ep.validate(&dims, 0).map_err(|e| Error::Episode(e.to_string()))?;
+        ep.validate(&dims, 0)?;
         let t_len = ep.len();
         if states.len() != t_len + 1 {
-            return Err(Error::Episode(format!("{t_len} transitions need {} global states, got {}", t_len + 1, states.len())));
+            return Err(Error::States { transitions: t_len, states: states.len() });
         }
         if let Some((t, s)) = states.iter().enumerate().find(|(_, s)| s.len() != self.state_dim || s.iter().any(|x| !x.is_finite())) {
-            return Err(Error::Episode(format!("state at t={t}: need {} finite values, got {s:?}", self.state_dim)));
+            return Err(Error::State { t, dim: self.state_dim, values: s.clone() });
         }
         for t in 0..t_len {
             self.push(t, ep, states);

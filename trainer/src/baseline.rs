@@ -250,7 +250,7 @@ impl RoundLearner for BaselineTrainer {
         let learner = self.learner_mut()?;
         for (e, ep) in data.episodes.iter().zip(dataset::episodes(data)) {
             let states: Vec<Vec<f32>> = e.states.iter().map(|s| s.iter().map(|&x| x as f32).collect()).collect();
-            learner.add_episode(&ep, &states).map_err(|err| Error::Mismatch(format!("{}: episode {}: {err}", path.display(), e.episode)))?;
+            learner.add_episode(&ep, &states).map_err(|source| Error::Episode { bag: path.display().to_string(), episode: e.episode, source })?;
         }
         if !known {
             self.bags.push(path.display().to_string());
@@ -327,7 +327,7 @@ impl RoundLearner for BaselineTrainer {
         let learner = self.learner_mut()?;
         write_atomic(&dir.join(CHECKPOINT), &learner.to_bytes())?;
         let state = BaselineState { method, seed, version: learner.version(), env_steps: learner.env_steps(), bags, task };
-        let text = serde_json::to_string_pretty(&state).map_err(|e| Error::Mismatch(format!("the baseline state does not serialise: {e}")))?;
+        let text = serde_json::to_string_pretty(&state).map_err(|e| Error::Serialise { what: "the baseline state", detail: e.to_string() })?;
         write_atomic(&dir.join(STATE), text.as_bytes())
     }
 

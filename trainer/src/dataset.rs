@@ -40,9 +40,6 @@ pub fn episodes(data: &Dataset) -> Vec<EpisodeData> {
 pub fn check_task(trainer_task: &Task, data: &Dataset) -> Result<()> {
     match trainer_task.difference(&data.task) {
         None => Ok(()),
-        Some((field, ours, theirs)) => Err(Error::Mismatch(format!(
-            "the bags are of another task than the trainer's: {field} is {theirs} in the bags, {ours} in the trainer ({})",
-            trainer_task.task
-        ))),
+        Some((field, ours, theirs)) => Err(Error::TaskMismatch { task: trainer_task.task.clone(), field, bags: theirs, trainer: ours }),
     }
 }

@@ -5,8 +5,12 @@
 pub enum Error {
     #[error("no complete episodes to train on ({0})")]
     NoEpisodes(String),
-    #[error("dataset does not fit the trainer: {0}")]
-    Mismatch(String),
+    #[error("the bags are of another task than the trainer's ({task}): {field} is {bags} in the bags, {trainer} in the trainer")]
+    TaskMismatch { task: String, field: &'static str, bags: String, trainer: String },
+    #[error("{bag}: episode {episode}: {source}")]
+    Episode { bag: String, episode: u64, source: macfn_baselines::Error },
+    #[error("{what} does not serialise: {detail}")]
+    Serialise { what: &'static str, detail: String },
     #[error("training diverged at update {update}: {what}")]
     Diverged { update: u64, what: String },
     #[error(transparent)]

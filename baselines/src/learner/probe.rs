@@ -33,8 +33,11 @@ impl BaselineLearner {
     pub fn probe(&self, ep: &EpisodeData, states: &[Vec<f32>]) -> Result<Probe> {
         let n = self.task.agents.len();
         let t_len = ep.len();
-        if ep.obs.len() != n || states.len() != t_len + 1 {
-            return Err(Error::Episode(format!("probe: {} agents and {} states for {t_len} transitions", ep.obs.len(), states.len())));
+        if ep.obs.len() != n {
+            return Err(Error::Agents { agents: n, got: ep.obs.len() });
+        }
+        if states.len() != t_len + 1 {
+            return Err(Error::States { transitions: t_len, states: states.len() });
         }
         let scale = |v: &[f32], d: Option<&Vec<f32>>| -> Vec<f32> {
             match d {
