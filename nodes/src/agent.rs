@@ -32,7 +32,66 @@ pub fn node_name(id: usize) -> String {
     format!("macfn_agent_{id}")
 }
 
-/// Options of `macfn agent`. The settings marked "(ROS parameter)" can also come from
+/// One of the agent's ROS parameters: set by `--ros-args -p name:=value` or a params file,
+/// overridden by the flag of the same name, its default otherwise. Declaring, resolving and
+/// listing read [`PARAMS`], and each flag's `--help` is its entry's.
+#[derive(Debug)]
+pub struct Param {
+    pub name: &'static str,
+    pub kind: Kind,
+    /// The flag's and the parameter's help, its default said.
+    pub help: &'static str,
+}
+
+/// What a [`Param`] takes.
+#[derive(Debug)]
+pub enum Kind {
+    /// An integer of at least `min`.
+    Integer {
+        min: i64,
+    },
+    Bool,
+    /// A file name (empty: none).
+    Path,
+    /// One of these names.
+    Choice(&'static [&'static str]),
+}
+
+const K: Param =
+    Param { name: "k", kind: Kind::Integer { min: 1 }, help: "Uniform candidate actions evaluated per decision [default: 1000] (ROS parameter `k`)" };
+const GREEDY: Param = Param {
+    name: "greedy",
+    kind: Kind::Bool,
+    help: "Always take the candidate with the largest flow (evaluation), whatever mode the episode announces (ROS parameter `greedy`)",
+};
+const SEED: Param =
+    Param { name: "seed", kind: Kind::Integer { min: 0 }, help: "Seed of the candidate and sampling RNG [default: the agent id] (ROS parameter `seed`)" };
+const WEIGHTS: Param =
+    Param { name: "weights", kind: Kind::Path, help: "Weights file to start with; a policy published later replaces it (ROS parameter `weights`)" };
+const BF16: Param = Param {
+    name: "bf16",
+    kind: Kind::Bool,
+    help: "Run the decision's 256-wide hidden layers in bf16 on AMX tiles (inputs rounded to bf16, f32 accumulation): about 2x faster at K = 1000 \
+           (BENCHMARKS.md), with a sampling distribution tested against f32's; falls back to f32, with a warning, on a CPU without AMX-BF16 \
+           (ROS parameter `bf16`)",
+};
+const THREADS: Param = Param {
+    name: "threads",
+    kind: Kind::Integer { min: 1 },
+    help: "Threads of one decision's forward pass [default: 1]: several agents usually share a host, and one thread per agent avoids them \
+           fighting over cores (ROS parameter `threads`)",
+};
+const OBS_RELIABILITY: Param = Param {
+    name: "obs_reliability",
+    kind: Kind::Choice(&["reliable", "best_effort"]),
+    help: "Reliability of the observation subscription [default: reliable]; the standard \
+           `qos_overrides.<observation topic>.subscription.reliability` wins over it (ROS parameter only)",
+};
+
+/// The ROS parameters the agent declares (besides the `qos_overrides` one of its observation topic).
+pub const PARAMS: [&Param; 7] = [&K, &GREEDY, &SEED, &WEIGHTS, &BF16, &THREADS, &OBS_RELIABILITY];
+
+/// Options of `macfn agent`. The settings of [`PARAMS`] can also come from
 /// `--ros-args -p name:=value` or a params file; a flag given here wins over the parameter,
 /// the parameter over the default.
 #[derive(Debug, Clone, clap::Args)]
@@ -40,28 +99,17 @@ pub struct AgentArgs {
     /// Index of this agent (topics `/agent_<id>/...`), from 0.
     #[arg(long)]
     pub id: usize,
-    /// Number of uniform candidate actions evaluated per decision [default: 1000] (ROS parameter `k`).
-    #[arg(long)]
+    #[arg(long, help = K.help)]
     pub k: Option<usize>,
-    /// Always take the candidate with the largest flow (evaluation), whatever
-    /// mode the episode announces (ROS parameter `greedy`).
-    #[arg(long)]
+    #[arg(long, help = GREEDY.help)]
     pub greedy: bool,
-    /// Seed of the candidate and sampling RNG (default: the agent id) (ROS parameter `seed`).
-    #[arg(long)]
+    #[arg(long, help = SEED.help)]
     pub seed: Option<u64>,
-    /// Weights file to start with (a policy published later replaces it) (ROS parameter `weights`).
-    #[arg(long)]
+    #[arg(long, help = WEIGHTS.help)]
     pub weights: Option<PathBuf>,
-    /// Threads of one decision's forward pass [default: 1]: several agents usually
-    /// share a host, and one thread per agent avoids them fighting over cores (ROS parameter `threads`).
-    #[arg(long)]
+    #[arg(long, help = THREADS.help)]
     pub threads: Option<usize>,
-    /// Run the decision's 256-wide hidden layers in bf16 on AMX tiles (inputs rounded
-    /// to bf16, f32 accumulation): about 2x faster at K = 1000 (BENCHMARKS.md), with a
-    /// sampling distribution tested against f32's in macfn-flow. Falls back to f32, with
-    /// a warning, on a CPU without AMX-BF16 (ROS parameter `bf16`).
-    #[arg(long, env = "MACFN_BF16")]
+    #[arg(long, env = "MACFN_BF16", help = BF16.help)]
     pub bf16: bool,
 }
 
@@ -79,14 +127,37 @@ pub struct AgentSettings {
     pub obs_reliability: Reliability,
 }
 
-/// The ROS parameters the agent declares (besides the `qos_overrides` one of its observation topic).
-pub const AGENT_PARAMETERS: [&str; 7] = ["k", "greedy", "seed", "weights", "bf16", "threads", "obs_reliability"];
+impl Param {
+    /// The value of this parameter in `params` (`key` its name there), checked against its kind.
+    fn get<'a>(&self, params: &'a BTreeMap<String, ParamValue>, key: &str) -> Result<Option<&'a ParamValue>> {
+        let Some(v) = params.get(key) else { return Ok(None) };
+        let fits = match (&self.kind, v) {
+            (Kind::Integer { min }, ParamValue::Integer(i)) => i >= min,
+            (Kind::Bool, ParamValue::Bool(_)) | (Kind::Path, ParamValue::String(_)) => true,
+            (Kind::Choice(names), ParamValue::String(s)) => names.contains(&s.as_str()),
+            _ => false,
+        };
+        if !fits {
+            let want = match &self.kind {
+                Kind::Integer { min } => format!("an integer >= {min}"),
+                Kind::Bool => "a bool".to_owned(),
+                Kind::Path => "a file name".to_owned(),
+                Kind::Choice(names) => format!("one of {}", names.join(", ")),
+            };
+            anyhow::bail!("parameter {key}: {v} is not {want}");
+        }
+        Ok(Some(v))
+    }
 
-fn reliability_of(name: &str, v: &ParamValue) -> Result<Reliability> {
-    match v {
-        ParamValue::String(s) if s == "reliable" => Ok(Reliability::Reliable),
-        ParamValue::String(s) if s == "best_effort" => Ok(Reliability::BestEffort),
-        other => anyhow::bail!("parameter {name}: {other} is not reliable or best_effort"),
+    fn integer(&self, params: &BTreeMap<String, ParamValue>) -> Result<Option<i64>> {
+        Ok(match self.get(params, self.name)? {
+            Some(ParamValue::Integer(i)) => Some(*i),
+            _ => None,
+        })
+    }
+
+    fn boolean(&self, params: &BTreeMap<String, ParamValue>) -> Result<bool> {
+        Ok(matches!(self.get(params, self.name)?, Some(ParamValue::Bool(true))))
     }
 }
 
@@ -95,49 +166,36 @@ impl AgentSettings {
     /// defaults. The observation's reliability: `qos_overrides.<obs topic>.subscription.reliability`,
     /// else `obs_reliability`, else reliable. Returns the settings and the parameters it did not know.
     pub fn resolve(args: &AgentArgs, params: &BTreeMap<String, ParamValue>, obs_topic: &str) -> Result<(Self, Vec<String>)> {
-        let int = |name: &str, min: i64| -> Result<Option<i64>> {
-            match params.get(name) {
-                None => Ok(None),
-                Some(ParamValue::Integer(i)) if *i >= min => Ok(Some(*i)),
-                Some(other) => anyhow::bail!("parameter {name}: {other} is not an integer >= {min}"),
-            }
-        };
-        let boolean = |name: &str| -> Result<Option<bool>> {
-            match params.get(name) {
-                None => Ok(None),
-                Some(ParamValue::Bool(b)) => Ok(Some(*b)),
-                Some(other) => anyhow::bail!("parameter {name}: {other} is not a bool"),
-            }
-        };
-        let weights = match params.get("weights") {
-            None => None,
-            Some(ParamValue::String(s)) if s.is_empty() => None,
-            Some(ParamValue::String(s)) => Some(PathBuf::from(s)),
-            Some(other) => anyhow::bail!("parameter weights: {other} is not a file name"),
+        let weights = match WEIGHTS.get(params, WEIGHTS.name)? {
+            Some(ParamValue::String(s)) if !s.is_empty() => Some(PathBuf::from(s)),
+            _ => None,
         };
         let qos_prefix = format!("qos_overrides.{obs_topic}.subscription.");
         let reliability_key = format!("{qos_prefix}reliability");
-        let obs_reliability = match (params.get(&reliability_key), params.get("obs_reliability")) {
-            (Some(v), _) => reliability_of(&reliability_key, v)?,
-            (None, Some(v)) => reliability_of("obs_reliability", v)?,
-            (None, None) => Reliability::Reliable,
+        let reliability = match OBS_RELIABILITY.get(params, &reliability_key)? {
+            Some(v) => Some(v),
+            None => OBS_RELIABILITY.get(params, OBS_RELIABILITY.name)?,
+        };
+        let obs_reliability = match reliability {
+            Some(ParamValue::String(s)) if s == "best_effort" => Reliability::BestEffort,
+            _ => Reliability::Reliable,
         };
         let mut unknown = Vec::new();
         for name in params.keys() {
             if name.starts_with(&qos_prefix) && *name != reliability_key {
                 anyhow::bail!("parameter {name}: only the reliability of {obs_topic}'s subscription can be overridden");
             }
-            if !AGENT_PARAMETERS.contains(&name.as_str()) && *name != reliability_key && name != "use_sim_time" {
+            if !PARAMS.iter().any(|p| p.name == name) && *name != reliability_key && name != "use_sim_time" {
                 unknown.push(name.clone());
             }
         }
         let s = AgentSettings {
-            k: args.k.or(int("k", 1)?.map(|v| v as usize)).unwrap_or(1000),
-            greedy: args.greedy || boolean("greedy")?.unwrap_or(false),
-            seed: args.seed.or(int("seed", 0)?.map(|v| v as u64)).unwrap_or(args.id as u64),
+            k: args.k.or(K.integer(params)?.map(|v| v as usize)).unwrap_or(1000),
+            greedy: args.greedy || GREEDY.boolean(params)?,
+            seed: args.seed.or(SEED.integer(params)?.map(|v| v as u64)).unwrap_or(args.id as u64),
             weights: args.weights.clone().or(weights),
-            bf16: args.bf16 || boolean("bf16")?.unwrap_or(false),
-            threads: args.threads.or(int("threads", 1)?.map(|v| v as usize)).unwrap_or(1),
+            bf16: args.bf16 || BF16.boolean(params)?,
+            threads: args.threads.or(THREADS.integer(params)?.map(|v| v as usize)).unwrap_or(1),
             obs_reliability,
         };
         if s.k == 0 || s.threads == 0 {
@@ -146,22 +204,29 @@ impl AgentSettings {
         Ok((s, unknown))
     }
 
+    /// The value in effect of parameter `p`.
+    fn value(&self, p: &Param) -> ParamValue {
+        match p.name {
+            "k" => ParamValue::Integer(self.k as i64),
+            "greedy" => ParamValue::Bool(self.greedy),
+            "seed" => ParamValue::Integer(self.seed as i64),
+            "weights" => ParamValue::String(self.weights.as_ref().map(|p| p.display().to_string()).unwrap_or_default()),
+            "bf16" => ParamValue::Bool(self.bf16),
+            "threads" => ParamValue::Integer(self.threads as i64),
+            _ => ParamValue::String(
+                match self.obs_reliability {
+                    Reliability::Reliable => "reliable",
+                    Reliability::BestEffort => "best_effort",
+                }
+                .to_owned(),
+            ),
+        }
+    }
+
     /// The parameters the node declares, with the values in effect (`use_sim_time` passed on).
     pub fn declared(&self, obs_topic: &str, params: &BTreeMap<String, ParamValue>) -> Vec<(String, ParamValue)> {
-        let rel = match self.obs_reliability {
-            Reliability::Reliable => "reliable",
-            Reliability::BestEffort => "best_effort",
-        };
-        let mut v = vec![
-            ("k".to_owned(), ParamValue::Integer(self.k as i64)),
-            ("greedy".to_owned(), ParamValue::Bool(self.greedy)),
-            ("seed".to_owned(), ParamValue::Integer(self.seed as i64)),
-            ("weights".to_owned(), ParamValue::String(self.weights.as_ref().map(|p| p.display().to_string()).unwrap_or_default())),
-            ("bf16".to_owned(), ParamValue::Bool(self.bf16)),
-            ("threads".to_owned(), ParamValue::Integer(self.threads as i64)),
-            ("obs_reliability".to_owned(), ParamValue::String(rel.to_owned())),
-            (format!("qos_overrides.{obs_topic}.subscription.reliability"), ParamValue::String(rel.to_owned())),
-        ];
+        let mut v: Vec<(String, ParamValue)> = PARAMS.iter().map(|p| (p.name.to_owned(), self.value(p))).collect();
+        v.push((format!("qos_overrides.{obs_topic}.subscription.reliability"), self.value(&OBS_RELIABILITY)));
         if let Some(b @ ParamValue::Bool(_)) = params.get("use_sim_time") {
             v.push(("use_sim_time".to_owned(), b.clone()));
         }
@@ -177,7 +242,8 @@ pub fn run(args: AgentArgs, c: &Contract, setup: &RosSetup) -> Result<()> {
     let contract_obs = c.observation(id);
     let (settings, unknown) = AgentSettings::resolve(&args, &params, &setup.args.remap_topic(&setup.identity, &contract_obs))?;
     if !unknown.is_empty() {
-        warn!(agent = id, ?unknown, "ROS parameters this node does not declare are ignored (it knows {AGENT_PARAMETERS:?})");
+        let known: Vec<&str> = PARAMS.iter().map(|p| p.name).collect();
+        warn!(agent = id, ?unknown, "ROS parameters this node does not declare are ignored (it knows {known:?})");
     }
     let bf16 = settings.bf16 && macfn_flow::par::bf16_available();
     if settings.bf16 && !bf16 {
@@ -312,4 +378,48 @@ fn agent_diagnostics(agent: &Agent, lat: &Latencies, fqn: &str, node: &str, new_
     ];
     values.extend(agent.rejections().by_kind().into_iter().map(|(k, n)| kv(format!("rejected.{k}"), n)));
     diagnostics::array(vec![diagnostics::status(level, format!("{node}: agent {}", agent.id()), message, fqn, values)])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn args() -> AgentArgs {
+        AgentArgs { id: 3, k: None, greedy: false, seed: None, weights: None, threads: None, bf16: false }
+    }
+
+    fn params(kv: &[(&str, ParamValue)]) -> BTreeMap<String, ParamValue> {
+        kv.iter().map(|(k, v)| (k.to_string(), v.clone())).collect()
+    }
+
+    const OBS: &str = "/agent_3/observation";
+
+    #[test]
+    fn every_parameter_of_the_table_is_declared_with_its_default() {
+        let (s, unknown) = AgentSettings::resolve(&args(), &BTreeMap::new(), OBS).unwrap();
+        assert!(unknown.is_empty());
+        assert_eq!((s.k, s.greedy, s.seed, s.threads, s.obs_reliability), (1000, false, 3, 1, Reliability::Reliable));
+        let declared = s.declared(OBS, &BTreeMap::new());
+        for p in PARAMS {
+            let (_, v) = declared.iter().find(|(n, _)| n == p.name).unwrap_or_else(|| panic!("{} not declared", p.name));
+            assert!(p.get(&params(&[(p.name, v.clone())]), p.name).is_ok(), "{}: the declared value {v} fits its kind", p.name);
+        }
+        assert_eq!(declared.len(), PARAMS.len() + 1, "the table and the observation's qos override");
+    }
+
+    #[test]
+    fn flags_win_over_parameters_and_wrong_values_are_refused_by_name() {
+        let p =
+            params(&[("k", ParamValue::Integer(50)), ("seed", ParamValue::Integer(9)), ("greedy", ParamValue::Bool(true)), ("colour", ParamValue::Bool(true))]);
+        let (s, unknown) = AgentSettings::resolve(&AgentArgs { k: Some(7), ..args() }, &p, OBS).unwrap();
+        assert_eq!((s.k, s.seed, s.greedy), (7, 9, true));
+        assert_eq!(unknown, ["colour"]);
+        let e = AgentSettings::resolve(&args(), &params(&[("k", ParamValue::Integer(0))]), OBS).unwrap_err().to_string();
+        assert_eq!(e, "parameter k: 0 (integer) is not an integer >= 1");
+        let e = AgentSettings::resolve(&args(), &params(&[("obs_reliability", ParamValue::String("sometimes".into()))]), OBS).unwrap_err().to_string();
+        assert!(e.contains("one of reliable, best_effort"), "{e}");
+        let qos = format!("qos_overrides.{OBS}.subscription.reliability");
+        let p = params(&[(qos.as_str(), ParamValue::String("best_effort".into())), ("obs_reliability", ParamValue::String("reliable".into()))]);
+        assert_eq!(AgentSettings::resolve(&args(), &p, OBS).unwrap().0.obs_reliability, Reliability::BestEffort, "the standard override wins");
+    }
 }
