@@ -52,7 +52,11 @@ impl Method {
 impl std::str::FromStr for Method {
     type Err = Error;
     fn from_str(s: &str) -> Result<Self> {
-        Method::ALL.into_iter().find(|m| m.name() == s).ok_or_else(|| Error::Config(format!("unknown method {s:?} (iddpg, maddpg, covdn, comix, facmac)")))
+        Method::ALL.into_iter().find(|m| m.name() == s).ok_or_else(|| Error::UnknownName {
+            what: "method",
+            name: s.into(),
+            known: "iddpg, maddpg, covdn, comix, facmac",
+        })
     }
 }
 
@@ -186,7 +190,7 @@ impl Family {
 impl std::str::FromStr for Family {
     type Err = Error;
     fn from_str(s: &str) -> Result<Self> {
-        Family::ALL.into_iter().find(|f| f.name() == s).ok_or_else(|| Error::Config(format!("unknown settings family {s:?} (mpe, mamujoco)")))
+        Family::ALL.into_iter().find(|f| f.name() == s).ok_or_else(|| Error::UnknownName { what: "settings family", name: s.into(), known: "mpe, mamujoco" })
     }
 }
 
@@ -238,23 +242,23 @@ impl BaselineConfig {
 
     /// Error naming the first value that cannot work.
     pub fn validate(&self) -> Result<()> {
-        let bad = |m: String| Err(Error::Config(format!("{}: {m}", self.method.name())));
+        let bad = |setting: &'static str, m: String| Err(Error::Config { setting, problem: format!("{m} ({})", self.method.name()) });
         for (name, v) in [("lr", self.lr), ("critic_lr", self.critic_lr), ("adam_eps", self.adam_eps), ("grad_norm_clip", self.grad_norm_clip)] {
             if !(v.is_finite() && v > 0.0) {
-                return bad(format!("{name} = {v} must be finite and > 0"));
+                return bad(name, format!("{v} must be finite and > 0"));
             }
         }
         if !(0.0..=1.0).contains(&self.gamma) {
-            return bad(format!("gamma = {} must be in [0, 1]", self.gamma));
+            return bad("gamma", format!("{} must be in [0, 1]", self.gamma));
         }
         if !(self.tau > 0.0 && self.tau <= 1.0) {
-            return bad(format!("tau = {} must be in (0, 1]", self.tau));
+            return bad("tau", format!("{} must be in (0, 1]", self.tau));
         }
         if self.batch_episodes == 0 || self.buffer_episodes == 0 {
-            return bad(format!("batch_episodes {} and buffer_episodes {} must be >= 1", self.batch_episodes, self.buffer_episodes));
+            return bad("batch_episodes", format!("batch_episodes {} and buffer_episodes {} must be >= 1", self.batch_episodes, self.buffer_episodes));
         }
         if self.hidden.is_empty() || self.hidden.contains(&0) {
-            return bad(format!("hidden {:?} needs at least one layer and no zero width", self.hidden));
+            return bad("hidden", format!("{:?} needs at least one layer and no zero width", self.hidden));
         }
         let e = &self.exploration;
         let finite = e.act_noise.is_finite()
@@ -263,28 +267,31 @@ impl BaselineConfig {
             && self.actor_reg_pre_tanh.is_finite()
             && self.actor_reg_pre_tanh >= 0.0;
         if !(finite && e.act_noise >= 0.0 && e.act_noise_final >= 0.0) {
-            return bad(format!(
-                "act_noise {} / act_noise_final {} must be finite and >= 0, actor_reg {} finite, actor_reg_pre_tanh {} finite and >= 0",
-                e.act_noise, e.act_noise_final, self.actor_reg, self.actor_reg_pre_tanh
-            ));
+            return bad(
+                "exploration",
+                format!(
+                    "act_noise {} / act_noise_final {} must be finite and >= 0, actor_reg {} finite, actor_reg_pre_tanh {} finite and >= 0",
+                    e.act_noise, e.act_noise_final, self.actor_reg, self.actor_reg_pre_tanh
+                ),
+            );
         }
         if self.shared_critic && !matches!(self.method, Method::Iddpg | Method::Facmac) {
-            return bad("shared_critic applies to IDDPG and FACMAC (per-agent critics that are not deployed)".into());
+            return bad("shared_critic", "applies to IDDPG and FACMAC (per-agent critics that are not deployed)".into());
         }
         let needs_cem = !self.method.has_actor();
         match (&self.cem, needs_cem) {
-            (None, true) => return bad("needs a [cem] table".into()),
-            (Some(_), false) => return bad("has an actor; a [cem] table would be ignored".into()),
+            (None, true) => return bad("cem", "needs a [cem] table".into()),
+            (Some(_), false) => return bad("cem", "has an actor; a [cem] table would be ignored".into()),
             (Some(c), true) if c.samples < 2 || c.elites < 2 || c.elites > c.samples || c.iterations == 0 => {
-                return bad(format!("cem {c:?}: need 2 <= elites <= samples and iterations >= 1"))
+                return bad("cem", format!("{c:?}: need 2 <= elites <= samples and iterations >= 1"))
             }
             _ => {}
         }
         match (&self.qmix, self.method.uses_qmix()) {
-            (None, true) => return bad("needs a [qmix] table".into()),
-            (Some(_), false) => return bad("does not use QMIX; a [qmix] table would be ignored".into()),
+            (None, true) => return bad("qmix", "needs a [qmix] table".into()),
+            (Some(_), false) => return bad("qmix", "does not use QMIX; a [qmix] table would be ignored".into()),
             (Some(q), true) if q.embed_dim == 0 || !(1..=2).contains(&q.hypernet_layers) || q.hypernet_embed == 0 => {
-                return bad(format!("qmix {q:?}: need embed_dim >= 1, hypernet_layers 1 or 2, hypernet_embed >= 1"))
+                return bad("qmix", format!("{q:?}: need embed_dim >= 1, hypernet_layers 1 or 2, hypernet_embed >= 1"))
             }
             _ => {}
         }
@@ -345,8 +352,8 @@ mod tests {
     #[test]
     fn bad_configs_are_refused_with_the_value() {
         let (_, text) = BaselineConfig::reference_file(Family::Mpe, Method::Comix);
-        let e = BaselineConfig::from_toml(&text.replace("gamma = 0.85", "gamma = 1.5"), "x.toml").unwrap_err().to_string();
-        assert!(e.contains("gamma = 1.5"), "{e}");
+        let e = BaselineConfig::from_toml(&text.replace("gamma = 0.85", "gamma = 1.5"), "x.toml").unwrap_err();
+        assert!(matches!(&e, Error::Config { setting: "gamma", problem } if problem.contains("1.5")), "{e}");
         let e = BaselineConfig::from_toml(&format!("{text}\nsurprise = 1\n"), "x.toml").unwrap_err().to_string();
         assert!(e.contains("x.toml") && e.contains("surprise"), "{e}");
         let cut = text.split("[qmix]").next().unwrap();

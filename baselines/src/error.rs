@@ -3,9 +3,32 @@
 /// Errors from configurations, replay data, learners and policy files.
 #[derive(Debug, thiserror::Error)]
 pub enum Error {
-    /// A configuration value that cannot work.
-    #[error("invalid baseline configuration: {0}")]
-    Config(String),
+    /// A configuration or task value that cannot work.
+    #[error("invalid baseline configuration: {setting}: {problem}")]
+    Config {
+        /// The setting's name as the TOML file or the task spells it (`lr`, `cem`, `obs_scale`, ...).
+        setting: &'static str,
+        /// What is wrong with its value.
+        problem: String,
+    },
+    /// A method or settings-family name that is not one of the known ones.
+    #[error("unknown {what} {name:?} ({known})")]
+    UnknownName {
+        /// What was named (`method`, `settings family`).
+        what: &'static str,
+        /// The name given.
+        name: String,
+        /// The names known.
+        known: &'static str,
+    },
+    /// An agent index past the task's agents.
+    #[error("agent {agent} out of range (the task has {agents})")]
+    NoAgent {
+        /// The index asked for.
+        agent: usize,
+        /// The task's agents.
+        agents: usize,
+    },
     /// A configuration file that does not parse.
     #[error("baseline configuration {path}: {reason}")]
     ConfigFile {
@@ -90,8 +113,13 @@ pub enum Error {
         cem: crate::config::CemConfig,
     },
     /// A learner checkpoint that is truncated, damaged or not one.
-    #[error("baseline checkpoint: {0}")]
-    Checkpoint(String),
+    #[error("baseline checkpoint: {part}: {problem}")]
+    Checkpoint {
+        /// The part that is wrong (`file`, `metadata field "config"`, `tensor "critic0.w0"`, ...).
+        part: String,
+        /// What is wrong with it.
+        problem: String,
+    },
     /// A flow policy file, or a flow-policy check, failed.
     #[error(transparent)]
     Flow(#[from] macfn_flow::Error),

@@ -151,29 +151,35 @@ impl BaselineLearner {
     pub fn new(task: TaskSpec, config: BaselineConfig, seed: u64) -> Result<Self> {
         config.validate()?;
         if task.agents.is_empty() {
-            return Err(Error::Config("no agents".into()));
+            return Err(Error::Config { setting: "agents", problem: "the task has none".into() });
         }
         for (i, a) in task.agents.iter().enumerate() {
             if a.obs_dim == 0 || a.act_dim == 0 || a.action_low.len() != a.act_dim || a.action_high.len() != a.act_dim {
-                return Err(Error::Config(format!("agent {i}: obs_dim {}, act_dim {}, box {:?}..{:?}", a.obs_dim, a.act_dim, a.action_low, a.action_high)));
+                return Err(Error::Config {
+                    setting: "agents",
+                    problem: format!("agent {i}: obs_dim {}, act_dim {}, box {:?}..{:?}", a.obs_dim, a.act_dim, a.action_low, a.action_high),
+                });
             }
             macfn_flow::sample::check_box(&a.action_low, &a.action_high)?;
         }
         if task.state_dim == 0 {
-            return Err(Error::Config("state_dim must be >= 1".into()));
+            return Err(Error::Config { setting: "state_dim", problem: "must be >= 1".into() });
         }
         if !task.state_scale.is_empty() && (task.state_scale.len() != task.state_dim || task.state_scale.iter().any(|x| !(x.is_finite() && *x > 0.0))) {
-            return Err(Error::Config(format!("state_scale {:?}: need state_dim = {} finite divisors > 0, or none", task.state_scale, task.state_dim)));
+            return Err(Error::Config {
+                setting: "state_scale",
+                problem: format!("{:?}: need state_dim = {} finite divisors > 0, or none", task.state_scale, task.state_dim),
+            });
         }
         let n = task.agents.len();
         if !task.obs_scale.is_empty() {
             let ok = task.obs_scale.len() == n
                 && task.obs_scale.iter().zip(&task.agents).all(|(s, a)| s.len() == a.obs_dim && s.iter().all(|x| x.is_finite() && *x > 0.0));
             if !ok {
-                return Err(Error::Config(format!(
-                    "obs_scale {:?}: need one finite divisor > 0 per observation dimension of every agent, or none",
-                    task.obs_scale
-                )));
+                return Err(Error::Config {
+                    setting: "obs_scale",
+                    problem: format!("{:?}: need one finite divisor > 0 per observation dimension of every agent, or none", task.obs_scale),
+                });
             }
         }
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
@@ -190,10 +196,13 @@ impl BaselineLearner {
         } else if config.shared_critic {
             let a = &task.agents[0];
             if let Some((i, b)) = task.agents.iter().enumerate().find(|(_, b)| b.obs_dim != a.obs_dim || b.act_dim != a.act_dim) {
-                return Err(Error::Config(format!(
-                    "shared_critic needs agents of one width: agent 0 has obs {} / action {}, agent {i} obs {} / action {}",
-                    a.obs_dim, a.act_dim, b.obs_dim, b.act_dim
-                )));
+                return Err(Error::Config {
+                    setting: "shared_critic",
+                    problem: format!(
+                        "needs agents of one width: agent 0 has obs {} / action {}, agent {i} obs {} / action {}",
+                        a.obs_dim, a.act_dim, b.obs_dim, b.act_dim
+                    ),
+                });
             }
             vec![QNet::new(a.obs_dim, a.act_dim, h, &mut rng)]
         } else {
@@ -320,7 +329,7 @@ impl BaselineLearner {
 
     /// The deployable policy of `agent` (actor or CEM utility, with the current exploration).
     pub fn policy(&self, agent: usize) -> Result<BaselinePolicy> {
-        let spec = self.task.agents.get(agent).ok_or_else(|| Error::Config(format!("agent {agent} out of range (have {})", self.task.agents.len())))?;
+        let spec = self.task.agents.get(agent).ok_or(Error::NoAgent { agent, agents: self.task.agents.len() })?;
         let meta = meta_for(
             &self.task.task,
             agent,
@@ -336,7 +345,7 @@ impl BaselineLearner {
         if self.config.method.has_actor() {
             Ok(BaselinePolicy::Actor(ActorPolicy { meta, actor: self.actors[agent].clone() }))
         } else {
-            let cem = self.config.cem.clone().ok_or_else(|| Error::Config("no [cem] settings".into()))?;
+            let cem = self.config.cem.clone().ok_or_else(|| Error::Config { setting: "cem", problem: "no [cem] table".into() })?;
             Ok(BaselinePolicy::Utility(UtilityPolicy { meta, q: self.critics[self.critic_of(agent)].clone(), cem }))
         }
     }

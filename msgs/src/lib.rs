@@ -1,4 +1,4 @@
-//! The messages macfn puts on the wire, and the topic contract.
+//! The messages macfn puts on the wire, the topic contract, and the ROS command-line grammar.
 //!
 //! Only ROS 2 common_interfaces types are used, so any ROS 2 Jazzy install can
 //! echo or record the topics without building this project. Each type here is a
@@ -12,12 +12,14 @@
 //! - [`contract`]: topic names and QoS from `msgs/topics.toml` (shared with the Python bridge).
 //! - [`payload`]: the JSON payloads carried in `std_msgs/String` topics.
 //! - [`task`]: [`Task`], the one validated form of the `TaskInfo` payload.
+//! - [`rosargs`]: the standard `--ros-args` block (remaps, parameters, params files, log levels), parsed as rcl does.
 
 pub mod cdr;
 pub mod contract;
 pub mod error;
 pub mod payload;
 pub mod ros;
+pub mod rosargs;
 pub mod schema;
 pub mod task;
 

@@ -17,6 +17,7 @@ use macfn_flow::par::Engine;
 use macfn_msgs::{
     contract::{Contract, Topic},
     payload::{self, EpisodeEvent},
+    rosargs::ParamValue,
     DiagnosticArray, DiagnosticStatus, JointState, StringMsg, Task, UInt8MultiArray,
 };
 use tracing::{info, warn};
@@ -24,7 +25,6 @@ use tracing::{info, warn};
 use crate::{
     diagnostics::{self, kv, Latencies},
     ros::{next_valid, publish, Reliability, RosNode, RosSetup, Shutdown},
-    rosargs::ParamValue,
 };
 
 /// The default ROS node name of agent `id` (`-r __node:=` renames it).

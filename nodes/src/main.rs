@@ -13,11 +13,13 @@ mod experiment;
 mod launch;
 mod record;
 mod ros;
-mod rosargs;
 mod train;
 
 use clap::{Parser, Subcommand};
-use macfn_msgs::contract::{self, Contract};
+use macfn_msgs::{
+    contract::{self, Contract},
+    rosargs,
+};
 use tracing_subscriber::EnvFilter;
 
 #[derive(Parser)]

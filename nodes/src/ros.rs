@@ -17,7 +17,7 @@ use ros2_client::{
 };
 use serde::{de::DeserializeOwned, Serialize};
 
-use crate::rosargs::{NodeIdentity, ParamValue, RosArgs};
+use macfn_msgs::rosargs::{NodeIdentity, ParamValue, RosArgs};
 
 /// The domain id from `ROS_DOMAIN_ID` (0 when unset), as every ROS 2 process reads it.
 /// ros2-client does not read the variable itself.
@@ -91,7 +91,7 @@ pub struct RosSetup {
 impl RosSetup {
     /// The parameter overrides for this node (`-p`, `--params-file`), by name.
     pub fn parameters(&self) -> Result<BTreeMap<String, ParamValue>> {
-        self.args.parameters_for(&self.identity)
+        Ok(self.args.parameters_for(&self.identity)?)
     }
 }
 

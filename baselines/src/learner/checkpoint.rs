@@ -31,13 +31,13 @@ fn json<T: serde::Serialize>(v: &T) -> String {
     serde_json::to_string(v).unwrap_or_default()
 }
 
-fn bad(m: String) -> Error {
-    Error::Checkpoint(m)
+fn bad(part: impl Into<String>, problem: impl Into<String>) -> Error {
+    Error::Checkpoint { part: part.into(), problem: problem.into() }
 }
 
 fn field<T: serde::de::DeserializeOwned>(meta: &HashMap<String, String>, name: &str) -> Result<T> {
-    let raw = meta.get(name).ok_or_else(|| bad(format!("metadata field {name:?} is missing")))?;
-    serde_json::from_str(raw).map_err(|e| bad(format!("metadata field {name:?} = {raw:?}: {e}")))
+    let raw = meta.get(name).ok_or_else(|| bad(format!("metadata field {name:?}"), "missing"))?;
+    serde_json::from_str(raw).map_err(|e| bad(format!("metadata field {name:?}"), format!("{raw:?}: {e}")))
 }
 
 fn f32_tensor(name: String, xs: &[f32]) -> (String, Vec<usize>, Vec<u8>) {
@@ -45,13 +45,13 @@ fn f32_tensor(name: String, xs: &[f32]) -> (String, Vec<usize>, Vec<u8>) {
 }
 
 fn read_vec(st: &SafeTensors<'_>, name: &str, len: usize) -> Result<Vec<f32>> {
-    let t = st.tensor(name).map_err(|_| bad(format!("missing tensor {name:?}")))?;
+    let t = st.tensor(name).map_err(|_| bad(format!("tensor {name:?}"), "missing"))?;
     if t.dtype() != Dtype::F32 || t.shape() != [len] {
-        return Err(bad(format!("tensor {name:?}: expected F32 [{len}] (one per parameter), got {:?} {:?}", t.dtype(), t.shape())));
+        return Err(bad(format!("tensor {name:?}"), format!("expected F32 [{len}] (one per parameter), got {:?} {:?}", t.dtype(), t.shape())));
     }
     let v: Vec<f32> = t.data().chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect();
     if let Some(i) = v.iter().position(|x| !x.is_finite()) {
-        return Err(bad(format!("tensor {name:?}: value {i} is {}", v[i])));
+        return Err(bad(format!("tensor {name:?}"), format!("value {i} is {}", v[i])));
     }
     Ok(v)
 }
@@ -106,30 +106,31 @@ impl BaselineLearner {
     /// A learner restored from [`BaselineLearner::to_bytes`], with an empty replay (add the
     /// same episodes again); a truncated, damaged or foreign file is an [`Error::Checkpoint`].
     pub fn from_bytes(bytes: &[u8]) -> Result<Self> {
-        let (_, header) = SafeTensors::read_metadata(bytes).map_err(|e| bad(format!("not a safetensors file: {e}")))?;
+        let (_, header) = SafeTensors::read_metadata(bytes).map_err(|e| bad("file", format!("not a safetensors file: {e}")))?;
         let meta = header.metadata().clone().unwrap_or_default();
         match meta.get("format") {
             Some(f) if f == CHECKPOINT_FORMAT => {}
-            other => return Err(bad(format!("metadata field \"format\" is {other:?}, not {CHECKPOINT_FORMAT:?}"))),
+            other => return Err(bad("metadata field \"format\"", format!("{other:?}, not {CHECKPOINT_FORMAT:?}"))),
         }
         match meta.get("format_version") {
             Some(v) if v.trim() == CHECKPOINT_VERSION.to_string() => {}
-            other => return Err(bad(format!("format_version {other:?}: this build reads {CHECKPOINT_VERSION}"))),
+            other => return Err(bad("metadata field \"format_version\"", format!("{other:?}: this build reads {CHECKPOINT_VERSION}"))),
         }
-        let st = SafeTensors::deserialize(bytes).map_err(|e| bad(format!("not a safetensors file: {e}")))?;
+        let st = SafeTensors::deserialize(bytes).map_err(|e| bad("file", format!("not a safetensors file: {e}")))?;
         let config: BaselineConfig = field(&meta, "config")?;
         let task: TaskSpec = field(&meta, "task")?;
         let method: String = meta.get("method").cloned().unwrap_or_default();
         if method != config.method.name() {
-            return Err(bad(format!("metadata method {method:?} does not fit its config's {:?}", config.method.name())));
+            return Err(bad("metadata field \"method\"", format!("{method:?} does not fit its config's {:?}", config.method.name())));
         }
         // The shapes from the config and task; every value from the file.
-        let mut l = BaselineLearner::new(task, config, 0).map_err(|e| bad(format!("its config and task: {e}")))?;
+        let mut l = BaselineLearner::new(task, config, 0).map_err(|e| bad("metadata fields \"config\" and \"task\"", e.to_string()))?;
         let mut count = 0usize;
         let mut load = |name: &str, mlps: Vec<&mut macfn_flow::mlp::Mlp>| -> Result<()> {
             for (k, m) in mlps.into_iter().enumerate() {
                 let sizes = m.sizes().to_vec();
-                *m = read_mlp(&st, &format!("{name}{k}."), &sizes, "from its config and task").map_err(|e| bad(e.to_string()))?;
+                *m =
+                    read_mlp(&st, &format!("{name}{k}."), &sizes, "from its config and task").map_err(|e| bad(format!("networks {name}{k}"), e.to_string()))?;
                 count += 2 * (sizes.len() - 1);
             }
             Ok(())
@@ -143,9 +144,9 @@ impl BaselineLearner {
         let steps: HashMap<String, Vec<u64>> = field(&meta, "adam_steps")?;
         for (name, opt) in [("actor_opt", l.actor_opt.as_mut()), ("critic_opt", Some(&mut l.critic_opt))] {
             let Some(opt) = opt else { continue };
-            let t = steps.get(name).ok_or_else(|| bad(format!("adam_steps has no {name:?}")))?;
+            let t = steps.get(name).ok_or_else(|| bad("metadata field \"adam_steps\"", format!("no {name:?}")))?;
             if t.len() != opt.adams.len() {
-                return Err(bad(format!("adam_steps {name:?} has {} entries, the networks need {}", t.len(), opt.adams.len())));
+                return Err(bad("metadata field \"adam_steps\"", format!("{name:?} has {} entries, the networks need {}", t.len(), opt.adams.len())));
             }
             for (k, (a, &t)) in opt.adams.iter_mut().zip(t).enumerate() {
                 let n = a.m.len();
@@ -156,14 +157,14 @@ impl BaselineLearner {
             }
         }
         if st.len() != count {
-            return Err(bad(format!("{} tensors, the config's networks and optimisers have {count}", st.len())));
+            return Err(bad("tensors", format!("{} of them, the config's networks and optimisers have {count}", st.len())));
         }
         l.version = field(&meta, "version")?;
         l.checkpoint_env_steps = Some(field(&meta, "env_steps")?);
         let seed: [u8; 32] = field(&meta, "rng_seed")?;
         let stream: u64 = field(&meta, "rng_stream")?;
         let pos: String = field(&meta, "rng_word_pos")?;
-        let pos: u128 = pos.parse().map_err(|_| bad(format!("rng_word_pos {pos:?} is not an integer")))?;
+        let pos: u128 = pos.parse().map_err(|_| bad("metadata field \"rng_word_pos\"", format!("{pos:?} is not an integer")))?;
         l.rng = ChaCha8Rng::from_seed(seed);
         l.rng.set_stream(stream);
         l.rng.set_word_pos(pos);
@@ -248,7 +249,7 @@ mod tests {
         assert_eq!(checkpoint_method(b"junk"), None);
         for cut in (0..good.len()).step_by(97) {
             let e = BaselineLearner::from_bytes(&good[..cut]).err().unwrap_or_else(|| panic!("cut at {cut} accepted"));
-            assert!(matches!(e, Error::Checkpoint(_)), "{e}");
+            assert!(matches!(e, Error::Checkpoint { .. }), "{e}");
         }
         let e = BaselineLearner::from_bytes(&l.policy(0).unwrap().to_bytes()).unwrap_err().to_string();
         assert!(e.contains("macfn-baseline-checkpoint") && e.contains("macfn-policy"), "{e}");

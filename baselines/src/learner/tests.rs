@@ -162,10 +162,10 @@ fn a_shared_critic_is_one_network_whose_gradient_sums_every_agents() {
     let mut c = tiny_config(Method::Iddpg);
     c.shared_critic = true;
     let e = BaselineLearner::new(task(), c, 0).unwrap_err().to_string();
-    assert!(e.contains("shared_critic needs agents of one width"), "{e}");
+    assert!(e.contains("shared_critic: needs agents of one width"), "{e}");
     let mut c = tiny_config(Method::Covdn);
     c.shared_critic = true;
-    assert!(c.validate().unwrap_err().to_string().contains("shared_critic applies to IDDPG and FACMAC"));
+    assert!(c.validate().unwrap_err().to_string().contains("shared_critic: applies to IDDPG and FACMAC"));
     // When off, absent from the written copy (as in copies made before the key existed).
     assert!(!tiny_config(Method::Facmac).to_toml().contains("shared_critic"));
     let mut c = tiny_config(Method::Facmac);

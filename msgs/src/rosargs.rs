@@ -16,8 +16,37 @@
 
 use std::{collections::BTreeMap, ffi::OsString, path::PathBuf};
 
-use anyhow::{bail, Context as _, Result};
 use yaml_rust2::{Yaml, YamlLoader};
+
+/// A `--ros-args` block, a parameter value or a params file that cannot be used; the message
+/// names the argument, the file or the parameter, and what is wrong with it.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{0}")]
+pub struct RosArgsError(String);
+
+/// Result with a [`RosArgsError`].
+pub type Result<T> = std::result::Result<T, RosArgsError>;
+
+macro_rules! bail {
+    ($($t:tt)*) => { return Err(RosArgsError(format!($($t)*))) };
+}
+
+/// Puts what was being read in front of an error, "context: error", as the messages nest.
+trait Context<T> {
+    fn with_context<C: std::fmt::Display>(self, context: impl FnOnce() -> C) -> Result<T>;
+}
+
+impl<T, E: std::fmt::Display> Context<T> for std::result::Result<T, E> {
+    fn with_context<C: std::fmt::Display>(self, context: impl FnOnce() -> C) -> Result<T> {
+        self.map_err(|e| RosArgsError(format!("{}: {e}", context())))
+    }
+}
+
+impl<T> Context<T> for Option<T> {
+    fn with_context<C: std::fmt::Display>(self, context: impl FnOnce() -> C) -> Result<T> {
+        self.ok_or_else(|| RosArgsError(context().to_string()))
+    }
+}
 
 /// Starts a ROS argument block.
 pub const ROS_ARGS: &str = "--ros-args";
@@ -126,7 +155,7 @@ pub fn split(args: impl IntoIterator<Item = OsString>) -> Result<(Vec<OsString>,
             let Some(s) = a.to_str() else { bail!("--ros-args: argument {a:?} is not UTF-8") };
             let mut value = |what: &str| -> Result<String> {
                 match it.next() {
-                    Some(v) => v.into_string().map_err(|v| anyhow::anyhow!("--ros-args {s}: {v:?} is not UTF-8")),
+                    Some(v) => v.into_string().map_err(|v| RosArgsError(format!("--ros-args {s}: {v:?} is not UTF-8"))),
                     None => bail!("--ros-args {s} needs {what}"),
                 }
             };
@@ -234,7 +263,7 @@ fn check_name(name: &str) -> Result<()> {
 /// "" for the root namespace.
 pub fn normalise_namespace(ns: &str) -> Result<String> {
     let abs = if ns.starts_with('/') { ns.to_owned() } else { format!("/{ns}") };
-    Ok(macfn_msgs::contract::parse_namespace(&abs)?)
+    crate::contract::parse_namespace(&abs).map_err(|e| RosArgsError(e.to_string()))
 }
 
 fn parse_param_rule(rule: &str) -> Result<ParamRule> {
@@ -254,7 +283,7 @@ fn check_param_name(name: &str) -> Result<()> {
 
 /// A `-p` value as rcl reads it: one YAML scalar or a flow sequence of one type.
 pub fn parse_value(text: &str) -> Result<ParamValue> {
-    let docs = YamlLoader::load_from_str(text).map_err(|e| anyhow::anyhow!("value {text:?} is not YAML: {e}"))?;
+    let docs = YamlLoader::load_from_str(text).map_err(|e| RosArgsError(format!("value {text:?} is not YAML: {e}")))?;
     match docs.as_slice() {
         [] => bail!("empty value (an empty string is '')"),
         [y] => from_yaml(y).with_context(|| format!("value {text:?}")),
@@ -406,7 +435,7 @@ fn key_matches(key: &str, fqn: &str) -> bool {
 
 /// The parameters a params file gives node `id`, sections applied in file order.
 pub fn params_file(text: &str, id: &NodeIdentity) -> Result<BTreeMap<String, ParamValue>> {
-    let docs = YamlLoader::load_from_str(text).map_err(|e| anyhow::anyhow!("not YAML: {e}"))?;
+    let docs = YamlLoader::load_from_str(text).map_err(|e| RosArgsError(format!("not YAML: {e}")))?;
     let mut out = BTreeMap::new();
     let Some(doc) = docs.first() else { return Ok(out) };
     let Yaml::Hash(nodes) = doc else { bail!("the top level must map node names (e.g. /**) to their ros__parameters") };
@@ -450,7 +479,7 @@ fn flatten(y: &Yaml, prefix: &str, out: &mut BTreeMap<String, ParamValue>) -> Re
 pub const DEFAULT_LOG: &str = "info,rustdds=off,ros2_client=warn";
 
 /// The tracing targets of this project's crates.
-const OUR_TARGETS: [&str; 5] = ["macfn", "macfn_msgs", "macfn_bags", "macfn_flow", "macfn_trainer"];
+const OUR_TARGETS: [&str; 8] = ["macfn", "macfn_msgs", "macfn_bags", "macfn_flow", "macfn_baselines", "macfn_agent", "macfn_trainer", "macfn_sims"];
 
 impl RosArgs {
     /// The tracing filter the `--log-level` rules ask for (`None` when there are none, or
@@ -540,7 +569,7 @@ mod tests {
         let (_, ros) = split(args("a --ros-args --log-level warn --log-level agent:=debug --log-level rustdds:=info")).unwrap();
         let d = ros.log_directives("agent").unwrap();
         assert!(d.starts_with("warn,rustdds=off,ros2_client=warn,macfn=debug,"), "{d}");
-        assert!(d.ends_with("macfn_trainer=debug,rustdds=info"), "{d}");
+        assert!(d.ends_with("macfn_agent=debug,macfn_trainer=debug,macfn_sims=debug,rustdds=info"), "{d}");
         assert_eq!(RosArgs::default().log_directives("agent"), None);
         let (_, ros) = split(args("a --ros-args --log-level FATAL --disable-stdout-logs")).unwrap();
         assert_eq!(ros.log_directives("agent").as_deref(), Some("off"));
