@@ -17,6 +17,7 @@ use macfn_msgs::{
     contract::Contract,
     payload::{ActMode, TaskInfo},
 };
+use macfn_trainer::plot::save_png;
 use plotters::prelude::*;
 
 use crate::{bands::PALETTE, Error, Result};
@@ -111,55 +112,55 @@ pub fn last_sampled(bag_dir: &Path, ns: &str, want: usize) -> Result<(TaskInfo, 
 pub fn trajectory_plot(path: &Path, title: &str, panels: &[Panel]) -> Result<()> {
     let err = |e: String| Error::Plot { path: path.display().to_string(), detail: e };
     let rows = panels.len().div_ceil(2).max(1);
-    let root = BitMapBackend::new(path, (900, 440 * rows as u32 + 40)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
-    let root = root.titled(title, ("sans-serif", 20)).map_err(|e| err(e.to_string()))?;
-    let all = panels.iter().flat_map(|p| p.agents.iter().flatten().chain(p.entities.iter().flat_map(|e| &e.1)));
-    let (lo, hi) = all.fold((f64::MAX, f64::MIN), |(lo, hi), &(x, y)| (lo.min(x).min(y), hi.max(x).max(y)));
-    if panels.is_empty() || lo > hi {
-        root.draw(&Text::new("no flow-sampled episodes", (20, 40), ("sans-serif", 18))).map_err(|e| err(e.to_string()))?;
-        return root.present().map_err(|e| err(e.to_string()));
-    }
-    let pad = ((hi - lo) * 0.05).max(0.05);
-    let (lo, hi) = (lo - pad, hi + pad);
-    for (area, p) in root.split_evenly((rows, 2)).iter().zip(panels) {
-        let mut chart = ChartBuilder::on(area)
-            .caption(format!("episode {}: return {:.3}", p.episode, p.ret), ("sans-serif", 16))
-            .margin(10)
-            .x_label_area_size(30)
-            .y_label_area_size(40)
-            .build_cartesian_2d(lo..hi, lo..hi)
-            .map_err(|e| err(e.to_string()))?;
-        chart.configure_mesh().x_desc("x").y_desc("y").draw().map_err(|e| err(e.to_string()))?;
-        let grey = RGBColor(110, 110, 110);
-        for (name, pts) in &p.entities {
-            chart.draw_series(LineSeries::new(pts.clone(), grey.mix(0.5).stroke_width(1))).map_err(|e| err(e.to_string()))?;
-            let last = *pts.last().expect("entities without points were dropped");
-            chart
-                .draw_series(std::iter::once(Rectangle::new(
-                    [(last.0 - pad * 0.3, last.1 - pad * 0.3), (last.0 + pad * 0.3, last.1 + pad * 0.3)],
-                    grey.filled(),
-                )))
+    save_png(path, (900, 440 * rows as u32 + 40), err, |root| {
+        let root = root.titled(title, ("sans-serif", 20)).map_err(|e| err(e.to_string()))?;
+        let all = panels.iter().flat_map(|p| p.agents.iter().flatten().chain(p.entities.iter().flat_map(|e| &e.1)));
+        let (lo, hi) = all.fold((f64::MAX, f64::MIN), |(lo, hi), &(x, y)| (lo.min(x).min(y), hi.max(x).max(y)));
+        if panels.is_empty() || lo > hi {
+            root.draw(&Text::new("no flow-sampled episodes", (20, 40), ("sans-serif", 18))).map_err(|e| err(e.to_string()))?;
+            return Ok(());
+        }
+        let pad = ((hi - lo) * 0.05).max(0.05);
+        let (lo, hi) = (lo - pad, hi + pad);
+        for (area, p) in root.split_evenly((rows, 2)).iter().zip(panels) {
+            let mut chart = ChartBuilder::on(area)
+                .caption(format!("episode {}: return {:.3}", p.episode, p.ret), ("sans-serif", 16))
+                .margin(10)
+                .x_label_area_size(30)
+                .y_label_area_size(40)
+                .build_cartesian_2d(lo..hi, lo..hi)
                 .map_err(|e| err(e.to_string()))?;
-            chart.draw_series(std::iter::once(Text::new(name.clone(), last, ("sans-serif", 12)))).map_err(|e| err(e.to_string()))?;
-        }
-        for (i, path) in p.agents.iter().enumerate() {
-            let c = PALETTE[(i + 1) % PALETTE.len()];
-            let series = chart.draw_series(LineSeries::new(path.clone(), c.stroke_width(2))).map_err(|e| err(e.to_string()))?;
-            series.label(format!("agent {i}")).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], c.stroke_width(2)));
-            if let (Some(&a), Some(&b)) = (path.first(), path.last()) {
-                chart.draw_series([Circle::new(a, 5, c.stroke_width(2)), Circle::new(b, 5, c.filled())]).map_err(|e| err(e.to_string()))?;
+            chart.configure_mesh().x_desc("x").y_desc("y").draw().map_err(|e| err(e.to_string()))?;
+            let grey = RGBColor(110, 110, 110);
+            for (name, pts) in &p.entities {
+                chart.draw_series(LineSeries::new(pts.clone(), grey.mix(0.5).stroke_width(1))).map_err(|e| err(e.to_string()))?;
+                let last = *pts.last().expect("entities without points were dropped");
+                chart
+                    .draw_series(std::iter::once(Rectangle::new(
+                        [(last.0 - pad * 0.3, last.1 - pad * 0.3), (last.0 + pad * 0.3, last.1 + pad * 0.3)],
+                        grey.filled(),
+                    )))
+                    .map_err(|e| err(e.to_string()))?;
+                chart.draw_series(std::iter::once(Text::new(name.clone(), last, ("sans-serif", 12)))).map_err(|e| err(e.to_string()))?;
             }
+            for (i, path) in p.agents.iter().enumerate() {
+                let c = PALETTE[(i + 1) % PALETTE.len()];
+                let series = chart.draw_series(LineSeries::new(path.clone(), c.stroke_width(2))).map_err(|e| err(e.to_string()))?;
+                series.label(format!("agent {i}")).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], c.stroke_width(2)));
+                if let (Some(&a), Some(&b)) = (path.first(), path.last()) {
+                    chart.draw_series([Circle::new(a, 5, c.stroke_width(2)), Circle::new(b, 5, c.filled())]).map_err(|e| err(e.to_string()))?;
+                }
+            }
+            chart
+                .configure_series_labels()
+                .position(SeriesLabelPosition::UpperRight)
+                .background_style(WHITE.mix(0.8))
+                .border_style(BLACK)
+                .draw()
+                .map_err(|e| err(e.to_string()))?;
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperRight)
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .draw()
-            .map_err(|e| err(e.to_string()))?;
-    }
-    root.present().map_err(|e| err(e.to_string()))
+        Ok(())
+    })
 }
 
 #[cfg(test)]

@@ -34,14 +34,35 @@ fn matmul_rate(m: usize, k: usize, n: usize, threads: usize) -> f64 {
     let a = vec![0.5f32; m * k];
     let b = vec![0.25f32; k * n];
     let mut c = vec![0.0f32; m * n];
-    let par = if threads > 1 { gemm::Parallelism::Rayon(threads) } else { gemm::Parallelism::None };
+    let par = if threads > 1 { gemm_common::Parallelism::Rayon(threads) } else { gemm_common::Parallelism::None };
     let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
     let mut times = Vec::new();
     for it in 0..60 {
         let t = Instant::now();
-        // SAFETY: contiguous row-major buffers of exactly the given shapes.
+        // SAFETY: contiguous row-major buffers of exactly the given shapes; the kernel
+        // computes C^T = B^T A^T into the column-major view of C, as the library's own entry does.
         pool.install(|| unsafe {
-            gemm::gemm(m, n, k, c.as_mut_ptr(), 1, n as isize, false, a.as_ptr(), 1, k as isize, b.as_ptr(), 1, n as isize, 0.0, 1.0, false, false, false, par)
+            gemm_f32::gemm::f32::get_gemm_fn()(
+                n,
+                m,
+                k,
+                c.as_mut_ptr(),
+                n as isize,
+                1,
+                false,
+                b.as_ptr(),
+                n as isize,
+                1,
+                a.as_ptr(),
+                k as isize,
+                1,
+                0.0,
+                1.0,
+                false,
+                false,
+                false,
+                par,
+            )
         });
         if it >= 10 {
             times.push(t.elapsed().as_secs_f64());

@@ -1,6 +1,6 @@
-//! Safe wrapper over the `gemm` crate (AVX-512 f32 kernels, optional rayon threading):
+//! Safe wrapper over the `gemm` crates' f32 kernel (`gemm-f32`: AVX2/AVX-512, optional rayon threading):
 //! C = alpha * A B + beta * C, with arbitrary (non-negative) row/column strides, bounds
-//! checked up front. `threads` > 1 lets `gemm` split one product across rayon workers.
+//! checked up front. `threads` > 1 lets the kernel split one product across rayon workers.
 
 /// A strided matrix view: `rows x cols`, element (r, c) at `r * rs + c * cs`.
 #[derive(Clone, Copy)]
@@ -39,27 +39,31 @@ pub(crate) fn gemm_par(m: usize, k: usize, n: usize, alpha: f32, a: Mat<'_>, b: 
     assert!(max_index(m, k, a.rs, a.cs) < a.data.len(), "gemm: A too short");
     assert!(max_index(k, n, b.rs, b.cs) < b.data.len(), "gemm: B too short");
     let isz = |x: usize| x as isize;
-    let par = if threads > 1 { gemm::Parallelism::Rayon(threads) } else { gemm::Parallelism::None };
+    let par = if threads > 1 { gemm_common::Parallelism::Rayon(threads) } else { gemm_common::Parallelism::None };
+    // The f32 kernel of the `gemm` crate, called as `gemm::gemm` calls it for a row-major C:
+    // the kernel prefers a column-major destination, so it computes C^T = B^T A^T (the
+    // operands swapped, every stride transposed). `gemm` itself would also build its c32,
+    // c64 and f64 kernels, which nothing here uses.
     // SAFETY: the asserts above guarantee every index the kernel touches,
     // (m-1)*rs + (k-1)*cs etc., lies inside the borrowed slices; C is a unique
-    // borrow, so it does not alias A or B. `gemm` computes dst = alpha_dst * dst +
+    // borrow, so it does not alias A or B. The kernel computes dst = alpha_dst * dst +
     // beta_prod * lhs rhs, reading dst only when `read_dst`.
     #[allow(unsafe_code)]
     unsafe {
-        gemm::gemm(
-            m,
+        gemm_f32::gemm::f32::get_gemm_fn()(
             n,
+            m,
             k,
             c.as_mut_ptr(),
-            1,
             isz(n),
+            1,
             beta != 0.0,
-            a.data.as_ptr(),
-            isz(a.cs),
-            isz(a.rs),
             b.data.as_ptr(),
-            isz(b.cs),
             isz(b.rs),
+            isz(b.cs),
+            a.data.as_ptr(),
+            isz(a.rs),
+            isz(a.cs),
             beta,
             alpha,
             false,
