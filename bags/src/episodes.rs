@@ -13,22 +13,25 @@ use std::path::{Path, PathBuf};
 use macfn_msgs::payload::{ActMode, EpisodeEvent, EpisodeStatus, TaskInfo};
 use macfn_msgs::Time;
 
-/// Vectors keyed by stamp (ns); a second message at a stamp is recorded in `duplicates`.
+/// Vectors keyed by stamp (ns): every message at a stamp, in file order (a stranger's
+/// malformed message may share a stamp with the run's own).
 #[derive(Debug, Default)]
 pub(crate) struct Series {
-    pub by_stamp: BTreeMap<i64, Vec<f64>>,
-    pub duplicates: BTreeMap<i64, usize>,
+    pub by_stamp: BTreeMap<i64, Vec<Vec<f64>>>,
 }
 
 impl Series {
     pub(crate) fn insert(&mut self, stamp: i64, v: Vec<f64>) {
-        match self.by_stamp.entry(stamp) {
-            std::collections::btree_map::Entry::Occupied(_) => *self.duplicates.entry(stamp).or_insert(0) += 1,
-            std::collections::btree_map::Entry::Vacant(e) => {
-                e.insert(v);
-            }
-        }
+        self.by_stamp.entry(stamp).or_default().push(v);
     }
+}
+
+/// Why `v` is not `dim` finite values, if it is not.
+fn malformed(v: &[f64], dim: usize) -> Option<String> {
+    if v.len() != dim {
+        return Some(format!("has length {} instead of {dim}", v.len()));
+    }
+    v.iter().position(|x| !x.is_finite()).map(|k| format!("has non-finite entry {k} ({})", v[k]))
 }
 
 /// The per-step topics of a run, keyed by stamp.
@@ -39,6 +42,42 @@ pub(crate) struct StepData {
     pub rewards: Series,
     pub obs: BTreeMap<usize, Series>,
     pub actions: BTreeMap<usize, Series>,
+}
+
+impl StepData {
+    /// The messages that are not the task's width of finite values (a stranger's, or a broken
+    /// publisher's): how many, and the first one's topic, stamp and fault. Episodes are built
+    /// from the well-formed messages only; these are skipped.
+    pub(crate) fn malformed(&self, task: &TaskInfo) -> (usize, Option<String>) {
+        let mut series: Vec<(String, &Series, usize)> = vec![("state".into(), &self.states, task.state_dim), ("reward".into(), &self.rewards, 2)];
+        for (i, s) in self.obs.iter().filter(|(i, _)| **i < task.n_agents) {
+            series.push((format!("observation of agent {i}"), s, task.obs_dims[*i]));
+        }
+        for (i, s) in self.actions.iter().filter(|(i, _)| **i < task.n_agents) {
+            series.push((format!("action of agent {i}"), s, task.action_dims[*i]));
+        }
+        let (mut count, mut first) = (0, None);
+        for (what, s, dim) in series {
+            for (stamp, v) in s.by_stamp.iter().flat_map(|(stamp, all)| all.iter().map(move |v| (stamp, v))) {
+                if let Some(why) = malformed(v, dim) {
+                    count += 1;
+                    first.get_or_insert_with(|| format!("{what} at stamp {} {why}", stamp_str(*stamp)));
+                }
+            }
+        }
+        (count, first)
+    }
+
+    /// A warning for `file` if any message is malformed for `task`, and how many are.
+    pub(crate) fn malformed_warning(&self, file: &Path, task: &TaskInfo) -> (usize, Option<String>) {
+        let (n, first) = self.malformed(task);
+        (
+            n,
+            first.map(|first| {
+                format!("{}: {n} step message(s) are not the task's width of finite values and were skipped (the first: {first})", file.display())
+            }),
+        )
+    }
 }
 
 /// Complete episodes from messages as they arrive (sans I/O): feed the episode events and
@@ -194,23 +233,23 @@ fn take(series: Option<&Series>, stamp: i64, dim: usize, what: &str, t: usize, p
         problems.push(format!("{what} missing at t={t} (stamp {s}; topic never seen)"));
         return None;
     };
-    if series.duplicates.contains_key(&stamp) {
-        problems.push(format!("{what} published twice at t={t} (stamp {s})"));
-        return None;
-    }
-    let Some(v) = series.by_stamp.get(&stamp) else {
+    let Some(all) = series.by_stamp.get(&stamp) else {
         problems.push(format!("{what} missing at t={t} (stamp {s})"));
         return None;
     };
-    if v.len() != dim {
-        problems.push(format!("{what} at t={t} has length {} instead of {dim}", v.len()));
-        return None;
+    let mut good = all.iter().filter(|v| malformed(v, dim).is_none());
+    match (good.next(), good.next()) {
+        (Some(v), None) => Some(v.clone()),
+        (Some(_), Some(_)) => {
+            problems.push(format!("{what} published twice at t={t} (stamp {s})"));
+            None
+        }
+        (None, _) => {
+            let why = all.first().and_then(|v| malformed(v, dim)).unwrap_or_default();
+            problems.push(format!("{what} at t={t} {why}"));
+            None
+        }
     }
-    if let Some(k) = v.iter().position(|x| !x.is_finite()) {
-        problems.push(format!("{what} at t={t} has non-finite entry {k} ({})", v[k]));
-        return None;
-    }
-    Some(v.clone())
 }
 
 #[allow(clippy::too_many_arguments)]

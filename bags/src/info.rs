@@ -79,6 +79,7 @@ fn info_of(scan: Scan, contract: &Contract) -> Result<BagInfo> {
     let (mut complete, mut aborted, mut incomplete) = (0, 0, 0);
     let task = match task_of(&scan, contract) {
         Ok(task) => {
+            warnings.extend(scan.steps.malformed_warning(path, &task).1);
             for o in assemble(path, &scan.events, &scan.steps, &task, i64::from(contract.time.step_ns), &mut warnings) {
                 match o {
                     Outcome::Complete(_) => complete += 1,

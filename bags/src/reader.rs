@@ -41,8 +41,9 @@ pub struct Dataset {
     pub skipped_incomplete: usize,
     /// Complete episodes left out by [`ReadOptions::modes`].
     pub skipped_mode: usize,
-    /// Messages that did not decode as their topic's payload, skipped (each file's warnings
-    /// say where); the episodes are built from the well-formed messages.
+    /// Messages that did not decode as their topic's payload, or whose vector is not the
+    /// task's width of finite values, skipped (each file's warnings say where); the episodes
+    /// are built from the well-formed messages.
     pub skipped_undecodable: usize,
     /// One line per skipped-incomplete episode, unclosed file, or oddity.
     pub warnings: Vec<String>,
@@ -133,6 +134,9 @@ impl Acc {
                 break;
             }
         }
+        let (malformed, warning) = scan.steps.malformed_warning(path, task);
+        self.undecodable += malformed;
+        self.warnings.extend(warning);
         for outcome in assemble(path, &scan.events, &scan.steps, task, i64::from(options.contract.time.step_ns), &mut self.warnings) {
             match outcome {
                 Outcome::Complete(e) => {

@@ -121,7 +121,10 @@ impl Out {
     }
 
     /// The malformed messages of [`SyntheticRun::strangers`]: the number written.
-    fn strangers(&mut self, ch_task: u16, ch_ep: u16, step_channels: &[u16]) -> Result<usize> {
+    /// A stranger's malformed messages: episode events and tasks that are no payload, bytes
+    /// that are no CDR, and on every step channel, at `stamp` (the next step's), vectors with
+    /// a NaN or of no length, before the run's own messages of that stamp.
+    fn strangers(&mut self, ch_task: u16, ch_ep: u16, step_channels: &[u16], stamp: Time) -> Result<usize> {
         let texts = ["{not json", "[[[[[[[[", r#"{"event":"start","episode":"one"}"#, "null"];
         for t in texts {
             self.put(ch_ep, &StringMsg::new(t))?;
@@ -132,8 +135,10 @@ impl Out {
         self.put(ch_task, &StringMsg::new("{\"task\": 7}"))?;
         for &ch in step_channels {
             self.put_bytes(ch, &[0, 1, 0, 0, 0xff, 0xff, 0xff])?;
+            self.put(ch, &JointState::with_position(stamp, "stranger", vec![], vec![f64::NAN; 3]))?;
+            self.put(ch, &JointState::with_position(stamp, "stranger", vec![], vec![]))?;
         }
-        Ok(texts.len() + 2 + step_channels.len())
+        Ok(texts.len() + 2 + 3 * step_channels.len())
     }
 }
 
@@ -198,7 +203,7 @@ impl SyntheticRun {
         let mut strangers = 0;
         let step_channels: Vec<u16> = [ch_state, ch_reward].into_iter().chain(ch_obs.iter().copied()).chain(ch_act.iter().copied()).collect();
         if self.strangers {
-            strangers += out.strangers(ch_task, ch_ep, &step_channels)?;
+            strangers += out.strangers(ch_task, ch_ep, &step_channels, Time::new(self.start_sec, 0))?;
         }
         out.put(ch_task, &StringMsg::new(to_json(task)))?;
         let cmd = Command::Run { command: self.command, episodes: self.episodes.len(), mode: ActMode::Sample };
@@ -222,7 +227,7 @@ impl SyntheticRun {
                 out.put(ch_ep, &StringMsg::new(to_json(&ev)))?;
             }
             if self.strangers {
-                strangers += out.strangers(ch_task, ch_ep, &step_channels)?;
+                strangers += out.strangers(ch_task, ch_ep, &step_channels, stamp(0))?;
             }
             let mut ep = Episode {
                 file: path.to_path_buf(),

@@ -2,7 +2,6 @@
 //! latched prologue it starts with, and the size `max_bytes` compares (bytes on disk after
 //! the last finished chunk plus the open chunk, uncompressed).
 
-use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -28,8 +27,8 @@ pub(super) struct OpenBag {
 
 impl OpenBag {
     /// Creates file `index` and writes the latched prologue (`latched`: the newest message of
-    /// each latched topic), so that the file stands alone.
-    pub fn create(opts: &RecordOptions, index: usize, topics: &[Topic], latched: &BTreeMap<usize, Message>, now: Now) -> Result<Self> {
+    /// each publisher on each latched topic, in arrival order), so that the file stands alone.
+    pub fn create(opts: &RecordOptions, index: usize, topics: &[Topic], latched: &[&Message], now: Now) -> Result<Self> {
         let path = opts.file_path(index);
         let mut writer = BagWriter::create(&path, opts.writer)?;
         let mut channels = Vec::new();
@@ -47,7 +46,7 @@ impl OpenBag {
         }
         info!(file = %path.display(), "recording");
         let mut bag = Self { writer, path, sequences: vec![0; channels.len()], channels, messages: 0, prologue: 0, disk_bytes: 0, opened: now.mono };
-        for m in latched.values() {
+        for m in latched {
             bag.write(m, now)?;
         }
         bag.prologue = bag.messages;

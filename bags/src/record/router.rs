@@ -96,8 +96,12 @@ pub struct Router {
     split_since_command: Vec<String>,
     warned_prologue: bool,
     drops: DropCounter,
-    /// The newest message of each latched topic: the prologue of the next file.
-    latched: BTreeMap<usize, Message>,
+    /// The newest message of each publisher on each latched topic, with its arrival number:
+    /// what a late-joining reader of a transient-local topic gets (one per writer, so a
+    /// stranger's message cannot displace the run's own), the prologue of the next file.
+    latched: BTreeMap<(usize, String), (u64, Message)>,
+    /// Messages on latched topics so far (their arrival numbers).
+    latched_arrivals: u64,
     /// Per topic, the newest sim-time stamp received (ns).
     last_stamp: Vec<Option<i64>>,
     last_end: Option<i64>,
@@ -132,7 +136,7 @@ impl Router {
             false => BagMetadata::default(),
         };
         write_metadata_yaml(&opts.out, &bag)?;
-        let current = OpenBag::create(&opts, index, &topics, &BTreeMap::new(), now)?;
+        let current = OpenBag::create(&opts, index, &topics, &[], now)?;
         let lag = topics
             .iter()
             .map(|t| match t.catch_up {
@@ -152,6 +156,7 @@ impl Router {
             warned_prologue: false,
             drops: DropCounter::default(),
             latched: BTreeMap::new(),
+            latched_arrivals: 0,
             last_stamp: vec![None; topics.len()],
             last_end: None,
             bridge_seen: false,
@@ -184,6 +189,13 @@ impl Router {
         self.held.len()
     }
 
+    /// The latched prologue of the next file, in arrival order.
+    fn prologue(&self) -> Vec<&Message> {
+        let mut newest: Vec<&(u64, Message)> = self.latched.values().collect();
+        newest.sort_by_key(|(arrival, _)| *arrival);
+        newest.into_iter().map(|(_, m)| m).collect()
+    }
+
     /// Files cut but not yet closed (waiting for their topics to catch up).
     pub fn closing(&self) -> usize {
         self.closing.len()
@@ -198,7 +210,8 @@ impl Router {
         self.last_message = now.mono;
         self.drops.add(&m, topic);
         if topic.latched {
-            self.latched.insert(m.topic, m.clone());
+            self.latched_arrivals += 1;
+            self.latched.insert((m.topic, m.publisher.clone()), (self.latched_arrivals, m.clone()));
         }
         if let Some(s) = m.stamp {
             let l = &mut self.last_stamp[m.topic];
@@ -355,7 +368,7 @@ impl Router {
     /// the old one for closing.
     fn cut(&mut self, end: Option<i64>, command: Option<u64>, why: &str, now: Now) -> Result<()> {
         self.index += 1;
-        let next = OpenBag::create(&self.opts, self.index, &self.topics, &self.latched, now)?;
+        let next = OpenBag::create(&self.opts, self.index, &self.topics, &self.prologue(), now)?;
         let old = std::mem::replace(&mut self.current, next);
         info!(file = %old.path.display(), next = %self.current.path.display(), reason = why, "starting the next bag file");
         if let Some(b) = self.opts.max_bytes.filter(|b| !self.warned_prologue && self.current.size() >= *b) {

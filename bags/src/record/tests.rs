@@ -73,8 +73,12 @@ impl Rig {
     }
 
     fn send(&mut self, ms: u64, topic: usize, label: &str, stamp: Option<i64>, event: Option<EpisodeEvent>) -> Result<Vec<BagEvent>> {
+        self.send_from("p", ms, topic, label, stamp, event)
+    }
+
+    fn send_from(&mut self, publisher: &str, ms: u64, topic: usize, label: &str, stamp: Option<i64>, event: Option<EpisodeEvent>) -> Result<Vec<BagEvent>> {
         self.seq[topic] += 1;
-        let m = Message { topic, cdr: cdr::encode(&StringMsg::new(label)), stamp, publish_ns: None, seq: self.seq[topic], publisher: "p".into(), event };
+        let m = Message { topic, cdr: cdr::encode(&StringMsg::new(label)), stamp, publish_ns: None, seq: self.seq[topic], publisher: publisher.into(), event };
         let now = self.at(ms);
         self.router.message(m, now)
     }
@@ -317,6 +321,22 @@ fn command_close_lists_the_split_files() -> Result<()> {
     assert_eq!(labels(&fin.files[2])?[..2], ["task", "status b"]);
     assert_eq!(labels(&fin.files[2])?.last().map(String::as_str), Some("done 7"));
     assert_eq!(labels(&fin.last)?, ["task", "status b"]);
+    Ok(())
+}
+
+/// A latched topic with two publishers (the run's bridge and a stranger whose task message is
+/// malformed): every file starts with the newest message of each, as a late-joining reader
+/// gets them, so the stranger's last word does not displace the run's task.
+#[test]
+fn the_prologue_holds_the_newest_message_of_each_publisher() -> Result<()> {
+    let mut r = Rig::new(|o| o.max_duration = Some(Duration::from_secs(1)))?;
+    r.send_from("bridge", 0, TASK, "task", None, None)?;
+    r.send_from("stranger", 10, TASK, "[[[ not a task", None, None)?;
+    r.plain(20, STATUS, "status a")?;
+    r.send_from("stranger", 30, TASK, "{ still not one", None, None)?;
+    assert_eq!(r.episode(1000, 0, 0)?, [split(&r.path(0), 11)]);
+    let (fin, _dir) = r.finish(1100)?;
+    assert_eq!(labels(&fin.files[1])?, ["task", "status a", "{ still not one"]);
     Ok(())
 }
 

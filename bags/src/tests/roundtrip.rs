@@ -43,7 +43,10 @@ fn round_trip_every_field_and_skips_counted() {
     assert!(w.contains("episode 6 (command 1): incomplete: state at t=1 has non-finite"), "{w}");
     assert!(w.contains("episode 7 (command 1): end event without start event"), "{w}");
     assert!(w.contains("episode 9 (command 1): no end event"), "{w}");
-    assert_eq!(ds.warnings.len(), 5, "{w}");
+    // The NaN state is counted once as a malformed message besides the episode it breaks.
+    assert!(w.contains(&format!("{file}: 1 step message(s) are not the task's width of finite values and were skipped (the first: state at stamp 7.010000000 has non-finite entry 1 (NaN))")), "{w}");
+    assert_eq!(ds.skipped_undecodable, 1);
+    assert_eq!(ds.warnings.len(), 6, "{w}");
 
     let sample = read_dataset_with(std::slice::from_ref(&path), &ReadOptions::sample_only()).unwrap();
     assert_eq!(sample.episodes.len(), 3);

@@ -10,6 +10,11 @@
 //!   policy) and after it has the same return in both, to 1e-6 (the twin computes in f64, as the
 //!   bridge does; the agents, the recorder's core, the reader and the trainer are the same code),
 //!   so a fault of the transport (a lost, duplicated or reordered message) shows as a difference.
+//! - The ROS run is fuzzed from an outside participant for the whole of it
+//!   (`tests/py/fuzzer.py`): only malformed messages, on every topic a node subscribes (task,
+//!   episode, command, bag, state, reward, and each agent's observation, action, policy and
+//!   status). Every node refuses and counts them, the recorder records them as they came and the
+//!   reader skips them, so the returns stay those of the unfuzzed in-process run.
 //! - Over ROS the greedy return after training is above the better of the uniform policy and the
 //!   untrained networks (`macfn eval` of the run's `untrained/`), recomputed from the greedy
 //!   episodes in the run's bags and checked against `summary.json`.
@@ -22,7 +27,7 @@ use macfn_sims::{
     offline::{self, Budget, Learn},
     Nav,
 };
-use macfn_tests::{launch, loop_launch, temp_dir, LoopTask};
+use macfn_tests::{loop_launch, temp_dir, LoopTask, Run};
 use macfn_trainer::TrainConfig;
 
 const EVAL_EPISODES: usize = 8;
@@ -74,8 +79,12 @@ fn one_seed(task: &str, agents: usize, rounds: usize, updates: usize, domain: u1
         "1",
     ];
     std::fs::write(&file, loop_launch(&format!("learning-{task}-{seed}"), &run_dir, LoopTask { task, agents, agent_k: 1000 }, &[], &trainer))?;
-    let (code, output) = launch(&file, domain, Duration::from_secs(600))?;
-    assert_eq!(code, 0, "macfn launch failed:\n{output}");
+    let mut procs = Run::in_dir(&dir);
+    let fuzzer = macfn_tests::root().join("tests/py/fuzzer.py");
+    procs.spawn("fuzzer", &macfn_tests::python()?, &[fuzzer.display().to_string(), domain.to_string(), agents.to_string()], &[])?;
+    let (code, output) = procs.launch("launch", &file, domain, Duration::from_secs(600))?;
+    assert_eq!(code, 0, "macfn launch failed under fuzzing:\n{output}");
+    let fuzzed = fuzz_report(&mut procs)?;
     let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(run_dir.join("summary.json"))?)?;
     assert_eq!(summary["updates"].as_u64(), Some((rounds * updates) as u64), "{summary}");
     let listed = |k: &str| -> Vec<f64> {
@@ -116,8 +125,26 @@ fn one_seed(task: &str, agents: usize, rounds: usize, updates: usize, domain: u1
         r.untrained,
         mean(&r.after)
     );
+    eprintln!("fuzzed: {fuzzed}");
     std::fs::remove_dir_all(&dir).ok();
     Ok(r)
+}
+
+/// Stops the fuzzer and checks that it fuzzed every topic it was meant to, each read by at
+/// least one node; returns its report.
+fn fuzz_report(procs: &mut Run) -> anyhow::Result<serde_json::Value> {
+    procs.stop("fuzzer", "INT")?;
+    let log = procs.log("fuzzer");
+    let line = log.lines().find_map(|l| l.strip_prefix("REPORT ")).ok_or_else(|| anyhow::anyhow!("the fuzzer gave no report:\n{log}"))?;
+    let report: serde_json::Value = serde_json::from_str(line)?;
+    let (sent, matched) = (&report["sent"], &report["matched"]);
+    let slots = sent.as_object().ok_or_else(|| anyhow::anyhow!("fuzzer report without sent: {report}"))?;
+    assert!(slots.len() >= 14, "the fuzzer covers 6 shared and 4 per-agent topics: {report}");
+    for (slot, n) in slots {
+        assert!(n.as_u64().unwrap_or(0) >= 20, "{slot}: only {n} malformed messages sent: {report}");
+        assert!(matched[slot].as_u64().unwrap_or(0) >= 1, "{slot}: no node subscribed while it was fuzzed: {report}");
+    }
+    Ok(report)
 }
 
 /// The same greedy returns, episode by episode (1e-6: the end events' JSON and the twin's f32
