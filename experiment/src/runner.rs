@@ -377,6 +377,46 @@ pub struct Attempt {
     /// The launch's exit code (None: killed by a signal).
     pub exit: Option<i32>,
     pub domain: u16,
+    /// The repository's commit when the attempt started (`git rev-parse HEAD`; None: not a
+    /// git checkout, or an attempt recorded before runs kept it).
+    #[serde(default)]
+    pub commit: Option<String>,
+    /// Whether the tracked files were those of `commit` (`git status --porcelain
+    /// --untracked-files=no` empty).
+    #[serde(default)]
+    pub clean: Option<bool>,
+}
+
+impl Attempt {
+    /// The code version it ran: the commit's first 12 digits, `+changes` for a changed tree,
+    /// `unknown` where it was not recorded.
+    pub fn version(&self) -> String {
+        match (&self.commit, self.clean) {
+            (None, _) => "unknown".into(),
+            (Some(c), Some(false)) => format!("{}+changes", &c[..c.len().min(12)]),
+            (Some(c), _) => c[..c.len().min(12)].to_owned(),
+        }
+    }
+}
+
+/// The commit of the checkout at `root` and whether its tracked files are unchanged (None
+/// where git or the checkout is not there).
+pub fn source_version(root: &Path) -> (Option<String>, Option<bool>) {
+    let git = |args: &[&str]| {
+        Command::new("git")
+            .arg("-C")
+            .arg(root)
+            .args(args)
+            .stdin(Stdio::null())
+            .stderr(Stdio::null())
+            .output()
+            .ok()
+            .filter(|o| o.status.success())
+            .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_owned())
+    };
+    let commit = git(&["rev-parse", "HEAD"]).filter(|c| c.len() >= 7 && c.chars().all(|x| x.is_ascii_hexdigit()));
+    let clean = commit.as_ref().and_then(|_| git(&["status", "--porcelain", "--untracked-files=no"])).map(|s| s.is_empty());
+    (commit, clean)
 }
 
 /// Every attempt recorded in `dir`.
@@ -437,6 +477,7 @@ impl Launcher {
         let log_path = dir.join(LOG_FILE);
         let mut log = std::fs::OpenOptions::new().create(true).append(true).open(&log_path).map_err(io_err(&log_path))?;
         let started = SystemTime::now().duration_since(SystemTime::UNIX_EPOCH).map_or(0, |d| d.as_secs());
+        let (commit, clean) = source_version(&self.root);
         writeln!(log, "== macfn experiment: {} (rounds done {before} of {}), at unix time {started}", spec.id, spec.rounds).map_err(io_err(&log_path))?;
         writeln!(log, "== {} {}", self.macfn.display(), args.join(" ")).map_err(io_err(&log_path))?;
         let err_log = log.try_clone().map_err(io_err(&log_path))?;
@@ -459,7 +500,10 @@ impl Launcher {
             std::thread::sleep(Duration::from_millis(500));
         };
         let after = rounds_done(dir)?;
-        record_attempt(dir, Attempt { started, wall_s: t0.elapsed().as_secs_f64(), rounds_before: before, rounds_after: after, exit: status.code(), domain })?;
+        record_attempt(
+            dir,
+            Attempt { started, wall_s: t0.elapsed().as_secs_f64(), rounds_before: before, rounds_after: after, exit: status.code(), domain, commit, clean },
+        )?;
         if forwarded || status.code() == Some(130) {
             return Ok(Outcome::Interrupted);
         }

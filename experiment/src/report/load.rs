@@ -54,6 +54,8 @@ pub struct RunData {
     pub rows: Vec<RoundView>,
     /// Wall seconds of all its attempts (`experiment_attempts.json`).
     pub wall_s: f64,
+    /// The code versions its attempts ran ([`crate::runner::Attempt::version`]), each once.
+    pub versions: Vec<String>,
     /// The directory it was read from: its run directory, or its copy in the report's folder.
     pub dir: PathBuf,
     /// Read from the copy in the report's folder (its run directory is not here).
@@ -99,23 +101,37 @@ pub fn read_runs(root: &Path, runs: &[RunSpec], runs_dir: &Path, archive: &Path)
 }
 
 pub(super) fn read_run(root: &Path, spec: &RunSpec, dir: &Path) -> RunData {
-    let mut data =
-        RunData { spec: spec.clone(), status: Status::Missing, summary: None, rows: Vec::new(), wall_s: 0.0, dir: dir.to_path_buf(), archived: false };
+    let mut data = RunData {
+        spec: spec.clone(),
+        status: Status::Missing,
+        summary: None,
+        rows: Vec::new(),
+        wall_s: 0.0,
+        versions: Vec::new(),
+        dir: dir.to_path_buf(),
+        archived: false,
+    };
     if !dir.exists() {
         return data;
     }
-    let read = || -> Result<(Status, Option<RunSummary>, Vec<RoundView>, f64)> {
+    let read = || -> Result<(Status, Option<RunSummary>, Vec<RoundView>, Vec<crate::runner::Attempt>)> {
         let state = classify(root, spec, dir)?;
         let rows: Vec<RoundView> = macfn_trainer::metrics::read_rows(&dir.join("rounds.csv"))?;
-        let wall = attempts(dir)?.iter().map(|a| a.wall_s).sum();
+        let tries = attempts(dir)?;
         Ok(match state {
-            RunState::Fresh => (Status::Missing, None, rows, wall),
-            RunState::Finished(s) => (Status::Finished, Some(*s), rows, wall),
-            RunState::Partial { rounds_done } => (Status::Partial { rounds_done }, None, rows, wall),
+            RunState::Fresh => (Status::Missing, None, rows, tries),
+            RunState::Finished(s) => (Status::Finished, Some(*s), rows, tries),
+            RunState::Partial { rounds_done } => (Status::Partial { rounds_done }, None, rows, tries),
         })
     };
     match read() {
-        Ok((status, summary, rows, wall)) => {
+        Ok((status, summary, rows, tries)) => {
+            let wall = tries.iter().map(|a| a.wall_s).sum();
+            for v in tries.iter().map(crate::runner::Attempt::version) {
+                if !data.versions.contains(&v) {
+                    data.versions.push(v);
+                }
+            }
             if status == Status::Finished && rows.len() != spec.rounds {
                 data.status = Status::Broken(format!("finished, but rounds.csv has {} rows for {} rounds", rows.len(), spec.rounds));
             } else {

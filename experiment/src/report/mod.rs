@@ -20,6 +20,7 @@ use crate::{grid::Grid, io_err, paper::PaperNumbers, stats::mean_std, Result};
 mod figures;
 mod load;
 mod prose;
+mod protocol;
 mod raw;
 mod tables;
 
@@ -27,6 +28,7 @@ use figures::{plot_column, trajectory_section};
 use load::archive_runs;
 pub use load::{read_runs, RoundView, RunData, Status, ARCHIVED};
 use prose::plainly;
+use protocol::protocol_tables;
 use raw::{raw_csv, status_word};
 pub use tables::method_label;
 use tables::{cell, col_file, col_title, groups, paper_table, value_table, DISTINCT, GREEDY};
@@ -81,6 +83,16 @@ pub fn write_report(grids: &[Grid], opts: &ReportOptions) -> Result<Written> {
          bold; partial and missing runs never enter a mean. Curves: mean ± std band over the finished seeds per round, against \
          the environment steps collected (`rounds.csv` `env_steps`, else `transitions_seen`).\n"
     );
+    let _ = writeln!(
+        md,
+        "The comparison's headline: the **mean of the last 3 evaluations** of the greedy test return, per column and method \
+         the mean over the finished seeds with its 95 % Student-t interval (sample std, seeds - 1 degrees of freedom). It \
+         measures where training ended, as the final value does, on three times its test episodes, so that one unlucky \
+         test does not decide a column; the final value and the area under the curve (the mean of every round's \
+         evaluation) stand beside it. Ranks count the cells whose seeds all finished; two methods are *separated* when \
+         their intervals do not overlap (conservative). Every attempt records the commit it ran at and whether the tree \
+         had changes; a column whose runs ran different code says so.\n"
+    );
     for grid in grids {
         let runs = grid.expand();
         let data = read_runs(&opts.root, &runs, &opts.runs_dir, &opts.out);
@@ -127,6 +139,21 @@ pub fn write_report(grids: &[Grid], opts: &ReportOptions) -> Result<Written> {
             counts.get("finished").copied().unwrap_or(0),
             data.len(),
             counts.iter().map(|(k, v)| format!("{v} {k}")).collect::<Vec<_>>().join(", ")
+        );
+        let mut firsts = vec![0; grid.methods.len()];
+        let mut columns = 0;
+        for (title, cols) in groups(grid) {
+            let _ = writeln!(md, "### {title}: the protocol's figures of the greedy test return");
+            for (n, f) in firsts.iter_mut().zip(protocol_tables(&mut md, grid, &data, &cols)) {
+                *n += f;
+            }
+            columns += cols.len();
+            let _ = writeln!(md);
+        }
+        let _ = writeln!(
+            md,
+            "First by the headline, of {columns} columns: {}.\n",
+            grid.methods.iter().zip(&firsts).map(|(m, n)| format!("{} {n}", method_label(m))).collect::<Vec<_>>().join(", ")
         );
         for (title, cols) in groups(grid) {
             let _ = writeln!(md, "### {title}: {}\n", GREEDY.what);

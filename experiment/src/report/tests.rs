@@ -41,8 +41,18 @@ fn finished(runs_dir: &Path, spec: &RunSpec, greedy: f64, distinct: usize) {
     std::fs::write(dir.join("experiment_attempts.json"), r#"[{"started":0,"wall_s":60.0,"rounds_before":0,"rounds_after":3,"exit":0,"domain":60}]"#).unwrap();
 }
 
+/// The first line starting `start` after the protocol's tables (from the first table of the
+/// final greedy test return on), or anywhere where there is none.
 fn line_of<'a>(md: &'a str, start: &str) -> &'a str {
-    md.lines().find(|l| l.starts_with(start)).unwrap_or_else(|| panic!("no line starting {start:?} in\n{md}"))
+    let body = md.split_once(": final greedy test return").map_or(md, |x| x.1);
+    body.lines().find(|l| l.starts_with(start)).unwrap_or_else(|| panic!("no line starting {start:?} in\n{md}"))
+}
+
+/// The first line starting `start` in the protocol's tables.
+fn protocol_line<'a>(md: &'a str, start: &str) -> &'a str {
+    let p = md.split_once("the protocol's figures").map_or("", |x| x.1);
+    let p = p.split_once(": final greedy test return").map_or(p, |x| x.0);
+    p.lines().find(|l| l.starts_with(start)).unwrap_or_else(|| panic!("no line starting {start:?} in the protocol's tables of\n{md}"))
 }
 
 /// Decodes `path` and returns (width, height, distinct colours among its pixels, up to 3).
@@ -124,6 +134,26 @@ fn tables_are_mean_and_std_over_seeds_with_the_best_complete_cell_bold_and_missi
     assert!(lines[1].starts_with("t/robot-navigation-sparse-n2/macfn/seed0,robot-navigation-sparse,2,macfn,0,finished,1,"), "{}", lines[1]);
     // Time per run: 60 s each.
     assert_eq!(line_of(md.split("Time per run").nth(1).unwrap(), "| MACFN |"), "| MACFN | 60 s, 250 upd/s |");
+    // The protocol's headline: the mean of the last 3 evaluations (g/3, NaN, g: 2g/3 per run).
+    // MACFN 0.67, 1.33, 2.00: mean 1.33, sample std 0.67, t(2 df) 4.303 -> +-1.66; IDDPG 1.67 x 3.
+    assert_eq!(protocol_line(&md, "| MACFN |"), "| MACFN | 1.33 [-0.32, 2.99] (2) |");
+    assert_eq!(protocol_line(&md, "| IDDPG |"), "| IDDPG | **1.67 [1.67, 1.67]** (1) |");
+    assert_eq!(protocol_line(&md, "| MADDPG |"), "| MADDPG | 6.00 [6.00, 6.00] (2 of 3 seeds) |");
+    assert_eq!(
+        protocol_line(&md, "- robot-navigation-sparse N=2:"),
+        "- robot-navigation-sparse N=2: IDDPG leads; separated below it: none; not separated: MACFN."
+    );
+    assert!(md.contains("First by the headline, of 1 columns: MACFN 0, IDDPG 1, MADDPG 0."), "{md}");
+    // The final value's table and the area under the curve's (mean of g/3 and g, NaN left out).
+    let final_table = md.split("\nfinal evaluation, mean").nth(1).unwrap();
+    assert_eq!(final_table.lines().find(|l| l.starts_with("| IDDPG |")), Some("| IDDPG | 2.50 [2.50, 2.50] |"));
+    let auc_table = md.split("\narea under the curve (mean over rounds), mean").nth(1).unwrap();
+    assert_eq!(auc_table.lines().find(|l| l.starts_with("| MACFN |")), Some("| MACFN | 1.33 [-0.32, 2.99] |"));
+    // The runs' attempts name no commit: said.
+    assert!(
+        md.contains("**Code versions mixed or not recorded** (`unknown`: attempts that predate the record): robot-navigation-sparse N=2 (unknown)."),
+        "{md}"
+    );
 }
 
 #[test]

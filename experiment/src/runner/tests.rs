@@ -258,13 +258,31 @@ fn launch_arguments_carry_dir_domain_namespace_and_the_rounds_still_to_run() {
 fn attempts_accumulate() {
     let tmp = tempfile::tempdir().unwrap();
     assert!(attempts(tmp.path()).unwrap().is_empty());
-    let a = Attempt { started: 1, wall_s: 2.5, rounds_before: 0, rounds_after: 1, exit: Some(130), domain: 60 };
+    let a = Attempt { started: 1, wall_s: 2.5, rounds_before: 0, rounds_after: 1, exit: Some(130), domain: 60, commit: None, clean: None };
     record_attempt(tmp.path(), a.clone()).unwrap();
     record_attempt(tmp.path(), Attempt { wall_s: 4.0, rounds_before: 1, rounds_after: 3, exit: Some(0), ..a.clone() }).unwrap();
     let all = attempts(tmp.path()).unwrap();
     assert_eq!(all.len(), 2);
     assert_eq!(all[0], a);
     assert_eq!(all.iter().map(|a| a.wall_s).sum::<f64>(), 6.5);
+}
+
+/// Each attempt names the code it ran: this checkout's commit (and whether its tracked files
+/// were changed); a directory outside any checkout gives none; older attempt files still read.
+#[test]
+fn attempts_record_the_code_version() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap();
+    let (commit, clean) = source_version(root);
+    let commit = commit.expect("the repository is a git checkout");
+    assert_eq!(commit.len(), 40, "{commit}");
+    assert!(clean.is_some());
+    let tmp = tempfile::tempdir().unwrap();
+    assert_eq!(source_version(tmp.path()), (None, None));
+    let a = Attempt { started: 1, wall_s: 1.0, rounds_before: 0, rounds_after: 1, exit: Some(0), domain: 60, commit: Some(commit.clone()), clean: Some(false) };
+    assert_eq!(a.version(), format!("{}+changes", &commit[..12]));
+    assert_eq!(Attempt { clean: Some(true), ..a.clone() }.version(), commit[..12]);
+    let old: Vec<Attempt> = serde_json::from_str(r#"[{"started": 1, "wall_s": 2.0, "rounds_before": 0, "rounds_after": 1, "exit": 0, "domain": 60}]"#).unwrap();
+    assert_eq!(old[0].version(), "unknown");
 }
 
 /// The grid loop over a stand-in `macfn` (a shell script that writes what the trainer would):
