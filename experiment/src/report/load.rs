@@ -100,6 +100,14 @@ pub fn read_runs(root: &Path, runs: &[RunSpec], runs_dir: &Path, archive: &Path)
         .collect()
 }
 
+/// What a run directory holds.
+struct Found {
+    status: Status,
+    summary: Option<RunSummary>,
+    rows: Vec<RoundView>,
+    tries: Vec<crate::runner::Attempt>,
+}
+
 pub(super) fn read_run(root: &Path, spec: &RunSpec, dir: &Path) -> RunData {
     let mut data = RunData {
         spec: spec.clone(),
@@ -114,18 +122,19 @@ pub(super) fn read_run(root: &Path, spec: &RunSpec, dir: &Path) -> RunData {
     if !dir.exists() {
         return data;
     }
-    let read = || -> Result<(Status, Option<RunSummary>, Vec<RoundView>, Vec<crate::runner::Attempt>)> {
+    let read = || -> Result<Found> {
         let state = classify(root, spec, dir)?;
         let rows: Vec<RoundView> = macfn_trainer::metrics::read_rows(&dir.join("rounds.csv"))?;
         let tries = attempts(dir)?;
-        Ok(match state {
-            RunState::Fresh => (Status::Missing, None, rows, tries),
-            RunState::Finished(s) => (Status::Finished, Some(*s), rows, tries),
-            RunState::Partial { rounds_done } => (Status::Partial { rounds_done }, None, rows, tries),
-        })
+        let (status, summary) = match state {
+            RunState::Fresh => (Status::Missing, None),
+            RunState::Finished(s) => (Status::Finished, Some(*s)),
+            RunState::Partial { rounds_done } => (Status::Partial { rounds_done }, None),
+        };
+        Ok(Found { status, summary, rows, tries })
     };
     match read() {
-        Ok((status, summary, rows, tries)) => {
+        Ok(Found { status, summary, rows, tries }) => {
             let wall = tries.iter().map(|a| a.wall_s).sum();
             for v in tries.iter().map(crate::runner::Attempt::version) {
                 if !data.versions.contains(&v) {
