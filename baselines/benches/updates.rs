@@ -1,7 +1,7 @@
 //! Updates per second of every baseline at the grid's shapes, on 1 and 2 threads (the CEM
 //! methods split their TD targets' forward passes; the others do not use the threads):
 //!
-//!     cargo bench -p macfn-baselines --bench updates [-- --quick] [METHOD ...]
+//!     cargo bench -p macfn-baselines --bench updates [-- --quick] [METHOD ...] [food|reacher]
 //!
 //! Shapes: food-collection-sparse N = 3 (obs 20, action 5, state 19, T = 25) with the MPE
 //! settings, reacher-2x1-sparse (obs 8 and 11, action 1, state 11, T = 50) with the MaMuJoCo
@@ -41,7 +41,9 @@ fn episode(rng: &mut ChaCha8Rng, s: &Shape) -> (EpisodeData, Vec<Vec<f32>>) {
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).filter(|a| a != "--bench").collect();
     let quick = args.iter().any(|a| a == "--quick");
-    let only: Vec<&String> = args.iter().filter(|a| !a.starts_with("--")).collect();
+    let names: Vec<&String> = args.iter().filter(|a| !a.starts_with("--")).collect();
+    // Shape filters are words of the shapes' names; the other names are methods.
+    let (shape_words, only): (Vec<&String>, Vec<&String>) = names.into_iter().partition(|a| ["food", "reacher"].contains(&a.as_str()));
     let shapes = [
         Shape { name: "food-collection-sparse N=3 (MPE settings)", family: Family::Mpe, obs: vec![20; 3], act: 5, state: 19, len: 25 },
         Shape { name: "reacher-2x1-sparse (MaMuJoCo settings)", family: Family::Mamujoco, obs: vec![8, 11], act: 1, state: 11, len: 50 },
@@ -53,7 +55,7 @@ fn main() {
     );
     println!("| shape | method | threads | updates/s |");
     println!("|---|---|---:|---:|");
-    for s in &shapes {
+    for s in shapes.iter().filter(|s| shape_words.is_empty() || shape_words.iter().any(|w| s.name.starts_with(w.as_str()))) {
         let t = task(s);
         for method in Method::ALL.into_iter().filter(|m| only.is_empty() || only.iter().any(|o| o.as_str() == m.name())) {
             let config = BaselineConfig::reference_in(s.family, method);

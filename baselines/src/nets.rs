@@ -229,6 +229,220 @@ impl QNet {
     }
 }
 
+/// Q(x, a) of `group` candidate actions per observation, as the CEM asks it, from a
+/// [`QNet`]'s weights (load them with [`CandidateQ::load`]): the same Q as
+/// [`QNet::forward_grouped`] up to float rounding.
+///
+/// - Several action dimensions: [`QNet::forward_grouped`] itself.
+/// - One action dimension (the sweep): z1_j(a) = p_j + w_j a (p = the observation's part of
+///   layer 0, [`QNet::x_pre`]) is linear in the scalar a, so layer 1's pre-activation
+///   z2(a) = b1 + sum_{j: z1_j(a) > 0} W1[:, j] (p_j + w_j a) = c0 + a c1 is linear between
+///   the breakpoints t_j = -p_j / w_j. With an observation's samples in ascending order, c0
+///   and c1 are built once at the first sample and updated by one column of W1 at each
+///   breakpoint passed: about (h1 + breakpoints) * h2 products per observation instead of
+///   group * h1 * h2. Layers 2.. run on ReLU(z2) as their own [`Mlp`].
+#[derive(Debug, Clone, Default)]
+pub struct CandidateQ {
+    path: Option<Path>,
+}
+
+/// How [`CandidateQ`] evaluates.
+#[derive(Debug, Clone)]
+enum Path {
+    /// [`QNet::forward_grouped`] of this copy of the net.
+    Grouped(Box<QNet>),
+    /// The sweep.
+    Sweep(Box<Sweep>),
+}
+
+/// The weights of [`CandidateQ`]'s sweep (one action dimension, two layers or more).
+#[derive(Debug, Clone, Default)]
+struct Sweep {
+    /// Layer 0's action column, `h1`.
+    w: Vec<f32>,
+    /// W1 transposed, `h1 x h2`: row j is column j of W1.
+    w1t: Vec<f32>,
+    /// Layer 1's bias.
+    b1: Vec<f32>,
+    /// Layer 1 without its bias, `h1 -> h2`, for c0 and c1 at the first samples.
+    lin: Option<Mlp>,
+    /// Layers 2.. as their own MLP; none when layer 1 is the output.
+    rest: Option<Mlp>,
+}
+
+/// [`CandidateQ`]'s per-thread buffers.
+#[derive(Debug, Clone, Default)]
+pub struct CandidateCache {
+    grouped: QCache,
+    lin: MlpCache,
+    rest: MlpCache,
+    out: Vec<f32>,
+    c0: Vec<f32>,
+    c1: Vec<f32>,
+    active: Vec<bool>,
+    order: Vec<usize>,
+    cross: Vec<(f32, usize)>,
+}
+
+/// The layers `l..` of `mlp` as an MLP of their own; `reuse` keeps its allocation when the
+/// widths match.
+fn layers_from(mlp: &Mlp, l: usize, reuse: Option<Mlp>) -> Mlp {
+    let sizes = &mlp.sizes()[l..];
+    let mut tail = match reuse {
+        Some(t) if t.sizes() == sizes => t,
+        // Initialised only to be overwritten below.
+        _ => Mlp::new(sizes, &mut <ChaCha8Rng as rand::SeedableRng>::seed_from_u64(0)),
+    };
+    let skip = Mlp::count(&mlp.sizes()[..=l]);
+    tail.params_mut().copy_from_slice(&mlp.params()[skip..]);
+    tail
+}
+
+impl Sweep {
+    /// The sweep's weights of `q` (one action dimension, two layers or more); `self`'s
+    /// buffers reused.
+    fn load(mut self, q: &QNet) -> Self {
+        let sizes = q.mlp.sizes();
+        let (i, h1, h2) = (sizes[0], sizes[1], sizes[2]);
+        let p = q.mlp.params();
+        self.w.clear();
+        self.w.extend((0..h1).map(|j| p[j * i + q.x_dim]));
+        let (w1, b1) = p[h1 * i + h1..][..h2 * h1 + h2].split_at(h2 * h1);
+        self.w1t.clear();
+        self.w1t.extend((0..h1).flat_map(|j| (0..h2).map(move |r| w1[r * h1 + j])));
+        self.b1.clear();
+        self.b1.extend_from_slice(b1);
+        let mut lin = match self.lin.take() {
+            Some(m) if m.sizes() == [h1, h2] => m,
+            _ => Mlp::new(&[h1, h2], &mut <ChaCha8Rng as rand::SeedableRng>::seed_from_u64(0)),
+        };
+        let (lw, lb) = lin.params_mut().split_at_mut(h2 * h1);
+        lw.copy_from_slice(w1);
+        lb.fill(0.0);
+        self.lin = Some(lin);
+        self.rest = (q.mlp.layers() > 2).then(|| layers_from(&q.mlp, 2, self.rest.take()));
+        self
+    }
+}
+
+impl CandidateQ {
+    /// Take `q`'s current weights (the sweep's buffers reused).
+    pub fn load(&mut self, q: &QNet) {
+        self.path = Some(if q.act_dim == 1 && q.mlp.layers() > 1 {
+            let reuse = match self.path.take() {
+                Some(Path::Sweep(s)) => *s,
+                _ => Sweep::default(),
+            };
+            Path::Sweep(Box::new(reuse.load(q)))
+        } else {
+            Path::Grouped(Box::new(q.clone()))
+        });
+    }
+
+    /// Q (`b * group`) of the rows `[x(r / group); a(r)]`, `a` being `(b * group) x act_dim`,
+    /// given `pre = x_pre(x)` (`b x h1`). Panics before [`CandidateQ::load`].
+    pub fn q_values<'c>(&self, pre: &[f32], a: &[f32], group: usize, c: &'c mut CandidateCache) -> &'c [f32] {
+        match self.path.as_ref().expect("CandidateQ::load first") {
+            Path::Grouped(q) => q.forward_grouped(pre, a, group, &mut c.grouped),
+            Path::Sweep(s) => s.q_values(pre, a, group, c),
+        }
+    }
+}
+
+impl Sweep {
+    /// [`CandidateQ::q_values`] by the sweep ([`CandidateQ`]'s doc): c0 and c1 of every
+    /// observation at its lowest sample in one product, then observation by observation the
+    /// samples in ascending order.
+    fn q_values<'c>(&self, pre: &[f32], a: &[f32], group: usize, c: &'c mut CandidateCache) -> &'c [f32] {
+        let (h1, h2, n) = (self.w.len(), self.b1.len(), a.len());
+        let b = n / group;
+        self.start(pre, a, group, c);
+        let CandidateCache { lin, rest: mlp, out, c0, c1, active, order, cross, .. } = c;
+        let c01 = lin.output();
+        let rows: &mut [f32] = match &self.rest {
+            Some(rest) => rest.input_mut(mlp, n),
+            None => {
+                out.resize(n, 0.0);
+                out
+            }
+        };
+        let relu = self.rest.is_some();
+        for (r, (p, ar)) in pre.chunks_exact(h1).zip(a.chunks_exact(group)).enumerate() {
+            let order = &order[r * group..(r + 1) * group];
+            let active = &mut active[r * h1..(r + 1) * h1];
+            c0.clear();
+            c0.extend(c01[r * h2..(r + 1) * h2].iter().zip(&self.b1).map(|(v, b)| v + b));
+            c1.clear();
+            c1.extend_from_slice(&c01[(b + r) * h2..(b + r + 1) * h2]);
+            let (lo, hi) = (ar[order[0]], ar[order[group - 1]]);
+            // The breakpoints inside (lo, hi], in ascending order.
+            cross.clear();
+            cross
+                .extend(p.iter().zip(&self.w).enumerate().filter(|(_, (_, &w))| w != 0.0).map(|(j, (&p, &w))| (-p / w, j)).filter(|&(t, _)| t > lo && t <= hi));
+            cross.sort_unstable_by(|x, y| x.0.total_cmp(&y.0));
+            let mut next = 0;
+            for &k in order {
+                let ak = ar[k];
+                while let Some(&(_, j)) = cross.get(next).filter(|(t, _)| *t <= ak) {
+                    // Past t_j unit j is on exactly when w_j > 0.
+                    let on = self.w[j] > 0.0;
+                    if on != active[j] {
+                        active[j] = on;
+                        let sign = if on { 1.0 } else { -1.0 };
+                        axpy2(c0, c1, sign * p[j], sign * self.w[j], &self.w1t[j * h2..(j + 1) * h2]);
+                    }
+                    next += 1;
+                }
+                let row = &mut rows[(r * group + k) * h2..][..h2];
+                for ((v, &z0), &z1) in row.iter_mut().zip(c0.iter()).zip(c1.iter()) {
+                    let z = z0 + ak * z1;
+                    *v = if relu { z.max(0.0) } else { z };
+                }
+            }
+        }
+        match &self.rest {
+            Some(rest) => rest.forward_cached(mlp),
+            None => out,
+        }
+    }
+
+    /// Each observation's samples in ascending order (`c.order`), its units on at the lowest
+    /// sample a (`c.active`), and `2b x h2` rows: W1 (p o on) for the b observations, then
+    /// W1 (w o on) (c0 without the bias, and c1, at a).
+    fn start(&self, pre: &[f32], a: &[f32], group: usize, c: &mut CandidateCache) {
+        let (h1, n) = (self.w.len(), a.len());
+        let b = n / group;
+        let lin = self.lin.as_ref().expect("loaded with the sweep");
+        let CandidateCache { lin: cache, active, order, .. } = c;
+        order.clear();
+        active.clear();
+        let rows = lin.input_mut(cache, 2 * b);
+        let (pm, wm) = rows.split_at_mut(b * h1);
+        for (r, (p, ar)) in pre.chunks_exact(h1).zip(a.chunks_exact(group)).enumerate() {
+            let first = order.len();
+            order.extend(0..group);
+            order[first..].sort_unstable_by(|&i, &j| ar[i].total_cmp(&ar[j]));
+            let lo = ar[order[first]];
+            for (j, (&pj, &wj)) in p.iter().zip(&self.w).enumerate() {
+                let on = pj + wj * lo > 0.0;
+                active.push(on);
+                pm[r * h1 + j] = if on { pj } else { 0.0 };
+                wm[r * h1 + j] = if on { wj } else { 0.0 };
+            }
+        }
+        lin.forward_cached(cache);
+    }
+}
+
+/// c0 += s0 * col, c1 += s1 * col.
+#[inline]
+fn axpy2(c0: &mut [f32], c1: &mut [f32], s0: f32, s1: f32, col: &[f32]) {
+    for ((x, y), &w) in c0.iter_mut().zip(c1.iter_mut()).zip(col) {
+        *x += s0 * w;
+        *y += s1 * w;
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -314,6 +528,35 @@ mod tests {
         let q2 = q.forward_grouped(&q.x_pre(&x[..3]), &a, group, &mut QCache::default()).to_vec();
         for (g, w) in q2.iter().zip(&q1) {
             assert!((g - w).abs() <= 1e-5 * (1.0 + w.abs()), "grouped {g} against {w}");
+        }
+    }
+
+    /// [`CandidateQ::q_values`] against [`QNet::forward`] on the full rows: the layer-0 path
+    /// (several action dimensions, no hidden layer) and the sweep (one action dimension, one to
+    /// three hidden layers), on actions spread wide enough that many breakpoints fall between
+    /// an observation's samples, ties and reused buffers included.
+    #[test]
+    fn candidate_q_matches_forward_on_the_full_rows() {
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        let mut c = CandidateCache::default();
+        let mut eval = CandidateQ::default();
+        for (xd, ad, hidden) in
+            [(20, 5, vec![64, 64]), (6, 2, vec![]), (11, 1, vec![400, 400]), (8, 1, vec![400, 400]), (5, 1, vec![16]), (5, 1, vec![32, 16, 8]), (5, 1, vec![])]
+        {
+            let q = QNet::new(xd, ad, &hidden, &mut rng);
+            let (b, group) = (5, 64);
+            let x: Vec<f32> = (0..b * xd).map(|_| rng.gen_range(-1.0..1.0)).collect();
+            let mut a: Vec<f32> = (0..b * group * ad).map(|_| rng.gen_range(-20.0..20.0)).collect();
+            a.copy_within(..ad, 3 * ad);
+            let rows: Vec<f32> = (0..b * group).flat_map(|r| x[(r / group) * xd..(r / group + 1) * xd].to_vec()).collect();
+            let want = q.forward(&rows, &a, &mut QCache::default()).to_vec();
+            eval.load(&q);
+            let got = eval.q_values(&q.x_pre(&x), &a, group, &mut c).to_vec();
+            assert_eq!(got.len(), want.len());
+            let scale = want.iter().fold(1.0f32, |m, w| m.max(w.abs()));
+            for (r, (g, w)) in got.iter().zip(&want).enumerate() {
+                assert!((g - w).abs() <= 2e-6 * scale, "{xd} {ad} {hidden:?} row {r}: {g} against {w}");
+            }
         }
     }
 }
