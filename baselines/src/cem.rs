@@ -15,7 +15,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::config::CemConfig;
-use crate::nets::{CandidateCache, CandidateQ, QNet};
+use crate::nets::{simd, CandidateCache, CandidateQ, Kernel, QNet};
 
 /// A standard normal draw (Box-Muller, the cosine branch).
 pub fn normal(rng: &mut impl Rng) -> f32 {
@@ -29,7 +29,7 @@ pub fn normal(rng: &mut impl Rng) -> f32 {
 /// degrees 13 and 6 in x that Eigen and XLA use for f32, on x clamped to +-7.905 (beyond which
 /// tanh rounds to +-1 in f32), x itself below 4e-4. Within 5e-7 of tanh (tested in f64; 8 f32
 /// ulps near +-1, far below what moves a CEM sample).
-#[inline]
+#[inline(always)]
 pub(crate) fn tanh(x: f32) -> f32 {
     const CLAMP: f32 = 7.905_311;
     const P: [f32; 7] = [4.893_524_6e-3, 6.372_619_3e-4, 1.485_722_4e-5, 5.122_297e-8, -8.604_672e-11, 2.000_188e-13, -2.760_768_5e-16];
@@ -47,6 +47,7 @@ pub(crate) fn tanh(x: f32) -> f32 {
 }
 
 /// Map u in [-1, 1] to the box.
+#[inline(always)]
 pub(crate) fn to_box(u: f32, low: f32, high: f32) -> f32 {
     low + 0.5 * (u + 1.0) * (high - low)
 }
@@ -54,7 +55,7 @@ pub(crate) fn to_box(u: f32, low: f32, high: f32) -> f32 {
 /// ln(x) for normal positive f32 `x` (Cephes `logf`: x = m 2^e with m in [sqrt(1/2),
 /// sqrt(2)), ln(m) by a degree-9 polynomial in m - 1); within 2e-7 (1 + |ln x|) of ln on
 /// [2^-24, 1] (tested in f64). No branches, so loops over it vectorise.
-#[inline]
+#[inline(always)]
 fn ln(x: f32) -> f32 {
     const P: [f32; 9] =
         [7.037_683_6e-2, -1.151_461e-1, 1.167_699_9e-1, -1.242_014_1e-1, 1.424_932_3e-1, -1.666_805_8e-1, 2.000_071_4e-1, -2.499_999_4e-1, 3.333_333e-1];
@@ -73,7 +74,7 @@ fn ln(x: f32) -> f32 {
 /// sin(2 pi t) for t in [-1.5, 1.5]: t folded onto [-1/4, 1/4] (t - round(t) by selects,
 /// then sin(pi - x) = sin x), then the Taylor polynomial of degree 11 (its error there is
 /// below 6e-8).
-#[inline]
+#[inline(always)]
 fn sin_2pi(t: f32) -> f32 {
     const C: [f32; 6] = [-15.094_643, 42.058_693, -76.705_86, 81.605_25, -41.341_7, std::f32::consts::TAU];
     let t = if t > 0.5 {
@@ -97,6 +98,7 @@ fn sin_2pi(t: f32) -> f32 {
 /// Fill `out` with standard normal draws from `rng`: Box-Muller on pairs of 24-bit uniforms
 /// u1 in (0, 1], u2 in [0, 1), both of its outputs used (r cos into the first half of
 /// `out`, r sin into the second; an odd count drops the last sine); `bits` is scratch.
+#[inline(always)]
 pub(crate) fn fill_normals(rng: &mut ChaCha8Rng, out: &mut [f32], bits: &mut Vec<u32>) {
     let pairs = out.len().div_ceil(2);
     bits.resize(2 * pairs, 0);
@@ -113,7 +115,7 @@ pub(crate) fn fill_normals(rng: &mut ChaCha8Rng, out: &mut [f32], bits: &mut Vec
 }
 
 /// The pair (r cos, r sin) of Box-Muller from the random words `b1`, `b2`.
-#[inline]
+#[inline(always)]
 fn box_muller(b1: u32, b2: u32) -> [f32; 2] {
     const UNIT: f32 = 1.0 / (1u32 << 24) as f32;
     let u1 = ((b1 >> 8) + 1) as f32 * UNIT;
@@ -124,6 +126,7 @@ fn box_muller(b1: u32, b2: u32) -> [f32; 2] {
 
 /// The normal draws of observation `row` in round `round` of `rounds`: [`fill_normals`] on
 /// stream `row * rounds + round` of `key`.
+#[inline(always)]
 pub(crate) fn draws(key: &ChaCha8Rng, row: usize, round: usize, rounds: usize, out: &mut [f32], bits: &mut Vec<u32>) {
     let mut rng = key.clone();
     rng.set_stream((row * rounds + round) as u64);
@@ -202,13 +205,11 @@ impl Job<'_> {
     /// The CEM of one thread's observations `obs`, the first of them row `first` of the call,
     /// block by block; their actions into `best`.
     fn run(&self, w: &mut Worker, first: usize, obs: &[f32], best: &mut [f32]) {
-        let (od, ad) = (self.q.x_dim, self.q.act_dim);
-        for (k, (obs, best)) in obs.chunks(BLOCK * od).zip(best.chunks_mut(BLOCK * ad)).enumerate() {
-            self.block(w, first + k * BLOCK, obs, best);
-        }
+        simd(Blocks { job: self, w, first, obs, best });
     }
 
     /// All rounds of the observations `obs`, the first of them row `first` of the call.
+    #[inline(always)]
     fn block(&self, w: &mut Worker, first: usize, obs: &[f32], best: &mut [f32]) {
         let (ad, n, rounds) = (self.q.act_dim, self.cfg.samples, self.cfg.iterations);
         let b = best.len() / ad.max(1);
@@ -240,6 +241,7 @@ impl Job<'_> {
 
     /// x = mu + sd * z over the draws z in `w.x`, in place, and their actions box(tanh(x)),
     /// tanh in a pass of its own over the block (it vectorises there).
+    #[inline(always)]
     fn samples(&self, w: &mut Worker) {
         let (ad, n) = (self.q.act_dim, self.cfg.samples);
         for ((xs, mu), sd) in w.x.chunks_exact_mut(n * ad).zip(w.mu.chunks_exact(ad)).zip(w.sd.chunks_exact(ad)) {
@@ -260,8 +262,29 @@ impl Job<'_> {
     }
 }
 
+/// A thread's share of [`Job::run`] as a [`Kernel`].
+struct Blocks<'a> {
+    job: &'a Job<'a>,
+    w: &'a mut Worker,
+    first: usize,
+    obs: &'a [f32],
+    best: &'a mut [f32],
+}
+
+impl Kernel for Blocks<'_> {
+    type Output = ();
+    #[inline(always)]
+    fn run(self) {
+        let (od, ad) = (self.job.q.x_dim, self.job.q.act_dim);
+        for (k, (obs, best)) in self.obs.chunks(BLOCK * od).zip(self.best.chunks_mut(BLOCK * ad)).enumerate() {
+            self.job.block(self.w, self.first + k * BLOCK, obs, best);
+        }
+    }
+}
+
 /// `q[i]` is ranked above `q[j]`: higher Q first, NaN last, the lower index first among equals
 /// (the order of a stable sort by descending Q).
+#[inline(always)]
 fn above(q: &[f32], i: usize, j: usize) -> bool {
     let key = |v: f32| if v.is_nan() { f32::NEG_INFINITY } else { v };
     let (a, b) = (key(q[i]), key(q[j]));
@@ -269,12 +292,14 @@ fn above(q: &[f32], i: usize, j: usize) -> bool {
 }
 
 /// The index of the best Q (the first of [`above`]'s order).
+#[inline(always)]
 fn argmax(q: &[f32]) -> usize {
     (1..q.len()).fold(0, |best, i| if above(q, i, best) { i } else { best })
 }
 
 /// The `k` best indices of `q` in [`above`]'s order, best first, into `top` (insertion into
 /// a list of `k`: no full sort of the samples).
+#[inline(always)]
 fn top(q: &[f32], k: usize, top: &mut Vec<usize>) {
     top.clear();
     for i in 0..q.len() {
@@ -291,6 +316,7 @@ fn top(q: &[f32], k: usize, top: &mut Vec<usize>) {
 
 /// mu and the unbiased std of the elites' pre-tanh samples `x(e)`, dimension by dimension,
 /// summed in the elites' order.
+#[inline(always)]
 fn refit<'x>(elites: &[usize], x: impl Fn(usize) -> &'x [f32], mu: &mut [f32], sd: &mut [f32]) {
     let ne = elites.len() as f32;
     for k in 0..mu.len() {

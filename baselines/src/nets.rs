@@ -284,6 +284,52 @@ pub struct CandidateCache {
     cross: Vec<(f32, usize)>,
 }
 
+/// Work for [`simd`]; `run` must be `#[inline(always)]`, so that it is compiled into
+/// [`simd`]'s function for AVX2 (a closure would stay a function of its own).
+pub(crate) trait Kernel {
+    /// What the work returns.
+    type Output;
+    /// Do the work.
+    fn run(self) -> Self::Output;
+}
+
+/// Runs `k` as part of a function compiled for AVX2 and FMA where the CPU has both (detected
+/// at run time), else as it is: the loops inlined into it then run 8 lanes wide (the
+/// element-wise loops of the CEM and the sweep; the matrix products have their own dispatch).
+#[inline(always)]
+pub(crate) fn simd<K: Kernel>(k: K) -> K::Output {
+    #[cfg(target_arch = "x86_64")]
+    {
+        #[target_feature(enable = "avx2,fma")]
+        fn avx2<K: Kernel>(k: K) -> K::Output {
+            k.run()
+        }
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+            // SAFETY: `avx2` needs only that the CPU has AVX2 and FMA, detected just above.
+            #[allow(unsafe_code)]
+            return unsafe { avx2(k) };
+        }
+    }
+    k.run()
+}
+
+/// [`Sweep::sweep`] as a [`Kernel`].
+struct SweepKernel<'a> {
+    s: &'a Sweep,
+    pre: &'a [f32],
+    a: &'a [f32],
+    group: usize,
+    c: &'a mut CandidateCache,
+}
+
+impl Kernel for SweepKernel<'_> {
+    type Output = ();
+    #[inline(always)]
+    fn run(self) {
+        self.s.sweep(self.pre, self.a, self.group, self.c);
+    }
+}
+
 /// The layers `l..` of `mlp` as an MLP of their own; `reuse` keeps its allocation when the
 /// widths match.
 fn layers_from(mlp: &Mlp, l: usize, reuse: Option<Mlp>) -> Mlp {
@@ -344,16 +390,20 @@ impl CandidateQ {
     pub fn q_values<'c>(&self, pre: &[f32], a: &[f32], group: usize, c: &'c mut CandidateCache) -> &'c [f32] {
         match self.path.as_ref().expect("CandidateQ::load first") {
             Path::Grouped(q) => q.forward_grouped(pre, a, group, &mut c.grouped),
-            Path::Sweep(s) => s.q_values(pre, a, group, c),
+            Path::Sweep(s) => {
+                simd(SweepKernel { s, pre, a, group, c: &mut *c });
+                s.output(c)
+            }
         }
     }
 }
 
 impl Sweep {
-    /// [`CandidateQ::q_values`] by the sweep ([`CandidateQ`]'s doc): c0 and c1 of every
-    /// observation at its lowest sample in one product, then observation by observation the
-    /// samples in ascending order.
-    fn q_values<'c>(&self, pre: &[f32], a: &[f32], group: usize, c: &'c mut CandidateCache) -> &'c [f32] {
+    /// [`CandidateQ::q_values`] by the sweep ([`CandidateQ`]'s doc), into `c` (read it with
+    /// [`Sweep::output`]): c0 and c1 of every observation at its lowest sample in one
+    /// product, then observation by observation the samples in ascending order.
+    #[inline(always)]
+    fn sweep(&self, pre: &[f32], a: &[f32], group: usize, c: &mut CandidateCache) {
         let (h1, h2, n) = (self.w.len(), self.b1.len(), a.len());
         let b = n / group;
         self.start(pre, a, group, c);
@@ -400,15 +450,23 @@ impl Sweep {
                 }
             }
         }
+        if let Some(rest) = &self.rest {
+            rest.forward_cached(mlp);
+        }
+    }
+
+    /// Q of the last [`Sweep::sweep`].
+    fn output<'c>(&self, c: &'c CandidateCache) -> &'c [f32] {
         match &self.rest {
-            Some(rest) => rest.forward_cached(mlp),
-            None => out,
+            Some(_) => c.rest.output(),
+            None => &c.out,
         }
     }
 
     /// Each observation's samples in ascending order (`c.order`), its units on at the lowest
     /// sample a (`c.active`), and `2b x h2` rows: W1 (p o on) for the b observations, then
     /// W1 (w o on) (c0 without the bias, and c1, at a).
+    #[inline(always)]
     fn start(&self, pre: &[f32], a: &[f32], group: usize, c: &mut CandidateCache) {
         let (h1, n) = (self.w.len(), a.len());
         let b = n / group;
@@ -435,7 +493,7 @@ impl Sweep {
 }
 
 /// c0 += s0 * col, c1 += s1 * col.
-#[inline]
+#[inline(always)]
 fn axpy2(c0: &mut [f32], c1: &mut [f32], s0: f32, s1: f32, col: &[f32]) {
     for ((x, y), &w) in c0.iter_mut().zip(c1.iter_mut()).zip(col) {
         *x += s0 * w;
