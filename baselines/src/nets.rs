@@ -336,8 +336,7 @@ fn layers_from(mlp: &Mlp, l: usize, reuse: Option<Mlp>) -> Mlp {
     let sizes = &mlp.sizes()[l..];
     let mut tail = match reuse {
         Some(t) if t.sizes() == sizes => t,
-        // Initialised only to be overwritten below.
-        _ => Mlp::new(sizes, &mut <ChaCha8Rng as rand::SeedableRng>::seed_from_u64(0)),
+        _ => Mlp::zeros(sizes),
     };
     let skip = Mlp::count(&mlp.sizes()[..=l]);
     tail.params_mut().copy_from_slice(&mlp.params()[skip..]);
@@ -360,7 +359,7 @@ impl Sweep {
         self.b1.extend_from_slice(b1);
         let mut lin = match self.lin.take() {
             Some(m) if m.sizes() == [h1, h2] => m,
-            _ => Mlp::new(&[h1, h2], &mut <ChaCha8Rng as rand::SeedableRng>::seed_from_u64(0)),
+            _ => Mlp::zeros(&[h1, h2]),
         };
         let (lw, lb) = lin.params_mut().split_at_mut(h2 * h1);
         lw.copy_from_slice(w1);

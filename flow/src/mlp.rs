@@ -68,6 +68,13 @@ impl Mlp {
         Self { sizes: sizes.to_vec(), params }
     }
 
+    /// An MLP with layer widths `sizes` and every parameter 0, to be filled through
+    /// [`Mlp::params_mut`] (a copy of another network's layers, say).
+    pub fn zeros(sizes: &[usize]) -> Self {
+        assert!(sizes.len() >= 2, "an MLP needs input and output sizes");
+        Self { sizes: sizes.to_vec(), params: vec![0.0; Self::count(sizes)] }
+    }
+
     /// Number of parameters of an MLP with these widths.
     pub fn count(sizes: &[usize]) -> usize {
         sizes.windows(2).map(|w| w[0] * w[1] + w[1]).sum()
