@@ -41,7 +41,7 @@ def uniform_episodes(task: str, agents: int | None, episodes: int, seed: int) ->
     env = make_env(task, agents)
     spec = env.spec
     rng = np.random.default_rng(seed)
-    forward = hasattr(env, "x") and getattr(getattr(env, "cfg", None), "reward", None) == "forward"
+    forward = hasattr(env, "x") and str(getattr(getattr(env, "cfg", None), "reward", "")).startswith("forward")
     returns, dx = np.empty(episodes), np.empty(episodes)
     for e in range(episodes):
         env.reset(seed=seed + e)

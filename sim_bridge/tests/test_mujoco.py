@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from macfn_bridge.envs import check_action, make_env
-from macfn_bridge.envs.mujoco import EPISODE_LEN, MujocoSparse, forward_reward, reach_reward
+from macfn_bridge.envs.mujoco import EPISODE_LEN, MujocoSparse, forward_exp_reward, forward_reward, reach_reward
 
 pytest.importorskip("gymnasium_robotics")
 
@@ -99,6 +99,23 @@ def test_forward_reward_from_the_distance_travelled(task: str, width: float) -> 
     assert env.state()[-2] == pytest.approx(dx)  # the state carries dx
     assert res.reward == pytest.approx(2 / (1 + math.exp(-dx / width)))
     assert forward_reward(0.0, width) == 1.0 and forward_reward(10.0, width) == pytest.approx(2.0)
+
+
+@pytest.mark.parametrize("task,scale", [("swimmer-2x1-sparse-exp", 0.178), ("hopper-3x1-sparse-exp", 0.054)])
+def test_exp_forms_grow_with_the_distance_without_a_cap(task: str, scale: float) -> None:
+    env = make_env(task)
+    logistic = make_env(task.removesuffix("-exp"))
+    assert isinstance(env, MujocoSparse) and isinstance(logistic, MujocoSparse)
+    assert env.spec.obs_dims == logistic.spec.obs_dims and env.spec.state_dim == logistic.spec.state_dim
+    # The same episode (seed, actions) in both: the same distance, the exponential's reward.
+    _, states, rewards, _ = rollout(env, seed=2, rng_seed=4)
+    _, states_l, rewards_l, _ = rollout(logistic, seed=2, rng_seed=4)
+    dx = float(states[-1][-2])
+    assert dx == pytest.approx(float(states_l[-1][-2]))
+    assert rewards[-1] == pytest.approx(math.exp(dx / scale))
+    assert rewards_l[-1] == pytest.approx(forward_reward(dx, 0.2 if "swimmer" in task else 0.1))
+    assert forward_exp_reward(0.0, scale) == 1.0 and forward_exp_reward(10 * scale, scale) == pytest.approx(math.exp(10))
+    assert math.isfinite(forward_exp_reward(1e9, scale))
 
 
 def test_hopper_may_end_early() -> None:

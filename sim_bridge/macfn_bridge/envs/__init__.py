@@ -39,6 +39,8 @@ TASKS: dict[str, tuple[Callable[[int], MultiAgentEnv], int]] = {
     "reacher-2x1-sparse": (_mujoco("reacher-2x1-sparse"), 2),
     "swimmer-2x1-sparse": (_mujoco("swimmer-2x1-sparse"), 2),
     "hopper-3x1-sparse": (_mujoco("hopper-3x1-sparse"), 3),
+    "swimmer-2x1-sparse-exp": (_mujoco("swimmer-2x1-sparse-exp"), 2),
+    "hopper-3x1-sparse-exp": (_mujoco("hopper-3x1-sparse-exp"), 3),
 }
 
 

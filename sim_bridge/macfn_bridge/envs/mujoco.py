@@ -11,9 +11,15 @@ then t/50. At the last step (50, or the hopper's fall):
 
     reacher:          R = 1 / ((d / 0.1)^0.6 + 0.5)     d = |fingertip - target| in the plane (m)
     swimmer, hopper:  R = 2 / (1 + exp(-dx / L))        L = 0.2 m (swimmer), 0.1 m (hopper)
+    *-sparse-exp:     R = exp(dx / S)                   S = 0.178 m (swimmer), 0.054 m (hopper)
 
-both in (0, 2]: the reacher's as the point robots' (distance in units of 0.1 m, its link
-length), the others a logistic of the distance travelled to the right (1 for no progress).
+The first two in (0, 2]: the reacher's as the point robots' (distance in units of 0.1 m, its
+link length), the others a logistic of the distance travelled to the right (1 for no
+progress). The logistic is nearly linear over what uniform actions reach, so a
+reward-proportional sampler of it travels hardly farther than uniform actions do; the `-exp`
+forms grow with the distance without a cap (log R linear in dx), S the sd of dx over 2,048
+uniform-action episodes, and move that sampler one S farther (BENCHMARKS.md, "Tasks that
+measure").
 """
 
 from __future__ import annotations
@@ -34,14 +40,16 @@ class MujocoTask:
     scenario: str
     agent_conf: str
     n_agents: int
-    reward: str  # "reach" or "forward"
-    scale: float  # metres: the reacher's distance unit, the logistic's width
+    reward: str  # "reach", "forward" (the logistic) or "forward-exp"
+    scale: float  # metres: the reacher's distance unit, the logistic's width, the exponential's scale
 
 
 MUJOCO_TASKS = {
     "reacher-2x1-sparse": MujocoTask("Reacher", "2x1", 2, "reach", 0.1),
     "swimmer-2x1-sparse": MujocoTask("Swimmer", "2x1", 2, "forward", 0.2),
     "hopper-3x1-sparse": MujocoTask("Hopper", "3x1", 3, "forward", 0.1),
+    "swimmer-2x1-sparse-exp": MujocoTask("Swimmer", "2x1", 2, "forward-exp", 0.178),
+    "hopper-3x1-sparse-exp": MujocoTask("Hopper", "3x1", 3, "forward-exp", 0.054),
 }
 
 
@@ -53,6 +61,12 @@ def reach_reward(d: float, unit: float = 0.1) -> float:
 def forward_reward(dx: float, width: float) -> float:
     """2 / (1 + exp(-dx / width)): 1 for dx = 0, towards 2 far to the right."""
     return 2.0 / (1.0 + math.exp(-dx / width))
+
+
+def forward_exp_reward(dx: float, scale: float) -> float:
+    """exp(dx / scale): 1 for dx = 0, growing without a cap to the right (finite: the exponent is
+    limited to 700, a distance no robot here travels in 50 steps)."""
+    return math.exp(min(dx / scale, 700.0))
 
 
 class MujocoSparse:
@@ -74,7 +88,7 @@ class MujocoSparse:
         boxes = [self.env.action_space(a) for a in self.names]
         dims = [int(obs[a].shape[0]) + 1 for a in self.names]
         base = int(np.asarray(self.env.state()).shape[0])
-        state_labels = [f"s{k}" for k in range(base)] + (["dx"] if self.cfg.reward == "forward" else []) + ["t"]
+        state_labels = [f"s{k}" for k in range(base)] + (["dx"] if self.cfg.reward.startswith("forward") else []) + ["t"]
         self._spec = TaskSpec(
             task=task,
             n_agents=self.n,
@@ -124,9 +138,11 @@ class MujocoSparse:
     def reward(self) -> float:
         if self.cfg.reward == "reach":
             return reach_reward(self.fingertip_distance(), self.cfg.scale)
+        if self.cfg.reward == "forward-exp":
+            return forward_exp_reward(self.x() - self.x0, self.cfg.scale)
         return forward_reward(self.x() - self.x0, self.cfg.scale)
 
     def state(self) -> Vec:
         s = np.asarray(self.env.state(), dtype=np.float64)
-        extra = [self.x() - self.x0] if self.cfg.reward == "forward" else []
+        extra = [self.x() - self.x0] if self.cfg.reward.startswith("forward") else []
         return np.concatenate([s, extra, [self.t / EPISODE_LEN]])
