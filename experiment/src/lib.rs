@@ -6,7 +6,7 @@
 //! ([`export`]) -> the run directories' `rounds.csv` and `summary.json` -> [`report`]:
 //! tables in the form of the paper's Tables 1 and 2, curves against environment steps
 //! with std bands ([`bands`]), MACFN's flow-sampled trajectories from its bags
-//! ([`trajectories`]), the raw CSV.
+//! ([`trajectories`]), the raw CSV; runs made again against the committed ones ([`reproduce`]).
 //!
 //! The binary (`macfn experiment`, in `nodes/`) parses the command line, reads the
 //! environment once and calls in here.
@@ -16,6 +16,7 @@ pub mod export;
 pub mod grid;
 pub mod paper;
 pub mod report;
+pub mod reproduce;
 pub mod runner;
 pub mod settings;
 pub mod stats;

@@ -38,6 +38,23 @@ pub enum ExperimentCmd {
     /// the valid distinctive trajectories (mean ± std over seeds, best in bold) beside the paper's
     /// Tables 1 and 2, curves against environment steps with std bands (PNG), the raw CSV. No ROS.
     Report(ReportArgs),
+    /// Check that runs made again reproduce the committed ones exactly: every round's greedy test
+    /// return, distinctive trajectories and updates, and the run's final figures, of each selected
+    /// run under --runs-dir against its copy in --results. Make them again first, at the commit to
+    /// check, in a fresh directory:
+    ///   macfn experiment run experiments/small.toml --only 'small/robot-navigation-sparse-n2/*/seed0' --runs-dir /tmp/again --results none
+    ///   macfn experiment check experiments/small.toml --only 'small/robot-navigation-sparse-n2/*/seed0' --runs-dir /tmp/again
+    /// Exit code: 0 every selected run is the same, 1 one differs or is missing (each is named).
+    Check(CheckArgs),
+}
+
+#[derive(Debug, Clone, clap::Args)]
+pub struct CheckArgs {
+    #[command(flatten)]
+    pub sel: Selection,
+    /// The committed runs: the report's folder.
+    #[arg(long, default_value = "results")]
+    pub results: PathBuf,
 }
 
 /// Which runs of a grid, and where they live.
@@ -153,7 +170,28 @@ pub fn run(cmd: ExperimentCmd) -> Result<i32> {
         ExperimentCmd::Run(a) => run_grid(a, &root),
         ExperimentCmd::Export(a) => export_grid(a, &root),
         ExperimentCmd::Report(a) => report_grids(a, &root),
+        ExperimentCmd::Check(a) => check_runs(a),
     }
+}
+
+fn check_runs(a: CheckArgs) -> Result<i32> {
+    let (grid, runs) = select(&a.sel)?;
+    let mut failed = 0;
+    for c in macfn_experiment::reproduce::compare(&runs, &a.sel.runs_dir, &a.results)? {
+        match c.verdict {
+            macfn_experiment::reproduce::Verdict::Same => println!("{}: the same", c.id),
+            macfn_experiment::reproduce::Verdict::Differs(d) => {
+                failed += 1;
+                println!("{}: DIFFERS\n    {}", c.id, d.join("\n    "));
+            }
+            macfn_experiment::reproduce::Verdict::Missing(why) => {
+                failed += 1;
+                println!("{}: MISSING: {why}", c.id);
+            }
+        }
+    }
+    println!("{} of {} runs of {} reproduce the committed ones in {}", runs.len() - failed, runs.len(), grid.path.display(), a.results.display());
+    Ok(i32::from(failed > 0))
 }
 
 fn run_grid(a: RunArgs, root: &Path) -> Result<i32> {

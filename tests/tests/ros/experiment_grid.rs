@@ -103,9 +103,18 @@ fn a_tiny_grid_runs_every_run_skips_them_when_finished_and_reports_both_methods(
     assert!(md.contains("Runs: 2 of 2; 2 finished."), "{md}");
     for m in ["MACFN", "MADDPG"] {
         let rows = md.lines().filter(|l| l.starts_with(&format!("| {m} | "))).count();
-        // The greedy table, the distinctive trajectories' and the time per run.
-        assert_eq!(rows, 3, "{m}: {md}");
+        // The protocol's three tables, the greedy table, the distinctive trajectories' and the time per run.
+        assert_eq!(rows, 6, "{m}: {md}");
     }
+    // Every attempt names the commit it ran (this checkout's), so no column is said to mix code.
+    let commit = a[0]["commit"].as_str().unwrap_or_default();
+    assert!(commit.len() == 40 && commit.chars().all(|c| c.is_ascii_hexdigit()), "{a:?}");
+    assert!(!md.contains("**Code versions mixed or not recorded**"), "{md}");
+    // The runs against the report's copies of them: the same, run by run.
+    let check_args = ["experiment", "check", grid_s.as_str(), "--runs-dir", runs_s.as_str(), "--results", out_s.as_str()];
+    let (code, log) = macfn(&mut run, "check", &check_args, Duration::from_secs(60))?;
+    assert_eq!(code, 0, "macfn experiment check failed:\n{log}");
+    assert!(log.contains("2 of 2 runs of") && log.matches(": the same").count() == 2, "{log}");
     assert!(std::fs::metadata(out.join("tiny/robot-navigation-sparse-n2.png"))?.len() > 1000);
     // MACFN's flow-sampled episodes, read back from its bags.
     assert!(md.contains("](tiny/robot-navigation-sparse-n2-trajectories.png)"), "{md}");
