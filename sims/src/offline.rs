@@ -31,7 +31,8 @@ use crate::world::{AgentOptions, SimWorld};
 
 /// Sets the [`TrainConfig`] key `key` of the tuning examples' `key=value` arguments (`hidden`,
 /// `inv_hidden` as `64x64`, `lr`, `inv_lr`, `batch`, `k_hat`, `eps`, `pretrain`, `replay`,
-/// `seed`, `observed` 0/1, `objective` fm | tb, `inflow` parents | edge). `Ok(false)`:
+/// `seed`, `observed` 0/1, `objective` fm | tb, `inflow` parents | edge, `beta` the reward
+/// temperature). `Ok(false)`:
 /// not a training key (the caller's own); `Err`: a training key with a value it cannot take.
 pub fn set_train_key(cfg: &mut TrainConfig, key: &str, v: &str) -> std::result::Result<bool, String> {
     fn num<T: std::str::FromStr>(key: &str, v: &str) -> std::result::Result<T, String> {
@@ -49,6 +50,7 @@ pub fn set_train_key(cfg: &mut TrainConfig, key: &str, v: &str) -> std::result::
         "pretrain" => cfg.inverse_pretrain_updates = num(key, v)?,
         "replay" => cfg.replay_episodes = num(key, v)?,
         "seed" => cfg.seed = num(key, v)?,
+        "beta" => cfg.reward_temperature = num(key, v)?,
         "observed" => cfg.include_observed = v != "0",
         "objective" => {
             cfg.objective = match v {

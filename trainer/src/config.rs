@@ -45,6 +45,11 @@ pub struct TrainConfig {
     pub seed: u64,
     /// Episodes kept for replay (the newest); 0 keeps everything.
     pub replay_episodes: usize,
+    /// The reward temperature beta: the flows are trained on R^beta (sign kept), so an exact
+    /// sampler draws episodes in proportion to R^beta; `eps` is in units of R, so the loss
+    /// uses eps^beta. The returns reported (bags, summaries, the greedy tests) stay R. 1: the
+    /// paper's R. Must be finite and > 0.
+    pub reward_temperature: f32,
 }
 
 impl Default for TrainConfig {
@@ -63,6 +68,7 @@ impl Default for TrainConfig {
             inverse_pretrain_updates: 200,
             seed: 0,
             replay_episodes: 0,
+            reward_temperature: 1.0,
         }
     }
 }

@@ -90,6 +90,10 @@ impl Trainer {
 
     /// A fresh trainer writing into `dir` (created).
     pub fn new(task: Task, config: TrainConfig, dir: &Path) -> Result<Self> {
+        let beta = config.reward_temperature;
+        if !(beta.is_finite() && beta > 0.0) {
+            return Err(Error::Settings { file: "reward_temperature".into(), detail: format!("{beta} must be finite and > 0") });
+        }
         let agents = dataset::agent_specs(&task);
         let mut lc = LearnerConfig::new(&task.task, agents, config.seed);
         lc.hidden = config.hidden.clone();
@@ -100,7 +104,7 @@ impl Trainer {
             k_hat: config.k_hat,
             k_hat_rule: KHatRule::Fixed,
             include_observed: config.include_observed,
-            eps: config.eps,
+            eps: config.eps.powf(config.reward_temperature),
             inflow: config.inflow,
             objective: config.objective,
             ..LossConfig::default()
@@ -194,8 +198,15 @@ impl Trainer {
         self.add_episodes(eps);
     }
 
-    /// Adds episodes to the replay data (keeping the newest `replay_episodes`).
-    pub fn add_episodes(&mut self, eps: Vec<EpisodeData>) {
+    /// Adds episodes to the replay data (keeping the newest `replay_episodes`), their rewards
+    /// tempered to R^beta ([`TrainConfig::reward_temperature`]).
+    pub fn add_episodes(&mut self, mut eps: Vec<EpisodeData>) {
+        let beta = self.config.reward_temperature;
+        if beta != 1.0 {
+            for r in eps.iter_mut().flat_map(|e| e.rewards.iter_mut()) {
+                *r = r.signum() * r.abs().powf(beta);
+            }
+        }
         self.replay.extend(eps);
         let keep = self.config.replay_episodes;
         if keep > 0 && self.replay.len() > keep {
@@ -555,6 +566,29 @@ mod tests {
         t.add_episodes(eps);
         assert_eq!(t.replay_len(), 10);
         assert_eq!(t.replay.last(), Some(&last));
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
+    fn a_reward_temperature_trains_on_r_to_the_beta_with_eps_to_the_beta() {
+        let dir = std::env::temp_dir().join(format!("macfn-trainer-beta-{}", std::process::id()));
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let eps = episodes(4, &mut rng);
+        let mut t = Trainer::new(task(), TrainConfig { reward_temperature: 2.0, ..TrainConfig::default() }, &dir).unwrap();
+        t.add_episodes(eps.clone());
+        for (mine, given) in t.replay.iter().zip(&eps) {
+            let want: Vec<f32> = given.rewards.iter().map(|r| r * r).collect();
+            assert_eq!(mine.rewards, want);
+        }
+        assert!((t.learner.config().loss.eps - 1e-4).abs() < 1e-9, "{}", t.learner.config().loss.eps);
+        // The default is the paper's R, untouched.
+        let mut plain = Trainer::new(task(), TrainConfig::default(), &dir).unwrap();
+        plain.add_episodes(eps.clone());
+        assert_eq!(plain.replay, eps);
+        for bad in [0.0, -1.0, f32::NAN, f32::INFINITY] {
+            let e = Trainer::new(task(), TrainConfig { reward_temperature: bad, ..TrainConfig::default() }, &dir).err().expect("refused");
+            assert!(e.to_string().contains("reward_temperature"), "{e}");
+        }
         std::fs::remove_dir_all(&dir).ok();
     }
 }
