@@ -151,7 +151,17 @@ pub fn changed(root: &Path, spec: &RunSpec, dir: &Path) -> Result<Option<String>
         Err(e) => return Err(io_err(&path)(e)),
     };
     let there = if now.copy == FLOWS_COPY {
-        serde_json::from_str(&text).map_err(|e| parse_err(&path, format!("not a training config: {e}")))?
+        let mut there: Value = serde_json::from_str(&text).map_err(|e| parse_err(&path, format!("not a training config: {e}")))?;
+        // A setting added since the copy was written reads as its default there, as the
+        // trainer would read the copy: the same value, not another setting.
+        // (Through the text, as `settings` reads the current one: an f32 as the number it prints.)
+        let defaults = serde_json::to_string(&TrainConfig::default()).and_then(|t| serde_json::from_str(&t));
+        if let (Value::Object(there), Ok(Value::Object(defaults))) = (&mut there, defaults) {
+            for (k, v) in defaults {
+                there.entry(k).or_insert(v);
+            }
+        }
+        there
     } else {
         toml_value(&text).map_err(|e| parse_err(&path, e))?
     };

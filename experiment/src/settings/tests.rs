@@ -72,6 +72,11 @@ fn a_run_made_with_other_settings_is_told_which_values_differ() {
     cfg.seed = flows.seed;
     std::fs::write(dir.join(FLOWS_COPY), serde_json::to_string_pretty(&cfg).unwrap()).unwrap();
     assert_eq!(changed(test_root(), flows, dir).unwrap(), None);
+    // A copy written before a setting existed (here the reward temperature) reads as its default.
+    let mut older: Value = serde_json::from_str(&serde_json::to_string(&cfg).unwrap()).unwrap();
+    older.as_object_mut().unwrap().remove("reward_temperature").expect("the field exists");
+    std::fs::write(dir.join(FLOWS_COPY), older.to_string()).unwrap();
+    assert_eq!(changed(test_root(), flows, dir).unwrap(), None);
     cfg.seed = 7;
     cfg.hidden = vec![8];
     std::fs::write(dir.join(FLOWS_COPY), serde_json::to_string_pretty(&cfg).unwrap()).unwrap();
