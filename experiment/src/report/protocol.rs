@@ -18,7 +18,10 @@ use std::fmt::Write as _;
 
 use super::load::{RunData, Status};
 use super::tables::{cell, col_title, method_label};
-use crate::{grid::Grid, stats::t_interval};
+use crate::{
+    grid::Grid,
+    stats::{mean_std, t_interval},
+};
 
 /// One figure of a run's greedy test returns.
 #[derive(Clone, Copy)]
@@ -27,10 +30,9 @@ pub(super) struct Figure {
     pub(super) value: fn(&RunData) -> Option<f64>,
 }
 
-/// Mean of the finite values.
+/// Mean of the finite values (`stats::mean_std`'s).
 fn mean(v: impl Iterator<Item = f64>) -> Option<f64> {
-    let x: Vec<f64> = v.filter(|x| x.is_finite()).collect();
-    (!x.is_empty()).then(|| x.iter().sum::<f64>() / x.len() as f64)
+    mean_std(&v.collect::<Vec<f64>>()).map(|(m, _)| m)
 }
 
 pub(super) const LAST3: Figure = Figure { name: "mean of the last 3 evaluations", value: |d| mean(d.rows.iter().rev().take(3).map(|r| r.greedy_return_mean)) };
