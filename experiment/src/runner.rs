@@ -36,6 +36,11 @@ pub const SPEC_FILE: &str = "experiment.json";
 pub const LOG_FILE: &str = "experiment.log";
 /// `<run>/experiment_attempts.json`: wall time and exit of every attempt.
 pub const ATTEMPTS_FILE: &str = "experiment_attempts.json";
+/// `<run>/experiment.lock`: held (an advisory `flock`) by the runner that is launching the
+/// run, so that two runners over overlapping `--only` patterns never launch it twice; it
+/// holds that runner's process id. The kernel drops the lock when the runner exits, however
+/// it ends.
+pub const LOCK_FILE: &str = "experiment.lock";
 /// The trainer's checkpoint (a run with rounds done and without it cannot resume).
 pub const CHECKPOINT: &str = "checkpoint.safetensors";
 /// The trainer's state beside its checkpoint (a baseline's names its method).
@@ -267,7 +272,8 @@ pub fn classify(root: &Path, spec: &RunSpec, dir: &Path) -> Result<RunState> {
     let spec_path = dir.join(SPEC_FILE);
     if !spec_path.exists() {
         let empty = match std::fs::read_dir(dir) {
-            Ok(mut entries) => entries.next().is_none(),
+            // Empty but for a lock file (a runner that stopped before writing the spec).
+            Ok(entries) => entries.filter_map(|e| e.ok()).all(|e| e.file_name() == LOCK_FILE),
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => true,
             Err(e) => return Err(io_err(dir)(e)),
         };
@@ -445,6 +451,30 @@ pub enum Outcome {
     Interrupted,
     /// The launch failed (exit code, or finished without a matching summary); see the log.
     Failed(String),
+    /// Not launched, and why: another runner holds the run's lock, or finished the run
+    /// while this one was on its way to it.
+    Skipped(String),
+}
+
+/// The run directory's [`LOCK_FILE`], taken without waiting; `Err(why)` when another
+/// process holds it (the holder's process id in `why`).
+fn lock_run(dir: &Path) -> Result<std::result::Result<std::fs::File, String>> {
+    let path = dir.join(LOCK_FILE);
+    let mut file = std::fs::OpenOptions::new().create(true).truncate(false).read(true).write(true).open(&path).map_err(io_err(&path))?;
+    match file.try_lock() {
+        Ok(()) => {
+            file.set_len(0).map_err(io_err(&path))?;
+            writeln!(file, "{}", std::process::id()).map_err(io_err(&path))?;
+            Ok(Ok(file))
+        }
+        Err(std::fs::TryLockError::WouldBlock) => {
+            let holder = std::fs::read_to_string(&path).unwrap_or_default();
+            let holder = holder.trim();
+            let who = if holder.is_empty() { "another runner".to_string() } else { format!("another runner (process {holder})") };
+            Ok(Err(format!("{who} is running it (it holds {})", path.display())))
+        }
+        Err(std::fs::TryLockError::Error(e)) => Err(io_err(&path)(e)),
+    }
 }
 
 /// How to start `macfn launch`.
@@ -462,15 +492,21 @@ pub struct Launcher {
 impl Launcher {
     /// Launches (or resumes) `spec` in `dir`, its output appended to `dir/experiment.log`;
     /// `tick(rounds_done)` is called about every half second while it runs; `stop` set
-    /// (Ctrl-C) passes SIGINT to the launch and waits for it to stop.
+    /// (Ctrl-C) passes SIGINT to the launch and waits for it to stop. The run's
+    /// [`LOCK_FILE`] is held throughout; a run that another runner holds, or that is found
+    /// finished once the lock is held, is [`Outcome::Skipped`].
     pub fn run(&self, spec: &RunSpec, dir: &Path, domain: u16, stop: &AtomicBool, mut tick: impl FnMut(usize)) -> Result<Outcome> {
+        std::fs::create_dir_all(dir).map_err(io_err(dir))?;
+        let _lock = match lock_run(dir)? {
+            Ok(file) => file,
+            Err(why) => return Ok(Outcome::Skipped(why)),
+        };
         let state = classify(&self.root, spec, dir)?;
         let before = match &state {
-            RunState::Finished(s) => return Ok(Outcome::Finished(s.clone())),
+            RunState::Finished(_) => return Ok(Outcome::Skipped("another runner finished it meanwhile".into())),
             RunState::Fresh => 0,
             RunState::Partial { rounds_done } => *rounds_done,
         };
-        std::fs::create_dir_all(dir).map_err(io_err(dir))?;
         let spec_text = serde_json::to_string_pretty(&SpecFile::from(spec)).expect("spec serialises");
         macfn_trainer::write_atomic(&dir.join(SPEC_FILE), spec_text.as_bytes())?;
         let args = launch_args(spec, dir, before, domain, takes_method(&self.root, spec)?);
@@ -610,6 +646,11 @@ pub fn run_grid(launcher: &Launcher, runs: &[RunSpec], opts: &GridRun, stop: &At
             Outcome::Failed(why) => {
                 say(format!("[experiment] {} FAILED: {why}", spec.id));
                 out.failed.push((spec.id.clone(), why));
+                grid_bar.inc(1);
+            }
+            Outcome::Skipped(why) => {
+                say(format!("[experiment] {}: {why}; skipped", spec.id));
+                out.skipped.push(spec.id.clone());
                 grid_bar.inc(1);
             }
         }

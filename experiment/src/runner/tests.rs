@@ -285,13 +285,11 @@ fn attempts_record_the_code_version() {
     assert_eq!(old[0].version(), "unknown");
 }
 
-/// The grid loop over a stand-in `macfn` (a shell script that writes what the trainer would):
-/// every run launched once, in its own domain, then skipped; a launch failing before its first
-/// round is tried once more, then reported, and the next run still starts.
-#[test]
-fn run_grid_launches_each_run_once_and_skips_finished_ones() {
-    let tmp = tempfile::tempdir().unwrap();
-    let fake = tmp.path().join("macfn");
+/// A stand-in `macfn` in `tmp` (a shell script that writes what the trainer would, after
+/// `pause`, a `sleep` argument): each call appends "DOMAIN METHOD" to `tmp/calls.txt`; the
+/// method `comix` exits 3 before its first round.
+fn fake_macfn(tmp: &Path, pause: &str) -> Launcher {
+    let fake = tmp.join("macfn");
     // Args: launch FILE --run-dir DIR --domain-id D --namespace NS --set k=v ...
     let script = format!(
         r#"#!/bin/sh
@@ -299,17 +297,27 @@ dir="$4"; domain="$6"; method=""
 for a in "$@"; do case "$a" in method=*) method="${{a#method=}}";; esac; done
 echo "$domain $method" >> "{log}"
 if [ "$method" = "comix" ]; then exit 3; fi
+sleep {pause}
 printf '%s' '{header}' > "$dir/rounds.csv"
 for r in 1 2 3; do echo "$r,$((r * 100)),4,48,0.1,0.5,1,100,1,1,1,0,100,1,1,1,1,1000,48" >> "$dir/rounds.csv"; done
 echo '{summary}' | sed "s/METHOD/$method/" > "$dir/summary.json"
 "#,
-        log = tmp.path().join("calls.txt").display(),
+        log = tmp.join("calls.txt").display(),
         header = HEADER.trim_end().to_owned() + "\n",
         summary = summary("METHOD", 3).replace('\n', " "),
     );
     std::fs::write(&fake, script).unwrap();
     std::fs::set_permissions(&fake, std::os::unix::fs::PermissionsExt::from_mode(0o755)).unwrap();
-    let launcher = Launcher { macfn: fake, root: crate::test_root().to_owned(), env: Vec::new() };
+    Launcher { macfn: fake, root: crate::test_root().to_owned(), env: Vec::new() }
+}
+
+/// The grid loop over a stand-in `macfn`: every run launched once, in its own domain, then
+/// skipped; a launch failing before its first round is tried once more, then reported, and
+/// the next run still starts.
+#[test]
+fn run_grid_launches_each_run_once_and_skips_finished_ones() {
+    let tmp = tempfile::tempdir().unwrap();
+    let launcher = fake_macfn(tmp.path(), "0");
     let runs_dir = tmp.path().join("runs");
     let mut runs = runs();
     let mut comix = runs[1].clone();
@@ -352,4 +360,45 @@ echo '{summary}' | sed "s/METHOD/$method/" > "$dir/summary.json"
     assert_eq!((out.skipped, calls()), (vec![runs[0].id.clone(), runs[1].id.clone()], before));
     let out = run_grid(&launcher, &runs[..2], &opts, &stop).unwrap();
     assert_eq!((out.finished.len(), calls()), (2, before + 2), "without the copies they run again");
+}
+
+/// Two runners over the same runs at once launch each run once: the one that finds a run's
+/// lock held, or the run finished by the other, skips it and says why.
+#[test]
+fn two_runners_never_launch_the_same_run() {
+    let tmp = tempfile::tempdir().unwrap();
+    // Long enough that the second runner reaches a run while the first is launching it.
+    let launcher = fake_macfn(tmp.path(), "0.5");
+    let runs_dir = tmp.path().join("runs");
+    let runs = runs();
+    let opts = GridRun { runs_dir: runs_dir.clone(), domain: None, progress: false, archive: None };
+    let stop = AtomicBool::new(false);
+    let (a, b) = std::thread::scope(|s| {
+        let a = s.spawn(|| run_grid(&launcher, &runs, &opts, &stop).unwrap());
+        let b = s.spawn(|| run_grid(&launcher, &runs, &opts, &stop).unwrap());
+        (a.join().unwrap(), b.join().unwrap())
+    });
+    let calls = std::fs::read_to_string(tmp.path().join("calls.txt")).unwrap();
+    assert_eq!(calls.lines().count(), runs.len(), "each run launched once: {calls}");
+    let mut finished: Vec<String> = a.finished.iter().chain(&b.finished).cloned().collect();
+    finished.sort();
+    let mut ids: Vec<String> = runs.iter().map(|r| r.id.clone()).collect();
+    ids.sort();
+    assert_eq!(finished, ids);
+    assert_eq!(a.skipped.len() + b.skipped.len(), runs.len());
+    for r in &runs {
+        assert_eq!(attempts(&r.dir(&runs_dir)).unwrap().len(), 1, "{}", r.id);
+    }
+
+    // A held lock names its holder; a run found finished once the lock is held is not launched.
+    let dir = runs[0].dir(&tmp.path().join("other"));
+    std::fs::create_dir_all(&dir).unwrap();
+    let held = lock_run(&dir).unwrap().unwrap();
+    assert_eq!(classify(&launcher.root, &runs[0], &dir).unwrap(), RunState::Fresh, "a lock file alone is a fresh run");
+    let Outcome::Skipped(why) = launcher.run(&runs[0], &dir, 60, &stop, |_| ()).unwrap() else { panic!("launched a locked run") };
+    assert!(why.contains(&format!("process {}", std::process::id())), "{why}");
+    drop(held);
+    let Outcome::Skipped(why) = launcher.run(&runs[0], &runs[0].dir(&runs_dir), 60, &stop, |_| ()).unwrap() else { panic!("launched a finished run") };
+    assert!(why.contains("finished it meanwhile"), "{why}");
+    assert_eq!(std::fs::read_to_string(tmp.path().join("calls.txt")).unwrap().lines().count(), runs.len());
 }
