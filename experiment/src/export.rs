@@ -24,6 +24,8 @@ pub struct Jobs {
     pub grid: PathBuf,
     /// The runs directory, as the jobs name it.
     pub runs_dir: PathBuf,
+    /// The jobs' `--results` (the report's folder whose finished copies are skipped, or "none").
+    pub results: String,
 }
 
 /// `s` quoted for a POSIX shell (single quotes; a quote inside as '\'').
@@ -41,11 +43,17 @@ fn q(p: &Path) -> String {
 impl Jobs {
     /// The command of a run up to its id (`--only ID` follows; no progress bars).
     fn run_prefix(&self) -> String {
-        format!("{} experiment run {} --runs-dir {} --no-progress --only", q(&self.macfn), q(&self.grid), q(&self.runs_dir))
+        format!(
+            "{} experiment run {} --runs-dir {} --results {} --no-progress --only",
+            q(&self.macfn),
+            q(&self.grid),
+            q(&self.runs_dir),
+            shell_quote(&self.results)
+        )
     }
 }
 
-/// One line per run: `cd ROOT && ROS_DOMAIN_ID=D macfn experiment run GRID --runs-dir R --no-progress --only ID`.
+/// One line per run: `cd ROOT && ROS_DOMAIN_ID=D macfn experiment run GRID --runs-dir R --results X --no-progress --only ID`.
 pub fn parallel(jobs: &Jobs, runs: &[RunSpec]) -> String {
     let mut out = String::new();
     for r in runs {
@@ -95,6 +103,7 @@ mod tests {
             macfn: "/home/u/macfn repo/target/release/macfn".into(),
             grid: "experiments/t.toml".into(),
             runs_dir: "runs".into(),
+            results: "none".into(),
         }
     }
 
@@ -128,7 +137,7 @@ agents = [3, 4]
         assert_eq!(
             lines[0],
             "cd '/home/u/macfn repo' && ROS_DOMAIN_ID=100 '/home/u/macfn repo/target/release/macfn' experiment run experiments/t.toml \
-             --runs-dir runs --no-progress --only t/food-collection-sparse-n3/macfn/seed0"
+             --runs-dir runs --results none --no-progress --only t/food-collection-sparse-n3/macfn/seed0"
         );
         assert!(lines[1].contains("ROS_DOMAIN_ID=101 ") && lines[1].ends_with("--only t/food-collection-sparse-n3/macfn/seed1"), "{}", lines[1]);
         assert!(lines[7].contains("ROS_DOMAIN_ID=101 ") && lines[7].ends_with("--only t/food-collection-sparse-n4/iddpg/seed1"), "{}", lines[7]);
@@ -151,7 +160,7 @@ agents = [3, 4]
         assert!(s.contains("export ROS_DOMAIN_ID=\"${domains[$task]}\"\n"));
         assert!(
             s.contains(
-                "exec '/home/u/macfn repo/target/release/macfn' experiment run experiments/t.toml --runs-dir runs --no-progress --only \"${runs[$task]}\"\n"
+                "exec '/home/u/macfn repo/target/release/macfn' experiment run experiments/t.toml --runs-dir runs --results none --no-progress --only \"${runs[$task]}\"\n"
             ),
             "{s}"
         );
@@ -168,7 +177,7 @@ agents = [3, 4]
         std::fs::set_permissions(&fake, std::os::unix::fs::PermissionsExt::from_mode(0o755)).unwrap();
         let g = Grid::parse(Path::new("t.toml"), GRID).unwrap();
         let runs = g.expand();
-        let j = Jobs { root: dir.clone(), macfn: fake, grid: "experiments/t.toml".into(), runs_dir: "runs".into() };
+        let j = Jobs { root: dir.clone(), macfn: fake, grid: "experiments/t.toml".into(), runs_dir: "runs".into(), results: "none".into() };
         let script = dir.join("job.sh");
         std::fs::write(&script, slurm(&j, &runs, "t")).unwrap();
         let out = std::process::Command::new("bash").arg(&script).env("SLURM_ARRAY_TASK_ID", "5").output().unwrap();
@@ -176,7 +185,7 @@ agents = [3, 4]
         let text = String::from_utf8(out.stdout).unwrap();
         assert_eq!(
             text.trim(),
-            format!("domain=101 pwd={} experiment run experiments/t.toml --runs-dir runs --no-progress --only {}", dir.display(), runs[5].id)
+            format!("domain=101 pwd={} experiment run experiments/t.toml --runs-dir runs --results none --no-progress --only {}", dir.display(), runs[5].id)
         );
         let out = std::process::Command::new("bash").arg(&script).env_remove("SLURM_ARRAY_TASK_ID").output().unwrap();
         assert!(!out.status.success(), "outside an array job the script refuses to run");

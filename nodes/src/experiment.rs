@@ -108,6 +108,10 @@ pub struct ExportArgs {
     /// Write here instead of stdout.
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// The jobs' --results (as `macfn experiment run`'s): runs finished in this report folder are
+    /// skipped; "none" to make them all again (a rerun at another commit).
+    #[arg(long, default_value = "results")]
+    pub results: String,
 }
 
 #[derive(Debug, Clone, clap::Args)]
@@ -260,6 +264,7 @@ fn export_grid(a: ExportArgs, root: &Path) -> Result<i32> {
         macfn: std::env::current_exe().context("cannot locate the macfn binary")?,
         grid: a.sel.grid.clone(),
         runs_dir: a.sel.runs_dir.clone(),
+        results: a.results.clone(),
     };
     let text = match a.format.as_str() {
         "parallel" => export::parallel(&jobs, &runs),
