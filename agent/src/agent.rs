@@ -8,11 +8,19 @@
 //!
 //! - Every valid observation is answered with an action carrying its stamp; an invalid one
 //!   (wrong length, non-finite) is refused and counted.
-//! - An episode's first observation (sim time `nanosec == 0`) begins the episode announced by a
-//!   start event with that stamp: the pending policy is swapped in and the announced mode
-//!   taken. A policy received mid-episode never acts before the next episode.
-//! - A first observation that arrives before its start event waits for it, at most
-//!   [`START_WAIT`]; then the episode begins anyway, in the previous episode's mode.
+//! - Episodes are found by the run's episode events, not by stamp values, so any clock works
+//!   (the bridge's sim time, a robot's, a replayed bag's). A start event names its episode's
+//!   first observation by stamp; the observation with that stamp begins the episode: the
+//!   pending policy is swapped in and the announced mode taken. A policy received mid-episode
+//!   never acts before the next episode. An end event closes its episode.
+//! - Between episodes (before the first, and after an end event), an observation whose start
+//!   event has not arrived (the two topics are not ordered with each other) waits for it, at
+//!   most [`START_WAIT`]; then the episode begins anyway, in the previous episode's mode. An
+//!   observation at or before the closed episode's end stamp (its terminal observation, say)
+//!   is answered as that episode's, without waiting.
+//! - A start event whose observation was already answered in the previous episode (it came
+//!   before its start event and before the previous episode's end event) is counted and
+//!   logged as `late-start`; that episode runs on in the previous episode's mode and policy.
 //! - A policy is taken only if it fits this agent (task, agent, dimensions, action box) and is
 //!   newer than the last one received (a policy given at start may be of any version).
 //! - Without a policy the agent acts uniformly at random over the box.
@@ -86,6 +94,16 @@ impl Rejections {
     }
 }
 
+/// Where an agent is in the run's episodes, as the episode events say.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Phase {
+    /// Before the first episode, or after the end event of the last one begun (`ended`: its
+    /// end stamp; `None` before the first).
+    Between { ended: Option<Time> },
+    /// In the episode begun at `start`.
+    In { start: Time },
+}
+
 /// One agent's state: its policies, the episode it is in, its random stream, its counts.
 #[derive(Debug)]
 pub struct Agent {
@@ -101,6 +119,9 @@ pub struct Agent {
     starts: HashMap<Time, ActMode>,
     /// A first observation waiting for its start event, since when.
     deferred: Option<(JointState, Instant)>,
+    phase: Phase,
+    /// The newest observation stamp answered.
+    last: Option<Time>,
     rng: ChaCha8Rng,
     rejected: Rejections,
     /// Candidate and activation buffers reused by every decision.
@@ -129,6 +150,8 @@ impl Agent {
             mode: ActMode::Sample,
             starts: HashMap::new(),
             deferred: None,
+            phase: Phase::Between { ended: None },
+            last: None,
             rejected: Rejections::default(),
             scratch: ActScratch::default(),
             reported: None,
@@ -229,9 +252,35 @@ impl Agent {
         }
     }
 
-    /// An event of the run's episode topic; may release a first observation that waited for it.
+    /// An event of the run's episode topic; a start may release a first observation that
+    /// waited for it, an end closes the episode it ends.
     pub fn episode_event(&mut self, event: EpisodeEvent, now: Instant) -> Option<JointState> {
-        let EpisodeEvent::Start { stamp, mode, .. } = event else { return None };
+        let (stamp, mode) = match event {
+            EpisodeEvent::Start { stamp, mode, .. } => (stamp, mode),
+            EpisodeEvent::End { stamp, .. } => {
+                // The end of the episode in progress (an older episode's late end changes nothing).
+                if let Phase::In { start, .. } = self.phase {
+                    if stamp >= start {
+                        self.phase = Phase::Between { ended: Some(stamp) };
+                    }
+                }
+                return None;
+            }
+            EpisodeEvent::CommandDone { .. } => return None,
+        };
+        if self.last.is_some_and(|last| stamp <= last) {
+            self.rejected.reject("late-start", || {
+                format!("the start event of the episode at {stamp:?} came after its first observation, which was answered in the previous episode's mode and policy; the episode runs on in them")
+            });
+            let newer = match self.phase {
+                Phase::In { start } => stamp > start,
+                Phase::Between { ended } => ended.is_none_or(|e| stamp > e),
+            };
+            if newer {
+                self.phase = Phase::In { start: stamp };
+            }
+            return None;
+        }
         self.starts.insert(stamp, mode);
         while self.starts.len() > MAX_PENDING_STARTS {
             let Some(&oldest) = self.starts.keys().min() else { break };
@@ -268,10 +317,18 @@ impl Agent {
             }
         };
         let stamp = msg.header.stamp;
-        if stamp.nanosec == 0 && !self.begin_episode(stamp) {
-            self.deferred = Some((msg, now));
-            return None;
+        if !self.begin_episode(stamp) {
+            match self.phase {
+                Phase::In { .. } => {}
+                // The closed episode's terminal (or a late) observation.
+                Phase::Between { ended: Some(end) } if stamp <= end => {}
+                Phase::Between { .. } => {
+                    self.deferred = Some((msg, now));
+                    return None;
+                }
+            }
         }
+        self.last = self.last.max(Some(stamp));
         match self.act(&obs) {
             Ok(a) => {
                 let names = self.task.action_labels.get(self.id).cloned().unwrap_or_default();
@@ -296,11 +353,13 @@ impl Agent {
         Ok(msg.position.iter().map(|&v| v as f32).collect())
     }
 
-    /// At an episode's first observation: swaps in the pending policy and takes the announced mode.
+    /// At an episode's first observation (the stamp of a start event): swaps in the pending
+    /// policy and takes the announced mode; false for any other stamp.
     fn begin_episode(&mut self, stamp: Time) -> bool {
         let Some(mode) = self.starts.remove(&stamp) else { return false };
         self.starts.retain(|t, _| *t > stamp);
         self.mode = mode;
+        self.phase = Phase::In { start: stamp };
         if let Some(p) = self.pending.take() {
             info!(agent = self.id, version = p.version(), kind = p.kind(), "policy swapped in at episode start");
             self.running = Some(p);

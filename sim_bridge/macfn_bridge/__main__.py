@@ -46,6 +46,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                         "point robots and MPE tasks), at most --markers-hz times a second (off by default: training)")  # fmt: skip
     p.add_argument("--markers-hz", type=float, default=MARKERS_HZ, metavar="HZ",
                    help=f"the markers' top rate in wall-clock Hz (default {MARKERS_HZ:g})")
+    p.add_argument("--stamp-origin-ns", type=int, default=0, metavar="NS",
+                   help="the first episode's first stamp, in ns (default 0: sim time from 1 s, every episode at a whole "
+                        "second); e.g. 1798140000123456789 stamps like a robot's clock, no stamp a whole second")  # fmt: skip
     p.epilog = "ROS arguments: append --ros-args ... (remaps, -p, --params-file, --log-level), as launch_ros does."
     a = p.parse_args(argv)
     if a.action_timeout <= 0:
@@ -56,6 +59,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         p.error("--render-size must be >= 16")
     if not a.markers_hz > 0:
         p.error("--markers-hz must be positive")
+    if not 0 <= a.stamp_origin_ns < 2**62:
+        p.error("--stamp-origin-ns must be in [0, 2^62)")
     return a
 
 
@@ -149,7 +154,8 @@ def main(argv: list[str] | None = None) -> int:
     if unused:
         node.get_logger().warning(f"ignoring parameter(s) {', '.join(unused)}: the bridge's settings are its flags (--help)")
     try:
-        bridge = Bridge(node, env, contract, args.seed, args.action_timeout, args.markers_hz if args.markers else None)
+        bridge = Bridge(node, env, contract, args.seed, args.action_timeout, args.markers_hz if args.markers else None,
+                        stamp_origin_ns=args.stamp_origin_ns)  # fmt: skip
     except ValueError as e:
         print(f"error: --markers: {e}", file=sys.stderr)
         node.destroy_node()

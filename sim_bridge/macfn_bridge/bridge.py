@@ -1,6 +1,7 @@
 """The rclpy node: steps a `MultiAgentEnv` in lockstep with decentralised agent nodes.
 
-Per step t (stamp = episode second + t * step_ns): Clock, global state, every agent's
+Per step t (stamp = episode start + t * step_ns; episodes start a whole number of seconds
+past --stamp-origin-ns, 0 by default): Clock, global state, every agent's
 observation; then wait for one valid action per agent carrying that stamp; step the env;
 reward [r, done] with the same stamp. After the last step the terminal state and
 observations go out, then the end event. sim_bridge/README.md has the full protocol.
@@ -98,7 +99,7 @@ class _Step:
 
 class Bridge:
     def __init__(self, node: Node, env: MultiAgentEnv, contract: Contract, seed: int, action_timeout: float,
-                 markers_hz: float | None = None):  # fmt: skip
+                 markers_hz: float | None = None, stamp_origin_ns: int = 0):  # fmt: skip
         self.node, self.env, self.contract = node, env, contract
         self.spec = env.spec
         self.seed, self.action_timeout = seed, action_timeout
@@ -106,7 +107,9 @@ class Bridge:
         n = self.spec.n_agents
         self.counters = Counters.zeros(n)
         self.episode = 0
-        self.last_ns = 0
+        # Episode e's stamps start at origin + a whole number of seconds past the last stamp.
+        self.origin_ns = stamp_origin_ns
+        self.last_ns = stamp_origin_ns
         self.stop = threading.Event()
         self.commands: deque[Command] = deque()
         self._seen_commands: set[int] = set()
@@ -302,7 +305,7 @@ class Bridge:
         """Runs one episode; returns (complete, return)."""
         e, seed = self.episode, self.seed + self.episode
         self.episode += 1
-        base = (self.last_ns // NS + 1) * NS
+        base = self.origin_ns + ((self.last_ns - self.origin_ns) // NS + 1) * NS
         step_ns, cap, n = self.contract.step_ns, self.spec.episode_len, self.spec.n_agents
         tm, clock = self.timing, time.perf_counter
         t0 = clock()

@@ -174,6 +174,31 @@ def test_episodes_flag_runs_and_exits(tmp_path: Path, cleanup, domain: Domain) -
     assert all(e["command"] == 0 and (e["event"] != "start" or (e["seed"], e["mode"]) == (e["episode"], "sample")) for e in ev)
 
 
+def test_stamp_origin_shifts_every_stamp(tmp_path: Path, cleanup, domain: Domain) -> None:
+    """`--stamp-origin-ns O`: a robot-like clock. Every stamp is O + whole seconds + t * step,
+    none a whole second; the start and end events name the first and terminal stamps."""
+    ros_domain = domain("pytest_protocol_origin")
+    origin = 1_798_140_000_123_456_789
+    log = tmp_path / "bridge.log"
+    agents = FakeAgents(ros_domain, 2, lambda i, ns, o: [[0.0]])
+    cleanup.append(agents)
+    bridge = start_bridge(ros_domain, log, "--task", "robot-navigation-sparse", "--episodes", "3", "--action-timeout", "5",
+                          "--stamp-origin-ns", str(origin))  # fmt: skip
+    cleanup.append(bridge)
+    agents.wait_for(lambda: len(agents.done_events()) >= 1, 40, "command_done")
+    assert stop(bridge) == 0, log.read_text()
+    firsts = [origin + k * NS for k in (1, 2, 3)]
+    expected = [f + t * STEP_NS for f in firsts for t in range(T + 1)]
+    for i in range(2):
+        assert [ns for ns, _, _ in agents.obs[i]] == expected
+        assert [ns for ns, _ in agents.sent[i]] == expected
+    as_ns = lambda st: st["sec"] * NS + st["nanosec"]  # noqa: E731
+    starts = [as_ns(e["stamp"]) for e in agents.events if e["event"] == "start"]
+    ends = [as_ns(e["stamp"]) for e in agents.events if e["event"] == "end"]
+    assert starts == firsts[len(firsts) - len(starts) :] and ends == [f + T * STEP_NS for f in firsts][len(firsts) - len(ends) :]
+    assert all(ns % NS != 0 for ns in expected)
+
+
 def test_sigint_exits_cleanly(tmp_path: Path, cleanup, domain: Domain) -> None:
     ros_domain = domain("pytest_protocol_sigint")
     log = tmp_path / "bridge.log"

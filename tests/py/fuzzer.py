@@ -2,15 +2,16 @@
 run subscribes, for as long as it runs: the fuzzing half of the transport test
 (tests/tests/ros/transport.rs), which checks that the run's returns do not change.
 
-Usage: fuzzer.py DOMAIN AGENTS [RATE]     publishes about RATE messages per second (default
-80) in ROS domain DOMAIN on the topics of agents 0..AGENTS-1, round-robin over the topics,
+Usage: fuzzer.py DOMAIN AGENTS [RATE [ORIGIN_NS]]     publishes about RATE messages per second
+(default 80) in ROS domain DOMAIN on the topics of agents 0..AGENTS-1, round-robin over the topics,
 until SIGINT or SIGTERM; then prints one `REPORT <json>` line: {"sent": {slot: n},
 "matched": {slot: most readers matched}, "seconds": s}.
 
 Every message is malformed for its topic, never a well-formed one from a stranger (that is
 what DDS security is for): JSON that does not parse, nests 5,000 deep, or has the wrong
 fields and types; JointState vectors with a non-finite value, of no length, or far too
-long, some stamped at an episode's first step (nanosec = 0); policy bytes that are no
+long, some stamped at an episode's first step (the bridge's --stamp-origin-ns ORIGIN_NS, default
+0, plus whole seconds); policy bytes that are no
 weights file (random, a truncated or lying safetensors header). The clock is not fuzzed:
 a Clock message has no malformed form.
 """
@@ -56,15 +57,15 @@ BAD_JSON = [
 ]
 
 
-def bad_string(rng: random.Random) -> Any:
+def bad_string(rng: random.Random, _origin_ns: int) -> Any:
     cls = msg_class("String")
     return cls(data=rng.choice(BAD_JSON))
 
 
-def bad_joint_state(rng: random.Random) -> Any:
+def bad_joint_state(rng: random.Random, origin_ns: int) -> Any:
     m = msg_class("JointState")()
-    m.header.stamp.sec = rng.randrange(0, 100)
-    m.header.stamp.nanosec = rng.choice([0, 0, rng.randrange(0, 1_000_000_000)])
+    ns = origin_ns + rng.randrange(0, 100) * 1_000_000_000 + rng.choice([0, 0, rng.randrange(0, 1_000_000_000)])
+    m.header.stamp.sec, m.header.stamp.nanosec = divmod(ns, 1_000_000_000)
     n = rng.choice([0, 1, 2, 3, 5, 8, 13, 20, 1000])
     values = [rng.uniform(-1.0, 1.0) for _ in range(n)]
     if 0 < n < 1000:
@@ -76,7 +77,7 @@ def bad_joint_state(rng: random.Random) -> Any:
     return m
 
 
-def bad_bytes(rng: random.Random) -> Any:
+def bad_bytes(rng: random.Random, _origin_ns: int) -> Any:
     kind = rng.randrange(3)
     if kind == 0:
         data = bytes(rng.randrange(256) for _ in range(rng.randrange(0, 2048)))
@@ -88,15 +89,16 @@ def bad_bytes(rng: random.Random) -> Any:
     return msg_class("UInt8MultiArray")(data=data)
 
 
-MAKERS: dict[str, Callable[[random.Random], Any]] = {"String": bad_string, "JointState": bad_joint_state, "UInt8MultiArray": bad_bytes}
+MAKERS: dict[str, Callable[[random.Random, int], Any]] = {"String": bad_string, "JointState": bad_joint_state, "UInt8MultiArray": bad_bytes}
 
 
 def main(argv: list[str]) -> int:
-    if len(argv) not in (3, 4):
+    if len(argv) not in (3, 4, 5):
         print(__doc__, file=sys.stderr)
         return 2
     domain_id, agents = int(argv[1]), int(argv[2])
-    rate = float(argv[3]) if len(argv) == 4 else 80.0
+    rate = float(argv[3]) if len(argv) >= 4 else 80.0
+    origin_ns = int(argv[4]) if len(argv) == 5 else 0
     stop = {"now": False}
 
     def on_signal(_sig: int, _frame: Any) -> None:
@@ -113,7 +115,7 @@ def main(argv: list[str]) -> int:
     k = 0
     while not stop["now"]:
         slot, type_name = slots[k % len(slots)]
-        e.publish(slot, MAKERS[type_name](rng))
+        e.publish(slot, MAKERS[type_name](rng, origin_ns))
         sent[slot] += 1
         if k % len(slots) == 0:
             for s, n in e.counts().items():

@@ -123,12 +123,14 @@ pub struct LoopTask<'a> {
     pub task: &'a str,
     pub agents: usize,
     pub agent_k: usize,
+    /// Extra arguments of the bridge (e.g. `--stamp-origin-ns N`).
+    pub bridge_args: &'a [&'a str],
 }
 
 impl LoopTask<'_> {
     /// robot-navigation-sparse with 2 agents.
     pub fn nav(agent_k: usize) -> Self {
-        LoopTask { task: "robot-navigation-sparse", agents: 2, agent_k }
+        LoopTask { task: "robot-navigation-sparse", agents: 2, agent_k, bridge_args: &[] }
     }
 }
 
@@ -145,7 +147,7 @@ run_dir = "{run}"
 [[process]]
 name = "bridge"
 role = "bridge"
-command = ["{{python}}", "-m", "macfn_bridge", "--task", "{task}", "--agents", "{agents}", "--action-timeout", "10"]
+command = ["{{python}}", "-m", "macfn_bridge", "--task", "{task}", "--agents", "{agents}", "--action-timeout", "10"{bridge}]
 [[process]]
 name = "agent_{{i}}"
 role = "agents"
@@ -165,6 +167,7 @@ command = ["{{macfn}}", "train", "--out", "{{run_dir}}"{train}]
         task = t.task,
         agents = t.agents,
         agent_k = t.agent_k,
+        bridge = list(t.bridge_args),
         rec = list(recorder_args),
         train = list(trainer_args),
     )

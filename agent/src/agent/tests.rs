@@ -104,6 +104,7 @@ fn a_first_observation_waits_for_its_start_event_then_takes_its_mode() {
     // Greedy now: the same observation gives the same action.
     assert_eq!(a.observation(obs(3, 100, 0.2), now).unwrap().effort, act.effort);
     // No start event: after the wait it begins anyway, in the previous episode's mode (greedy).
+    a.episode_event(end(3), now);
     assert!(a.observation(obs(4, 0, 0.2), now).is_none());
     assert!(a.tick(now + START_WAIT / 2).is_none());
     let late = a.tick(now + START_WAIT + Duration::from_millis(1)).expect("begun after the wait");
@@ -134,4 +135,58 @@ fn the_same_seed_gives_the_same_decisions_and_ids_are_checked() {
     let e = Agent::new(2, task(2), settings()).unwrap_err().to_string();
     assert_eq!(e, "agent id 2 does not exist in task nav with 2 agents (ids 0..2)");
     assert!(Agent::new(0, task(2), settings()).unwrap().run_policy(&flow(1, 1).to_bytes(), "file").is_err());
+}
+
+/// Stamps of a robot's clock: no episode starts at a whole second, and the events alone say
+/// where episodes begin and end.
+#[test]
+fn episodes_follow_the_events_on_a_clock_without_whole_seconds() {
+    let now = Instant::now();
+    const SEC: i32 = 1_798_140_000;
+    let at = |e: i32, t: u32| Time::new(SEC + e, 123_456_789 + t * 10_000_000);
+    let ob =
+        |e: i32, t: u32| JointState { header: Header { stamp: at(e, t), frame_id: "agent_1".into() }, position: vec![0.2, 0.5, 0.0], ..Default::default() };
+    let start = |e: i32, mode| EpisodeEvent::Start { episode: e as u64, command: 1, seed: 0, mode, stamp: at(e, 0) };
+    let end = |e: i32, steps: u32| EpisodeEvent::End {
+        episode: e as u64,
+        command: 1,
+        status: EpisodeStatus::Complete,
+        reason: String::new(),
+        steps: steps as usize,
+        ret: 0.0,
+        stamp: at(e, steps),
+    };
+    let mut a = Agent::new(1, task(2), settings()).unwrap();
+    assert!(a.offer_policy(&actor(1, 3).to_bytes(), "test"));
+
+    // Episode 1: its first observation before its start event waits, then takes the policy.
+    assert!(a.observation(ob(1, 0), now).is_none(), "the first observation waits for its start");
+    let first = a.episode_event(start(1, ActMode::Greedy), now).expect("released by its start event");
+    assert_eq!((first.header.stamp, a.status().running_version), (at(1, 0), 3));
+    assert!(a.offer_policy(&actor(1, 4).to_bytes(), "test"));
+    for t in 1..=3 {
+        // Mid-episode: answered at once, the new policy not yet running.
+        assert_eq!(a.observation(ob(1, t), now).expect("answered").effort, first.effort);
+    }
+    assert_eq!(a.status().running_version, 3);
+    a.episode_event(end(1, 3), now);
+    // The closed episode's terminal observation is answered without waiting.
+    assert!(a.observation(ob(1, 3), now).is_some());
+
+    // Episode 2: its start first; the new policy takes over at its first observation.
+    assert!(a.episode_event(start(2, ActMode::Sample), now).is_none());
+    assert!(a.observation(ob(2, 0), now).is_some());
+    assert_eq!(a.status().running_version, 4);
+    a.observation(ob(2, 1), now).expect("answered");
+
+    // Episode 3's first observation overtakes both the end of episode 2 and its own start: it
+    // is answered in episode 2, and the late start is counted, not taken.
+    assert!(a.observation(ob(3, 0), now).is_some());
+    a.episode_event(end(2, 1), now);
+    assert!(a.episode_event(start(3, ActMode::Greedy), now).is_none());
+    assert_eq!(a.rejections().by_kind(), vec![("late-start", 1)]);
+    assert_eq!(a.pending_starts(), 0);
+    assert!(a.observation(ob(3, 1), now).is_some(), "episode 3 runs on, nothing waits");
+    assert_eq!(a.tick(now + START_WAIT * 2), None, "nothing waits");
+    assert_eq!(a.status().running_version, 4);
 }

@@ -10,6 +10,9 @@
 //!   policy) and after it has the same return in both, to 1e-6 (the twin computes in f64, as the
 //!   bridge does; the agents, the recorder's core, the reader and the trainer are the same code),
 //!   so a fault of the transport (a lost, duplicated or reordered message) shows as a difference.
+//! - Over ROS the bridge stamps like a robot's clock (`--stamp-origin-ns` [`ORIGIN_NS`]: no
+//!   stamp is a whole second, none is the in-process world's): the agents, the recorder and the
+//!   reader find episodes by the start and end events alone, so the returns are still equal.
 //! - The ROS run is fuzzed from an outside participant for the whole of it
 //!   (`tests/py/fuzzer.py`): only malformed messages, on every topic a node subscribes (task,
 //!   episode, command, bag, state, reward, and each agent's observation, action, policy and
@@ -31,6 +34,27 @@ use macfn_tests::{loop_launch, temp_dir, LoopTask, Run};
 use macfn_trainer::TrainConfig;
 
 const EVAL_EPISODES: usize = 8;
+/// The ROS bridge's stamp origin: a robot's clock in 2026, 123,456,789 ns past a second.
+const ORIGIN_NS: i64 = 1_798_140_000_123_456_789;
+
+/// Every observation stamp in the run's bags: none a whole second, the first at the origin's
+/// first episode (origin + 1 s), so the run did use a robot-like clock.
+fn check_robot_clock(bags: &Path) -> anyhow::Result<()> {
+    let mut stamps = Vec::new();
+    for file in macfn_bags::bag_files(bags)? {
+        for m in macfn_bags::read_messages(&file)?.messages.iter().filter(|m| m.topic.ends_with("/agent_0/observation")) {
+            if let Ok(js) = macfn_msgs::cdr::decode::<macfn_msgs::JointState>(&m.data) {
+                stamps.push(js.header.stamp);
+            }
+        }
+    }
+    anyhow::ensure!(!stamps.is_empty(), "no observation of agent 0 in {}", bags.display());
+    let first = stamps.iter().min().copied().unwrap_or_default();
+    assert_eq!(first.as_nanos(), ORIGIN_NS + 1_000_000_000, "the first observation's stamp");
+    let whole: Vec<_> = stamps.iter().filter(|t| t.nanosec == 0).collect();
+    assert!(whole.is_empty(), "{} of {} observation stamps are whole seconds: {:?}", whole.len(), stamps.len(), &whole[..whole.len().min(3)]);
+    Ok(())
+}
 
 fn mean(v: &[f64]) -> f64 {
     v.iter().sum::<f64>() / v.len().max(1) as f64
@@ -78,10 +102,13 @@ fn one_seed(task: &str, agents: usize, rounds: usize, updates: usize, domain: u1
         "--eval-every",
         "1",
     ];
-    std::fs::write(&file, loop_launch(&format!("learning-{task}-{seed}"), &run_dir, LoopTask { task, agents, agent_k: 1000 }, &[], &trainer))?;
+    let origin = ORIGIN_NS.to_string();
+    let bridge = LoopTask { task, agents, agent_k: 1000, bridge_args: &["--stamp-origin-ns", &origin] };
+    std::fs::write(&file, loop_launch(&format!("learning-{task}-{seed}"), &run_dir, bridge, &[], &trainer))?;
     let mut procs = Run::in_dir(&dir);
     let fuzzer = macfn_tests::root().join("tests/py/fuzzer.py");
-    procs.spawn("fuzzer", &macfn_tests::python()?, &[fuzzer.display().to_string(), domain.to_string(), agents.to_string()], &[])?;
+    let fuzz_args = [fuzzer.display().to_string(), domain.to_string(), agents.to_string(), "80".into(), origin.clone()];
+    procs.spawn("fuzzer", &macfn_tests::python()?, &fuzz_args, &[])?;
     let (code, output) = procs.launch("launch", &file, domain, Duration::from_secs(600))?;
     assert_eq!(code, 0, "macfn launch failed under fuzzing:\n{output}");
     let fuzzed = fuzz_report(&mut procs)?;
@@ -91,6 +118,7 @@ fn one_seed(task: &str, agents: usize, rounds: usize, updates: usize, domain: u1
         summary[k].as_array().unwrap_or_else(|| panic!("summary.json has no {k}: {summary}")).iter().filter_map(|v| v.as_f64()).collect()
     };
 
+    check_robot_clock(&run_dir.join("bags"))?;
     // Recomputed from the bags: the evaluation before training, then the one after the last round.
     let greedy = greedy_returns_in_bags(&run_dir.join("bags"))?;
     assert_eq!(greedy.len(), rounds + 1, "{task} seed {seed}: a greedy evaluation before training and after each round in the bags, found {}", greedy.len());
