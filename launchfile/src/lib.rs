@@ -86,6 +86,10 @@ pub struct RunSection {
     /// Namespace of every child's topics and nodes (e.g. "/team_a"), for several runs in
     /// one domain; `--namespace` and MACFN_NAMESPACE override it. Default: none.
     pub namespace: Option<String>,
+    /// Namespace of agent i's own topics and node, with `{i}` for the index (e.g.
+    /// "/robot_{i}": one namespace per robot); `--agent-namespace` and MACFN_AGENT_NAMESPACE
+    /// override it. Default: the run's namespace.
+    pub agent_namespace: Option<String>,
     /// Run directory; `{name}` and `{time}` are substituted. Default `runs/{name}__{time}`.
     pub run_dir: Option<String>,
     /// Seconds a child gets to exit after SIGINT before SIGKILL.

@@ -19,7 +19,7 @@ use std::{
 
 use anyhow::{bail, Context as _, Result};
 use macfn_launchfile::{substitute, LaunchFile};
-use macfn_msgs::contract::{self, NAMESPACE_ENV};
+use macfn_msgs::contract::{self, AGENT_NAMESPACE_ENV, NAMESPACE_ENV};
 use nix::{sys::signal, unistd::Pid};
 
 /// Options of `macfn launch`.
@@ -157,8 +157,9 @@ fn pick_domain(flag: Option<u16>, env: Option<u16>, file: Option<u16>) -> u16 {
 
 /// Runs a launch file; returns the exit code for the launcher.
 /// `namespace`: the caller's (`--namespace` or MACFN_NAMESPACE, checked), which wins over
-/// the file's `[run] namespace`.
-pub fn run(args: LaunchArgs, namespace: Option<&str>) -> Result<i32> {
+/// the file's `[run] namespace`; `agents` likewise the agents' namespace pattern
+/// (`--agent-namespace` or MACFN_AGENT_NAMESPACE) over `[run] agent_namespace`.
+pub fn run(args: LaunchArgs, namespace: Option<&str>, agents: Option<&str>) -> Result<i32> {
     let file = LaunchFile::load(&args.file)?;
     let roles: Vec<&str> = file.processes.iter().map(|p| p.role.as_str()).collect();
     for r in &args.only {
@@ -176,6 +177,11 @@ pub fn run(args: LaunchArgs, namespace: Option<&str>) -> Result<i32> {
         (None, None) => String::new(),
     };
     let namespace = namespace.as_str();
+    let agents = match (agents, &file.run.agent_namespace) {
+        (Some(p), _) => p.to_owned(),
+        (None, Some(p)) => contract::parse_agent_namespace(p).with_context(|| format!("{}: run.agent_namespace", args.file.display()))?,
+        (None, None) => String::new(),
+    };
     let time = chrono_like_now();
     let mut vars = file.vars(&time, args.set.iter().map(|(k, v)| (k, v)));
     let run_dir = match &args.run_dir {
@@ -192,13 +198,19 @@ pub fn run(args: LaunchArgs, namespace: Option<&str>) -> Result<i32> {
     let flag = interrupted.clone();
     ctrlc::set_handler(move || flag.store(true, Ordering::SeqCst)).context("cannot install the Ctrl-C handler")?;
 
-    eprintln!("[launch] run directory {run_dir}, ROS_DOMAIN_ID={domain}, namespace {}", if namespace.is_empty() { "/" } else { namespace });
+    eprintln!(
+        "[launch] run directory {run_dir}, ROS_DOMAIN_ID={domain}, namespace {}{}",
+        if namespace.is_empty() { "/" } else { namespace },
+        if agents.is_empty() { String::new() } else { format!(", agents under {agents}") }
+    );
     let grace = Duration::from_secs_f64(file.run.stop_grace_s.max(0.1));
     let mut procs: Vec<Running> = Vec::new();
     for spec in file.processes.iter().filter(|p| args.only.is_empty() || args.only.contains(&p.role)) {
         for i in 0..spec.count.resolve(&vars, &spec.name)? {
             let (name, argv) = spec.instance(&vars, i)?;
-            let child = match spawn_child(&name, &argv, domain, namespace, &spec.env, spec.terminal) {
+            let mut env = spec.env.clone();
+            env.insert(AGENT_NAMESPACE_ENV.to_owned(), agents.clone());
+            let child = match spawn_child(&name, &argv, domain, namespace, &env, spec.terminal) {
                 Ok(c) => c,
                 Err(e) => {
                     stop_all(&mut procs, grace);

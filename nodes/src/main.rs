@@ -28,8 +28,10 @@ use tracing_subscriber::EnvFilter;
     version,
     about = "MACFN multi-agent continuous GFlowNets on ROS 2: agent nodes, recorder, trainer, launcher",
     long_about = "MACFN multi-agent continuous GFlowNets on ROS 2.\n\n\
-        Every ROS process honours ROS_DOMAIN_ID, and MACFN_NAMESPACE (or --namespace): every topic of the\n\
-        run moves under that namespace, so several runs can share a domain. Logs go to stderr; set RUST_LOG\n\
+        Every ROS process honours ROS_DOMAIN_ID, MACFN_NAMESPACE (or --namespace): the run's topics and nodes\n\
+        move under that namespace, so several runs can share a domain, and MACFN_AGENT_NAMESPACE (or\n\
+        --agent-namespace, e.g. /robot_{i}): agent i's own topics and node move under it, one namespace per\n\
+        robot. /diagnostics stays absolute. Logs go to stderr; set RUST_LOG\n\
         (e.g. RUST_LOG=debug) for more.\n\
         Topics and QoS: msgs/README.md. A whole run: `macfn launch launch/demo.toml`.\n\n\
         The nodes (agent, record, train) also take the standard ROS 2 block at the end of the command line:\n\
@@ -37,18 +39,27 @@ use tracing_subscriber::EnvFilter;
         (README.md, \"ROS 2 interop\")."
 )]
 struct Cli {
-    /// Namespace of the run (e.g. /team_a): every topic and node of the run moves under it.
+    /// Namespace of the run (e.g. /team_a): the run's topics and nodes move under it (and the
+    /// agents' own, unless --agent-namespace puts them elsewhere; /diagnostics stays).
     /// Default: MACFN_NAMESPACE, else none. The launcher and `macfn eval` pass it to their
     /// children.
     #[arg(long, global = true, env = "MACFN_NAMESPACE")]
     namespace: Option<String>,
+    /// Namespace of agent i's own topics (observation, action, policy, status) and node, with
+    /// {i} for the index, e.g. /robot_{i}: one namespace per robot, the run's topics (task,
+    /// episode, command, bag, state, reward, clock) staying where --namespace puts them.
+    /// Default: MACFN_AGENT_NAMESPACE, else the run's namespace. Every process of a run needs
+    /// the same; the launcher passes it to its children. An agent node started with
+    /// `--ros-args -r __ns:=/robot_3` serves its topics under /robot_3.
+    #[arg(long, global = true, env = "MACFN_AGENT_NAMESPACE")]
+    agent_namespace: Option<String>,
     #[command(subcommand)]
     command: Cmd,
 }
 
 #[derive(Subcommand)]
 enum Cmd {
-    /// Run one agent's decentralised policy node (reads only /agent_<id>/observation).
+    /// Run one agent's decentralised policy node (reads only its own agent_<id>/observation).
     Agent(agent::AgentArgs),
     /// Record the run's topics into rosbag2-layout MCAP files.
     Record(record::RecordArgs),
@@ -105,10 +116,28 @@ fn main() -> std::process::ExitCode {
         Ok(ns) => ns.filter(|ns| !ns.is_empty()),
         Err(e) => return fail(&format!("{}{e}", if std::env::var_os(contract::NAMESPACE_ENV).is_some() { "MACFN_NAMESPACE: " } else { "" })),
     };
-    // The node's identity: `__node:=`/`__ns:=` win over the default name and the run's namespace.
-    let identity = match ros_args.identity(default_node.as_deref().unwrap_or("macfn"), namespace.as_deref().unwrap_or("")) {
+    let agents = match cli.agent_namespace.as_deref().map(contract::parse_agent_namespace).transpose() {
+        Ok(p) => p.unwrap_or_default(),
+        Err(e) => return fail(&format!("{}{e}", if std::env::var_os(contract::AGENT_NAMESPACE_ENV).is_some() { "MACFN_AGENT_NAMESPACE: " } else { "" })),
+    };
+    let c = match Contract::new(namespace.as_deref().unwrap_or("")) {
+        Ok(c) => c.with_agents(&agents),
+        Err(e) => return fail(&e),
+    };
+    // The node's identity: `__node:=`/`__ns:=` win over the default name and namespace (an
+    // agent's: its own namespace; the others': the run's).
+    let default_ns = match &cli.command {
+        Cmd::Agent(a) => c.agent_namespace(a.id),
+        _ => c.namespace().to_owned(),
+    };
+    let identity = match ros_args.identity(default_node.as_deref().unwrap_or("macfn"), &default_ns) {
         Ok(id) => id,
         Err(e) => return fail(&format!("--ros-args: {e:#}")),
+    };
+    // An agent node's own topics are relative names: they follow its node's namespace.
+    let c = match &cli.command {
+        Cmd::Agent(_) => c.with_agents(&identity.namespace),
+        _ => c,
     };
     // RustDDS logs every discovery event, and errors at shutdown that are not ours; RUST_LOG=rustdds=info shows them.
     // --ros-args --log-level wins over RUST_LOG.
@@ -127,10 +156,6 @@ fn main() -> std::process::ExitCode {
         .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .with_target(false)
         .init();
-    let c = match Contract::new(&identity.namespace) {
-        Ok(c) => c,
-        Err(e) => return fail(&e),
-    };
     // The ROS environment, read once here.
     let env = |k: &str| std::env::var(k).ok();
     let discovery = match ros::Discovery::from_env_values(
@@ -148,7 +173,7 @@ fn main() -> std::process::ExitCode {
         Cmd::Agent(a) => setup().and_then(|s| agent::run(a, &c, &s)).map(|()| 0),
         Cmd::Record(a) => setup().and_then(|s| record::run(a, &c, &s)).map(|()| 0),
         Cmd::Train(a) => setup().and_then(|s| train::run(a, &c, &s)).map(|()| 0),
-        Cmd::Launch(a) => launch::run(a, namespace.as_deref()),
+        Cmd::Launch(a) => launch::run(a, namespace.as_deref(), cli.agent_namespace.is_some().then_some(agents.as_str())),
         Cmd::Experiment { .. } if namespace.is_some() => Err(anyhow::anyhow!(
             "macfn experiment gives every run its own namespace (/exp_<grid>/<task>_n<N>/<method>/seed<s>); drop --namespace / MACFN_NAMESPACE"
         )),

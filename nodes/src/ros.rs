@@ -83,7 +83,8 @@ impl Discovery {
 pub struct RosSetup {
     pub domain: u16,
     pub discovery: Discovery,
-    /// The node's name and namespace after `__node`/`__ns` (the contract is under the namespace).
+    /// The node's name and namespace after `__node`/`__ns` (the namespace moves the node and,
+    /// for an agent node, its own topics; the run's topics stay under the run's namespace).
     pub identity: NodeIdentity,
     pub args: RosArgs,
 }
@@ -134,7 +135,8 @@ impl RosNode {
     pub fn in_domain(domain: u16, contract: &Contract, name: &str) -> Result<Self> {
         let context = Context::with_options(ContextOptions::new().domain_id(domain))
             .with_context(|| format!("cannot create a DDS participant in ROS domain {domain}"))?;
-        Self::start(context, domain, contract, name, NodeOptions::new().enable_rosout(true), None)
+        let namespace = if contract.namespace().is_empty() { "/" } else { contract.namespace() };
+        Self::start(context, domain, contract, namespace, name, NodeOptions::new().enable_rosout(true), None)
     }
 
     /// Creates the node `setup` describes (its name, namespace, domain, discovery, remaps),
@@ -161,12 +163,19 @@ impl RosNode {
             _ => Err(format!("parameter {name} is read-only: this node reads its settings once at start (restart it with -p {name}:=...)")),
         }));
         let id = setup.identity.clone();
-        let name = id.name.clone();
-        Self::start(context, domain, contract, &name, options, Some((setup.args.clone(), id)))
+        let (name, namespace) = (id.name.clone(), if id.namespace.is_empty() { "/".to_owned() } else { id.namespace.clone() });
+        Self::start(context, domain, contract, &namespace, &name, options, Some((setup.args.clone(), id)))
     }
 
-    fn start(context: Context, domain: u16, contract: &Contract, name: &str, options: NodeOptions, remaps: Option<(RosArgs, NodeIdentity)>) -> Result<Self> {
-        let namespace = contract.node_namespace();
+    fn start(
+        context: Context,
+        domain: u16,
+        contract: &Contract,
+        namespace: &str,
+        name: &str,
+        options: NodeOptions,
+        remaps: Option<(RosArgs, NodeIdentity)>,
+    ) -> Result<Self> {
         let node_name = NodeName::new(namespace, name).map_err(|e| anyhow::anyhow!("bad node name {namespace}/{name}: {e}"))?;
         let mut node = context.new_node(node_name, options).map_err(|e| anyhow::anyhow!("cannot create node {name}: {e:?}"))?;
         let spinner = node.spinner().map_err(|e| anyhow::anyhow!("cannot create spinner: {e:?}"))?;

@@ -13,7 +13,7 @@ import signal
 import sys
 from types import FrameType
 
-from macfn_bridge.contract import ENV_VAR, NAMESPACE_ENV, load_contract
+from macfn_bridge.contract import AGENT_NAMESPACE_ENV, ENV_VAR, NAMESPACE_ENV, load_contract
 from macfn_bridge.envs import TASKS, make_env
 
 MARKERS_HZ = 10.0
@@ -37,7 +37,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                    help="run N sample-mode episodes at once (command id 0), then exit; no command needed")
     p.add_argument("--topics", default=None, metavar="PATH", help=f"topic contract (default: ${ENV_VAR} or ../msgs/topics.toml)")
     p.add_argument("--namespace", default=None, metavar="NS",
-                   help=f"namespace of every topic and of the node, e.g. /team_a, for several runs in one domain (default: ${NAMESPACE_ENV}, else none)")  # fmt: skip
+                   help=f"namespace of the run's topics and of the node, e.g. /team_a, for several runs in one domain (default: ${NAMESPACE_ENV}, else none)")  # fmt: skip
+    p.add_argument("--agent-namespace", default=None, metavar="PATTERN",
+                   help=f"namespace of agent i's topics, with {{i}} for the index, e.g. /robot_{{i}}: one namespace per robot (default: ${AGENT_NAMESPACE_ENV}, else the run's)")  # fmt: skip
     p.add_argument("--render-dir", default=None, metavar="DIR",
                    help="write every episode as DIR/episode_<e>.gif (slower; see render.py)")
     p.add_argument("--render-size", type=int, default=256, metavar="PX", help="frame width in pixels (default 256)")
@@ -118,7 +120,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: --ros-args: {e}", file=sys.stderr)
         return 2
     try:
-        contract = load_contract(args.topics, args.namespace)
+        contract = load_contract(args.topics, args.namespace, args.agent_namespace)
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
@@ -147,8 +149,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: rcl init: {e}", file=sys.stderr)
         return 2
     # No executor spins this node (the bridge takes its subscriptions itself), so it
-    # offers no parameter services that nobody would answer. Its topics are relative to
-    # its namespace: `-r __ns:=/x` moves them with the node.
+    # offers no parameter services that nobody would answer. Its topics are fully
+    # qualified (the run's and the agents' namespaces): `-r __ns:=/x` moves the node only.
     node = rclpy.create_node("macfn_bridge", namespace=contract.namespace or "/", start_parameter_services=False)
     unused = sorted(set(node._parameter_overrides) - ROS_OWN_PARAMETERS)
     if unused:

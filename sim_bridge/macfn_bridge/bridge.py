@@ -11,8 +11,9 @@ One thread: the episode loop takes the actions and commands itself from an rcl w
 /diagnostics about once a second (diagnostics.py) and, with markers on, the scene
 (markers.py) at most `markers_hz` times a second of wall time.
 
-Topic names are relative to the node's namespace (the contract's names without their
-leading "/", the node created in the run's namespace), so a `__ns:=` remap moves them all.
+Topic names are fully qualified (contract.py: the run's under the run's namespace, agent i's
+under agent i's), so a `__ns:=` remap moves the node only, as rclcpp resolves absolute names;
+`-r from:=to` remaps still apply.
 """
 
 from __future__ import annotations
@@ -121,7 +122,7 @@ class Bridge:
         self._command_log = LogLimit()
         self._action_log = [LogLimit() for _ in range(n)]
 
-        pub, name = node.create_publisher, contract.relative
+        pub, name = node.create_publisher, contract.topic
         self.pub_task = pub(String, name("task"), self._qos("task"))
         self.pub_episode = pub(String, name("episode"), self._qos("episode"))
         self.pub_clock = pub(Clock, name("clock"), self._qos("clock"))
@@ -136,7 +137,7 @@ class Bridge:
             )
             for i in range(n)
         ]
-        self._action_topics = [s.topic_name for s in subs]  # resolved: the node's namespace and remaps applied
+        self._action_topics = [s.topic_name for s in subs]  # resolved: remaps applied
         subs.append(node.create_subscription(String, name("command"), self._on_command, self._qos("command")))
         # Every subscription is taken by the main thread through this wait set (no executor).
         self.inbox = Inbox(node, subs)
@@ -170,7 +171,7 @@ class Bridge:
         self.scene = Scene.of(layout)
         self.painter: Painter = Painter(self.scene)
         self.marker_rate: RateLimit = RateLimit(hz)
-        pub, name = self.node.create_publisher, self.contract.relative
+        pub, name = self.node.create_publisher, self.contract.topic
         self.pub_markers = pub(MarkerArray, name("markers"), self._qos("markers"))
         self.pub_poses = [pub(PoseStamped, name("pose", i), self._qos("pose")) for i in range(self.spec.n_agents)]
 

@@ -8,7 +8,7 @@ import sys
 import pytest
 
 from fake_agents import SIM_BRIDGE
-from macfn_bridge.contract import load_contract, parse_namespace
+from macfn_bridge.contract import load_contract, parse_agent_namespace, parse_namespace
 
 
 def test_namespace_rule() -> None:
@@ -19,12 +19,14 @@ def test_namespace_rule() -> None:
             parse_namespace(bad)
 
 
-def test_namespace_moves_every_topic(monkeypatch: pytest.MonkeyPatch) -> None:
+def test_namespace_moves_every_topic_but_the_global_ones(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.delenv("MACFN_AGENT_NAMESPACE", raising=False)
     plain = load_contract(namespace="")
     c = load_contract(namespace="/team_a")
     assert c.namespace == "/team_a"
-    assert c.topics.keys() == plain.topics.keys()
-    assert all(c.topics[k] == "/team_a" + plain.topics[k] for k in plain.topics)
+    run_keys = [k for k, v in plain.topics.items() if "{i}" not in v]
+    assert all(c.topic(k) == ("" if k == "diagnostics" else "/team_a") + plain.topic(k) for k in run_keys)
+    assert c.topic("diagnostics") == "/diagnostics"
     assert c.topic("observation", 2) == "/team_a/agent_2/observation" and c.topic("clock") == "/team_a/clock"
     monkeypatch.setenv("MACFN_NAMESPACE", "/from_env")
     assert load_contract().topic("task") == "/from_env" + plain.topic("task")
@@ -37,3 +39,18 @@ def test_bridge_refuses_a_bad_namespace() -> None:
         cwd=SIM_BRIDGE, capture_output=True, text=True, timeout=60,
     )  # fmt: skip
     assert r.returncode == 2 and "not a ROS namespace" in r.stderr, r.stderr
+
+
+def test_agent_namespaces_move_only_the_agents_topics(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The Rust side's agent_namespaces_move_only_the_agents_topics, in Python."""
+    c = load_contract(namespace="", agent_namespace="/robot_{i}")
+    assert c.topic("observation", 3) == "/robot_3/agent_3/observation" and c.topic("pose", 1) == "/robot_1/agent_1/pose"
+    assert (c.topic("task"), c.topic("clock"), c.topic("diagnostics")) == ("/macfn/task", "/clock", "/diagnostics")
+    c = load_contract(namespace="/site", agent_namespace="/site/fleet_{i}")
+    assert (c.topic("action", 1), c.topic("bag")) == ("/site/fleet_1/agent_1/action", "/site/macfn/bag")
+    monkeypatch.setenv("MACFN_AGENT_NAMESPACE", "/robots")
+    assert load_contract(namespace="").topic("status", 2) == "/robots/agent_2/status"
+    assert parse_agent_namespace(" / ") == ""
+    for bad in ["robot_{i}", "/robot-{i}", "/{i}x"]:
+        with pytest.raises(ValueError, match="agent namespace pattern"):
+            parse_agent_namespace(bad)

@@ -148,12 +148,16 @@ def test_timeout_aborts_and_bad_actions_are_rejected(tmp_path: Path, cleanup, do
 
 def test_episodes_flag_runs_and_exits(tmp_path: Path, cleanup, domain: Domain) -> None:
     """`--episodes 25`: 25 sample episodes under command id 0 without any command, then a
-    clean exit. (Its throughput is a benchmark: benches/bridge_lockstep.py.)"""
+    clean exit; with `--stamp-origin-ns O` (a robot-like clock) every stamp is O + whole
+    seconds + t * step, none a whole second. (Its throughput is a benchmark:
+    benches/bridge_lockstep.py.)"""
     ros_domain = domain("pytest_protocol_episodes")
+    origin = 1_798_140_000_123_456_789
     log = tmp_path / "bridge.log"
     agents = FakeAgents(ros_domain, 2, lambda i, ns, o: [[0.0]])
     cleanup.append(agents)
-    bridge = start_bridge(ros_domain, log, "--task", "robot-navigation-sparse", "--episodes", "25", "--action-timeout", "5")
+    bridge = start_bridge(ros_domain, log, "--task", "robot-navigation-sparse", "--episodes", "25", "--action-timeout", "5",
+                          "--stamp-origin-ns", str(origin))  # fmt: skip
     cleanup.append(bridge)
     agents.wait_for(lambda: len(agents.done_events()) >= 1, 40, "command_done")
     assert stop(bridge) == 0, log.read_text()
@@ -161,42 +165,19 @@ def test_episodes_flag_runs_and_exits(tmp_path: Path, cleanup, domain: Domain) -
     assert (done["command"], done["episodes"], done["aborted"], len(done["returns"])) == (0, 25, 0, 25)
     # Observations: the bridge starts once they have subscribers, so all 25 x 13 arrive, in
     # 25 episodes of T + 1 stamps each.
+    firsts = [origin + k * NS for k in range(1, 26)]
     for i in range(2):
         stamps = [ns for ns, _, _ in agents.obs[i]]
-        firsts = [ns for ns in stamps if ns % NS == 0]
-        assert len(stamps) == 25 * (T + 1) and len(firsts) == 25
         assert stamps == [f + t * STEP_NS for f in firsts for t in range(T + 1)]
+        assert all(ns % NS != 0 for ns in stamps)
     # Events are volatile and the bridge does not wait for their subscriber: the first few
     # may be missed, the ones received are the tail of the whole sequence.
     ev = agents.events
     expected = [x for k in range(25) for x in ((k, "start"), (k, "end"))] + [(None, "command_done")]
     assert [(e.get("episode"), e["event"]) for e in ev] == expected[len(expected) - len(ev) :]
     assert all(e["command"] == 0 and (e["event"] != "start" or (e["seed"], e["mode"]) == (e["episode"], "sample")) for e in ev)
-
-
-def test_stamp_origin_shifts_every_stamp(tmp_path: Path, cleanup, domain: Domain) -> None:
-    """`--stamp-origin-ns O`: a robot-like clock. Every stamp is O + whole seconds + t * step,
-    none a whole second; the start and end events name the first and terminal stamps."""
-    ros_domain = domain("pytest_protocol_origin")
-    origin = 1_798_140_000_123_456_789
-    log = tmp_path / "bridge.log"
-    agents = FakeAgents(ros_domain, 2, lambda i, ns, o: [[0.0]])
-    cleanup.append(agents)
-    bridge = start_bridge(ros_domain, log, "--task", "robot-navigation-sparse", "--episodes", "3", "--action-timeout", "5",
-                          "--stamp-origin-ns", str(origin))  # fmt: skip
-    cleanup.append(bridge)
-    agents.wait_for(lambda: len(agents.done_events()) >= 1, 40, "command_done")
-    assert stop(bridge) == 0, log.read_text()
-    firsts = [origin + k * NS for k in (1, 2, 3)]
-    expected = [f + t * STEP_NS for f in firsts for t in range(T + 1)]
-    for i in range(2):
-        assert [ns for ns, _, _ in agents.obs[i]] == expected
-        assert [ns for ns, _ in agents.sent[i]] == expected
     as_ns = lambda st: st["sec"] * NS + st["nanosec"]  # noqa: E731
-    starts = [as_ns(e["stamp"]) for e in agents.events if e["event"] == "start"]
-    ends = [as_ns(e["stamp"]) for e in agents.events if e["event"] == "end"]
-    assert starts == firsts[len(firsts) - len(starts) :] and ends == [f + T * STEP_NS for f in firsts][len(firsts) - len(ends) :]
-    assert all(ns % NS != 0 for ns in expected)
+    assert all(as_ns(e["stamp"]) == firsts[e["episode"]] + (T * STEP_NS if e["event"] == "end" else 0) for e in ev if "stamp" in e)
 
 
 def test_sigint_exits_cleanly(tmp_path: Path, cleanup, domain: Domain) -> None:

@@ -1,5 +1,6 @@
 """The standard `--ros-args` block (launch_ros appends one to every node's command line):
-rcl parses it, so `__ns`/`__node` remaps move and rename the bridge, `--log-level` sets its
+rcl parses it, so `__ns`/`__node` remaps move and rename the bridge (its topics are fully
+qualified, so `__ns` moves the node and not them, as rclcpp has it), `--log-level` sets its
 logger, `-p` is accepted (and named as unused); unknown ROS arguments and bad rules are
 refused with a message and exit 2, before anything starts."""
 
@@ -17,17 +18,17 @@ from fake_agents import SIM_BRIDGE, Domain, start_run, stop
 def test_remaps_log_level_and_parameters(tmp_path: Path, cleanup, domain: Domain) -> None:
     ros_domain = domain("pytest_bridge_ros_args")
     log = tmp_path / "bridge.log"
-    # the fake agents listen under /sim: only a bridge whose topics moved with __ns is heard
+    # __ns moves the node to /sim; its topics (absolute names) stay where the fake agents listen
     agents, bridge = start_run(
         cleanup, ros_domain, 1, lambda i, ns, o: [[0.0]], log,
         "--task", "point-robot", "--ros-args", "-r", "__ns:=/sim", "-r", "__node:=sim_bridge", "-p", "speed:=2.0",
         "-p", "use_sim_time:=false", "--log-level", "warn", "--", "--seed", "7",
-        namespace="/sim",
     )  # fmt: skip
     assert agents.task[0]["seed"] == 7  # argparse saw the flags after the ROS block's "--"
-    assert ("sim_bridge", "/sim") in agents.node.get_node_names_and_namespaces()
-    assert agents.node.count_publishers("/macfn/task") == 0 and agents.node.count_publishers("/sim/macfn/task") == 1
-    assert agents.node.count_publishers("/sim/diagnostics") == 1
+    # Node names are discovered after the topics (ros_discovery_info): wait for the bridge's.
+    agents.wait_for(lambda: ("sim_bridge", "/sim") in agents.node.get_node_names_and_namespaces(), 20, "the node sim_bridge in /sim")
+    assert agents.node.count_publishers("/macfn/task") == 1 and agents.node.count_publishers("/sim/macfn/task") == 0
+    assert agents.node.count_publishers("/diagnostics") == 1
     agents.command({"op": "run", "command": 1, "episodes": 2, "mode": "sample"})
     agents.wait_for(lambda: len(agents.done_events()) >= 1, 20, "command_done")
     assert agents.done_events()[0]["aborted"] == 0

@@ -11,6 +11,7 @@
 //!   (bridge, agents, recorder, trainer) for MACFN and a baseline, resumed, and against the
 //!   in-process world on the same seed.
 //! - [`launcher`], [`experiment_grid`]: `macfn launch` and `macfn experiment`.
+//! - [`robot_namespaces`]: one namespace per robot, the whole loop.
 
 mod agent_node;
 mod baseline_loop;
@@ -20,5 +21,6 @@ mod launcher;
 mod msgs_vs_rclpy;
 mod recorder;
 mod resume_loop;
+mod robot_namespaces;
 mod ros_interop;
 mod transport;

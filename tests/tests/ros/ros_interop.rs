@@ -54,7 +54,9 @@ fn macfn_exit(args: &[&str], env: &[(&str, &str)]) -> Result<(i32, String)> {
 
 /// Started like launch_ros starts a node: the name and namespace come from `__node`/`__ns`,
 /// the settings from a params file and `-p`, an explicit flag wins over both; the parameters
-/// are served to rclpy and read-only; every contract topic moved under the namespace.
+/// are served to rclpy and read-only; the namespace moves the node and its own topics
+/// (`/robot_3/agent_0/observation`), as rclcpp resolves relative names, while the run's
+/// (`/macfn/task`, `/macfn/episode`) and `/diagnostics` stay absolute.
 #[test]
 fn an_agent_started_like_launch_ros_serves_its_parameters_under_its_name_and_namespace() -> Result<()> {
     let d = domain("ros_interop_launch")?;
@@ -70,7 +72,7 @@ fn an_agent_started_like_launch_ros_serves_its_parameters_under_its_name_and_nam
         &mut run,
         "probe",
         d,
-        json!({"ns": "/robot_3", "agents": [0], "ops": [
+        json!({"agent_ns": "/robot_3", "agents": [0], "ops": [
             set_task(),
             {"op": "match", "key": "episode"},
             {"op": "match", "key": "observation", "agent": 0},

@@ -2,8 +2,9 @@
 
 Usage: probe.py CONFIG.json     prints one `REPORT <json>` line (exit 0), or `ERROR <text>` (exit 1)
 
-Config: {"ns": namespace of the contract topics ("" default), "agents": [i, ...] (whose actions
-to read), "ops": [op, ...]}. Ops, in order:
+Config: {"ns": the run's namespace ("" default), "agent_ns": the agents' namespace pattern
+("" default: the run's), "agents": [i, ...] (whose actions to read), "ops": [op, ...]}. Ops,
+in order:
   {"op": "pub", "key": k, "agent": i, "data": s}               std_msgs/String on contract key k
   {"op": "obs", "agent": i, "stamp": [s, ns], "position": [...], "best_effort": b}
         a JointState on /agent_i/observation (best effort: a sensor-style publisher)
@@ -48,7 +49,7 @@ def main() -> int:
     from sensor_msgs.msg import JointState
     from std_msgs.msg import String
 
-    c = load_contract(ROOT / "msgs" / "topics.toml", namespace=cfg.get("ns", ""))
+    c = load_contract(ROOT / "msgs" / "topics.toml", namespace=cfg.get("ns", ""), agent_namespace=cfg.get("agent_ns", ""))
     rclpy.init()
     node = rclpy.create_node("macfn_interop_probe")
     ex = SingleThreadedExecutor()

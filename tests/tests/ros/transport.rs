@@ -37,14 +37,16 @@ const EVAL_EPISODES: usize = 8;
 /// The ROS bridge's stamp origin: a robot's clock in 2026, 123,456,789 ns past a second.
 const ORIGIN_NS: i64 = 1_798_140_000_123_456_789;
 
-/// Every observation stamp in the run's bags: none a whole second, the first at the origin's
-/// first episode (origin + 1 s), so the run did use a robot-like clock.
+/// Every well-formed observation stamp in the run's bags (the bridge's: the fuzzer's are of
+/// other lengths or not finite): none a whole second, the first at the origin's first episode
+/// (origin + 1 s), so the run did use a robot-like clock.
 fn check_robot_clock(bags: &Path) -> anyhow::Result<()> {
     let mut stamps = Vec::new();
     for file in macfn_bags::bag_files(bags)? {
         for m in macfn_bags::read_messages(&file)?.messages.iter().filter(|m| m.topic.ends_with("/agent_0/observation")) {
-            if let Ok(js) = macfn_msgs::cdr::decode::<macfn_msgs::JointState>(&m.data) {
-                stamps.push(js.header.stamp);
+            match macfn_msgs::cdr::decode::<macfn_msgs::JointState>(&m.data) {
+                Ok(js) if js.position.len() == 3 && js.position.iter().all(|v| v.is_finite()) => stamps.push(js.header.stamp),
+                _ => {}
             }
         }
     }
