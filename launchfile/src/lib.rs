@@ -127,6 +127,26 @@ pub struct ProcessSpec {
     /// Extra environment variables.
     #[serde(default)]
     pub env: BTreeMap<String, String>,
+    /// Start the process again when it fails (a non-zero exit or a signal, SIGKILL included),
+    /// as launch_ros's `respawn`, after `respawn_delay_s`, at most `respawn_max` times; then
+    /// its failure ends the run as any failure does. A clean exit (0) is the end of its work
+    /// and is not respawned.
+    #[serde(default)]
+    pub respawn: bool,
+    /// Seconds between a failure and the new start (default 1).
+    #[serde(default = "default_respawn_delay")]
+    pub respawn_delay_s: f64,
+    /// Starts after the first at most (default 5).
+    #[serde(default = "default_respawn_max")]
+    pub respawn_max: u32,
+}
+
+fn default_respawn_delay() -> f64 {
+    1.0
+}
+
+fn default_respawn_max() -> u32 {
+    5
 }
 
 /// `count = 3` or `count = "{agents}"`.

@@ -205,6 +205,8 @@ pub fn run(args: LaunchArgs, namespace: Option<&str>, agents: Option<&str>) -> R
     );
     let grace = Duration::from_secs_f64(file.run.stop_grace_s.max(0.1));
     let mut procs: Vec<Running> = Vec::new();
+    // Per process: how to start it again, when it respawns.
+    let mut respawns: Vec<Option<Respawn>> = Vec::new();
     for spec in file.processes.iter().filter(|p| args.only.is_empty() || args.only.contains(&p.role)) {
         for i in 0..spec.count.resolve(&vars, &spec.name)? {
             let (name, argv) = spec.instance(&vars, i)?;
@@ -217,6 +219,19 @@ pub fn run(args: LaunchArgs, namespace: Option<&str>, agents: Option<&str>) -> R
                     return Err(e);
                 }
             };
+            if spec.respawn && !(spec.respawn_delay_s.is_finite() && spec.respawn_delay_s >= 0.0) {
+                stop_all(&mut procs, grace);
+                bail!("{}: process {}: respawn_delay_s = {} must be a finite number of seconds >= 0", args.file.display(), spec.name, spec.respawn_delay_s);
+            }
+            respawns.push(spec.respawn.then(|| Respawn {
+                argv,
+                env,
+                terminal: spec.terminal,
+                delay: Duration::from_secs_f64(spec.respawn_delay_s),
+                max: spec.respawn_max,
+                done: 0,
+                at: None,
+            }));
             procs.push(Running { name, main: spec.main, child, status: None });
         }
     }
@@ -229,12 +244,34 @@ pub fn run(args: LaunchArgs, namespace: Option<&str>, agents: Option<&str>) -> R
             return Ok(130);
         }
         for idx in 0..procs.len() {
+            // A respawn that is due: the same command, environment and output again.
+            if let Some(r) = respawns[idx].as_mut().filter(|r| r.at.is_some_and(|t| Instant::now() >= t)) {
+                r.at = None;
+                r.done += 1;
+                let name = procs[idx].name.clone();
+                match spawn_child(&name, &r.argv, domain, namespace, &r.env, r.terminal) {
+                    Ok(child) => {
+                        eprintln!("[launch] {name} respawned (pid {}; respawn {} of {})", child.id(), r.done, r.max);
+                        procs[idx].child = child;
+                        procs[idx].status = None;
+                    }
+                    Err(e) => {
+                        stop_all(&mut procs, grace);
+                        return Err(e.context(format!("respawning {name}")));
+                    }
+                }
+            }
             if procs[idx].status.is_some() {
                 continue;
             }
             if let Some(status) = procs[idx].child.try_wait().context("waiting for a child")? {
                 procs[idx].status = Some(status);
                 let name = procs[idx].name.clone();
+                if let Some(r) = respawns[idx].as_mut().filter(|r| !status.success() && r.done < r.max) {
+                    eprintln!("[launch] {name} failed ({status}); respawning it in {:.1} s ({} of {})", r.delay.as_secs_f64(), r.done + 1, r.max);
+                    r.at = Some(Instant::now() + r.delay);
+                    continue;
+                }
                 if !status.success() {
                     eprintln!("[launch] {name} failed ({status}); stopping the others");
                     stop_all(&mut procs, grace);
@@ -258,12 +295,25 @@ pub fn run(args: LaunchArgs, namespace: Option<&str>, agents: Option<&str>) -> R
                 }
             }
         }
-        if procs.iter().all(|p| p.status.is_some()) {
+        if procs.iter().all(|p| p.status.is_some()) && respawns.iter().flatten().all(|r| r.at.is_none()) {
             drain_output(Duration::from_secs(2));
             return Ok(0);
         }
         std::thread::sleep(Duration::from_millis(50));
     }
+}
+
+/// How to start a process again (`respawn = true` in its launch-file entry).
+struct Respawn {
+    argv: Vec<String>,
+    env: BTreeMap<String, String>,
+    terminal: bool,
+    delay: Duration,
+    max: u32,
+    /// Respawns so far.
+    done: u32,
+    /// When the next start is due (after a failure).
+    at: Option<Instant>,
 }
 
 /// `YYYYmmdd-HHMMSS` in UTC, for run directory names.

@@ -96,3 +96,47 @@ fn the_callers_domain_beats_the_files_and_a_bad_grace_is_refused() -> anyhow::Re
     assert!(err.contains("run.stop_grace_s = inf must be a finite number of seconds"), "{err}");
     Ok(())
 }
+
+/// `respawn = true`: a process that fails (here: killed by SIGKILL, then an exit code) is
+/// started again after its delay, the run goes on and finishes cleanly; beyond `respawn_max`
+/// its failure ends the run and is named.
+const RESPAWN: &str = r#"
+[run]
+name = "t"
+run_dir = "{dir}/run"
+domain_id = 33
+stop_grace_s = 2.0
+[[process]]
+name = "flaky"
+role = "agents"
+respawn = true
+respawn_delay_s = 0.1
+respawn_max = {max}
+# Start k (counted in a file): the first kills itself with SIGKILL, the second exits 4, the
+# third and later mark themselves up and stay.
+command = ["sh", "-c", "n=$(cat {dir}/starts 2>/dev/null || echo 0); n=$((n + 1)); echo $n > {dir}/starts; echo start $n; if [ $n = 1 ]; then kill -9 $$; fi; if [ $n = 2 ]; then exit 4; fi; touch {dir}/up; exec sleep 30"]
+[[process]]
+name = "worker"
+role = "trainer"
+main = true
+# Ends as soon as the flaky process is up for good (it gives up after 10 s with 9).
+command = ["sh", "-c", "for t in $(seq 1000); do if [ -e {dir}/up ]; then echo working; exit 0; fi; sleep 0.01; done; exit 9"]
+"#;
+
+#[test]
+fn a_failing_process_with_respawn_is_started_again_up_to_its_limit() -> anyhow::Result<()> {
+    // (Each call its own `--set`: the directory is named after the arguments.)
+    let (code, out, err, dir) = launch(&RESPAWN.replace("{max}", "5"), &["--set", "case=respawn"])?;
+    assert_eq!(code, 0, "stdout: {out}\nstderr: {err}");
+    assert!(err.contains("[launch] flaky failed (signal: 9 (SIGKILL)); respawning it in 0.1 s (1 of 5)"), "{err}");
+    assert!(err.contains("[launch] flaky failed (exit status: 4); respawning it in 0.1 s (2 of 5)"), "{err}");
+    assert!(err.contains("[launch] flaky respawned (pid ") && err.contains("respawn 2 of 5)"), "{err}");
+    assert!(out.contains("[flaky] start 3") && out.contains("[worker] working"), "{out}");
+    assert_eq!(std::fs::read_to_string(dir.join("starts"))?.trim(), "3");
+    // At most one respawn: the second failure ends the run, named.
+    let (code, _, err, dir) = launch(&RESPAWN.replace("{max}", "1"), &["--set", "case=limit"])?;
+    assert_eq!(code, 1, "{err}");
+    assert!(err.contains("respawning it in 0.1 s (1 of 1)") && err.contains("run failed: flaky exited with exit status: 4"), "{err}");
+    assert_eq!(std::fs::read_to_string(dir.join("starts"))?.trim(), "2");
+    Ok(())
+}
