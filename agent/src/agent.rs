@@ -259,7 +259,7 @@ impl Agent {
             EpisodeEvent::Start { stamp, mode, .. } => (stamp, mode),
             EpisodeEvent::End { stamp, .. } => {
                 // The end of the episode in progress (an older episode's late end changes nothing).
-                if let Phase::In { start, .. } = self.phase {
+                if let Phase::In { start } = self.phase {
                     if stamp >= start {
                         self.phase = Phase::Between { ended: Some(stamp) };
                     }
