@@ -13,11 +13,14 @@
 //!   first observation by stamp; the observation with that stamp begins the episode: the
 //!   pending policy is swapped in and the announced mode taken. A policy received mid-episode
 //!   never acts before the next episode. An end event closes its episode.
-//! - Between episodes (before the first, and after an end event), an observation whose start
-//!   event has not arrived (the two topics are not ordered with each other) waits for it, at
-//!   most [`START_WAIT`]; then the episode begins anyway, in the previous episode's mode. An
-//!   observation at or before the closed episode's end stamp (its terminal observation, say)
-//!   is answered as that episode's, without waiting.
+//! - Observation t of the episode that started at stamp s is stamped s + t * step_ns (the
+//!   contract's step), t <= the task's episode length: such an observation continues the
+//!   episode. Any other observation (one of a next episode, whose end and start events may
+//!   arrive after it: the topics are not ordered with each other, and the node takes them as
+//!   they come) waits for its start event, at most [`START_WAIT`]; then the episode begins
+//!   anyway, in the previous episode's mode. After an end event, an observation at or before
+//!   the closed episode's end stamp (its terminal observation, say) is answered as that
+//!   episode's, without waiting.
 //! - A start event whose observation was already answered in the previous episode (it came
 //!   before its start event and before the previous episode's end event) is counted and
 //!   logged as `late-start`; that episode runs on in the previous episode's mode and policy.
@@ -50,7 +53,7 @@ pub const MAX_PENDING_STARTS: usize = 64;
 /// How long an episode's first observation waits for its start event.
 pub const START_WAIT: Duration = Duration::from_secs(1);
 
-/// How an agent decides.
+/// How an agent decides, and the lockstep protocol's step.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Settings {
     /// Uniform candidate actions evaluated per decision (flow policies).
@@ -61,6 +64,9 @@ pub struct Settings {
     pub seed: u64,
     /// Threads and precision of a decision.
     pub engine: Engine,
+    /// Stamp nanoseconds between two steps of an episode (the contract's `time.step_ns`):
+    /// observation t of the episode that starts at stamp s is stamped s + t * step_ns.
+    pub step_ns: u32,
 }
 
 /// Counts of refused inputs, by kind; each kind is logged at its first and every 100th.
@@ -138,6 +144,9 @@ impl Agent {
         }
         if settings.k == 0 {
             return Err(Error::Zero { setting: "k" });
+        }
+        if settings.step_ns == 0 {
+            return Err(Error::Zero { setting: "step_ns" });
         }
         Ok(Self {
             id,
@@ -318,14 +327,15 @@ impl Agent {
         };
         let stamp = msg.header.stamp;
         if !self.begin_episode(stamp) {
-            match self.phase {
-                Phase::In { .. } => {}
+            let continues = match self.phase {
+                Phase::In { start } => self.is_step_of(start, stamp),
                 // The closed episode's terminal (or a late) observation.
-                Phase::Between { ended: Some(end) } if stamp <= end => {}
-                Phase::Between { .. } => {
-                    self.deferred = Some((msg, now));
-                    return None;
-                }
+                Phase::Between { ended: Some(end) } => stamp <= end,
+                Phase::Between { ended: None } => false,
+            };
+            if !continues {
+                self.deferred = Some((msg, now));
+                return None;
             }
         }
         self.last = self.last.max(Some(stamp));
@@ -351,6 +361,12 @@ impl Agent {
             return Err(("non-finite", format!("observation at {:?} has a non-finite value at index {j}", msg.header.stamp)));
         }
         Ok(msg.position.iter().map(|&v| v as f32).collect())
+    }
+
+    /// Whether `stamp` is a later step (1 ..= the episode length) of the episode started at `start`.
+    fn is_step_of(&self, start: Time, stamp: Time) -> bool {
+        let (d, step) = (stamp.as_nanos() - start.as_nanos(), i64::from(self.settings.step_ns));
+        d > 0 && d % step == 0 && d / step <= self.task.episode_len as i64
     }
 
     /// At an episode's first observation (the stamp of a start event): swaps in the pending

@@ -4,8 +4,8 @@
 //!
 //! - [`policy`]: [`AgentPolicy`], the policy file of any method (MACFN's flows, a baseline's
 //!   actor or utility) read by its kind, and one decision rule for all.
-//! - [`agent`]: [`Agent`], one agent's state: episodes by their start events, policy versions
-//!   and the swap at an episode's first observation, input validation, the decisions.
+//! - [`agent`]: [`Agent`], one agent's state: episodes by their start and end events, policy
+//!   versions and the swap at an episode's first observation, input validation, the decisions.
 //!
 //! ```
 //! use macfn_agent::{Agent, Settings};
@@ -17,7 +17,8 @@
 //!     seed: 0, obs_labels: vec![vec!["x".into(), "t".into()]], action_labels: vec![vec!["a".into()]],
 //!     arena: None, diversity: None,
 //! };
-//! let settings = Settings { k: 100, greedy: false, seed: 0, engine: Default::default() };
+//! let step_ns = macfn_msgs::contract::Contract::default().time.step_ns;
+//! let settings = Settings { k: 100, greedy: false, seed: 0, engine: Default::default(), step_ns };
 //! let mut agent = Agent::new(0, Task::try_from(info).unwrap(), settings).unwrap();
 //! let now = std::time::Instant::now();
 //! let start = Time::new(1, 0);

@@ -271,7 +271,7 @@ pub fn run(args: AgentArgs, c: &Contract, setup: &RosSetup) -> Result<()> {
             r = next_valid(&task_sub, &task_topic, |m: &StringMsg| Task::parse(&task_topic, &m.data)).fuse() => r?.0,
             _ = shutdown.wait().fuse() => return Ok(()),
         };
-        let decide = Settings { k: settings.k, greedy: settings.greedy, seed: settings.seed, engine };
+        let decide = Settings { k: settings.k, greedy: settings.greedy, seed: settings.seed, engine, step_ns: c.time.step_ns };
         let mut agent = Agent::new(id, task, decide)?;
         match &settings.weights {
             Some(path) => {

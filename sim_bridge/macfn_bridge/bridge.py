@@ -1,7 +1,8 @@
 """The rclpy node: steps a `MultiAgentEnv` in lockstep with decentralised agent nodes.
 
-Per step t (stamp = episode start + t * step_ns; episodes start a whole number of seconds
-past --stamp-origin-ns, 0 by default): Clock, global state, every agent's
+Per step t (stamp = episode start + t * step_ns; an episode starts at the first whole second
+past --stamp-origin-ns, 0 by default, that is more than a full episode's steps after the last
+stamp): Clock, global state, every agent's
 observation; then wait for one valid action per agent carrying that stamp; step the env;
 reward [r, done] with the same stamp. After the last step the terminal state and
 observations go out, then the end event. sim_bridge/README.md has the full protocol.
@@ -306,8 +307,11 @@ class Bridge:
         """Runs one episode; returns (complete, return)."""
         e, seed = self.episode, self.seed + self.episode
         self.episode += 1
-        base = self.origin_ns + ((self.last_ns - self.origin_ns) // NS + 1) * NS
         step_ns, cap, n = self.contract.step_ns, self.spec.episode_len, self.spec.n_agents
+        # The first whole second (past the origin) after a full episode's steps beyond the last
+        # stamp: no stamp of this episode is a step of the one before (an agent tells them apart
+        # without waiting for the end event).
+        base = self.origin_ns + ((self.last_ns + cap * step_ns - self.origin_ns) // NS + 1) * NS
         tm, clock = self.timing, time.perf_counter
         t0 = clock()
         obs = self.env.reset(seed)

@@ -81,7 +81,11 @@ impl SimWorld {
         let opts = RecordOptions::new(bags, u32::try_from(contract.qos.depth).unwrap_or(u32::MAX), i64::from(contract.time.step_ns));
         let router = Router::open(opts, topics.into_iter().map(|(_, t)| t).collect(), Now::system())?;
         let agents = (0..task.n_agents)
-            .map(|i| Agent::new(i, task.clone(), Settings { k: agents.k, greedy: false, seed: agents.seed + i as u64, engine: Default::default() }))
+            .map(|i| {
+                let settings =
+                    Settings { k: agents.k, greedy: false, seed: agents.seed + i as u64, engine: Default::default(), step_ns: contract.time.step_ns };
+                Agent::new(i, task.clone(), settings)
+            })
             .collect::<std::result::Result<Vec<_>, _>>()?;
         let mut world =
             Self { sim, task, contract: contract.clone(), agents, router: Some(router), index, seq: HashMap::new(), seed, episode: 0, command: 0, last_ns: 0 };
@@ -170,7 +174,8 @@ impl SimWorld {
         let (e, seed) = (self.episode, self.seed + self.episode);
         self.episode += 1;
         let step_ns = i64::from(self.contract.time.step_ns);
-        let base = (self.last_ns / NS + 1) * NS;
+        // The bridge's rule: the first whole second more than a full episode's steps after the last stamp.
+        let base = ((self.last_ns + self.task.episode_len as i64 * step_ns) / NS + 1) * NS;
         let now = Instant::now();
         self.sim.reset(&mut ChaCha8Rng::seed_from_u64(seed));
         let start = EpisodeEvent::Start { episode: e, command, seed, mode, stamp: Time::from_nanos(base) };

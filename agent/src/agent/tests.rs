@@ -10,8 +10,11 @@ use macfn_msgs::{
 use super::*;
 use crate::policy::tests::{actor, flow, task};
 
+/// The tests' step: 100 ns (observation t at nanosec t * 100 past its episode's start).
+const STEP: u32 = 100;
+
 fn settings() -> Settings {
-    Settings { k: 64, greedy: false, seed: 5, engine: Engine::default() }
+    Settings { k: 64, greedy: false, seed: 5, engine: Engine::default(), step_ns: STEP }
 }
 
 fn obs(sec: i32, nanosec: u32, x: f64) -> JointState {
@@ -129,7 +132,7 @@ fn the_same_seed_gives_the_same_decisions_and_ids_are_checked() {
         let mut a = Agent::new(1, task(2), settings()).unwrap();
         a.run_policy(&flow(1, 1).to_bytes(), "file").unwrap();
         a.episode_event(start(1, ActMode::Sample), now);
-        (0..5).map(|t| a.observation(obs(1, t * 100, 0.1 * f64::from(t)), now).unwrap().effort).collect::<Vec<_>>()
+        (0..4).map(|t| a.observation(obs(1, t * STEP, 0.1 * f64::from(t)), now).unwrap().effort).collect::<Vec<_>>()
     };
     assert_eq!(run(), run());
     let e = Agent::new(2, task(2), settings()).unwrap_err().to_string();
@@ -137,8 +140,9 @@ fn the_same_seed_gives_the_same_decisions_and_ids_are_checked() {
     assert!(Agent::new(0, task(2), settings()).unwrap().run_policy(&flow(1, 1).to_bytes(), "file").is_err());
 }
 
-/// Stamps of a robot's clock: no episode starts at a whole second, and the events alone say
-/// where episodes begin and end.
+/// Stamps of a robot's clock: no episode starts at a whole second; the events (and the
+/// contract's step within an episode) say where episodes begin and end, whatever order the
+/// topics arrive in.
 #[test]
 fn episodes_follow_the_events_on_a_clock_without_whole_seconds() {
     let now = Instant::now();
@@ -156,7 +160,7 @@ fn episodes_follow_the_events_on_a_clock_without_whole_seconds() {
         ret: 0.0,
         stamp: at(e, steps),
     };
-    let mut a = Agent::new(1, task(2), settings()).unwrap();
+    let mut a = Agent::new(1, task(2), Settings { step_ns: 10_000_000, ..settings() }).unwrap();
     assert!(a.offer_policy(&actor(1, 3).to_bytes(), "test"));
 
     // Episode 1: its first observation before its start event waits, then takes the policy.
@@ -179,14 +183,22 @@ fn episodes_follow_the_events_on_a_clock_without_whole_seconds() {
     assert_eq!(a.status().running_version, 4);
     a.observation(ob(2, 1), now).expect("answered");
 
-    // Episode 3's first observation overtakes both the end of episode 2 and its own start: it
-    // is answered in episode 2, and the late start is counted, not taken.
-    assert!(a.observation(ob(3, 0), now).is_some());
+    // Episode 3's first observation overtakes both the end of episode 2 and its own start: no
+    // step of episode 2, it waits for its start event, then takes its mode.
+    assert!(a.observation(ob(3, 0), now).is_none(), "not a step of episode 2: it waits");
     a.episode_event(end(2, 1), now);
-    assert!(a.episode_event(start(3, ActMode::Greedy), now).is_none());
+    let greedy = a.episode_event(start(3, ActMode::Greedy), now).expect("released by its start");
+    assert_eq!(a.observation(ob(3, 1), now).expect("episode 3 runs on").effort, greedy.effort, "greedy: the same action");
+    assert!(a.rejections().by_kind().is_empty());
+
+    // Episode 4's start never comes in time: after the wait the episode begins anyway; the
+    // start arriving afterwards is counted as late, not taken again.
+    a.episode_event(end(3, 1), now);
+    assert!(a.observation(ob(4, 0), now).is_none());
+    assert!(a.tick(now + START_WAIT * 2).is_some(), "begun after the wait");
+    assert!(a.episode_event(start(4, ActMode::Sample), now).is_none());
     assert_eq!(a.rejections().by_kind(), vec![("late-start", 1)]);
     assert_eq!(a.pending_starts(), 0);
-    assert!(a.observation(ob(3, 1), now).is_some(), "episode 3 runs on, nothing waits");
-    assert_eq!(a.tick(now + START_WAIT * 2), None, "nothing waits");
+    assert!(a.observation(ob(4, 1), now).is_some(), "episode 4 runs on");
     assert_eq!(a.status().running_version, 4);
 }
