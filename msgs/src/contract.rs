@@ -248,6 +248,11 @@ impl Contract {
         &self.namespace
     }
 
+    /// The agents' namespace pattern as given to [`Contract::with_agents`] ("" for the run's).
+    pub fn agents_pattern(&self) -> &str {
+        &self.agents
+    }
+
     /// Agent `agent`'s namespace ("" for the root): the agents' pattern, else the run's.
     pub fn agent_namespace(&self, agent: usize) -> String {
         if self.agents.is_empty() {

@@ -95,10 +95,12 @@ impl Drop for Group {
     }
 }
 
-fn start_group(task: &str, n: usize, seed: u64, weights: Option<&[PathBuf]>, k: usize, domain: u16, namespace: &str) -> Result<Group> {
+/// The group in `c`'s namespaces (the run's, and the agents' passed on as the launcher does).
+fn start_group(task: &str, n: usize, seed: u64, weights: Option<&[PathBuf]>, k: usize, domain: u16, c: &Contract) -> Result<Group> {
     let python = std::env::var("MACFN_PYTHON").unwrap_or_else(|_| "python3".into());
     let me = std::env::current_exe().context("cannot locate the macfn binary")?.display().to_string();
-    let env = BTreeMap::new();
+    let env = BTreeMap::from([(macfn_msgs::contract::AGENT_NAMESPACE_ENV.to_owned(), c.agents_pattern().to_owned())]);
+    let namespace = c.namespace();
     let mut g = Group(Vec::new());
     let argv: Vec<String> = [python.as_str(), "-m", "macfn_bridge", "--task", task, "--agents", &n.to_string(), "--seed", &seed.to_string()]
         .iter()
@@ -238,7 +240,7 @@ pub fn run(args: EvalArgs, c: &Contract) -> Result<()> {
         let mut sampled: Vec<Episode> = Vec::new();
         let mut task = None;
         for &seed in &args.seeds {
-            let _group = start_group(&args.task, n, seed, Some(&files), args.k, domain, c.namespace())?;
+            let _group = start_group(&args.task, n, seed, Some(&files), args.k, domain, c)?;
             let t = task.insert(wait_ready(&ros, &bridge, &task_sub, &status, c, &shutdown).await?);
             let (g, _) = bridge.run(args.episodes, ActMode::Greedy, &shutdown, &format!("greedy s{seed}"), None).await?;
             greedy.extend(g.into_iter().map(|e| e.ret));
@@ -284,7 +286,7 @@ pub fn run(args: EvalArgs, c: &Contract) -> Result<()> {
         let wanted = args.uniform.max(if arena.is_some() { args.target_episodes } else { 0 });
         let mut uniform = Vec::new();
         if wanted > 0 {
-            let _group = start_group(&args.task, n, args.seeds[0], None, args.k, domain, c.namespace())?;
+            let _group = start_group(&args.task, n, args.seeds[0], None, args.k, domain, c)?;
             wait_ready(&ros, &bridge, &task_sub, &status, c, &shutdown).await?;
             uniform = whole(bridge.run(wanted, ActMode::Sample, &shutdown, "uniform policy", Some((&collect, &task))).await?.0);
             bridge.shutdown_bridge()?;
