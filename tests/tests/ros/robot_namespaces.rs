@@ -20,8 +20,10 @@ fn a_fleet_run_with_a_namespace_per_robot_survives_an_agent_crash() -> anyhow::R
     // Long enough (several seconds) for every node's once-a-second diagnostics to go out; the
     // first round's 64 episodes take long enough to be in flight when agent 1 is killed.
     let trainer = ["--rounds", "2", "--episodes-per-round", "64", "--updates-per-round", "500", "--eval-episodes", "4"];
-    // The step a killed agent never answers is aborted after the bridge's action timeout.
-    let task = LoopTask { bridge_args: &["--action-timeout", "3"], ..LoopTask::nav(100) };
+    // The step a killed agent never answers is aborted after the bridge's action timeout; the
+    // next episode starts at once, so the timeout is also the respawned agent's time to start
+    // and be discovered (6 s: margin for a loaded 2-core machine, where a start took about 1 s).
+    let task = LoopTask { bridge_args: &["--action-timeout", "6"], ..LoopTask::nav(100) };
     let text = loop_launch("robot-namespaces", &run_dir, task, &[], &trainer)
         .replace("role = \"agents\"\n", "role = \"agents\"\nrespawn = true\nrespawn_delay_s = 0.2\n");
     std::fs::write(&file, text)?;
