@@ -179,32 +179,38 @@ impl Contract {
     /// Parses a contract and checks its names: the per-agent ones relative with `{i}`, the
     /// others absolute without it, the global ones among the keys.
     pub fn parse(text: &str) -> Result<Contract> {
-        let c: Contract = toml::from_str(text).map_err(|e| Error::Contract(e.to_string()))?;
-        let t = &c.topics;
-        let run = [
-            ("clock", &t.clock),
-            ("task", &t.task),
-            ("episode", &t.episode),
-            ("state", &t.state),
-            ("reward", &t.reward),
-            ("command", &t.command),
-            ("bag", &t.bag),
-            ("diagnostics", &t.diagnostics),
-        ];
-        for (key, name) in run {
-            if !name.starts_with('/') || name.contains("{i}") {
-                return Err(Error::Contract(format!("topic {key} = {name:?}: the run's topics are absolute names without {{i}}")));
-            }
-        }
+        let mut c: Contract = toml::from_str(text).map_err(|e| Error::Contract(e.to_string()))?;
         for (key, name) in c.agent_templates() {
             if name.starts_with('/') || !name.contains("{i}") {
                 return Err(Error::Contract(format!("topic {key} = {name:?}: an agent's topics are relative names with {{i}}")));
             }
         }
-        if let Some(k) = c.names.global.iter().find(|k| !run.iter().any(|(key, _)| key == k)) {
+        let global = c.names.global.clone();
+        let run = c.run_names();
+        for (key, name) in &run {
+            if !name.starts_with('/') || name.contains("{i}") {
+                return Err(Error::Contract(format!("topic {key} = {name:?}: the run's topics are absolute names without {{i}}")));
+            }
+        }
+        if let Some(k) = global.iter().find(|k| !run.iter().any(|(key, _)| key == k)) {
             return Err(Error::Contract(format!("names.global: {k:?} is not one of the run's topics")));
         }
         Ok(c)
+    }
+
+    /// The run's keys and their (absolute) names, to check or move.
+    fn run_names(&mut self) -> [(&'static str, &mut String); 8] {
+        let t = &mut self.topics;
+        [
+            ("clock", &mut t.clock),
+            ("task", &mut t.task),
+            ("episode", &mut t.episode),
+            ("state", &mut t.state),
+            ("reward", &mut t.reward),
+            ("command", &mut t.command),
+            ("bag", &mut t.bag),
+            ("diagnostics", &mut t.diagnostics),
+        ]
     }
 
     /// The per-agent keys and their relative templates.
@@ -217,17 +223,7 @@ impl Contract {
     /// (checked) namespace `ns`; agents without a namespace of their own follow it.
     pub fn under(mut self, ns: &str) -> Contract {
         let global = self.names.global.clone();
-        let t = &mut self.topics;
-        for (key, name) in [
-            ("clock", &mut t.clock),
-            ("task", &mut t.task),
-            ("episode", &mut t.episode),
-            ("state", &mut t.state),
-            ("reward", &mut t.reward),
-            ("command", &mut t.command),
-            ("bag", &mut t.bag),
-            ("diagnostics", &mut t.diagnostics),
-        ] {
+        for (key, name) in self.run_names() {
             if !global.iter().any(|g| g == key) {
                 *name = format!("{ns}{name}");
             }

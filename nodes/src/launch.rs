@@ -176,6 +176,9 @@ pub fn run(args: LaunchArgs, namespace: Option<&str>, agents: Option<&str>) -> R
         (None, Some(ns)) => contract::parse_namespace(ns).with_context(|| format!("{}: run.namespace", args.file.display()))?,
         (None, None) => String::new(),
     };
+    if let Some(p) = file.processes.iter().find(|p| p.respawn && !(p.respawn_delay_s.is_finite() && p.respawn_delay_s >= 0.0)) {
+        bail!("{}: process {}: respawn_delay_s = {} must be a finite number of seconds >= 0", args.file.display(), p.name, p.respawn_delay_s);
+    }
     let namespace = namespace.as_str();
     let agents = match (agents, &file.run.agent_namespace) {
         (Some(p), _) => p.to_owned(),
@@ -219,10 +222,6 @@ pub fn run(args: LaunchArgs, namespace: Option<&str>, agents: Option<&str>) -> R
                     return Err(e);
                 }
             };
-            if spec.respawn && !(spec.respawn_delay_s.is_finite() && spec.respawn_delay_s >= 0.0) {
-                stop_all(&mut procs, grace);
-                bail!("{}: process {}: respawn_delay_s = {} must be a finite number of seconds >= 0", args.file.display(), spec.name, spec.respawn_delay_s);
-            }
             respawns.push(spec.respawn.then(|| Respawn {
                 argv,
                 env,

@@ -138,5 +138,10 @@ fn a_failing_process_with_respawn_is_started_again_up_to_its_limit() -> anyhow::
     assert_eq!(code, 1, "{err}");
     assert!(err.contains("respawning it in 0.1 s (1 of 1)") && err.contains("run failed: flaky exited with exit status: 4"), "{err}");
     assert_eq!(std::fs::read_to_string(dir.join("starts"))?.trim(), "2");
+    // A bad delay is refused before anything starts.
+    let (code, _, err, dir) = launch(&RESPAWN.replace("{max}", "1").replace("respawn_delay_s = 0.1", "respawn_delay_s = -1.0"), &["--set", "case=delay"])?;
+    assert_eq!(code, 1, "{err}");
+    assert!(err.contains("process flaky: respawn_delay_s = -1 must be a finite number of seconds >= 0"), "{err}");
+    assert!(!dir.join("starts").exists(), "a process started before the refusal");
     Ok(())
 }
